@@ -1,0 +1,210 @@
+"""Articulated-body dynamics ``M(q) zeta_dot + C zeta + D zeta + g = tau`` [2.9].
+
+Every term is the projection of per-link wrenches through the link Jacobians:
+
+* ``M = sum J_i^T M_i J_i`` with ``M_i = M_RB,i + M_A,i``;
+* ``C(q, zeta) zeta = sum J_i^T (M_i J_dot_i zeta - W(M_i nu_i) nu_i)`` [2.10];
+* ``D(q, zeta) zeta = sum J_i^T D_i(nu_r,i) nu_r,i``;
+* ``g(eta_b, q) = sum J_i^T g_i``, ``g_i = -[(W - B) e; W r_g x e - B r_b x e]`` with
+  ``e = R_i^T [0, 0, 1]`` the gravity direction (inertial NED +z, down) in link i's frame.
+
+With an ocean current ``v_c`` (inertial frame, [m/s]) the drag and the added-mass terms
+see the relative twist ``nu_r,i = nu_i - [R_i^T v_c; 0]`` (Fossen's form
+``M_A nu_r_dot + C_A(nu_r) nu_r``); with ``nu_r_dot = nu_dot + [w x v_cb - R_i^T v_c_dot; 0]``
+the extra added-mass terms are part of the bias ``C zeta``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from eely_model._jit import kernel
+from eely_model.arrays import KernelModel
+from eely_model.hydrodynamics import link_damping
+from eely_model.kinematics import chain_placements, link_jacobians, link_velocities
+from eely_model.lie import cross, momentum_cross, quat_rate, quat_to_rot
+
+
+@kernel
+def add_projected(jac_i: np.ndarray, n_cols: int, wrench: np.ndarray, out: np.ndarray) -> None:
+    """``out[:n_cols] += J_i[:, :n_cols]^T wrench``."""
+    for c in range(n_cols):
+        s = 0.0
+        for a in range(6):
+            s += jac_i[a, c] * wrench[a]
+        out[c] += s
+
+
+@kernel
+def mat6_vec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``a @ x`` for a (6, 6) matrix and a (6,) vector."""
+    out = np.zeros(6)
+    for r in range(6):
+        s = 0.0
+        for c in range(6):
+            s += a[r, c] * x[c]
+        out[r] = s
+    return out
+
+
+@kernel
+def mass_matrix_from_jacobians(km: KernelModel, jac: np.ndarray) -> np.ndarray:
+    """``M = sum_i J_i^T M_i J_i`` (n_z, n_z) [kg, kg m, kg m^2]."""
+    n = km.lengths.shape[0]
+    n_z = 5 + n
+    m_out = np.zeros((n_z, n_z))
+    mj = np.empty((6, n_z))
+    for i in range(n):
+        n_cols = 6 + i
+        m_i = km.mass[i]
+        for a in range(6):
+            for c in range(n_cols):
+                s = 0.0
+                for b in range(6):
+                    s += m_i[a, b] * jac[i, b, c]
+                mj[a, c] = s
+        for c1 in range(n_cols):
+            for c2 in range(c1, n_cols):
+                s = 0.0
+                for a in range(6):
+                    s += jac[i, a, c1] * mj[a, c2]
+                m_out[c1, c2] += s
+    for c1 in range(n_z):
+        for c2 in range(c1):
+            m_out[c1, c2] = m_out[c2, c1]
+    return m_out
+
+
+@kernel
+def dynamics_terms(km: KernelModel, r_rel: np.ndarray, r_joint: np.ndarray, jac: np.ndarray,
+                   nu_b: np.ndarray, qd: np.ndarray, rot_b: np.ndarray, v_c: np.ndarray,
+                   v_c_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """All terms of [2.9] at one state.
+
+    Parameters
+    ----------
+    km : the packed model.
+    r_rel, r_joint, jac : the chain at q (:func:`chain_placements`, :func:`link_jacobians`).
+    qd : (n_q,) joint rates [rad/s].
+    nu_b : (6,) base twist in the base frame [m/s, rad/s].
+    rot_b : (3, 3) base orientation (base -> inertial NED).
+    v_c, v_c_dot : (3,) ocean current and its time derivative, inertial [m/s, m/s^2].
+
+    Returns
+    -------
+    m, c, d, g : the mass matrix (n_z, n_z) and the wrenches ``C zeta``, ``D zeta``,
+        ``g`` (n_z,) [N, N m].
+    """
+    n = km.lengths.shape[0]
+    n_z = 5 + n
+    nu, acc = link_velocities(r_joint, km.axes, km.lengths, nu_b, qd)
+    m_out = mass_matrix_from_jacobians(km, jac)
+    c_out = np.zeros(n_z)
+    d_out = np.zeros(n_z)
+    g_out = np.zeros(n_z)
+    has_current = (v_c[0] != 0.0 or v_c[1] != 0.0 or v_c[2] != 0.0
+                   or v_c_dot[0] != 0.0 or v_c_dot[1] != 0.0 or v_c_dot[2] != 0.0)
+    wrench = np.empty(6)
+    for i in range(n):
+        n_cols = 6 + i
+        rot_i = rot_b @ r_rel[i]
+        nu_i = nu[i]
+        # Coriolis-centripetal and J_dot zeta terms [2.10]
+        wrench[:] = mat6_vec(km.mass[i], acc[i]) - momentum_cross(mat6_vec(km.mass[i], nu_i),
+                                                                   nu_i)
+        nu_r = nu_i.copy()
+        if has_current:
+            v_cb = rot_i.T @ v_c
+            nu_r[:3] -= v_cb
+            m_a = km.mass_added[i]
+            a_c = np.zeros(6)
+            a_c[:3] = cross(nu_i[3:], v_cb) - rot_i.T @ v_c_dot
+            wrench += (mat6_vec(m_a, a_c) - momentum_cross(mat6_vec(m_a, nu_r), nu_r)
+                       + momentum_cross(mat6_vec(m_a, nu_i), nu_i))
+        add_projected(jac[i], n_cols, wrench, c_out)
+        # damping with the relative twist
+        wrench[:] = link_damping(i, nu_r, km.damping_linear, km.drag_surge, km.drag_roll,
+                                 km.drag_cross, km.quad_x, km.quad_w)
+        add_projected(jac[i], n_cols, wrench, d_out)
+        # restoring wrench, gravity along inertial +z (NED)
+        e = rot_i[2, :].copy()
+        w_i = km.weight[i]
+        b_i = km.buoyancy[i]
+        wrench[:3] = -(w_i - b_i) * e
+        wrench[3:] = -(w_i * cross(km.r_g[i], e) - b_i * cross(km.r_b[i], e))
+        add_projected(jac[i], n_cols, wrench, g_out)
+    return m_out, c_out, d_out, g_out
+
+
+@kernel
+def cholesky_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve ``a x = b`` for a symmetric positive definite ``a`` (n, n) by Cholesky."""
+    n = a.shape[0]
+    low = np.zeros((n, n))
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= low[j, k] * low[j, k]
+        if s <= 0.0:
+            return np.full(n, np.nan)
+        low[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= low[i, k] * low[j, k]
+            low[i, j] = s / low[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= low[i, k] * y[k]
+        y[i] = s / low[i, i]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= low[k, i] * x[k]
+        x[i] = s / low[i, i]
+    return x
+
+
+@kernel
+def generalized_force(km: KernelModel, jac: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``tau = B(q) u`` (n_z,) without forming B (thruster columns ``J_i^T w_k``)."""
+    n = km.lengths.shape[0]
+    n_q = n - 1
+    n_t = km.thruster_link.shape[0]
+    tau = np.zeros(6 + n_q)
+    for k in range(n_t):
+        i = km.thruster_link[k]
+        add_projected(jac[i], 6 + i, km.thruster_wrench[k] * u[k], tau)
+    for j in range(n_q):
+        tau[6 + j] += u[n_t + j]
+    return tau
+
+
+@kernel
+def state_derivative(km: KernelModel, x: np.ndarray, u: np.ndarray, v_c: np.ndarray,
+                     v_c_dot: np.ndarray) -> np.ndarray:
+    """``x_dot`` for ``x = [t_b (3), p_b (4), q (n_q), nu_b (6), q_dot (n_q)]``.
+
+    ``t_b_dot = R(p_b) v_b``, ``p_b_dot = 1/2 p_b (x) [0; omega_b]`` (T(eta_b) of [2.9]),
+    ``zeta_dot = M^-1 (B u - C zeta - D zeta - g)``. ``u`` (n_t + n_q,) [N, N m] is held
+    over the step. The quaternion is used as given (normalised for R only).
+    """
+    n_q = km.lengths.shape[0] - 1
+    quat = x[3:7]
+    q = x[7:7 + n_q]
+    nu_b = x[7 + n_q:13 + n_q]
+    qd = x[13 + n_q:13 + 2 * n_q]
+    rot_b = quat_to_rot(quat)
+    r_rel, _, r_joint = chain_placements(q, km.axes, km.lengths)
+    jac = link_jacobians(r_joint, km.axes, km.lengths)
+    m, c, d, g = dynamics_terms(km, r_rel, r_joint, jac, nu_b, qd, rot_b, v_c, v_c_dot)
+    tau = generalized_force(km, jac, u)
+    xdot = np.empty_like(x)
+    xdot[0:3] = rot_b @ nu_b[:3]
+    xdot[3:7] = quat_rate(quat, nu_b[3:])
+    xdot[7:7 + n_q] = qd
+    xdot[7 + n_q:] = cholesky_solve(m, tau - c - d - g)
+    return xdot

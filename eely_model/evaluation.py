@@ -1,0 +1,57 @@
+"""One fused evaluation of everything a controller needs at a state.
+
+:func:`evaluate_all` computes, from one pass over the chain, the dynamics terms of [2.9],
+the actuation matrix, the actuation index with its Jacobian and Jacobian rate
+[5.14]-[5.28], and the head pose, Jacobian and Jacobian rate. The controller calls it once
+per control step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from eely_model._jit import kernel
+from eely_model.actuation import (
+    actuation_derivatives,
+    actuation_index_terms,
+    actuation_matrix_from_jacobians,
+)
+from eely_model.arrays import KernelModel
+from eely_model.dynamics import dynamics_terms
+from eely_model.kinematics import chain_placements, link_jacobian_rates, link_jacobians
+from eely_model.lie import quat_to_rot
+
+
+@kernel
+def evaluate_all(km: KernelModel, x: np.ndarray, v_c: np.ndarray, v_c_dot: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float,
+                            np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                            np.ndarray]:
+    """Return ``(M, C zeta, D zeta, g, B, sigma, J_sigma, J_sigma_dot, J_h, J_h_dot, t_h, R_h)``.
+
+    ``J_sigma`` and ``J_sigma_dot`` are (n_z,) rows; ``J_h``, ``J_h_dot`` (6, n_z) map
+    ``zeta`` to the head's body twist; ``t_h`` (3,) and ``R_h`` (3, 3) are the head pose in
+    the inertial frame.
+    """
+    n = km.lengths.shape[0]
+    n_q = n - 1
+    quat = x[3:7]
+    q = x[7:7 + n_q]
+    nu_b = x[7 + n_q:13 + n_q]
+    qd = x[13 + n_q:13 + 2 * n_q]
+    rot_b = quat_to_rot(quat)
+    r_rel, p_rel, r_joint = chain_placements(q, km.axes, km.lengths)
+    jac = link_jacobians(r_joint, km.axes, km.lengths)
+    m, c, d, g = dynamics_terms(km, r_rel, r_joint, jac, nu_b, qd, rot_b, v_c, v_c_dot)
+    b = actuation_matrix_from_jacobians(km, jac)
+    db, d2b = actuation_derivatives(km, jac)
+    sigma, grad, hv = actuation_index_terms(b, db, d2b, qd.reshape(n_q, 1).copy())
+    j_sigma = np.zeros(6 + n_q)
+    j_sigma_dot = np.zeros(6 + n_q)
+    j_sigma[6:] = grad
+    j_sigma_dot[6:] = hv[:, 0]
+    jd = link_jacobian_rates(r_joint, km.axes, km.lengths, jac, qd)
+    t_h = x[0:3] + rot_b @ p_rel[n - 1]
+    r_h = rot_b @ r_rel[n - 1]
+    return (m, c, d, g, b, sigma, j_sigma, j_sigma_dot, jac[n - 1].copy(), jd[n - 1].copy(),
+            t_h, r_h)

@@ -1,0 +1,54 @@
+"""Fixed-step Bogacki-Shampine (3rd-order) integration [SPEC 1: h = 0.002 s].
+
+Butcher tableau (the FSAL 4th stage only serves error estimates, not needed at a fixed
+step)::
+
+    0   |
+    1/2 | 1/2
+    3/4 | 0    3/4
+    ----+-----------------
+        | 2/9  1/3  4/9
+
+Two forms of the same step: :func:`bogacki_shampine_step` for any
+``rhs(t, x) -> x_dot`` (tests, references), and :func:`plant_step`, a fused kernel for
+the vehicle that also renormalises the base quaternion after the step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from eely_model._jit import kernel
+from eely_model.arrays import KernelModel
+from eely_model.dynamics import state_derivative
+
+STAGE_TIMES = (0.0, 0.5, 0.75)
+"""Stage times as fractions of h (where a time-varying input is sampled)."""
+
+
+def bogacki_shampine_step(rhs: Callable[[float, np.ndarray], np.ndarray], t: float,
+                          x: np.ndarray, h: float) -> np.ndarray:
+    """One explicit Bogacki-Shampine step of ``x_dot = rhs(t, x)`` from t to t + h."""
+    k1 = rhs(t, x)
+    k2 = rhs(t + 0.5 * h, x + 0.5 * h * k1)
+    k3 = rhs(t + 0.75 * h, x + 0.75 * h * k2)
+    return x + h * (2.0 / 9.0 * k1 + 1.0 / 3.0 * k2 + 4.0 / 9.0 * k3)
+
+
+@kernel
+def plant_step(km: KernelModel, x: np.ndarray, u: np.ndarray, h: float,
+               v_c: np.ndarray, v_c_dot: np.ndarray) -> np.ndarray:
+    """One Bogacki-Shampine step of the vehicle with ``u`` held, quaternion renormalised.
+
+    ``v_c``, ``v_c_dot`` (3, 3): the ocean current and its rate at the three stage times
+    ``t, t + h/2, t + 3h/4`` (inertial frame, [m/s], [m/s^2]).
+    """
+    k1 = state_derivative(km, x, u, v_c[0], v_c_dot[0])
+    k2 = state_derivative(km, x + 0.5 * h * k1, u, v_c[1], v_c_dot[1])
+    k3 = state_derivative(km, x + 0.75 * h * k2, u, v_c[2], v_c_dot[2])
+    out = x + h * (2.0 / 9.0 * k1 + 1.0 / 3.0 * k2 + 4.0 / 9.0 * k3)
+    norm = np.sqrt(out[3] ** 2 + out[4] ** 2 + out[5] ** 2 + out[6] ** 2)
+    out[3:7] /= norm
+    return out

@@ -1,0 +1,127 @@
+"""Chain kinematics: link placements, link Jacobians and their time derivatives.
+
+Frames (SPEC 1): link i's frame sits at its proximal joint with x along the link; the
+base frame is link 1's frame (tail tip); joint i sits at the front end of link i, so
+the placement of frame i+1 in frame i is ``A_i(q_i) = (Rot(a_i, q_i), [l_i, 0, 0])``.
+
+With ``zeta = [nu_b; q_dot]`` (6 + n_q,) the body twist of link i in its own frame is
+``nu_i = J_i zeta``, built by the recursion [2.11]
+
+    J_1 = [I_6 0 ... 0],   J_{i+1} = Ad^-1(A_i) J_i + [0 ... xi_i ... 0],
+
+where ``xi_i = [0; a_i]`` is joint i's screw in frame i+1 (column 6 + i). Its time
+derivative follows by differentiating the recursion [2.12]: since
+``d/dt Ad^-1(A_i) = -q_dot_i ad_{xi_i} Ad^-1(A_i)``,
+
+    J_dot_{i+1} = Ad^-1(A_i) J_dot_i - q_dot_i ad_{xi_i} J_{i+1}.
+
+Only the first ``6 + i`` columns of ``J_i`` (0-based link i) can be non-zero: link i
+moves with the base and joints 0..i-1. The kernels use that.
+
+Indices here are 0-based: link 0 is the tail, joint j joins link j and link j+1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from eely_model._jit import kernel
+from eely_model.lie import ad_apply, adjoint_inverse_apply, rotation_about
+
+
+@kernel
+def chain_placements(q: np.ndarray, axes: np.ndarray,
+                     lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Placements of every link frame in the base frame.
+
+    Parameters
+    ----------
+    q : (n_q,) joint angles [rad].
+    axes : (n_q, 3) unit joint axes in the proximal link frame.
+    lengths : (n,) link lengths [m].
+
+    Returns
+    -------
+    r_rel : (n, 3, 3) rotation of link i's frame in the base frame.
+    p_rel : (n, 3) origin of link i's frame in the base frame [m].
+    r_joint : (n_q, 3, 3) rotation of ``A_j(q_j)``.
+    """
+    n = lengths.shape[0]
+    n_q = n - 1
+    r_rel = np.empty((n, 3, 3))
+    p_rel = np.zeros((n, 3))
+    r_joint = np.empty((max(n_q, 0), 3, 3))
+    r_rel[0] = np.eye(3)
+    for j in range(n_q):
+        r_joint[j] = rotation_about(axes[j], q[j])
+        r_rel[j + 1] = r_rel[j] @ r_joint[j]
+        p_rel[j + 1] = p_rel[j] + r_rel[j][:, 0] * lengths[j]
+    return r_rel, p_rel, r_joint
+
+
+@kernel
+def link_jacobians(r_joint: np.ndarray, axes: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Link Jacobians ``J_i`` (n, 6, 6 + n_q) by the recursion [2.11]."""
+    n = lengths.shape[0]
+    n_z = 5 + n
+    jac = np.zeros((n, 6, n_z))
+    for k in range(6):
+        jac[0, k, k] = 1.0
+    offset = np.zeros(3)
+    col = np.empty(6)
+    for j in range(n - 1):
+        offset[0] = lengths[j]
+        for c in range(6 + j):
+            adjoint_inverse_apply(r_joint[j], offset, jac[j, :, c], col)
+            jac[j + 1, :, c] = col
+        jac[j + 1, 3:, 6 + j] = axes[j]
+    return jac
+
+
+@kernel
+def link_jacobian_rates(r_joint: np.ndarray, axes: np.ndarray, lengths: np.ndarray,
+                        jac: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """Time derivatives ``J_dot_i`` (n, 6, 6 + n_q) by the recursion [2.12]."""
+    n = lengths.shape[0]
+    n_z = 5 + n
+    jd = np.zeros((n, 6, n_z))
+    offset = np.zeros(3)
+    col = np.empty(6)
+    screw = np.zeros(6)
+    for j in range(n - 1):
+        offset[0] = lengths[j]
+        screw[3:] = axes[j]
+        for c in range(6 + j):
+            adjoint_inverse_apply(r_joint[j], offset, jd[j, :, c], col)
+            jd[j + 1, :, c] = col - qd[j] * ad_apply(screw, jac[j + 1, :, c])
+    return jd
+
+
+@kernel
+def link_velocities(r_joint: np.ndarray, axes: np.ndarray, lengths: np.ndarray,
+                    nu_b: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Link twists ``nu_i = J_i zeta`` and bias accelerations ``J_dot_i zeta``.
+
+    The vector form of [2.11]-[2.12]: it never builds a Jacobian.
+
+    Returns
+    -------
+    nu : (n, 6) body twist of every link in its own frame [m/s, rad/s].
+    acc : (n, 6) ``J_dot_i zeta`` [m/s^2, rad/s^2].
+    """
+    n = lengths.shape[0]
+    nu = np.zeros((n, 6))
+    acc = np.zeros((n, 6))
+    nu[0] = nu_b
+    offset = np.zeros(3)
+    col = np.empty(6)
+    screw = np.zeros(6)
+    for j in range(n - 1):
+        offset[0] = lengths[j]
+        screw[3:] = axes[j]
+        adjoint_inverse_apply(r_joint[j], offset, nu[j], col)
+        nu[j + 1] = col
+        nu[j + 1, 3:] += axes[j] * qd[j]
+        adjoint_inverse_apply(r_joint[j], offset, acc[j], col)
+        acc[j + 1] = col - qd[j] * ad_apply(screw, nu[j + 1])
+    return nu, acc

@@ -1,0 +1,203 @@
+"""Rigid-motion algebra on twists and wrenches (SE(3), se(3)) and unit quaternions.
+
+Conventions (Featherstone/Lynch, linear part first, as the study [2.9]):
+
+* a twist is ``nu = [v; omega]`` (6,), [m/s; rad/s], expressed in a body frame;
+* a wrench is ``f = [force; moment]`` (6,), [N; N m], dual to the twist;
+* a placement ``T = (R, p)`` maps frame-B coordinates to frame-A coordinates,
+  ``x_A = R x_B + p``;
+* ``Ad_T = [[R, S(p) R], [0, R]]`` maps B-twists to A-twists, so
+  ``Ad_T^-1 = [[R^T, -R^T S(p)], [0, R^T]]``;
+* ``ad_xi = [[S(w), S(v)], [0, S(w)]]`` for ``xi = [v; w]`` (the Lie bracket
+  ``ad_xi eta = [xi, eta]``); its transpose is the co-adjoint action on wrenches;
+* quaternions are ``[w, x, y, z]`` (scalar first, the study's ``[eta; eps]``) and rotate
+  body coordinates into the inertial frame.
+
+All functions are numba kernels; inputs are float64 arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from eely_model._jit import kernel
+
+
+@kernel
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrix ``S(v)`` (3, 3) with ``S(v) w = v x w``."""
+    s = np.zeros((3, 3))
+    s[0, 1] = -v[2]
+    s[0, 2] = v[1]
+    s[1, 0] = v[2]
+    s[1, 2] = -v[0]
+    s[2, 0] = -v[1]
+    s[2, 1] = v[0]
+    return s
+
+
+@kernel
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product ``a x b`` of two 3-vectors."""
+    out = np.empty(3)
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@kernel
+def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix (3, 3) of ``angle`` [rad] about the unit ``axis`` (Rodrigues)."""
+    c = np.cos(angle)
+    s = np.sin(angle)
+    t = 1.0 - c
+    x, y, z = axis[0], axis[1], axis[2]
+    r = np.empty((3, 3))
+    r[0, 0] = c + x * x * t
+    r[0, 1] = x * y * t - z * s
+    r[0, 2] = x * z * t + y * s
+    r[1, 0] = y * x * t + z * s
+    r[1, 1] = c + y * y * t
+    r[1, 2] = y * z * t - x * s
+    r[2, 0] = z * x * t - y * s
+    r[2, 1] = z * y * t + x * s
+    r[2, 2] = c + z * z * t
+    return r
+
+
+@kernel
+def adjoint_inverse_apply(r: np.ndarray, p: np.ndarray, x: np.ndarray,
+                          out: np.ndarray) -> None:
+    """``out = Ad_T^-1 x`` for the placement ``T = (r, p)`` and a twist ``x`` (6,)."""
+    vx = x[0] - (p[1] * x[5] - p[2] * x[4])
+    vy = x[1] - (p[2] * x[3] - p[0] * x[5])
+    vz = x[2] - (p[0] * x[4] - p[1] * x[3])
+    for k in range(3):
+        out[k] = r[0, k] * vx + r[1, k] * vy + r[2, k] * vz
+        out[3 + k] = r[0, k] * x[3] + r[1, k] * x[4] + r[2, k] * x[5]
+
+
+@kernel
+def adjoint(r: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``Ad_T`` (6, 6) for the placement ``T = (r, p)``."""
+    a = np.zeros((6, 6))
+    a[:3, :3] = r
+    a[3:, 3:] = r
+    a[:3, 3:] = skew(p) @ r
+    return a
+
+
+@kernel
+def ad_apply(xi: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Lie bracket ``ad_xi y = [w x v_y + v x w_y; w x w_y]`` of two twists (6,)."""
+    out = np.empty(6)
+    v0, v1, v2, w0, w1, w2 = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
+    out[0] = w1 * y[2] - w2 * y[1] + v1 * y[5] - v2 * y[4]
+    out[1] = w2 * y[0] - w0 * y[2] + v2 * y[3] - v0 * y[5]
+    out[2] = w0 * y[1] - w1 * y[0] + v0 * y[4] - v1 * y[3]
+    out[3] = w1 * y[5] - w2 * y[4]
+    out[4] = w2 * y[3] - w0 * y[5]
+    out[5] = w0 * y[4] - w1 * y[3]
+    return out
+
+
+@kernel
+def coadjoint_apply(xi: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Co-adjoint action ``ad_xi^T f`` on a wrench ``f = [n; m]`` (6,).
+
+    ``ad_xi^T [n; m] = [n x w; n x v + m x w]`` for ``xi = [v; w]``.
+    """
+    out = np.empty(6)
+    v0, v1, v2, w0, w1, w2 = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
+    n0, n1, n2, m0, m1, m2 = f[0], f[1], f[2], f[3], f[4], f[5]
+    out[0] = n1 * w2 - n2 * w1
+    out[1] = n2 * w0 - n0 * w2
+    out[2] = n0 * w1 - n1 * w0
+    out[3] = n1 * v2 - n2 * v1 + m1 * w2 - m2 * w1
+    out[4] = n2 * v0 - n0 * v2 + m2 * w0 - m0 * w2
+    out[5] = n0 * v1 - n1 * v0 + m0 * w1 - m1 * w0
+    return out
+
+
+@kernel
+def momentum_cross(h: np.ndarray, nu: np.ndarray) -> np.ndarray:
+    """``W(h) nu`` with ``W(h) = [[0, S(h_v)], [S(h_v), S(h_w)]]`` [2.10].
+
+    For a body with (added) inertia ``M`` the Coriolis-centripetal wrench is
+    ``C(nu) nu = -W(M nu) nu``; ``nu^T W(h) nu = 0`` keeps the energy balance.
+    """
+    out = np.empty(6)
+    hv0, hv1, hv2, hw0, hw1, hw2 = h[0], h[1], h[2], h[3], h[4], h[5]
+    v0, v1, v2, w0, w1, w2 = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
+    out[0] = hv1 * w2 - hv2 * w1
+    out[1] = hv2 * w0 - hv0 * w2
+    out[2] = hv0 * w1 - hv1 * w0
+    out[3] = hv1 * v2 - hv2 * v1 + hw1 * w2 - hw2 * w1
+    out[4] = hv2 * v0 - hv0 * v2 + hw2 * w0 - hw0 * w2
+    out[5] = hv0 * v1 - hv1 * v0 + hw0 * w1 - hw1 * w0
+    return out
+
+
+@kernel
+def quat_to_rot(qu: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of the quaternion ``[w, x, y, z]`` (normalised first)."""
+    n = np.sqrt(qu[0] ** 2 + qu[1] ** 2 + qu[2] ** 2 + qu[3] ** 2)
+    w, x, y, z = qu[0] / n, qu[1] / n, qu[2] / n, qu[3] / n
+    r = np.empty((3, 3))
+    r[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    r[0, 1] = 2.0 * (x * y - w * z)
+    r[0, 2] = 2.0 * (x * z + w * y)
+    r[1, 0] = 2.0 * (x * y + w * z)
+    r[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    r[1, 2] = 2.0 * (y * z - w * x)
+    r[2, 0] = 2.0 * (x * z - w * y)
+    r[2, 1] = 2.0 * (y * z + w * x)
+    r[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    return r
+
+
+@kernel
+def rot_to_quat(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion ``[w, x, y, z]`` with ``w >= 0`` of a rotation matrix (Shepperd)."""
+    qu = np.empty(4)
+    tr = r[0, 0] + r[1, 1] + r[2, 2]
+    if tr > max(r[0, 0], r[1, 1], r[2, 2]):
+        s = 2.0 * np.sqrt(1.0 + tr)
+        qu[0] = 0.25 * s
+        qu[1] = (r[2, 1] - r[1, 2]) / s
+        qu[2] = (r[0, 2] - r[2, 0]) / s
+        qu[3] = (r[1, 0] - r[0, 1]) / s
+    elif r[0, 0] >= r[1, 1] and r[0, 0] >= r[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        qu[0] = (r[2, 1] - r[1, 2]) / s
+        qu[1] = 0.25 * s
+        qu[2] = (r[0, 1] + r[1, 0]) / s
+        qu[3] = (r[0, 2] + r[2, 0]) / s
+    elif r[1, 1] >= r[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        qu[0] = (r[0, 2] - r[2, 0]) / s
+        qu[1] = (r[0, 1] + r[1, 0]) / s
+        qu[2] = 0.25 * s
+        qu[3] = (r[1, 2] + r[2, 1]) / s
+    else:
+        s = 2.0 * np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        qu[0] = (r[1, 0] - r[0, 1]) / s
+        qu[1] = (r[0, 2] + r[2, 0]) / s
+        qu[2] = (r[1, 2] + r[2, 1]) / s
+        qu[3] = 0.25 * s
+    if qu[0] < 0.0:
+        qu = -qu
+    return qu
+
+
+@kernel
+def quat_rate(qu: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """``p_dot = 1/2 p (x) [0; omega]`` for a body angular velocity ``omega`` [rad/s]."""
+    w, x, y, z = qu[0], qu[1], qu[2], qu[3]
+    out = np.empty(4)
+    out[0] = 0.5 * (-x * omega[0] - y * omega[1] - z * omega[2])
+    out[1] = 0.5 * (w * omega[0] + y * omega[2] - z * omega[1])
+    out[2] = 0.5 * (w * omega[1] + z * omega[0] - x * omega[2])
+    out[3] = 0.5 * (w * omega[2] + x * omega[1] - y * omega[0])
+    return out
