@@ -32,18 +32,21 @@ hydrodynamics:
   # tests/eely_model/test_hydrodynamics.py shows the rule converged at this count.
   quadrature_nodes: 8
 
-# Links from tail (base) to head (SPEC 1 table). Masses are rho*pi*r^2*l (neutral).
+# Links from tail (base) to head (SPEC 1 table). Masses are rho*pi*r^2*l to 1e-9 kg so
+# that weight equals buoyancy (neutral vehicle, model-notes.md). The study's table rounds
+# them to 4 decimals and prints 15.771 kg for link 1, where rho*pi*r^2*l = 15.7771 kg: a
+# dropped digit that would leave the tail 0.06 N buoyant. The exact value is used here.
 # Centre of gravity and buoyancy default to the link centre [l/2, 0, 0].
 links:
-  - {name: link1, length: 0.62, radius: 0.09, mass: 15.771}
-  - {name: link2, length: 0.10, radius: 0.09, mass: 2.5447}
-  - {name: link3, length: 0.59, radius: 0.09, mass: 15.0137}
-  - {name: link4, length: 0.10, radius: 0.09, mass: 2.5447}
-  - {name: link5, length: 0.80, radius: 0.09, mass: 20.3575}
-  - {name: link6, length: 0.10, radius: 0.09, mass: 2.5447}
-  - {name: link7, length: 0.59, radius: 0.09, mass: 15.0137}
-  - {name: link8, length: 0.10, radius: 0.09, mass: 2.5447}
-  - {name: link9, length: 0.37, radius: 0.09, mass: 9.4154}
+  - {name: link1, length: 0.62, radius: 0.09, mass: 15.777078306}
+  - {name: link2, length: 0.10, radius: 0.09, mass: 2.544690049}
+  - {name: link3, length: 0.59, radius: 0.09, mass: 15.013671292}
+  - {name: link4, length: 0.10, radius: 0.09, mass: 2.544690049}
+  - {name: link5, length: 0.80, radius: 0.09, mass: 20.357520395}
+  - {name: link6, length: 0.10, radius: 0.09, mass: 2.544690049}
+  - {name: link7, length: 0.59, radius: 0.09, mass: 15.013671292}
+  - {name: link8, length: 0.10, radius: 0.09, mass: 2.544690049}
+  - {name: link9, length: 0.37, radius: 0.09, mass: 9.415353183}
 
 # Joint i sits at the front end of link i and turns link i+1 relative to link i.
 # Odd joints yaw (link z-axis), even joints pitch (link y-axis) (SPEC 1).

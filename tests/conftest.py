@@ -1,0 +1,42 @@
+"""Shared fixtures: the default model, seeded random states, the study's shapes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eely_model import EelyModel, load_model, load_parameters
+
+U_SHAPE = np.array([np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0])
+I_SHAPE = np.zeros(8)
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+@pytest.fixture(scope="session")
+def model() -> EelyModel:
+    return load_model()
+
+
+@pytest.fixture(scope="session")
+def conservative_model() -> EelyModel:
+    """Added mass kept; damping, current and restoring forces off."""
+    params = load_parameters().with_hydrodynamics(C_dx=0.0, C_dphi=0.0, C_dc=0.0, C_dl=0.0)
+    return EelyModel(params.with_environment(buoyancy_ratio=1.0, current=(0.0, 0.0, 0.0)))
+
+
+def random_state(model: EelyModel, rng: np.random.Generator, speed: float = 0.3) -> np.ndarray:
+    """A seeded random state: pose, joint angles in [-1, 1] rad, twist and rates ~ speed."""
+    quat = rng.normal(size=4)
+    quat /= np.linalg.norm(quat)
+    return model.make_state(rng.normal(size=3), quat, rng.uniform(-1.0, 1.0, model.n_joints),
+                            speed * rng.normal(size=6), speed * rng.normal(size=model.n_joints))
+
+
+def simulate(model: EelyModel, x0: np.ndarray, u: np.ndarray, h: float, steps: int
+             ) -> np.ndarray:
+    """Trajectory (steps + 1, n_x) with ``u`` held."""
+    out = np.empty((steps + 1, x0.size))
+    out[0] = x0
+    for k in range(steps):
+        out[k + 1] = model.step(k * h, out[k], u, h)
+    return out

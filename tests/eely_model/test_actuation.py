@@ -1,0 +1,172 @@
+"""Actuation: the study's sigma figures, closed-form derivatives, allocation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.conftest import I_SHAPE, IDENTITY, U_SHAPE, random_state
+
+
+def _rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
+
+def test_u_shape_sigma_and_rank_match_the_study(model):
+    b = model.actuation_matrix(U_SHAPE)
+    assert b.shape == (14, 15)
+    assert np.linalg.matrix_rank(b) == 14
+    assert model.actuation_index(U_SHAPE) == pytest.approx(0.2854, abs=5e-4)
+    # the base block alone gives the study's warned-against 0.2842 (model-notes.md)
+    b_base = b[:6, :7]
+    assert np.linalg.det(b_base @ b_base.T) == pytest.approx(0.2842, abs=5e-4)
+
+
+def test_i_shape_has_no_roll_authority(model):
+    b = model.actuation_matrix(I_SHAPE)
+    assert np.linalg.matrix_rank(b) == 13
+    assert np.linalg.matrix_rank(b[:6, :7]) == 5
+    assert np.abs(b[3, :7]).max() < 1e-15  # no thruster makes a roll moment
+    assert model.actuation_index(I_SHAPE) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_joint_columns_are_identity(model):
+    b = model.actuation_matrix(U_SHAPE)
+    np.testing.assert_array_equal(b[:, 7:], np.vstack([np.zeros((6, 8)), np.eye(8)]))
+
+
+def test_thruster_columns_carry_joint_torques(model):
+    """A thruster's column is the generalized force of its wrench: power balance."""
+    rng = np.random.default_rng(41)
+    x = random_state(model, rng)
+    q, zeta = x[7:15], x[15:]
+    b = model.actuation_matrix(q)
+    nu = model.link_twists(q, zeta)
+    for k, t in enumerate(model.params.thrusters):
+        w = np.concatenate([t.direction, np.cross(t.position, t.direction)])
+        assert b[:, k] @ zeta == pytest.approx(w @ nu[t.link], rel=1e-12)
+    # thrusters on link 3 act on joints 1-2 and not on joints 3-8
+    assert np.abs(b[8:, 0]).max() == 0.0 and np.abs(b[6:8, 0]).max() > 0.0
+
+
+def test_fused_evaluation_sigma_matches_determinant(model):
+    rng = np.random.default_rng(42)
+    for _ in range(5):
+        x = random_state(model, rng)
+        ev = model.evaluate(x)
+        assert ev.sigma == pytest.approx(model.actuation_index(x[7:15]), rel=1e-9)
+        np.testing.assert_allclose(ev.B, model.actuation_matrix(x[7:15]))
+
+
+def test_sigma_is_invariant_to_the_base_pose(model):
+    rng = np.random.default_rng(43)
+    q = rng.uniform(-1, 1, 8)
+    sigmas = []
+    for _ in range(5):
+        quat = rng.normal(size=4)
+        x = model.make_state(rng.normal(size=3) * 10, quat / np.linalg.norm(quat), q,
+                             rng.normal(size=6), rng.normal(size=8))
+        sigmas.append(model.evaluate(x).sigma)
+    assert np.ptp(sigmas) <= 1e-12 * abs(sigmas[0])
+    # and B itself depends on q only
+    np.testing.assert_allclose(model.evaluate(x).B, model.actuation_matrix(q), atol=0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_db_and_d2b_match_finite_differences(model, seed):
+    rng = np.random.default_rng(50 + seed)
+    q = rng.uniform(-1.2, 1.2, 8)
+    db, d2b = model.actuation_derivatives(q)
+    eps = 1e-6
+    for j in range(8):
+        e = np.eye(8)[j] * eps
+        fd = (model.actuation_matrix(q + e) - model.actuation_matrix(q - e)) / (2 * eps)
+        assert _rel_err(db[j], fd) < 1e-6
+        dbp, _ = model.actuation_derivatives(q + e)
+        dbm, _ = model.actuation_derivatives(q - e)
+        fd2 = (dbp - dbm) / (2 * eps)
+        assert _rel_err(d2b[:, j], fd2) < 1e-6
+    np.testing.assert_allclose(d2b, d2b.transpose(1, 0, 2, 3), atol=1e-14)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sigma_jacobian_and_rate_match_finite_differences(model, seed):
+    rng = np.random.default_rng(60 + seed)
+    x = random_state(model, rng)
+    q, qd = x[7:15], x[21:29]
+    eps = 1e-6
+    grad_fd = np.array([(model.actuation_index(q + eps * e) - model.actuation_index(q - eps * e))
+                        / (2 * eps) for e in np.eye(8)])
+    j_sigma = model.actuation_index_jacobian(q)
+    assert np.all(j_sigma[:6] == 0.0)
+    assert _rel_err(j_sigma[6:], grad_fd) < 1e-6
+    # the study's form [5.14]: d sigma/dq_i = 2 sigma tr(dB/dq_i B^+)
+    b = model.actuation_matrix(q)
+    db, _ = model.actuation_derivatives(q)
+    sigma = model.actuation_index(q)
+    trace_form = np.array([2 * sigma * np.trace(db[i] @ np.linalg.pinv(b)) for i in range(8)])
+    assert _rel_err(j_sigma[6:], trace_form) < 1e-9
+    # J_sigma_dot = d/dt J_sigma along q_dot
+    rate_fd = (model.actuation_index_jacobian(q + eps * qd)
+               - model.actuation_index_jacobian(q - eps * qd)) / (2 * eps)
+    rate = model.actuation_index_jacobian_rate(q, qd)
+    assert _rel_err(rate, rate_fd) < 1e-6
+    hess = model.actuation_index_hessian(q)
+    np.testing.assert_allclose(hess @ qd, rate[6:], rtol=1e-9, atol=1e-14)
+    hess_fd = np.array([(model.actuation_index_jacobian(q + eps * e)
+                         - model.actuation_index_jacobian(q - eps * e))[6:] / (2 * eps)
+                        for e in np.eye(8)])
+    assert _rel_err(hess, hess_fd) < 1e-6
+    ev = model.evaluate(x)
+    np.testing.assert_allclose(ev.J_sigma, j_sigma, rtol=1e-10)
+    np.testing.assert_allclose(ev.J_sigma_dot, rate, rtol=1e-9, atol=1e-14)
+
+
+def test_sigma_gradient_is_finite_at_the_singular_i_shape(model):
+    """The adjugate form stays finite where B B^T is singular (sigma = 0)."""
+    grad = model.actuation_index_jacobian(I_SHAPE)
+    hess = model.actuation_index_hessian(I_SHAPE)
+    assert np.all(np.isfinite(grad)) and np.all(np.isfinite(hess))
+    eps = 1e-4
+    hess_fd = np.array([(model.actuation_index_jacobian(I_SHAPE + eps * e)
+                         - model.actuation_index_jacobian(I_SHAPE - eps * e))[6:] / (2 * eps)
+                        for e in np.eye(8)])
+    np.testing.assert_allclose(hess, hess_fd, atol=1e-6)
+
+
+def test_allocation_reproduces_tau_at_full_rank(model):
+    rng = np.random.default_rng(44)
+    b = model.actuation_matrix(U_SHAPE)
+    lam = model.params.allocation_damping
+    s_min = np.linalg.svd(b, compute_uv=False).min()
+    bound = lam**2 / (s_min**2 + lam**2)  # DLS residual gain along the weakest direction
+    assert bound < 0.01
+    for _ in range(10):
+        tau = rng.normal(size=14) * 10
+        u = model.allocate(U_SHAPE, tau)
+        assert np.linalg.norm(b @ u - tau) <= bound * np.linalg.norm(tau) * (1 + 1e-9)
+        u_exact = model.allocate(U_SHAPE, tau, damping=0.0)
+        np.testing.assert_allclose(b @ u_exact, tau, atol=1e-9)
+        np.testing.assert_allclose(u_exact, np.linalg.pinv(b) @ tau, atol=1e-8)
+
+
+def test_allocation_stays_bounded_at_sigma_zero(model):
+    rng = np.random.default_rng(45)
+    b = model.actuation_matrix(I_SHAPE)
+    lam = model.params.allocation_damping
+    for _ in range(10):
+        tau = rng.normal(size=14)
+        u = model.allocate(I_SHAPE, tau)
+        assert np.all(np.isfinite(u))
+        # DLS bound: |u| <= |tau| / (2 lambda)
+        assert np.linalg.norm(u) <= np.linalg.norm(tau) / (2 * lam)
+    # a pure roll moment cannot be produced in the I-shape: the output stays small
+    roll = np.zeros(14)
+    roll[3] = 1.0
+    u = model.allocate(I_SHAPE, roll)
+    assert np.linalg.norm(b @ u) < 1e-9 + np.linalg.norm(roll)
+
+
+def test_identity_head_quaternion_is_default_frame(model):
+    _, quat = model.head_pose(np.zeros(3), IDENTITY, U_SHAPE)
+    assert quat[0] > 0.0

@@ -1,0 +1,22 @@
+"""The numerical core never imports rclpy or any ROS message package."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+
+def test_import_eely_model_pulls_in_no_ros():
+    code = (
+        "import sys, eely_model, eely_model.model, eely_model.crosscheck\n"
+        "m = eely_model.load_model(); m.actuation_index([0.0] * 8)\n"
+        "bad = sorted(n for n in sys.modules if n.split('.')[0] in "
+        "{'rclpy', 'std_msgs', 'sensor_msgs', 'geometry_msgs', 'nav_msgs', 'rosgraph_msgs', "
+        "'visualization_msgs', 'builtin_interfaces', 'rosbags', 'mcap', 'pinocchio'})\n"
+        "assert not bad, bad\n"
+        "print('clean')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300, check=False)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "clean"
