@@ -60,14 +60,17 @@ def actuation_matrix_from_jacobians(km: KernelModel, jac: np.ndarray) -> np.ndar
 
 @kernel
 def actuation_derivatives(km: KernelModel, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``dB/dq`` (n_q, n_z, n_u) and ``d2B/dq dq`` (n_q, n_q, n_z, n_u) in closed form."""
+    """Thruster columns of ``dB/dq`` (n_q, n_z, n_t) and ``d2B/dq dq`` (n_q, n_q, n_z, n_t).
+
+    The joint-torque columns of B are constant, so their derivatives are zero and are not
+    stored here (:meth:`EelyModel.actuation_derivatives` pads them back).
+    """
     n = km.lengths.shape[0]
     n_q = n - 1
     n_z = 6 + n_q
     n_t = km.thruster_link.shape[0]
-    n_u = n_t + n_q
-    db = np.zeros((n_q, n_z, n_u))
-    d2b = np.zeros((n_q, n_q, n_z, n_u))
+    db = np.zeros((n_q, n_z, n_t))
+    d2b = np.zeros((n_q, n_q, n_z, n_t))
     f = np.empty((max(n_q, 1), 6))
     for k in range(n_t):
         i = km.thruster_link[k]
@@ -113,14 +116,15 @@ def _minor_products(lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @kernel
-def actuation_index_terms(b: np.ndarray, db: np.ndarray, d2b: np.ndarray,
-                          directions: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Actuation index, its gradient and Hessian-times-directions.
+def actuation_index_terms_eigen(b: np.ndarray, db: np.ndarray, d2b: np.ndarray,
+                                directions: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Actuation index terms by the eigen (adjugate) form: valid even where sigma = 0.
 
     Parameters
     ----------
-    b : (n_z, n_u) actuation matrix.
-    db, d2b : its first and second derivatives in q.
+    b : (n_z, n_u) actuation matrix, thruster columns first.
+    db, d2b : thruster columns of its first and second derivatives in q
+        (n_q, n_z, n_t) and (n_q, n_q, n_z, n_t), from :func:`actuation_derivatives`.
     directions : (n_q, s) joint-space directions V.
 
     Returns
@@ -131,46 +135,205 @@ def actuation_index_terms(b: np.ndarray, db: np.ndarray, d2b: np.ndarray,
     """
     n_q = db.shape[0]
     n_z = b.shape[0]
+    n_t = db.shape[2]
     s_dirs = directions.shape[1]
-    gram = b @ b.T
-    lam, u = np.linalg.eigh(gram)
+    lam, u = np.linalg.eigh(b @ b.T)
     p, pkm = _minor_products(lam)
     sigma = 1.0
     for k in range(n_z):
         sigma *= lam[k]
-    y = b.T @ u
-    yj = np.empty((n_q, b.shape[1], n_z))
+    # thruster rows of Y = B^T U and Y_j = B_j^T U (the other rows of Y_j vanish)
+    y = np.ascontiguousarray(b[:, :n_t]).T @ u
+    yj = np.empty((n_q, n_t, n_z))
     gh = np.empty((n_q, n_z, n_z))
     grad = np.zeros(n_q)
     for j in range(n_q):
-        yj[j] = db[j].T @ u
-        gh[j] = yj[j].T @ y
-        gh[j] += gh[j].T.copy()
+        yj[j] = np.ascontiguousarray(db[j]).T @ u
         for k in range(n_z):
+            for m in range(k, n_z):
+                acc = 0.0
+                for r in range(n_t):
+                    acc += yj[j, r, k] * y[r, m] + y[r, k] * yj[j, r, m]
+                gh[j, k, m] = acc
+                gh[j, m, k] = acc
             grad[j] += p[k] * gh[j, k, k]
     hv = np.zeros((n_q, s_dirs))
+    ghv = np.empty((n_z, n_z))
+    yv = np.empty((n_t, n_z))
+    bij_v = np.empty((n_z, n_t))
     for s in range(s_dirs):
-        ghv = np.zeros((n_z, n_z))
-        yv = np.zeros((b.shape[1], n_z))
+        ghv[:, :] = 0.0
+        yv[:, :] = 0.0
         for j in range(n_q):
-            ghv += directions[j, s] * gh[j]
-            yv += directions[j, s] * yj[j]
+            if directions[j, s] != 0.0:
+                ghv += directions[j, s] * gh[j]
+                yv += directions[j, s] * yj[j]
         for i in range(n_q):
-            bij_v = np.zeros(b.shape)
+            bij_v[:, :] = 0.0
             for j in range(n_q):
-                bij_v += directions[j, s] * d2b[i, j]
+                if directions[j, s] != 0.0:
+                    bij_v += directions[j, s] * d2b[i, j]
             ybar = bij_v.T @ u
             acc = 0.0
             for k in range(n_z):
                 diag = 0.0
-                for r in range(b.shape[1]):
+                for r in range(n_t):
                     diag += ybar[r, k] * y[r, k] + yj[i, r, k] * yv[r, k]
                 acc += 2.0 * p[k] * diag
+                gik = gh[i, k, k]
                 for m in range(n_z):
                     if m != k:
-                        acc += pkm[k, m] * (gh[i, k, k] * ghv[m, m] - gh[i, k, m] * ghv[k, m])
+                        acc += pkm[k, m] * (gik * ghv[m, m] - gh[i, k, m] * ghv[k, m])
             hv[i, s] = acc
     return sigma, grad, hv
+
+
+@kernel
+def _cholesky(a: np.ndarray) -> tuple[np.ndarray, float]:
+    """Lower Cholesky factor of an SPD matrix and its smallest/largest pivot ratio (0: failed)."""
+    n = a.shape[0]
+    low = np.zeros((n, n))
+    lo = np.inf
+    hi = 0.0
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= low[j, k] * low[j, k]
+        if s <= 0.0:
+            return low, 0.0
+        lo = min(lo, s)
+        hi = max(hi, s)
+        low[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= low[i, k] * low[j, k]
+            low[i, j] = s / low[j, j]
+    return low, lo / hi
+
+
+@kernel
+def _cholesky_solve_many(low: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve ``L L^T X = rhs`` for X (n, m)."""
+    n, m = rhs.shape
+    x = rhs.copy()
+    for c in range(m):
+        for i in range(n):
+            s = x[i, c]
+            for k in range(i):
+                s -= low[i, k] * x[k, c]
+            x[i, c] = s / low[i, i]
+        for i in range(n - 1, -1, -1):
+            s = x[i, c]
+            for k in range(i + 1, n):
+                s -= low[k, i] * x[k, c]
+            x[i, c] = s / low[i, i]
+    return x
+
+
+CHOLESKY_PIVOT_RATIO = 1e-8
+"""Smallest/largest Cholesky pivot of B B^T above which the inverse form is used."""
+
+
+@kernel
+def actuation_index_terms_cholesky(b: np.ndarray, db: np.ndarray, d2b: np.ndarray,
+                                   directions: np.ndarray, low: np.ndarray
+                                   ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Actuation index terms by the inverse form, for a well-conditioned ``G = B B^T``.
+
+    Only B's thruster columns R = B_t (n_z, n_t) depend on q, so with
+    ``P_i = dB_t/dq_i``, ``Q = G^-1 R``, ``K_i = Q^T P_i``, ``S = R^T Q``, a direction v
+    (``P_v = sum v_j P_j``, ``Z = G^-1 P_v``, ``B_iv = sum_j v_j d2B_t/dq_i dq_j``):
+
+        d sigma/dq_i = 2 sigma tr(K_i)                                   [5.14]
+        (H v)_i = sigma (4 tr K_i tr K_v - 2 tr(K_v K_i) - 2 tr(P_i^T Z S)
+                         + 2 <Q, B_iv> + 2 <P_i, Z>)
+
+    (Frobenius products ``<., .>``); every product is n_z x n_t or n_t x n_t.
+    ``low`` is the Cholesky factor of G.
+    """
+    n_q = db.shape[0]
+    n_z = b.shape[0]
+    n_t = db.shape[2]
+    sigma = 1.0
+    for k in range(n_z):
+        sigma *= low[k, k] * low[k, k]
+    r = np.ascontiguousarray(b[:, :n_t])
+    q_mat = _cholesky_solve_many(low, r)
+    s_mat = r.T @ q_mat
+    k_mat = np.empty((n_q, n_t, n_t))
+    tr_k = np.zeros(n_q)
+    for i in range(n_q):
+        k_mat[i] = q_mat.T @ db[i]
+        for a in range(n_t):
+            tr_k[i] += k_mat[i, a, a]
+    grad = 2.0 * sigma * tr_k
+    s_dirs = directions.shape[1]
+    hv = np.zeros((n_q, s_dirs))
+    p_v = np.empty((n_z, n_t))
+    k_v = np.empty((n_t, n_t))
+    b_iv = np.empty((n_z, n_t))
+    for s in range(s_dirs):
+        p_v[:, :] = 0.0
+        k_v[:, :] = 0.0
+        tr_kv = 0.0
+        for j in range(n_q):
+            vj = directions[j, s]
+            if vj != 0.0:
+                p_v += vj * db[j]
+                k_v += vj * k_mat[j]
+                tr_kv += vj * tr_k[j]
+        z = _cholesky_solve_many(low, p_v)
+        zs = z @ s_mat
+        for i in range(n_q):
+            b_iv[:, :] = 0.0
+            for j in range(n_q):
+                vj = directions[j, s]
+                if vj != 0.0:
+                    b_iv += vj * d2b[i, j]
+            t_kk = 0.0
+            for a in range(n_t):
+                for c in range(n_t):
+                    t_kk += k_v[a, c] * k_mat[i, c, a]
+            t_pzs = 0.0
+            t_qb = 0.0
+            t_pz = 0.0
+            for a in range(n_z):
+                for c in range(n_t):
+                    t_pzs += db[i, a, c] * zs[a, c]
+                    t_qb += q_mat[a, c] * b_iv[a, c]
+                    t_pz += db[i, a, c] * z[a, c]
+            hv[i, s] = sigma * (4.0 * tr_k[i] * tr_kv - 2.0 * t_kk - 2.0 * t_pzs
+                                + 2.0 * t_qb + 2.0 * t_pz)
+    return sigma, grad, hv
+
+
+@kernel
+def actuation_index_terms(b: np.ndarray, db: np.ndarray, d2b: np.ndarray,
+                          directions: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Actuation index, its gradient and Hessian-times-directions.
+
+    Uses the inverse (Cholesky) form where ``B B^T`` is well conditioned (pivot ratio
+    above :data:`CHOLESKY_PIVOT_RATIO`) and the adjugate (eigen) form elsewhere; the two
+    agree to rounding (tests cross-check them).
+
+    Parameters
+    ----------
+    b : (n_z, n_u) actuation matrix, thruster columns first.
+    db, d2b : thruster columns of its first and second derivatives in q
+        (n_q, n_z, n_t) and (n_q, n_q, n_z, n_t), from :func:`actuation_derivatives`.
+    directions : (n_q, s) joint-space directions V.
+
+    Returns
+    -------
+    sigma : float, ``det(B B^T)``.
+    grad : (n_q,) ``d sigma / dq``.
+    hv : (n_q, s) ``H V`` with H the Hessian of sigma in q.
+    """
+    low, ratio = _cholesky(b @ b.T)
+    if ratio > CHOLESKY_PIVOT_RATIO:
+        return actuation_index_terms_cholesky(b, db, d2b, directions, low)
+    return actuation_index_terms_eigen(b, db, d2b, directions)
 
 
 @kernel

@@ -87,13 +87,19 @@ def link_jacobian_rates(r_joint: np.ndarray, axes: np.ndarray, lengths: np.ndarr
     jd = np.zeros((n, 6, n_z))
     offset = np.zeros(3)
     col = np.empty(6)
-    screw = np.zeros(6)
     for j in range(n - 1):
         offset[0] = lengths[j]
-        screw[3:] = axes[j]
+        ax0, ax1, ax2 = axes[j, 0] * qd[j], axes[j, 1] * qd[j], axes[j, 2] * qd[j]
         for c in range(6 + j):
             adjoint_inverse_apply(r_joint[j], offset, jd[j, :, c], col)
-            jd[j + 1, :, c] = col - qd[j] * ad_apply(screw, jac[j + 1, :, c])
+            y = jac[j + 1, :, c]
+            # - q_dot_j ad_{xi_j} y with xi_j = [0; a_j]: [-(a x y_v); -(a x y_w)] q_dot_j
+            jd[j + 1, 0, c] = col[0] - (ax1 * y[2] - ax2 * y[1])
+            jd[j + 1, 1, c] = col[1] - (ax2 * y[0] - ax0 * y[2])
+            jd[j + 1, 2, c] = col[2] - (ax0 * y[1] - ax1 * y[0])
+            jd[j + 1, 3, c] = col[3] - (ax1 * y[5] - ax2 * y[4])
+            jd[j + 1, 4, c] = col[4] - (ax2 * y[3] - ax0 * y[5])
+            jd[j + 1, 5, c] = col[5] - (ax0 * y[4] - ax1 * y[3])
     return jd
 
 

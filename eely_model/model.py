@@ -288,7 +288,13 @@ class EelyModel:
 
     def actuation_derivatives(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``dB/dq`` (n_q, n_z, n_u) and ``d2B/dq2`` (n_q, n_q, n_z, n_u), closed form."""
-        return actuation_derivatives(self.kernel, self.link_jacobians(q))
+        db_t, d2b_t = actuation_derivatives(self.kernel, self.link_jacobians(q))
+        n_q, n_t = self.n_joints, self.n_thrusters
+        db = np.zeros((n_q, self.n_zeta, self.n_inputs))
+        d2b = np.zeros((n_q, n_q, self.n_zeta, self.n_inputs))
+        db[..., :n_t] = db_t
+        d2b[..., :n_t] = d2b_t
+        return db, d2b
 
     def actuation_index(self, q: np.ndarray) -> float:
         """``sigma = det(B B^T)`` [5.1] (>= 0; 0 where rank B < n_z)."""

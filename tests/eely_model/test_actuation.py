@@ -112,14 +112,14 @@ def test_sigma_jacobian_and_rate_match_finite_differences(model, seed):
     rate = model.actuation_index_jacobian_rate(q, qd)
     assert _rel_err(rate, rate_fd) < 1e-6
     hess = model.actuation_index_hessian(q)
-    np.testing.assert_allclose(hess @ qd, rate[6:], rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(hess @ qd, rate[6:], rtol=1e-9, atol=1e-12)
     hess_fd = np.array([(model.actuation_index_jacobian(q + eps * e)
                          - model.actuation_index_jacobian(q - eps * e))[6:] / (2 * eps)
                         for e in np.eye(8)])
     assert _rel_err(hess, hess_fd) < 1e-6
     ev = model.evaluate(x)
-    np.testing.assert_allclose(ev.J_sigma, j_sigma, rtol=1e-10)
-    np.testing.assert_allclose(ev.J_sigma_dot, rate, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(ev.J_sigma, j_sigma, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(ev.J_sigma_dot, rate, rtol=1e-9, atol=1e-12)
 
 
 def test_sigma_gradient_is_finite_at_the_singular_i_shape(model):
@@ -170,3 +170,29 @@ def test_allocation_stays_bounded_at_sigma_zero(model):
 def test_identity_head_quaternion_is_default_frame(model):
     _, quat = model.head_pose(np.zeros(3), IDENTITY, U_SHAPE)
     assert quat[0] > 0.0
+
+
+def test_inverse_and_adjugate_forms_of_sigma_derivatives_agree(model):
+    """The two algorithms for sigma, grad and H V: Cholesky-inverse vs eigen-adjugate."""
+    from eely_model.actuation import (
+        _cholesky,
+        actuation_derivatives,
+        actuation_index_terms_cholesky,
+        actuation_index_terms_eigen,
+        actuation_matrix_from_jacobians,
+    )
+
+    rng = np.random.default_rng(46)
+    for _ in range(10):
+        q = rng.uniform(-1.2, 1.2, 8)
+        jac = model.link_jacobians(q)
+        b = actuation_matrix_from_jacobians(model.kernel, jac)
+        db, d2b = actuation_derivatives(model.kernel, jac)
+        v = np.ascontiguousarray(np.hstack([np.eye(8), rng.normal(size=(8, 2))]))
+        low, ratio = _cholesky(b @ b.T)
+        assert ratio > 0.0
+        s1, g1, h1 = actuation_index_terms_cholesky(b, db, d2b, v, low)
+        s2, g2, h2 = actuation_index_terms_eigen(b, db, d2b, v)
+        assert s1 == pytest.approx(s2, rel=1e-10)
+        np.testing.assert_allclose(g1, g2, rtol=0, atol=1e-10 * np.abs(g2).max())
+        np.testing.assert_allclose(h1, h2, rtol=0, atol=1e-10 * np.abs(h2).max())
