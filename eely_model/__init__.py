@@ -9,7 +9,13 @@ Pure numpy/scipy (kernels compiled with numba); never imports rclpy or message p
 """
 
 from eely_model.errors import EelyModelError, ParameterError, StateError
-from eely_model.model import ConstantCurrent, CurrentFunction, EelyModel, ModelEvaluation, load_model
+from eely_model.model import (
+    ConstantCurrent,
+    CurrentFunction,
+    EelyModel,
+    ModelEvaluation,
+    load_model,
+)
 from eely_model.parameters import (
     Environment,
     HydroCoefficients,

@@ -53,4 +53,5 @@ _invalidate_stale_cache()
 
 def kernel(func: F) -> F:
     """Compile ``func`` as a cached, nopython numba kernel."""
-    return numba.njit(cache=True, nogil=True)(func)  # type: ignore[no-any-return]
+    compiled: F = numba.njit(cache=True, nogil=True)(func)  # type: ignore[assignment]
+    return compiled

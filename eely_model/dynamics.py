@@ -208,3 +208,15 @@ def state_derivative(km: KernelModel, x: np.ndarray, u: np.ndarray, v_c: np.ndar
     xdot[7:7 + n_q] = qd
     xdot[7 + n_q:] = cholesky_solve(m, tau - c - d - g)
     return xdot
+
+
+@kernel
+def dynamics_at_state(km: KernelModel, x: np.ndarray, v_c: np.ndarray, v_c_dot: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(M, C zeta, D zeta, g)`` at the state ``x`` (layout of :func:`state_derivative`)."""
+    n_q = km.lengths.shape[0] - 1
+    q = x[7:7 + n_q]
+    r_rel, _, r_joint = chain_placements(q, km.axes, km.lengths)
+    jac = link_jacobians(r_joint, km.axes, km.lengths)
+    return dynamics_terms(km, r_rel, r_joint, jac, x[7 + n_q:13 + n_q], x[13 + n_q:],
+                          quat_to_rot(x[3:7]), v_c, v_c_dot)

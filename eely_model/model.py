@@ -29,7 +29,7 @@ from eely_model.actuation import (
     damped_least_squares,
 )
 from eely_model.arrays import KernelModel, build_kernel_model
-from eely_model.dynamics import dynamics_terms, mass_matrix_from_jacobians, state_derivative
+from eely_model.dynamics import dynamics_at_state, mass_matrix_from_jacobians, state_derivative
 from eely_model.errors import StateError
 from eely_model.evaluation import evaluate_all
 from eely_model.integrators import STAGE_TIMES, plant_step
@@ -216,13 +216,8 @@ class EelyModel:
     def dynamics(self, x: np.ndarray, t: float = 0.0
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(M, C zeta, D zeta, g)`` at state ``x`` and time ``t`` (for the current)."""
-        km = self.kernel
-        _, p_b, q, nu_b, qd = self.split_state(x)
         v_c, v_c_dot = self._current(t)
-        r_rel, _, r_joint = chain_placements(q.copy(), km.axes, km.lengths)
-        jac = link_jacobians(r_joint, km.axes, km.lengths)
-        return dynamics_terms(km, r_rel, r_joint, jac, nu_b.copy(), qd.copy(),
-                              quat_to_rot(p_b.copy()), v_c, v_c_dot)
+        return dynamics_at_state(self.kernel, self._state(x), v_c, v_c_dot)
 
     def forward_dynamics(self, x: np.ndarray, u: np.ndarray, t: float = 0.0) -> np.ndarray:
         """``zeta_dot = M^-1 (B u - C zeta - D zeta - g)`` (n_z,)."""

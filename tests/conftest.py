@@ -40,3 +40,9 @@ def simulate(model: EelyModel, x0: np.ndarray, u: np.ndarray, h: float, steps: i
     for k in range(steps):
         out[k + 1] = model.step(k * h, out[k], u, h)
     return out
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """A run that collects no test fails (exit 1), so pytest's exit 5 cannot pass CI."""
+    if exitstatus == pytest.ExitCode.NO_TESTS_COLLECTED:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED

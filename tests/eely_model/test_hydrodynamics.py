@@ -16,6 +16,12 @@ def _damping(model: EelyModel, i: int, nu_r: np.ndarray) -> np.ndarray:
                         km.drag_roll, km.drag_cross, km.quad_x, km.quad_w)
 
 
+def _cross_flow_integrand(x: float, v: float, w: float, q: float, r: float, k: int) -> float:
+    """U_c(x) times the k-th cross-flow factor of d_N2, d_N3, d_N5, d_N6 (model-notes.md)."""
+    u_c = float(np.hypot(v + x * r, w - x * q))
+    return u_c * (v + x * r, w - x * q, -x * w + x * x * q, x * v + x * x * r)[k]
+
+
 def test_link_mass_matrices_are_symmetric_positive_definite(model):
     for link in model.params.links:
         m_rb = rigid_body_inertia(link)
@@ -48,15 +54,8 @@ def test_cross_flow_integral_matches_adaptive_quadrature(model):
         v, w, q, r = nu[1], nu[2], nu[4], nu[5]
         c = params.environment.rho * link.radius * link.hydrodynamics.C_dc
 
-        def uc(x: float, v=v, w=w, q=q, r=r) -> float:
-            return float(np.hypot(v + x * r, w - x * q))
-
-        ref = np.array([
-            quad(lambda x: uc(x) * (v + x * r), 0, link.length, limit=200)[0],
-            quad(lambda x: uc(x) * (w - x * q), 0, link.length, limit=200)[0],
-            quad(lambda x: uc(x) * (-x * w + x * x * q), 0, link.length, limit=200)[0],
-            quad(lambda x: uc(x) * (x * v + x * x * r), 0, link.length, limit=200)[0],
-        ]) * c
+        ref = np.array([quad(_cross_flow_integrand, 0, link.length, args=(v, w, q, r, k),
+                             limit=200)[0] for k in range(4)]) * c
         linear = model.kernel.damping_linear[i] @ nu
         got = _damping(model, i, nu) - linear
         np.testing.assert_allclose(got[[1, 2, 4, 5]], ref, rtol=2e-3, atol=1e-6 * c)

@@ -1,0 +1,85 @@
+"""Benchmark: cost of one model evaluation and one plant step, against pinocchio.
+
+Prints, on this machine:
+
+* microseconds per full model evaluation (M, C zeta, D zeta, g, B, J_sigma, J_sigma_dot,
+  head pose and Jacobians: ``EelyModel.evaluate``), target <= 80 us;
+* microseconds per plant step (one Bogacki-Shampine step, ``EelyModel.step``),
+  target <= 100 us;
+* the ratio of our M + C zeta + g evaluation (``EelyModel.dynamics``, which also returns
+  D zeta) to pinocchio's ``crba`` + ``nonLinearEffects`` on the rigid chain with the same
+  links and joints, measured in the same run.
+
+Run: ``python bench/model_step.py [--repeat N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from eely_model import EelyModel, load_model, load_parameters
+
+
+def _per_call_us(fn: Callable[[], object], repeat: int, rounds: int = 7) -> float:
+    fn()
+    samples = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        samples.append((time.perf_counter() - t0) / repeat * 1e6)
+    return statistics.median(samples)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=2000, help="calls per timing round")
+    args = parser.parse_args()
+
+    model = load_model()
+    rng = np.random.default_rng(0)
+    u_shape = np.array([np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0])
+    t_b, p_b = model.base_pose_from_head(u_shape, np.zeros(3), np.array([1.0, 0, 0, 0]))
+    x = model.make_state(t_b, p_b, u_shape + 0.1 * rng.normal(size=8),
+                         0.2 * rng.normal(size=6), 0.2 * rng.normal(size=8))
+    u = rng.normal(size=model.n_inputs)
+
+    t_eval = _per_call_us(lambda: model.evaluate(x), args.repeat)
+    t_step = _per_call_us(lambda: model.step(0.0, x, u, 0.002), args.repeat)
+    t_rhs = _per_call_us(lambda: model.rhs(0.0, x, u), args.repeat)
+    t_dyn = _per_call_us(lambda: model.dynamics(x), args.repeat)
+    print(f"full model evaluation (EelyModel.evaluate)   {t_eval:8.1f} us   target <= 80")
+    print(f"plant step (Bogacki-Shampine, 3 stages)     {t_step:8.1f} us   target <= 100")
+    print(f"state derivative (EelyModel.rhs)            {t_rhs:8.1f} us")
+    print(f"M + C zeta + D zeta + g (EelyModel.dynamics) {t_dyn:8.1f} us")
+
+    try:
+        import pinocchio as pin
+    except ImportError:
+        print("pinocchio not installed (pip install pin): ratio not measured")
+        return
+    from eely_model.crosscheck import pinocchio_chain, pinocchio_configuration
+
+    vacuum = EelyModel(load_parameters().with_environment(rho=0.0))
+    pm, pd = pinocchio_chain(vacuum.params)
+    q_pin, v_pin = pinocchio_configuration(x, model.n_joints)
+
+    def pin_terms() -> None:
+        pin.crba(pm, pd, q_pin)
+        pin.nonLinearEffects(pm, pd, q_pin, v_pin)
+
+    t_pin = _per_call_us(pin_terms, args.repeat)
+    t_vac = _per_call_us(lambda: vacuum.dynamics(x), args.repeat)
+    print(f"pinocchio crba + nonLinearEffects (rigid)    {t_pin:8.1f} us")
+    print(f"ours, same rigid chain in vacuum             {t_vac:8.1f} us")
+    print(f"ratio ours / pinocchio (rigid chain)         {t_vac / t_pin:8.2f}")
+    print(f"ratio ours (hydrodynamic) / pinocchio        {t_dyn / t_pin:8.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Eely bring-up: the ``eely`` command line (scenarios, launcher and runner follow)."""
