@@ -10,7 +10,8 @@ Prints, on this machine:
   D zeta) to pinocchio's ``crba`` + ``nonLinearEffects`` on the rigid chain with the same
   links and joints, measured in the same run.
 
-Run: ``python bench/model_step.py [--repeat N]``.
+Figures are medians over 7 rounds, with the fastest and slowest round beside them (this
+2-core machine is noisy: expect +-20 %). Run: ``python bench/model_step.py [--repeat N]``.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from eely_model import EelyModel, load_model, load_parameters
 
 
 def _per_call_us(fn: Callable[[], object], repeat: int, rounds: int = 7) -> float:
+    """Median over ``rounds`` of the mean time per call [us]; the spread goes to SPREAD."""
     fn()
     samples = []
     for _ in range(rounds):
@@ -33,7 +35,11 @@ def _per_call_us(fn: Callable[[], object], repeat: int, rounds: int = 7) -> floa
         for _ in range(repeat):
             fn()
         samples.append((time.perf_counter() - t0) / repeat * 1e6)
+    SPREAD.append((min(samples), max(samples)))
     return statistics.median(samples)
+
+
+SPREAD: list[tuple[float, float]] = []
 
 
 def main() -> None:
@@ -53,8 +59,12 @@ def main() -> None:
     t_step = _per_call_us(lambda: model.step(0.0, x, u, 0.002), args.repeat)
     t_rhs = _per_call_us(lambda: model.rhs(0.0, x, u), args.repeat)
     t_dyn = _per_call_us(lambda: model.dynamics(x), args.repeat)
-    print(f"full model evaluation (EelyModel.evaluate)   {t_eval:8.1f} us   target <= 80")
-    print(f"plant step (Bogacki-Shampine, 3 stages)     {t_step:8.1f} us   target <= 100")
+    lo_e, hi_e = SPREAD[0]
+    lo_s, hi_s = SPREAD[1]
+    print(f"full model evaluation (EelyModel.evaluate)   {t_eval:8.1f} us   target <= 80"
+          f"   (rounds {lo_e:.1f}..{hi_e:.1f})")
+    print(f"plant step (Bogacki-Shampine, 3 stages)     {t_step:8.1f} us   target <= 100"
+          f"  (rounds {lo_s:.1f}..{hi_s:.1f})")
     print(f"state derivative (EelyModel.rhs)            {t_rhs:8.1f} us")
     print(f"M + C zeta + D zeta + g (EelyModel.dynamics) {t_dyn:8.1f} us")
 

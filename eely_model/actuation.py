@@ -35,6 +35,7 @@ import numpy as np
 from eely_model._jit import kernel
 from eely_model.arrays import KernelModel
 from eely_model.lie import coadjoint_apply
+from eely_model.linalg import cholesky, cholesky_solve, cholesky_solve_factored
 
 
 @kernel
@@ -120,18 +121,7 @@ def actuation_index_terms_eigen(b: np.ndarray, db: np.ndarray, d2b: np.ndarray,
                                 directions: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """Actuation index terms by the eigen (adjugate) form: valid even where sigma = 0.
 
-    Parameters
-    ----------
-    b : (n_z, n_u) actuation matrix, thruster columns first.
-    db, d2b : thruster columns of its first and second derivatives in q
-        (n_q, n_z, n_t) and (n_q, n_q, n_z, n_t), from :func:`actuation_derivatives`.
-    directions : (n_q, s) joint-space directions V.
-
-    Returns
-    -------
-    sigma : float, ``det(B B^T)``.
-    grad : (n_q,) ``d sigma / dq``.
-    hv : (n_q, s) ``H V`` with H the Hessian of sigma in q.
+    Arguments and results as :func:`actuation_index_terms`.
     """
     n_q = db.shape[0]
     n_z = b.shape[0]
@@ -188,49 +178,6 @@ def actuation_index_terms_eigen(b: np.ndarray, db: np.ndarray, d2b: np.ndarray,
     return sigma, grad, hv
 
 
-@kernel
-def _cholesky(a: np.ndarray) -> tuple[np.ndarray, float]:
-    """Lower Cholesky factor of an SPD matrix and its smallest/largest pivot ratio (0: failed)."""
-    n = a.shape[0]
-    low = np.zeros((n, n))
-    lo = np.inf
-    hi = 0.0
-    for j in range(n):
-        s = a[j, j]
-        for k in range(j):
-            s -= low[j, k] * low[j, k]
-        if s <= 0.0:
-            return low, 0.0
-        lo = min(lo, s)
-        hi = max(hi, s)
-        low[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            s = a[i, j]
-            for k in range(j):
-                s -= low[i, k] * low[j, k]
-            low[i, j] = s / low[j, j]
-    return low, lo / hi
-
-
-@kernel
-def _cholesky_solve_many(low: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve ``L L^T X = rhs`` for X (n, m)."""
-    n, m = rhs.shape
-    x = rhs.copy()
-    for c in range(m):
-        for i in range(n):
-            s = x[i, c]
-            for k in range(i):
-                s -= low[i, k] * x[k, c]
-            x[i, c] = s / low[i, i]
-        for i in range(n - 1, -1, -1):
-            s = x[i, c]
-            for k in range(i + 1, n):
-                s -= low[k, i] * x[k, c]
-            x[i, c] = s / low[i, i]
-    return x
-
-
 CHOLESKY_PIVOT_RATIO = 1e-8
 """Smallest/largest Cholesky pivot of B B^T above which the inverse form is used."""
 
@@ -259,7 +206,7 @@ def actuation_index_terms_cholesky(b: np.ndarray, db: np.ndarray, d2b: np.ndarra
     for k in range(n_z):
         sigma *= low[k, k] * low[k, k]
     r = np.ascontiguousarray(b[:, :n_t])
-    q_mat = _cholesky_solve_many(low, r)
+    q_mat = cholesky_solve_factored(low, r)
     s_mat = r.T @ q_mat
     k_mat = np.empty((n_q, n_t, n_t))
     tr_k = np.zeros(n_q)
@@ -283,7 +230,7 @@ def actuation_index_terms_cholesky(b: np.ndarray, db: np.ndarray, d2b: np.ndarra
                 p_v += vj * db[j]
                 k_v += vj * k_mat[j]
                 tr_kv += vj * tr_k[j]
-        z = _cholesky_solve_many(low, p_v)
+        z = cholesky_solve_factored(low, p_v)
         zs = z @ s_mat
         for i in range(n_q):
             b_iv[:, :] = 0.0
@@ -330,7 +277,7 @@ def actuation_index_terms(b: np.ndarray, db: np.ndarray, d2b: np.ndarray,
     grad : (n_q,) ``d sigma / dq``.
     hv : (n_q, s) ``H V`` with H the Hessian of sigma in q.
     """
-    low, ratio = _cholesky(b @ b.T)
+    low, ratio = cholesky(b @ b.T)
     if ratio > CHOLESKY_PIVOT_RATIO:
         return actuation_index_terms_cholesky(b, db, d2b, directions, low)
     return actuation_index_terms_eigen(b, db, d2b, directions)
@@ -342,4 +289,4 @@ def damped_least_squares(b: np.ndarray, tau: np.ndarray, damping: float) -> np.n
     gram = b @ b.T
     for k in range(gram.shape[0]):
         gram[k, k] += damping * damping
-    return b.T @ np.linalg.solve(gram, tau)
+    return b.T @ cholesky_solve(gram, tau)

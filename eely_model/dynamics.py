@@ -23,6 +23,7 @@ from eely_model.arrays import KernelModel
 from eely_model.hydrodynamics import link_damping
 from eely_model.kinematics import chain_placements, link_jacobians, link_velocities
 from eely_model.lie import cross, momentum_cross, quat_rate, quat_to_rot
+from eely_model.linalg import cholesky_solve
 
 
 @kernel
@@ -134,38 +135,6 @@ def dynamics_terms(km: KernelModel, r_rel: np.ndarray, r_joint: np.ndarray, jac:
         wrench[3:] = -(w_i * cross(km.r_g[i], e) - b_i * cross(km.r_b[i], e))
         add_projected(jac[i], n_cols, wrench, g_out)
     return m_out, c_out, d_out, g_out
-
-
-@kernel
-def cholesky_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve ``a x = b`` for a symmetric positive definite ``a`` (n, n) by Cholesky."""
-    n = a.shape[0]
-    low = np.zeros((n, n))
-    for j in range(n):
-        s = a[j, j]
-        for k in range(j):
-            s -= low[j, k] * low[j, k]
-        if s <= 0.0:
-            return np.full(n, np.nan)
-        low[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            s = a[i, j]
-            for k in range(j):
-                s -= low[i, k] * low[j, k]
-            low[i, j] = s / low[j, j]
-    y = np.empty(n)
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= low[i, k] * y[k]
-        y[i] = s / low[i, i]
-    x = np.empty(n)
-    for i in range(n - 1, -1, -1):
-        s = y[i]
-        for k in range(i + 1, n):
-            s -= low[k, i] * x[k]
-        x[i] = s / low[i, i]
-    return x
 
 
 @kernel

@@ -175,12 +175,12 @@ def test_identity_head_quaternion_is_default_frame(model):
 def test_inverse_and_adjugate_forms_of_sigma_derivatives_agree(model):
     """The two algorithms for sigma, grad and H V: Cholesky-inverse vs eigen-adjugate."""
     from eely_model.actuation import (
-        _cholesky,
         actuation_derivatives,
         actuation_index_terms_cholesky,
         actuation_index_terms_eigen,
         actuation_matrix_from_jacobians,
     )
+    from eely_model.linalg import cholesky
 
     rng = np.random.default_rng(46)
     for _ in range(10):
@@ -189,7 +189,7 @@ def test_inverse_and_adjugate_forms_of_sigma_derivatives_agree(model):
         b = actuation_matrix_from_jacobians(model.kernel, jac)
         db, d2b = actuation_derivatives(model.kernel, jac)
         v = np.ascontiguousarray(np.hstack([np.eye(8), rng.normal(size=(8, 2))]))
-        low, ratio = _cholesky(b @ b.T)
+        low, ratio = cholesky(b @ b.T)
         assert ratio > 0.0
         s1, g1, h1 = actuation_index_terms_cholesky(b, db, d2b, v, low)
         s2, g2, h2 = actuation_index_terms_eigen(b, db, d2b, v)

@@ -1,0 +1,63 @@
+"""Small dense linear algebra kernels (Cholesky) for the n_z x n_z systems of the model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from eely_model._jit import kernel
+
+
+@kernel
+def cholesky(a: np.ndarray) -> tuple[np.ndarray, float]:
+    """Lower Cholesky factor L (n, n) of an SPD ``a`` and its pivot ratio.
+
+    The ratio is the smallest over the largest squared pivot ``L_jj^2`` (a cheap
+    conditioning measure); it is 0 when ``a`` is not positive definite.
+    """
+    n = a.shape[0]
+    low = np.zeros((n, n))
+    lo = np.inf
+    hi = 0.0
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= low[j, k] * low[j, k]
+        if s <= 0.0:
+            return low, 0.0
+        lo = min(lo, s)
+        hi = max(hi, s)
+        low[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for k in range(j):
+                s -= low[i, k] * low[j, k]
+            low[i, j] = s / low[j, j]
+    return low, lo / hi
+
+
+@kernel
+def cholesky_solve_factored(low: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve ``L L^T X = rhs`` for X (n, m) given the factor L."""
+    n, m = rhs.shape
+    x = rhs.copy()
+    for c in range(m):
+        for i in range(n):
+            s = x[i, c]
+            for k in range(i):
+                s -= low[i, k] * x[k, c]
+            x[i, c] = s / low[i, i]
+        for i in range(n - 1, -1, -1):
+            s = x[i, c]
+            for k in range(i + 1, n):
+                s -= low[k, i] * x[k, c]
+            x[i, c] = s / low[i, i]
+    return x
+
+
+@kernel
+def cholesky_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve ``a x = b`` (n,) for an SPD ``a``; all-NaN if ``a`` is not positive definite."""
+    low, ratio = cholesky(a)
+    if ratio == 0.0:
+        return np.full(b.shape[0], np.nan)
+    return cholesky_solve_factored(low, b.reshape(b.shape[0], 1).copy())[:, 0]
