@@ -58,6 +58,18 @@ def cholesky_solve_factored(low: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 def cholesky_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solve ``a x = b`` (n,) for an SPD ``a``; all-NaN if ``a`` is not positive definite."""
     low, ratio = cholesky(a)
+    n = b.shape[0]
     if ratio == 0.0:
-        return np.full(b.shape[0], np.nan)
-    return cholesky_solve_factored(low, b.reshape(b.shape[0], 1).copy())[:, 0]
+        return np.full(n, np.nan)
+    x = b.copy()
+    for i in range(n):
+        s = x[i]
+        for k in range(i):
+            s -= low[i, k] * x[k]
+        x[i] = s / low[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= low[k, i] * x[k]
+        x[i] = s / low[i, i]
+    return x
