@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from eely_model.hydrodynamics import rigid_body_inertia
+from eely_model.lie import skew
 from eely_model.parameters import ModelParameters
 
 
@@ -45,7 +46,7 @@ def pinocchio_configuration(x: np.ndarray, n_q: int) -> tuple[np.ndarray, np.nda
 def _inertia(pin: Any, params: ModelParameters, i: int) -> Any:
     link = params.links[i]
     m_rb = rigid_body_inertia(link)
-    r_g = np.asarray(link.center_of_gravity)
-    s_g = np.array([[0.0, -r_g[2], r_g[1]], [r_g[2], 0.0, -r_g[0]], [-r_g[1], r_g[0], 0.0]])
+    r_g = np.asarray(link.center_of_gravity, dtype=float)
+    s_g = skew(r_g)
     i_c = m_rb[3:, 3:] + link.mass * s_g @ s_g
     return pin.Inertia(link.mass, r_g, i_c)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eely_model._jit import kernel
+from eely_model.lie import skew
 from eely_model.parameters import Link, ModelParameters
 
 
@@ -26,11 +27,11 @@ def rigid_body_inertia(link: Link) -> np.ndarray:
     about its centre of mass, moved to the origin by the parallel-axis theorem.
     """
     m, r, length = link.mass, link.radius, link.length
-    r_g = np.asarray(link.center_of_gravity)
+    r_g = np.asarray(link.center_of_gravity, dtype=float)
     # inertia about the centre of mass, moved to the frame origin (parallel axis):
     # I_o = I_c - m S(r_g)^2; with r_g = [l/2, 0, 0] this is the about-the-end value.
     i_c = m * np.diag([r**2 / 2, r**2 / 4 + length**2 / 12, r**2 / 4 + length**2 / 12])
-    s_g = _skew(r_g)
+    s_g = skew(r_g)
     i_o = i_c - m * s_g @ s_g
     out = np.zeros((6, 6))
     out[:3, :3] = m * np.eye(3)
@@ -171,7 +172,3 @@ def link_damping(i: int, nu_r: np.ndarray, damping_linear: np.ndarray, drag_surg
     out[4] += c * s5
     out[5] += c * s6
     return out
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

@@ -79,16 +79,6 @@ def adjoint_inverse_apply(r: np.ndarray, p: np.ndarray, x: np.ndarray,
 
 
 @kernel
-def adjoint(r: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """``Ad_T`` (6, 6) for the placement ``T = (r, p)``."""
-    a = np.zeros((6, 6))
-    a[:3, :3] = r
-    a[3:, 3:] = r
-    a[:3, 3:] = skew(p) @ r
-    return a
-
-
-@kernel
 def ad_apply(xi: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Lie bracket ``ad_xi y = [w x v_y + v x w_y; w x w_y]`` of two twists (6,)."""
     out = np.empty(6)
