@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +29,8 @@ TRANSITION = (10.0, 60.0)
 SETTLED_S = 10.0
 """Length of the settled window at the end of the run [s]."""
 HEAD_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
+EVENT_TOPICS = {T.SIM_STATUS}
+"""Topics published when their content changes, not at every step (not aligned with t)."""
 
 
 @dataclass
@@ -40,15 +42,18 @@ class RunData:
     info : the run description stored in the bag.
     t : (N,) time [s].
     series : topic -> slot -> (N, n) arrays, aligned with ``t``.
+    events : topics sent on change (``EVENT_TOPICS``) -> slot -> (M, n) arrays, in stamp
+        order, with their own stamps [ns] under ``"stamp"``.
     """
 
     info: dict[str, Any]
     t: np.ndarray
     series: dict[str, dict[str, np.ndarray]]
+    events: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
     def has(self, topic: str) -> bool:
         """Whether the run recorded ``topic``."""
-        return topic in self.series
+        return topic in self.series or topic in self.events
 
 
 def load_run(run_dir: str | Path) -> RunData:
@@ -69,6 +74,12 @@ def load_run(run_dir: str | Path) -> RunData:
             slots.setdefault(k, []).append(v)  # type: ignore[arg-type]
     if T.HEAD not in raw:
         raise RunError(f"{bag}: no {T.HEAD} messages recorded")
+    events: dict[str, dict[str, np.ndarray]] = {}
+    for topic in EVENT_TOPICS & set(raw):
+        stamps, slots = raw.pop(topic)
+        order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
+        events[topic] = {"stamp": np.array(stamps, dtype=np.int64)[order],
+                         **{k: np.array(v)[order] for k, v in slots.items()}}
     common = np.array(raw[T.HEAD][0], dtype=np.int64)
     for stamps, _ in raw.values():
         common = np.intersect1d(common, np.array(stamps, dtype=np.int64))
@@ -77,7 +88,7 @@ def load_run(run_dir: str | Path) -> RunData:
         idx = np.searchsorted(np.array(stamps, dtype=np.int64), common)
         series[topic] = {k: np.array(v)[idx] for k, v in slots.items()}
     base = common
-    return RunData(info, base / 1e9, series)
+    return RunData(info, base / 1e9, series, events)
 
 
 def _wrap_deg(a: np.ndarray) -> np.ndarray:
@@ -158,9 +169,10 @@ def compute_metrics(run: RunData) -> dict[str, Any]:
 
 
 def _last_status(run: RunData, i: int) -> int | None:
-    if not run.has(T.SIM_STATUS) or run.t.size == 0:
+    status = run.events.get(T.SIM_STATUS)
+    if status is None or run.t.size == 0:
         return None
-    return int(run.series[T.SIM_STATUS]["position"][-1, i])
+    return int(status["position"][-1, i])
 
 
 def _fmt(v: float | None, comp: str) -> str:
@@ -265,6 +277,10 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
     if run.has(T.REFERENCE_SIGMA):
         ax.plot(t, run.series[T.REFERENCE_SIGMA]["positions"][::stride, 0], lw=0.8, ls=":",
                 label="sigma_d")
+    elif run.has(T.SUPERVISOR_STATUS):              # set-based: the supervisor's reference
+        i_ref = T.SUPERVISOR_NAMES.index("sigma_d")
+        ax.plot(t, run.series[T.SUPERVISOR_STATUS]["position"][::stride, i_ref], lw=0.8,
+                ls=":", label="sigma_d")
     if run.has(T.SUPERVISOR_STATUS):
         mode = run.series[T.SUPERVISOR_STATUS]["position"][:, 0]
         ax2 = ax.twinx()

@@ -63,10 +63,15 @@ class LaunchOptions:
     command_timeout: float = 2.0
     timeout_policy: str = "hold"
     startup_timeout: float = 60.0
+    recorder_nice: int = 10
+    """Niceness added to the recorder process: it is off the lockstep loop's critical path
+    and catches up while the loop waits (queues hold 2 s); 0 to leave it alone."""
+    drain_timeout: float = 60.0
+    """Wall seconds to let the recorder finish the last steps once the simulator is done."""
 
 
 def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
-                 n_subscribers: int, wait_for: list[str]) -> Path:
+                 n_subscribers: int, wait_for: list[str], complete_at: int = -1) -> Path:
     """Write ``DIR/params.yaml`` for every node of the run."""
     scenario = opts.scenario
     if Path(scenario).suffix in (".yaml", ".yml"):
@@ -83,7 +88,7 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
         "eely_controller": {"ros__parameters": {"lockstep": True}},
         "eely_recorder": {"ros__parameters": {
             "use_sim_time": False, "out": str((opts.out / "bag").resolve()),
-            "topics": topics, "run_info": json.dumps(info)}},
+            "topics": topics, "run_info": json.dumps(info), "complete_at": complete_at}},
     }
     path = opts.out / "params.yaml"
     with path.open("w") as fh:
@@ -111,7 +116,8 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     # subscribers of the state topics: controller, recorder (+ supervisor)
     wait_for = ["eely_recorder", "eely_reference", "eely_controller",
                 *(["eely_supervisor"] if set_based else [])]
-    params = write_params(opts, info, topics, 3 if set_based else 2, wait_for)
+    params = write_params(opts, info, topics, 3 if set_based else 2, wait_for,
+                          complete_at=(scenario.steps - 1) * objs.plant.h_ns)
     domain = opts.domain_id if opts.domain_id is not None else fresh_domain_id()
     env = ros_environment(domain)
     if opts.composed:
@@ -131,17 +137,25 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
                 cmd.append("--no-supervisor")
             cmd += ["--ros-args", "--params-file", str(params)]
             logs[name] = (out / "logs" / f"{name}.log").open("wb")
+            nice = opts.recorder_nice if name == "recorder" else 0
             procs[name] = subprocess.Popen(cmd, env=env, stdout=logs[name],
-                                           stderr=subprocess.STDOUT, start_new_session=True)
+                                           stderr=subprocess.STDOUT, start_new_session=True,
+                                           preexec_fn=(lambda n=nice: _nice(n)) if nice else None)
         main = "composed" if opts.composed else "sim"
         while True:
             done = procs[main].poll()
             if done is not None:
                 if done != 0:
                     status, reason = "failed", _died(main, done, out)
+                elif "recorder" in procs:        # it ends once every topic is complete
+                    try:
+                        procs["recorder"].wait(timeout=opts.drain_timeout)
+                    except subprocess.TimeoutExpired:
+                        pass                     # stopped below; the bag is finalised
                 break
             dead = [(n, p.returncode) for n, p in procs.items()
-                    if n != main and p.poll() is not None]
+                    if n != main and p.poll() is not None
+                    and not (n == "recorder" and p.returncode == 0)]   # complete: fine
             if dead:
                 name, rc = dead[0]
                 status, reason = "failed", _died(name, int(rc), out)
@@ -170,6 +184,10 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     if status != "completed":
         raise RunError(f"run {status}: {reason}")
     return metrics
+
+
+def _nice(increment: int) -> None:
+    os.nice(increment)
 
 
 def _raise_interrupt(signum: int, frame: object) -> None:

@@ -8,8 +8,13 @@ starts only when nothing can be lost. On shutdown (Ctrl-C, SIGTERM) the bag is f
 the recorder is killed (SIGKILL) the chunks written so far survive (at most 0.5 s of log
 time is lost) and ``eely bag recover DIR`` rebuilds a readable bag.
 
+With ``complete_at`` (a stamp [ns], set by the launcher to the last step's) the recorder
+ends by itself once every topic has reached that stamp (``/eely/sim/status``: its final
+message, one step later), so a recorder that lags behind the run loses nothing at the end.
+
 Parameters: ``out`` (bag directory, must not exist), ``topics`` (default: every topic of
-the contract), ``run_info`` (JSON stored in the bag for ``eely report``).
+the contract), ``run_info`` (JSON stored in the bag for ``eely report``), ``complete_at``
+(-1: record until shutdown).
 """
 
 from __future__ import annotations
@@ -40,6 +45,10 @@ class RecorderNode(EelyNode):
         "topics": Param(list(T.TOPIC_TYPES), "topics to record", _topics),
         "run_info": Param("{}", "JSON run description stored in the bag"),
         "ready_delay": Param(0.3, "wall seconds between all publishers matched and ready"),
+        "complete_at": Param(-1, "stamp [ns] of the run's last step: finish once every topic "
+                             "has reached it (-1: record until shutdown)",
+                             lambda v: None if isinstance(v, int) and v >= -1
+                             else f"must be an integer >= -1, got {v!r}"),
     }
 
     def __init__(self) -> None:
@@ -55,6 +64,9 @@ class RecorderNode(EelyNode):
                                      qos_profile(T.TOPIC_QOS[topic]), raw=True)
         self.timer = self.wall_timer(0.05, self.check_ready)
         self.count = 0
+        self.complete_at = int(self.p("complete_at"))
+        self.ends_run = self.complete_at >= 0
+        self.pending = set(self.topic_list)         # topics that have not reached the end
 
     def check_ready(self) -> None:
         """Create the bag once every topic has a publisher; then announce it."""
@@ -97,6 +109,13 @@ class RecorderNode(EelyNode):
             self.buffer.append((topic, stamp, bytes(data)))
         else:
             self.bag.write(topic, stamp, data)
+        if self.ends_run and topic in self.pending and (
+                stamp > self.complete_at if topic == T.SIM_STATUS else stamp >= self.complete_at):
+            self.pending.discard(topic)
+            if not self.pending:
+                self.finished = True
+                self.get_logger().info(f"complete: every topic reached t = "
+                                       f"{self.complete_at / 1e9:.3f} s ({self.count} messages)")
 
     def close(self) -> None:
         """Finalise the bag (summary, index, metadata.yaml)."""

@@ -89,8 +89,12 @@ def split_overrides(over: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any
 
 
 def run_topics(objs: RunObjects) -> dict[str, str]:
-    """Topic -> type of everything a run publishes (no supervisor, no unused references)."""
-    kinds = {t.kind for t in objs.task_specs}
+    """Topic -> type of everything a run publishes (no supervisor, no unused references).
+
+    A set-based sigma task takes its reference from ``/eely/supervisor/status``, so
+    ``/eely/reference/sigma`` is only there for an equality sigma task.
+    """
+    kinds = {t.kind for t in objs.task_specs if not t.set_based}
     return {topic: msgtype for topic, msgtype in T.TOPIC_TYPES.items()
             if not (topic == T.SUPERVISOR_STATUS and objs.supervisor is None)
             and not any(topic == ref and kind not in kinds
@@ -254,15 +258,17 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
                 bag.write(T.HEAD, st, msg.head(st, p_h, q_h))
                 for kind, topic in T.REFERENCE_TOPICS.items():
                     r = refs.get(kind)
-                    if r is not None:
+                    if r is not None and not (kind == "sigma" and so is not None):
                         bag.write(topic, st, msg.reference(topic, st, r.value, r.rate, r.accel))
-                if so is not None:
+                if so is not None:                 # the set-based reference is in the status
                     bag.write(T.SUPERVISOR_STATUS, st,
-                              msg.supervisor(st, so.mode, so.setpoint, so.sigma, so.sigma_dot))
+                              msg.supervisor(st, so.mode, so.setpoint, so.sigma, so.sigma_dot,
+                                             so.reference))
                 bag.write(T.CONTROLLER_STATUS, st,
                           msg.controller(st, out.e, out.e_dot, out.sigma, out.sigma_dot))
                 bag.write(T.ACTUATORS, st, msg.actuators(st, out.u))
-                bag.write(T.SIM_STATUS, st, msg.sim_status(st, 0, 0))
+                if k == 0:                         # published when the counts change
+                    bag.write(T.SIM_STATUS, st, msg.sim_status(st, 0, 0))
             t4 = clock()
             plant.advance(out.u)
             applied = out.u
@@ -283,6 +289,8 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
         result.status, result.reason = "interrupted", "interrupted by the user (Ctrl-C)"
     except (EelyModelError, FloatingPointError, np.linalg.LinAlgError) as exc:
         result.status, result.reason = "diverged", f"{exc} at t = {plant.k * plant.h:.3f} s"
+    if bag is not None and result.steps > 0:     # the end, as the simulator node marks it
+        bag.write(T.SIM_STATUS, plant.k * plant.h_ns, msg.sim_status(plant.k * plant.h_ns, 0, 0))
     result.wall_s = clock() - t_start
     result.t_end = plant.k * plant.h
     result.info = run_info(objs, result.steps, every)

@@ -195,6 +195,10 @@ class CdrTemplate:
         for slot in self._slots:
             if slot.kind == "time":
                 sec, nsec = _TIME.unpack_from(data, slot.offset)
+                if sec < 0 or nsec >= _NS:
+                    field = "header.stamp" if slot.name == "stamp" else slot.name
+                    raise MessageError(f"{self.name}.{field}: must have sec >= 0 and "
+                                       f"nanosec in [0, 1e9), got sec={sec}, nanosec={nsec}")
                 out[slot.name] = sec * _NS + nsec
             else:
                 out[slot.name] = np.frombuffer(data, dtype="<f8", count=slot.size,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -136,10 +137,14 @@ class RunMessages:
         return self.templates[topic].encode(stamp_ns, value, rate, accel)
 
     def supervisor(self, stamp_ns: int, mode: int, setpoint: float, sigma: float,
-                   sigma_dot: float) -> bytes:
-        """``sensor_msgs/JointState`` status: mode, set-point, sigma, sigma_dot."""
+                   sigma_dot: float, reference: Sequence[Any]) -> bytes:
+        """``sensor_msgs/JointState`` status (``topics.SUPERVISOR_NAMES``).
+
+        ``reference`` is the filtered ``(value, rate, accel)``, scalars or (1,) arrays.
+        """
+        r = [float(np.asarray(v).reshape(-1)[0]) for v in reference]
         return self.templates[T.SUPERVISOR_STATUS].encode(
-            stamp_ns, np.array([float(mode), setpoint, sigma, sigma_dot]))
+            stamp_ns, np.array([float(mode), setpoint, sigma, sigma_dot, *r]))
 
     def controller(self, stamp_ns: int, e: np.ndarray, e_dot: np.ndarray, sigma: float,
                    sigma_dot: float) -> bytes:

@@ -96,6 +96,10 @@ class EelyNode(Node):
     """
 
     PARAMS: dict[str, Param] = {}
+    ends_run = False
+    """Whether the node ends the run by itself (sets ``finished``): the simulator after its
+    steps, the recorder once every topic is complete. :func:`run_nodes` spins until every
+    such node of the process is finished."""
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
@@ -130,6 +134,66 @@ class EelyNode(Node):
         """A timer on the steady (wall) clock, whatever ``use_sim_time`` says."""
         return self.create_timer(period_s, callback,
                                  clock=RosClock(clock_type=ClockType.STEADY_TIME))
+
+    def take_over_sim_time(self) -> bool:
+        """Drop rclpy's own ``/clock`` subscription; :meth:`set_sim_time` drives the clock.
+
+        With ``use_sim_time`` rclpy's time source subscribes ``/clock`` best-effort with
+        depth 1 (a tick may be lost under load) and costs one more delivery per step. A node
+        that already receives every tick (:meth:`subscribe_clock`) or the stamp of every
+        simulated step (the state topics, in lockstep) sets its simulated time from those
+        instead. Returns whether the node runs on simulated time (and now drives it).
+        """
+        if not self.get_parameter("use_sim_time").value:
+            return False
+        source = getattr(self, "_time_source", None)
+        own = getattr(source, "_clock_sub", None)
+        if own is None:                       # rclpy internals differ: leave them alone
+            return False
+        self.destroy_subscription(own)
+        source._clock_sub = None  # type: ignore[union-attr]
+        self._sim_time_source = source
+        return True
+
+    def set_sim_time(self, stamp_ns: int) -> None:
+        """Set the simulated time [ns] of this node's clock (after :meth:`take_over_sim_time`)."""
+        from builtin_interfaces.msg import Time
+        from rosgraph_msgs.msg import Clock
+
+        source = getattr(self, "_sim_time_source", None)
+        if source is not None:
+            sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+            source.clock_callback(Clock(clock=Time(sec=sec, nanosec=nanosec)))
+
+    def subscribe_clock(self, callback: Callable[[int], None]) -> None:
+        """Subscribe ``/clock`` (reliable, raw), driving this node's ROS clock with it.
+
+        ``callback(stamp_ns)`` runs on every tick, after the clock is set; the time source's
+        own subscription is dropped (:meth:`take_over_sim_time`), so that there is one
+        reliable ``/clock`` delivery per step instead of two. Ticks that are not a valid,
+        increasing stamp are rejected (``StampGuard``).
+        """
+        from rosgraph_msgs.msg import Clock
+
+        from eely_msgs_py.cdr import header_stamp_ns
+        from eely_msgs_py.errors import MessageError
+        from eely_msgs_py.topics import CLOCK, CLOCK_QOS
+        from eely_msgs_py.validation import StampGuard
+
+        self.take_over_sim_time()
+        guard = StampGuard(CLOCK)
+
+        def on_clock(data: bytes) -> None:
+            try:
+                stamp = header_stamp_ns(data)
+                guard.check(stamp)
+            except MessageError as exc:
+                self.reject(str(exc))
+                return
+            self.set_sim_time(stamp)
+            callback(stamp)
+
+        self.create_subscription(Clock, CLOCK, on_clock, qos_profile(CLOCK_QOS), raw=True)
 
     def announce_ready(self) -> None:
         """Latch ``/eely/ready`` with this node's name (it is warmed up and subscribed)."""
@@ -183,7 +247,10 @@ def make_executor() -> Any:
 
 def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | None = None,
               drain_s: float = 0.0) -> int:
-    """Initialise rclpy, build the nodes, spin until one is finished or shutdown; exit code.
+    """Initialise rclpy, build the nodes, spin until they are finished or shutdown; exit code.
+
+    The nodes are finished when every node that ends the run (``ends_run``) is, or, in a
+    process without such a node, when any is.
 
     ``drain_s``: wall seconds to keep spinning after a node finished (so that nodes in the
     same process receive the last messages).
@@ -196,7 +263,9 @@ def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | N
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)
-        while rclpy.ok() and not any(n.finished for n in nodes):
+        enders = [n for n in nodes if n.ends_run]
+        while rclpy.ok() and not (all(n.finished for n in enders) if enders
+                                  else any(n.finished for n in nodes)):
             executor.spin_once(timeout_sec=0.05)
         end = time.monotonic() + drain_s
         while rclpy.ok() and time.monotonic() < end:

@@ -49,9 +49,12 @@ TOPIC_TYPES: dict[str, str] = {
 
 HEAD_REFERENCE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 """Coordinates of ``/eely/reference/head`` [m, m, m, rad, rad, rad] (ZYX angles)."""
-SUPERVISOR_NAMES = ("mode", "setpoint", "sigma", "sigma_dot")
+SUPERVISOR_NAMES = ("mode", "setpoint", "sigma", "sigma_dot", "sigma_d", "sigma_d_dot",
+                    "sigma_d_ddot")
 """Entries of ``/eely/supervisor/status`` (``position`` field): mode 1/2, filter set-point,
-measured actuation index and its rate [1/s]."""
+measured actuation index and its rate [1/s], and the filtered reference of the set-based
+task with its rate [1/s] and acceleration [1/s^2]. The status is the supervisor's only
+output, so that the controller waits for one message per step, not two."""
 SIM_STATUS_NAMES = ("command_timeouts", "rejected_commands")
 """Entries of ``/eely/sim/status`` (``position`` field): counters since the start."""
 ACTUATION_INDEX_NAME = "actuation_index"

@@ -11,10 +11,11 @@ running with their last valid input.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -88,9 +89,22 @@ def _order(names: Sequence[str], expected: Sequence[str], topic: str, field: str
     return np.array([index[n] for n in expected], dtype=np.int64)
 
 
+UNBOUNDED = 1e300
+"""Stand-in bound of a finite but otherwise unbounded value: ``|v| <= UNBOUNDED`` is false
+for NaN and Inf, so one comparison checks finiteness and magnitude together."""
+
+
+def _within(a: np.ndarray, limit: float | np.ndarray) -> bool:
+    """Whether every entry of ``a`` is finite and within ``limit`` (one vector comparison)."""
+    return bool((np.abs(a) <= np.minimum(limit, UNBOUNDED)).all())
+
+
 def _array(values: Any, n: int, topic: str, field: str, names: Sequence[str] | None = None,
            limit: float | Sequence[float] = math.inf) -> np.ndarray:
     a = np.asarray(values, dtype=float).reshape(-1)
+    if a.size == n and _within(a, limit if isinstance(limit, float | int)
+                               else np.asarray(limit)):
+        return a                              # the common case; the checks below explain
     if a.size != n:
         raise MessageError(f"{topic}.{field}: expected {n} values, got {a.size}")
     bad = np.flatnonzero(~np.isfinite(a))
@@ -125,6 +139,31 @@ def command_from_msg(msg: Any, thruster_names: Sequence[str], joint_names: Seque
     u = effort[order]
     lim = [limits.max_thrust] * len(thruster_names) + [limits.max_torque] * len(joint_names)
     return stamp, _array(u, len(expected), topic, "effort", expected, lim)
+
+
+@functools.lru_cache(maxsize=8)
+def _command_bounds(n_t: int, n_q: int, limits: InputLimits) -> np.ndarray:
+    return np.concatenate([np.full(n_t, limits.max_thrust), np.full(n_q, limits.max_torque)])
+
+
+def command_from_cdr(msgs: Any, data: bytes, limits: InputLimits = InputLimits()
+                     ) -> tuple[int, np.ndarray] | None:
+    """Fast path of :func:`command_from_msg` for a command in this run's exact layout.
+
+    Returns None when the layout differs (names in another order, a frame id, ...): the
+    caller then decodes the message field by field.
+    """
+    template = msgs.templates[T.ACTUATORS]
+    if not template.matches(data):
+        return None
+    d = template.decode(data)
+    u = np.array(d["effort"])
+    n_t, n_q = len(msgs.thruster_names), len(msgs.joint_names)
+    bounds = _command_bounds(n_t, n_q, limits)
+    if not _within(u, bounds):                # explain which entry is bad
+        _array(u, n_t + n_q, T.ACTUATORS, "effort",
+               [*msgs.thruster_names, *msgs.joint_names], bounds.tolist())
+    return int(d["stamp"]), u
 
 
 def state_from_msgs(odom: Any, joints: Any, joint_names: Sequence[str],
@@ -185,16 +224,49 @@ def trajectory_from_msg(msg: Any, topic: str, names: Sequence[str]
     return stamp, out[0], out[1], out[2]
 
 
-def supervisor_from_msg(msg: Any) -> tuple[int, int, float, float, float]:
-    """``(stamp_ns, mode, setpoint, sigma, sigma_dot)`` of ``/eely/supervisor/status``."""
+class SupervisorStatus(NamedTuple):
+    """A decoded ``/eely/supervisor/status`` (entries as in ``topics.SUPERVISOR_NAMES``).
+
+    Attributes
+    ----------
+    stamp_ns : stamp of the state it answers [ns].
+    mode : 1 (set-based task inactive) or 2 (active).
+    setpoint, sigma, sigma_dot : filter set-point [-], measured sigma [-] and rate [1/s].
+    reference : the filtered reference ``(value, rate, accel)``, each a (1,) array.
+    """
+
+    stamp_ns: int
+    mode: int
+    setpoint: float
+    sigma: float
+    sigma_dot: float
+    reference: tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def _supervisor_status(stamp: int, values: np.ndarray) -> SupervisorStatus:
+    mode = values[0]
+    if mode not in (1.0, 2.0):
+        raise MessageError(f"{T.SUPERVISOR_STATUS}.position[mode]: must be 1 or 2, got "
+                           f"{mode:g}")
+    return SupervisorStatus(stamp, int(mode), float(values[1]), float(values[2]),
+                            float(values[3]), (values[4:5], values[5:6], values[6:7]))
+
+
+def supervisor_from_msg(msg: Any) -> SupervisorStatus:
+    """The decoded ``/eely/supervisor/status`` (names in any order)."""
     topic = T.SUPERVISOR_STATUS
     stamp = stamp_ns(msg.header, topic)
     order = _order(msg.name, T.SUPERVISOR_NAMES, topic)
     values = _array(msg.position, len(msg.name), topic, "position")[order]
-    mode = values[0]
-    if mode not in (1.0, 2.0):
-        raise MessageError(f"{topic}.position[mode]: must be 1 or 2, got {mode:g}")
-    return stamp, int(mode), float(values[1]), float(values[2]), float(values[3])
+    return _supervisor_status(stamp, values)
+
+
+@functools.lru_cache(maxsize=8)
+def _state_bounds(n_q: int, limits: InputLimits) -> np.ndarray:
+    """Per-entry bounds of ``x = [t_b, p_b, q, nu_b, q_dot]`` (the quaternion: finite only)."""
+    return np.concatenate([np.full(3, limits.max_position), np.full(4, UNBOUNDED),
+                           np.full(n_q, limits.max_joint_angle),
+                           np.full(6 + n_q, limits.max_speed)])
 
 
 def state_from_cdr(msgs: Any, odom: bytes, joints: bytes,
@@ -202,9 +274,10 @@ def state_from_cdr(msgs: Any, odom: bytes, joints: bytes,
     """Fast path of :func:`state_from_msgs` for messages in this run's exact layout.
 
     ``msgs`` is the run's :class:`~eely_msgs_py.messages.RunMessages`. Frames, names and
-    lengths are then fixed by the layout, so only stamps and values are checked. Returns
-    None when a message has another layout (names in another order, other frames, ...):
-    the caller then decodes it field by field.
+    lengths are then fixed by the layout, so only stamps and values are checked (all values
+    in one comparison; a failure is explained field by field). Returns None when a message
+    has another layout (names in another order, other frames, ...): the caller then decodes
+    it field by field.
     """
     t_odom, t_joints = msgs.templates[T.ODOMETRY], msgs.templates[T.JOINTS]
     if not (t_odom.matches(odom) and t_joints.matches(joints)):
@@ -215,23 +288,27 @@ def state_from_cdr(msgs: Any, odom: bytes, joints: bytes,
         raise MessageError(f"{T.JOINTS}.header.stamp: {js['stamp']} ns differs from the "
                            f"odometry stamp {od['stamp']} ns")
     pose = np.asarray(od["pose"])
-    pos = _array(pose[0:3], 3, T.ODOMETRY, "pose.pose.position", ("x", "y", "z"),
-                 limits.max_position)
-    quat = _array(pose[[6, 3, 4, 5]], 4, T.ODOMETRY, "pose.pose.orientation",
-                  ("w", "x", "y", "z"))
-    norm = float(np.linalg.norm(quat))
+    names = msgs.joint_names
+    x = np.concatenate([pose[0:3], pose[[6, 3, 4, 5]], js["position"],
+                        od["twist"], js["velocity"]])
+    n_q = len(names)
+    if not _within(x, _state_bounds(n_q, limits)):   # explain which field is bad
+        _array(pose[0:3], 3, T.ODOMETRY, "pose.pose.position", ("x", "y", "z"),
+               limits.max_position)
+        _array(pose[[6, 3, 4, 5]], 4, T.ODOMETRY, "pose.pose.orientation",
+               ("w", "x", "y", "z"))
+        _array(od["twist"], 6, T.ODOMETRY, "twist.twist", ("u", "v", "w", "p", "q", "r"),
+               limits.max_speed)
+        _array(js["position"], n_q, T.JOINTS, "position", names, limits.max_joint_angle)
+        _array(js["velocity"], n_q, T.JOINTS, "velocity", names, limits.max_speed)
+        raise MessageError("/eely/state: a value is out of range")  # pragma: no cover
+    norm = math.sqrt(float(x[3:7] @ x[3:7]))
     if not 0.5 < norm < 2.0:
         raise MessageError(f"{T.ODOMETRY}.pose.pose.orientation: must be a unit quaternion "
                            f"(norm in (0.5, 2)), got norm {norm:g}")
-    if abs(norm - 1.0) > 1e-12:
-        quat = quat / norm
-    nu = _array(od["twist"], 6, T.ODOMETRY, "twist.twist", ("u", "v", "w", "p", "q", "r"),
-                limits.max_speed)
-    names = msgs.joint_names
-    q = _array(js["position"], len(names), T.JOINTS, "position", names,
-               limits.max_joint_angle)
-    qd = _array(js["velocity"], len(names), T.JOINTS, "velocity", names, limits.max_speed)
-    return int(od["stamp"]), np.concatenate([pos, quat, q, nu, qd])
+    if abs(norm - 1.0) > 1e-12:              # leave a unit quaternion's bits untouched
+        x[3:7] /= norm
+    return int(od["stamp"]), x
 
 
 def trajectory_from_cdr(msgs: Any, topic: str, data: bytes
@@ -241,21 +318,19 @@ def trajectory_from_cdr(msgs: Any, topic: str, data: bytes
     if not template.matches(data):
         return None
     d = template.decode(data)
-    n = len(d["positions"])
-    out = [_array(d[f], n, topic, f"points[0].{f}")
-           for f in ("positions", "velocities", "accelerations")]
+    fields = ("positions", "velocities", "accelerations")
+    out = [np.asarray(d[f]) for f in fields]
+    if not _within(np.concatenate(out), math.inf):   # explain which field is bad
+        for f, a in zip(fields, out, strict=True):
+            _array(a, a.size, topic, f"points[0].{f}")
     return int(d["stamp"]), out[0], out[1], out[2]
 
 
-def supervisor_from_cdr(msgs: Any, data: bytes) -> tuple[int, int, float, float, float] | None:
+def supervisor_from_cdr(msgs: Any, data: bytes) -> SupervisorStatus | None:
     """Fast path of :func:`supervisor_from_msg` (None when the layout differs)."""
     template = msgs.templates[T.SUPERVISOR_STATUS]
     if not template.matches(data):
         return None
     d = template.decode(data)
     values = _array(d["position"], len(T.SUPERVISOR_NAMES), T.SUPERVISOR_STATUS, "position")
-    if values[0] not in (1.0, 2.0):
-        raise MessageError(f"{T.SUPERVISOR_STATUS}.position[mode]: must be 1 or 2, got "
-                           f"{values[0]:g}")
-    return (int(d["stamp"]), int(values[0]), float(values[1]), float(values[2]),
-            float(values[3]))
+    return _supervisor_status(int(d["stamp"]), values)

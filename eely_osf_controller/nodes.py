@@ -8,8 +8,8 @@ driver on wall time) it answers each state with the latest references, and when 
 has arrived for ``state_timeout`` seconds it commands zero and says so.
 
 Supervisor (``eely_supervisor``): from each state, sigma and sigma_dot with its own model;
-publishes the mode and the filtered sigma reference (``/eely/supervisor/status``,
-``/eely/reference/sigma``).
+publishes the mode and the filtered sigma reference in one message per step
+(``/eely/supervisor/status``), the controller's only input from it.
 
 Both validate every input (NaN/Inf, lengths, names, frames, magnitudes, stamps) and keep
 running on a bad message with a throttled warning.
@@ -32,7 +32,7 @@ from eely_msgs_py import MessageError
 from eely_msgs_py import topics as T
 from eely_msgs_py.cdr import header_stamp_ns
 from eely_msgs_py.messages import RunMessages
-from eely_msgs_py.ros import EelyNode, Param, positive, qos_profile, run_nodes
+from eely_msgs_py.ros import EelyNode, Param, one_of, positive, qos_profile, run_nodes
 from eely_msgs_py.validation import (
     StampGuard,
     state_from_cdr,
@@ -53,6 +53,10 @@ COMMON = {
                         lambda v: None if v in ("pid", "sta", "gsta")
                         else f"must be one of pid, sta, gsta, got {v!r}"),
     "gains_file": Param("", "gains YAML merged over the defaults ('' for none)"),
+    "sim_clock": Param("state", "with use_sim_time, what drives the node's clock: the stamps "
+                       "of the states it answers ('state'; in lockstep they are the /clock "
+                       "ticks, one delivery less per step) or /clock itself ('clock')",
+                       one_of("state", "clock")),
 }
 
 
@@ -62,11 +66,13 @@ class StatePairer:
     Messages arrive serialized (raw subscriptions). Those in the run's own layout take a
     fast path (:func:`~eely_msgs_py.validation.state_from_cdr`); any other layout (a driver
     that orders names differently, say) is decoded field by field and validated the same.
+    With ``drive_clock`` the stamp of each valid state sets the node's simulated time.
     """
 
     def __init__(self, node: EelyNode, msgs: RunMessages,
-                 on_state: Callable[[int, np.ndarray], None]) -> None:
+                 on_state: Callable[[int, np.ndarray], None], drive_clock: bool = False) -> None:
         self.node = node
+        self.drive_clock = drive_clock
         self.msgs = msgs
         self.joint_names = msgs.joint_names
         self.odom: dict[int, bytes] = {}
@@ -84,6 +90,8 @@ class StatePairer:
         got = self.add(data, is_odom)
         if got is not None:
             self.node.trace("state_recv", got[0])
+            if self.drive_clock:
+                self.node.set_sim_time(got[0])
             self.on_state(*got)
 
     def add(self, data: bytes, is_odom: bool) -> tuple[int, np.ndarray] | None:
@@ -141,7 +149,8 @@ class ControllerNode(EelyNode):
         self.lockstep = bool(self.p("lockstep"))
         self.warm_up(objs.plant.x0)
         qos = qos_profile(T.CONTROL_QOS)
-        self.pairer = StatePairer(self, self.msgs, self.on_state)
+        self.pairer = StatePairer(self, self.msgs, self.on_state, self.p("sim_clock") == "state"
+                                  and self.take_over_sim_time())
         self.ref_names = {"head": T.HEAD_REFERENCE_NAMES, "joints": model.joint_names,
                           "sigma": ("sigma",)}
         self.refs: dict[str, dict[int, FilterOutput]] = {}
@@ -153,13 +162,11 @@ class ControllerNode(EelyNode):
                                      lambda m, k=spec.kind: self.on_reference(m, k), qos,
                                      raw=True)
         self.sup: dict[int, tuple[int, FilterOutput]] = {}
-        if self.sigma_idx is not None:
+        if self.sigma_idx is not None:        # mode and reference: one message per step
             self.refs["sigma"] = {}
-            self.create_subscription(JointTrajectory, T.REFERENCE_SIGMA,
-                                     lambda m: self.on_reference(m, "sigma"), qos, raw=True)
             self.create_subscription(JointState, T.SUPERVISOR_STATUS, self.on_supervisor, qos,
                                      raw=True)
-        self.states: dict[int, np.ndarray] = {}
+        self.states: dict[int, tuple[np.ndarray, Any]] = {}
         self.cmd_pub = self.create_publisher(JointState, T.ACTUATORS, qos)
         self.status_pub = self.create_publisher(JointState, T.CONTROLLER_STATUS, qos)
         self.last_state_wall = time.monotonic()
@@ -181,12 +188,22 @@ class ControllerNode(EelyNode):
 
     # -- inputs
     def on_state(self, stamp: int, x: np.ndarray) -> None:
-        """A valid state; computes once the stamp's inputs are complete."""
+        """A valid state: evaluate the model now, compute once the other inputs are there.
+
+        The evaluation needs the state alone, so it runs while the supervisor decides.
+        """
         self.last_state_wall = time.monotonic()
         if self.stale:
             self.stale = False
             self.get_logger().info("state is fresh again: control resumed")
-        self.states[stamp] = x
+        t = stamp / 1e9
+        try:
+            ev = self.ctrl.evaluate(x, t)
+        except Exception as exc:  # noqa: BLE001 - a bad state must not kill the node
+            self.reject(f"model evaluation at t = {t:.3f} s failed: {exc}")
+            return
+        self.trace("evaluated", stamp)
+        self.states[stamp] = (x, ev)
         self.try_compute(stamp)
 
     def on_reference(self, data: bytes, kind: str) -> None:
@@ -206,17 +223,18 @@ class ControllerNode(EelyNode):
         self.try_compute(stamp)
 
     def on_supervisor(self, data: bytes) -> None:
-        """The supervisor's mode for a stamp (serialized)."""
+        """The supervisor's mode and sigma reference for a stamp (serialized)."""
         try:
             got = supervisor_from_cdr(self.msgs, data)
             if got is None:
                 got = supervisor_from_msg(deserialize_message(data, JointState))
-            stamp, mode, *_ = got
         except Exception as exc:  # noqa: BLE001 - a bad message never kills the node
             self.reject(str(exc))
             return
+        stamp = got.stamp_ns
         self.trace("sup_recv", stamp)
-        self.modes[stamp] = mode
+        self.modes[stamp] = got.mode
+        self.refs["sigma"][stamp] = FilterOutput(*got.reference)
         self.try_compute(stamp)
 
     # -- compute
@@ -229,12 +247,13 @@ class ControllerNode(EelyNode):
 
     def try_compute(self, stamp: int) -> None:
         """Compute the command of ``stamp`` if every input is there."""
-        x = self.states.get(stamp)
-        if x is None:
+        got = self.states.get(stamp)
+        if got is None:
             if self.lockstep or not self.states:
                 return
             stamp = max(self.states)
-            x = self.states[stamp]
+            got = self.states[stamp]
+        x, ev = got
         refs = {}
         for kind, table in self.refs.items():
             ref = self._latest(table, stamp)
@@ -249,8 +268,8 @@ class ControllerNode(EelyNode):
             active = [True] * len(self.specs)
             active[self.sigma_idx] = mode == MODE_ACTIVE
         t = stamp / 1e9
+        self.trace("compute", stamp)
         try:
-            ev = self.ctrl.evaluate(x, t)
             out = self.ctrl.step(stamp, x, refs, active, ev, t=t)
         except Exception as exc:  # noqa: BLE001 - a bad step must not kill the node
             self.reject(f"control step at t = {t:.3f} s failed: {exc}")
@@ -302,8 +321,8 @@ class SupervisorNode(EelyNode):
         self.n_q = self.model.n_joints
         self.first = True
         qos = qos_profile(T.CONTROL_QOS)
-        self.pairer = StatePairer(self, self.msgs, self.on_state)
-        self.ref_pub = self.create_publisher(JointTrajectory, T.REFERENCE_SIGMA, qos)
+        self.pairer = StatePairer(self, self.msgs, self.on_state, self.p("sim_clock") == "state"
+                                  and self.take_over_sim_time())
         self.status_pub = self.create_publisher(JointState, T.SUPERVISOR_STATUS, qos)
         x0 = objs.plant.x0                   # load the kernels once
         ev = self.model.evaluate(x0, 0.0, rates=False)
@@ -318,11 +337,8 @@ class SupervisorNode(EelyNode):
             self.sup.reset(initial_sigma(self.model, x))
             self.first = False
         so = self.sup.step(ev.sigma, float(ev.J_sigma @ x[7 + self.n_q:]))
-        r = so.reference
-        self.ref_pub.publish(self.msgs.reference(T.REFERENCE_SIGMA, stamp, r.value, r.rate,
-                                                 r.accel))
         self.status_pub.publish(self.msgs.supervisor(stamp, so.mode, so.setpoint, so.sigma,
-                                                     so.sigma_dot))
+                                                     so.sigma_dot, so.reference))
         self.trace("sup_pub", stamp)
 
 

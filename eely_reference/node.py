@@ -4,7 +4,8 @@ With ``use_sim_time`` it produces the references of each ``/clock`` tick (one pe
 the simulator), stamped with that time, without waiting for any other node. On wall time
 (a real driver, no ``/clock``) a timer of the scenario's step does the same. Publishes
 ``/eely/reference/head``, ``/eely/reference/joints`` and, for an equality sigma task,
-``/eely/reference/sigma`` (trajectory_msgs/JointTrajectory, one point).
+``/eely/reference/sigma`` (trajectory_msgs/JointTrajectory, one point; a set-based sigma
+task gets its reference from the supervisor instead).
 
 Parameters: ``scenario``, ``overrides`` (JSON); ``use_sim_time``.
 """
@@ -13,14 +14,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import JointTrajectory
 
 from eely_bringup.runner import run_config
-from eely_msgs_py import MessageError
 from eely_msgs_py import topics as T
 from eely_msgs_py.ros import EelyNode, Param, qos_profile, run_nodes
-from eely_msgs_py.validation import StampGuard
 
 
 class ReferenceNode(EelyNode):
@@ -42,22 +40,15 @@ class ReferenceNode(EelyNode):
                      for c in self.generator.channels}
         self.generator.step(0.0)             # load the kernels once, then start afresh
         self.generator.reset()
-        self.guard = StampGuard(T.CLOCK)
         self.t0_ns: int | None = None
         if self.get_parameter("use_sim_time").value:
-            self.create_subscription(Clock, T.CLOCK, self.on_clock, qos_profile(T.CLOCK_QOS))
+            self.subscribe_clock(self.on_clock)
         else:
             self.create_timer(objs.plant.h, self.on_timer)
         self.announce_ready()
 
-    def on_clock(self, msg: Clock) -> None:
-        """One simulator tick: the references at that time."""
-        stamp = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
-        try:
-            self.guard.check(stamp)
-        except MessageError as exc:
-            self.reject(str(exc))
-            return
+    def on_clock(self, stamp: int) -> None:
+        """One simulator tick (a valid, increasing stamp [ns]): the references at that time."""
         self.trace("clock_recv", stamp)
         self.publish(stamp, stamp)
         self.trace("ref_pub", stamp)

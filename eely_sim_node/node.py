@@ -1,13 +1,16 @@
 """The plant simulator node: owns simulated time and steps in lockstep with the command.
 
-It publishes ``/clock`` and the state of step k (odometry, joints, head ground truth, and
-its own status), and integrates to k + 1 only when the actuator command stamped with step
+It publishes ``/clock`` and the state of step k (odometry, joints, head ground truth), and
+integrates to k + 1 only when the actuator command stamped with step
 k's stamp has arrived. A command that does not arrive within ``command_timeout`` wall
 seconds is handled by ``timeout_policy``: ``hold`` applies the last valid command, ``zero``
 applies none; either way it is logged and counted (``/eely/sim/status``, and the run's
-``metrics.json``). Invalid commands (NaN/Inf, wrong lengths, unknown or missing names,
-absurd magnitudes, a stamp that is not the awaited one) are rejected with a throttled
-warning; the simulator keeps waiting and keeps its last valid command.
+``metrics.json``). The status (command timeouts and rejected commands so far) is published
+at the first step, whenever a count changes, and at the end (stamped one step after the
+last state), each stamped with the step it belongs to.
+Invalid commands (NaN/Inf, wrong lengths, unknown or missing names, absurd magnitudes, a
+stamp that is not the awaited one) are rejected with a throttled warning; the simulator
+keeps waiting and keeps its last valid command.
 
 Parameters: ``scenario``, ``overrides`` (JSON), ``command_timeout`` [s],
 ``timeout_policy``, ``wait_for_subscribers`` (start once every state topic has that many
@@ -22,6 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -30,11 +34,13 @@ from eely_bringup.runner import run_config
 from eely_msgs_py import MessageError
 from eely_msgs_py import topics as T
 from eely_msgs_py.ros import EelyNode, Param, non_negative, one_of, positive, qos_profile, run_nodes
-from eely_msgs_py.validation import InputLimits, command_from_msg
+from eely_msgs_py.validation import InputLimits, command_from_cdr, command_from_msg
 
 
 class SimNode(EelyNode):
     """Lockstep plant simulator (see the module docstring)."""
+
+    ends_run = True
 
     PARAMS = {
         "scenario": Param("III", "scenario id or YAML file"),
@@ -73,13 +79,14 @@ class SimNode(EelyNode):
             T.HEAD: self.create_publisher(PoseStamped, T.HEAD, qos),
             T.SIM_STATUS: self.create_publisher(JointState, T.SIM_STATUS, qos),
         }
-        self.create_subscription(JointState, T.ACTUATORS, self.on_command, qos)
+        self.create_subscription(JointState, T.ACTUATORS, self.on_command, qos, raw=True)
         self.waiting = {n.strip() for n in str(self.p("wait_for_nodes")).split(",") if n.strip()}
         self.create_subscription(String, T.READY, self.on_ready, qos_profile(T.READY_QOS))
         self.warm_up()
         self.applied = np.zeros(model.n_inputs)
         self.last_valid = np.zeros(model.n_inputs)
         self.timeouts = 0
+        self.status_sent: tuple[int, int] | None = None
         self.started = False
         self.ready_since: float | None = None
         self.published_at = 0.0
@@ -153,17 +160,38 @@ class SimNode(EelyNode):
         self.pub[T.CLOCK].publish(m.clock(st))
         p_h, q_h = self.plant.model.head_pose_of_state(s.x)
         self.pub[T.HEAD].publish(m.head(st, p_h, q_h))
-        self.pub[T.SIM_STATUS].publish(m.sim_status(st, self.timeouts, self.rejected))
+        self.publish_status(st)
         self.published_at = time.monotonic()
 
-    def on_command(self, msg: JointState) -> None:
-        """A command: validated, matched to the awaited stamp, then the plant steps."""
+    def publish_status(self, stamp_ns: int, final: bool = False) -> None:
+        """``/eely/sim/status`` if the counts changed since last published, or ``final``.
+
+        ``final`` marks the run's end (stamped one step after the last state).
+        """
+        counts = (self.timeouts, self.rejected)
+        if final or counts != self.status_sent:
+            self.pub[T.SIM_STATUS].publish(self.msgs.sim_status(stamp_ns, *counts))
+            self.status_sent = counts
+
+    def on_command(self, data: bytes) -> None:
+        """A command (serialized): validated, matched to the awaited stamp, then a step.
+
+        A command in the run's own layout takes the fast path; any other (names in another
+        order, say) is decoded field by field and validated the same.
+        """
         if not self.started or self.finished:
             return
         try:
-            stamp, u = command_from_msg(msg, self.thrusters, self.joints, self.limits)
+            got = command_from_cdr(self.msgs, data, self.limits)
+            if got is None:
+                got = command_from_msg(deserialize_message(data, JointState), self.thrusters,
+                                       self.joints, self.limits)
+            stamp, u = got
         except MessageError as exc:
             self.reject(str(exc))
+            return
+        except Exception as exc:  # noqa: BLE001 - undecodable bytes must not kill the node
+            self.reject(f"{T.ACTUATORS}: cannot decode ({exc})")
             return
         awaited = self.plant.k * self.plant.h_ns
         if stamp != awaited:
@@ -185,6 +213,7 @@ class SimNode(EelyNode):
         self.applied = u
         if self.plant.k >= self.steps or not np.all(np.isfinite(self.plant.x)):
             self.finished = True
+            self.publish_status(self.plant.k * self.plant.h_ns, final=True)
             self.get_logger().info(f"finished after {self.plant.k} steps "
                                    f"({self.timeouts} timeouts, {self.rejected} rejected)")
             return

@@ -143,7 +143,7 @@ def test_controller_fed_by_a_replayed_bag_reproduces_the_recorded_commands(tmp_p
                                   np.array(m.effort)), 100)
     try:
         replay = eely(["replay", str(run), "--rate", "0.3", "--wait-for-subscribers", "1", "--topics",
-                       T.ODOMETRY, T.JOINTS, T.REFERENCE_HEAD, T.REFERENCE_SIGMA,
+                       T.ODOMETRY, T.JOINTS, T.REFERENCE_HEAD,
                        T.SUPERVISOR_STATUS], 71, timeout=300)
         assert replay.returncode == 0, replay.stderr
         deadline = time.monotonic() + 20
@@ -335,7 +335,7 @@ def test_timeout_policy_zero_applies_nothing_and_is_counted(tmp_path):
             last = d["position"]
         else:
             assert not np.any(d["effort"])                   # zero applied, every step
-    assert last is not None and int(last[0]) == 9            # steps 0..8 timed out
+    assert last is not None and int(last[0]) == 10           # steps 0..9 timed out
 
 
 def test_parameters_are_validated_at_start_and_on_change(tmp_path):

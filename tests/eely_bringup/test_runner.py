@@ -47,12 +47,14 @@ def test_bag_opens_with_rosbags_and_holds_every_step(tmp_path):
     out, result, _ = _run(tmp_path, "III", "pid", 0.2)
     with AnyReader([out / "bag"]) as reader:
         topics = {c.topic for c in reader.connections}
-        assert topics == set(T.TOPIC_TYPES) - {T.REFERENCE_JOINTS}
-        n = 0
+        assert topics == set(T.TOPIC_TYPES) - {T.REFERENCE_JOINTS, T.REFERENCE_SIGMA}
+        n: dict[str, int] = {}
         for conn, _stamp, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)
-            n += 1
-    assert n == 100 * len(topics)
+            n[conn.topic] = n.get(conn.topic, 0) + 1
+    # every topic at every step, but the simulator status: at the start, when its counts
+    # change (never in-process) and at the end
+    assert n == {t: 2 if t == T.SIM_STATUS else 100 for t in topics}
 
 
 def test_in_process_runs_are_deterministic(tmp_path):

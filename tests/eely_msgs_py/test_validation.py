@@ -11,8 +11,10 @@ from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.validation import (
     StampGuard,
+    command_from_cdr,
     command_from_msg,
     state_from_msgs,
+    supervisor_from_cdr,
     supervisor_from_msg,
     trajectory_from_msg,
 )
@@ -71,6 +73,30 @@ COMMAND_VARIANTS = [
 def test_bad_commands_are_rejected_naming_the_field(name, mutate, match):
     with pytest.raises(MessageError, match=match):
         command_from_msg(_cmd(mutate), THRUSTERS, JOINTS)
+
+
+@pytest.mark.parametrize("name,mutate,match", COMMAND_VARIANTS, ids=[v[0] for v in COMMAND_VARIANTS])
+def test_bad_command_bytes_are_rejected_the_same_on_the_fast_path(name, mutate, match):
+    """What the simulator node does with the bytes it receives: the fast path for the run's
+    own layout, field-by-field decoding for any other; either names the same field."""
+    data = bytes(STORE.serialize_cdr(_cmd(mutate), T.TOPIC_TYPES[T.ACTUATORS]))
+    with pytest.raises(MessageError, match=match):
+        got = command_from_cdr(MSGS, data)
+        if got is None:
+            command_from_msg(_decode(T.ACTUATORS, data), THRUSTERS, JOINTS)
+
+
+def test_fast_command_path_agrees_with_the_field_by_field_one():
+    data = MSGS.actuators(4_000_000, np.linspace(-3.0, 3.0, 15))
+    fast = command_from_cdr(MSGS, data)
+    assert fast is not None
+    slow = command_from_msg(_decode(T.ACTUATORS, data), THRUSTERS, JOINTS)
+    assert fast[0] == slow[0] == 4_000_000
+    np.testing.assert_array_equal(fast[1], slow[1])
+    reordered = good_command()
+    reordered.name = [*reordered.name[7:], *reordered.name[:7]]
+    other = bytes(STORE.serialize_cdr(reordered, T.TOPIC_TYPES[T.ACTUATORS]))
+    assert command_from_cdr(MSGS, other) is None          # another layout: decoded by fields
 
 
 def test_commands_in_any_name_order_are_reordered():
@@ -142,9 +168,19 @@ def test_references_and_supervisor_status_are_validated():
     ref.points = []
     with pytest.raises(MessageError, match="expected exactly 1 point"):
         trajectory_from_msg(ref, T.REFERENCE_HEAD, T.HEAD_REFERENCE_NAMES)
-    sup = _decode(T.SUPERVISOR_STATUS, MSGS.supervisor(6, 2, 0.1, 0.09, -0.01))
-    assert supervisor_from_msg(sup) == (6, 2, 0.1, 0.09, -0.01)
-    sup.position = np.array([3.0, 0.1, 0.09, -0.01])
+    sup = _decode(T.SUPERVISOR_STATUS, MSGS.supervisor(6, 2, 0.1, 0.09, -0.01,
+                                                       (0.095, -0.002, 4e-4)))
+    got = supervisor_from_msg(sup)
+    assert got[:5] == (6, 2, 0.1, 0.09, -0.01)
+    assert [float(r[0]) for r in got.reference] == [0.095, -0.002, 4e-4]
+    fast = supervisor_from_cdr(MSGS, MSGS.supervisor(6, 2, 0.1, 0.09, -0.01,
+                                                     (0.095, -0.002, 4e-4)))
+    assert fast is not None and fast[:5] == got[:5]
+    assert [float(r[0]) for r in fast.reference] == [0.095, -0.002, 4e-4]
+    sup.name = [*sup.name[4:], *sup.name[:4]]               # any order of names
+    sup.position = np.concatenate([sup.position[4:], sup.position[:4]])
+    assert supervisor_from_msg(sup)[:5] == got[:5]
+    sup.name, sup.position = list(T.SUPERVISOR_NAMES), np.array([3.0, 0.1, 0.09, -0.01, 0, 0, 0])
     with pytest.raises(MessageError, match="mode.*must be 1 or 2"):
         supervisor_from_msg(sup)
 
