@@ -177,7 +177,7 @@ class EelyNode(Node):
 
         from eely_msgs_py.cdr import header_stamp_ns
         from eely_msgs_py.errors import MessageError
-        from eely_msgs_py.topics import CLOCK, CLOCK_QOS
+        from eely_msgs_py.topics import CLOCK, LOOP_SUB_QOS
         from eely_msgs_py.validation import StampGuard
 
         self.take_over_sim_time()
@@ -193,7 +193,7 @@ class EelyNode(Node):
             self.set_sim_time(stamp)
             callback(stamp)
 
-        self.create_subscription(Clock, CLOCK, on_clock, qos_profile(CLOCK_QOS), raw=True)
+        self.create_subscription(Clock, CLOCK, on_clock, qos_profile(LOOP_SUB_QOS), raw=True)
 
     def announce_ready(self) -> None:
         """Latch ``/eely/ready`` with this node's name (it is warmed up and subscribed)."""

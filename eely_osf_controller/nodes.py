@@ -79,7 +79,7 @@ class StatePairer:
         self.joints: dict[int, bytes] = {}
         self.guard = StampGuard("/eely/state")
         self.on_state = on_state
-        qos = qos_profile(T.CONTROL_QOS)
+        qos = qos_profile(T.LOOP_SUB_QOS)
         node.create_subscription(Odometry, T.ODOMETRY, lambda d: self.receive(d, True), qos,
                                  raw=True)
         node.create_subscription(JointState, T.JOINTS, lambda d: self.receive(d, False), qos,
@@ -154,18 +154,18 @@ class ControllerNode(EelyNode):
         self.ref_names = {"head": T.HEAD_REFERENCE_NAMES, "joints": model.joint_names,
                           "sigma": ("sigma",)}
         self.refs: dict[str, dict[int, FilterOutput]] = {}
+        sub_qos = qos_profile(T.LOOP_SUB_QOS)
         for spec in self.specs:
             if spec.set_based:
                 continue
             self.refs[spec.kind] = {}
             self.create_subscription(JointTrajectory, REFERENCE_TOPICS[spec.kind],
-                                     lambda m, k=spec.kind: self.on_reference(m, k), qos,
+                                     lambda m, k=spec.kind: self.on_reference(m, k), sub_qos,
                                      raw=True)
-        self.sup: dict[int, tuple[int, FilterOutput]] = {}
         if self.sigma_idx is not None:        # mode and reference: one message per step
             self.refs["sigma"] = {}
-            self.create_subscription(JointState, T.SUPERVISOR_STATUS, self.on_supervisor, qos,
-                                     raw=True)
+            self.create_subscription(JointState, T.SUPERVISOR_STATUS, self.on_supervisor,
+                                     sub_qos, raw=True)
         self.states: dict[int, tuple[np.ndarray, Any]] = {}
         self.cmd_pub = self.create_publisher(JointState, T.ACTUATORS, qos)
         self.status_pub = self.create_publisher(JointState, T.CONTROLLER_STATUS, qos)
