@@ -3,8 +3,10 @@
 Prints, measured in one run on this machine:
 
 * the real-time factor (simulated s per wall s, from the first state to the last command)
-  of the graph as separate processes (target >= 1.0, i.e. 500 steps/s) and composed in one
-  process, next to the in-process runner's;
+  of the graph as separate processes as the launcher runs them (the loop nodes SCHED_FIFO
+  where permitted; target >= 1.0, i.e. 500 steps/s), as separate processes with normal
+  scheduling, and composed in one process, next to the in-process runner's; for each graph
+  run the scheduling obtained and whether its bag holds every step of every topic;
 * per hop, the median and 99th percentile latency [us] from publication to reception:
   simulator -> controller (state), simulator -> supervisor (state), supervisor ->
   controller (mode), reference -> controller (reference), controller -> simulator
@@ -12,7 +14,7 @@ Prints, measured in one run on this machine:
 
 Every node writes a trace of its events when ``EELY_TRACE_DIR`` is set; the clocks are the
 machine's monotonic clock, shared by every process. Run: ``python bench/graph_rtf.py
-[--duration S]`` (default 20 s of simulated time).
+[--duration S] [--rt-priority N]`` (default 20 s of simulated time, priority 10).
 """
 
 from __future__ import annotations
@@ -24,10 +26,12 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from eely_bringup.launcher import LaunchOptions, launch
 from eely_bringup.runner import build_run, real_time_factor, simulate
 from eely_bringup.scenario import load_scenario
+from eely_msgs_py.bag import read_run_info
 from eely_osf_controller import load_gains
 
 HOPS = [
@@ -65,22 +69,41 @@ def _report(label: str, folder: Path, h: float) -> None:
                   f"{np.percentile(lat, 99):8.0f} us")
 
 
+def _bag_complete(run: Path) -> str:
+    """Messages in the bag against what every step of every topic makes."""
+    meta = yaml.safe_load((run / "bag" / "metadata.yaml").read_text())
+    meta = meta["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["topics_with_message_count"]}
+    steps = max(counts.values())
+    short = {t: steps - n for t, n in counts.items() if t != "/eely/sim/status" and n < steps}
+    return "yes" if not short else f"no, missing {short}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
     parser.add_argument("--domain-id", type=int, default=87)
+    parser.add_argument("--rt-priority", type=int, default=10,
+                        help="SCHED_FIFO priority of the loop nodes (as eely launch)")
     args = parser.parse_args()
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     base = Path(tempfile.mkdtemp(prefix="eely-graph-bench-"))
     h = 0.002
     print(f"scenario III, GSTA, {args.duration:g} s simulated")
-    for label, composed in (("separate processes", False), ("composed (one process)", True)):
-        folder = base / ("composed" if composed else "processes")
+    runs = (("separate processes", "processes", False, args.rt_priority),
+            ("separate processes, normal", "processes-normal", False, 0),
+            ("composed (one process)", "composed", True, args.rt_priority))
+    for label, name, composed, rt in runs:
+        folder = base / name
         (folder / "trace").mkdir(parents=True)
         os.environ["EELY_TRACE_DIR"] = str(folder / "trace")
         launch(LaunchOptions("III", "gsta", folder / "run", {"duration": args.duration},
-                             domain_id=args.domain_id, composed=composed))
+                             domain_id=args.domain_id, composed=composed, rt_priority=rt))
+        info = read_run_info(folder / "run" / "bag")
         _report(label, folder / "trace", h)
+        print(f"    scheduling: {info.get('scheduling', '?')}; bag complete: "
+              f"{_bag_complete(folder / 'run')}")
     os.environ.pop("EELY_TRACE_DIR", None)
     objs = build_run(load_scenario("III", {"duration": args.duration}), "gsta", load_gains())
     result = simulate(objs, None)

@@ -135,7 +135,8 @@ def _launch(args: argparse.Namespace) -> int:
         over["duration"] = args.duration
     opts = LaunchOptions(args.scenario, args.controller, Path(args.out), over,
                          args.gains or "", args.domain_id, args.composed,
-                         args.command_timeout, args.timeout_policy)
+                         args.command_timeout, args.timeout_policy,
+                         rt_priority=args.rt_priority, max_record_lag=args.max_record_lag)
     try:
         metrics = launch(opts)
     except RunError as exc:
@@ -223,6 +224,12 @@ def build_parser() -> argparse.ArgumentParser:
                           help="all nodes in one process (still separate rclpy nodes)")
     p_launch.add_argument("--command-timeout", type=float, default=2.0,
                           help="wall seconds the simulator waits for a command [s]")
+    p_launch.add_argument("--rt-priority", type=int, default=10, metavar="N",
+                          help="SCHED_FIFO priority of the loop nodes where permitted (0: "
+                               "normal scheduling; default 10)")
+    p_launch.add_argument("--max-record-lag", type=float, default=1.0, metavar="S",
+                          help="simulated seconds the run may get ahead of the recorder "
+                               "before the simulator waits for it (default 1)")
     p_launch.add_argument("--timeout-policy", choices=("hold", "zero"), default="hold",
                           help="what the simulator applies when a command is late")
     p_play = sub.add_parser("replay", help="publish a recorded bag again")

@@ -5,7 +5,9 @@
 the reference generator, the supervisor (set-based scenarios) and the recorder. Every
 process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the run's ``ROS_DOMAIN_ID``
 (fresh unless given). The parameters of every node go into ``DIR/params.yaml`` and each
-node's output into ``DIR/logs/<node>.log``.
+node's output into ``DIR/logs/<node>.log``. The loop's processes run SCHED_FIFO where
+permitted (``LaunchOptions.rt_priority``), the recorder at a lower niceness; the run's info
+says which scheduling it got.
 
 The run ends when the simulator has done its steps. Ctrl-C (SIGINT) or SIGTERM stops every
 node cleanly, the recorder last, so that the bag is finalised. A node that dies ends the run:
@@ -16,6 +18,7 @@ the launcher stops the rest, names the node and exits non-zero; whatever was rec
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -30,6 +33,7 @@ import yaml
 from eely_bringup.errors import RunError
 from eely_bringup.runner import build_run, run_info, run_topics, split_overrides
 from eely_bringup.scenario import load_scenario
+from eely_msgs_py import topics as T
 from eely_msgs_py.bag import RUN_INFO, update_custom_data
 
 STOP_ORDER = ("sim", "reference", "supervisor", "controller", "recorder")
@@ -68,10 +72,39 @@ class LaunchOptions:
     and catches up while the loop waits (queues hold 2 s); 0 to leave it alone."""
     drain_timeout: float = 60.0
     """Wall seconds to let the recorder finish the last steps once the simulator is done."""
+    rt_priority: int = 10
+    """SCHED_FIFO priority of the loop's processes (simulator, controller, supervisor,
+    reference; or the composed process); 0 for normal scheduling. As ros2_control does for
+    its control thread: woken by a message, a loop node runs at once instead of waiting for
+    the scheduler's turn, which on a loaded 2-core machine is most of a step's time. Needs
+    root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least this (``limits.conf``); without,
+    the nodes run with normal priority and the run's info says so."""
+    max_record_lag: float = 1.0
+    """Simulated seconds the run may get ahead of what the recorder holds before the
+    simulator waits for it (the queues hold 2 s, so nothing is lost)."""
+
+
+def expected_matches(topics: list[str], set_based: bool) -> dict[str, dict[str, int]]:
+    """Node -> topic -> endpoints its publisher (or subscription) of the topic must match.
+
+    Every run topic is recorded (one subscriber: the recorder) and consumed by the loop
+    nodes that need it; each subscription of a loop node needs its one publisher.
+    """
+    readers = {T.JOINTS: 2 + int(set_based), T.ODOMETRY: 2, T.CLOCK: 2, T.ACTUATORS: 2,
+               T.SUPERVISOR_STATUS: 2, **dict.fromkeys(T.REFERENCE_TOPICS.values(), 2)}
+    subs = {t: readers.get(t, 1) for t in topics}
+    owners = {"eely_sim": (T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD, T.SIM_STATUS),
+              "eely_controller": (T.ACTUATORS, T.CONTROLLER_STATUS),
+              "eely_supervisor": (T.SUPERVISOR_STATUS,),
+              "eely_reference": tuple(T.REFERENCE_TOPICS.values())}
+    out = {node: {t: subs[t] for t in mine if t in subs} for node, mine in owners.items()}
+    out["eely_sim"][T.ACTUATORS] = 1                 # the command subscription
+    return out
 
 
 def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
-                 n_subscribers: int, wait_for: list[str], complete_at: int = -1) -> Path:
+                 n_subscribers: int, wait_for: list[str], complete_at: int = -1,
+                 matches: dict[str, dict[str, int]] | None = None) -> Path:
     """Write ``DIR/params.yaml`` for every node of the run."""
     scenario = opts.scenario
     if Path(scenario).suffix in (".yaml", ".yml"):
@@ -79,17 +112,20 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
     common = {"scenario": scenario, "overrides": json.dumps(opts.overrides),
               "controller": opts.controller, "gains_file": opts.gains_file,
               "use_sim_time": True}
-    params = {
+    params: dict[str, dict[str, dict[str, Any]]] = {
         "/**": {"ros__parameters": common},
         "eely_sim": {"ros__parameters": {"use_sim_time": False,
             "command_timeout": opts.command_timeout, "timeout_policy": opts.timeout_policy,
-            "wait_for_subscribers": n_subscribers,
+            "wait_for_subscribers": n_subscribers, "max_record_lag": opts.max_record_lag,
             "wait_for_nodes": ",".join(wait_for)}},
         "eely_controller": {"ros__parameters": {"lockstep": True}},
         "eely_recorder": {"ros__parameters": {
             "use_sim_time": False, "out": str((opts.out / "bag").resolve()),
             "topics": topics, "run_info": json.dumps(info), "complete_at": complete_at}},
     }
+    for node, counts in (matches or {}).items():
+        params.setdefault(node, {"ros__parameters": {}})["ros__parameters"][
+            "expect_matches"] = json.dumps(counts)
     path = opts.out / "params.yaml"
     with path.open("w") as fh:
         yaml.safe_dump(params, fh, sort_keys=False)
@@ -101,6 +137,11 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     from eely_bringup.analysis import analyse_run
     from eely_osf_controller import load_gains
 
+    if not 0.0 < opts.max_record_lag < math.inf:
+        raise RunError(f"--max-record-lag: must be in (0, inf) s, got {opts.max_record_lag}")
+    if not 0 <= opts.rt_priority <= 99:
+        raise RunError(f"--rt-priority: must be in [0, 99] (0: normal scheduling), got "
+                       f"{opts.rt_priority}")
     sc_over, gains_over = split_overrides(opts.overrides)
     scenario = load_scenario(opts.scenario, sc_over)
     objs = build_run(scenario, opts.controller, load_gains(opts.gains_file or None,
@@ -112,12 +153,17 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     set_based = objs.supervisor is not None
     info = run_info(objs, scenario.steps, 1)
     info["graph"] = "composed" if opts.composed else "processes"
+    rt_priority = opts.rt_priority if _rt_permitted(opts.rt_priority) else 0
+    info["scheduling"] = (f"SCHED_FIFO priority {rt_priority} (loop nodes)" if rt_priority
+                          else "normal" + (f" (SCHED_FIFO {opts.rt_priority} not permitted)"
+                                           if opts.rt_priority else ""))
     topics = list(run_topics(objs))
-    # subscribers of the state topics: controller, recorder (+ supervisor)
+    # every node announces itself once its endpoints are matched (expected_matches)
     wait_for = ["eely_recorder", "eely_reference", "eely_controller",
                 *(["eely_supervisor"] if set_based else [])]
-    params = write_params(opts, info, topics, 3 if set_based else 2, wait_for,
-                          complete_at=(scenario.steps - 1) * objs.plant.h_ns)
+    params = write_params(opts, info, topics, 2, wait_for,
+                          complete_at=(scenario.steps - 1) * objs.plant.h_ns,
+                          matches=expected_matches(topics, set_based))
     domain = opts.domain_id if opts.domain_id is not None else fresh_domain_id()
     env = ros_environment(domain)
     if opts.composed:
@@ -138,9 +184,11 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
             cmd += ["--ros-args", "--params-file", str(params)]
             logs[name] = (out / "logs" / f"{name}.log").open("wb")
             nice = opts.recorder_nice if name == "recorder" else 0
-            procs[name] = subprocess.Popen(cmd, env=env, stdout=logs[name],
-                                           stderr=subprocess.STDOUT, start_new_session=True,
-                                           preexec_fn=(lambda n=nice: _nice(n)) if nice else None)
+            rt = rt_priority if name != "recorder" else 0
+            procs[name] = subprocess.Popen(
+                cmd, env=env, stdout=logs[name], stderr=subprocess.STDOUT,
+                start_new_session=True,
+                preexec_fn=(lambda n=nice, r=rt: _child_setup(n, r)) if nice or rt else None)
         main = "composed" if opts.composed else "sim"
         while True:
             done = procs[main].poll()
@@ -186,8 +234,28 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     return metrics
 
 
-def _nice(increment: int) -> None:
-    os.nice(increment)
+def _rt_permitted(priority: int) -> bool:
+    """Whether this process may give its children SCHED_FIFO ``priority``.
+
+    Tried on this process itself, then undone.
+    """
+    if priority <= 0 or not hasattr(os, "SCHED_FIFO"):
+        return False
+    try:
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        os.sched_setscheduler(0, before[0], before[1])
+    except (OSError, ValueError):
+        return False
+    return True
+
+
+def _child_setup(nice: int, rt_priority: int) -> None:
+    """In a node process before it starts: its niceness and real-time priority."""
+    if nice:
+        os.nice(nice)
+    if rt_priority:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
 
 
 def _raise_interrupt(signum: int, frame: object) -> None:

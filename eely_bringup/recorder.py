@@ -2,7 +2,7 @@
 
 Raw subscriptions: the serialized bytes are stored as they arrive (no re-serialisation),
 each message logged at its own header stamp (simulated time in a simulation). The bag is
-created once every expected topic has a publisher, with each publisher's offered QoS in
+created once every expected topic has a matched publisher, with each one's offered QoS in
 ``metadata.yaml``; the recorder then latches ``/eely/ready`` so that the simulator
 starts only when nothing can be lost. On shutdown (Ctrl-C, SIGTERM) the bag is finalised. If
 the recorder is killed (SIGKILL) the chunks written so far survive (at most 0.5 s of log
@@ -24,10 +24,13 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from rosgraph_msgs.msg import Clock
+
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import RUN_INFO, BagWriter
 from eely_msgs_py.cdr import header_stamp_ns
 from eely_msgs_py.errors import MessageError
+from eely_msgs_py.messages import RunMessages
 from eely_msgs_py.ros import EelyNode, Param, message_class, qos_profile, qos_to_spec, run_nodes
 
 
@@ -54,25 +57,39 @@ class RecorderNode(EelyNode):
     def __init__(self) -> None:
         super().__init__("eely_recorder")
         self.topic_list = list(self.p("topics"))
+        self.step_topics = set(self.topic_list) - {T.SIM_STATUS}   # the others: on change
         self.info = json.loads(self.p("run_info") or "{}")
         self.buffer: list[tuple[str, int, bytes]] = []
         self.bag: BagWriter | None = None
         self.matched_at: float | None = None
+        self.subs = {}
         for topic in self.topic_list:
             cls = message_class(T.TOPIC_TYPES[topic])
-            self.create_subscription(cls, topic, lambda data, t=topic: self.on_message(t, data),
-                                     qos_profile(T.TOPIC_QOS[topic]), raw=True)
+            self.subs[topic] = self.create_subscription(
+                cls, topic, lambda data, t=topic: self.on_message(t, data),
+                qos_profile(T.TOPIC_QOS[topic]), raw=True)
         self.timer = self.wall_timer(0.05, self.check_ready)
         self.count = 0
         self.complete_at = int(self.p("complete_at"))
         self.ends_run = self.complete_at >= 0
         self.pending = set(self.topic_list)         # topics that have not reached the end
+        self.last_stamp: dict[str, int] = {}        # per-step topics: latest stamp held
+        self.progress_pub = self.create_publisher(Clock, T.RECORDER_PROGRESS,
+                                                  qos_profile(T.CONTROL_QOS))
+        self.wall_timer(0.02, self.publish_progress)
+        self.progress_msgs = RunMessages((), ())
+
+    def publish_progress(self) -> None:
+        """``/eely/recorder/progress``: every per-step topic is held up to this stamp."""
+        if self.bag is None or len(self.last_stamp) < len(self.step_topics):
+            return
+        self.progress_pub.publish(self.progress_msgs.clock(min(self.last_stamp.values())))
 
     def check_ready(self) -> None:
-        """Create the bag once every topic has a publisher; then announce it."""
+        """Create the bag once every subscription is matched to a publisher; announce it."""
         if self.bag is not None:
             return
-        if not all(self.count_publishers(t) >= 1 for t in self.topic_list):
+        if not all(s.get_publisher_count() >= 1 for s in self.subs.values()):
             self.matched_at = None
             return
         now = time.monotonic()
@@ -105,6 +122,8 @@ class RecorderNode(EelyNode):
             self.reject(f"{topic}: {exc}")
             return
         self.count += 1
+        if topic in self.step_topics:
+            self.last_stamp[topic] = stamp
         if self.bag is None:
             self.buffer.append((topic, stamp, bytes(data)))
         else:

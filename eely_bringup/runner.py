@@ -30,7 +30,7 @@ from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import BagWriter
 from eely_osf_controller import Gains, OSFController, SetBasedSupervisor, TaskSpec
-from eely_osf_controller.supervisor import MODE_ACTIVE
+from eely_osf_controller.supervisor import MODE_ACTIVE, index_rate
 from eely_reference import ReferenceGenerator, SetpointSchedule, rpy_to_quat
 from eely_reference.filter import FilterOutput
 from eely_sim_node import Plant
@@ -65,7 +65,7 @@ def initial_state(model: EelyModel, scenario: Scenario) -> np.ndarray:
 
 def initial_sigma(model: EelyModel, x: np.ndarray) -> float:
     """Sigma of the first state, computed exactly as the supervisor node computes it."""
-    return model.evaluate(x, rates=False).sigma
+    return model.index_and_gradient(x[7:7 + model.n_joints])[0]
 
 
 def split_overrides(over: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -242,7 +242,7 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
             active = None
             so = None
             if sup is not None and sigma_idx is not None:
-                so = sup.step(ev.sigma, float(ev.J_sigma @ s.x[7 + n_q:]))
+                so = sup.step(ev.sigma, index_rate(ev.J_sigma[6:], s.x[13 + n_q:]))
                 refs["sigma"] = so.reference
                 active = [True] * len(objs.task_specs)
                 active[sigma_idx] = so.mode == MODE_ACTIVE

@@ -69,3 +69,20 @@ def evaluate_all(km: KernelModel, x: np.ndarray, v_c: np.ndarray, v_c_dot: np.nd
     jd = link_jacobian_rates(r_joint, km.axes, km.lengths, jac, qd)
     return (m, c, d, g, b, sigma, j_sigma, j_sigma_dot, jac[n - 1].copy(), jd[n - 1].copy(),
             t_h, r_h)
+
+
+@kernel
+def index_and_gradient(km: KernelModel, q: np.ndarray) -> tuple[float, np.ndarray]:
+    """``(sigma, d sigma/dq)`` [5.1], [5.14] from the joint angles alone (n_q,).
+
+    The same operations on the same inputs as :func:`evaluate_all`, so the values are equal
+    to its ``sigma`` and ``J_sigma[6:]`` bit for bit: a supervisor that receives only the
+    joint state decides exactly as one handed the controller's evaluation.
+    """
+    n_q = km.lengths.shape[0] - 1
+    _, _, r_joint = chain_placements(q, km.axes, km.lengths)
+    jac = link_jacobians(r_joint, km.axes, km.lengths)
+    b = actuation_matrix_from_jacobians(km, jac)
+    db, d2b = actuation_derivatives(km, jac, False)
+    sigma, grad, _ = actuation_index_terms(b, db, d2b, np.zeros((n_q, 0)))
+    return sigma, grad

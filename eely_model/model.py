@@ -31,7 +31,7 @@ from eely_model.actuation import (
 from eely_model.arrays import KernelModel, build_kernel_model
 from eely_model.dynamics import dynamics_at_state, mass_matrix_from_jacobians, state_derivative
 from eely_model.errors import StateError
-from eely_model.evaluation import evaluate_all
+from eely_model.evaluation import evaluate_all, index_and_gradient
 from eely_model.integrators import STAGE_TIMES, plant_step
 from eely_model.kinematics import (
     chain_placements,
@@ -317,6 +317,16 @@ class EelyModel:
         b = actuation_matrix_from_jacobians(self.kernel, jac)
         db, d2b = actuation_derivatives(self.kernel, jac)
         return actuation_index_terms(b, db, d2b, np.ascontiguousarray(directions, dtype=float))
+
+    def index_and_gradient(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        """``(sigma, d sigma/dq)`` from the joint angles ``q`` (n_q,) in one kernel call.
+
+        Equal bit for bit to :meth:`evaluate`'s ``sigma`` and ``J_sigma[6:]``; since
+        ``J_sigma = [0_{1x6}, d sigma/dq]`` [5.14], ``sigma_dot = (d sigma/dq) q_dot``
+        needs the joint state alone.
+        """
+        sigma, grad = index_and_gradient(self.kernel, self._vec(q, self.n_joints, "q"))
+        return float(sigma), grad
 
     def actuation_index_jacobian(self, q: np.ndarray) -> np.ndarray:
         """``J_sigma = [0_{1x6}, d sigma/dq]`` (n_z,) [5.14]."""

@@ -10,6 +10,7 @@ initialises rclpy, spins, and exits cleanly on Ctrl-C or external shutdown.
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import sys
 import time
@@ -80,6 +81,28 @@ def non_negative(v: Any) -> str | None:
     return None if ok else f"must be in [0, inf), got {v!r}"
 
 
+def match_counts(v: Any) -> str | None:
+    """Validator: a JSON object mapping topic names to counts >= 0."""
+    try:
+        got = json.loads(v or "{}")
+    except (TypeError, json.JSONDecodeError) as exc:
+        return f"must be a JSON object of topic -> count, got {v!r} ({exc})"
+    if not isinstance(got, dict) or not all(
+            isinstance(k, str) and isinstance(n, int) and not isinstance(n, bool) and n >= 0
+            for k, n in got.items()):
+        return f"must be a JSON object of topic -> integer count >= 0, got {v!r}"
+    return None
+
+
+BASE_PARAMS = {
+    "expect_matches": Param("{}", "JSON object: topic -> how many endpoints this node's "
+                            "publisher (subscribers) or subscription (publishers) of it must "
+                            "have matched before the node announces itself ready (default 1)",
+                            match_counts),
+}
+"""Parameters every node declares."""
+
+
 def one_of(*choices: str) -> Callable[[Any], str | None]:
     """Validator: one of the given strings."""
     def check(v: Any) -> str | None:
@@ -103,10 +126,11 @@ class EelyNode(Node):
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
-        for pname, spec in self.PARAMS.items():
+        self.all_params = {**BASE_PARAMS, **self.PARAMS}
+        for pname, spec in self.all_params.items():
             self.declare_parameter(pname, spec.default,
                                    ParameterDescriptor(description=spec.description))
-        for pname, spec in self.PARAMS.items():
+        for pname, spec in self.all_params.items():
             reason = spec.check(self.get_parameter(pname).value)
             if reason:
                 raise EelyModelError(f"parameter {pname}: {reason}")
@@ -165,7 +189,7 @@ class EelyNode(Node):
             sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
             source.clock_callback(Clock(clock=Time(sec=sec, nanosec=nanosec)))
 
-    def subscribe_clock(self, callback: Callable[[int], None]) -> None:
+    def subscribe_clock(self, callback: Callable[[int], None]) -> Any:
         """Subscribe ``/clock`` (reliable, raw), driving this node's ROS clock with it.
 
         ``callback(stamp_ns)`` runs on every tick, after the clock is set; the time source's
@@ -193,7 +217,34 @@ class EelyNode(Node):
             self.set_sim_time(stamp)
             callback(stamp)
 
-        self.create_subscription(Clock, CLOCK, on_clock, qos_profile(LOOP_SUB_QOS), raw=True)
+        return self.create_subscription(Clock, CLOCK, on_clock, qos_profile(LOOP_SUB_QOS),
+                                        raw=True)
+
+    def expected_matches(self, topic: str, default: int = 1) -> int:
+        """Endpoints the node's publisher or subscription of ``topic`` must have matched.
+
+        ``expect_matches`` gives them per topic; ``default`` is used for any other.
+        """
+        return int(json.loads(self.p("expect_matches") or "{}").get(topic, default))
+
+    def announce_when_connected(self, subscriptions: Sequence[Any],
+                                publishers: Sequence[Any]) -> None:
+        """Announce ready once the node's loop endpoints are matched at the DDS level.
+
+        Every subscription and every publisher must have matched its expected number of
+        endpoints (:meth:`expected_matches`, default 1): a sample sent before both sides
+        have matched is not delivered, and the lockstep loop would wait for it.
+        """
+        def check() -> None:
+            if (all(s.get_publisher_count() >= self.expected_matches(s.topic_name)
+                    for s in subscriptions)
+                    and all(p.get_subscription_count() >= self.expected_matches(p.topic_name)
+                            for p in publishers)):
+                timer.cancel()
+                self.announce_ready()
+                self.get_logger().info("connected: every input and output is matched")
+
+        timer = self.wall_timer(0.02, check)
 
     def announce_ready(self) -> None:
         """Latch ``/eely/ready`` with this node's name (it is warmed up and subscribed)."""
@@ -211,7 +262,7 @@ class EelyNode(Node):
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for param in params:
-            spec = self.PARAMS.get(param.name)
+            spec = self.all_params.get(param.name)
             if spec is None:
                 continue
             reason = spec.check(param.value)

@@ -31,6 +31,10 @@ SIM_STATUS = "/eely/sim/status"
 REFERENCE_TOPICS = {"head": REFERENCE_HEAD, "joints": REFERENCE_JOINTS, "sigma": REFERENCE_SIGMA}
 """The reference topic of each task kind."""
 READY = "/eely/ready"
+RECORDER_PROGRESS = "/eely/recorder/progress"
+"""rosgraph_msgs/Clock: the stamp up to which the recorder holds every per-step topic (sent
+every 20 ms wall time). The simulator never runs more than ``max_record_lag`` ahead of it,
+so that a recorder that falls behind (a loaded machine) loses nothing. Not recorded."""
 
 TOPIC_TYPES: dict[str, str] = {
     CLOCK: "rosgraph_msgs/msg/Clock",

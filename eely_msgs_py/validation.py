@@ -196,6 +196,16 @@ def state_from_msgs(odom: Any, joints: Any, joint_names: Sequence[str],
     nu = _array([tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x, tw.angular.y,
                  tw.angular.z], 6, T.ODOMETRY, "twist.twist", ("u", "v", "w", "p", "q", "r"),
                 limits.max_speed)
+    _, q, qd = joints_from_msg(joints, joint_names, limits)
+    if abs(norm - 1.0) > 1e-12:              # leave a unit quaternion's bits untouched
+        quat = quat / norm
+    return t_o, np.concatenate([pos, quat, q, nu, qd])
+
+
+def joints_from_msg(joints: Any, joint_names: Sequence[str],
+                    limits: InputLimits = InputLimits()) -> tuple[int, np.ndarray, np.ndarray]:
+    """``(stamp_ns, q, q_dot)`` of a joint-state message (names in any order) [rad, rad/s]."""
+    stamp = stamp_ns(joints.header, T.JOINTS)
     n_q = len(joint_names)
     order = _order(joints.name, joint_names, T.JOINTS)
     n_msg = len(joints.name)
@@ -203,9 +213,27 @@ def state_from_msgs(odom: Any, joints: Any, joint_names: Sequence[str],
     qd = _array(np.asarray(joints.velocity, dtype=float), n_msg, T.JOINTS, "velocity")
     q = _array(q[order], n_q, T.JOINTS, "position", joint_names, limits.max_joint_angle)
     qd = _array(qd[order], n_q, T.JOINTS, "velocity", joint_names, limits.max_speed)
-    if abs(norm - 1.0) > 1e-12:              # leave a unit quaternion's bits untouched
-        quat = quat / norm
-    return t_o, np.concatenate([pos, quat, q, nu, qd])
+    return stamp, q, qd
+
+
+@functools.lru_cache(maxsize=8)
+def _joint_bounds(n_q: int, limits: InputLimits) -> np.ndarray:
+    return np.concatenate([np.full(n_q, limits.max_joint_angle), np.full(n_q, limits.max_speed)])
+
+
+def joints_from_cdr(msgs: Any, data: bytes, limits: InputLimits = InputLimits()
+                    ) -> tuple[int, np.ndarray, np.ndarray] | None:
+    """Fast path of :func:`joints_from_msg` (None when the layout differs)."""
+    template = msgs.templates[T.JOINTS]
+    if not template.matches(data):
+        return None
+    d = template.decode(data)
+    q, qd = np.array(d["position"]), np.array(d["velocity"])   # writable, as kernels take
+    names = msgs.joint_names
+    if not _within(np.concatenate([q, qd]), _joint_bounds(len(names), limits)):
+        _array(q, len(names), T.JOINTS, "position", names, limits.max_joint_angle)
+        _array(qd, len(names), T.JOINTS, "velocity", names, limits.max_speed)
+    return int(d["stamp"]), q, qd
 
 
 def trajectory_from_msg(msg: Any, topic: str, names: Sequence[str]
@@ -249,7 +277,8 @@ def _supervisor_status(stamp: int, values: np.ndarray) -> SupervisorStatus:
         raise MessageError(f"{T.SUPERVISOR_STATUS}.position[mode]: must be 1 or 2, got "
                            f"{mode:g}")
     return SupervisorStatus(stamp, int(mode), float(values[1]), float(values[2]),
-                            float(values[3]), (values[4:5], values[5:6], values[6:7]))
+                            float(values[3]),
+                            (values[4:5].copy(), values[5:6].copy(), values[6:7].copy()))
 
 
 def supervisor_from_msg(msg: Any) -> SupervisorStatus:
@@ -319,7 +348,7 @@ def trajectory_from_cdr(msgs: Any, topic: str, data: bytes
         return None
     d = template.decode(data)
     fields = ("positions", "velocities", "accelerations")
-    out = [np.asarray(d[f]) for f in fields]
+    out = [np.array(d[f]) for f in fields]          # writable copies, as kernels take
     if not _within(np.concatenate(out), math.inf):   # explain which field is bad
         for f, a in zip(fields, out, strict=True):
             _array(a, a.size, topic, f"points[0].{f}")

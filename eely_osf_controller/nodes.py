@@ -7,9 +7,10 @@ and (with a set-based task) the supervisor status; publishes ``/eely/cmd/actuato
 driver on wall time) it answers each state with the latest references, and when no state
 has arrived for ``state_timeout`` seconds it commands zero and says so.
 
-Supervisor (``eely_supervisor``): from each state, sigma and sigma_dot with its own model;
-publishes the mode and the filtered sigma reference in one message per step
-(``/eely/supervisor/status``), the controller's only input from it.
+Supervisor (``eely_supervisor``): from each joint state (sigma depends on the joint angles
+alone, and ``J_sigma = [0, d sigma/dq]``, so the base odometry is not needed), sigma and
+sigma_dot with its own model; publishes the mode and the filtered sigma reference in one
+message per step (``/eely/supervisor/status``), the controller's only input from it.
 
 Both validate every input (NaN/Inf, lengths, names, frames, magnitudes, stamps) and keep
 running on a bad message with a throttled warning.
@@ -27,7 +28,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from eely_bringup.runner import initial_sigma, run_config
+from eely_bringup.runner import run_config
 from eely_msgs_py import MessageError
 from eely_msgs_py import topics as T
 from eely_msgs_py.cdr import header_stamp_ns
@@ -35,6 +36,8 @@ from eely_msgs_py.messages import RunMessages
 from eely_msgs_py.ros import EelyNode, Param, one_of, positive, qos_profile, run_nodes
 from eely_msgs_py.validation import (
     StampGuard,
+    joints_from_cdr,
+    joints_from_msg,
     state_from_cdr,
     state_from_msgs,
     supervisor_from_cdr,
@@ -42,7 +45,7 @@ from eely_msgs_py.validation import (
     trajectory_from_cdr,
     trajectory_from_msg,
 )
-from eely_osf_controller.supervisor import MODE_ACTIVE
+from eely_osf_controller.supervisor import MODE_ACTIVE, index_rate
 from eely_reference.filter import FilterOutput
 
 REFERENCE_TOPICS = T.REFERENCE_TOPICS
@@ -80,10 +83,11 @@ class StatePairer:
         self.guard = StampGuard("/eely/state")
         self.on_state = on_state
         qos = qos_profile(T.LOOP_SUB_QOS)
-        node.create_subscription(Odometry, T.ODOMETRY, lambda d: self.receive(d, True), qos,
-                                 raw=True)
-        node.create_subscription(JointState, T.JOINTS, lambda d: self.receive(d, False), qos,
-                                 raw=True)
+        self.subscriptions = [
+            node.create_subscription(Odometry, T.ODOMETRY, lambda d: self.receive(d, True),
+                                     qos, raw=True),
+            node.create_subscription(JointState, T.JOINTS, lambda d: self.receive(d, False),
+                                     qos, raw=True)]
 
     def receive(self, data: bytes, is_odom: bool) -> None:
         """One serialized half of a state; hands complete, valid states to ``on_state``."""
@@ -155,17 +159,18 @@ class ControllerNode(EelyNode):
                           "sigma": ("sigma",)}
         self.refs: dict[str, dict[int, FilterOutput]] = {}
         sub_qos = qos_profile(T.LOOP_SUB_QOS)
+        inputs = list(self.pairer.subscriptions)
         for spec in self.specs:
             if spec.set_based:
                 continue
             self.refs[spec.kind] = {}
-            self.create_subscription(JointTrajectory, REFERENCE_TOPICS[spec.kind],
-                                     lambda m, k=spec.kind: self.on_reference(m, k), sub_qos,
-                                     raw=True)
+            inputs.append(self.create_subscription(
+                JointTrajectory, REFERENCE_TOPICS[spec.kind],
+                lambda m, k=spec.kind: self.on_reference(m, k), sub_qos, raw=True))
         if self.sigma_idx is not None:        # mode and reference: one message per step
             self.refs["sigma"] = {}
-            self.create_subscription(JointState, T.SUPERVISOR_STATUS, self.on_supervisor,
-                                     sub_qos, raw=True)
+            inputs.append(self.create_subscription(JointState, T.SUPERVISOR_STATUS,
+                                                   self.on_supervisor, sub_qos, raw=True))
         self.states: dict[int, tuple[np.ndarray, Any]] = {}
         self.cmd_pub = self.create_publisher(JointState, T.ACTUATORS, qos)
         self.status_pub = self.create_publisher(JointState, T.CONTROLLER_STATUS, qos)
@@ -175,7 +180,7 @@ class ControllerNode(EelyNode):
         self.modes: dict[int, int] = {}
         if not self.lockstep:
             self.wall_timer(0.05, self.watchdog)
-        self.announce_ready()
+        self.announce_when_connected(inputs, [self.cmd_pub, self.status_pub])
 
     def warm_up(self, x0: np.ndarray) -> None:
         """One step on the initial state (loads every kernel), then a reset controller."""
@@ -320,23 +325,39 @@ class SupervisorNode(EelyNode):
         self.msgs = objs.messages
         self.n_q = self.model.n_joints
         self.first = True
-        qos = qos_profile(T.CONTROL_QOS)
-        self.pairer = StatePairer(self, self.msgs, self.on_state, self.p("sim_clock") == "state"
-                                  and self.take_over_sim_time())
-        self.status_pub = self.create_publisher(JointState, T.SUPERVISOR_STATUS, qos)
-        x0 = objs.plant.x0                   # load the kernels once
-        ev = self.model.evaluate(x0, 0.0, rates=False)
-        self.sup.step(ev.sigma, 0.0)
-        self.sup.reset()
-        self.announce_ready()
+        self.drive_clock = self.p("sim_clock") == "state" and self.take_over_sim_time()
+        self.guard = StampGuard(T.JOINTS)
+        joints = self.create_subscription(JointState, T.JOINTS, self.on_joints,
+                                          qos_profile(T.LOOP_SUB_QOS), raw=True)
+        self.status_pub = self.create_publisher(JointState, T.SUPERVISOR_STATUS,
+                                                qos_profile(T.CONTROL_QOS))
+        self.sup.step(self.model.index_and_gradient(objs.plant.x0[7:7 + self.n_q])[0], 0.0)
+        self.sup.reset()                     # the kernels are loaded; start afresh
+        self.announce_when_connected([joints], [self.status_pub])
 
-    def on_state(self, stamp: int, x: np.ndarray) -> None:
-        """Mode and sigma reference of each valid state."""
-        ev = self.model.evaluate(x, stamp / 1e9, rates=False)
+    def on_joints(self, data: bytes) -> None:
+        """A joint state (serialized): validated, then the step's mode and reference."""
+        try:
+            got = joints_from_cdr(self.msgs, data)
+            if got is None:
+                got = joints_from_msg(deserialize_message(data, JointState),
+                                      self.msgs.joint_names)
+            stamp, q, qd = got
+            self.guard.check(stamp)
+        except MessageError as exc:
+            self.reject(str(exc))
+            return
+        except Exception as exc:  # noqa: BLE001 - undecodable bytes must not kill the node
+            self.reject(f"{T.JOINTS}: cannot decode ({exc})")
+            return
+        self.trace("state_recv", stamp)
+        if self.drive_clock:
+            self.set_sim_time(stamp)
+        sigma, grad = self.model.index_and_gradient(q)
         if self.first:                       # the filter starts at the first measured sigma
-            self.sup.reset(initial_sigma(self.model, x))
+            self.sup.reset(sigma)
             self.first = False
-        so = self.sup.step(ev.sigma, float(ev.J_sigma @ x[7 + self.n_q:]))
+        so = self.sup.step(sigma, index_rate(grad, qd))
         self.status_pub.publish(self.msgs.supervisor(stamp, so.mode, so.setpoint, so.sigma,
                                                      so.sigma_dot, so.reference))
         self.trace("sup_pub", stamp)

@@ -23,6 +23,15 @@ MODE_FREE = 1
 MODE_ACTIVE = 2
 
 
+def index_rate(grad: np.ndarray, q_dot: np.ndarray) -> float:
+    """``sigma_dot = J_sigma zeta = (d sigma/dq) q_dot`` [5.14] [1/s].
+
+    ``J_sigma``'s base part is zero, so the rate needs the joint state alone; every run path
+    computes it with this one function, so that their decisions agree bit for bit.
+    """
+    return float(np.dot(grad, q_dot))
+
+
 def in_extended_tangent_cone(value: float, rate: float, lower: float, upper: float) -> bool:
     """Whether ``(value, rate)`` lies in the extended tangent cone of ``[lower, upper]``.
 

@@ -33,6 +33,7 @@ from std_msgs.msg import String
 from eely_bringup.runner import run_config
 from eely_msgs_py import MessageError
 from eely_msgs_py import topics as T
+from eely_msgs_py.cdr import header_stamp_ns
 from eely_msgs_py.ros import EelyNode, Param, non_negative, one_of, positive, qos_profile, run_nodes
 from eely_msgs_py.validation import InputLimits, command_from_cdr, command_from_msg
 
@@ -57,6 +58,9 @@ class SimNode(EelyNode):
         "steps": Param(-1, "steps to run (-1: the scenario's duration)"),
         "max_thrust": Param(1000.0, "largest accepted thruster force [N]", positive),
         "max_torque": Param(1000.0, "largest accepted joint torque [N m]", positive),
+        "max_record_lag": Param(0.0, "simulated seconds the run may be ahead of what the "
+                                "recorder holds (/eely/recorder/progress) before the next step "
+                                "waits for it (0: do not wait)", non_negative),
     }
 
     def __init__(self) -> None:
@@ -79,9 +83,16 @@ class SimNode(EelyNode):
             T.HEAD: self.create_publisher(PoseStamped, T.HEAD, qos),
             T.SIM_STATUS: self.create_publisher(JointState, T.SIM_STATUS, qos),
         }
-        self.create_subscription(JointState, T.ACTUATORS, self.on_command, qos, raw=True)
+        self.command_sub = self.create_subscription(JointState, T.ACTUATORS, self.on_command,
+                                                    qos_profile(T.LOOP_SUB_QOS), raw=True)
         self.waiting = {n.strip() for n in str(self.p("wait_for_nodes")).split(",") if n.strip()}
         self.create_subscription(String, T.READY, self.on_ready, qos_profile(T.READY_QOS))
+        self.max_lag_ns = int(round(float(self.p("max_record_lag")) * 1e9))
+        self.recorded_ns = 0                  # what the recorder holds (nothing yet)
+        self.held = False                     # the next state waits for the recorder
+        if self.max_lag_ns > 0:
+            self.create_subscription(Clock, T.RECORDER_PROGRESS, self.on_progress,
+                                     qos_profile(T.LOOP_SUB_QOS), raw=True)
         self.warm_up()
         self.applied = np.zeros(model.n_inputs)
         self.last_valid = np.zeros(model.n_inputs)
@@ -106,14 +117,22 @@ class SimNode(EelyNode):
             self.get_logger().info(f"{msg.data} is ready")
 
     def graph_ready(self) -> bool:
-        """Whether every expected node has announced itself and the subscribers are there.
+        """Whether every expected node has announced itself and the endpoints are matched.
+
+        Each publisher needs ``wait_for_subscribers`` matched subscribers (the state topics)
+        or its ``expect_matches`` count; the command subscription its ``expect_matches``
+        count of publishers (default 0).
 
         A node announces itself by creating its ``/eely/ready`` publisher (and latching its
         name on it); the graph's list of those publishers is what is checked, so a latched
         message that is not delivered cannot stall the start.
         """
         n = int(self.p("wait_for_subscribers"))
-        subs = all(self.pub[t].get_subscription_count() >= n for t in (T.ODOMETRY, T.JOINTS))
+        subs = all(p.get_subscription_count()
+                   >= self.expected_matches(t, n if t in (T.ODOMETRY, T.JOINTS) else 0)
+                   for t, p in self.pub.items())
+        subs = subs and (self.command_sub.get_publisher_count()
+                         >= self.expected_matches(T.ACTUATORS, 0))
         if self.waiting:
             announced = {i.node_name for i in self.get_publishers_info_by_topic(T.READY)}
             for name in sorted(self.waiting & announced):
@@ -136,7 +155,8 @@ class SimNode(EelyNode):
                                        f"{self.plant.h * 1e3:g} ms")
                 self.publish_state()
             return
-        if self.finished or now - self.published_at < float(self.p("command_timeout")):
+        if (self.finished or self.held
+                or now - self.published_at < float(self.p("command_timeout"))):
             return
         self.timeouts += 1
         policy = self.p("timeout_policy")
@@ -153,10 +173,11 @@ class SimNode(EelyNode):
         st = s.stamp_ns
         m = self.msgs
         self.trace("state_pub", st)
-        # the state first: it is on the critical path (supervisor, controller); the clock
-        # only drives the reference generator, whose output depends on time alone
-        self.pub[T.ODOMETRY].publish(m.odometry(st, s.x))
+        # the state first: it is on the critical path, the joints before the odometry (the
+        # supervisor needs the joints alone); the clock only drives the reference generator,
+        # whose output depends on time alone
         self.pub[T.JOINTS].publish(m.joints(st, s.x, self.applied[self.n_t:]))
+        self.pub[T.ODOMETRY].publish(m.odometry(st, s.x))
         self.pub[T.CLOCK].publish(m.clock(st))
         p_h, q_h = self.plant.model.head_pose_of_state(s.x)
         self.pub[T.HEAD].publish(m.head(st, p_h, q_h))
@@ -210,6 +231,7 @@ class SimNode(EelyNode):
     def advance(self, u: np.ndarray) -> None:
         """Integrate one step with ``u`` and publish the next state (or finish)."""
         self.plant.advance(u)
+        self.trace("stepped", self.plant.k * self.plant.h_ns)
         self.applied = u
         if self.plant.k >= self.steps or not np.all(np.isfinite(self.plant.x)):
             self.finished = True
@@ -217,7 +239,31 @@ class SimNode(EelyNode):
             self.get_logger().info(f"finished after {self.plant.k} steps "
                                    f"({self.timeouts} timeouts, {self.rejected} rejected)")
             return
+        self.publish_next()
+
+    def publish_next(self) -> None:
+        """Publish the state, unless the run is too far ahead of the recorder (then wait)."""
+        ahead = self.plant.k * self.plant.h_ns - self.recorded_ns
+        if self.max_lag_ns > 0 and ahead > self.max_lag_ns:
+            if not self.held:
+                self.get_logger().info(
+                    f"waiting for the recorder: it holds every topic up to t = "
+                    f"{self.recorded_ns / 1e9:.3f} s, the run is at "
+                    f"{self.plant.k * self.plant.h:.3f} s", throttle_duration_sec=5.0)
+            self.held = True
+            return
+        self.held = False
         self.publish_state()
+
+    def on_progress(self, data: bytes) -> None:
+        """The recorder's progress: a held step goes on once it is close enough."""
+        try:
+            self.recorded_ns = max(self.recorded_ns, header_stamp_ns(data))
+        except MessageError as exc:
+            self.reject(f"{T.RECORDER_PROGRESS}: {exc}")
+            return
+        if self.held and not self.finished:
+            self.publish_next()
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -136,3 +136,37 @@ def test_killed_recorder_loses_at_most_a_second_after_recover(tmp_path):
     from mcap.reader import make_reader
     with (out / "bag" / "bag.mcap").open("rb") as fh:
         assert make_reader(fh).get_summary().statistics.message_count > 0
+
+
+def test_a_lagging_recorder_holds_the_simulator_and_loses_nothing(tmp_path):
+    """With the run allowed only 10 ms ahead of what the recorder holds, the simulator keeps
+    waiting for it; the bag still has every step of every topic, and no command timed out.
+    The run's info says which scheduling the loop nodes got."""
+    from eely_bringup.launcher import _rt_permitted
+    from eely_msgs_py.bag import read_run_info
+    out = tmp_path / "run"
+    run = eely(["launch", "I.I", "--controller", "pid", "--duration", "3",
+                "--max-record-lag", "0.01", "--out", str(out)], 63)
+    assert run.returncode == 0, run.stderr + run.stdout
+    assert "waiting for the recorder" in (out / "logs" / "sim.log").read_text()
+    import yaml
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    per_step = {t: n for t, n in counts.items() if t != "/eely/sim/status"}
+    assert set(per_step.values()) == {1500}, counts
+    assert counts["/eely/sim/status"] == 2                  # the start and the end
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["command_timeouts"] == 0 and m["recorded_steps"] == 1500
+    expected = ("SCHED_FIFO priority 10 (loop nodes)" if _rt_permitted(10)
+                else "normal (SCHED_FIFO 10 not permitted)")
+    assert read_run_info(out / "bag")["scheduling"] == expected
+
+
+def test_launch_options_are_checked():
+    bad = eely(["launch", "I.I", "--controller", "pid", "--rt-priority", "120", "--out",
+                "/tmp/never-written"], 64)
+    assert bad.returncode != 0 and "--rt-priority: must be in [0, 99]" in bad.stderr
+    bad = eely(["launch", "I.I", "--controller", "pid", "--max-record-lag", "0", "--out",
+                "/tmp/never-written"], 64)
+    assert bad.returncode != 0 and "--max-record-lag: must be in (0, inf)" in bad.stderr

@@ -196,3 +196,16 @@ def test_inverse_and_adjugate_forms_of_sigma_derivatives_agree(model):
         assert s1 == pytest.approx(s2, rel=1e-10)
         np.testing.assert_allclose(g1, g2, rtol=0, atol=1e-10 * np.abs(g2).max())
         np.testing.assert_allclose(h1, h2, rtol=0, atol=1e-10 * np.abs(h2).max())
+
+
+def test_index_and_gradient_equals_the_fused_evaluation_bit_for_bit(model):
+    """What the supervisor node computes from the joint state alone is exactly what the
+    in-process runner hands it from the controller's evaluation (both rates branches)."""
+    rng = np.random.default_rng(11)
+    for i in range(60):
+        x = random_state(model, rng)
+        ev = model.evaluate(x, rates=bool(i % 2))
+        sigma, grad = model.index_and_gradient(x[7:7 + model.n_joints])
+        assert sigma == ev.sigma
+        np.testing.assert_array_equal(grad, ev.J_sigma[6:])
+        np.testing.assert_array_equal(ev.J_sigma[:6], np.zeros(6))   # [5.14]: q alone

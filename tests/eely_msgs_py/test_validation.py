@@ -13,6 +13,8 @@ from eely_msgs_py.validation import (
     StampGuard,
     command_from_cdr,
     command_from_msg,
+    joints_from_cdr,
+    joints_from_msg,
     state_from_msgs,
     supervisor_from_cdr,
     supervisor_from_msg,
@@ -187,3 +189,38 @@ def test_references_and_supervisor_status_are_validated():
 
 def test_at_least_twenty_variants():
     assert len(COMMAND_VARIANTS) + len(STATE_VARIANTS) >= 20
+
+
+JOINT_VARIANTS = [
+    ("NaN angle", lambda j: j.position.__setitem__(2, math.nan), r"position\[2\].*must be finite"),
+    ("Inf rate", lambda j: j.velocity.__setitem__(0, -math.inf), r"velocity\[0\].*must be finite"),
+    ("absurd angle", lambda j: j.position.__setitem__(4, 40.0), r"position\[4\] \(joint5\): \|40\| exceeds"),
+    ("absurd rate", lambda j: j.velocity.__setitem__(5, 1e4), r"velocity\[5\] \(joint6\)"),
+    ("short position", lambda j: _set(j, "position", j.position[:7]), r"position: expected 8"),
+    ("unknown joint", lambda j: j.name.__setitem__(0, "elbow"), r"unknown name 'elbow'"),
+    ("missing joint", lambda j: _set(j, "name", j.name[1:]), r"missing joint1"),
+    ("negative sec", lambda j: _set(j.header.stamp, "sec", -3), r"header.stamp: must have sec >= 0"),
+]
+
+
+@pytest.mark.parametrize("name,mutate,match", JOINT_VARIANTS, ids=[v[0] for v in JOINT_VARIANTS])
+def test_bad_joint_states_are_rejected_on_either_path(name, mutate, match):
+    """The supervisor's input (the joint state alone): fast path for the run's layout,
+    field by field otherwise; both name the field."""
+    _, joints = _state(mutate_joints=mutate)
+    data = bytes(STORE.serialize_cdr(joints, T.TOPIC_TYPES[T.JOINTS]))
+    with pytest.raises(MessageError, match=match):
+        got = joints_from_cdr(MSGS, data)
+        if got is None:
+            joints_from_msg(_decode(T.JOINTS, data), JOINTS)
+
+
+def test_joint_state_paths_agree_and_return_writable_arrays():
+    _, joints = good_state(6_000_000)
+    data = bytes(STORE.serialize_cdr(joints, T.TOPIC_TYPES[T.JOINTS]))
+    fast = joints_from_cdr(MSGS, data)
+    slow = joints_from_msg(joints, JOINTS)
+    assert fast is not None and fast[0] == slow[0] == 6_000_000
+    for a, b in zip(fast[1:], slow[1:], strict=True):
+        np.testing.assert_array_equal(a, b)
+        assert a.flags.writeable                  # kernels are compiled for writable arrays
