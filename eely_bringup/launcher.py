@@ -5,9 +5,9 @@
 the reference generator, the supervisor (set-based scenarios) and the recorder. Every
 process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the run's ``ROS_DOMAIN_ID``
 (fresh unless given). The parameters of every node go into ``DIR/params.yaml`` and each
-node's output into ``DIR/logs/<node>.log``. The loop's processes run SCHED_FIFO where
-permitted (``LaunchOptions.rt_priority``), the recorder at a lower niceness; the run's info
-says which scheduling it got.
+node's output into ``DIR/logs/<node>.log``. The loop's nodes run SCHED_FIFO where
+permitted (``LaunchOptions.rt_priority``, their ``rt_priority`` parameter), the recorder at
+a lower niceness; the run's info says which scheduling they got.
 
 The run ends when the simulator has done its steps. Ctrl-C (SIGINT) or SIGTERM stops every
 node cleanly, the recorder last, so that the bag is finalised. A node that dies ends the run:
@@ -73,12 +73,13 @@ class LaunchOptions:
     drain_timeout: float = 60.0
     """Wall seconds to let the recorder finish the last steps once the simulator is done."""
     rt_priority: int = 10
-    """SCHED_FIFO priority of the loop's processes (simulator, controller, supervisor,
-    reference; or the composed process); 0 for normal scheduling. As ros2_control does for
-    its control thread: woken by a message, a loop node runs at once instead of waiting for
-    the scheduler's turn, which on a loaded 2-core machine is most of a step's time. Needs
-    root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least this (``limits.conf``); without,
-    the nodes run with normal priority and the run's info says so."""
+    """SCHED_FIFO priority of the loop's nodes (simulator, controller, supervisor, reference;
+    their ``rt_priority`` parameter, taken once each is ready); 0 for normal scheduling.
+    As ros2_control does for its control thread: woken by a message, a loop node runs at
+    once instead of waiting for the scheduler's turn, which on a loaded 2-core machine is
+    most of a step's time. Needs root, CAP_SYS_NICE or an RLIMIT_RTPRIO of at least this
+    (``limits.conf``); without, the nodes run with normal priority and the run's info says
+    so."""
     max_record_lag: float = 1.0
     """Simulated seconds the run may get ahead of what the recorder holds before the
     simulator waits for it (the queues hold 2 s, so nothing is lost)."""
@@ -104,14 +105,15 @@ def expected_matches(topics: list[str], set_based: bool) -> dict[str, dict[str, 
 
 def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
                  n_subscribers: int, wait_for: list[str], complete_at: int = -1,
-                 matches: dict[str, dict[str, int]] | None = None) -> Path:
+                 matches: dict[str, dict[str, int]] | None = None,
+                 rt_priority: int = 0) -> Path:
     """Write ``DIR/params.yaml`` for every node of the run."""
     scenario = opts.scenario
     if Path(scenario).suffix in (".yaml", ".yml"):
         scenario = str(Path(scenario).resolve())
     common = {"scenario": scenario, "overrides": json.dumps(opts.overrides),
               "controller": opts.controller, "gains_file": opts.gains_file,
-              "use_sim_time": True}
+              "use_sim_time": True, "rt_priority": rt_priority}
     params: dict[str, dict[str, dict[str, Any]]] = {
         "/**": {"ros__parameters": common},
         "eely_sim": {"ros__parameters": {"use_sim_time": False,
@@ -120,7 +122,7 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
             "wait_for_nodes": ",".join(wait_for)}},
         "eely_controller": {"ros__parameters": {"lockstep": True}},
         "eely_recorder": {"ros__parameters": {
-            "use_sim_time": False, "out": str((opts.out / "bag").resolve()),
+            "use_sim_time": False, "rt_priority": 0, "out": str((opts.out / "bag").resolve()),
             "topics": topics, "run_info": json.dumps(info), "complete_at": complete_at}},
     }
     for node, counts in (matches or {}).items():
@@ -163,7 +165,7 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
                 *(["eely_supervisor"] if set_based else [])]
     params = write_params(opts, info, topics, 2, wait_for,
                           complete_at=(scenario.steps - 1) * objs.plant.h_ns,
-                          matches=expected_matches(topics, set_based))
+                          matches=expected_matches(topics, set_based), rt_priority=rt_priority)
     domain = opts.domain_id if opts.domain_id is not None else fresh_domain_id()
     env = ros_environment(domain)
     if opts.composed:
@@ -184,11 +186,10 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
             cmd += ["--ros-args", "--params-file", str(params)]
             logs[name] = (out / "logs" / f"{name}.log").open("wb")
             nice = opts.recorder_nice if name == "recorder" else 0
-            rt = rt_priority if name != "recorder" else 0
             procs[name] = subprocess.Popen(
                 cmd, env=env, stdout=logs[name], stderr=subprocess.STDOUT,
                 start_new_session=True,
-                preexec_fn=(lambda n=nice, r=rt: _child_setup(n, r)) if nice or rt else None)
+                preexec_fn=(lambda n=nice: os.nice(n)) if nice else None)
         main = "composed" if opts.composed else "sim"
         while True:
             done = procs[main].poll()
@@ -250,12 +251,6 @@ def _rt_permitted(priority: int) -> bool:
     return True
 
 
-def _child_setup(nice: int, rt_priority: int) -> None:
-    """In a node process before it starts: its niceness and real-time priority."""
-    if nice:
-        os.nice(nice)
-    if rt_priority:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
 
 
 def _raise_interrupt(signum: int, frame: object) -> None:

@@ -94,11 +94,20 @@ def match_counts(v: Any) -> str | None:
     return None
 
 
+def rt_priority_range(v: Any) -> str | None:
+    """Validator: a SCHED_FIFO priority, 0 (normal scheduling) to 99."""
+    ok = isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 99
+    return None if ok else f"must be an integer in [0, 99] (0: normal scheduling), got {v!r}"
+
+
 BASE_PARAMS = {
     "expect_matches": Param("{}", "JSON object: topic -> how many endpoints this node's "
                             "publisher (subscribers) or subscription (publishers) of it must "
                             "have matched before the node announces itself ready (default 1)",
                             match_counts),
+    "rt_priority": Param(0, "SCHED_FIFO priority the node's threads take once it is ready "
+                         "(0: normal scheduling); needs root, CAP_SYS_NICE or an rtprio "
+                         "limit", rt_priority_range),
 }
 """Parameters every node declares."""
 
@@ -246,6 +255,27 @@ class EelyNode(Node):
 
         timer = self.wall_timer(0.02, check)
 
+    def take_rt_priority(self) -> bool:
+        """Give every thread of this process SCHED_FIFO ``rt_priority`` (if set).
+
+        Called once the node is warmed up and connected, so that loading and discovery
+        run at normal priority. Returns whether it did; where it is not permitted the node
+        keeps normal scheduling and warns.
+        """
+        priority = int(self.p("rt_priority"))
+        if priority <= 0:
+            return False
+        try:
+            for tid in os.listdir("/proc/self/task"):
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            self.get_logger().warning(f"rt_priority {priority}: not permitted ({exc}); "
+                                      f"normal scheduling (needs root, CAP_SYS_NICE or an "
+                                      f"rtprio limit of at least {priority})")
+            return False
+        self.get_logger().info(f"running SCHED_FIFO priority {priority}")
+        return True
+
     def announce_ready(self) -> None:
         """Latch ``/eely/ready`` with this node's name (it is warmed up and subscribed)."""
         from std_msgs.msg import String
@@ -253,6 +283,7 @@ class EelyNode(Node):
         from eely_msgs_py.topics import READY, READY_QOS
 
         if getattr(self, "_ready_pub", None) is None:
+            self.take_rt_priority()
             self._ready_pub = self.create_publisher(String, READY, qos_profile(READY_QOS))
         self._ready_pub.publish(String(data=self.get_name()))
 

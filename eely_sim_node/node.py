@@ -151,6 +151,7 @@ class SimNode(EelyNode):
                 self.ready_since = now
             if now - self.ready_since >= float(self.p("start_delay")):
                 self.started = True
+                self.take_rt_priority()
                 self.get_logger().info(f"starting: {self.steps} steps of "
                                        f"{self.plant.h * 1e3:g} ms")
                 self.publish_state()

@@ -158,9 +158,14 @@ def test_a_lagging_recorder_holds_the_simulator_and_loses_nothing(tmp_path):
     assert counts["/eely/sim/status"] == 2                  # the start and the end
     m = json.loads((out / "metrics.json").read_text())
     assert m["command_timeouts"] == 0 and m["recorded_steps"] == 1500
-    expected = ("SCHED_FIFO priority 10 (loop nodes)" if _rt_permitted(10)
+    permitted = _rt_permitted(10)
+    expected = ("SCHED_FIFO priority 10 (loop nodes)" if permitted
                 else "normal (SCHED_FIFO 10 not permitted)")
     assert read_run_info(out / "bag")["scheduling"] == expected
+    for node in ("sim", "controller", "reference"):          # I.I has no supervisor
+        log = (out / "logs" / f"{node}.log").read_text()
+        assert ("running SCHED_FIFO priority 10" in log) == permitted, node
+    assert "SCHED_FIFO" not in (out / "logs" / "recorder.log").read_text()
 
 
 def test_launch_options_are_checked():
