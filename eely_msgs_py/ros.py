@@ -171,8 +171,9 @@ class EelyNode(Node):
     def take_over_sim_time(self) -> bool:
         """Drop rclpy's own ``/clock`` subscription; :meth:`set_sim_time` drives the clock.
 
-        With ``use_sim_time`` rclpy's time source subscribes ``/clock`` best-effort with
-        depth 1 (a tick may be lost under load) and costs one more delivery per step. A node
+        With ``use_sim_time`` rclpy's time source subscribes ``/clock`` itself, keeping only
+        the last tick (one may be overwritten before it is handled, under load), and costs
+        one more delivery per step. A node
         that already receives every tick (:meth:`subscribe_clock`) or the stamp of every
         simulated step (the state topics, in lockstep) sets its simulated time from those
         instead. Returns whether the node runs on simulated time (and now drives it).
@@ -199,7 +200,7 @@ class EelyNode(Node):
             source.clock_callback(Clock(clock=Time(sec=sec, nanosec=nanosec)))
 
     def subscribe_clock(self, callback: Callable[[int], None]) -> Any:
-        """Subscribe ``/clock`` (reliable, raw), driving this node's ROS clock with it.
+        """Subscribe ``/clock`` (raw, keep last 1000), driving this node's ROS clock with it.
 
         ``callback(stamp_ns)`` runs on every tick, after the clock is set; the time source's
         own subscription is dropped (:meth:`take_over_sim_time`), so that there is one
