@@ -153,7 +153,8 @@ def _launch(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     from eely_bringup.replayer import replay
 
-    n = replay(args.dir, args.rate, args.topics, args.wait_for_subscribers)
+    n = replay(args.dir, args.rate, args.topics, args.wait_for_subscribers,
+               wait_for_nodes=args.wait_for_nodes)
     sys.stdout.write(f"published {n} messages\n")
     return 0
 
@@ -238,6 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
     p_play.add_argument("--topics", nargs="+", default=None, help="topics to publish")
     p_play.add_argument("--wait-for-subscribers", type=int, default=0,
                         help="wait until each topic has this many subscribers")
+    p_play.add_argument("--wait-for-nodes", nargs="+", default=(), metavar="NODE",
+                        help="wait until these nodes have announced themselves on "
+                             "/eely/ready (their inputs are matched)")
     p_bag = sub.add_parser("bag", help="bag tools")
     bag_sub = p_bag.add_subparsers(dest="bag_command", required=True)
     p_rec = bag_sub.add_parser("recover", help="rebuild a readable bag after a killed recorder")

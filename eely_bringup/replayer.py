@@ -35,8 +35,14 @@ def bag_topics(path: str | Path) -> dict[str, str]:
 
 def replay(path: str | Path, rate: float = 1.0, topics: Sequence[str] | None = None,
            wait_for_subscribers: int = 0, wait_timeout: float = 30.0,
-           args: Sequence[str] | None = None) -> int:
-    """Publish a bag again; returns the number of messages published."""
+           args: Sequence[str] | None = None, wait_for_nodes: Sequence[str] = ()) -> int:
+    """Publish a bag again; returns the number of messages published.
+
+    ``wait_for_subscribers`` counts our publishers' matched subscriptions; the loop nodes
+    subscribe best effort, and a best-effort reader takes samples only once it has matched
+    the writer too, so ``wait_for_nodes`` also waits until those nodes have announced
+    themselves on ``/eely/ready`` (which they do once each of their inputs is matched).
+    """
     if not rate > 0:
         raise BagError(f"rate: must be in (0, inf), got {rate}")
     path = Path(path)
@@ -56,11 +62,15 @@ def replay(path: str | Path, rate: float = 1.0, topics: Sequence[str] | None = N
         deadline = time.monotonic() + wait_timeout
         # matched subscriptions of our own publishers (DDS-level matching, not just the
         # graph), so that nothing published at the start is lost
-        while wait_for_subscribers and time.monotonic() < deadline and not all(
+        def announced() -> bool:
+            names = {i.node_name for i in node.get_publishers_info_by_topic(T.READY)}
+            return set(wait_for_nodes) <= names
+
+        while time.monotonic() < deadline and not (all(
                 pubs[t].get_subscription_count() >= wait_for_subscribers for t in chosen
-                if t != T.CLOCK):
+                if t != T.CLOCK) and announced()):
             rclpy.spin_once(node, timeout_sec=0.05)
-        time.sleep(0.5 if wait_for_subscribers else 0.0)
+        time.sleep(0.5 if wait_for_subscribers or wait_for_nodes else 0.0)
         t0_log: int | None = None
         t0_wall = time.monotonic()
         for topic, log_ns, data in read_messages(bag, set(chosen)):

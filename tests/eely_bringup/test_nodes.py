@@ -133,7 +133,9 @@ def test_controller_fed_by_a_replayed_bag_reproduces_the_recorded_commands(tmp_p
     params = _params(tmp_path / "p.yaml", {"scenario": "III", "controller": "gsta",
                                            "overrides": json.dumps(
                                                {"tasks.0.set_based.sigma_min": 0.284}),
-                                           "use_sim_time": True})
+                                           "use_sim_time": True,
+                                           "expect_matches": json.dumps(
+                                               {T.CONTROLLER_STATUS: 0})})
     ctrl = _node("controller", params, 71, tmp_path / "controller.log")
     probe = _Probe(71)
     got: dict[int, np.ndarray] = {}
@@ -142,7 +144,8 @@ def test_controller_fed_by_a_replayed_bag_reproduces_the_recorded_commands(tmp_p
         lambda m: got.__setitem__(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
                                   np.array(m.effort)), 100)
     try:
-        replay = eely(["replay", str(run), "--rate", "0.3", "--wait-for-subscribers", "1", "--topics",
+        replay = eely(["replay", str(run), "--rate", "0.3", "--wait-for-subscribers", "1",
+                       "--wait-for-nodes", "eely_controller", "--topics",
                        T.ODOMETRY, T.JOINTS, T.REFERENCE_HEAD,
                        T.SUPERVISOR_STATUS], 71, timeout=300)
         assert replay.returncode == 0, replay.stderr
@@ -254,7 +257,9 @@ def test_simulator_rejects_bad_commands_keeps_running_and_holds_the_last_valid(t
     params = _params(tmp_path / "p.yaml", {"scenario": "III"},
                      eely_sim={"use_sim_time": False, "wait_for_subscribers": 1,
                                "command_timeout": 1.5, "timeout_policy": "hold",
-                               "steps": 4, "start_delay": 0.5})
+                               "steps": 4, "start_delay": 0.5,
+                               # the command subscription (best effort) matched first
+                               "expect_matches": json.dumps({T.ACTUATORS: 1})})
     sim = _node("sim", params, 73, tmp_path / "sim.log")
     probe = _Probe(73)
     qos = qos_profile(T.CONTROL_QOS)
