@@ -18,7 +18,7 @@ from rclpy.node import Node
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import read_messages
 from eely_msgs_py.errors import BagError
-from eely_msgs_py.ros import message_class, qos_profile
+from eely_msgs_py.ros import announced_nodes, message_class, qos_profile
 
 
 def bag_topics(path: str | Path) -> dict[str, str]:
@@ -62,13 +62,9 @@ def replay(path: str | Path, rate: float = 1.0, topics: Sequence[str] | None = N
         deadline = time.monotonic() + wait_timeout
         # matched subscriptions of our own publishers (DDS-level matching, not just the
         # graph), so that nothing published at the start is lost
-        def announced() -> bool:
-            names = {i.node_name for i in node.get_publishers_info_by_topic(T.READY)}
-            return set(wait_for_nodes) <= names
-
         while time.monotonic() < deadline and not (all(
                 pubs[t].get_subscription_count() >= wait_for_subscribers for t in chosen
-                if t != T.CLOCK) and announced()):
+                if t != T.CLOCK) and set(wait_for_nodes) <= announced_nodes(node)):
             rclpy.spin_once(node, timeout_sec=0.05)
         time.sleep(0.5 if wait_for_subscribers or wait_for_nodes else 0.0)
         t0_log: int | None = None

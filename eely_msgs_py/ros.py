@@ -313,6 +313,18 @@ class EelyNode(Node):
         """Release resources before the node is destroyed (override)."""
 
 
+def announced_nodes(node: Node) -> set[str]:
+    """Names of the nodes that have announced themselves on ``/eely/ready``.
+
+    A node announces itself by creating its ``/eely/ready`` publisher (and latching its name
+    on it); the graph's list of those publishers is what counts, so a latched message that
+    is not delivered cannot stall a start.
+    """
+    from eely_msgs_py.topics import READY
+
+    return {i.node_name for i in node.get_publishers_info_by_topic(READY)}
+
+
 def make_executor() -> Any:
     """The executor of a node process: rclpy's EventsExecutor (callbacks never concurrent).
 

@@ -207,7 +207,6 @@ class ControllerNode(EelyNode):
         except Exception as exc:  # noqa: BLE001 - a bad state must not kill the node
             self.reject(f"model evaluation at t = {t:.3f} s failed: {exc}")
             return
-        self.trace("evaluated", stamp)
         self.states[stamp] = (x, ev)
         self.try_compute(stamp)
 
@@ -273,7 +272,6 @@ class ControllerNode(EelyNode):
             active = [True] * len(self.specs)
             active[self.sigma_idx] = mode == MODE_ACTIVE
         t = stamp / 1e9
-        self.trace("compute", stamp)
         try:
             out = self.ctrl.step(stamp, x, refs, active, ev, t=t)
         except Exception as exc:  # noqa: BLE001 - a bad step must not kill the node

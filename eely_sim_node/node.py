@@ -14,7 +14,9 @@ keeps waiting and keeps its last valid command.
 
 Parameters: ``scenario``, ``overrides`` (JSON), ``command_timeout`` [s],
 ``timeout_policy``, ``wait_for_subscribers`` (start once every state topic has that many
-subscribers), ``wait_for_recorder``, ``start_delay`` [s], ``steps`` (-1: the scenario's).
+subscribers), ``wait_for_nodes``, ``start_delay`` [s], ``steps`` (-1: the scenario's),
+``max_thrust``, ``max_torque``, ``max_record_lag`` [s]; and every node's
+``expect_matches`` and ``rt_priority``.
 """
 
 from __future__ import annotations
@@ -34,7 +36,16 @@ from eely_bringup.runner import run_config
 from eely_msgs_py import MessageError
 from eely_msgs_py import topics as T
 from eely_msgs_py.cdr import header_stamp_ns
-from eely_msgs_py.ros import EelyNode, Param, non_negative, one_of, positive, qos_profile, run_nodes
+from eely_msgs_py.ros import (
+    EelyNode,
+    Param,
+    announced_nodes,
+    non_negative,
+    one_of,
+    positive,
+    qos_profile,
+    run_nodes,
+)
 from eely_msgs_py.validation import InputLimits, command_from_cdr, command_from_msg
 
 
@@ -123,9 +134,7 @@ class SimNode(EelyNode):
         or its ``expect_matches`` count; the command subscription its ``expect_matches``
         count of publishers (default 0).
 
-        A node announces itself by creating its ``/eely/ready`` publisher (and latching its
-        name on it); the graph's list of those publishers is what is checked, so a latched
-        message that is not delivered cannot stall the start.
+        Announcements are read from the graph (:func:`~eely_msgs_py.ros.announced_nodes`).
         """
         n = int(self.p("wait_for_subscribers"))
         subs = all(p.get_subscription_count()
@@ -134,7 +143,7 @@ class SimNode(EelyNode):
         subs = subs and (self.command_sub.get_publisher_count()
                          >= self.expected_matches(T.ACTUATORS, 0))
         if self.waiting:
-            announced = {i.node_name for i in self.get_publishers_info_by_topic(T.READY)}
+            announced = announced_nodes(self)
             for name in sorted(self.waiting & announced):
                 self.get_logger().info(f"{name} is ready")
             self.waiting -= announced
@@ -232,7 +241,6 @@ class SimNode(EelyNode):
     def advance(self, u: np.ndarray) -> None:
         """Integrate one step with ``u`` and publish the next state (or finish)."""
         self.plant.advance(u)
-        self.trace("stepped", self.plant.k * self.plant.h_ns)
         self.applied = u
         if self.plant.k >= self.steps or not np.all(np.isfinite(self.plant.x)):
             self.finished = True
