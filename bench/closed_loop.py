@@ -20,7 +20,7 @@ import tempfile
 from pathlib import Path
 
 from eely_bringup.runner import PARTS, build_run, real_time_factor, simulate
-from eely_bringup.scenario import load_scenario
+from eely_model.scenario import load_scenario
 from eely_msgs_py.bag import BagWriter
 from eely_osf_controller import load_gains
 

@@ -30,7 +30,7 @@ import yaml
 
 from eely_bringup.launcher import LaunchOptions, launch
 from eely_bringup.runner import build_run, real_time_factor, simulate
-from eely_bringup.scenario import load_scenario
+from eely_model.scenario import load_scenario
 from eely_msgs_py.bag import read_run_info
 from eely_osf_controller import load_gains
 

@@ -20,6 +20,8 @@ import numpy as np
 import yaml
 
 from eely_model import EelyModelError, load_model
+from eely_model.jit import check_kernel_cache
+from eely_msgs_py.errors import ContractError
 
 U_SHAPE = np.array([np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0])
 
@@ -51,7 +53,7 @@ def _model_report(params: str | None) -> str:
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """``KEY=VALUE`` pairs -> flat dotted overrides (values are YAML).
 
-    Keys starting with ``gains.`` are gains (see :func:`eely_bringup.runner.split_overrides`).
+    Keys starting with ``gains.`` are gains (see :func:`eely_model.scenario.split_overrides`).
     """
     from eely_bringup.errors import ScenarioError
 
@@ -90,13 +92,8 @@ def _sim(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from eely_bringup.errors import RunError
-    from eely_bringup.runner import (
-        build_run,
-        real_time_factor,
-        run_to_directory,
-        split_overrides,
-    )
-    from eely_bringup.scenario import load_scenario
+    from eely_bringup.runner import build_run, real_time_factor, run_to_directory
+    from eely_model.scenario import load_scenario, split_overrides
     from eely_osf_controller import load_gains
 
     sc_over, gain_over = split_overrides(parse_overrides(args.set or []))
@@ -184,7 +181,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _scenarios() -> int:
-    from eely_bringup.scenario import list_scenarios, load_scenario
+    from eely_model.scenario import list_scenarios, load_scenario
 
     for sid, title, path in list_scenarios():
         sc = load_scenario(path)
@@ -255,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``eely`` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
+    check_kernel_cache()
     try:
         if args.command == "model":
             sys.stdout.write(_model_report(args.params) + "\n")
@@ -271,7 +269,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _replay(args)
         if args.command == "bag":
             return _bag(args)
-    except EelyModelError as exc:
+    except (EelyModelError, ContractError) as exc:
         sys.stderr.write(f"eely: error: {exc}\n")
         return 2
     return 0

@@ -1,12 +1,10 @@
-"""Exceptions of the bring-up package (scenarios, runs, reports)."""
+"""Exceptions of the bring-up package (runs, reports); scenario errors come from eely_model."""
 
 from __future__ import annotations
 
-from eely_model.errors import EelyModelError, ParameterError
+from eely_model.errors import EelyModelError, ScenarioError
 
-
-class ScenarioError(ParameterError):
-    """A scenario file or override is invalid (the message names the field and range)."""
+__all__ = ["RunError", "ScenarioError"]
 
 
 class RunError(EelyModelError, RuntimeError):

@@ -31,10 +31,17 @@ from typing import IO, Any
 import yaml
 
 from eely_bringup.errors import RunError
-from eely_bringup.runner import build_run, run_info, run_topics, split_overrides
-from eely_bringup.scenario import load_scenario
+from eely_bringup.runner import describe_run, run_messages, run_topics
+from eely_model.scenario import (
+    Scenario,
+    scenario_data,
+    scenario_from_dict,
+    split_overrides,
+    write_scenario,
+)
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import RUN_INFO, update_custom_data
+from eely_osf_controller import LAWS, load_gains
 
 STOP_ORDER = ("sim", "reference", "supervisor", "controller", "recorder")
 
@@ -104,16 +111,18 @@ def expected_matches(topics: list[str], set_based: bool) -> dict[str, dict[str, 
 
 
 def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
-                 n_subscribers: int, wait_for: list[str], complete_at: int = -1,
+                 n_subscribers: int, wait_for: list[str], scenario_file: Path,
+                 gains_overrides: dict[str, Any], complete_at: int = -1,
                  matches: dict[str, dict[str, int]] | None = None,
                  rt_priority: int = 0) -> Path:
-    """Write ``DIR/params.yaml`` for every node of the run."""
-    scenario = opts.scenario
-    if Path(scenario).suffix in (".yaml", ".yml"):
-        scenario = str(Path(scenario).resolve())
-    common = {"scenario": scenario, "overrides": json.dumps(opts.overrides),
-              "controller": opts.controller, "gains_file": opts.gains_file,
-              "use_sim_time": True, "rt_priority": rt_priority}
+    """Write ``DIR/params.yaml`` for every node of the run.
+
+    Every node reads the run's one resolved scenario file (``scenario_file``); what is left
+    in ``overrides`` are the gains overrides (``gains.*`` keys) for the controller.
+    """
+    common = {"scenario": str(scenario_file.resolve()), "duration": 0.0,
+              "overrides": json.dumps(gains_overrides), "controller": opts.controller,
+              "gains_file": opts.gains_file, "use_sim_time": True, "rt_priority": rt_priority}
     params: dict[str, dict[str, dict[str, Any]]] = {
         "/**": {"ros__parameters": common},
         "eely_sim": {"ros__parameters": {"use_sim_time": False,
@@ -134,45 +143,97 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
     return path
 
 
-def launch(opts: LaunchOptions) -> dict[str, Any]:
-    """Run a scenario through the node graph; return the metrics (raises RunError)."""
-    from eely_bringup.analysis import analyse_run
-    from eely_osf_controller import load_gains
+@dataclass(frozen=True)
+class RunPlan:
+    """What a launched run starts: its parameter file and its nodes.
 
+    Attributes
+    ----------
+    scenario : the run's validated scenario (as written to ``scenario_file``).
+    scenario_file : ``DIR/scenario.yaml``, the resolved scenario every node reads.
+    params_file : ``DIR/params.yaml``, every node's parameters.
+    nodes : ``(name, package, executable)`` of each node, in start order.
+    info : the run description stored in the bag.
+    """
+
+    scenario: Scenario
+    scenario_file: Path
+    params_file: Path
+    nodes: tuple[tuple[str, str, str], ...]
+    info: dict[str, Any]
+
+    @property
+    def set_based(self) -> bool:
+        """Whether the run has a supervisor."""
+        return self.scenario.set_based_task is not None
+
+
+NODE_EXECUTABLES = {"recorder": ("eely_bringup", "recorder"),
+                    "reference": ("eely_reference", "reference_node"),
+                    "controller": ("eely_osf_controller", "controller_node"),
+                    "supervisor": ("eely_osf_controller", "supervisor_node"),
+                    "sim": ("eely_sim_node", "sim_node")}
+"""Node name -> (ROS package, executable) as installed under ``lib/<package>/``."""
+
+
+def prepare(opts: LaunchOptions) -> RunPlan:
+    """Validate the options, write the run's scenario and parameter files; the plan.
+
+    The configuration enters here once: the scenario is read with the overrides applied,
+    validated, and written to ``DIR/scenario.yaml``; every node reads that file. Both
+    ``eely launch`` and ``ros2 launch eely_bringup eely.launch.py`` call this.
+    """
     if not 0.0 < opts.max_record_lag < math.inf:
         raise RunError(f"--max-record-lag: must be in (0, inf) s, got {opts.max_record_lag}")
     if not 0 <= opts.rt_priority <= 99:
         raise RunError(f"--rt-priority: must be in [0, 99] (0: normal scheduling), got "
                        f"{opts.rt_priority}")
+    if opts.controller not in LAWS:
+        raise RunError(f"--controller: must be one of {', '.join(LAWS)}, got "
+                       f"{opts.controller!r}")
     sc_over, gains_over = split_overrides(opts.overrides)
-    scenario = load_scenario(opts.scenario, sc_over)
-    objs = build_run(scenario, opts.controller, load_gains(opts.gains_file or None,
-                                                           gains_over))
+    data, source = scenario_data(opts.scenario, sc_over)
+    scenario = scenario_from_dict(data, str(source))
+    load_gains(opts.gains_file or None, gains_over)           # validated before anything runs
     out = opts.out
     if (out / "bag").exists():
         raise RunError(f"{out / 'bag'} already exists (runs never overwrite)")
     (out / "logs").mkdir(parents=True, exist_ok=True)
-    set_based = objs.supervisor is not None
-    info = run_info(objs, scenario.steps, 1)
+    scenario_file = write_scenario(data, out / "scenario.yaml")
+    set_based = scenario.set_based_task is not None
+    info = describe_run(scenario, opts.controller, run_messages(scenario), scenario.steps, 1)
     info["graph"] = "composed" if opts.composed else "processes"
     rt_priority = opts.rt_priority if _rt_permitted(opts.rt_priority) else 0
     info["scheduling"] = (f"SCHED_FIFO priority {rt_priority} (loop nodes)" if rt_priority
                           else "normal" + (f" (SCHED_FIFO {opts.rt_priority} not permitted)"
                                            if opts.rt_priority else ""))
-    topics = list(run_topics(objs))
+    topics = list(run_topics(scenario))
     # every node announces itself once its endpoints are matched (expected_matches)
     wait_for = ["eely_recorder", "eely_reference", "eely_controller",
                 *(["eely_supervisor"] if set_based else [])]
-    params = write_params(opts, info, topics, 2, wait_for,
-                          complete_at=(scenario.steps - 1) * objs.plant.h_ns,
+    gains_only = {k: v for k, v in opts.overrides.items() if k.startswith("gains.")}
+    params = write_params(opts, info, topics, 2, wait_for, scenario_file, gains_only,
+                          complete_at=scenario.last_stamp_ns,
                           matches=expected_matches(topics, set_based), rt_priority=rt_priority)
+    names = ["recorder", "reference", "controller", *(["supervisor"] if set_based else []),
+             "sim"]
+    return RunPlan(scenario, scenario_file, params,
+                   tuple((n, *NODE_EXECUTABLES[n]) for n in names), info)
+
+
+def launch(opts: LaunchOptions) -> dict[str, Any]:
+    """Run a scenario through the node graph; return the metrics (raises RunError)."""
+    from eely_bringup.analysis import analyse_run
+
+    plan = prepare(opts)
+    scenario, info, params, out = plan.scenario, plan.info, plan.params_file, opts.out
+    set_based = plan.set_based
     domain = opts.domain_id if opts.domain_id is not None else fresh_domain_id()
     env = ros_environment(domain)
     if opts.composed:
         names = ["composed"]
     else:
-        names = ["recorder", "reference", "controller", *(["supervisor"] if set_based else []),
-                 "sim"]
+        names = [n for n, _, _ in plan.nodes]
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, IO[bytes]] = {}
     status, reason = "completed", ""

@@ -36,6 +36,7 @@ def _factory(name: str, with_supervisor: bool = True) -> Callable[[], list[Any]]
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the node (or nodes) NAME; the remaining arguments go to rclpy."""
+    from eely_model.jit import check_kernel_cache
     from eely_msgs_py.ros import run_nodes
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -48,6 +49,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv and argv[0] == "--no-supervisor":
         argv.pop(0)
         with_sup = False
+    check_kernel_cache()
     return run_nodes(_factory(name, with_sup), ["eely", *argv],
                      drain_s=0.5 if name == "composed" else 0.0)
 

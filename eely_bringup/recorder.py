@@ -8,13 +8,21 @@ starts only when nothing can be lost. On shutdown (Ctrl-C, SIGTERM) the bag is f
 the recorder is killed (SIGKILL) the chunks written so far survive (at most 0.5 s of log
 time is lost) and ``eely bag recover DIR`` rebuilds a readable bag.
 
-With ``complete_at`` (a stamp [ns], set by the launcher to the last step's) the recorder
-ends by itself once every topic has reached that stamp (``/eely/sim/status``: its final
-message, one step later), so a recorder that lags behind the run loses nothing at the end.
+What it records, when the run is complete and the run's description all come from the
+scenario (``scenario``, ``duration``, ``overrides``, ``controller``, as every node takes
+them), so that the recorder started on its own with the shipped parameter file records
+exactly what that scenario's run publishes: no reference topic the scenario has no task
+for, no supervisor status without a set-based task. The launcher sets the same values
+explicitly (``topics``, ``complete_at``, ``run_info``).
 
-Parameters: ``out`` (bag directory, must not exist), ``topics`` (default: every topic of
-the contract), ``run_info`` (JSON stored in the bag for ``eely report``), ``complete_at``
-(-1: record until shutdown).
+It ends by itself once every topic has reached the last step's stamp (``complete_at``;
+``/eely/sim/status``: its final message, one step later), so a recorder that lags behind
+the run loses nothing at the end; ``until_shutdown`` records until Ctrl-C instead. While
+some topic has no publisher yet it says which, every few seconds.
+
+Parameters: ``out`` (bag directory, must not exist), ``topics`` (empty: the scenario's),
+``run_info`` (JSON stored in the bag for ``eely report``; empty: described from the
+scenario), ``complete_at`` (-1: the scenario's last step), ``until_shutdown``.
 """
 
 from __future__ import annotations
@@ -26,15 +34,30 @@ from typing import Any
 
 from rosgraph_msgs.msg import Clock
 
+from eely_bringup.runner import describe_run, run_messages, run_topics
+from eely_model.jit import check_kernel_cache
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import RUN_INFO, BagWriter
 from eely_msgs_py.cdr import header_stamp_ns
-from eely_msgs_py.errors import MessageError
+from eely_msgs_py.errors import MessageError, NodeParameterError
 from eely_msgs_py.messages import RunMessages
-from eely_msgs_py.ros import EelyNode, Param, message_class, qos_profile, qos_to_spec, run_nodes
+from eely_msgs_py.ros import (
+    SCENARIO_PARAMS,
+    EelyNode,
+    Param,
+    message_class,
+    non_negative,
+    one_of,
+    qos_profile,
+    qos_to_spec,
+    run_nodes,
+)
+from eely_osf_controller import LAWS
 
 
 def _topics(v: Any) -> str | None:
+    if not isinstance(v, list | tuple):
+        return f"must be a list of topic names, got {v!r}"
     bad = [t for t in v if t not in T.TOPIC_TYPES]
     return f"unknown topics {bad}; allowed: {', '.join(T.TOPIC_TYPES)}" if bad else None
 
@@ -45,20 +68,35 @@ class RecorderNode(EelyNode):
     PARAMS = {
         "out": Param("bag", "bag directory to write (must not exist)",
                      lambda v: None if v else "must be a directory path"),
-        "topics": Param(list(T.TOPIC_TYPES), "topics to record", _topics),
-        "run_info": Param("{}", "JSON run description stored in the bag"),
-        "ready_delay": Param(0.3, "wall seconds between all publishers matched and ready"),
+        **SCENARIO_PARAMS,
+        "controller": Param("gsta", "the run's task law (for the run description)",
+                            one_of(*LAWS)),
+        "topics": Param([""], "topics to record ([''] or []: those the scenario's run "
+                        "publishes)", lambda v: None if list(v) in ([""], [])
+                        else _topics(v)),
+        "run_info": Param("", "JSON run description stored in the bag ('': described from "
+                          "the scenario)"),
+        "ready_delay": Param(0.3, "wall seconds between all publishers matched and ready",
+                             non_negative),
         "complete_at": Param(-1, "stamp [ns] of the run's last step: finish once every topic "
-                             "has reached it (-1: record until shutdown)",
+                             "has reached it (-1: the scenario's last step)",
                              lambda v: None if isinstance(v, int) and v >= -1
                              else f"must be an integer >= -1, got {v!r}"),
+        "until_shutdown": Param(False, "record until Ctrl-C instead of ending once complete"),
     }
 
     def __init__(self) -> None:
         super().__init__("eely_recorder")
-        self.topic_list = list(self.p("topics"))
+        scenario, _ = self.load_scenario()
+        chosen = [t for t in self.p("topics") if t]
+        self.topic_list = chosen or list(run_topics(scenario))
         self.step_topics = set(self.topic_list) - {T.SIM_STATUS}   # the others: on change
-        self.info = json.loads(self.p("run_info") or "{}")
+        text = self.p("run_info")
+        try:
+            self.info = json.loads(text) if text else describe_run(
+                scenario, self.p("controller"), run_messages(scenario), scenario.steps)
+        except json.JSONDecodeError as exc:
+            raise NodeParameterError(f"parameter run_info: not valid JSON ({exc})") from exc
         self.buffer: list[tuple[str, int, bytes]] = []
         self.bag: BagWriter | None = None
         self.matched_at: float | None = None
@@ -70,8 +108,9 @@ class RecorderNode(EelyNode):
                 qos_profile(T.TOPIC_QOS[topic]), raw=True)
         self.timer = self.wall_timer(0.05, self.check_ready)
         self.count = 0
-        self.complete_at = int(self.p("complete_at"))
-        self.ends_run = self.complete_at >= 0
+        at = int(self.p("complete_at"))
+        self.complete_at = scenario.last_stamp_ns if at < 0 else at
+        self.ends_run = not self.p("until_shutdown")
         self.pending = set(self.topic_list)         # topics that have not reached the end
         self.last_stamp: dict[str, int] = {}        # per-step topics: latest stamp held
         self.progress_pub = self.create_publisher(Clock, T.RECORDER_PROGRESS,
@@ -89,9 +128,13 @@ class RecorderNode(EelyNode):
         """Create the bag once every subscription is matched to a publisher; announce it."""
         if self.bag is not None:
             return
-        if not all(s.get_publisher_count() >= 1 for s in self.subs.values()):
+        missing = [t for t, s in self.subs.items() if s.get_publisher_count() < 1]
+        if missing:
             self.matched_at = None
+            self.report_wait(f"a publisher of {', '.join(missing)} (the bag opens once every "
+                             f"recorded topic has one)")
             return
+        self.wait_over()
         now = time.monotonic()
         if self.matched_at is None:
             self.matched_at = now
@@ -147,6 +190,7 @@ class RecorderNode(EelyNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Console entry point ``eely-recorder``."""
+    check_kernel_cache()
     return run_nodes(lambda: [RecorderNode()], args)
 
 

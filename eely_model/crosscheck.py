@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from eely_model.hydrodynamics import rigid_body_inertia
+from eely_model.layout import layout
 from eely_model.lie import skew
 from eely_model.parameters import ModelParameters
 
@@ -37,9 +38,10 @@ def pinocchio_chain(params: ModelParameters) -> tuple[Any, Any]:
 
 def pinocchio_configuration(x: np.ndarray, n_q: int) -> tuple[np.ndarray, np.ndarray]:
     """Map our state ``x`` to pinocchio's ``(q, v)`` (quaternion reordered to xyzw)."""
-    quat = x[3:7] / np.linalg.norm(x[3:7])
-    q = np.concatenate([x[0:3], quat[1:4], quat[0:1], x[7:7 + n_q]])
-    v = np.asarray(x[7 + n_q:], dtype=float).copy()
+    lay = layout(n_q)
+    quat = x[lay.p_b] / np.linalg.norm(x[lay.p_b])
+    q = np.concatenate([x[lay.t_b], quat[1:4], quat[0:1], x[lay.q]])
+    v = np.asarray(x[lay.zeta], dtype=float).copy()
     return q, v
 
 

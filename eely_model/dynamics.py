@@ -21,7 +21,12 @@ import numpy as np
 from eely_model.arrays import KernelModel
 from eely_model.hydrodynamics import link_damping
 from eely_model.jit import kernel
-from eely_model.kinematics import chain_placements, link_jacobians, link_velocities
+from eely_model.kinematics import (
+    chain_placements,
+    link_jacobians,
+    link_velocities,
+    state_parts,
+)
 from eely_model.lie import cross, momentum_cross, quat_rate, quat_to_rot
 from eely_model.linalg import cholesky_solve
 
@@ -162,20 +167,20 @@ def state_derivative(km: KernelModel, x: np.ndarray, u: np.ndarray, v_c: np.ndar
     over the step. The quaternion is used as given (normalised for R only).
     """
     n_q = km.lengths.shape[0] - 1
-    quat = x[3:7]
-    q = x[7:7 + n_q]
-    nu_b = x[7 + n_q:13 + n_q]
-    qd = x[13 + n_q:13 + 2 * n_q]
+    _, quat, q, nu_b, qd = state_parts(x, n_q)
     rot_b = quat_to_rot(quat)
     r_rel, _, r_joint = chain_placements(q, km.axes, km.lengths)
     jac = link_jacobians(r_joint, km.axes, km.lengths)
     m, c, d, g = dynamics_terms(km, r_rel, r_joint, jac, nu_b, qd, rot_b, v_c, v_c_dot)
     tau = generalized_force(km, jac, u)
     xdot = np.empty_like(x)
-    xdot[0:3] = rot_b @ nu_b[:3]
-    xdot[3:7] = quat_rate(quat, nu_b[3:])
-    xdot[7:7 + n_q] = qd
-    xdot[7 + n_q:] = cholesky_solve(m, tau - c - d - g)
+    t_dot, p_dot, q_dot, nu_dot, qd_dot = state_parts(xdot, n_q)
+    t_dot[:] = rot_b @ nu_b[:3]
+    p_dot[:] = quat_rate(quat, nu_b[3:])
+    q_dot[:] = qd
+    zeta_dot = cholesky_solve(m, tau - c - d - g)
+    nu_dot[:] = zeta_dot[:6]
+    qd_dot[:] = zeta_dot[6:]
     return xdot
 
 
@@ -184,8 +189,7 @@ def dynamics_at_state(km: KernelModel, x: np.ndarray, v_c: np.ndarray, v_c_dot: 
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(M, C zeta, D zeta, g)`` at the state ``x`` (layout of :func:`state_derivative`)."""
     n_q = km.lengths.shape[0] - 1
-    q = x[7:7 + n_q]
+    _, quat, q, nu_b, qd = state_parts(x, n_q)
     r_rel, _, r_joint = chain_placements(q, km.axes, km.lengths)
     jac = link_jacobians(r_joint, km.axes, km.lengths)
-    return dynamics_terms(km, r_rel, r_joint, jac, x[7 + n_q:13 + n_q], x[13 + n_q:],
-                          quat_to_rot(x[3:7]), v_c, v_c_dot)
+    return dynamics_terms(km, r_rel, r_joint, jac, nu_b, qd, quat_to_rot(quat), v_c, v_c_dot)

@@ -21,3 +21,7 @@ class ParameterError(EelyModelError, ValueError):
 
 class StateError(EelyModelError, ValueError):
     """A state, input or configuration vector has the wrong shape or is not finite."""
+
+
+class ScenarioError(ParameterError):
+    """A scenario file or override is invalid (the message names the field and range)."""

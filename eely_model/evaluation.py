@@ -18,7 +18,12 @@ from eely_model.actuation import (
 from eely_model.arrays import KernelModel
 from eely_model.dynamics import dynamics_terms, mass_matrix_from_jacobians
 from eely_model.jit import kernel
-from eely_model.kinematics import chain_placements, link_jacobian_rates, link_jacobians
+from eely_model.kinematics import (
+    chain_placements,
+    link_jacobian_rates,
+    link_jacobians,
+    state_parts,
+)
 from eely_model.lie import quat_to_rot
 
 
@@ -40,10 +45,7 @@ def evaluate_all(km: KernelModel, x: np.ndarray, v_c: np.ndarray, v_c_dot: np.nd
     """
     n = km.lengths.shape[0]
     n_q = n - 1
-    quat = x[3:7]
-    q = x[7:7 + n_q]
-    nu_b = x[7 + n_q:13 + n_q]
-    qd = x[13 + n_q:13 + 2 * n_q]
+    t_b, quat, q, nu_b, qd = state_parts(x, n_q)
     rot_b = quat_to_rot(quat)
     r_rel, p_rel, r_joint = chain_placements(q, km.axes, km.lengths)
     jac = link_jacobians(r_joint, km.axes, km.lengths)
@@ -51,7 +53,7 @@ def evaluate_all(km: KernelModel, x: np.ndarray, v_c: np.ndarray, v_c_dot: np.nd
     b = actuation_matrix_from_jacobians(km, jac)
     j_sigma = np.zeros(n_z)
     j_sigma_dot = np.zeros(n_z)
-    t_h = x[0:3] + rot_b @ p_rel[n - 1]
+    t_h = t_b + rot_b @ p_rel[n - 1]
     r_h = rot_b @ r_rel[n - 1]
     if not rates:
         m = mass_matrix_from_jacobians(km, jac)

@@ -6,10 +6,12 @@ Setting ``NUMBA_DISABLE_JIT=1`` runs exactly the same code as ordinary Python (s
 steppable in a debugger).
 
 numba keys a cached kernel on its own source file only: a kernel that calls a kernel of
-another module keeps the old callee compiled in after that module changes. So the cache
-of a kernel-bearing package is dropped whenever any of its sources, or any source of
-``eely_model`` (whose kernels the other packages call), changes: a hash over all of them,
-checked once at import by :func:`invalidate_stale_cache`.
+another module keeps the old callee compiled in after that module changes. So the caches
+of every kernel-bearing package of the suite (``eely_model``, ``eely_reference``,
+``eely_osf_controller``, found beside this package on disk) are dropped together whenever
+any of their kernel sources changes: :func:`check_kernel_cache`, called once by each
+program's entry point (the ``eely`` command, every node's ``main``, the test suite and the
+benchmarks) before the first kernel runs. Importing a module never touches the cache.
 """
 
 from __future__ import annotations
@@ -26,41 +28,46 @@ F = TypeVar("F", bound=Callable[..., Any])
 _STAMP = "eely_kernels.stamp"
 
 
-def invalidate_stale_cache(package: Path) -> None:
-    """Drop the numba cache of ``package`` if it or ``eely_model`` changed since it was built.
+def kernel_sources(root: Path | None = None) -> list[Path]:
+    """Every module of the suite's packages that defines kernels (``root``: their folder)."""
+    root = Path(__file__).resolve().parent.parent if root is None else root
+    return [src for src in sorted(root.glob("eely_*/*.py")) if b"@kernel" in src.read_bytes()]
+
+
+def check_kernel_cache(root: Path | None = None) -> bool:
+    """Drop the numba caches of the suite if any kernel source changed since they were built.
+
+    One stamp (a hash over every kernel source and numba's version) covers every package,
+    kept in ``eely_model/__pycache__``. Returns whether the caches were dropped. A
+    read-only install is left alone (numba then uses its own user-wide cache).
 
     Parameters
     ----------
-    package : directory of a package whose modules define kernels.
+    root : folder holding the ``eely_*`` packages (default: the one holding this package).
     """
-    package = package.resolve()
-    core = Path(__file__).resolve().parent
-    digest = hashlib.sha256()
-    for folder in sorted({core, package}):
-        for source in sorted(folder.glob("*.py")):
-            text = source.read_bytes()
-            if b"@kernel" not in text:        # only modules that define kernels matter
-                continue
-            digest.update(f"{folder.name}/{source.name}".encode())
-            digest.update(text)
-    digest.update(numba.__version__.encode())
+    sources = kernel_sources(root)
+    digest = hashlib.sha256(numba.__version__.encode())
+    for source in sources:
+        digest.update(f"{source.parent.name}/{source.name}".encode())
+        digest.update(source.read_bytes())
     stamp = digest.hexdigest()
-    cache = package / "__pycache__"
+    home = Path(__file__).resolve().parent if root is None else root / "eely_model"
+    stamp_file = home / "__pycache__" / _STAMP
     try:
-        if (cache / _STAMP).read_text() == stamp:
-            return
+        if stamp_file.read_text() == stamp:
+            return False
     except OSError:
         pass
     try:
-        cache.mkdir(exist_ok=True)
-        for stale in [*cache.glob("*.nbi"), *cache.glob("*.nbc")]:
-            stale.unlink(missing_ok=True)
-        (cache / _STAMP).write_text(stamp)
-    except OSError:  # a read-only install: numba then uses its own user-wide cache
-        pass
-
-
-invalidate_stale_cache(Path(__file__).parent)
+        for folder in sorted({src.parent for src in sources}):
+            for stale in [*(folder / "__pycache__").glob("*.nbi"),
+                          *(folder / "__pycache__").glob("*.nbc")]:
+                stale.unlink(missing_ok=True)
+        stamp_file.parent.mkdir(exist_ok=True)
+        stamp_file.write_text(stamp)
+    except OSError:
+        return False
+    return True
 
 
 def kernel(func: F) -> F:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from eely_model.jit import kernel
+from eely_model.layout import POSE_SIZE, POSITION_SIZE, TWIST_SIZE
 from eely_model.lie import (
     ad_apply,
     adjoint_inverse_apply,
@@ -33,6 +34,16 @@ from eely_model.lie import (
     rot_to_quat,
     rotation_about,
 )
+
+
+@kernel
+def state_parts(x: np.ndarray, n_q: int) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                   np.ndarray, np.ndarray]:
+    """``(t_b, p_b, q, nu_b, q_dot)`` views of ``x`` for the compiled kernels."""
+    q0 = POSE_SIZE
+    z0 = q0 + n_q
+    return (x[0:POSITION_SIZE], x[POSITION_SIZE:POSE_SIZE], x[q0:z0],
+            x[z0:z0 + TWIST_SIZE], x[z0 + TWIST_SIZE:z0 + TWIST_SIZE + n_q])
 
 
 @kernel
@@ -144,6 +155,7 @@ def head_pose_of_state(x: np.ndarray, axes: np.ndarray, lengths: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray]:
     """Head frame of a state ``x``: inertial position (3,) [m] and quaternion [w, x, y, z]."""
     n_q = lengths.shape[0] - 1
-    rot_b = quat_to_rot(x[3:7])
-    r_rel, p_rel, _ = chain_placements(x[7:7 + n_q], axes, lengths)
-    return x[0:3] + rot_b @ p_rel[n_q], rot_to_quat(rot_b @ r_rel[n_q])
+    t_b, p_b, q, _, _ = state_parts(x, n_q)
+    rot_b = quat_to_rot(p_b)
+    r_rel, p_rel, _ = chain_placements(q, axes, lengths)
+    return t_b + rot_b @ p_rel[n_q], rot_to_quat(rot_b @ r_rel[n_q])

@@ -18,6 +18,8 @@ All functions are numba kernels; inputs are float64 arrays.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from eely_model.jit import kernel
@@ -191,3 +193,32 @@ def quat_rate(qu: np.ndarray, omega: np.ndarray) -> np.ndarray:
     out[2] = 0.5 * (w * omega[1] + z * omega[0] - x * omega[2])
     out[3] = 0.5 * (w * omega[2] + x * omega[1] - y * omega[0])
     return out
+
+
+@kernel
+def rpy_to_quat(rpy: np.ndarray) -> np.ndarray:
+    """Unit quaternion ``[w, x, y, z]`` (4,) of ZYX Euler angles ``[phi, theta, psi]`` [rad]."""
+    cr, sr = math.cos(0.5 * rpy[0]), math.sin(0.5 * rpy[0])
+    cp, sp = math.cos(0.5 * rpy[1]), math.sin(0.5 * rpy[1])
+    cy, sy = math.cos(0.5 * rpy[2]), math.sin(0.5 * rpy[2])
+    return np.array([cr * cp * cy + sr * sp * sy,
+                     sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy,
+                     cr * cp * sy - sr * sp * cy])
+
+
+@kernel
+def rot_to_rpy(rot: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles ``[phi, theta, psi]`` [rad] (3,) of a rotation matrix (3, 3)."""
+    theta = -math.asin(max(-1.0, min(1.0, rot[2, 0])))
+    return np.array([math.atan2(rot[2, 1], rot[2, 2]), theta, math.atan2(rot[1, 0], rot[0, 0])])
+
+
+@kernel
+def quat_to_rpy(p: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles (3,) [rad] of a unit quaternion ``[w, x, y, z]``."""
+    w, x, y, z = p[0], p[1], p[2], p[3]
+    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.array([phi, theta, psi])

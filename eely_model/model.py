@@ -40,6 +40,7 @@ from eely_model.kinematics import (
     link_jacobians,
     link_velocities,
 )
+from eely_model.layout import layout
 from eely_model.lie import quat_to_rot, rot_to_quat
 from eely_model.parameters import ModelParameters, load_parameters
 
@@ -115,9 +116,11 @@ class EelyModel:
         self.n_links = params.n_links
         self.n_joints = params.n_joints
         self.n_thrusters = params.n_thrusters
-        self.n_zeta = 6 + self.n_joints
+        self.layout = layout(self.n_joints)
+        """Where each part of the state lives (:class:`~eely_model.layout.StateLayout`)."""
+        self.n_zeta = self.layout.n_zeta
         self.n_inputs = self.n_thrusters + self.n_joints
-        self.n_state = 7 + self.n_joints + self.n_zeta
+        self.n_state = self.layout.n_x
         self.joint_names = tuple(j.name for j in params.joints)
         self.thruster_names = tuple(t.name for t in params.thrusters)
 
@@ -134,22 +137,23 @@ class EelyModel:
     def make_state(self, base_position: np.ndarray, base_quaternion: np.ndarray, q: np.ndarray,
                    nu_b: np.ndarray | None = None, qdot: np.ndarray | None = None) -> np.ndarray:
         """Assemble ``x`` (n_x,) from its parts (twist and rates default to rest)."""
-        x = np.zeros(self.n_state)
-        x[0:3] = self._vec(base_position, 3, "base_position")
-        x[3:7] = self._quat(base_quaternion, "base_quaternion")
-        x[7:7 + self.n_joints] = self._vec(q, self.n_joints, "q")
+        lay = self.layout
+        x = lay.zeros()
+        x[lay.t_b] = self._vec(base_position, 3, "base_position")
+        x[lay.p_b] = self._quat(base_quaternion, "base_quaternion")
+        x[lay.q] = self._vec(q, self.n_joints, "q")
         if nu_b is not None:
-            x[7 + self.n_joints:13 + self.n_joints] = self._vec(nu_b, 6, "nu_b")
+            x[lay.nu_b] = self._vec(nu_b, 6, "nu_b")
         if qdot is not None:
-            x[13 + self.n_joints:] = self._vec(qdot, self.n_joints, "qdot")
+            x[lay.q_dot] = self._vec(qdot, self.n_joints, "qdot")
         return x
 
     def split_state(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                    np.ndarray, np.ndarray]:
         """``(t_b, p_b, q, nu_b, q_dot)`` views of ``x``."""
         x = self._state(x)
-        n_q = self.n_joints
-        return x[0:3], x[3:7], x[7:7 + n_q], x[7 + n_q:13 + n_q], x[13 + n_q:]
+        lay = self.layout
+        return x[lay.t_b], x[lay.p_b], x[lay.q], x[lay.nu_b], x[lay.q_dot]
 
     # ------------------------------------------------------------------ kinematics
 
@@ -233,7 +237,7 @@ class EelyModel:
 
     def forward_dynamics(self, x: np.ndarray, u: np.ndarray, t: float = 0.0) -> np.ndarray:
         """``zeta_dot = M^-1 (B u - C zeta - D zeta - g)`` (n_z,)."""
-        return self.rhs(t, x, u)[7 + self.n_joints:]
+        return self.rhs(t, x, u)[self.layout.zeta]
 
     def rhs(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """State derivative ``x_dot = f(t, x, u)`` (n_x,) with the input ``u`` (n_u,)."""

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from eely_model.layout import layout
 from eely_msgs_py import topics as T
 from eely_msgs_py.cdr import CdrTemplate
 from eely_msgs_py.errors import MessageError
@@ -103,6 +104,11 @@ class RunMessages:
                                        len(T.SIM_STATUS_NAMES), 0, 0),
         }
         self._zeros36 = np.zeros(36)
+        self.layout = layout(n_q)
+        self.reference_names: dict[str, tuple[str, ...]] = {
+            T.REFERENCE_HEAD: T.HEAD_REFERENCE_NAMES, T.REFERENCE_JOINTS: self.joint_names,
+            T.REFERENCE_SIGMA: ("sigma",)}
+        """Coordinate names of each reference topic."""
 
     # ------------------------------------------------------------------ encode
     def clock(self, stamp_ns: int) -> bytes:
@@ -111,16 +117,15 @@ class RunMessages:
 
     def odometry(self, stamp_ns: int, x: np.ndarray) -> bytes:
         """``nav_msgs/Odometry``: base pose in world_ned, body twist in eely/base_link."""
-        n_q = self.n_q
-        pose = np.concatenate([x[0:3], _wxyz_to_xyzw(x[3:7])])
-        return self.templates[T.ODOMETRY].encode(stamp_ns, pose, self._zeros36,
-                                                 x[7 + n_q:13 + n_q], self._zeros36)
+        lay = self.layout
+        pose = np.concatenate([x[lay.t_b], _wxyz_to_xyzw(x[lay.p_b])])
+        return self.templates[T.ODOMETRY].encode(stamp_ns, pose, self._zeros36, x[lay.nu_b],
+                                                 self._zeros36)
 
     def joints(self, stamp_ns: int, x: np.ndarray, effort: np.ndarray) -> bytes:
         """``sensor_msgs/JointState``: positions [rad], velocities [rad/s], torques [N m]."""
-        n_q = self.n_q
-        return self.templates[T.JOINTS].encode(stamp_ns, x[7:7 + n_q], x[13 + n_q:13 + 2 * n_q],
-                                               effort)
+        lay = self.layout
+        return self.templates[T.JOINTS].encode(stamp_ns, x[lay.q], x[lay.q_dot], effort)
 
     def head(self, stamp_ns: int, position: np.ndarray, quaternion: np.ndarray) -> bytes:
         """``geometry_msgs/PoseStamped``: head pose in world_ned (quaternion wxyz in)."""

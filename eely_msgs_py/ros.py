@@ -27,11 +27,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from eely_model.errors import EelyModelError
+from eely_model.scenario import Scenario, load_scenario, overrides_from_json, split_overrides
+from eely_msgs_py.errors import NodeParameterError
 from eely_msgs_py.topics import QosSpec
 
 THROTTLE_S = 2.0
 """Throttle period of repeated warnings about bad input [s]."""
+WAIT_REPORT_S = 5.0
+"""A node that waits says what for at least this often [s]."""
 
 
 def qos_profile(spec: QosSpec) -> QoSProfile:
@@ -112,6 +115,17 @@ BASE_PARAMS = {
 """Parameters every node declares."""
 
 
+SCENARIO_PARAMS = {
+    "scenario": Param("III", "shipped scenario id (I.I, I.II, II, III) or a scenario YAML "
+                      "path: what the node builds its own part of the run from"),
+    "duration": Param(0.0, "simulated seconds of the run (0: the scenario's duration)",
+                      non_negative),
+    "overrides": Param("{}", "last resort for other scenario keys: a JSON object of dotted "
+                       "keys, as eely sim --set (keys gains.* go to the gains)"),
+}
+"""Parameters of every node that builds part of a run from the scenario."""
+
+
 def one_of(*choices: str) -> Callable[[Any], str | None]:
     """Validator: one of the given strings."""
     def check(v: Any) -> str | None:
@@ -142,7 +156,7 @@ class EelyNode(Node):
         for pname, spec in self.all_params.items():
             reason = spec.check(self.get_parameter(pname).value)
             if reason:
-                raise EelyModelError(f"parameter {pname}: {reason}")
+                raise NodeParameterError(f"parameter {pname}: {reason}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.finished = False
         self.exit_code = 0
@@ -246,15 +260,38 @@ class EelyNode(Node):
         have matched is not delivered, and the lockstep loop would wait for it.
         """
         def check() -> None:
-            if (all(s.get_publisher_count() >= self.expected_matches(s.topic_name)
-                    for s in subscriptions)
-                    and all(p.get_subscription_count() >= self.expected_matches(p.topic_name)
-                            for p in publishers)):
+            missing = [f"a publisher of {s.topic_name} ({s.get_publisher_count()}/"
+                       f"{self.expected_matches(s.topic_name)} matched)"
+                       for s in subscriptions
+                       if s.get_publisher_count() < self.expected_matches(s.topic_name)]
+            missing += [f"a subscriber of {p.topic_name} ({p.get_subscription_count()}/"
+                        f"{self.expected_matches(p.topic_name)} matched)"
+                        for p in publishers
+                        if p.get_subscription_count() < self.expected_matches(p.topic_name)]
+            if not missing:
                 timer.cancel()
                 self.announce_ready()
                 self.get_logger().info("connected: every input and output is matched")
+                return
+            self.report_wait("; ".join(missing))
 
         timer = self.wall_timer(0.02, check)
+
+    def report_wait(self, what: str) -> None:
+        """Say what the node waits for, at most every :data:`WAIT_REPORT_S` (first after it)."""
+        now = time.monotonic()
+        since: float | None = getattr(self, "_wait_since", None)
+        if since is None:
+            self._wait_since: float | None = now
+            self._wait_said = now
+            return
+        if now - self._wait_said >= WAIT_REPORT_S:
+            self._wait_said = now
+            self.get_logger().info(f"waiting {now - since:.0f} s for {what}")
+
+    def wait_over(self) -> None:
+        """The wait :meth:`report_wait` spoke of is over."""
+        self._wait_since = None
 
     def take_rt_priority(self) -> bool:
         """Give every thread of this process SCHED_FIFO ``rt_priority`` (if set).
@@ -291,6 +328,16 @@ class EelyNode(Node):
     def p(self, name: str) -> Any:
         """Current value of a declared parameter."""
         return self.get_parameter(name).value
+
+    def load_scenario(self) -> tuple[Scenario, dict[str, Any]]:
+        """The validated scenario of the :data:`SCENARIO_PARAMS`, and the gains overrides.
+
+        Raises ``ScenarioError`` (a ``ValueError``) naming the field: the node then exits 2.
+        """
+        over = overrides_from_json(self.p("overrides"))
+        sc_over, gains_over = split_overrides(over)
+        duration = float(self.p("duration"))
+        return load_scenario(self.p("scenario"), sc_over, duration or None), gains_over
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for param in params:
@@ -354,7 +401,11 @@ def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | N
     nodes: Sequence[EelyNode] = ()
     code = 0
     try:
-        nodes = factory()
+        try:
+            nodes = factory()
+        except ValueError as exc:        # bad configuration: named field and range
+            sys.stderr.write(f"error: {exc}\n")
+            return 2
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)
@@ -368,9 +419,6 @@ def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | N
         code = max((n.exit_code for n in nodes), default=0)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
-    except EelyModelError as exc:
-        sys.stderr.write(f"error: {exc}\n")
-        code = 2
     finally:
         for n in nodes:
             try:

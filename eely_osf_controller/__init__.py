@@ -6,7 +6,8 @@ controller (:class:`OSFController`) and the set-based supervisor
 (:class:`SetBasedSupervisor`). None of these import rclpy or message packages.
 """
 
-from eely_osf_controller.controller import ControlOutput, OSFController, seconds
+from eely_model.scenario import seconds
+from eely_osf_controller.controller import ControlOutput, OSFController, task_specs
 from eely_osf_controller.errors import ControllerError, GainsError
 from eely_osf_controller.gains import Gains, default_gains_path, gains_from_dict, load_gains
 from eely_osf_controller.laws import LAWS
@@ -38,4 +39,5 @@ __all__ = [
     "in_extended_tangent_cone",
     "load_gains",
     "seconds",
+    "task_specs",
 ]

@@ -14,8 +14,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from eely_model import EelyModel, ModelEvaluation
+from eely_model import ConstantCurrent, EelyModel, ModelEvaluation, load_model
 from eely_model.actuation import damped_least_squares
+from eely_model.scenario import Scenario, seconds
 from eely_osf_controller.errors import ControllerError
 from eely_osf_controller.gains import Gains
 from eely_osf_controller.laws import LAW_CLASSES, LAWS, ControlLaw, LawInputs
@@ -31,13 +32,7 @@ from eely_osf_controller.tasks import (
 from eely_reference.filter import FilterOutput
 from eely_reference.orientation import orientation_reference
 
-NS_PER_S = 1_000_000_000
 _EMPTY = np.zeros(0)
-
-
-def seconds(stamp_ns: int) -> float:
-    """Stamp [ns] -> time [s] (the one conversion every run path uses)."""
-    return stamp_ns / NS_PER_S
 
 
 class ControlOutput(NamedTuple):
@@ -107,6 +102,19 @@ class OSFController:
         self._patterns: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._last_ns: int | None = None
         self._j_q = joint_jacobian(n_q)
+        self._layout = model.layout
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, law: str, gains: Gains,
+                      model: EelyModel | None = None) -> OSFController:
+        """The controller of a scenario's task list with a law and its gains.
+
+        ``model`` (default: the shipped parameters in still water) is the controller's own
+        nominal model, a separate instance from the plant's.
+        """
+        if model is None:
+            model = load_model(current=ConstantCurrent())
+        return cls(model, task_specs(scenario), law, gains, scenario.step)
 
     def reset(self) -> None:
         """Zero the law's integrator states and forget the last stamp."""
@@ -141,10 +149,8 @@ class OSFController:
     def task_terms(self, x: np.ndarray, ev: ModelEvaluation,
                    references: Mapping[str, FilterOutput]) -> list[TaskTerms]:
         """Terms of every task in the priority list at state ``x``."""
-        n_q = self.n_q
-        q = x[7:7 + n_q]
-        zeta = x[7 + n_q:]
-        qd = zeta[6:]
+        lay = self._layout
+        q, zeta, qd = x[lay.q], x[lay.zeta], x[lay.q_dot]
         out: list[TaskTerms] = []
         for task in self.tasks:
             ref = references.get(task.kind)
@@ -193,7 +199,7 @@ class OSFController:
         if len(flags) != len(self.tasks):
             raise ControllerError(f"active: expected {len(self.tasks)} flags, got {len(flags)}")
         terms = self.task_terms(x, ev, references)
-        zeta = x[7 + self.n_q:]
+        zeta = x[self._layout.zeta]
         e_all = np.concatenate([tt.e for tt in terms])
         e_dot_all = np.concatenate([tt.e_dot for tt in terms])
         sigma_dot = float(ev.J_sigma @ zeta)
@@ -222,3 +228,8 @@ class OSFController:
         u = damped_least_squares(ev.B, tau, self.damping)
         self._last_ns = stamp_ns
         return ControlOutput(u, tau, e_all, e_dot_all, flags, ev.sigma, sigma_dot)
+
+
+def task_specs(scenario: Scenario) -> tuple[TaskSpec, ...]:
+    """The controller's task list of a scenario, highest priority first."""
+    return tuple(TaskSpec(t.kind, t.set_based) for t in scenario.tasks)

@@ -11,14 +11,11 @@ reference; only the forces of active tasks are applied.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from eely_model.jit import invalidate_stale_cache, kernel
-
-invalidate_stale_cache(Path(__file__).parent)
+from eely_model.jit import kernel
 
 LAWS = ("pid", "sta", "gsta")
 

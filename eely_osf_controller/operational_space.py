@@ -20,14 +20,10 @@ still removes every direction the tasks span.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from eely_model.jit import invalidate_stale_cache, kernel
+from eely_model.jit import kernel
 from eely_model.linalg import cholesky, cholesky_solve_factored
-
-invalidate_stale_cache(Path(__file__).parent)
 
 PSEUDO_INVERSE_RCOND = 1e-12
 """Relative eigenvalue threshold below which M_x is taken as a pseudo-inverse."""

@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from eely_model.scenario import Scenario
 from eely_osf_controller.errors import GainsError
 from eely_reference.filter import FilterOutput, ThirdOrderFilter
 
@@ -87,6 +88,21 @@ class SetBasedSupervisor:
         self.sigma0 = float(sigma0)
         self.filter = ThirdOrderFilter(np.array([omega]), np.array([sigma0]), lam, delta)
         self.mode = MODE_FREE
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, sigma0: float) -> SetBasedSupervisor:
+        """The supervisor of a scenario's set-based task (bounds and filter constants).
+
+        ``sigma0`` is the initial measured sigma. Raises ``GainsError`` naming ``tasks`` if
+        the scenario has no set-based task.
+        """
+        task = scenario.set_based_task
+        if task is None:
+            raise GainsError("tasks", f"scenario {scenario.id} has no set-based task, so it "
+                             "needs no supervisor")
+        ref = scenario.reference
+        return cls(task.sigma_min, sigma0, scenario.step, ref.omega_sigma, ref.lam, ref.delta,
+                   task.sigma_max)
 
     def reset(self, sigma0: float | None = None) -> None:
         """Back to mode 1 with the filter at rest at ``sigma0`` (default: the initial one)."""

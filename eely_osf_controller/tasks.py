@@ -20,15 +20,12 @@ exact for a rotated reference (SPEC 2 prints the ``p`` form).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from eely_model.jit import invalidate_stale_cache, kernel
+from eely_model.jit import kernel
 from eely_model.lie import quat_to_rot, rot_to_quat, skew
-
-invalidate_stale_cache(Path(__file__).parent)
 
 TASK_KINDS = ("head", "joints", "sigma")
 """Task kinds: end-effector pose, joint angles, actuation index."""

@@ -8,7 +8,8 @@ set-point schedules (:class:`SetpointSchedule`), the per-channel generator
 
 from eely_reference.errors import ReferenceError
 from eely_reference.filter import FilterOutput, ThirdOrderFilter
-from eely_reference.generator import CHANNEL_SIZES, ReferenceGenerator, ReferenceParameters
+from eely_model.scenario import ReferenceParameters
+from eely_reference.generator import CHANNEL_SIZES, ReferenceGenerator
 from eely_reference.orientation import (
     body_acceleration,
     body_rate,

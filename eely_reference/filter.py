@@ -13,15 +13,12 @@ It is integrated with the same fixed-step Bogacki-Shampine scheme as the plant, 
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from eely_model.jit import invalidate_stale_cache, kernel
+from eely_model.jit import kernel
 from eely_reference.errors import ReferenceError
-
-invalidate_stale_cache(Path(__file__).parent)
 
 
 @kernel

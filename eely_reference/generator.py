@@ -3,68 +3,16 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
 
 import numpy as np
 
+from eely_model.scenario import ReferenceParameters, Scenario
 from eely_reference.errors import ReferenceError
 from eely_reference.filter import FilterOutput, ThirdOrderFilter
 from eely_reference.schedule import SetpointSchedule
 
 CHANNEL_SIZES = {"head": 6, "joints": 8, "sigma": 1}
 """Reference channels: head ``[x y z roll pitch yaw]`` [m, rad], joints [rad], sigma [-]."""
-
-
-@dataclass(frozen=True)
-class ReferenceParameters:
-    """Filter constants of SPEC 5.
-
-    Attributes
-    ----------
-    omega_position, omega_orientation, omega_joints, omega_sigma : natural frequencies
-        [rad/s] of the head position, head roll-pitch-yaw, joint and actuation-index filters.
-    lam : relative damping ``lambda`` [-].
-    delta : quadratic damping ``delta``.
-    """
-
-    omega_position: float = 0.4
-    omega_orientation: float = 0.15
-    omega_joints: float = 0.5
-    omega_sigma: float = 0.75
-    lam: float = 1.0
-    delta: float = 1.0
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            low_ok = v >= 0.0 if f.name == "delta" else v > 0.0
-            if not (isinstance(v, int | float) and np.isfinite(v) and low_ok):
-                bound = "[0, inf)" if f.name == "delta" else "(0, inf)"
-                raise ReferenceError(f"reference.{f.name}", f"must be in {bound}, got {v!r}")
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, object], field: str = "reference"
-                  ) -> ReferenceParameters:
-        """Build from a mapping, rejecting unknown keys (named in the error)."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ReferenceError(f"{field}.{unknown[0]}",
-                                 f"unknown key; allowed: {', '.join(sorted(known))}")
-        try:
-            return cls(**{k: float(v) for k, v in data.items()})  # type: ignore[arg-type]
-        except (TypeError, ValueError) as exc:
-            raise ReferenceError(field, f"values must be numbers ({exc})") from exc
-
-    def omega(self, channel: str, size: int) -> np.ndarray:
-        """Per-coordinate natural frequencies (size,) of a channel (:data:`CHANNEL_SIZES`)."""
-        if channel == "head":
-            return np.array([self.omega_position] * 3 + [self.omega_orientation] * 3)
-        if channel == "joints":
-            return np.full(size, self.omega_joints)
-        if channel == "sigma":
-            return np.array([self.omega_sigma])
-        raise ReferenceError("channel", f"must be one of {sorted(CHANNEL_SIZES)}, got {channel!r}")
 
 
 class ReferenceGenerator:
@@ -93,6 +41,32 @@ class ReferenceGenerator:
                                      f"expected {omega.size} values, got {sched.size}")
             self.filters[name] = ThirdOrderFilter(omega, sched.initial, params.lam,
                                                   params.delta)
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, sigma0: float | None = None
+                      ) -> ReferenceGenerator:
+        """The generator of every scheduled task of a scenario (set-based ones excluded).
+
+        Before its first switch a task holds its initial value: the head pose and joint
+        angles of the scenario's start, and ``sigma0`` (the initial measured sigma, needed
+        only for an equality sigma task).
+        """
+        initial = {"head": np.concatenate([scenario.head_position, scenario.head_rpy]),
+                   "joints": np.array(scenario.q0)}
+        schedules = {}
+        for task in scenario.tasks:
+            if task.set_based:
+                continue
+            if task.kind == "sigma":
+                if sigma0 is None:
+                    raise ReferenceError("sigma0", "an equality sigma task needs the initial "
+                                         "sigma")
+                start = np.array([sigma0])
+            else:
+                start = initial[task.kind]
+            schedules[task.kind] = SetpointSchedule(start, task.setpoints,
+                                                    f"tasks[{task.kind}].setpoints")
+        return cls(schedules, scenario.reference, scenario.step)
 
     @property
     def channels(self) -> tuple[str, ...]:

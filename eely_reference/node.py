@@ -1,18 +1,19 @@
 """The reference generator node: filtered set-points, depending on time only.
 
-With ``use_sim_time`` it produces the references of each ``/clock`` tick (one per step of
-the simulator), stamped with that time, without waiting for any other node. Since they
-depend on time alone, it publishes them ``lead`` steps ahead (tick k brings the references
-of step k + lead; the first tick those of steps 0..lead): the controller then has them
-before it needs them, and the generator is off the loop's critical path. None is
-published past the scenario's last step. On wall time
-(a real driver, no ``/clock``) a timer of the scenario's step does the same. Publishes
-``/eely/reference/head``, ``/eely/reference/joints`` and, for an equality sigma task,
-``/eely/reference/sigma`` (trajectory_msgs/JointTrajectory, one point; a set-based sigma
-task gets its reference from the supervisor instead).
+With ``use_sim_time`` it answers each ``/clock`` tick with what
+:class:`~eely_reference.loop.ReferenceTicker` gives for it (the object the in-process
+runner drives too): the references of the tick and of the steps up to ``lead`` later
+(tick k brings those of step k + lead; the first tick those of steps 0..lead), stamped
+with their step, without waiting for any other node. The controller then has them before
+it needs them, and the generator is off the loop's critical path. None is published past
+the scenario's last step. On wall time (a real driver, no ``/clock``) a timer of the
+scenario's step does the same. Publishes ``/eely/reference/head``,
+``/eely/reference/joints`` and, for an equality sigma task, ``/eely/reference/sigma``
+(trajectory_msgs/JointTrajectory, one point; a set-based sigma task gets its reference
+from the supervisor instead).
 
-Parameters: ``scenario``, ``overrides`` (JSON), ``lead`` (steps, simulated time only);
-``use_sim_time``.
+Parameters: ``scenario``, ``duration``, ``overrides`` (the node builds only the
+generator), ``lead`` (steps, simulated time only); ``use_sim_time``.
 """
 
 from __future__ import annotations
@@ -21,69 +22,70 @@ from collections.abc import Sequence
 
 from trajectory_msgs.msg import JointTrajectory
 
-from eely_bringup.runner import run_config
+from eely_model import load_model, load_parameters
+from eely_model.jit import check_kernel_cache
+from eely_model.scenario import initial_state
+from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.ros import EelyNode, Param, qos_profile, run_nodes
+from eely_msgs_py.ros import SCENARIO_PARAMS, EelyNode, Param, qos_profile, run_nodes
+from eely_reference.filter import FilterOutput
+from eely_reference.generator import ReferenceGenerator
+from eely_reference.loop import MAX_LEAD, ReferenceTicker
 
 
 class ReferenceNode(EelyNode):
     """Publishes the filtered references of every scheduled task (module docstring)."""
 
     PARAMS = {
-        "scenario": Param("III", "scenario id or YAML file"),
-        "overrides": Param("{}", "JSON object of dotted scenario overrides"),
+        **SCENARIO_PARAMS,
         "lead": Param(1, "simulated time: publish each reference this many steps ahead",
                       lambda v: None if isinstance(v, int) and not isinstance(v, bool)
-                      and 0 <= v <= 1000 else f"must be an integer in [0, 1000], got {v!r}"),
+                      and 0 <= v <= MAX_LEAD
+                      else f"must be an integer in [0, {MAX_LEAD}], got {v!r}"),
     }
 
     def __init__(self) -> None:
         super().__init__("eely_reference")
-        objs = run_config(self.p("scenario"), self.p("overrides"))
-        self.generator = objs.generator
-        self.msgs = objs.messages
-        self.h_ns = objs.plant.h_ns
-        self.end_ns = objs.scenario.steps * self.h_ns       # no reference from here on
-        self.lead = int(self.p("lead"))
-        self.next_ns: int | None = None                     # the next stamp to publish
+        scenario, _ = self.load_scenario()
+        sigma0 = None
+        if "sigma" in scenario.scheduled_kinds:     # an equality sigma task starts at sigma_0
+            model = load_model()
+            sigma0 = model.index_and_gradient(
+                initial_state(model, scenario)[model.layout.q])[0]
+        generator = ReferenceGenerator.from_scenario(scenario, sigma0)
+        params = load_parameters()
+        self.msgs = RunMessages([j.name for j in params.joints],
+                                [t.name for t in params.thrusters])
+        self.ticker = ReferenceTicker.from_scenario(scenario, generator, int(self.p("lead")))
         qos = qos_profile(T.CONTROL_QOS)
         self.pubs = {c: self.create_publisher(JointTrajectory, T.REFERENCE_TOPICS[c], qos)
-                     for c in self.generator.channels}
-        self.generator.step(0.0)             # load the kernels once, then start afresh
-        self.generator.reset()
+                     for c in generator.channels}
+        generator.step(0.0)                  # load the kernels once, then start afresh
+        self.ticker.reset()
         self.t0_ns: int | None = None
         inputs = []
         if self.get_parameter("use_sim_time").value:
             inputs.append(self.subscribe_clock(self.on_clock))
         else:
-            self.create_timer(objs.plant.h, self.on_timer)
+            self.create_timer(scenario.step, self.on_timer)
         self.announce_when_connected(inputs, list(self.pubs.values()))
 
     def on_clock(self, stamp: int) -> None:
-        """One simulator tick (a valid, increasing stamp [ns]): the references it brings.
-
-        Those of the tick itself and of the steps up to ``lead`` later (within the
-        scenario) that are not out yet.
-        """
+        """One simulator tick (a valid, increasing stamp [ns]): the references it brings."""
         self.trace("clock_recv", stamp)
-        upto = max(stamp, min(stamp + self.lead * self.h_ns, self.end_ns - self.h_ns))
-        nxt = stamp if self.next_ns is None else max(self.next_ns, stamp)
-        while nxt <= upto:
-            self.publish(nxt, nxt)
-            self.trace("ref_pub", nxt)
-            nxt += self.h_ns
-        self.next_ns = nxt
+        for st, refs in self.ticker.tick(stamp):
+            self.publish(st, refs)
+            self.trace("ref_pub", st)
 
     def on_timer(self) -> None:
         """Wall-clock tick (no simulator): scenario time counts from the first tick."""
         now = self.get_clock().now().nanoseconds
         if self.t0_ns is None:
             self.t0_ns = now
-        self.publish(now, now - self.t0_ns)
+        self.publish(now, self.ticker.generator.step((now - self.t0_ns) / 1e9))
 
-    def publish(self, stamp_ns: int, scenario_ns: int) -> None:
-        """Step the generator at scenario time and publish each channel stamped ``stamp_ns``."""
-        refs = self.generator.step(scenario_ns / 1e9)
+    def publish(self, stamp_ns: int, refs: dict[str, FilterOutput]) -> None:
+        """Publish each channel's reference stamped ``stamp_ns``."""
         for channel, ref in refs.items():
             topic = T.REFERENCE_TOPICS[channel]
             self.pubs[channel].publish(self.msgs.reference(topic, stamp_ns, ref.value, ref.rate,
@@ -92,6 +94,7 @@ class ReferenceNode(EelyNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Console entry point ``eely-reference-node``."""
+    check_kernel_cache()
     return run_nodes(lambda: [ReferenceNode()], args)
 
 

@@ -1,22 +1,22 @@
 """The plant simulator node: owns simulated time and steps in lockstep with the command.
 
 It publishes ``/clock`` and the state of step k (odometry, joints, head ground truth), and
-integrates to k + 1 only when the actuator command stamped with step
-k's stamp has arrived. A command that does not arrive within ``command_timeout`` wall
-seconds is handled by ``timeout_policy``: ``hold`` applies the last valid command, ``zero``
-applies none; either way it is logged and counted (``/eely/sim/status``, and the run's
-``metrics.json``). The status (command timeouts and rejected commands so far) is published
-at the first step, whenever a count changes, and at the end (stamped one step after the
-last state), each stamped with the step it belongs to.
+integrates to k + 1 only when the actuator command stamped with step k's stamp has arrived
+(:class:`~eely_sim_node.lockstep.LockstepPlant`, the object the in-process runner drives
+too). A command that does not arrive within ``command_timeout`` wall seconds is handled by
+``timeout_policy``: ``hold`` applies the last valid command, ``zero`` applies none; either
+way it is logged and counted (``/eely/sim/status``, and the run's ``metrics.json``). The
+status (command timeouts and rejected commands so far) is published at the first step,
+whenever a count changes, and at the end (stamped one step after the last state).
 Invalid commands (NaN/Inf, wrong lengths, unknown or missing names, absurd magnitudes, a
 stamp that is not the awaited one) are rejected with a throttled warning; the simulator
 keeps waiting and keeps its last valid command.
 
-Parameters: ``scenario``, ``overrides`` (JSON), ``command_timeout`` [s],
-``timeout_policy``, ``wait_for_subscribers`` (start once every state topic has that many
-subscribers), ``wait_for_nodes``, ``start_delay`` [s], ``steps`` (-1: the scenario's),
-``max_thrust``, ``max_torque``, ``max_record_lag`` [s]; and every node's
-``expect_matches`` and ``rt_priority``.
+Parameters: ``scenario``, ``duration``, ``overrides`` (the scenario; the node builds only
+the plant), ``steps`` (-1: the scenario's), ``command_timeout`` [s], ``timeout_policy``,
+``wait_for_subscribers`` (start once every state topic has that many subscribers),
+``wait_for_nodes``, ``start_delay`` [s], ``max_thrust``, ``max_torque``,
+``max_record_lag`` [s]; and every node's ``expect_matches`` and ``rt_priority``.
 """
 
 from __future__ import annotations
@@ -27,16 +27,17 @@ from collections.abc import Sequence
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from eely_bringup.runner import run_config
-from eely_msgs_py import MessageError
+from eely_model.jit import check_kernel_cache
+from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.cdr import header_stamp_ns
+from eely_msgs_py.codec import decode_command
 from eely_msgs_py.ros import (
+    SCENARIO_PARAMS,
     EelyNode,
     Param,
     announced_nodes,
@@ -46,7 +47,9 @@ from eely_msgs_py.ros import (
     qos_profile,
     run_nodes,
 )
-from eely_msgs_py.validation import InputLimits, command_from_cdr, command_from_msg
+from eely_msgs_py.validation import InputLimits
+from eely_sim_node.lockstep import TIMEOUT_POLICIES, LockstepPlant
+from eely_sim_node.plant import Plant
 
 
 class SimNode(EelyNode):
@@ -55,18 +58,19 @@ class SimNode(EelyNode):
     ends_run = True
 
     PARAMS = {
-        "scenario": Param("III", "scenario id or YAML file"),
-        "overrides": Param("{}", "JSON object of dotted scenario overrides"),
+        **SCENARIO_PARAMS,
         "command_timeout": Param(2.0, "wall seconds to wait for a step's command", positive),
         "timeout_policy": Param("hold", "on a timeout: hold the last command, or zero",
-                                one_of("hold", "zero")),
+                                one_of(*TIMEOUT_POLICIES)),
         "wait_for_subscribers": Param(0, "start once each state topic has this many "
                                       "subscribers", non_negative),
         "wait_for_nodes": Param("", "comma-separated node names whose /eely/ready must have "
                                 "arrived before the first step ('' for none)"),
         "start_delay": Param(0.3, "wall seconds to wait after the graph is ready",
                              non_negative),
-        "steps": Param(-1, "steps to run (-1: the scenario's duration)"),
+        "steps": Param(-1, "steps to run (-1: the scenario's duration)",
+                       lambda v: None if isinstance(v, int) and not isinstance(v, bool)
+                       and (v == -1 or v >= 1) else f"must be -1 or an integer >= 1, got {v!r}"),
         "max_thrust": Param(1000.0, "largest accepted thruster force [N]", positive),
         "max_torque": Param(1000.0, "largest accepted joint torque [N m]", positive),
         "max_record_lag": Param(0.0, "simulated seconds the run may be ahead of what the "
@@ -76,15 +80,13 @@ class SimNode(EelyNode):
 
     def __init__(self) -> None:
         super().__init__("eely_sim")
-        objs = run_config(self.p("scenario"), self.p("overrides"))
-        self.plant = objs.plant
-        self.msgs = objs.messages
+        scenario, _ = self.load_scenario()
+        self.plant = Plant.from_scenario(scenario)
         model = self.plant.model
-        self.thrusters = model.thruster_names
-        self.joints = model.joint_names
+        self.msgs = RunMessages(model.joint_names, model.thruster_names)
         self.n_t = model.n_thrusters
         steps = int(self.p("steps"))
-        self.steps = objs.scenario.steps if steps < 0 else steps
+        self.steps = scenario.steps if steps < 0 else steps
         self.limits = InputLimits(max_thrust=self.p("max_thrust"), max_torque=self.p("max_torque"))
         qos = qos_profile(T.CONTROL_QOS)
         self.pub = {
@@ -105,10 +107,7 @@ class SimNode(EelyNode):
             self.create_subscription(Clock, T.RECORDER_PROGRESS, self.on_progress,
                                      qos_profile(T.LOOP_SUB_QOS), raw=True)
         self.warm_up()
-        self.applied = np.zeros(model.n_inputs)
-        self.last_valid = np.zeros(model.n_inputs)
-        self.timeouts = 0
-        self.status_sent: tuple[int, int] | None = None
+        self.loop = LockstepPlant(self.plant, self.steps, self.p("timeout_policy"))
         self.started = False
         self.ready_since: float | None = None
         self.published_at = 0.0
@@ -127,35 +126,44 @@ class SimNode(EelyNode):
             self.waiting.discard(msg.data)
             self.get_logger().info(f"{msg.data} is ready")
 
-    def graph_ready(self) -> bool:
-        """Whether every expected node has announced itself and the endpoints are matched.
+    def graph_missing(self) -> str:
+        """What the start still waits for ('' once the graph is ready).
 
-        Each publisher needs ``wait_for_subscribers`` matched subscribers (the state topics)
-        or its ``expect_matches`` count; the command subscription its ``expect_matches``
-        count of publishers (default 0).
-
-        Announcements are read from the graph (:func:`~eely_msgs_py.ros.announced_nodes`).
+        Every expected node must have announced itself (read from the graph,
+        :func:`~eely_msgs_py.ros.announced_nodes`); each publisher needs
+        ``wait_for_subscribers`` matched subscribers (the state topics) or its
+        ``expect_matches`` count; the command subscription its ``expect_matches`` count of
+        publishers (default 0).
         """
         n = int(self.p("wait_for_subscribers"))
-        subs = all(p.get_subscription_count()
-                   >= self.expected_matches(t, n if t in (T.ODOMETRY, T.JOINTS) else 0)
-                   for t, p in self.pub.items())
-        subs = subs and (self.command_sub.get_publisher_count()
-                         >= self.expected_matches(T.ACTUATORS, 0))
+        missing = []
+        for t, pub in self.pub.items():
+            need = self.expected_matches(t, n if t in (T.ODOMETRY, T.JOINTS) else 0)
+            if pub.get_subscription_count() < need:
+                missing.append(f"subscribers of {t} ({pub.get_subscription_count()}/{need})")
+        need = self.expected_matches(T.ACTUATORS, 0)
+        if self.command_sub.get_publisher_count() < need:
+            missing.append(f"a publisher of {T.ACTUATORS}")
         if self.waiting:
             announced = announced_nodes(self)
             for name in sorted(self.waiting & announced):
                 self.get_logger().info(f"{name} is ready")
             self.waiting -= announced
-        return subs and not self.waiting
+        if self.waiting:
+            missing.append(f"nodes {', '.join(sorted(self.waiting))} to announce themselves "
+                           f"on {T.READY}")
+        return "; ".join(missing)
 
     def on_timer(self) -> None:
         """Start when the graph is ready; apply the timeout policy when a command is late."""
         now = time.monotonic()
         if not self.started:
-            if not self.graph_ready():
+            missing = self.graph_missing()
+            if missing:
                 self.ready_since = None
+                self.report_wait(missing)
                 return
+            self.wait_over()
             if self.ready_since is None:
                 self.ready_since = now
             if now - self.ready_since >= float(self.p("start_delay")):
@@ -165,16 +173,21 @@ class SimNode(EelyNode):
                                        f"{self.plant.h * 1e3:g} ms")
                 self.publish_state()
             return
+        if self.held and not self.finished:
+            self.get_logger().info(
+                f"waiting for the recorder: it holds every topic up to t = "
+                f"{self.recorded_ns / 1e9:.3f} s, the run is at "
+                f"{self.plant.k * self.plant.h:.3f} s", throttle_duration_sec=5.0)
         if (self.finished or self.held
                 or now - self.published_at < float(self.p("command_timeout"))):
             return
-        self.timeouts += 1
-        policy = self.p("timeout_policy")
+        loop = self.loop
         self.get_logger().warning(
             f"no valid command for t = {self.plant.k * self.plant.h:.3f} s within "
-            f"{self.p('command_timeout')} s: {'holding the last' if policy == 'hold' else 'zero'}"
-            f" command ({self.timeouts} timeouts so far)", throttle_duration_sec=2.0)
-        self.advance(self.last_valid if policy == "hold" else np.zeros_like(self.last_valid))
+            f"{self.p('command_timeout')} s: "
+            f"{'holding the last' if loop.policy == 'hold' else 'zero'} command "
+            f"({loop.timeouts + 1} timeouts so far)", throttle_duration_sec=2.0)
+        self.after_step(loop.timeout())
 
     # -- lockstep
     def publish_state(self) -> None:
@@ -186,7 +199,7 @@ class SimNode(EelyNode):
         # the state first: it is on the critical path, the joints before the odometry (the
         # supervisor needs the joints alone); the clock only drives the reference generator,
         # whose output depends on time alone
-        self.pub[T.JOINTS].publish(m.joints(st, s.x, self.applied[self.n_t:]))
+        self.pub[T.JOINTS].publish(m.joints(st, s.x, self.loop.applied[self.n_t:]))
         self.pub[T.ODOMETRY].publish(m.odometry(st, s.x))
         self.pub[T.CLOCK].publish(m.clock(st))
         p_h, q_h = self.plant.model.head_pose_of_state(s.x)
@@ -199,66 +212,46 @@ class SimNode(EelyNode):
 
         ``final`` marks the run's end (stamped one step after the last state).
         """
-        counts = (self.timeouts, self.rejected)
-        if final or counts != self.status_sent:
+        counts = self.loop.status_due(self.rejected, final)
+        if counts is not None:
             self.pub[T.SIM_STATUS].publish(self.msgs.sim_status(stamp_ns, *counts))
-            self.status_sent = counts
 
     def on_command(self, data: bytes) -> None:
-        """A command (serialized): validated, matched to the awaited stamp, then a step.
-
-        A command in the run's own layout takes the fast path; any other (names in another
-        order, say) is decoded field by field and validated the same.
-        """
+        """A command (serialized): decoded and validated, matched to the awaited stamp, a step."""
         if not self.started or self.finished:
             return
         try:
-            got = command_from_cdr(self.msgs, data, self.limits)
-            if got is None:
-                got = command_from_msg(deserialize_message(data, JointState), self.thrusters,
-                                       self.joints, self.limits)
-            stamp, u = got
+            cmd = decode_command(self.msgs, data, self.limits)
         except MessageError as exc:
             self.reject(str(exc))
             return
-        except Exception as exc:  # noqa: BLE001 - undecodable bytes must not kill the node
-            self.reject(f"{T.ACTUATORS}: cannot decode ({exc})")
+        why = self.loop.refusal(cmd.stamp_ns)
+        if why is not None:
+            self.reject(f"{T.ACTUATORS}.{why}")
             return
-        awaited = self.plant.k * self.plant.h_ns
-        if stamp != awaited:
-            self.reject(f"{T.ACTUATORS}.header.stamp: {stamp} ns does not answer the awaited "
-                        f"state stamp {awaited} ns")
-            return
-        self.trace("cmd_recv", stamp)
-        self.last_valid = u
-        self.advance(u)
+        self.trace("cmd_recv", cmd.stamp_ns)
+        self.after_step(self.loop.command(cmd.stamp_ns, cmd.u))
 
     def close(self) -> None:
         """Say where the run stopped (simulated time), however it ended."""
         self.get_logger().info(f"stopped at t = {self.plant.k * self.plant.h:.3f} s after "
                                f"{self.plant.k} steps")
 
-    def advance(self, u: np.ndarray) -> None:
-        """Integrate one step with ``u`` and publish the next state (or finish)."""
-        self.plant.advance(u)
-        self.applied = u
-        if self.plant.k >= self.steps or not np.all(np.isfinite(self.plant.x)):
-            self.finished = True
-            self.publish_status(self.plant.k * self.plant.h_ns, final=True)
-            self.get_logger().info(f"finished after {self.plant.k} steps "
-                                   f"({self.timeouts} timeouts, {self.rejected} rejected)")
+    def after_step(self, going_on: bool) -> None:
+        """Publish the next state, or finish (the run's steps are done or it diverged)."""
+        if going_on:
+            self.publish_next()
             return
-        self.publish_next()
+        self.finished = True
+        self.publish_status(self.plant.stamp_ns, final=True)
+        why = f"; {self.loop.reason}" if self.loop.reason else ""
+        self.get_logger().info(f"finished after {self.plant.k} steps ({self.loop.timeouts} "
+                               f"timeouts, {self.rejected} rejected){why}")
 
     def publish_next(self) -> None:
         """Publish the state, unless the run is too far ahead of the recorder (then wait)."""
         ahead = self.plant.k * self.plant.h_ns - self.recorded_ns
         if self.max_lag_ns > 0 and ahead > self.max_lag_ns:
-            if not self.held:
-                self.get_logger().info(
-                    f"waiting for the recorder: it holds every topic up to t = "
-                    f"{self.recorded_ns / 1e9:.3f} s, the run is at "
-                    f"{self.plant.k * self.plant.h:.3f} s", throttle_duration_sec=5.0)
             self.held = True
             return
         self.held = False
@@ -277,6 +270,7 @@ class SimNode(EelyNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """Console entry point ``eely-sim-node``."""
+    check_kernel_cache()
     return run_nodes(lambda: [SimNode()], args)
 
 

@@ -11,8 +11,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from eely_model import EelyModel, StateError
-from eely_osf_controller.controller import NS_PER_S
+from eely_model import ConstantCurrent, EelyModel, StateError, load_model
+from eely_model.scenario import NS_PER_S, Scenario, initial_state, seconds, step_ns
 
 
 class PlantSample(NamedTuple):
@@ -35,17 +35,34 @@ class Plant:
     """
 
     def __init__(self, model: EelyModel, x0: np.ndarray, h: float) -> None:
-        h_ns = round(h * NS_PER_S)
-        if h_ns <= 0 or abs(h_ns - h * NS_PER_S) > 1e-6:
-            raise StateError(f"step: must be a positive whole number of ns, got {h} s")
+        try:
+            h_ns = step_ns(h)
+        except ValueError as exc:
+            raise StateError(str(exc)) from exc
         self.model = model
         self.h = h_ns / NS_PER_S
-        self.h_ns = int(h_ns)
+        self.h_ns = h_ns
         self.x0 = np.array(x0, dtype=float)
         if self.x0.shape != (model.n_state,) or not np.all(np.isfinite(self.x0)):
             raise StateError(f"x0: expected {model.n_state} finite values")
         self.k = 0
         self.x = self.x0.copy()
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, model: EelyModel | None = None) -> Plant:
+        """The plant of a scenario: its initial state and step, in its current.
+
+        ``model`` (default: the shipped parameters in the scenario's constant current) is
+        the plant's own model, a separate instance from the controller's.
+        """
+        if model is None:
+            model = load_model(current=ConstantCurrent(scenario.current))
+        return cls(model, initial_state(model, scenario), scenario.step)
+
+    @property
+    def stamp_ns(self) -> int:
+        """Stamp of the current step [ns]."""
+        return self.k * self.h_ns
 
     def reset(self) -> None:
         """Back to the initial state at step 0."""
@@ -55,10 +72,10 @@ class Plant:
     def sample(self) -> PlantSample:
         """The current step, stamp and state (a copy)."""
         stamp = self.k * self.h_ns
-        return PlantSample(self.k, stamp, stamp / NS_PER_S, self.x.copy())
+        return PlantSample(self.k, stamp, seconds(stamp), self.x.copy())
 
     def advance(self, u: np.ndarray) -> None:
         """Integrate from step k to k + 1 with the command ``u`` (n_u,) held."""
-        t = self.k * self.h_ns / NS_PER_S
+        t = seconds(self.k * self.h_ns)
         self.x = self.model.step(t, self.x, u, self.h)
         self.k += 1

@@ -2,7 +2,6 @@
 eely_supervisor:
   ros__parameters:
     scenario: III              # sigma_min and the filter constants come from the scenario
+    duration: 0.0
     overrides: "{}"
-    controller: gsta
-    gains_file: ""
     use_sim_time: true

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from eely_bringup.runner import build_run, run_to_directory
-from eely_bringup.scenario import load_scenario
+from eely_model.scenario import load_scenario
 from eely_osf_controller import load_gains
 
 pytestmark = pytest.mark.slow

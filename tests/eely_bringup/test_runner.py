@@ -7,7 +7,7 @@ from rosbags.highlevel import AnyReader
 from eely_bringup.analysis import analyse_run, load_run
 from eely_bringup.errors import RunError
 from eely_bringup.runner import build_run, run_to_directory, simulate
-from eely_bringup.scenario import load_scenario
+from eely_model.scenario import load_scenario
 from eely_msgs_py import topics as T
 from eely_osf_controller import load_gains
 

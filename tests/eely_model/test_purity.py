@@ -22,14 +22,16 @@ def _assert_imports_none_of(imports: str, banned: set[str]) -> None:
 
 def test_import_eely_model_pulls_in_no_ros():
     _assert_imports_none_of(
-        "import eely_model, eely_model.model, eely_model.crosscheck\n"
+        "import eely_model, eely_model.model, eely_model.crosscheck, eely_model.scenario\n"
+        "import eely_model.layout\n"
         "m = eely_model.load_model(); m.actuation_index([0.0] * 8)",
         ROS | {"rosbags", "mcap", "pinocchio"})
 
 
 def test_pure_packages_pull_in_no_ros():
-    """Reference, controller, plant, messages (CDR), runner and analysis: no ROS runtime."""
+    """Reference, controller, plant, their loops, the codecs, runner and analysis: no ROS."""
     _assert_imports_none_of(
         "import eely_reference, eely_osf_controller, eely_sim_node, eely_msgs_py\n"
-        "import eely_msgs_py.bag, eely_msgs_py.validation, eely_bringup.runner\n"
-        "import eely_bringup.analysis, eely_bringup.scenario", ROS)
+        "import eely_reference.loop, eely_osf_controller.loop, eely_sim_node.lockstep\n"
+        "import eely_msgs_py.bag, eely_msgs_py.codec, eely_bringup.runner\n"
+        "import eely_bringup.analysis", ROS)

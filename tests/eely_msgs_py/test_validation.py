@@ -1,4 +1,8 @@
-"""Bad input is rejected with the field named (at least 20 variants), good input passes."""
+"""Bad input is rejected with the field named (at least 20 variants), good input passes.
+
+Every case goes through the contract's one decoder per message kind, as bytes, as a node
+receives it: a mutated message that keeps the run's layout takes the fast path, any other
+the field-by-field fallback; both name the same field."""
 
 import copy
 import math
@@ -9,17 +13,15 @@ from rosbags.typesys import Stores, get_typestore
 
 from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.validation import (
-    StampGuard,
-    command_from_cdr,
-    command_from_msg,
-    joints_from_cdr,
-    joints_from_msg,
-    state_from_msgs,
-    supervisor_from_cdr,
-    supervisor_from_msg,
-    trajectory_from_msg,
+from eely_msgs_py.codec import (
+    StateAssembler,
+    decode_command,
+    decode_joints,
+    decode_reference,
+    decode_state,
+    decode_supervisor,
 )
+from eely_msgs_py.validation import StampGuard
 
 STORE = get_typestore(Stores.ROS2_KILTED)
 JOINTS = tuple(f"joint{i}" for i in range(1, 9))
@@ -29,6 +31,14 @@ MSGS = RunMessages(JOINTS, THRUSTERS, ("x", "y", "z", "ex", "ey", "ez"))
 
 def _decode(topic, data):
     return STORE.deserialize_cdr(data, T.TOPIC_TYPES[topic])
+
+
+def _bytes(msg, topic):
+    return bytes(STORE.serialize_cdr(msg, T.TOPIC_TYPES[topic]))
+
+
+def _fast(topic, data):
+    return MSGS.templates[topic].matches(data)
 
 
 def good_command(stamp=2_000_000):
@@ -74,31 +84,25 @@ COMMAND_VARIANTS = [
 @pytest.mark.parametrize("name,mutate,match", COMMAND_VARIANTS, ids=[v[0] for v in COMMAND_VARIANTS])
 def test_bad_commands_are_rejected_naming_the_field(name, mutate, match):
     with pytest.raises(MessageError, match=match):
-        command_from_msg(_cmd(mutate), THRUSTERS, JOINTS)
+        decode_command(MSGS, _bytes(_cmd(mutate), T.ACTUATORS))
 
 
-@pytest.mark.parametrize("name,mutate,match", COMMAND_VARIANTS, ids=[v[0] for v in COMMAND_VARIANTS])
-def test_bad_command_bytes_are_rejected_the_same_on_the_fast_path(name, mutate, match):
-    """What the simulator node does with the bytes it receives: the fast path for the run's
-    own layout, field-by-field decoding for any other; either names the same field."""
-    data = bytes(STORE.serialize_cdr(_cmd(mutate), T.TOPIC_TYPES[T.ACTUATORS]))
-    with pytest.raises(MessageError, match=match):
-        got = command_from_cdr(MSGS, data)
-        if got is None:
-            command_from_msg(_decode(T.ACTUATORS, data), THRUSTERS, JOINTS)
+def test_both_paths_are_exercised_by_the_command_variants():
+    paths = {_fast(T.ACTUATORS, _bytes(_cmd(m), T.ACTUATORS)) for _, m, _ in COMMAND_VARIANTS}
+    assert paths == {True, False}
 
 
 def test_fast_command_path_agrees_with_the_field_by_field_one():
     data = MSGS.actuators(4_000_000, np.linspace(-3.0, 3.0, 15))
-    fast = command_from_cdr(MSGS, data)
-    assert fast is not None
-    slow = command_from_msg(_decode(T.ACTUATORS, data), THRUSTERS, JOINTS)
-    assert fast[0] == slow[0] == 4_000_000
-    np.testing.assert_array_equal(fast[1], slow[1])
-    reordered = good_command()
-    reordered.name = [*reordered.name[7:], *reordered.name[:7]]
-    other = bytes(STORE.serialize_cdr(reordered, T.TOPIC_TYPES[T.ACTUATORS]))
-    assert command_from_cdr(MSGS, other) is None          # another layout: decoded by fields
+    assert _fast(T.ACTUATORS, data)
+    fast = decode_command(MSGS, data)
+    msg = _decode(T.ACTUATORS, data)
+    msg.header.frame_id = "somewhere"                     # another layout: the fallback
+    other = _bytes(msg, T.ACTUATORS)
+    assert not _fast(T.ACTUATORS, other)
+    slow = decode_command(MSGS, other)
+    assert fast.stamp_ns == slow.stamp_ns == 4_000_000
+    assert fast.u.tobytes() == slow.u.tobytes()
 
 
 def test_commands_in_any_name_order_are_reordered():
@@ -106,9 +110,14 @@ def test_commands_in_any_name_order_are_reordered():
     perm = np.random.default_rng(0).permutation(15)
     msg.name = [msg.name[i] for i in perm]
     msg.effort = msg.effort[perm]
-    stamp, u = command_from_msg(msg, THRUSTERS, JOINTS)
+    stamp, u = decode_command(MSGS, _bytes(msg, T.ACTUATORS))
     assert stamp == 2_000_000
     np.testing.assert_array_equal(u, np.arange(15.0))
+
+
+def test_undecodable_bytes_are_a_message_error():
+    with pytest.raises(MessageError, match=r"/eely/cmd/actuators: cannot decode"):
+        decode_command(MSGS, b"\x00\x01\x00\x00" + b"\xff" * 40)
 
 
 def _state(mutate_odom=None, mutate_joints=None):
@@ -129,7 +138,7 @@ STATE_VARIANTS = [
     ("wrong frame", lambda o: _set(o.header, "frame_id", "map"), None, r"frame_id: must be 'world_ned'"),
     ("wrong child frame", lambda o: _set(o, "child_frame_id", "base"), None, r"child_frame_id"),
     ("stamps differ", lambda o: _set(o.header.stamp, "nanosec", 4_000_000), None, r"differs from the odometry"),
-    ("NaN joint", None, lambda j: j.position.__setitem__(2, math.nan), r"position\[2\]: must be finite"),
+    ("NaN joint", None, lambda j: j.position.__setitem__(2, math.nan), r"joints.position\[2\] \(joint3\): must be finite"),
     ("short velocity", None, lambda j: _set(j, "velocity", j.velocity[:7]), r"velocity: expected 8"),
     ("unknown joint", None, lambda j: j.name.__setitem__(0, "elbow"), r"unknown name 'elbow'"),
     ("missing joint", None, lambda j: _set(j, "name", j.name[1:]), r"missing joint1"),
@@ -139,13 +148,39 @@ STATE_VARIANTS = [
 
 @pytest.mark.parametrize("name,mo,mj,match", STATE_VARIANTS, ids=[v[0] for v in STATE_VARIANTS])
 def test_bad_states_are_rejected_naming_the_field(name, mo, mj, match):
+    odom, joints = _state(mo, mj)
     with pytest.raises(MessageError, match=match):
-        state_from_msgs(*_state(mo, mj), JOINTS)
+        decode_state(MSGS, _bytes(odom, T.ODOMETRY), _bytes(joints, T.JOINTS))
 
 
-def test_good_state_round_trips_bit_for_bit():
-    stamp, x = state_from_msgs(*good_state(), JOINTS)
+def test_good_state_round_trips_bit_for_bit_on_both_paths():
+    odom, joints = good_state()
+    stamp, x = decode_state(MSGS, _bytes(odom, T.ODOMETRY), _bytes(joints, T.JOINTS))
     assert stamp == 2_000_000 and x[3] == 1.0 and np.all(x[7:15] == 0.1)
+    joints.name = list(reversed(joints.name))              # another layout: the fallback
+    joints.position = joints.position[::-1].copy()
+    joints.velocity = joints.velocity[::-1].copy()
+    joints.effort = joints.effort[::-1].copy()
+    assert not _fast(T.JOINTS, _bytes(joints, T.JOINTS))
+    _, y = decode_state(MSGS, _bytes(odom, T.ODOMETRY), _bytes(joints, T.JOINTS))
+    assert x.tobytes() == y.tobytes()
+
+
+def test_state_assembler_pairs_halves_by_stamp():
+    asm = StateAssembler(MSGS)
+    x = np.zeros(29)
+    x[3] = 1.0
+    o1, j1 = MSGS.odometry(2, x), MSGS.joints(2, x, np.zeros(8))
+    o2, j2 = MSGS.odometry(4, x), MSGS.joints(4, x, np.zeros(8))
+    assert asm.add(j1, False) is None
+    assert asm.add(o2, True) is None                      # halves of two stamps interleave
+    got = asm.add(o1, True)
+    assert got is not None and got.stamp_ns == 2
+    got = asm.add(j2, False)
+    assert got is not None and got.stamp_ns == 4
+    assert asm.add(MSGS.joints(2, x, np.zeros(8)), False) is None
+    with pytest.raises(MessageError, match="must increase, got 2 ns after 4 ns"):
+        asm.add(MSGS.odometry(2, x), True)
 
 
 def test_non_monotonic_stamps_are_rejected():
@@ -159,32 +194,30 @@ def test_non_monotonic_stamps_are_rejected():
 
 
 def test_references_and_supervisor_status_are_validated():
-    ref = _decode(T.REFERENCE_HEAD, MSGS.reference(T.REFERENCE_HEAD, 4, *np.ones((3, 6))))
-    stamp, v, r, a = trajectory_from_msg(ref, T.REFERENCE_HEAD, T.HEAD_REFERENCE_NAMES)
-    assert stamp == 4 and np.all(v == 1.0)
+    data = MSGS.reference(T.REFERENCE_HEAD, 4, *np.ones((3, 6)))
+    stamp, v, r, a = decode_reference(MSGS, T.REFERENCE_HEAD, data)
+    assert stamp == 4 and np.all(v == 1.0) and v.flags.writeable
+    ref = _decode(T.REFERENCE_HEAD, data)
     bad = ref.points[0].positions.copy()
     bad[2] = math.nan
     ref.points[0].positions = bad
-    with pytest.raises(MessageError, match=r"positions\[2\]: must be finite"):
-        trajectory_from_msg(ref, T.REFERENCE_HEAD, T.HEAD_REFERENCE_NAMES)
+    with pytest.raises(MessageError, match=r"positions\[2\] \(z\): must be finite"):
+        decode_reference(MSGS, T.REFERENCE_HEAD, _bytes(ref, T.REFERENCE_HEAD))
     ref.points = []
     with pytest.raises(MessageError, match="expected exactly 1 point"):
-        trajectory_from_msg(ref, T.REFERENCE_HEAD, T.HEAD_REFERENCE_NAMES)
-    sup = _decode(T.SUPERVISOR_STATUS, MSGS.supervisor(6, 2, 0.1, 0.09, -0.01,
-                                                       (0.095, -0.002, 4e-4)))
-    got = supervisor_from_msg(sup)
+        decode_reference(MSGS, T.REFERENCE_HEAD, _bytes(ref, T.REFERENCE_HEAD))
+    data = MSGS.supervisor(6, 2, 0.1, 0.09, -0.01, (0.095, -0.002, 4e-4))
+    got = decode_supervisor(MSGS, data)
     assert got[:5] == (6, 2, 0.1, 0.09, -0.01)
     assert [float(r[0]) for r in got.reference] == [0.095, -0.002, 4e-4]
-    fast = supervisor_from_cdr(MSGS, MSGS.supervisor(6, 2, 0.1, 0.09, -0.01,
-                                                     (0.095, -0.002, 4e-4)))
-    assert fast is not None and fast[:5] == got[:5]
-    assert [float(r[0]) for r in fast.reference] == [0.095, -0.002, 4e-4]
+    sup = _decode(T.SUPERVISOR_STATUS, data)
     sup.name = [*sup.name[4:], *sup.name[:4]]               # any order of names
     sup.position = np.concatenate([sup.position[4:], sup.position[:4]])
-    assert supervisor_from_msg(sup)[:5] == got[:5]
+    assert not _fast(T.SUPERVISOR_STATUS, _bytes(sup, T.SUPERVISOR_STATUS))
+    assert decode_supervisor(MSGS, _bytes(sup, T.SUPERVISOR_STATUS))[:5] == got[:5]
     sup.name, sup.position = list(T.SUPERVISOR_NAMES), np.array([3.0, 0.1, 0.09, -0.01, 0, 0, 0])
-    with pytest.raises(MessageError, match="mode.*must be 1 or 2"):
-        supervisor_from_msg(sup)
+    with pytest.raises(MessageError, match=r"position\[0\] \(mode\): must be 1 or 2"):
+        decode_supervisor(MSGS, _bytes(sup, T.SUPERVISOR_STATUS))
 
 
 def test_at_least_twenty_variants():
@@ -205,22 +238,18 @@ JOINT_VARIANTS = [
 
 @pytest.mark.parametrize("name,mutate,match", JOINT_VARIANTS, ids=[v[0] for v in JOINT_VARIANTS])
 def test_bad_joint_states_are_rejected_on_either_path(name, mutate, match):
-    """The supervisor's input (the joint state alone): fast path for the run's layout,
-    field by field otherwise; both name the field."""
+    """The supervisor's input (the joint state alone), as bytes."""
     _, joints = _state(mutate_joints=mutate)
-    data = bytes(STORE.serialize_cdr(joints, T.TOPIC_TYPES[T.JOINTS]))
     with pytest.raises(MessageError, match=match):
-        got = joints_from_cdr(MSGS, data)
-        if got is None:
-            joints_from_msg(_decode(T.JOINTS, data), JOINTS)
+        decode_joints(MSGS, _bytes(joints, T.JOINTS))
 
 
 def test_joint_state_paths_agree_and_return_writable_arrays():
     _, joints = good_state(6_000_000)
-    data = bytes(STORE.serialize_cdr(joints, T.TOPIC_TYPES[T.JOINTS]))
-    fast = joints_from_cdr(MSGS, data)
-    slow = joints_from_msg(joints, JOINTS)
-    assert fast is not None and fast[0] == slow[0] == 6_000_000
+    fast = decode_joints(MSGS, _bytes(joints, T.JOINTS))
+    joints.header.frame_id = "eely"                         # another layout: the fallback
+    slow = decode_joints(MSGS, _bytes(joints, T.JOINTS))
+    assert fast.stamp_ns == slow.stamp_ns == 6_000_000
     for a, b in zip(fast[1:], slow[1:], strict=True):
         np.testing.assert_array_equal(a, b)
-        assert a.flags.writeable                  # kernels are compiled for writable arrays
+        assert a.flags.writeable and b.flags.writeable   # kernels take writable arrays

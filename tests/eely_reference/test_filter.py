@@ -87,14 +87,6 @@ def test_schedule_piecewise_constant_and_validation():
         SetpointSchedule([0.0], [(10.0, [1.0, 2.0])])
 
 
-def test_reference_parameters_reject_unknown_and_bad_values():
-    assert ReferenceParameters().omega("head", 6).tolist() == [0.4] * 3 + [0.15] * 3
-    with pytest.raises(ReferenceError, match="reference.omega_pos"):
-        ReferenceParameters.from_dict({"omega_pos": 1.0})
-    with pytest.raises(ReferenceError, match="reference.omega_joints"):
-        ReferenceParameters.from_dict({"omega_joints": -1.0})
-
-
 def test_generator_outputs_then_advances():
     gen = ReferenceGenerator({"joints": SetpointSchedule(np.zeros(8), [(0.0, np.ones(8))])},
                              ReferenceParameters(), 0.002)

@@ -2,8 +2,19 @@ import math
 
 import pytest
 
-from eely_bringup.errors import ScenarioError
-from eely_bringup.scenario import list_scenarios, load_scenario, scenario_from_dict
+import numpy as np
+
+from eely_model.errors import ScenarioError
+from eely_model.scenario import (
+    ReferenceParameters,
+    list_scenarios,
+    load_scenario,
+    overrides_from_json,
+    scenario_data,
+    scenario_from_dict,
+    split_overrides,
+    write_scenario,
+)
 
 
 def test_shipped_scenarios_match_the_spec():
@@ -72,3 +83,45 @@ def test_user_scenario_file_and_overrides(tmp_path):
     assert s.tasks[1].setpoints[0][0] == 2.0
     with pytest.raises(ScenarioError, match=r"tasks\.5\.kind: '5' is not an index"):
         load_scenario(f, {"tasks.5.kind": "head"})
+
+
+def test_reference_parameters_reject_unknown_and_bad_values():
+    assert ReferenceParameters().omega("head", 6).tolist() == [0.4] * 3 + [0.15] * 3
+    with pytest.raises(ScenarioError, match="reference.omega_pos"):
+        ReferenceParameters.from_dict({"omega_pos": 1.0})
+    with pytest.raises(ScenarioError, match="reference.omega_joints"):
+        ReferenceParameters.from_dict({"omega_joints": -1.0})
+
+
+def test_typed_duration_replaces_the_scenarios():
+    assert load_scenario("III", duration=10.0).steps == 5000
+    assert load_scenario("III", duration=0.0).steps == 125_000      # 0: the scenario's
+    with pytest.raises(ScenarioError, match=r"duration: must be in \(0"):
+        load_scenario("III", {"duration": -1.0})
+
+
+def test_a_resolved_scenario_file_reads_back_to_the_same_scenario(tmp_path):
+    """The launcher writes the run's scenario once; every node reads it: bit for bit."""
+    over = {"duration": 12.5, "current": [0.1, -0.05, 0.0], "tasks.1.setpoints.0.t": 3.3}
+    data, _ = scenario_data("III", over)
+    path = write_scenario(data, tmp_path / "scenario.yaml")
+    direct = load_scenario("III", over)
+    again = load_scenario(path)
+    assert {k: v for k, v in vars(again).items() if k != "source"} == {
+        k: v for k, v in vars(direct).items() if k != "source"}
+    assert np.array(again.q0).tobytes() == np.array(direct.q0).tobytes()
+    with pytest.raises(ScenarioError, match="tasks"):      # validated before it is written
+        write_scenario({**data, "tasks": []}, tmp_path / "bad.yaml")
+    assert not (tmp_path / "bad.yaml").exists()
+
+
+def test_overrides_split_and_parse():
+    sc, gains = split_overrides({"duration": 5.0, "gains.gsta.head.k1": 2.0})
+    assert sc == {"duration": 5.0} and gains == {"gsta": {"head": {"k1": 2.0}}}
+    assert overrides_from_json('{"duration": 10.0}') == {"duration": 10.0}
+    with pytest.raises(ScenarioError, match="overrides: not valid JSON"):
+        overrides_from_json("{duration: 10")
+    with pytest.raises(ScenarioError, match="overrides: must be a JSON object"):
+        overrides_from_json("[1, 2]")
+    with pytest.raises(ScenarioError, match="gains.sta.head.k1: a gains override"):
+        scenario_data("III", {"gains.sta.head.k1": 1.0})

@@ -1,4 +1,8 @@
-"""Scenarios (SPEC 7): YAML files validated into frozen data.
+"""Scenarios (SPEC 7): YAML files validated into frozen data, the run's one configuration.
+
+This module is pure and sits in the bottom package, so that every node builds its own core
+from the same validated :class:`Scenario` (``Plant.from_scenario``,
+``ReferenceGenerator.from_scenario``, ``OSFController.from_scenario``, ...).
 
 A scenario gives the initial shape and head pose (the base pose is derived), the task
 priority list with each task's set-point schedule (or the set-based bounds of the
@@ -7,24 +11,32 @@ reference-filter constants. Units in the file: metres, degrees, seconds; inside,
 Unknown keys and out-of-range values raise :class:`ScenarioError` naming the field.
 
 The shipped scenarios (``I.I``, ``I.II``, ``II``, ``III``) live in
-``eely_bringup/scenarios/``; any other file can be passed by path.
+``eely_model/scenarios/``; any other file can be passed by path. Overrides are flat dotted
+keys (``tasks.1.setpoints``, ``duration``); keys starting with ``gains.`` are the
+controller's (:func:`split_overrides`).
 """
 
 from __future__ import annotations
 
 import copy
+import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import yaml
 
-from eely_bringup.errors import ScenarioError
-from eely_reference.errors import ReferenceError
-from eely_reference.generator import ReferenceParameters
+from eely_model.errors import ScenarioError
+
+if TYPE_CHECKING:
+    from eely_model.model import EelyModel
+
+NS_PER_S = 1_000_000_000
+"""Nanoseconds per second: stamps are integer nanoseconds of simulated time."""
 
 SHAPES = {"U": (30.0, 0.0, 30.0, 0.0, 30.0, 0.0, 30.0, 0.0), "I": (0.0,) * 8}
 """Named initial shapes [deg] (SPEC 1)."""
@@ -35,6 +47,61 @@ _INITIAL_KEYS = {"shape", "q_deg", "head_position", "head_rpy_deg"}
 _TASK_KEYS = {"kind", "setpoints", "set_based"}
 _SETPOINT_KEYS = {"t", "value", "shape"}
 _SET_BASED_KEYS = {"sigma_min", "sigma_max"}
+
+
+@dataclass(frozen=True)
+class ReferenceParameters:
+    """Filter constants of SPEC 5 (the scenario's ``reference`` section).
+
+    Attributes
+    ----------
+    omega_position, omega_orientation, omega_joints, omega_sigma : natural frequencies
+        [rad/s] of the head position, head roll-pitch-yaw, joint and actuation-index filters.
+    lam : relative damping ``lambda`` [-].
+    delta : quadratic damping ``delta``.
+    """
+
+    omega_position: float = 0.4
+    omega_orientation: float = 0.15
+    omega_joints: float = 0.5
+    omega_sigma: float = 0.75
+    lam: float = 1.0
+    delta: float = 1.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            ok = isinstance(v, int | float) and math.isfinite(v)
+            low_ok = ok and (v >= 0.0 if f.name == "delta" else v > 0.0)
+            if not low_ok:
+                bound = "[0, inf)" if f.name == "delta" else "(0, inf)"
+                raise ScenarioError(f"reference.{f.name}", f"must be in {bound}, got {v!r}")
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, object], field: str = "reference"
+                  ) -> ReferenceParameters:
+        """Build from a mapping, rejecting unknown keys (named in the error)."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ScenarioError(f"{field}.{unknown[0]}",
+                                f"unknown key; allowed: {', '.join(sorted(known))}")
+        try:
+            return cls(**{k: float(v) for k, v in data.items()})  # type: ignore[arg-type]
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, ScenarioError):
+                raise
+            raise ScenarioError(field, f"values must be numbers ({exc})") from exc
+
+    def omega(self, channel: str, size: int) -> np.ndarray:
+        """Per-coordinate natural frequencies (size,) of a channel (head, joints, sigma)."""
+        if channel == "head":
+            return np.array([self.omega_position] * 3 + [self.omega_orientation] * 3)
+        if channel == "joints":
+            return np.full(size, self.omega_joints)
+        if channel == "sigma":
+            return np.array([self.omega_sigma])
+        raise ScenarioError("channel", f"must be one of head, joints, sigma, got {channel!r}")
 
 
 @dataclass(frozen=True)
@@ -78,14 +145,47 @@ class Scenario:
         """Number of control steps ``duration / step``."""
         return int(round(self.duration / self.step))
 
+    @property
+    def step_ns(self) -> int:
+        """The step [ns] (the scenario's step is a whole number of nanoseconds)."""
+        return step_ns(self.step)
+
+    @property
+    def last_stamp_ns(self) -> int:
+        """Stamp [ns] of the last control step, ``(steps - 1) h``."""
+        return (self.steps - 1) * self.step_ns
+
     def task(self, kind: str) -> ScenarioTask | None:
         """The task of a kind, if the scenario has one."""
         return next((t for t in self.tasks if t.kind == kind), None)
 
+    @property
+    def set_based_task(self) -> ScenarioTask | None:
+        """The set-based (sigma) task, if any: the run then has a supervisor."""
+        return next((t for t in self.tasks if t.set_based), None)
+
+    @property
+    def scheduled_kinds(self) -> tuple[str, ...]:
+        """Kinds of the tasks with a set-point schedule (those the reference node serves)."""
+        return tuple(t.kind for t in self.tasks if not t.set_based)
+
+
+def step_ns(h: float) -> int:
+    """A step [s] as whole nanoseconds; raises if it is not positive or not whole."""
+    h_ns = round(h * NS_PER_S)
+    if h_ns <= 0 or abs(h_ns - h * NS_PER_S) > 1e-6:
+        raise ScenarioError("step", f"must be a positive whole number of ns, got {h} s")
+    return int(h_ns)
+
+
+def seconds(stamp_ns: int) -> float:
+    """Stamp [ns] -> time [s] (the one conversion every run path uses)."""
+    return stamp_ns / NS_PER_S
+
 
 def scenario_dir() -> Path:
     """Directory of the shipped scenario files."""
-    return Path(str(resources.files("eely_bringup") / "scenarios"))
+    return Path(str(resources.files("eely_model") / "scenarios"))
 
 
 def list_scenarios() -> list[tuple[str, str, Path]]:
@@ -150,13 +250,80 @@ def set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
             raise ScenarioError(dotted, f"{'.'.join(keys[:i])} is not a mapping or a list")
 
 
-def load_scenario(name: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
-    """Load, override (dotted keys, see :func:`set_path`) and validate a scenario."""
+def scenario_data(name: str | Path, overrides: Mapping[str, Any] | None = None
+                  ) -> tuple[dict[str, Any], Path]:
+    """The scenario mapping (file units) of a shipped id or file, with dotted overrides.
+
+    Returns the mapping and the file it came from; :func:`scenario_from_dict` validates it.
+    Keys starting with ``gains.`` must have been split off (:func:`split_overrides`).
+    """
     path = resolve_scenario_path(name)
     data = _read_yaml(path)
     for key, value in (overrides or {}).items():
+        if key.startswith("gains."):
+            raise ScenarioError(key, "a gains override, not a scenario key (split_overrides)")
         set_path(data, key, copy.deepcopy(value))
+    return data, path
+
+
+def load_scenario(name: str | Path, overrides: Mapping[str, Any] | None = None,
+                  duration: float | None = None) -> Scenario:
+    """Load, override (dotted keys, see :func:`set_path`) and validate a scenario.
+
+    ``duration`` [s], if given and positive, replaces the scenario's (as the override
+    ``duration`` does; the typed node parameter of that name).
+    """
+    over = dict(overrides or {})
+    if duration is not None and duration > 0:
+        over["duration"] = float(duration)
+    data, path = scenario_data(name, over)
     return scenario_from_dict(data, str(path))
+
+
+def write_scenario(data: Mapping[str, Any], path: str | Path) -> Path:
+    """Write a scenario mapping (as :func:`scenario_data` gives it) as YAML.
+
+    Validated first; the launcher writes the run's resolved scenario once, and every node
+    reads that file, so a value changes form once on its way from the command line to the
+    nodes. Floats are written as their shortest repr, so reading back is exact.
+    """
+    scenario_from_dict(data, str(path))
+    path = Path(path)
+    with path.open("w") as fh:
+        yaml.safe_dump(dict(data), fh, sort_keys=False)
+    return path
+
+
+def split_overrides(over: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Flat dotted overrides -> (scenario overrides, nested gains overrides).
+
+    Keys starting with ``gains.`` (``gains.gsta.head.k1``) go to the gains, nested as a
+    gains file is; every other key is a dotted scenario key.
+    """
+    scenario: dict[str, Any] = {}
+    gains: dict[str, Any] = {}
+    for key, value in over.items():
+        if key.startswith("gains."):
+            node = gains
+            parts = key.split(".")[1:]
+            for part in parts[:-1]:
+                node = node.setdefault(part, {})
+            node[parts[-1]] = value
+        else:
+            scenario[key] = value
+    return scenario, gains
+
+
+def overrides_from_json(text: str, field: str = "overrides") -> dict[str, Any]:
+    """The dotted overrides of a JSON object (the nodes' ``overrides`` parameter)."""
+    try:
+        over = json.loads(text or "{}")
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(field, f"not valid JSON ({exc}); give a JSON object of dotted "
+                            f"keys, e.g. '{{\"duration\": 10.0}}'") from exc
+    if not isinstance(over, dict):
+        raise ScenarioError(field, f"must be a JSON object of dotted keys, got {text!r}")
+    return over
 
 
 def _unknown(data: Mapping[str, Any], allowed: set[str], field: str) -> None:
@@ -204,6 +371,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
             raise ScenarioError(key, "missing")
     duration = _number(data["duration"], "duration", 0.0, 1e6, low_open=True)
     step = _number(data.get("step", 0.002), "step", 0.0, 0.1, low_open=True)
+    step_ns(step)
     if duration < step:
         raise ScenarioError("duration", f"must be at least one step ({step} s), got {duration}")
     init = _mapping(data["initial"], "initial")
@@ -226,11 +394,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
             raise ScenarioError(f"tasks[{i}].kind", f"{task.kind!r} appears twice")
         kinds.add(task.kind)
         tasks.append(task)
-    try:
-        reference = ReferenceParameters.from_dict(_mapping(data.get("reference", {}),
-                                                           "reference"))
-    except ReferenceError as exc:
-        raise ScenarioError(exc.field, str(exc).split(": ", 1)[-1]) from exc
+    reference = ReferenceParameters.from_dict(_mapping(data.get("reference", {}), "reference"))
     current = _vector(data.get("current", [0.0, 0.0, 0.0]), 3, "current", 5.0)
     record_every = data.get("record_every", 1)
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
@@ -296,3 +460,13 @@ def _task(raw: Mapping[str, Any], field: str, duration: float) -> ScenarioTask:
             value = (*v[0:3], *(math.radians(a) for a in v[3:6]))
         out.append((t, value))
     return ScenarioTask(kind, tuple(out))
+
+
+def initial_state(model: EelyModel, scenario: Scenario) -> np.ndarray:
+    """x0 from the scenario's q0 and head pose (the base pose is derived, SPEC 1)."""
+    from eely_model.lie import rpy_to_quat
+
+    q0 = np.array(scenario.q0)
+    p_h = rpy_to_quat(np.array(scenario.head_rpy))
+    t_b, p_b = model.base_pose_from_head(q0, np.array(scenario.head_position), p_h)
+    return model.make_state(t_b, p_b, q0)

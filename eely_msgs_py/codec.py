@@ -1,0 +1,335 @@
+"""One decoder per message kind of the contract: serialized bytes in, a validated sample out.
+
+Every node, the replay tests and the fault tests use these and nothing else to read an
+input. Each decoder has two ways in and one way out:
+
+- the fast path: a message in the run's own layout (what our publishers and the
+  in-process runner write; :class:`~eely_msgs_py.cdr.CdrTemplate`) is read at fixed
+  offsets;
+- the fallback: any other layout (names in another order, a frame id, a driver's
+  serializer) is deserialized by ``rosbags`` (no ROS runtime needed) and its structure
+  checked field by field (names matched to the contract's order, lengths, frames);
+- then the values are checked once, whichever way they came (finite, within
+  :class:`~eely_msgs_py.validation.InputLimits`, a unit quaternion), vectorised, with the
+  offending field named when one fails.
+
+Every failure raises :class:`~eely_msgs_py.errors.MessageError` naming the topic and the
+field (``/eely/cmd/actuators.effort[9] (joint3): must be finite, got inf``), undecodable
+bytes included: a caller needs one ``except``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, NamedTuple
+
+import numpy as np
+
+from eely_msgs_py import topics as T
+from eely_msgs_py.cdr import header_stamp_ns
+from eely_msgs_py.errors import MessageError
+from eely_msgs_py.validation import (
+    UNBOUNDED,
+    InputLimits,
+    StampGuard,
+    checked_array,
+    name_order,
+    stamp_ns,
+    within,
+)
+
+if TYPE_CHECKING:
+    from eely_msgs_py.messages import RunMessages
+
+DEFAULT_LIMITS = InputLimits()
+
+
+class Command(NamedTuple):
+    """A decoded ``/eely/cmd/actuators``: stamp [ns] and u (thruster forces [N], torques [N m])."""
+
+    stamp_ns: int
+    u: np.ndarray
+
+
+class JointSample(NamedTuple):
+    """A decoded ``/eely/state/joints``: stamp [ns], q [rad], q_dot [rad/s], contract order."""
+
+    stamp_ns: int
+    q: np.ndarray
+    q_dot: np.ndarray
+
+
+class StateInput(NamedTuple):
+    """A decoded state (odometry + joints of one stamp): stamp [ns] and x (n_x,)."""
+
+    stamp_ns: int
+    x: np.ndarray
+
+
+class ReferenceSample(NamedTuple):
+    """A decoded one-point reference: stamp [ns], value, rate, acceleration (contract order)."""
+
+    stamp_ns: int
+    value: np.ndarray
+    rate: np.ndarray
+    accel: np.ndarray
+
+
+class SupervisorStatus(NamedTuple):
+    """A decoded ``/eely/supervisor/status`` (entries as in ``topics.SUPERVISOR_NAMES``).
+
+    Attributes
+    ----------
+    stamp_ns : stamp of the state it answers [ns].
+    mode : 1 (set-based task inactive) or 2 (active).
+    setpoint, sigma, sigma_dot : filter set-point [-], measured sigma [-] and rate [1/s].
+    reference : the filtered reference ``(value, rate, accel)``, each a (1,) array.
+    """
+
+    stamp_ns: int
+    mode: int
+    setpoint: float
+    sigma: float
+    sigma_dot: float
+    reference: tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+@functools.lru_cache(maxsize=1)
+def _typestore() -> Any:
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_KILTED)
+
+
+def deserialize(data: bytes | memoryview, topic: str) -> Any:
+    """The message of ``topic``'s type from CDR bytes (``rosbags``; the fallback path)."""
+    try:
+        return _typestore().deserialize_cdr(bytes(data), T.TOPIC_TYPES[topic])
+    except Exception as exc:  # noqa: BLE001 - any undecodable bytes are a bad message
+        raise MessageError(f"{topic}: cannot decode ({type(exc).__name__}: {exc})") from exc
+
+
+def _fast(msgs: RunMessages, topic: str, data: bytes | memoryview) -> dict[str, Any] | None:
+    template = msgs.templates[topic]
+    return template.decode(data) if template.matches(data) else None
+
+
+# ---------------------------------------------------------------------- command
+
+@functools.lru_cache(maxsize=8)
+def _command_bounds(n_t: int, n_q: int, limits: InputLimits) -> np.ndarray:
+    return np.concatenate([np.full(n_t, limits.max_thrust), np.full(n_q, limits.max_torque)])
+
+
+def decode_command(msgs: RunMessages, data: bytes | memoryview,
+                   limits: InputLimits = DEFAULT_LIMITS) -> Command:
+    """``/eely/cmd/actuators`` (``sensor_msgs/JointState``, ``effort``; names in any order)."""
+    topic = T.ACTUATORS
+    names = (*msgs.thruster_names, *msgs.joint_names)
+    d = _fast(msgs, topic, data)
+    if d is not None:
+        stamp, u = int(d["stamp"]), np.array(d["effort"])
+    else:
+        m = deserialize(data, topic)
+        stamp = stamp_ns(m.header, topic)
+        order = name_order(m.name, names, topic)
+        effort = np.asarray(m.effort, dtype=float).reshape(-1)
+        if effort.size != len(m.name):
+            raise MessageError(f"{topic}.effort: expected {len(m.name)} values (one per "
+                               f"name), got {effort.size}")
+        u = effort[order]
+    bounds = _command_bounds(len(msgs.thruster_names), len(msgs.joint_names), limits)
+    if not within(u, bounds):
+        checked_array(u, len(names), topic, "effort", names, bounds)
+    return Command(stamp, u)
+
+
+# ---------------------------------------------------------------------- joints, state
+
+def _joints_raw(msgs: RunMessages, data: bytes | memoryview
+                ) -> tuple[int, np.ndarray, np.ndarray]:
+    """Stamp, q, q_dot in the contract's order, structure checked (values not yet)."""
+    topic = T.JOINTS
+    d = _fast(msgs, topic, data)
+    if d is not None:                      # writable copies, as the kernels take
+        return int(d["stamp"]), np.array(d["position"]), np.array(d["velocity"])
+    m = deserialize(data, topic)
+    stamp = stamp_ns(m.header, topic)
+    order = name_order(m.name, msgs.joint_names, topic)
+    n_msg = len(m.name)
+    q = checked_array(m.position, n_msg, topic, "position")
+    qd = checked_array(m.velocity, n_msg, topic, "velocity")
+    return stamp, q[order], qd[order]
+
+
+@functools.lru_cache(maxsize=8)
+def _joint_bounds(n_q: int, limits: InputLimits) -> np.ndarray:
+    return np.concatenate([np.full(n_q, limits.max_joint_angle), np.full(n_q, limits.max_speed)])
+
+
+def _check_joints(names: Sequence[str], q: np.ndarray, qd: np.ndarray,
+                  limits: InputLimits) -> None:
+    if not within(np.concatenate([q, qd]), _joint_bounds(len(names), limits)):
+        checked_array(q, len(names), T.JOINTS, "position", names, limits.max_joint_angle)
+        checked_array(qd, len(names), T.JOINTS, "velocity", names, limits.max_speed)
+
+
+def decode_joints(msgs: RunMessages, data: bytes | memoryview,
+                  limits: InputLimits = DEFAULT_LIMITS) -> JointSample:
+    """``/eely/state/joints`` alone (``sensor_msgs/JointState``; names in any order)."""
+    stamp, q, qd = _joints_raw(msgs, data)
+    _check_joints(msgs.joint_names, q, qd, limits)
+    return JointSample(stamp, q, qd)
+
+
+def _odometry_raw(msgs: RunMessages, data: bytes | memoryview
+                  ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """Stamp, position (3,), quaternion wxyz (4,), twist (6,); frames checked."""
+    topic = T.ODOMETRY
+    d = _fast(msgs, topic, data)
+    if d is not None:
+        pose = np.asarray(d["pose"])
+        return int(d["stamp"]), pose[0:3], pose[[6, 3, 4, 5]], np.asarray(d["twist"])
+    m = deserialize(data, topic)
+    stamp = stamp_ns(m.header, topic)
+    if m.header.frame_id != T.WORLD_FRAME:
+        raise MessageError(f"{topic}.header.frame_id: must be {T.WORLD_FRAME!r}, got "
+                           f"{m.header.frame_id!r}")
+    if m.child_frame_id != T.BASE_FRAME:
+        raise MessageError(f"{topic}.child_frame_id: must be {T.BASE_FRAME!r}, got "
+                           f"{m.child_frame_id!r}")
+    p, o, tw = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
+    return (stamp, np.array([p.x, p.y, p.z], dtype=float),
+            np.array([o.w, o.x, o.y, o.z], dtype=float),
+            np.array([tw.linear.x, tw.linear.y, tw.linear.z,
+                      tw.angular.x, tw.angular.y, tw.angular.z], dtype=float))
+
+
+@functools.lru_cache(maxsize=8)
+def _state_bounds(n_q: int, limits: InputLimits) -> np.ndarray:
+    """Per-entry bounds of ``x = [t_b, p_b, q, nu_b, q_dot]`` (the quaternion: finite only)."""
+    return np.concatenate([np.full(3, limits.max_position), np.full(4, UNBOUNDED),
+                           np.full(n_q, limits.max_joint_angle),
+                           np.full(6 + n_q, limits.max_speed)])
+
+
+def decode_state(msgs: RunMessages, odometry: bytes | memoryview, joints: bytes | memoryview,
+                 limits: InputLimits = DEFAULT_LIMITS) -> StateInput:
+    """The state ``x = [t_b, p_b (wxyz, unit), q, nu_b, q_dot]`` of one stamp.
+
+    From ``/eely/state/odometry`` (base pose in ``world_ned``, twist in ``eely/base_link``)
+    and ``/eely/state/joints`` with the same stamp. A quaternion of norm in (0.5, 2) is
+    normalised (a unit one is left bit for bit as it is).
+    """
+    t_o, pos, quat, nu = _odometry_raw(msgs, odometry)
+    t_j, q, qd = _joints_raw(msgs, joints)
+    if t_o != t_j:
+        raise MessageError(f"{T.JOINTS}.header.stamp: {t_j} ns differs from the odometry "
+                           f"stamp {t_o} ns")
+    x = np.concatenate([pos, quat, q, nu, qd])
+    names = msgs.joint_names
+    if not within(x, _state_bounds(len(names), limits)):   # explain which field is bad
+        checked_array(pos, 3, T.ODOMETRY, "pose.pose.position", ("x", "y", "z"),
+                      limits.max_position)
+        checked_array(quat, 4, T.ODOMETRY, "pose.pose.orientation", ("w", "x", "y", "z"))
+        checked_array(nu, 6, T.ODOMETRY, "twist.twist", ("u", "v", "w", "p", "q", "r"),
+                      limits.max_speed)
+        _check_joints(names, q, qd, limits)
+    norm = math.sqrt(float(quat @ quat))
+    if not 0.5 < norm < 2.0:
+        raise MessageError(f"{T.ODOMETRY}.pose.pose.orientation: must be a unit quaternion "
+                           f"(norm in (0.5, 2)), got norm {norm:g}")
+    if abs(norm - 1.0) > 1e-12:              # leave a unit quaternion's bits untouched
+        x[3:7] /= norm
+    return StateInput(t_o, x)
+
+
+# ---------------------------------------------------------------------- references, status
+
+def decode_reference(msgs: RunMessages, topic: str, data: bytes | memoryview
+                     ) -> ReferenceSample:
+    """A one-point ``trajectory_msgs/JointTrajectory`` reference (names in any order)."""
+    names = msgs.reference_names[topic]
+    fields = ("positions", "velocities", "accelerations")
+    d = _fast(msgs, topic, data)
+    if d is not None:
+        stamp = int(d["stamp"])
+        out = [np.array(d[f]) for f in fields]          # writable copies, as kernels take
+    else:
+        m = deserialize(data, topic)
+        stamp = stamp_ns(m.header, topic)
+        order = name_order(m.joint_names, names, topic, "joint_names")
+        if len(m.points) != 1:
+            raise MessageError(f"{topic}.points: expected exactly 1 point, got "
+                               f"{len(m.points)}")
+        pt = m.points[0]
+        n = len(m.joint_names)
+        out = []
+        for f in fields:
+            a = np.asarray(getattr(pt, f), dtype=float).reshape(-1)
+            if a.size != n:
+                raise MessageError(f"{topic}.points[0].{f}: expected {n} values, got {a.size}")
+            out.append(a[order])
+    if not within(np.concatenate(out), math.inf):   # explain which field is bad
+        for f, a in zip(fields, out, strict=True):
+            checked_array(a, a.size, topic, f"points[0].{f}", names)
+    return ReferenceSample(stamp, out[0], out[1], out[2])
+
+
+def decode_supervisor(msgs: RunMessages, data: bytes | memoryview) -> SupervisorStatus:
+    """``/eely/supervisor/status`` (``sensor_msgs/JointState``, ``position``; any name order)."""
+    topic = T.SUPERVISOR_STATUS
+    names = T.SUPERVISOR_NAMES
+    d = _fast(msgs, topic, data)
+    if d is not None:
+        stamp, values = int(d["stamp"]), np.asarray(d["position"])
+    else:
+        m = deserialize(data, topic)
+        stamp = stamp_ns(m.header, topic)
+        order = name_order(m.name, names, topic)
+        values = checked_array(m.position, len(m.name), topic, "position")[order]
+    values = checked_array(values, len(names), topic, "position", names)
+    mode = values[0]
+    if mode not in (1.0, 2.0):
+        raise MessageError(f"{topic}.position[0] (mode): must be 1 or 2, got {mode:g}")
+    return SupervisorStatus(stamp, int(mode), float(values[1]), float(values[2]),
+                            float(values[3]),
+                            (values[4:5].copy(), values[5:6].copy(), values[6:7].copy()))
+
+
+class StateAssembler:
+    """Pairs odometry and joint-state messages of one stamp into a validated state.
+
+    Pure and stamp-driven (the nodes feed it serialized messages as they arrive). A half
+    whose partner has not come within ``max_wait_ns`` of newer stamps is dropped. Stamps of
+    complete states must increase (:class:`~eely_msgs_py.validation.StampGuard`).
+    """
+
+    def __init__(self, msgs: RunMessages, limits: InputLimits = DEFAULT_LIMITS,
+                 max_wait_ns: int = 1_000_000_000) -> None:
+        self.msgs = msgs
+        self.limits = limits
+        self.max_wait_ns = max_wait_ns
+        self.halves: tuple[dict[int, bytes], dict[int, bytes]] = ({}, {})
+        self.guard = StampGuard("/eely/state")
+
+    def add(self, data: bytes, is_odometry: bool) -> StateInput | None:
+        """Store one serialized half; the decoded state once both halves of a stamp are in.
+
+        Raises :class:`MessageError` for a message without a stamp, or a pair that does
+        not decode or validate.
+        """
+        stamp = header_stamp_ns(data)
+        mine, other = self.halves if is_odometry else self.halves[::-1]
+        partner = other.pop(stamp, None)
+        if partner is None:
+            mine[stamp] = bytes(data)
+            for old in [s for s in mine if s < stamp - self.max_wait_ns]:
+                del mine[old]                     # a half never matched
+            return None
+        odom, joints = (data, partner) if is_odometry else (partner, data)
+        got = decode_state(self.msgs, odom, joints, self.limits)
+        self.guard.check(got.stamp_ns)
+        return got

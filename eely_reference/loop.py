@@ -1,0 +1,73 @@
+"""The reference side of the lockstep loop: which references each simulator tick brings.
+
+Pure and stamp-driven: the reference node calls :meth:`ReferenceTicker.tick` on every
+``/clock`` tick and publishes what it returns; the in-process runner calls the same method
+on every step. The references depend on time alone, so they may go out ``lead`` steps
+ahead: tick k brings those of steps k + 1 .. k + lead not out yet (the first tick also its
+own), and the controller has them before it needs them. None is produced past the
+scenario's last step.
+"""
+
+from __future__ import annotations
+
+from eely_model.scenario import Scenario, seconds
+from eely_reference.errors import ReferenceError
+from eely_reference.filter import FilterOutput
+from eely_reference.generator import ReferenceGenerator
+
+MAX_LEAD = 1000
+"""Largest lead [steps]."""
+
+
+class ReferenceTicker:
+    """Turns simulator ticks into stamped references (module docstring).
+
+    Parameters
+    ----------
+    generator : the reference generator (advanced one step per reference produced).
+    h_ns : step [ns].
+    steps : number of steps of the run (references for stamps ``0 .. (steps - 1) h``).
+    lead : steps ahead, in [0, :data:`MAX_LEAD`].
+    """
+
+    def __init__(self, generator: ReferenceGenerator, h_ns: int, steps: int,
+                 lead: int = 0) -> None:
+        if not isinstance(lead, int) or isinstance(lead, bool) or not 0 <= lead <= MAX_LEAD:
+            raise ReferenceError("lead", f"must be an integer in [0, {MAX_LEAD}], got {lead!r}")
+        if h_ns <= 0 or steps < 1:
+            raise ReferenceError("steps", f"need h > 0 and at least one step, got h = {h_ns} "
+                                 f"ns, {steps} steps")
+        self.generator = generator
+        self.h_ns = int(h_ns)
+        self.end_ns = int(steps) * self.h_ns
+        self.lead = lead
+        self.next_ns: int | None = None
+        """The next stamp to produce (None before the first tick)."""
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, generator: ReferenceGenerator,
+                      lead: int = 0) -> ReferenceTicker:
+        """The ticker of a scenario's step and duration."""
+        return cls(generator, scenario.step_ns, scenario.steps, lead)
+
+    def reset(self) -> None:
+        """Back to the start (the generator too)."""
+        self.generator.reset()
+        self.next_ns = None
+
+    def tick(self, stamp_ns: int) -> list[tuple[int, dict[str, FilterOutput]]]:
+        """References brought by the tick stamped ``stamp_ns``: ``[(stamp, refs), ...]``.
+
+        Ticks are on the step grid and increase (the node rejects others). A stamp that
+        was already produced (lead > 0) brings only what is new; after a gap in the ticks
+        production resumes at the tick's own stamp (the filter is advanced once per
+        reference produced, as in the runner).
+        """
+        upto = max(stamp_ns, min(stamp_ns + self.lead * self.h_ns, self.end_ns - self.h_ns))
+        nxt = stamp_ns if self.next_ns is None else max(self.next_ns, stamp_ns)
+        out = []
+        while nxt <= upto:
+            out.append((nxt, self.generator.step(seconds(nxt))))
+            nxt += self.h_ns
+        self.next_ns = nxt
+        return out

@@ -1,0 +1,53 @@
+"""The reference side of the lockstep loop, without rclpy: lead, grid, end of the run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eely_model.scenario import load_scenario
+from eely_reference import ReferenceError, ReferenceGenerator
+from eely_reference.loop import ReferenceTicker
+
+
+def _ticker(lead: int, duration: float = 0.01) -> ReferenceTicker:
+    sc = load_scenario("III", duration=duration)
+    return ReferenceTicker.from_scenario(sc, ReferenceGenerator.from_scenario(sc), lead)
+
+
+def test_each_tick_brings_the_next_steps_references():
+    ticker = _ticker(lead=1)
+    h = ticker.h_ns
+
+    def stamps(stamp):
+        return [s for s, _ in ticker.tick(stamp)]
+
+    assert stamps(0) == [0, h]                        # the first tick: steps 0 and 1
+    assert stamps(h) == [2 * h]                       # then one ahead
+    assert stamps(3 * h) == [3 * h, 4 * h]            # a tick that skips one: nothing twice
+    assert stamps(4 * h) == []                        # 5 steps of 2 ms: none past step 4
+    assert ticker.end_ns == 5 * h
+
+
+def test_lead_does_not_change_the_references():
+    """References depend on time alone: any lead gives the same value at every stamp."""
+    a, b = _ticker(0, 1.0), _ticker(7, 1.0)
+    got_a = {s: r for k in range(500) for s, r in a.tick(k * a.h_ns)}
+    got_b = {s: r for k in range(500) for s, r in b.tick(k * b.h_ns)}
+    assert sorted(got_a) == sorted(got_b) == [k * a.h_ns for k in range(500)]
+    for s, refs in got_a.items():
+        for kind, ref in refs.items():
+            assert ref.value.tobytes() == got_b[s][kind].value.tobytes()
+            assert ref.accel.tobytes() == got_b[s][kind].accel.tobytes()
+
+
+def test_reset_starts_again_and_bad_lead_is_named():
+    ticker = _ticker(lead=2)
+    first = ticker.tick(0)
+    ticker.reset()
+    again = ticker.tick(0)
+    assert [s for s, _ in first] == [s for s, _ in again]
+    np.testing.assert_array_equal(first[-1][1]["head"].value, again[-1][1]["head"].value)
+    for bad in (-1, 1001, 1.5, True):
+        with pytest.raises(ReferenceError, match=r"lead: must be an integer in \[0, 1000\]"):
+            _ticker(lead=bad)  # type: ignore[arg-type]
