@@ -33,8 +33,10 @@ from eely_msgs_py.topics import QosSpec
 
 THROTTLE_S = 2.0
 """Throttle period of repeated warnings about bad input [s]."""
+WAIT_FIRST_S = 2.0
+"""A node that waits says what for once it has waited this long [s] ..."""
 WAIT_REPORT_S = 5.0
-"""A node that waits says what for at least this often [s]."""
+"""... and then at least this often [s]."""
 
 
 def qos_profile(spec: QosSpec) -> QoSProfile:
@@ -278,12 +280,13 @@ class EelyNode(Node):
         timer = self.wall_timer(0.02, check)
 
     def report_wait(self, what: str) -> None:
-        """Say what the node waits for, at most every :data:`WAIT_REPORT_S` (first after it)."""
+        """Say what the node waits for: after :data:`WAIT_FIRST_S`, then every
+        :data:`WAIT_REPORT_S` (call it on every check; :meth:`wait_over` once done)."""
         now = time.monotonic()
         since: float | None = getattr(self, "_wait_since", None)
-        if since is None:
+        if since is None:                  # a wait that ends within WAIT_FIRST_S says nothing
             self._wait_since: float | None = now
-            self._wait_said = now
+            self._wait_said = now - WAIT_REPORT_S + WAIT_FIRST_S
             return
         if now - self._wait_said >= WAIT_REPORT_S:
             self._wait_said = now
@@ -397,7 +400,14 @@ def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | N
     ``drain_s``: wall seconds to keep spinning after a node finished (so that nodes in the
     same process receive the last messages).
     """
-    rclpy.init(args=list(args) if args is not None else None)
+    try:
+        rclpy.init(args=list(args) if args is not None else None)
+    except RuntimeError as exc:          # rcl's argument parser (RCLError)
+        sys.stderr.write(f"error: the ROS arguments cannot be parsed: {exc}\n"
+                         "(a JSON value such as overrides must be quoted as a string: "
+                         "-p \"overrides:='{\\\"duration\\\": 10.0}'\"; common values "
+                         "are typed parameters: -p duration:=10.0)\n")
+        return 2
     nodes: Sequence[EelyNode] = ()
     code = 0
     try:

@@ -6,9 +6,9 @@ set-point schedules (:class:`SetpointSchedule`), the per-channel generator
 (:func:`orientation_reference`). The ROS 2 node lives in :mod:`eely_reference.node`.
 """
 
+from eely_model.scenario import ReferenceParameters
 from eely_reference.errors import ReferenceError
 from eely_reference.filter import FilterOutput, ThirdOrderFilter
-from eely_model.scenario import ReferenceParameters
 from eely_reference.generator import CHANNEL_SIZES, ReferenceGenerator
 from eely_reference.orientation import (
     body_acceleration,

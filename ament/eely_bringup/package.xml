@@ -3,18 +3,20 @@
 <package format="3">
   <name>eely_bringup</name>
   <version>0.1.0</version>
-  <description>Scenarios, launcher, recorder, replayer, analysis and the eely command line.</description>
+  <description>Run wiring, in-process runner, launcher and launch files, recorder, replayer, analysis and the eely command line.</description>
   <maintainer email="eely-osf@example.org">Eely OSF team</maintainer>
   <license>Apache-2.0</license>
+  <depend>eely_model</depend>
+  <depend>eely_msgs_py</depend>
+  <depend>eely_reference</depend>
+  <depend>eely_osf_controller</depend>
+  <depend>eely_sim_node</depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <export>
     <build_type>ament_python</build_type>

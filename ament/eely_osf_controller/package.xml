@@ -3,18 +3,16 @@
 <package format="3">
   <name>eely_osf_controller</name>
   <version>0.1.0</version>
-  <description>Operational-space task-priority controllers (PID, STA, GSTA), allocation and the set-based supervisor, with their ROS 2 nodes.</description>
+  <description>Operational-space task-priority controllers (PID, STA, GSTA), allocation, the set-based supervisor, their lockstep loop objects and ROS 2 nodes.</description>
   <maintainer email="eely-osf@example.org">Eely OSF team</maintainer>
   <license>Apache-2.0</license>
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
+  <depend>eely_model</depend>
+  <depend>eely_msgs_py</depend>
+  <depend>eely_reference</depend>
   <exec_depend>nav_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <export>
     <build_type>ament_python</build_type>

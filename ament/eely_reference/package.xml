@@ -3,19 +3,13 @@
 <package format="3">
   <name>eely_reference</name>
   <version>0.1.0</version>
-  <description>Third-order reference generator for the Eely tasks and its ROS 2 node.</description>
+  <description>Third-order reference generator for the Eely tasks, its lockstep ticker and its ROS 2 node.</description>
   <maintainer email="eely-osf@example.org">Eely OSF team</maintainer>
   <license>Apache-2.0</license>
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>nav_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
+  <depend>eely_model</depend>
+  <depend>eely_msgs_py</depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <export>
     <build_type>ament_python</build_type>
   </export>

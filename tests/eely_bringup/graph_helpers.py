@@ -68,6 +68,22 @@ def wait_for_log(path: Path, text: str, timeout: float) -> bool:
     return False
 
 
+def wait_for_bag(run_dir: Path, min_bytes: int, timeout: float = 120.0) -> None:
+    """Wait until the recorder has flushed at least ``min_bytes`` of the run's MCAP file.
+
+    The recorder closes a chunk at least every 0.5 s of simulated time, so the file's size
+    is the readiness signal that the run has got that far (about 1.2 MB a simulated second
+    for scenario III).
+    """
+    path = run_dir / "bag" / "bag.mcap"
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if path.exists() and path.stat().st_size >= min_bytes:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"{path} did not reach {min_bytes} bytes in {timeout} s")
+
+
 def states(run_dir: Path) -> dict[int, np.ndarray]:
     """stamp -> state x from a run's bag (odometry + joints)."""
     bag = run_dir / "bag"

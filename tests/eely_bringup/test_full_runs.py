@@ -1,6 +1,13 @@
-"""The 12 full runs of the study (4 scenarios x 3 controllers), SPEC 7 durations."""
+"""The 12 full runs of the study (4 scenarios x 3 controllers), SPEC 7 durations.
+
+Each run's ``metrics.json`` must equal, apart from ``wall_s``, the committed fixture
+``tests/fixtures/metrics_12_runs.json``: the metrics of these runs on the commit before the
+architecture redesign (issue 9), so that the redesign provably changed no behaviour.
+"""
 
 import json
+import math
+from pathlib import Path
 
 import pytest
 
@@ -36,3 +43,30 @@ def test_full_run_completes(runs, scenario, law):
         assert max(settled[c] for c in ("x", "y", "z")) < 1e-3
     if scenario == "I.II":
         assert max(settled[f"q{i}"] for i in range(1, 9)) < 0.05
+
+
+FIXTURE = json.loads((Path(__file__).parents[1] / "fixtures" / "metrics_12_runs.json")
+                     .read_text())
+
+
+def _compare(got, want, where, mismatches):
+    if isinstance(want, dict):
+        assert isinstance(got, dict) and set(got) == set(want), f"{where}: keys differ"
+        for k in want:
+            _compare(got[k], want[k], f"{where}.{k}", mismatches)
+    elif isinstance(want, float) and isinstance(got, float):
+        if got != want and not math.isclose(got, want, rel_tol=1e-9, abs_tol=0.0):
+            mismatches.append(f"{where}: {got!r} != {want!r}")
+    else:
+        if got != want:
+            mismatches.append(f"{where}: {got!r} != {want!r}")
+
+
+@pytest.mark.parametrize("law", ["pid", "sta", "gsta"])
+@pytest.mark.parametrize("scenario", ["I.I", "I.II", "II", "III"])
+def test_full_run_metrics_equal_the_fixture(runs, scenario, law):
+    got = dict(_metrics(runs, scenario, law))
+    got.pop("wall_s")
+    mismatches: list[str] = []
+    _compare(got, FIXTURE[f"{scenario}-{law}"], f"{scenario}-{law}", mismatches)
+    assert not mismatches, "\n".join(mismatches)

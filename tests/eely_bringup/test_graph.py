@@ -6,7 +6,6 @@ import json
 import re
 import signal
 import sys
-import time
 
 import numpy as np
 from rosbags.highlevel import AnyReader
@@ -16,6 +15,7 @@ from tests.eely_bringup.graph_helpers import (
     node_pid,
     ros_env,
     states,
+    wait_for_bag,
     wait_for_log,
 )
 
@@ -80,7 +80,7 @@ def _launch_bg(tmp_path, domain, duration="60"):
 
 def test_a_node_that_dies_stops_the_launch_and_is_named(tmp_path):
     proc, out = _launch_bg(tmp_path, 63)
-    time.sleep(2.0)
+    wait_for_bag(out, 300_000)                             # the run is under way
     pid = node_pid(str(out), "controller")
     assert pid is not None
     import os
@@ -97,7 +97,7 @@ def test_a_node_that_dies_stops_the_launch_and_is_named(tmp_path):
 
 def test_ctrl_c_stops_everything_with_the_bag_finalised(tmp_path):
     proc, out = _launch_bg(tmp_path, 64)
-    time.sleep(2.0)
+    wait_for_bag(out, 300_000)                             # the run is under way
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 3 and "interrupted" in stderr
@@ -111,7 +111,7 @@ def test_ctrl_c_stops_everything_with_the_bag_finalised(tmp_path):
 
 def test_killed_recorder_loses_at_most_a_second_after_recover(tmp_path):
     proc, out = _launch_bg(tmp_path, 65)
-    time.sleep(4.0)
+    wait_for_bag(out, 2_000_000)                           # more than a simulated second
     pid = node_pid(str(out), "recorder")
     assert pid is not None
     import os

@@ -171,10 +171,9 @@ def test_real_driver_contract_on_wall_time(tmp_path):
                      eely_controller={"lockstep": False, "state_timeout": 0.2})
     nodes = [_node(r, params, 72, tmp_path / f"{r}.log")
              for r in ("reference", "supervisor", "controller")]
-    try:
-        time.sleep(6.0)                      # warm-up of the three nodes
+    try:                                     # the driver waits for the nodes to match it
         out = subprocess.run([sys.executable, str(driver)], env=ros_env(72),
-                             capture_output=True, text=True, timeout=120, check=False)
+                             capture_output=True, text=True, timeout=180, check=False)
     finally:
         for n in nodes:
             stop(n)
@@ -190,20 +189,33 @@ DRIVER = r'''
 import json, time, numpy as np, rclpy
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
-from eely_bringup.runner import run_config
+from eely_model import load_model
+from eely_model.scenario import initial_state, load_scenario
+from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.ros import qos_profile
-objs = run_config("III")
-x = objs.plant.x0.copy()
-msgs = objs.messages
+model = load_model()
+x = initial_state(model, load_scenario("III"))
+msgs = RunMessages(model.joint_names, model.thruster_names)
 rclpy.init()
 node = rclpy.create_node("standin_driver")
 qos = qos_profile(T.CONTROL_QOS)
 po = node.create_publisher(Odometry, T.ODOMETRY, qos)
 pj = node.create_publisher(JointState, T.JOINTS, qos)
 sent, got = set(), []
-node.create_subscription(JointState, T.ACTUATORS, lambda m: got.append(
+sub = node.create_subscription(JointState, T.ACTUATORS, lambda m: got.append(
     (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, np.array(m.effort), time.monotonic())), qos)
+# a driver starts once the controller and the supervisor have matched its state topics and
+# the controller's command publisher has matched it (what the nodes announce on /eely/ready)
+deadline = time.monotonic() + 150
+said = time.monotonic()
+while not (po.get_subscription_count() >= 1 and pj.get_subscription_count() >= 2
+           and sub.get_publisher_count() >= 1):
+    assert time.monotonic() < deadline, "the nodes never matched the driver"
+    if time.monotonic() - said > 5:
+        print("driver: waiting for the controller and supervisor to match", flush=True)
+        said = time.monotonic()
+    rclpy.spin_once(node, timeout_sec=0.05)
 t_end = time.monotonic() + 4.0
 next_t = time.monotonic()
 while time.monotonic() < t_end:
@@ -293,7 +305,9 @@ def test_simulator_rejects_bad_commands_keeps_running_and_holds_the_last_valid(t
         wait_states(2)
         for _, make in BAD:                                  # all rejected at step 1
             send(*make(u0 * 2.0, states[1][0]))
-            time.sleep(0.015)                                # within the queue depth
+        end = time.monotonic() + 30                          # the status counts each one
+        while not (status and status[-1][1] >= len(BAD)) and time.monotonic() < end:
+            time.sleep(0.02)
         wait_states(3, timeout=30)                           # the timeout applies 'hold'
         np.testing.assert_array_equal(states[2][1], u0[7:])  # the last valid torques
         send(states[2][0], THRUSTERS + JOINTS, u0 * 0.5)
@@ -318,17 +332,17 @@ def test_timeout_policy_zero_applies_nothing_and_is_counted(tmp_path):
 
     params = _params(tmp_path / "p.yaml", {"scenario": "I.II"},
                      eely_sim={"use_sim_time": False, "command_timeout": 0.05,
-                               "timeout_policy": policy, "steps": 10},
+                               "timeout_policy": policy, "steps": 10,
+                               "wait_for_nodes": "eely_recorder"},
                      eely_recorder={"use_sim_time": False, "out": str(tmp_path / "run" / "bag"),
                                     "topics": [T.CLOCK, T.JOINTS, T.SIM_STATUS],
-                                    "run_info": "{}"})
+                                    "run_info": "{}", "complete_at": 9 * 2_000_000})
     rec = _node("recorder", params, 74, tmp_path / "recorder.log")
-    time.sleep(3.0)
-    sim = _node("sim", params, 74, tmp_path / "sim.log")
+    sim = _node("sim", params, 74, tmp_path / "sim.log")    # starts once the recorder is
     try:
         assert sim.wait(timeout=120) == 0
+        assert rec.wait(timeout=60) == 0                     # complete: it ends by itself
     finally:
-        time.sleep(0.5)
         stop(rec)
         stop(sim)
     from eely_msgs_py.bag import read_messages

@@ -1,8 +1,7 @@
 import math
 
-import pytest
-
 import numpy as np
+import pytest
 
 from eely_model.errors import ScenarioError
 from eely_model.scenario import (

@@ -1,0 +1,150 @@
+"""What a ROS 2 user does: the executables one by one with the shipped parameter files,
+typed parameters, bad values, and the launch file (what can be checked without launch)."""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from eely_msgs_py import topics as T
+from tests.eely_bringup.graph_helpers import eely, ros_env, stop, wait_for_log
+
+
+def _prefix_paths():
+    import os
+
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    return get_package_prefix, get_package_share_directory
+
+
+def _executable(package: str, name: str) -> Path:
+    get_prefix, _ = _prefix_paths()
+    return Path(get_prefix(package)) / "lib" / package / name
+
+
+def _config(name: str) -> Path:
+    _, get_share = _prefix_paths()
+    return Path(get_share("eely_bringup")) / "config" / f"{name}.yaml"
+
+
+def _start(package, exe, config, domain, log, *extra):
+    """``ros2 run <package> <exe> --ros-args --params-file <config> -p ...`` (what it runs)."""
+    cmd = [sys.executable, str(_executable(package, exe)), "--ros-args", "--params-file",
+           str(_config(config))]
+    for item in extra:
+        cmd += ["-p", item]
+    return subprocess.Popen(cmd, env=ros_env(domain), stdout=log.open("wb"),
+                            stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def test_five_executables_one_by_one_run_scenario_iii_to_a_complete_bag(tmp_path):
+    """As a user would, with the shipped parameter files (scenario III) and one typed
+    parameter, ``duration``: the recorder records what III publishes (no reference topic
+    III has no task for), says what it waits for, and ends once the bag holds every step."""
+    domain = 76
+    out = tmp_path / "run"
+    dur = "duration:=2.0"
+    logs = {n: tmp_path / f"{n}.log" for n in ("recorder", "reference", "controller",
+                                                 "supervisor", "sim")}
+    procs = {"recorder": _start("eely_bringup", "recorder", "recorder", domain,
+                                logs["recorder"], dur, f"out:={out / 'bag'}")}
+    try:
+        # alone, it waits for the run's publishers and says so (at least every few seconds)
+        assert wait_for_log(logs["recorder"], "waiting", 60), logs["recorder"].read_text()
+        said = logs["recorder"].read_text()
+        assert "for a publisher of /clock" in said and T.REFERENCE_SIGMA not in said
+        procs["sim"] = _start("eely_sim_node", "sim_node", "sim", domain, logs["sim"], dur)
+        procs["controller"] = _start("eely_osf_controller", "controller_node", "controller",
+                                     domain, logs["controller"], dur)
+        procs["supervisor"] = _start("eely_osf_controller", "supervisor_node", "supervisor",
+                                     domain, logs["supervisor"], dur)
+        procs["reference"] = _start("eely_reference", "reference_node", "reference", domain,
+                                    logs["reference"], dur)
+        assert procs["sim"].wait(timeout=300) == 0, logs["sim"].read_text()
+        assert procs["recorder"].wait(timeout=120) == 0, logs["recorder"].read_text()
+    finally:
+        for proc in procs.values():
+            stop(proc)
+    assert "finished after 1000 steps (0 timeouts, 0 rejected)" in logs["sim"].read_text()
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    assert set(counts) == {T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD, T.ACTUATORS,
+                           T.REFERENCE_HEAD, T.SUPERVISOR_STATUS, T.CONTROLLER_STATUS,
+                           T.SIM_STATUS}
+    assert {n for t, n in counts.items() if t != T.SIM_STATUS} == {1000}, counts
+    report = eely(["report", str(out)], domain)      # the bag describes its own run
+    assert report.returncode == 0, report.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["scenario"] == "III" and m["controller"] == "gsta" and m["steps"] == 1000
+
+
+@pytest.mark.parametrize("args,message", [
+    (["scenario:=IV"], "scenario: unknown scenario 'IV'"),
+    (["duration:=-1.0"], "parameter duration: must be in [0, inf), got -1.0"),
+    (["overrides:='{\"tasks.0.kind\": \"elbow\"}'"],
+     "tasks[0].kind: must be head, joints or sigma"),
+    (["overrides:={\"duration\": 10.0}"], "a JSON value such as overrides must be quoted"),
+    (["steps:=0"], "parameter steps: must be -1 or an integer >= 1, got 0"),
+])
+def test_a_bad_value_exits_2_naming_the_field(args, message):
+    cmd = [sys.executable, str(_executable("eely_sim_node", "sim_node")), "--ros-args"]
+    for a in args:
+        cmd += ["-p", a]
+    out = subprocess.run(cmd, env=ros_env(77), capture_output=True, text=True, timeout=120,
+                         check=False)
+    assert out.returncode == 2, out.stderr
+    assert message in out.stderr
+
+
+def test_the_launch_file_is_installed_and_starts_what_eely_launch_starts(tmp_path):
+    """``launch`` is not on the package registries here: the file is checked as text and
+    through the plan it follows, :func:`eely_bringup.launcher.prepare`, which ``eely launch``
+    follows too (the graph test compares the two parameter files)."""
+    from eely_bringup.launcher import LaunchOptions, prepare
+
+    _, get_share = _prefix_paths()
+    path = Path(get_share("eely_bringup")) / "launch" / "eely.launch.py"
+    tree = ast.parse(path.read_text())
+    functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    assert "generate_launch_description" in functions
+    names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    assert {"prepare", "Node", "DeclareLaunchArgument", "LaunchConfiguration"} <= names
+    arguments = next(n for n in tree.body if isinstance(n, ast.Assign)
+                     and getattr(n.targets[0], "id", "") == "ARGUMENTS")
+    declared = set(ast.literal_eval(arguments.value))
+    assert {"scenario", "controller", "out", "duration"} <= declared
+    plan = prepare(LaunchOptions("III", "gsta", tmp_path / "x", {"duration": 5.0}))
+    assert [n for n, _, _ in plan.nodes] == ["recorder", "reference", "controller",
+                                             "supervisor", "sim"]
+    for _, package, exe in plan.nodes:                 # what launch_ros.actions.Node runs
+        assert _executable(package, exe).is_file(), (package, exe)
+    params = yaml.safe_load(plan.params_file.read_text())
+    assert params["/**"]["ros__parameters"]["scenario"] == str(plan.scenario_file.resolve())
+    assert yaml.safe_load(plan.scenario_file.read_text())["duration"] == 5.0
+    assert params["eely_recorder"]["ros__parameters"]["complete_at"] == 2499 * 2_000_000
+
+
+def test_nodes_wait_with_a_word(tmp_path):
+    """A controller with no simulator says what it waits for, at least every few seconds."""
+    log = tmp_path / "controller.log"
+    proc = _start("eely_osf_controller", "controller_node", "controller", 78, log,
+                  "duration:=1.0")
+    try:
+        assert wait_for_log(log, "waiting", 60), log.read_text()
+        assert "for a publisher of /eely/state/odometry" in log.read_text()
+        t0 = time.monotonic()
+        while log.read_text().count("waiting") < 2 and time.monotonic() - t0 < 15:
+            time.sleep(0.2)
+        assert log.read_text().count("waiting") >= 2          # said again within 15 s
+    finally:
+        stop(proc)
