@@ -20,6 +20,7 @@ import tempfile
 from pathlib import Path
 
 from eely_bringup.runner import PARTS, build_run, real_time_factor, simulate
+from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
 from eely_msgs_py.bag import BagWriter
 from eely_osf_controller import load_gains
@@ -33,6 +34,7 @@ def _rss_mib() -> float:
 
 
 def main() -> None:
+    check_kernel_cache()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds")
     args = parser.parse_args()

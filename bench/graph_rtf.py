@@ -30,6 +30,7 @@ import yaml
 
 from eely_bringup.launcher import LaunchOptions, launch
 from eely_bringup.runner import build_run, real_time_factor, simulate
+from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
 from eely_msgs_py.bag import read_run_info
 from eely_osf_controller import load_gains
@@ -81,6 +82,7 @@ def _bag_complete(run: Path) -> str:
 
 
 def main() -> None:
+    check_kernel_cache()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
     parser.add_argument("--domain-id", type=int, default=87)

@@ -24,6 +24,7 @@ from collections.abc import Callable
 import numpy as np
 
 from eely_model import EelyModel, load_model, load_parameters
+from eely_model.jit import check_kernel_cache
 
 
 def _per_call_us(fn: Callable[[], object], repeat: int, rounds: int = 7) -> float:
@@ -43,6 +44,7 @@ SPREAD: list[tuple[float, float]] = []
 
 
 def main() -> None:
+    check_kernel_cache()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=2000, help="calls per timing round")
     args = parser.parse_args()

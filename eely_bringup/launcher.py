@@ -40,7 +40,7 @@ from eely_model.scenario import (
     write_scenario,
 )
 from eely_msgs_py import topics as T
-from eely_msgs_py.bag import RUN_INFO, update_custom_data
+from eely_msgs_py.bag import update_run_info
 from eely_osf_controller import LAWS, load_gains
 
 STOP_ORDER = ("sim", "reference", "supervisor", "controller", "recorder")
@@ -281,9 +281,8 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     wall = time.monotonic() - t0
     bag = out / "bag"
     if (bag / "metadata.yaml").exists():
-        update_custom_data(bag, RUN_INFO, json.dumps({**info, "status": status,
-                                                      "reason": reason,
-                                                      "wall_s": round(wall, 3)}))
+        update_run_info(bag, {**info, "status": status, "reason": reason,
+                              "wall_s": round(wall, 3)})
         metrics = analyse_run(out)
     else:
         metrics = {"status": status, "reason": reason}

@@ -37,7 +37,7 @@ from rosgraph_msgs.msg import Clock
 from eely_bringup.runner import describe_run, run_messages, run_topics
 from eely_model.jit import check_kernel_cache
 from eely_msgs_py import topics as T
-from eely_msgs_py.bag import RUN_INFO, BagWriter
+from eely_msgs_py.bag import BagWriter
 from eely_msgs_py.cdr import header_stamp_ns
 from eely_msgs_py.errors import MessageError, NodeParameterError
 from eely_msgs_py.messages import RunMessages
@@ -184,7 +184,6 @@ class RecorderNode(EelyNode):
         if self.bag is None and self.buffer:
             self.open_bag()
         if self.bag is not None:
-            self.bag.set_custom_data({RUN_INFO: json.dumps(self.info)})
             self.bag.close()
 
 

@@ -13,7 +13,6 @@ is interrupted stops, finalises its bag up to that point and writes metrics that
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Callable
@@ -266,9 +265,8 @@ def run_to_directory(objs: RunObjects, out: str | Path, steps: int | None = None
     except BaseException:
         bag.close()                        # keep what was recorded, then re-raise
         raise
-    bag.set_custom_data({"eely_run": json.dumps({**result.info, "status": result.status,
-                                                 "reason": result.reason,
-                                                 "wall_s": round(result.wall_s, 3)})})
+    bag.add_run_info({**result.info, "status": result.status, "reason": result.reason,
+                      "wall_s": round(result.wall_s, 3)})
     bag.close()
     analyse_run(out)
     if result.status != "completed":

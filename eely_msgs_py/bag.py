@@ -1,143 +1,170 @@
-"""rosbag2 bags with MCAP storage: type registration, a streaming writer and a reader.
+"""rosbag2 bags with MCAP storage: rosbags' writer, a crash-safe flush, a reader, recovery.
 
-:class:`BagWriter` writes serialized CDR messages into ``<dir>/<dir name>.mcap`` (zstd
-chunks, the ``ros2msg`` schemas of every type, each channel's offered QoS) and, on close,
-the rosbag2 ``metadata.yaml`` beside it. It streams: only the small chunk index stays in
-memory, so memory does not grow with the run. Every message's log time is its stamp in
-simulated time. ``rosbags`` (``AnyReader``) and ``mcap`` + ``mcap-ros2-support`` read the
-result; tests check both.
+:class:`BagWriter` writes serialized CDR messages with ``rosbags``' rosbag2 ``Writer`` and
+its MCAP storage plugin (zstd chunks, the ``ros2msg`` schema and type hash of every type,
+each topic's offered QoS, ``metadata.yaml`` with ``custom_data``, refusing to overwrite).
+What that writer cannot do is kept here:
+
+- a periodic flush: the open chunk is closed and written at least every
+  ``flush_interval_ns`` of log time (rosbags closes a chunk only at 1 MiB), so that a killed
+  writer loses at most that much (:func:`recover` rebuilds the bag from the complete
+  chunks);
+- the run description survives a kill: rosbag2's ``custom_data`` is written only on close,
+  so it is also kept beside the MCAP file in ``eely_run.json`` from the start
+  (:func:`read_run_info` merges both; :func:`update_run_info` adds to a finished bag
+  without editing ``metadata.yaml``).
+
+Only the chunk index stays in memory, so memory does not grow with the run. Every message's
+log time is its stamp in simulated time. ``rosbags`` (``AnyReader``) and ``mcap`` +
+``mcap-ros2-support`` read the result; tests check both.
 """
 
 from __future__ import annotations
 
+import functools
+import json
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import Any, Literal
 
 import yaml
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+from rosbags.rosbag2.metadata import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 from rosbags.typesys import Stores, get_typestore
 
 from eely_msgs_py.errors import BagError
 from eely_msgs_py.topics import TOPIC_QOS, TOPIC_TYPES, QosSpec
 
-ROSBAG2_VERSION = 9
+ROSBAG2_VERSION: Literal[9] = 9
 RUN_INFO = "eely_run"
-"""Name of the MCAP metadata record (and ``custom_data`` key) describing the run."""
-CHUNK_SIZE = 256 * 1024
-"""Uncompressed chunk size [bytes]: about 0.2 s of a full-rate run per chunk."""
+"""``custom_data`` key (and sidecar file stem) describing the run."""
+RUN_INFO_FILE = "eely_run.json"
+"""The run description beside the MCAP file, written when the bag opens."""
 FLUSH_INTERVAL_NS = 500_000_000
 """A chunk is closed and written at least every 0.5 s of log time."""
 
 
+@functools.lru_cache(maxsize=1)
+def _typestore() -> Any:
+    return get_typestore(Stores.ROS2_KILTED)
+
+
 def message_definition(msgtype: str) -> str:
     """The ``ros2msg`` definition text (with dependencies) of a standard message type."""
-    store = get_typestore(Stores.ROS2_KILTED)
+    store = _typestore()
     if msgtype not in store.types:
         raise BagError(f"type {msgtype!r}: not a known ROS 2 message type")
     text, _ = store.generate_msgdef(msgtype, ros_version=2)
-    return text
+    return str(text)
 
 
-@dataclass
-class _Topic:
-    channel: int
-    msgtype: str
-    qos: QosSpec | str
-    count: int = 0
+_INFINITE = QosTime(sec=2147483647, nsec=4294967295)
+
+
+def rosbags_qos(spec: QosSpec) -> Qos:
+    """The rosbags ``Qos`` of a :class:`QosSpec` (offered QoS in ``metadata.yaml``)."""
+    return Qos(history=QosHistory.KEEP_LAST, depth=spec.depth,
+               reliability=(QosReliability.RELIABLE if spec.reliability == "reliable"
+                            else QosReliability.BEST_EFFORT),
+               durability=(QosDurability.TRANSIENT_LOCAL
+                           if spec.durability == "transient_local" else QosDurability.VOLATILE),
+               deadline=_INFINITE, lifespan=_INFINITE, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=_INFINITE, avoid_ros_namespace_conventions=False)
 
 
 class BagWriter:
-    """Streaming rosbag2/MCAP writer of serialized messages; a context manager.
+    """Streaming rosbag2/MCAP writer of serialized messages (rosbags); a context manager.
 
     Parameters
     ----------
     path : the bag directory; must not exist (a bag is never overwritten).
     topics : topic -> message type (default: every topic of SPEC 9 and this package).
     qos : topic -> offered QoS (default: :data:`~eely_msgs_py.topics.TOPIC_QOS`).
-    chunk_size : uncompressed chunk size [bytes].
     flush_interval_ns : the open chunk is closed and the file flushed at least this often in
         log time [ns], so that a killed writer loses at most this much (see ``eely bag
         recover``).
     """
 
     def __init__(self, path: str | Path, topics: Mapping[str, str] | None = None,
-                 qos: Mapping[str, QosSpec | str] | None = None, chunk_size: int = CHUNK_SIZE,
+                 qos: Mapping[str, QosSpec] | None = None,
                  flush_interval_ns: int = FLUSH_INTERVAL_NS) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path}: already exists (a bag is never overwritten)")
-        self.path.mkdir(parents=True)
-        self.file = self.path / f"{self.path.name}.mcap"
-        self._stream: IO[bytes] = self.file.open("wb")
-        self._writer = Writer(self._stream, chunk_size=chunk_size,
-                              compression=CompressionType.ZSTD)
-        self._writer.start(profile="ros2", library="eely-osf")
-        self._topics: dict[str, _Topic] = {}
-        self._schemas: dict[str, int] = {}
-        self.start_ns: int | None = None
-        self.end_ns = 0
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = Writer(self.path, version=ROSBAG2_VERSION,
+                              storage_plugin=StoragePlugin.MCAP)
+        self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        try:
+            self._writer.open()
+        except WriterError as exc:
+            raise BagError(f"{self.path}: {exc}") from exc
+        self._connections: dict[str, Any] = {}
+        self.info: dict[str, Any] = {}
         self.closed = False
-        self.custom_data: dict[str, str] = {}
         self.flush_interval_ns = int(flush_interval_ns)
         self._last_flush_ns: int | None = None
-        for topic, msgtype in (topics or TOPIC_TYPES).items():
-            self.add_topic(topic, msgtype, (qos or TOPIC_QOS).get(topic, QosSpec()))
+        try:
+            for topic, msgtype in (topics or TOPIC_TYPES).items():
+                self.add_topic(topic, msgtype, (qos or TOPIC_QOS).get(topic, QosSpec()))
+        except BaseException:
+            self._writer.close()
+            raise
 
-    def add_topic(self, topic: str, msgtype: str, qos: QosSpec | str) -> None:
-        """Register a topic (channel) with its type and offered QoS."""
-        if topic in self._topics:
+    def add_topic(self, topic: str, msgtype: str, qos: QosSpec) -> None:
+        """Register a topic (connection) with its type and offered QoS."""
+        if topic in self._connections:
             raise BagError(f"{topic}: already registered")
-        schema = self._schemas.get(msgtype)
-        if schema is None:
-            schema = self._writer.register_schema(msgtype, "ros2msg",
-                                                  message_definition(msgtype).encode())
-            self._schemas[msgtype] = schema
-        offered = qos.to_rosbag2_yaml() if isinstance(qos, QosSpec) else qos
-        channel = self._writer.register_channel(topic, "cdr", schema,
-                                                {"offered_qos_profiles": offered})
-        self._topics[topic] = _Topic(channel, msgtype, qos)
+        message_definition(msgtype)                          # a known type, or say so
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, typestore=_typestore(), offered_qos_profiles=[rosbags_qos(qos)])
 
-    def write(self, topic: str, stamp_ns: int, data: bytes) -> None:
+    def write(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
         """Append one serialized message, logged at ``stamp_ns``."""
-        entry = self._topics.get(topic)
-        if entry is None:
+        conn = self._connections.get(topic)
+        if conn is None:
             raise BagError(f"{topic}: not a registered topic of this bag")
-        self._writer.add_message(entry.channel, log_time=stamp_ns, data=data,
-                                 publish_time=stamp_ns, sequence=entry.count)
-        entry.count += 1
-        if self.start_ns is None:
-            self.start_ns = stamp_ns
+        self._writer.write(conn, stamp_ns, data)
+        if self._last_flush_ns is None:
             self._last_flush_ns = stamp_ns
-        self.end_ns = max(self.end_ns, stamp_ns)
-        if (self._last_flush_ns is not None
-                and stamp_ns - self._last_flush_ns >= self.flush_interval_ns):
-            self._writer.flush()
+        elif stamp_ns - self._last_flush_ns >= self.flush_interval_ns:
+            self.flush()
             self._last_flush_ns = stamp_ns
+
+    def flush(self) -> None:
+        """Close the open chunk and push it to the file (what rosbags does only at 1 MiB)."""
+        storage: Any = self._writer.storage
+        if storage.chunk.bio.tell():
+            storage.close_chunk()
+        storage.bio.flush()
 
     def add_run_info(self, info: Mapping[str, object]) -> None:
-        """Store a run description in the MCAP file itself (metadata record ``eely_run``)."""
-        import json
+        """Store (or extend) the run description.
 
-        self._writer.add_metadata(RUN_INFO, {"json": json.dumps(dict(info))})
-
-    def set_custom_data(self, data: Mapping[str, str]) -> None:
-        """Entries for ``custom_data`` of ``metadata.yaml`` (written on close)."""
-        self.custom_data.update({str(k): str(v) for k, v in data.items()})
+        ``eely_run.json`` at once, ``custom_data`` of ``metadata.yaml`` on close.
+        """
+        self.info.update(info)
+        _write_run_info(self.path, self.info)
 
     def close(self) -> None:
-        """Finish the MCAP file (summary, index) and write ``metadata.yaml``."""
+        """Finish the MCAP file (summary, index) and ``metadata.yaml`` (rosbags)."""
         if self.closed:
             return
         self.closed = True
-        self._writer.finish()
-        self._stream.close()
-        write_metadata(self.path, self.file.name,
-                       {t: (e.msgtype, e.qos, e.count) for t, e in self._topics.items()},
-                       self.start_ns or 0, self.end_ns, self.custom_data)
+        if self.info:
+            self._writer.set_custom_data(RUN_INFO, json.dumps(self.info))
+        self._writer.close()
 
     def __enter__(self) -> BagWriter:
         return self
@@ -147,35 +174,16 @@ class BagWriter:
         self.close()
 
 
-def write_metadata(path: Path, file_name: str,
-                   topics: Mapping[str, tuple[str, QosSpec | str, int]], start_ns: int,
-                   end_ns: int, custom_data: Mapping[str, str] | None = None) -> None:
-    """Write rosbag2's ``metadata.yaml`` for one MCAP file (topic -> type, QoS, count)."""
-    total = sum(c for _, _, c in topics.values())
-    duration = max(0, end_ns - start_ns)
-    info = {
-        "version": ROSBAG2_VERSION,
-        "storage_identifier": "mcap",
-        "duration": {"nanoseconds": duration},
-        "starting_time": {"nanoseconds_since_epoch": start_ns},
-        "message_count": total,
-        "topics_with_message_count": [
-            {"topic_metadata": {"name": name, "type": msgtype, "serialization_format": "cdr",
-                                "offered_qos_profiles": (qos.to_rosbag2_yaml()
-                                                         if isinstance(qos, QosSpec) else qos),
-                                "type_description_hash": ""},
-             "message_count": count}
-            for name, (msgtype, qos, count) in topics.items()],
-        "compression_format": "",
-        "compression_mode": "",
-        "relative_file_paths": [file_name],
-        "files": [{"path": file_name, "starting_time": {"nanoseconds_since_epoch": start_ns},
-                   "duration": {"nanoseconds": duration}, "message_count": total}],
-        "custom_data": dict(custom_data or {}),
-        "ros_distro": "kilted",
-    }
-    with (path / "metadata.yaml").open("w") as fh:
-        yaml.safe_dump({"rosbag2_bagfile_information": info}, fh, sort_keys=False)
+def _write_run_info(bag: Path, info: Mapping[str, object]) -> None:
+    tmp = bag / f".{RUN_INFO_FILE}.tmp"
+    tmp.write_text(json.dumps(dict(info), indent=1) + "\n")
+    tmp.replace(bag / RUN_INFO_FILE)                  # never a half-written description
+
+
+def update_run_info(path: str | Path, more: Mapping[str, object]) -> None:
+    """Add entries to the run description of a bag (finished or not): ``eely_run.json``."""
+    bag = Path(path)
+    _write_run_info(bag, {**read_run_info(bag), **more})
 
 
 def mcap_file(path: str | Path) -> Path:
@@ -207,11 +215,10 @@ def read_messages(path: str | Path, topics: set[str] | None = None
 def read_run_info(path: str | Path) -> dict[str, Any]:
     """The run description of a bag.
 
-    ``custom_data`` of ``metadata.yaml`` (with status and wall time) is laid over the MCAP
-    metadata record written when the run started.
+    ``custom_data`` of ``metadata.yaml``, then ``eely_run.json`` (the newest, with status and
+    wall time once the run ended) laid over it; bags written before the redesign kept it in
+    an MCAP metadata record, which is read first.
     """
-    import json
-
     info: dict[str, Any] = {}
     try:
         with mcap_file(path).open("rb") as fh:
@@ -229,20 +236,10 @@ def read_run_info(path: str | Path) -> dict[str, Any]:
         custom = doc.get("rosbag2_bagfile_information", {}).get("custom_data") or {}
         if RUN_INFO in custom:
             info.update(json.loads(custom[RUN_INFO]))
+    side = Path(path) / RUN_INFO_FILE
+    if side.exists():
+        info.update(json.loads(side.read_text()))
     return info
-
-
-def update_custom_data(path: str | Path, key: str, value: str) -> None:
-    """Set one ``custom_data`` entry of a finished bag's ``metadata.yaml``."""
-    meta = Path(path) / "metadata.yaml"
-    with meta.open() as fh:
-        doc = yaml.safe_load(fh)
-    info = doc["rosbag2_bagfile_information"]
-    custom = info.get("custom_data") or {}
-    custom[key] = value
-    info["custom_data"] = custom
-    with meta.open("w") as fh:
-        yaml.safe_dump(doc, fh, sort_keys=False)
 
 
 @dataclass(frozen=True)
@@ -261,7 +258,6 @@ def recover(path: str | Path) -> Recovery:
     offered QoS, messages, the run description) and stops at the first truncated record.
     The broken file is kept as ``<bag>.broken/``; the rebuilt bag takes its place.
     """
-    import json
     import shutil
 
     from mcap.records import Channel, Message, Metadata, Schema
@@ -272,12 +268,13 @@ def recover(path: str | Path) -> Recovery:
     broken = bag.with_name(bag.name + ".broken")
     if broken.exists():
         raise BagError(f"{broken}: already exists; move it away first")
-    tmp = bag.with_name(bag.name + ".recovering")
-    if tmp.exists():
-        shutil.rmtree(tmp)
+    work = bag.with_name(bag.name + ".recovering")
+    if work.exists():
+        shutil.rmtree(work)
+    tmp = work / bag.name                 # the same name, so rosbags names the file the same
     schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, str, str]] = {}
-    info: dict[str, Any] = {}
+    channels: dict[int, tuple[str, str, QosSpec]] = {}
+    info: dict[str, Any] = read_run_info(bag)
     counts: dict[str, int] = {}
     last_ns = 0
     out: BagWriter | None = None
@@ -287,19 +284,17 @@ def recover(path: str | Path) -> Recovery:
                 if isinstance(record, Schema):
                     schemas[record.id] = record.name
                 elif isinstance(record, Channel):
-                    qos = record.metadata.get("offered_qos_profiles", "")
+                    qos = _qos_spec(record.metadata.get("offered_qos_profiles", ""))
                     channels[record.id] = (record.topic, schemas.get(record.schema_id, ""), qos)
                     counts.setdefault(record.topic, 0)
                     if out is not None:
-                        out.add_topic(record.topic, channels[record.id][1], qos or QosSpec())
+                        out.add_topic(record.topic, channels[record.id][1], qos)
                 elif isinstance(record, Metadata) and record.name == RUN_INFO:
-                    info.update(json.loads(record.metadata.get("json", "{}")))
+                    info = {**json.loads(record.metadata.get("json", "{}")), **info}
                 elif isinstance(record, Message) and record.channel_id in channels:
                     if out is None:
                         out = BagWriter(tmp, {t: ty for t, ty, _ in channels.values()},
-                                        {t: q for t, _, q in channels.values() if q})
-                        if info:
-                            out.add_run_info(info)
+                                        {t: q for t, _, q in channels.values()})
                     topic = channels[record.channel_id][0]
                     out.write(topic, record.log_time, record.data)
                     counts[topic] += 1
@@ -307,12 +302,23 @@ def recover(path: str | Path) -> Recovery:
         except Exception:  # noqa: BLE001, S110 - the truncated tail ends the salvage
             pass
     if out is None:
+        shutil.rmtree(work, ignore_errors=True)
         raise BagError(f"{source}: nothing recoverable (no complete message)")
-    out.set_custom_data({RUN_INFO: json.dumps({**info, "status": "recovered"})})
+    out.add_run_info({**info, "status": "recovered"})
     out.close()
     bag.rename(broken)
     tmp.rename(bag)
-    (bag / f"{tmp.name}.mcap").rename(bag / f"{bag.name}.mcap")
-    meta = bag / "metadata.yaml"
-    meta.write_text(meta.read_text().replace(f"{tmp.name}.mcap", f"{bag.name}.mcap"))
+    work.rmdir()
     return Recovery(counts, last_ns, broken)
+
+
+def _qos_spec(offered: str) -> QosSpec:
+    """The :class:`QosSpec` of an ``offered_qos_profiles`` YAML text (first profile)."""
+    try:
+        profiles = yaml.safe_load(offered) or []
+        first = profiles[0]
+        return QosSpec("best_effort" if int(first.get("reliability", 1)) == 2 else "reliable",
+                       "transient_local" if int(first.get("durability", 2)) == 1
+                       else "volatile", int(first.get("depth", 10)) or 10)
+    except (yaml.YAMLError, IndexError, TypeError, ValueError, AttributeError):
+        return QosSpec()

@@ -280,8 +280,10 @@ class EelyNode(Node):
         timer = self.wall_timer(0.02, check)
 
     def report_wait(self, what: str) -> None:
-        """Say what the node waits for: after :data:`WAIT_FIRST_S`, then every
-        :data:`WAIT_REPORT_S` (call it on every check; :meth:`wait_over` once done)."""
+        """Say what the node waits for, after :data:`WAIT_FIRST_S`, then every WAIT_REPORT_S.
+
+        Call it on every check; :meth:`wait_over` once the wait is over.
+        """
         now = time.monotonic()
         since: float | None = getattr(self, "_wait_since", None)
         if since is None:                  # a wait that ends within WAIT_FIRST_S says nothing

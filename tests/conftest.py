@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from eely_model import EelyModel, load_model, load_parameters
+from eely_model.jit import check_kernel_cache
 
 U_SHAPE = np.array([np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0])
 I_SHAPE = np.zeros(8)
@@ -40,6 +41,11 @@ def simulate(model: EelyModel, x0: np.ndarray, u: np.ndarray, h: float, steps: i
     for k in range(steps):
         out[k + 1] = model.step(k * h, out[k], u, h)
     return out
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """The suite's one numba cache check, before any kernel runs (eely_model.jit)."""
+    check_kernel_cache()
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

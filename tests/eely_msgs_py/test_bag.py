@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -6,7 +8,13 @@ from rosbags.highlevel import AnyReader
 
 from eely_msgs_py import BagError, RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.bag import BagWriter, read_messages, read_run_info
+from eely_msgs_py.bag import (
+    BagWriter,
+    read_messages,
+    read_run_info,
+    recover,
+    update_run_info,
+)
 from tests.eely_msgs_py.test_cdr import COMPONENTS, JOINTS, THRUSTERS, _all
 
 
@@ -17,7 +25,6 @@ def bag(tmp_path):
     path = tmp_path / "bag"
     with BagWriter(path) as w:
         w.add_run_info({"scenario": "test"})
-        w.set_custom_data({"note": "hello"})
         for k in range(50):
             _, enc = _all(msgs, rng, k * 2_000_000)
             for topic, data in enc.items():
@@ -58,6 +65,11 @@ def test_metadata_and_run_info(bag):
     assert meta["duration"]["nanoseconds"] == 49 * 2_000_000
     info = read_run_info(bag)
     assert info["scenario"] == "test"
+    assert json.loads(meta["custom_data"]["eely_run"]) == {"scenario": "test"}   # rosbags'
+    assert all(t["topic_metadata"]["type_description_hash"].startswith("RIHS01_")
+               for t in meta["topics_with_message_count"])
+    update_run_info(bag, {"status": "completed"})          # metadata.yaml stays rosbags'
+    assert read_run_info(bag) == {"scenario": "test", "status": "completed"}
     stamps = [s for t, s, _ in read_messages(bag, {T.CLOCK})]
     assert stamps == [k * 2_000_000 for k in range(50)]
 
@@ -70,3 +82,32 @@ def test_writer_refuses_to_overwrite_and_unknown_topics(bag, tmp_path):
             w.write("/x", 0, b"")
     with pytest.raises(BagError, match="not a known ROS 2 message type"):
         BagWriter(tmp_path / "b3", {"/x": "nope_msgs/msg/Nope"})
+
+
+def test_a_killed_writer_loses_at_most_the_flush_interval_and_is_recovered(tmp_path):
+    """The chunk is flushed every 0.5 s of log time (rosbags alone would wait for 1 MiB);
+    the run description is on disk from the start; recover() rebuilds a readable bag."""
+    msgs = RunMessages(JOINTS, THRUSTERS, COMPONENTS)
+    rng = np.random.default_rng(9)
+    path = tmp_path / "bag"
+    w = BagWriter(path, {T.CLOCK: "rosgraph_msgs/msg/Clock", T.JOINTS: "sensor_msgs/msg/JointState"})
+    w.add_run_info({"scenario": "killed"})
+    sizes = []
+    for k in range(1500):                                  # 3 s of log time
+        _, enc = _all(msgs, rng, k * 2_000_000)
+        w.write(T.CLOCK, k * 2_000_000, enc[T.CLOCK])
+        w.write(T.JOINTS, k * 2_000_000, enc[T.JOINTS])
+        sizes.append((path / "bag.mcap").stat().st_size)
+    # never closed: as if the process were killed here
+    assert sizes[300] > sizes[200] and sizes[-1] > sizes[1100]  # flushed while writing
+    assert not (path / "metadata.yaml").exists()
+    assert read_run_info(path) == {"scenario": "killed"}
+    got = recover(path)
+    assert got.last_ns >= (1500 - 1) * 2_000_000 - 500_000_000
+    assert min(got.counts.values()) >= 1250
+    assert abs(got.counts[T.CLOCK] - got.counts[T.JOINTS]) <= 1
+    assert read_run_info(path)["status"] == "recovered"
+    assert read_run_info(path)["scenario"] == "killed"
+    with AnyReader([path]) as reader:
+        assert sum(1 for _ in reader.messages()) == sum(got.counts.values())
+    assert (tmp_path / "bag.broken" / "bag.mcap").exists()

@@ -1,0 +1,57 @@
+"""The one explicit numba cache check: every kernel package's cache goes when any kernel
+source changes, and nothing happens on import."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from eely_model.jit import check_kernel_cache, kernel_sources
+
+
+def _tree(root):
+    for pkg in ("eely_model", "eely_reference"):
+        (root / pkg / "__pycache__").mkdir(parents=True)
+        (root / pkg / "k.py").write_text("@kernel\ndef f(x):\n    return x\n")
+        (root / pkg / "plain.py").write_text("x = 1\n")
+        (root / pkg / "__pycache__" / "k.f-1.py311.nbi").write_text("index")
+        (root / pkg / "__pycache__" / "k.f-1.py311.1.nbc").write_text("code")
+
+
+def test_a_changed_kernel_source_drops_every_package_cache(tmp_path):
+    _tree(tmp_path)
+    assert [p.parent.name for p in kernel_sources(tmp_path)] == ["eely_model", "eely_reference"]
+    assert check_kernel_cache(tmp_path)                  # no stamp yet: dropped
+    assert not list(tmp_path.rglob("*.nb[ic]"))
+    (tmp_path / "eely_reference" / "__pycache__" / "k.f-1.py311.nbi").write_text("index")
+    assert not check_kernel_cache(tmp_path)              # unchanged: kept
+    assert list(tmp_path.rglob("*.nbi"))
+    (tmp_path / "eely_model" / "plain.py").write_text("x = 2\n")
+    assert not check_kernel_cache(tmp_path)              # not a kernel source: kept
+    (tmp_path / "eely_model" / "k.py").write_text("@kernel\ndef f(x):\n    return 2 * x\n")
+    assert check_kernel_cache(tmp_path)                  # a callee changed: every cache goes
+    assert not list(tmp_path.rglob("*.nb[ic]"))
+
+
+def test_importing_the_kernels_touches_no_cache(tmp_path):
+    """In a copy of the packages with a stale stamp, importing every kernel module leaves
+    the stamp and the cached kernels alone: only the explicit call checks."""
+    import shutil
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    for pkg in ("eely_model", "eely_reference", "eely_osf_controller"):
+        shutil.copytree(root / pkg, tmp_path / pkg,
+                        ignore=shutil.ignore_patterns("*.nbi", "*.nbc", "*.stamp"))
+    cache = tmp_path / "eely_model" / "__pycache__"
+    cache.mkdir(exist_ok=True)
+    (cache / "eely_kernels.stamp").write_text("stale")
+    (cache / "old.nbi").write_text("index")
+    code = ("import eely_model, eely_model.model, eely_reference, eely_osf_controller\n"
+            "import eely_osf_controller.laws, eely_osf_controller.tasks\nprint('ok')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300, check=False, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert (cache / "eely_kernels.stamp").read_text() == "stale"
+    assert (cache / "old.nbi").exists()
+    assert check_kernel_cache(tmp_path) and not (cache / "old.nbi").exists()
