@@ -23,6 +23,7 @@ import numpy as np
 from eely_model.arrays import KernelModel
 from eely_model.dynamics import state_derivative
 from eely_model.jit import kernel
+from eely_model.layout import POSE_SIZE, POSITION_SIZE
 
 STAGE_TIMES = (0.0, 0.5, 0.75)
 """Stage times as fractions of h (where a time-varying input is sampled)."""
@@ -49,6 +50,7 @@ def plant_step(km: KernelModel, x: np.ndarray, u: np.ndarray, h: float,
     k2 = state_derivative(km, x + 0.5 * h * k1, u, v_c[1], v_c_dot[1])
     k3 = state_derivative(km, x + 0.75 * h * k2, u, v_c[2], v_c_dot[2])
     out = x + h * (2.0 / 9.0 * k1 + 1.0 / 3.0 * k2 + 4.0 / 9.0 * k3)
-    norm = np.sqrt(out[3] ** 2 + out[4] ** 2 + out[5] ** 2 + out[6] ** 2)
-    out[3:7] /= norm
+    quat = out[POSITION_SIZE:POSE_SIZE]
+    norm = np.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
+    quat /= norm
     return out

@@ -242,7 +242,7 @@ def decode_state(msgs: RunMessages, odometry: bytes | memoryview, joints: bytes 
         raise MessageError(f"{T.ODOMETRY}.pose.pose.orientation: must be a unit quaternion "
                            f"(norm in (0.5, 2)), got norm {norm:g}")
     if abs(norm - 1.0) > 1e-12:              # leave a unit quaternion's bits untouched
-        x[3:7] /= norm
+        x[msgs.layout.p_b] /= norm
     return StateInput(t_o, x)
 
 

@@ -7,31 +7,50 @@ architecture redesign (issue 9), so that the redesign provably changed no behavi
 
 import json
 import math
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import pytest
 
 from eely_bringup.runner import build_run, run_to_directory
+from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
 from eely_osf_controller import load_gains
 
 pytestmark = pytest.mark.slow
 
 
+SCENARIOS = ("I.I", "I.II", "II", "III")
+LAWS = ("pid", "sta", "gsta")
+
+
+def _run(out: Path, scenario: str, law: str) -> None:
+    check_kernel_cache()
+    run_to_directory(build_run(load_scenario(scenario), law, load_gains()), out)
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    return tmp_path_factory.mktemp("full")
+    """All 12 runs, one worker process per core (each run is single-threaded)."""
+    root = tmp_path_factory.mktemp("full")
+    jobs = sorted(((s, law) for s in SCENARIOS for law in LAWS),
+                  key=lambda j: -load_scenario(j[0]).duration)      # longest first
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
+                             mp_context=ctx) as pool:
+        for f in [pool.submit(_run, root / f"{s}-{law}", s, law) for s, law in jobs]:
+            f.result()
+    return root
 
 
 def _metrics(root, scenario, law):
-    out = root / f"{scenario}-{law}"
-    if not (out / "metrics.json").exists():
-        run_to_directory(build_run(load_scenario(scenario), law, load_gains()), out)
-    return json.loads((out / "metrics.json").read_text())
+    return json.loads((root / f"{scenario}-{law}" / "metrics.json").read_text())
 
 
-@pytest.mark.parametrize("law", ["pid", "sta", "gsta"])
-@pytest.mark.parametrize("scenario", ["I.I", "I.II", "II", "III"])
+@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("scenario", SCENARIOS)
 def test_full_run_completes(runs, scenario, law):
     m = _metrics(runs, scenario, law)
     assert m["status"] == "completed"
@@ -62,8 +81,8 @@ def _compare(got, want, where, mismatches):
             mismatches.append(f"{where}: {got!r} != {want!r}")
 
 
-@pytest.mark.parametrize("law", ["pid", "sta", "gsta"])
-@pytest.mark.parametrize("scenario", ["I.I", "I.II", "II", "III"])
+@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("scenario", SCENARIOS)
 def test_full_run_metrics_equal_the_fixture(runs, scenario, law):
     got = dict(_metrics(runs, scenario, law))
     got.pop("wall_s")
