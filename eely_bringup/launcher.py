@@ -238,7 +238,10 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     logs: dict[str, IO[bytes]] = {}
     status, reason = "completed", ""
     t0 = time.monotonic()
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # Ctrl-C and SIGTERM stop the run, even where the launcher inherited SIGINT ignored (a
+    # background job of a non-interactive shell)
+    previous = {sig: signal.signal(sig, _raise_interrupt)
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         for name in names:
             cmd = [sys.executable, "-m", "eely_bringup.nodes_entry", name]
@@ -252,17 +255,16 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
                 start_new_session=True,
                 preexec_fn=(lambda n=nice: os.nice(n)) if nice else None)
         main = "composed" if opts.composed else "sim"
+        watch = StartWatch(out / "logs" / f"{main}.log")
         while True:
             done = procs[main].poll()
             if done is not None:
                 if done != 0:
                     status, reason = "failed", _died(main, done, out)
                 elif "recorder" in procs:        # it ends once every topic is complete
-                    try:
-                        procs["recorder"].wait(timeout=opts.drain_timeout)
-                    except subprocess.TimeoutExpired:
-                        pass                     # stopped below; the bag is finalised
+                    _wait_for_recorder(procs["recorder"], opts.drain_timeout)
                 break
+            watch.report()
             dead = [(n, p.returncode) for n, p in procs.items()
                     if n != main and p.poll() is not None
                     and not (n == "recorder" and p.returncode == 0)]   # complete: fine
@@ -274,7 +276,8 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user (Ctrl-C)"
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         _stop_all(procs)
         for fh in logs.values():
             fh.close()
@@ -293,6 +296,49 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     if status != "completed":
         raise RunError(f"run {status}: {reason}")
     return metrics
+
+
+class StartWatch:
+    """Says on stderr what a launched run waits for while it has not started.
+
+    Every :data:`REPORT_S` seconds until the simulator's log says ``starting``: its last
+    ``waiting ...`` line (which node or endpoint), or that the nodes are still loading.
+    """
+
+    REPORT_S = 5.0
+
+    def __init__(self, log: Path) -> None:
+        self.log = log
+        self.t0 = time.monotonic()
+        self.said = self.t0
+        self.started = False
+
+    def report(self) -> None:
+        """Check the log; say what the start waits for if it is time to."""
+        now = time.monotonic()
+        if self.started or now - self.said < self.REPORT_S:
+            return
+        self.said = now
+        text = self.log.read_text(errors="replace") if self.log.exists() else ""
+        if "starting:" in text:
+            self.started = True
+            return
+        waits = [line.split("] ", 2)[-1] for line in text.splitlines() if "waiting" in line]
+        what = waits[-1] if waits else "the nodes to load their kernels and connect"
+        sys.stderr.write(f"eely: not started after {now - self.t0:.0f} s: {what}\n")
+
+
+def _wait_for_recorder(proc: subprocess.Popen[bytes], timeout: float) -> None:
+    """Wait for the recorder to hold every step (it ends by itself), saying so."""
+    end = time.monotonic() + timeout
+    said = time.monotonic()
+    while proc.poll() is None and time.monotonic() < end:
+        if time.monotonic() - said >= StartWatch.REPORT_S:
+            said = time.monotonic()
+            sys.stderr.write(f"eely: the simulator is done; waiting up to "
+                             f"{end - said:.0f} s more for the recorder to write the last "
+                             f"steps\n")
+        time.sleep(0.05)
 
 
 def _rt_permitted(priority: int) -> bool:

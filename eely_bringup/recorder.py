@@ -150,7 +150,8 @@ class RecorderNode(EelyNode):
         qos = {}
         for t in self.topic_list:
             infos = self.get_publishers_info_by_topic(t)
-            qos[t] = qos_to_spec(infos[0].qos_profile) if infos else T.TOPIC_QOS[t]
+            qos[t] = (qos_to_spec(infos[0].qos_profile, T.TOPIC_QOS[t].depth) if infos
+                      else T.TOPIC_QOS[t])
         self.bag = BagWriter(self.p("out"), {t: T.TOPIC_TYPES[t] for t in self.topic_list}, qos)
         self.bag.add_run_info(self.info)
         for topic, stamp, data in self.buffer:

@@ -313,12 +313,17 @@ def recover(path: str | Path) -> Recovery:
 
 
 def _qos_spec(offered: str) -> QosSpec:
-    """The :class:`QosSpec` of an ``offered_qos_profiles`` YAML text (first profile)."""
+    """The :class:`QosSpec` of an ``offered_qos_profiles`` YAML text (first profile).
+
+    rosbag2 writes the policies as names (``reliable``) since format 9 and as numbers
+    (1 = reliable / transient local, 2 = best effort / volatile) before; both are read.
+    """
     try:
-        profiles = yaml.safe_load(offered) or []
-        first = profiles[0]
-        return QosSpec("best_effort" if int(first.get("reliability", 1)) == 2 else "reliable",
-                       "transient_local" if int(first.get("durability", 2)) == 1
-                       else "volatile", int(first.get("depth", 10)) or 10)
-    except (yaml.YAMLError, IndexError, TypeError, ValueError, AttributeError):
+        first = (yaml.safe_load(offered) or [])[0]
+        rel = str(first.get("reliability", "reliable"))
+        dur = str(first.get("durability", "volatile"))
+        return QosSpec("best_effort" if rel in ("best_effort", "2") else "reliable",
+                       "transient_local" if dur in ("transient_local", "1") else "volatile",
+                       int(first.get("depth", 10)) or 10)
+    except (yaml.YAMLError, IndexError, KeyError, TypeError, ValueError, AttributeError):
         return QosSpec()

@@ -116,6 +116,25 @@ def _fast(msgs: RunMessages, topic: str, data: bytes | memoryview) -> dict[str, 
     return template.decode(data) if template.matches(data) else None
 
 
+def _named_arrays(data: bytes | memoryview, topic: str, names: Sequence[str],
+                  fields: Sequence[str]) -> tuple[int, list[np.ndarray]]:
+    """Fallback for a ``sensor_msgs/JointState``: stamp and ``fields`` in ``names``' order.
+
+    Every name must appear once, and each field must hold one value per name.
+    """
+    m = deserialize(data, topic)
+    stamp = stamp_ns(m.header, topic)
+    order = name_order(m.name, names, topic)
+    out = []
+    for field in fields:
+        a = np.asarray(getattr(m, field), dtype=float).reshape(-1)
+        if a.size != len(m.name):
+            raise MessageError(f"{topic}.{field}: expected {len(m.name)} values (one per "
+                               f"name), got {a.size}")
+        out.append(a[order])
+    return stamp, out
+
+
 # ---------------------------------------------------------------------- command
 
 @functools.lru_cache(maxsize=8)
@@ -132,14 +151,7 @@ def decode_command(msgs: RunMessages, data: bytes | memoryview,
     if d is not None:
         stamp, u = int(d["stamp"]), np.array(d["effort"])
     else:
-        m = deserialize(data, topic)
-        stamp = stamp_ns(m.header, topic)
-        order = name_order(m.name, names, topic)
-        effort = np.asarray(m.effort, dtype=float).reshape(-1)
-        if effort.size != len(m.name):
-            raise MessageError(f"{topic}.effort: expected {len(m.name)} values (one per "
-                               f"name), got {effort.size}")
-        u = effort[order]
+        stamp, (u,) = _named_arrays(data, topic, names, ("effort",))
     bounds = _command_bounds(len(msgs.thruster_names), len(msgs.joint_names), limits)
     if not within(u, bounds):
         checked_array(u, len(names), topic, "effort", names, bounds)
@@ -155,13 +167,8 @@ def _joints_raw(msgs: RunMessages, data: bytes | memoryview
     d = _fast(msgs, topic, data)
     if d is not None:                      # writable copies, as the kernels take
         return int(d["stamp"]), np.array(d["position"]), np.array(d["velocity"])
-    m = deserialize(data, topic)
-    stamp = stamp_ns(m.header, topic)
-    order = name_order(m.name, msgs.joint_names, topic)
-    n_msg = len(m.name)
-    q = checked_array(m.position, n_msg, topic, "position")
-    qd = checked_array(m.velocity, n_msg, topic, "velocity")
-    return stamp, q[order], qd[order]
+    stamp, (q, qd) = _named_arrays(data, topic, msgs.joint_names, ("position", "velocity"))
+    return stamp, q, qd
 
 
 @functools.lru_cache(maxsize=8)
@@ -286,10 +293,7 @@ def decode_supervisor(msgs: RunMessages, data: bytes | memoryview) -> Supervisor
     if d is not None:
         stamp, values = int(d["stamp"]), np.asarray(d["position"])
     else:
-        m = deserialize(data, topic)
-        stamp = stamp_ns(m.header, topic)
-        order = name_order(m.name, names, topic)
-        values = checked_array(m.position, len(m.name), topic, "position")[order]
+        stamp, (values,) = _named_arrays(data, topic, names, ("position",))
     values = checked_array(values, len(names), topic, "position", names)
     mode = values[0]
     if mode not in (1.0, 2.0):

@@ -49,12 +49,16 @@ def qos_profile(spec: QosSpec) -> QoSProfile:
                     else DurabilityPolicy.VOLATILE))
 
 
-def qos_to_spec(profile: QoSProfile) -> QosSpec:
-    """The :class:`QosSpec` of an offered rclpy profile (for ``metadata.yaml``)."""
+def qos_to_spec(profile: QoSProfile, depth: int = 10) -> QosSpec:
+    """The :class:`QosSpec` of an offered rclpy profile (for ``metadata.yaml``).
+
+    DDS does not tell a remote writer's history depth (rclpy reports 0): ``depth`` is used
+    then (the contract's, for a topic of the run).
+    """
     rel = "best_effort" if profile.reliability == ReliabilityPolicy.BEST_EFFORT else "reliable"
     dur = ("transient_local" if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
            else "volatile")
-    return QosSpec(rel, dur, int(profile.depth) or 10)
+    return QosSpec(rel, dur, int(profile.depth) or depth)
 
 
 def message_class(type_name: str) -> type:

@@ -80,16 +80,6 @@ class QosSpec:
     durability: str = "volatile"
     depth: int = 10
 
-    def to_rosbag2_yaml(self) -> str:
-        """``offered_qos_profiles`` entry of rosbag2's ``metadata.yaml`` (one profile)."""
-        rel = {"reliable": 1, "best_effort": 2}[self.reliability]
-        dur = {"transient_local": 1, "volatile": 2}[self.durability]
-        inf = "{sec: 2147483647, nsec: 4294967295}"
-        return (f"- history: 1\n  depth: {self.depth}\n  reliability: {rel}\n"
-                f"  durability: {dur}\n  deadline: {inf}\n  lifespan: {inf}\n"
-                f"  liveliness: 1\n  liveliness_lease_duration: {inf}\n"
-                f"  avoid_ros_namespace_conventions: false")
-
 
 CONTROL_QOS = QosSpec("reliable", "volatile", 1000)
 """State, command, reference and status topics: reliable, keep last 1000 (2 s at full rate),

@@ -44,7 +44,8 @@ def test_lockstep_graph_reproduces_the_in_process_run(tmp_path):
     import yaml
     meta = yaml.safe_load((tmp_path / "graph" / "bag" / "metadata.yaml").read_text())
     topics = meta["rosbag2_bagfile_information"]["topics_with_message_count"]
-    assert all("reliability: 1" in t["topic_metadata"]["offered_qos_profiles"] for t in topics)
+    assert all(t["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "reliable"
+               for t in topics)                    # as the publishers offer (rosbags' form)
     assert {t["topic_metadata"]["name"]: t["message_count"] for t in topics}[
         "/eely/cmd/actuators"] == 10_000
     mg, ms = _metrics(tmp_path / "graph"), _metrics(tmp_path / "sim")

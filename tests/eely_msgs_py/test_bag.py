@@ -111,3 +111,8 @@ def test_a_killed_writer_loses_at_most_the_flush_interval_and_is_recovered(tmp_p
     with AnyReader([path]) as reader:
         assert sum(1 for _ in reader.messages()) == sum(got.counts.values())
     assert (tmp_path / "bag.broken" / "bag.mcap").exists()
+    import yaml
+    meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0]
+           for t in meta["topics_with_message_count"]}
+    assert qos[T.JOINTS]["reliability"] == "reliable" and qos[T.JOINTS]["depth"] == 1000
