@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 
 from eely_bringup.errors import RunError
+from eely_model.lie import quat_to_rpy
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import read_messages, read_run_info
-from eely_reference.orientation import quat_to_rpy
 
 TRANSITION = (10.0, 60.0)
 """Transition window [s), SPEC 8."""
