@@ -39,61 +39,61 @@ class StateLayout:
 
     n_q: int
 
-    @property
+    @functools.cached_property
     def t_b(self) -> slice:
         """Base position [m]."""
         return slice(0, POSITION_SIZE)
 
-    @property
+    @functools.cached_property
     def p_b(self) -> slice:
         """Base quaternion [w, x, y, z]."""
         return slice(POSITION_SIZE, POSE_SIZE)
 
-    @property
+    @functools.cached_property
     def eta_b(self) -> slice:
         """Base pose [t_b; p_b]."""
         return slice(0, POSE_SIZE)
 
-    @property
+    @functools.cached_property
     def q(self) -> slice:
         """Joint angles [rad]."""
         return slice(POSE_SIZE, POSE_SIZE + self.n_q)
 
-    @property
+    @functools.cached_property
     def nu_b(self) -> slice:
         """Base body twist [m/s, rad/s]."""
         start = POSE_SIZE + self.n_q
         return slice(start, start + TWIST_SIZE)
 
-    @property
+    @functools.cached_property
     def v_b(self) -> slice:
         """Linear part of nu_b [m/s]."""
         start = POSE_SIZE + self.n_q
         return slice(start, start + 3)
 
-    @property
+    @functools.cached_property
     def omega_b(self) -> slice:
         """Angular part of nu_b [rad/s]."""
         start = POSE_SIZE + self.n_q + 3
         return slice(start, start + 3)
 
-    @property
+    @functools.cached_property
     def q_dot(self) -> slice:
         """Joint rates [rad/s]."""
         start = POSE_SIZE + self.n_q + TWIST_SIZE
         return slice(start, start + self.n_q)
 
-    @property
+    @functools.cached_property
     def zeta(self) -> slice:
         """Generalized velocity [nu_b; q_dot]."""
         return slice(POSE_SIZE + self.n_q, self.n_x)
 
-    @property
+    @functools.cached_property
     def n_zeta(self) -> int:
         """Size of zeta."""
         return TWIST_SIZE + self.n_q
 
-    @property
+    @functools.cached_property
     def n_x(self) -> int:
         """Size of x."""
         return POSE_SIZE + self.n_q + self.n_zeta

@@ -16,8 +16,7 @@ call and publish.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -30,6 +29,9 @@ from eely_osf_controller.supervisor import (
 )
 from eely_osf_controller.tasks import TaskSpec
 from eely_reference.filter import FilterOutput
+
+SWEEP_EVERY = 64
+"""In lockstep, inputs of stamps already past are swept every this many steps."""
 
 
 def active_mask(specs: Sequence[TaskSpec], mode: int | None) -> list[bool] | None:
@@ -76,8 +78,7 @@ class SupervisorLoop:
         return self.supervisor.step(sigma, index_rate(grad, q_dot))
 
 
-@dataclass(frozen=True)
-class ControlInputs:
+class ControlInputs(NamedTuple):
     """Everything one control step needs, for one stamp.
 
     Attributes
@@ -117,6 +118,7 @@ class InputSync:
         self.modes: dict[int, int] = {}
         self.last_ns: int | None = None
         """Stamp of the last inputs handed out."""
+        self._taken = 0
 
     def add_state(self, stamp_ns: int, x: np.ndarray, evaluation: ModelEvaluation) -> None:
         """A validated state and the controller model's evaluation at it."""
@@ -143,26 +145,43 @@ class InputSync:
 
         Off lockstep, the newest state is answered with the newest of every other input.
         """
-        got = self.states.get(stamp_ns)
-        if got is None:
-            if self.lockstep or not self.states:
-                return None
+        if self.lockstep:
+            return self._take_exact(stamp_ns)
+        if not self.states:
+            return None
+        if stamp_ns not in self.states:
             stamp_ns = max(self.states)
-            got = self.states[stamp_ns]
         refs = {}
         for kind, table in self.refs.items():
-            ref = self._pick(table, stamp_ns)
-            if ref is None:
+            if not table:
                 return None
-            refs[kind] = ref
+            refs[kind] = table[stamp_ns] if stamp_ns in table else table[max(table)]
         mode = None
         if self.supervised:
-            mode = self._pick(self.modes, stamp_ns)
-            if mode is None:
+            if not self.modes:
                 return None
+            mode = (self.modes[stamp_ns] if stamp_ns in self.modes
+                    else self.modes[max(self.modes)])
+        x, ev = self.states[stamp_ns]
         self.forget(stamp_ns)
         self.last_ns = stamp_ns
-        return ControlInputs(stamp_ns, got[0], got[1], refs, mode)
+        return ControlInputs(stamp_ns, x, ev, refs, mode)
+
+    def _take_exact(self, stamp_ns: int) -> ControlInputs | None:
+        """Lockstep: every input of exactly ``stamp_ns`` (the hot path: no sweep)."""
+        if stamp_ns not in self.states or (self.supervised and stamp_ns not in self.modes):
+            return None
+        for table in self.refs.values():
+            if stamp_ns not in table:
+                return None
+        x, ev = self.states.pop(stamp_ns)
+        refs = {kind: table.pop(stamp_ns) for kind, table in self.refs.items()}
+        mode = self.modes.pop(stamp_ns) if self.supervised else None
+        self._taken += 1
+        if self._taken % SWEEP_EVERY == 0:
+            self.forget(stamp_ns)                 # inputs of stamps that never completed
+        self.last_ns = stamp_ns
+        return ControlInputs(stamp_ns, x, ev, refs, mode)
 
     def forget(self, stamp_ns: int) -> None:
         """Drop inputs up to ``stamp_ns`` (off lockstep the newest of each is kept)."""

@@ -25,10 +25,13 @@ TIMEOUT_POLICIES = ("hold", "zero")
 """What a step without a valid command applies: the last valid command, or none."""
 
 
-def diverged(x: np.ndarray, lay: StateLayout) -> str | None:
-    """Why a state counts as diverged (None if it is sane)."""
-    limits = _limits(lay)
-    if bool(np.all(np.abs(x) <= limits)):      # fast path; False for NaN too
+def diverged(x: np.ndarray, lay: StateLayout, limits: np.ndarray | None = None) -> str | None:
+    """Why a state counts as diverged (None if it is sane).
+
+    ``limits``: :func:`sane_limits` of ``lay`` if already at hand.
+    """
+    limits = sane_limits(lay) if limits is None else limits
+    if (np.abs(x) <= limits).all():            # fast path; False for NaN too
         return None
     if not np.all(np.isfinite(x)):
         return "non-finite state"
@@ -42,7 +45,8 @@ def diverged(x: np.ndarray, lay: StateLayout) -> str | None:
 
 
 @functools.lru_cache(maxsize=4)
-def _limits(lay: StateLayout) -> np.ndarray:
+def sane_limits(lay: StateLayout) -> np.ndarray:
+    """Per-entry bounds (n_x,) of a sane state (:data:`SANE_LIMITS`; inf elsewhere)."""
     lim = np.full(lay.n_x, np.inf)
     lim[lay.t_b] = SANE_LIMITS["position_m"]
     lim[lay.nu_b] = SANE_LIMITS["velocity"]
@@ -84,6 +88,8 @@ class LockstepPlant:
         self.finished = False
         self.reason = ""
         self._status_sent: tuple[int, int] | None = None
+        self._layout = plant.model.layout
+        self._limits = sane_limits(self._layout)
 
     @property
     def awaited_ns(self) -> int:
@@ -125,7 +131,7 @@ class LockstepPlant:
         plant = self.plant
         plant.advance(u)
         self.applied = u
-        why = diverged(plant.x, plant.model.layout)
+        why = diverged(plant.x, self._layout, self._limits)
         if why is not None:
             self.reason = f"{why} at t = {plant.k * plant.h:.3f} s"
         self.finished = why is not None or plant.k >= self.steps
