@@ -181,10 +181,20 @@ class RecorderNode(EelyNode):
                                        f"{self.complete_at / 1e9:.3f} s ({self.count} messages)")
 
     def close(self) -> None:
-        """Finalise the bag (summary, index, metadata.yaml)."""
+        """Finalise the bag (summary, index, metadata.yaml) and say how the recording ended.
+
+        ``completed`` once every topic reached the last step, else ``incomplete`` with the
+        topics that did not (a launcher that knows more overwrites it afterwards).
+        """
         if self.bag is None and self.buffer:
             self.open_bag()
         if self.bag is not None:
+            if self.ends_run and not self.finished:
+                self.bag.add_run_info({"status": "incomplete", "reason": (
+                    f"the recording stopped before {', '.join(sorted(self.pending))} "
+                    f"reached t = {self.complete_at / 1e9:.3f} s")})
+            elif self.ends_run:
+                self.bag.add_run_info({"status": "completed", "reason": ""})
             self.bag.close()
 
 

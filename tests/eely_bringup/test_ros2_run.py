@@ -86,6 +86,7 @@ def test_five_executables_one_by_one_run_scenario_iii_to_a_complete_bag(tmp_path
     assert report.returncode == 0, report.stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["scenario"] == "III" and m["controller"] == "gsta" and m["steps"] == 1000
+    assert m["status"] == "completed"                # the recorder saw every step
 
 
 @pytest.mark.parametrize("args,message", [
