@@ -27,6 +27,7 @@ from eely_model.kinematics import (
     link_velocities,
     state_parts,
 )
+from eely_model.layout import POSE_SIZE, POSITION_SIZE
 from eely_model.lie import cross, momentum_cross, quat_rate, quat_to_rot
 from eely_model.linalg import cholesky_solve
 
@@ -174,13 +175,11 @@ def state_derivative(km: KernelModel, x: np.ndarray, u: np.ndarray, v_c: np.ndar
     m, c, d, g = dynamics_terms(km, r_rel, r_joint, jac, nu_b, qd, rot_b, v_c, v_c_dot)
     tau = generalized_force(km, jac, u)
     xdot = np.empty_like(x)
-    t_dot, p_dot, q_dot, nu_dot, qd_dot = state_parts(xdot, n_q)
-    t_dot[:] = rot_b @ nu_b[:3]
-    p_dot[:] = quat_rate(quat, nu_b[3:])
-    q_dot[:] = qd
-    zeta_dot = cholesky_solve(m, tau - c - d - g)
-    nu_dot[:] = zeta_dot[:6]
-    qd_dot[:] = zeta_dot[6:]
+    z0 = POSE_SIZE + n_q                     # zeta's offset (eely_model.layout)
+    xdot[0:POSITION_SIZE] = rot_b @ nu_b[:3]
+    xdot[POSITION_SIZE:POSE_SIZE] = quat_rate(quat, nu_b[3:])
+    xdot[POSE_SIZE:z0] = qd
+    xdot[z0:] = cholesky_solve(m, tau - c - d - g)
     return xdot
 
 

@@ -383,7 +383,7 @@ class EelyModel:
         a = np.ascontiguousarray(v, dtype=float)
         if a.shape != (n,):
             raise StateError(f"{name}: expected shape ({n},), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():          # the method: no dispatch, on every call
             raise StateError(f"{name}: every entry must be finite, got {a}")
         return a
 

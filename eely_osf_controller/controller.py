@@ -103,6 +103,7 @@ class OSFController:
         self._last_ns: int | None = None
         self._j_q = joint_jacobian(n_q)
         self._layout = model.layout
+        self._all_on = (True,) * len(self.tasks)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, law: str, gains: Gains,
@@ -194,8 +195,7 @@ class OSFController:
             dt = seconds(stamp_ns - self._last_ns)
         time_s = seconds(stamp_ns) if t is None else t
         ev = evaluation if evaluation is not None else self.evaluate(x, time_s)
-        flags = tuple(bool(a) for a in active) if active is not None else (True,) * len(
-            self.tasks)
+        flags = tuple(map(bool, active)) if active is not None else self._all_on
         if len(flags) != len(self.tasks):
             raise ControllerError(f"active: expected {len(self.tasks)} flags, got {len(flags)}")
         terms = self.task_terms(x, ev, references)
@@ -205,7 +205,7 @@ class OSFController:
         sigma_dot = float(ev.J_sigma @ zeta)
         # The law runs on every task every step (integrators of a task switched off by the
         # supervisor keep tracking its reference); only the active tasks' forces are applied.
-        all_rows, all_splits, _ = self._pattern((True,) * len(self.tasks))
+        all_rows, all_splits, _ = self._pattern(self._all_on)
         jac = np.ascontiguousarray(np.concatenate([tt.J for tt in terms]))
         h = np.concatenate([tt.h for tt in terms])
         if self.law.uses_model:                    # PID: M_x of every task for [8.1]

@@ -63,8 +63,14 @@ class ReferenceTicker:
         production resumes at the tick's own stamp (the filter is advanced once per
         reference produced, as in the runner).
         """
-        upto = max(stamp_ns, min(stamp_ns + self.lead * self.h_ns, self.end_ns - self.h_ns))
-        nxt = stamp_ns if self.next_ns is None else max(self.next_ns, stamp_ns)
+        upto = stamp_ns + self.lead * self.h_ns         # max(stamp, min(stamp + lead h,
+        if upto > self.end_ns - self.h_ns:               #     last stamp)), without calls
+            upto = self.end_ns - self.h_ns
+        if upto < stamp_ns:
+            upto = stamp_ns
+        nxt = self.next_ns
+        if nxt is None or nxt < stamp_ns:
+            nxt = stamp_ns
         out = []
         while nxt <= upto:
             out.append((nxt, self.generator.step(seconds(nxt))))
