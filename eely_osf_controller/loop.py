@@ -133,13 +133,6 @@ class InputSync:
         self.modes[stamp_ns] = mode
         self.refs["sigma"][stamp_ns] = ref
 
-    def _pick(self, table: dict[int, Any], stamp: int) -> Any:
-        if stamp in table:
-            return table[stamp]
-        if self.lockstep or not table:
-            return None
-        return table[max(table)]
-
     def take(self, stamp_ns: int) -> ControlInputs | None:
         """The inputs of ``stamp_ns`` if complete (then forgotten), else None.
 

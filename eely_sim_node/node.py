@@ -182,6 +182,7 @@ class SimNode(EelyNode):
                 or now - self.published_at < float(self.p("command_timeout"))):
             return
         loop = self.loop
+        loop.policy = self.p("timeout_policy")      # may have been changed while running
         self.get_logger().warning(
             f"no valid command for t = {self.plant.k * self.plant.h:.3f} s within "
             f"{self.p('command_timeout')} s: "
