@@ -23,6 +23,7 @@ from eely_model.lie import quat_to_rpy
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import read_messages, read_run_info
+from eely_msgs_py.cdr import header_stamp_ns
 
 TRANSITION = (10.0, 60.0)
 """Transition window [s), SPEC 8."""
@@ -50,6 +51,8 @@ class RunData:
     t: np.ndarray
     series: dict[str, dict[str, np.ndarray]]
     events: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    foreign: dict[str, int] = field(default_factory=dict)
+    """Per topic, messages in the bag that do not belong to the run (skipped)."""
 
     def has(self, topic: str) -> bool:
         """Whether the run recorded ``topic``."""
@@ -64,12 +67,24 @@ def load_run(run_dir: str | Path) -> RunData:
     if "joint_names" not in info:
         raise RunError(f"{bag}: no eely run description in this bag")
     msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
+    h_ns = round(float(info.get("step_s", 0.002)) * 1e9)
     raw: dict[str, tuple[list[int], dict[str, list[np.ndarray]]]] = {}
-    for topic, _, data in read_messages(bag, set(T.TOPIC_TYPES) - {T.CLOCK, T.ODOMETRY}):
-        first = topic not in raw                 # the whole layout is checked once per topic
-        vals = msgs.decode(topic, data, check=first)
+    foreign: dict[str, int] = {}
+    last: dict[str, int] = {}
+    counted_only = {T.CLOCK, T.ODOMETRY}          # checked for foreign messages, not decoded
+    for topic, _, data in read_messages(bag, set(T.TOPIC_TYPES)):
+        template = msgs.templates[topic]
+        stamp = _stamp_of_run(template, data, h_ns, last.get(topic, -1))
+        if stamp is None:                         # not of the run: skipped and counted
+            foreign[topic] = foreign.get(topic, 0) + 1
+            continue
+        last[topic] = stamp
+        if topic in counted_only:
+            continue
+        vals = template.decode(data)
         stamps, slots = raw.setdefault(topic, ([], {}))
-        stamps.append(int(vals.pop("stamp")))  # type: ignore[call-overload]
+        stamps.append(stamp)
+        vals.pop("stamp")
         for k, v in vals.items():
             slots.setdefault(k, []).append(v)  # type: ignore[arg-type]
     if T.HEAD not in raw:
@@ -88,7 +103,21 @@ def load_run(run_dir: str | Path) -> RunData:
         idx = np.searchsorted(np.array(stamps, dtype=np.int64), common)
         series[topic] = {k: np.array(v)[idx] for k, v in slots.items()}
     base = common
-    return RunData(info, base / 1e9, series, events)
+    return RunData(info, base / 1e9, series, events, dict(sorted(foreign.items())))
+
+
+def _stamp_of_run(template: Any, data: bytes, h_ns: int, last: int) -> int | None:
+    """The stamp of a message of the run, or None for one that is not (foreign).
+
+    A message of the run has the run's layout (names, frames, lengths: every constant
+    byte), a stamp on the step grid and a stamp after the topic's previous one.
+    """
+    if not template.matches(data):
+        return None
+    stamp = header_stamp_ns(data)
+    if stamp % h_ns or stamp <= last:
+        return None
+    return stamp
 
 
 def _wrap_deg(a: np.ndarray) -> np.ndarray:
@@ -165,6 +194,7 @@ def compute_metrics(run: RunData) -> dict[str, Any]:
         "sigma": sig,
         "command_timeouts": _last_status(run, 0),
         "rejected_commands": _last_status(run, 1),
+        "foreign_messages": dict(run.foreign),
     }
 
 
@@ -230,6 +260,13 @@ def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
         lines.append(f"- scenario {m['scenario']}, controller {m['controller']}: "
                      f"{m['duration_s']:.1f} s simulated, {m['steps']} steps{wall_txt}, "
                      f"status {m['status']}{': ' + m['reason'] if m['reason'] else ''}")
+    foreign = [f"{m['controller']}: " + ", ".join(f"{t} {n}" for t, n in
+                                                m.get("foreign_messages", {}).items())
+               for m in metrics if m.get("foreign_messages")]
+    if foreign:
+        lines += ["", "Messages in the bag that do not belong to the run (other layout, off "
+                  "the step grid or out of order; kept in the bag, left out of the metrics): "
+                  + "; ".join(foreign) + "."]
     lines += ["", f"AME over the transition window [{TRANSITION[0]:g} s, {TRANSITION[1]:g} s) "
               f"and the last {SETTLED_S:g} s (settled); RMSE over the whole run.", "",
               comparison_table(metrics), "", "Actuation index:", "", sigma_table(metrics), ""]

@@ -112,17 +112,33 @@ class RecorderNode(EelyNode):
         self.complete_at = scenario.last_stamp_ns if at < 0 else at
         self.ends_run = not self.p("until_shutdown")
         self.pending = set(self.topic_list)         # topics that have not reached the end
-        self.last_stamp: dict[str, int] = {}        # per-step topics: latest stamp held
+        self.h_ns = scenario.step_ns
+        self.last_of_run: dict[str, int] = {}       # per topic: the latest stamp of the run
+        self.foreign: dict[str, int] = {}           # per topic: messages not of the run
         self.progress_pub = self.create_publisher(Clock, T.RECORDER_PROGRESS,
                                                   qos_profile(T.CONTROL_QOS))
         self.wall_timer(0.02, self.publish_progress)
         self.progress_msgs = RunMessages((), ())
 
     def publish_progress(self) -> None:
-        """``/eely/recorder/progress``: every per-step topic is held up to this stamp."""
-        if self.bag is None or len(self.last_stamp) < len(self.step_topics):
+        """``/eely/recorder/progress``: every per-step topic is held up to this stamp.
+
+        It never goes back: it counts only messages of the run (:meth:`of_run`), whose
+        stamps increase per topic, whatever else is published on the recorded topics.
+        """
+        if self.bag is None or not all(t in self.last_of_run for t in self.step_topics):
             return
-        self.progress_pub.publish(self.progress_msgs.clock(min(self.last_stamp.values())))
+        self.progress_pub.publish(self.progress_msgs.clock(
+            min(self.last_of_run[t] for t in self.step_topics)))
+
+    def of_run(self, topic: str, stamp: int) -> bool:
+        """Whether a message stamped ``stamp`` [ns] can belong to the run on ``topic``.
+
+        On the step grid, within the run (the simulator's last status comes one step after
+        the last step) and after the topic's last message of the run.
+        """
+        return (stamp % self.h_ns == 0 and 0 <= stamp <= self.complete_at + self.h_ns
+                and stamp > self.last_of_run.get(topic, -1))
 
     def check_ready(self) -> None:
         """Create the bag once every subscription is matched to a publisher; announce it."""
@@ -159,19 +175,30 @@ class RecorderNode(EelyNode):
         self.buffer.clear()
 
     def on_message(self, topic: str, data: bytes) -> None:
-        """Store one serialized message at its header stamp."""
+        """Store one serialized message at its header stamp (every message: a bag is evidence).
+
+        Only messages of the run (:meth:`of_run`) move the progress and the completion; the
+        others are kept, counted per topic and reported (throttled). A message too short to
+        hold a stamp is logged at the topic's last stamp of the run.
+        """
         try:
             stamp = header_stamp_ns(data)
-        except MessageError as exc:
-            self.reject(f"{topic}: {exc}")
-            return
+            ours = self.of_run(topic, stamp)
+        except MessageError:
+            stamp, ours = self.last_of_run.get(topic, 0), False
         self.count += 1
-        if topic in self.step_topics:
-            self.last_stamp[topic] = stamp
         if self.bag is None:
             self.buffer.append((topic, stamp, bytes(data)))
         else:
             self.bag.write(topic, stamp, data)
+        if not ours:
+            self.foreign[topic] = self.foreign.get(topic, 0) + 1
+            self.get_logger().warning(
+                f"{topic}: a message stamped {stamp} ns is not of this run (off the step grid, "
+                f"outside the run or out of order): kept in the bag, not counted "
+                f"({sum(self.foreign.values())} so far)", throttle_duration_sec=5.0)
+            return
+        self.last_of_run[topic] = stamp
         if self.ends_run and topic in self.pending and (
                 stamp > self.complete_at if topic == T.SIM_STATUS else stamp >= self.complete_at):
             self.pending.discard(topic)
@@ -189,6 +216,7 @@ class RecorderNode(EelyNode):
         if self.bag is None and self.buffer:
             self.open_bag()
         if self.bag is not None:
+            self.bag.add_run_info({"recorder_foreign_messages": dict(sorted(self.foreign.items()))})
             if self.ends_run and not self.finished:
                 self.bag.add_run_info({"status": "incomplete", "reason": (
                     f"the recording stopped before {', '.join(sorted(self.pending))} "

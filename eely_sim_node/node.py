@@ -16,7 +16,10 @@ Parameters: ``scenario``, ``duration``, ``overrides`` (the scenario; the node bu
 the plant), ``steps`` (-1: the scenario's), ``command_timeout`` [s], ``timeout_policy``,
 ``wait_for_subscribers`` (start once every state topic has that many subscribers),
 ``wait_for_nodes``, ``start_delay`` [s], ``max_thrust``, ``max_torque``,
-``max_record_lag`` [s]; and every node's ``expect_matches`` and ``rt_priority``.
+``max_record_lag`` [s], ``max_record_wait`` [s], ``start_timeout`` [s]; and every node's
+``expect_matches`` and ``rt_priority``. Every wait has a bound: the start
+(``start_timeout``, then exit 1), a command (``command_timeout``, then the policy), the
+recorder's progress (``max_record_wait``, then the run goes on without waiting for it).
 """
 
 from __future__ import annotations
@@ -76,6 +79,12 @@ class SimNode(EelyNode):
         "max_record_lag": Param(0.0, "simulated seconds the run may be ahead of what the "
                                 "recorder holds (/eely/recorder/progress) before the next step "
                                 "waits for it (0: do not wait)", non_negative),
+        "max_record_wait": Param(30.0, "wall seconds a step may wait for the recorder's "
+                                 "progress; then the run goes on without waiting for it again "
+                                 "(warned; the bag may miss steps)", positive),
+        "start_timeout": Param(300.0, "wall seconds to wait for the graph before giving up "
+                               "(exit 1, saying what never came; 0: wait without limit)",
+                               non_negative),
     }
 
     def __init__(self) -> None:
@@ -109,6 +118,8 @@ class SimNode(EelyNode):
         self.warm_up()
         self.loop = LockstepPlant(self.plant, self.steps, self.p("timeout_policy"))
         self.started = False
+        self.created_at = time.monotonic()
+        self.held_since = 0.0                 # when the current wait for the recorder began
         self.ready_since: float | None = None
         self.published_at = 0.0
         self.timer = self.wall_timer(0.01, self.on_timer)
@@ -162,6 +173,12 @@ class SimNode(EelyNode):
             if missing:
                 self.ready_since = None
                 self.report_wait(missing)
+                limit = float(self.p("start_timeout"))
+                if limit > 0 and now - self.created_at > limit:
+                    self.get_logger().error(f"not started within {limit:g} s: still waiting "
+                                            f"for {missing}; giving up")
+                    self.exit_code = 1
+                    self.finished = True
                 return
             self.wait_over()
             if self.ready_since is None:
@@ -178,6 +195,14 @@ class SimNode(EelyNode):
                 f"waiting for the recorder: it holds every topic up to t = "
                 f"{self.recorded_ns / 1e9:.3f} s, the run is at "
                 f"{self.plant.k * self.plant.h:.3f} s", throttle_duration_sec=5.0)
+            limit = float(self.p("max_record_wait"))
+            if now - self.held_since > limit:
+                self.get_logger().warning(
+                    f"the recorder has not moved for {limit:g} s (it holds up to t = "
+                    f"{self.recorded_ns / 1e9:.3f} s): going on without waiting for it again; "
+                    f"the bag may miss steps")
+                self.max_lag_ns = 0
+                self.publish_next()
         if (self.finished or self.held
                 or now - self.published_at < float(self.p("command_timeout"))):
             return
@@ -253,6 +278,8 @@ class SimNode(EelyNode):
         """Publish the state, unless the run is too far ahead of the recorder (then wait)."""
         ahead = self.plant.k * self.plant.h_ns - self.recorded_ns
         if self.max_lag_ns > 0 and ahead > self.max_lag_ns:
+            if not self.held:
+                self.held_since = time.monotonic()
             self.held = True
             return
         self.held = False
@@ -261,10 +288,13 @@ class SimNode(EelyNode):
     def on_progress(self, data: bytes) -> None:
         """The recorder's progress: a held step goes on once it is close enough."""
         try:
-            self.recorded_ns = max(self.recorded_ns, header_stamp_ns(data))
+            stamp = header_stamp_ns(data)
         except MessageError as exc:
             self.reject(f"{T.RECORDER_PROGRESS}: {exc}")
             return
+        if stamp > self.recorded_ns:          # progress: the wait for the recorder restarts
+            self.recorded_ns = stamp
+            self.held_since = time.monotonic()
         if self.held and not self.finished:
             self.publish_next()
 

@@ -86,6 +86,7 @@ def _compare(got, want, where, mismatches):
 def test_full_run_metrics_equal_the_fixture(runs, scenario, law):
     got = dict(_metrics(runs, scenario, law))
     got.pop("wall_s")
+    assert got.pop("foreign_messages") == {}          # added after the fixture: a clean run
     mismatches: list[str] = []
     _compare(got, FIXTURE[f"{scenario}-{law}"], f"{scenario}-{law}", mismatches)
     assert not mismatches, "\n".join(mismatches)

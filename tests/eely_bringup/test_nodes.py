@@ -385,3 +385,64 @@ def test_parameters_are_validated_at_start_and_on_change(tmp_path):
         node.destroy_node()
     finally:
         rclpy.shutdown()
+
+
+def test_recorder_progress_never_goes_back_and_foreign_messages_are_kept(tmp_path):
+    """Foreign messages on the recorded topics (a /clock of 0, stamps off the grid, repeated
+    stamps) are kept in the bag and counted, but never move the progress back nor end the
+    recording early; the recorder still ends once the run's own messages are complete."""
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from eely_msgs_py.bag import read_messages, read_run_info
+    from eely_msgs_py.ros import qos_profile
+
+    h = 2_000_000
+    params = _params(tmp_path / "p.yaml", {"scenario": "I.II"},
+                     eely_recorder={"use_sim_time": False, "out": str(tmp_path / "bag"),
+                                    "topics": [T.CLOCK, T.JOINTS], "run_info": "{}",
+                                    "complete_at": 40 * h, "ready_delay": 0.0})
+    rec = _node("recorder", params, 79, tmp_path / "recorder.log")
+    probe = _Probe(79)
+    msgs = RunMessages(JOINTS, THRUSTERS)
+    qos = qos_profile(T.CONTROL_QOS)
+    clock = probe.node.create_publisher(Clock, T.CLOCK, qos)
+    joints = probe.node.create_publisher(JointState, T.JOINTS, qos)
+    progress: list[int] = []
+    probe.node.create_subscription(
+        Clock, T.RECORDER_PROGRESS,
+        lambda m: progress.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
+    x = np.zeros(29)
+    x[3] = 1.0
+    try:
+        end = time.monotonic() + 120                 # the bag opens once both are matched
+        while "recording 2 topics" not in (tmp_path / "recorder.log").read_text():
+            assert time.monotonic() < end and rec.poll() is None, "the recorder never opened"
+            time.sleep(0.05)
+        sent_foreign = 0
+        for k in range(41):
+            clock.publish(msgs.clock(k * h))
+            joints.publish(msgs.joints(k * h, x, np.zeros(8)))
+            if k % 5 == 0 and k < 40:                  # before the end, when it stops
+                clock.publish(msgs.clock(0))                       # back to zero
+                joints.publish(msgs.joints(k * h + 7, x, np.zeros(8)))  # off the grid
+                joints.publish(msgs.joints(k * h, x, np.zeros(8)))      # repeated
+                clock.publish(msgs.clock(10**15))                  # beyond the run
+                sent_foreign += 4
+            end = time.monotonic() + 10                  # the progress follows the run
+            while k < 40 and (not progress or progress[-1] < k * h):
+                assert time.monotonic() < end, f"no progress to step {k}: {progress[-3:]}"
+                time.sleep(0.005)
+        assert rec.wait(timeout=60) == 0                 # complete: it ended by itself
+    finally:
+        probe.close()
+        stop(rec)
+    assert progress[-1] >= 39 * h                         # it ends at the last step
+    assert all(b >= a for a, b in zip(progress, progress[1:], strict=False)), "went back"
+    counts: dict[str, int] = {}
+    for topic, _, _ in read_messages(tmp_path / "bag"):
+        counts[topic] = counts.get(topic, 0) + 1
+    assert sum(counts.values()) == 2 * 41 + sent_foreign        # every message kept
+    info = read_run_info(tmp_path / "bag")
+    assert sum(info["recorder_foreign_messages"].values()) == sent_foreign
+    assert info["status"] == "completed"

@@ -149,3 +149,32 @@ def test_nodes_wait_with_a_word(tmp_path):
         assert log.read_text().count("waiting") >= 2          # said again within 15 s
     finally:
         stop(proc)
+
+
+def _sim(tmp_path, domain, *params, timeout=120):
+    log = tmp_path / "sim.log"
+    proc = _start("eely_sim_node", "sim_node", "sim", domain, log, *params)
+    try:
+        code = proc.wait(timeout=timeout)
+    finally:
+        stop(proc)
+    return code, log.read_text()
+
+
+def test_the_start_wait_has_a_bound(tmp_path):
+    code, log = _sim(tmp_path, 80, "wait_for_nodes:=eely_nobody", "start_timeout:=3.0")
+    assert code == 1
+    assert "not started within 3 s: still waiting for " in log
+    assert "nodes eely_nobody to announce themselves" in log
+
+
+def test_the_wait_for_the_recorder_has_a_bound(tmp_path):
+    """No recorder at all, but backpressure on: each step would wait for its progress; after
+    max_record_wait the simulator warns once and goes on to the end."""
+    code, log = _sim(tmp_path, 81, "wait_for_nodes:=''", "wait_for_subscribers:=0",
+                     "command_timeout:=0.02", "steps:=20", "max_record_lag:=0.01",
+                     "max_record_wait:=1.0")
+    assert code == 0, log
+    assert "waiting for the recorder" in log
+    assert log.count("going on without waiting for it again") == 1
+    assert "finished after 20 steps" in log

@@ -77,3 +77,43 @@ def test_divergence_stops_with_a_readable_bag_and_says_so(tmp_path):
     assert 0 < m["recorded_steps"] < 10_000
     with AnyReader([tmp_path / "bad" / "bag"]) as reader:
         assert sum(1 for _ in reader.messages()) > 0
+
+
+def test_foreign_messages_in_a_bag_cost_nothing_and_are_counted(tmp_path):
+    """A bag holding messages that are not of the run (another layout, stamps off the step
+    grid, out of order, repeated): the report skips them, counts them per topic, and the
+    metrics are those of the clean run."""
+    from eely_msgs_py import RunMessages
+    from eely_msgs_py.bag import BagWriter, read_messages, read_run_info
+
+    clean, _, written = _run(tmp_path, "III", "gsta", 3.0, name="clean")
+    info = read_run_info(clean / "bag")
+    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
+    other = RunMessages([f"j{i}" for i in range(8)], [f"t{i}" for i in range(7)],
+                        info["components"])
+    dirty = tmp_path / "dirty"
+    dirty.mkdir()
+    foreign = {T.ACTUATORS: 0, T.JOINTS: 0, T.CLOCK: 0}
+    with BagWriter(dirty / "bag", {t: T.TOPIC_TYPES[t] for t in
+                                   {topic for topic, _, _ in read_messages(clean / "bag")}}) as w:
+        w.add_run_info(info)
+        x = np.zeros(29)
+        x[3] = 1.0
+        for topic, stamp, data in read_messages(clean / "bag"):
+            w.write(topic, stamp, data)
+            if topic == T.ACTUATORS and stamp % 100_000_000 == 0:
+                w.write(topic, stamp, other.actuators(stamp, np.full(15, 1e9)))  # other names
+                w.write(topic, stamp + 1, msgs.actuators(stamp + 1, np.zeros(15)))  # off-grid
+                foreign[topic] += 2
+            if topic == T.JOINTS and stamp == 1_000_000_000:
+                w.write(topic, stamp, msgs.joints(0, x, np.zeros(8)))      # back in time
+                w.write(topic, stamp, msgs.joints(stamp, x, np.zeros(8)))  # repeated stamp
+                foreign[topic] += 2
+            if topic == T.CLOCK and stamp == 2_000_000_000:
+                w.write(topic, stamp, msgs.clock(0))                      # a /clock of 0
+                foreign[topic] += 1
+    got = analyse_run(dirty)
+    assert got.pop("foreign_messages") == foreign
+    assert written.pop("foreign_messages") == {}
+    assert got == written
+    assert "do not belong to the run" in (dirty / "report.md").read_text()
