@@ -31,6 +31,7 @@ import numpy as np
 import yaml
 
 from eely_model.errors import ScenarioError
+from eely_model.files import read_yaml_mapping
 
 if TYPE_CHECKING:
     from eely_model.model import EelyModel
@@ -198,16 +199,7 @@ def list_scenarios() -> list[tuple[str, str, Path]]:
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
-    try:
-        with path.open() as fh:
-            data = yaml.safe_load(fh)
-    except OSError as exc:
-        raise ScenarioError("scenario", f"cannot read {path}: {exc}") from exc
-    except yaml.YAMLError as exc:
-        raise ScenarioError("scenario", f"{path} is not valid YAML: {exc}") from exc
-    if not isinstance(data, dict):
-        raise ScenarioError("scenario", f"{path} must hold a mapping")
-    return data
+    return read_yaml_mapping(path, "scenario", error=ScenarioError)
 
 
 def resolve_scenario_path(name: str | Path) -> Path:

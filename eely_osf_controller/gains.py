@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from eely_model.files import read_yaml_mapping
 from eely_osf_controller.errors import GainsError
 from eely_osf_controller.tasks import TASK_KINDS
 
@@ -122,15 +123,7 @@ def load_gains(path: str | Path | None = None,
         data: dict[str, Any] = yaml.safe_load(fh)
     source = "<defaults>"
     if path is not None:
-        try:
-            with Path(path).open() as fh:
-                user = yaml.safe_load(fh) or {}
-        except OSError as exc:
-            raise GainsError("gains", f"cannot read {path}: {exc}") from exc
-        except yaml.YAMLError as exc:
-            raise GainsError("gains", f"{path} is not valid YAML: {exc}") from exc
-        if not isinstance(user, Mapping):
-            raise GainsError("gains", f"{path} must hold a mapping of laws")
+        user = read_yaml_mapping(path, "gains", "a mapping of laws", GainsError, empty_ok=True)
         data = merge(data, user)
         source = str(path)
     if overrides:
