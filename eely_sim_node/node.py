@@ -54,6 +54,9 @@ from eely_msgs_py.validation import InputLimits
 from eely_sim_node.lockstep import TIMEOUT_POLICIES, LockstepPlant
 from eely_sim_node.plant import Plant
 
+SUPERVISOR_NODE = "eely_supervisor"
+"""The supervisor's node name: a run without a set-based task has none to wait for."""
+
 
 class SimNode(EelyNode):
     """Lockstep plant simulator (see the module docstring)."""
@@ -108,6 +111,10 @@ class SimNode(EelyNode):
         self.command_sub = self.create_subscription(JointState, T.ACTUATORS, self.on_command,
                                                     qos_profile(T.LOOP_SUB_QOS), raw=True)
         self.waiting = {n.strip() for n in str(self.p("wait_for_nodes")).split(",") if n.strip()}
+        if scenario.set_based_task is None and SUPERVISOR_NODE in self.waiting:
+            self.waiting.discard(SUPERVISOR_NODE)   # the scenario's run has no supervisor
+            self.get_logger().info(f"scenario {scenario.id} has no set-based task: not "
+                                   f"waiting for {SUPERVISOR_NODE}")
         self.create_subscription(String, T.READY, self.on_ready, qos_profile(T.READY_QOS))
         self.max_lag_ns = int(round(float(self.p("max_record_lag")) * 1e9))
         self.recorded_ns = 0                  # what the recorder holds (nothing yet)

@@ -168,6 +168,13 @@ def test_the_start_wait_has_a_bound(tmp_path):
     assert "nodes eely_nobody to announce themselves" in log
 
 
+def test_the_shipped_simulator_file_waits_for_no_supervisor_without_a_set_based_task(tmp_path):
+    code, log = _sim(tmp_path, 82, "scenario:=I.I", "start_timeout:=3.0")
+    assert code == 1                                 # nobody else is there: bounded wait
+    assert "scenario I.I has no set-based task: not waiting for eely_supervisor" in log
+    assert "eely_supervisor to announce" not in log.split("not waiting for")[-1]
+
+
 def test_the_wait_for_the_recorder_has_a_bound(tmp_path):
     """No recorder at all, but backpressure on: each step would wait for its progress; after
     max_record_wait the simulator warns once and goes on to the end."""
