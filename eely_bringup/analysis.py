@@ -72,8 +72,11 @@ def load_run(run_dir: str | Path) -> RunData:
     foreign: dict[str, int] = {}
     last: dict[str, int] = {}
     counted_only = {T.CLOCK, T.ODOMETRY}          # checked for foreign messages, not decoded
+    legacy = _legacy_status_template()
     for topic, _, data in read_messages(bag, set(T.TOPIC_TYPES)):
         template = msgs.templates[topic]
+        if topic == T.SIM_STATUS and not template.matches(data) and legacy.matches(data):
+            template = legacy                      # a bag from before foreign_publishers
         stamp = _stamp_of_run(template, data, h_ns, last.get(topic, -1))
         if stamp is None:                         # not of the run: skipped and counted
             foreign[topic] = foreign.get(topic, 0) + 1
@@ -82,6 +85,8 @@ def load_run(run_dir: str | Path) -> RunData:
         if topic in counted_only:
             continue
         vals = template.decode(data)
+        if template is legacy:                     # the same columns, the new one zero
+            vals["position"] = np.append(np.asarray(vals["position"]), 0.0)
         stamps, slots = raw.setdefault(topic, ([], {}))
         stamps.append(stamp)
         vals.pop("stamp")
@@ -104,6 +109,16 @@ def load_run(run_dir: str | Path) -> RunData:
         series[topic] = {k: np.array(v)[idx] for k, v in slots.items()}
     base = common
     return RunData(info, base / 1e9, series, events, dict(sorted(foreign.items())))
+
+
+def _legacy_status_template() -> Any:
+    """The ``/eely/sim/status`` layout of bags recorded before ``foreign_publishers``."""
+    from eely_msgs_py.cdr import CdrTemplate
+
+    t = CdrTemplate(T.SIM_STATUS).add_time("stamp").add_string("")
+    t.add_strings(T.LEGACY_SIM_STATUS_NAMES)
+    return (t.add_f64("position", len(T.LEGACY_SIM_STATUS_NAMES)).add_f64("velocity", 0)
+            .add_f64("effort", 0))
 
 
 def _stamp_of_run(template: Any, data: bytes, h_ns: int, last: int) -> int | None:
@@ -195,12 +210,13 @@ def compute_metrics(run: RunData) -> dict[str, Any]:
         "command_timeouts": _last_status(run, 0),
         "rejected_commands": _last_status(run, 1),
         "foreign_messages": dict(run.foreign),
+        "foreign_publishers": _last_status(run, 2),
     }
 
 
 def _last_status(run: RunData, i: int) -> int | None:
     status = run.events.get(T.SIM_STATUS)
-    if status is None or run.t.size == 0:
+    if status is None or run.t.size == 0 or i >= status["position"].shape[1]:
         return None
     return int(status["position"][-1, i])
 

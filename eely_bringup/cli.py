@@ -133,7 +133,8 @@ def _launch(args: argparse.Namespace) -> int:
     opts = LaunchOptions(args.scenario, args.controller, Path(args.out), over,
                          args.gains or "", args.domain_id, args.composed,
                          args.command_timeout, args.timeout_policy,
-                         rt_priority=args.rt_priority, max_record_lag=args.max_record_lag)
+                         rt_priority=args.rt_priority, max_record_lag=args.max_record_lag,
+                         foreign_publishers=args.foreign_publishers)
     try:
         metrics = launch(opts)
     except RunError as exc:
@@ -230,6 +231,9 @@ def build_parser() -> argparse.ArgumentParser:
                                "before the simulator waits for it (default 1)")
     p_launch.add_argument("--timeout-policy", choices=("hold", "zero"), default="hold",
                           help="what the simulator applies when a command is late")
+    p_launch.add_argument("--foreign-publishers", choices=("warn", "stop"), default="warn",
+                          help="a publisher on a control topic that is not the run's own: "
+                               "log and count it (warn), or stop the run (stop)")
     p_play = sub.add_parser("replay", help="publish a recorded bag again")
     p_play.add_argument("dir", help="run or bag directory")
     p_play.add_argument("--rate", type=float, default=1.0, help="speed factor")

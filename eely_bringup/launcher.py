@@ -42,8 +42,10 @@ from eely_model.scenario import (
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import update_run_info
 from eely_osf_controller import LAWS, load_gains
+from eely_sim_node.lockstep import FOREIGN_STOP_EXIT
 
 STOP_ORDER = ("sim", "reference", "supervisor", "controller", "recorder")
+
 
 
 def fresh_domain_id() -> int:
@@ -73,6 +75,9 @@ class LaunchOptions:
     composed: bool = False
     command_timeout: float = 2.0
     timeout_policy: str = "hold"
+    foreign_publishers: str = "warn"
+    """What the simulator does about a publisher on a control topic that is not the run's:
+    ``warn`` (log and count it) or ``stop`` (the run stops, status ``stopped``)."""
     startup_timeout: float = 60.0
     recorder_nice: int = 10
     """Niceness added to the recorder process: it is off the lockstep loop's critical path
@@ -127,6 +132,7 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
         "/**": {"ros__parameters": common},
         "eely_sim": {"ros__parameters": {"use_sim_time": False,
             "command_timeout": opts.command_timeout, "timeout_policy": opts.timeout_policy,
+            "foreign_publishers": opts.foreign_publishers,
             "wait_for_subscribers": n_subscribers, "max_record_lag": opts.max_record_lag,
             "wait_for_nodes": ",".join(wait_for)}},
         "eely_controller": {"ros__parameters": {"lockstep": True}},
@@ -259,7 +265,11 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
         while True:
             done = procs[main].poll()
             if done is not None:
-                if done != 0:
+                if done == FOREIGN_STOP_EXIT:
+                    status, reason = "stopped", (
+                        f"the simulator stopped the run: a foreign publisher on a control "
+                        f"topic (see {out / 'logs' / 'sim.log'})")
+                elif done != 0:
                     status, reason = "failed", _died(main, done, out)
                 elif "recorder" in procs:        # it ends once every topic is complete
                     _wait_for_recorder(procs["recorder"], opts.drain_timeout)

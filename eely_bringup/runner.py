@@ -234,7 +234,8 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
         result.status, result.reason = "diverged", f"{exc} at t = {plant.k * plant.h:.3f} s"
     if bag is not None and result.steps > 0:     # the end, as the simulator node marks it
         counts = loop.status_due(0, final=True)
-        bag.write(T.SIM_STATUS, plant.stamp_ns, msg.sim_status(plant.stamp_ns, *counts or (0, 0)))
+        bag.write(T.SIM_STATUS, plant.stamp_ns,
+                  msg.sim_status(plant.stamp_ns, *counts or (0, 0, 0)))
     result.wall_s = clock() - t_start
     result.t_end = plant.k * plant.h
     result.info = run_info(objs, result.steps, every)

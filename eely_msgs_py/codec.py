@@ -28,7 +28,6 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 
 from eely_msgs_py import topics as T
-from eely_msgs_py.cdr import header_stamp_ns
 from eely_msgs_py.errors import MessageError
 from eely_msgs_py.validation import (
     UNBOUNDED,
@@ -44,6 +43,8 @@ if TYPE_CHECKING:
     from eely_msgs_py.messages import RunMessages
 
 DEFAULT_LIMITS = InputLimits()
+MAX_FRAME_ID = 256
+"""Longest ``header.frame_id`` a command may carry (ours carry none) [characters]."""
 
 
 class Command(NamedTuple):
@@ -117,13 +118,18 @@ def _fast(msgs: RunMessages, topic: str, data: bytes | memoryview) -> dict[str, 
 
 
 def _named_arrays(data: bytes | memoryview, topic: str, names: Sequence[str],
-                  fields: Sequence[str]) -> tuple[int, list[np.ndarray]]:
+                  fields: Sequence[str], max_frame_id: int | None = None
+                  ) -> tuple[int, list[np.ndarray]]:
     """Fallback for a ``sensor_msgs/JointState``: stamp and ``fields`` in ``names``' order.
 
-    Every name must appear once, and each field must hold one value per name.
+    Every name must appear once, and each field must hold one value per name; with
+    ``max_frame_id`` the header's frame id may be at most that long.
     """
     m = deserialize(data, topic)
     stamp = stamp_ns(m.header, topic)
+    if max_frame_id is not None and len(m.header.frame_id) > max_frame_id:
+        raise MessageError(f"{topic}.header.frame_id: at most {max_frame_id} characters, got "
+                           f"{len(m.header.frame_id)}")
     order = name_order(m.name, names, topic)
     out = []
     for field in fields:
@@ -151,7 +157,7 @@ def decode_command(msgs: RunMessages, data: bytes | memoryview,
     if d is not None:
         stamp, u = int(d["stamp"]), np.array(d["effort"])
     else:
-        stamp, (u,) = _named_arrays(data, topic, names, ("effort",))
+        stamp, (u,) = _named_arrays(data, topic, names, ("effort",), MAX_FRAME_ID)
     bounds = _command_bounds(len(msgs.thruster_names), len(msgs.joint_names), limits)
     if not within(u, bounds):
         checked_array(u, len(names), topic, "effort", names, bounds)
@@ -215,11 +221,51 @@ def _odometry_raw(msgs: RunMessages, data: bytes | memoryview
 
 
 @functools.lru_cache(maxsize=8)
-def _state_bounds(n_q: int, limits: InputLimits) -> np.ndarray:
-    """Per-entry bounds of ``x = [t_b, p_b, q, nu_b, q_dot]`` (the quaternion: finite only)."""
+def _odometry_bounds(limits: InputLimits) -> np.ndarray:
+    """Bounds of ``[t_b, p_b, nu_b]`` as one odometry carries them (quaternion: finite)."""
     return np.concatenate([np.full(3, limits.max_position), np.full(4, UNBOUNDED),
-                           np.full(n_q, limits.max_joint_angle),
-                           np.full(6 + n_q, limits.max_speed)])
+                           np.full(6, limits.max_speed)])
+
+
+class OdometryHalf(NamedTuple):
+    """A validated ``/eely/state/odometry``: stamp, position, unit-normed quaternion, twist."""
+
+    stamp_ns: int
+    position: np.ndarray
+    quaternion: np.ndarray
+    twist: np.ndarray
+
+
+def decode_odometry(msgs: RunMessages, data: bytes | memoryview,
+                    limits: InputLimits = DEFAULT_LIMITS) -> OdometryHalf:
+    """``/eely/state/odometry`` alone, validated.
+
+    Frames, finite values within limits, a quaternion of norm in (0.5, 2) (normalised; a
+    unit one is left bit for bit as it is).
+    """
+    stamp, pos, quat, nu = _odometry_raw(msgs, data)
+    if not within(np.concatenate([pos, quat, nu]), _odometry_bounds(limits)):
+        checked_array(pos, 3, T.ODOMETRY, "pose.pose.position", ("x", "y", "z"),
+                      limits.max_position)
+        checked_array(quat, 4, T.ODOMETRY, "pose.pose.orientation", ("w", "x", "y", "z"))
+        checked_array(nu, 6, T.ODOMETRY, "twist.twist", ("u", "v", "w", "p", "q", "r"),
+                      limits.max_speed)
+    norm = math.sqrt(float(quat @ quat))
+    if not 0.5 < norm < 2.0:
+        raise MessageError(f"{T.ODOMETRY}.pose.pose.orientation: must be a unit quaternion "
+                           f"(norm in (0.5, 2)), got norm {norm:g}")
+    if abs(norm - 1.0) > 1e-12:
+        quat = quat / norm
+    return OdometryHalf(stamp, pos, quat, nu)
+
+
+def assemble_state(odometry: OdometryHalf, joints: JointSample) -> StateInput:
+    """``x = [t_b, p_b, q, nu_b, q_dot]`` from the two validated halves of one stamp."""
+    if odometry.stamp_ns != joints.stamp_ns:
+        raise MessageError(f"{T.JOINTS}.header.stamp: {joints.stamp_ns} ns differs from the "
+                           f"odometry stamp {odometry.stamp_ns} ns")
+    return StateInput(odometry.stamp_ns, np.concatenate(
+        [odometry.position, odometry.quaternion, joints.q, odometry.twist, joints.q_dot]))
 
 
 def decode_state(msgs: RunMessages, odometry: bytes | memoryview, joints: bytes | memoryview,
@@ -227,30 +273,11 @@ def decode_state(msgs: RunMessages, odometry: bytes | memoryview, joints: bytes 
     """The state ``x = [t_b, p_b (wxyz, unit), q, nu_b, q_dot]`` of one stamp.
 
     From ``/eely/state/odometry`` (base pose in ``world_ned``, twist in ``eely/base_link``)
-    and ``/eely/state/joints`` with the same stamp. A quaternion of norm in (0.5, 2) is
-    normalised (a unit one is left bit for bit as it is).
+    and ``/eely/state/joints`` with the same stamp, each validated on its own
+    (:func:`decode_odometry`, :func:`decode_joints`).
     """
-    t_o, pos, quat, nu = _odometry_raw(msgs, odometry)
-    t_j, q, qd = _joints_raw(msgs, joints)
-    if t_o != t_j:
-        raise MessageError(f"{T.JOINTS}.header.stamp: {t_j} ns differs from the odometry "
-                           f"stamp {t_o} ns")
-    x = np.concatenate([pos, quat, q, nu, qd])
-    names = msgs.joint_names
-    if not within(x, _state_bounds(len(names), limits)):   # explain which field is bad
-        checked_array(pos, 3, T.ODOMETRY, "pose.pose.position", ("x", "y", "z"),
-                      limits.max_position)
-        checked_array(quat, 4, T.ODOMETRY, "pose.pose.orientation", ("w", "x", "y", "z"))
-        checked_array(nu, 6, T.ODOMETRY, "twist.twist", ("u", "v", "w", "p", "q", "r"),
-                      limits.max_speed)
-        _check_joints(names, q, qd, limits)
-    norm = math.sqrt(float(quat @ quat))
-    if not 0.5 < norm < 2.0:
-        raise MessageError(f"{T.ODOMETRY}.pose.pose.orientation: must be a unit quaternion "
-                           f"(norm in (0.5, 2)), got norm {norm:g}")
-    if abs(norm - 1.0) > 1e-12:              # leave a unit quaternion's bits untouched
-        x[msgs.layout.p_b] /= norm
-    return StateInput(t_o, x)
+    return assemble_state(decode_odometry(msgs, odometry, limits),
+                          decode_joints(msgs, joints, limits))
 
 
 # ---------------------------------------------------------------------- references, status
@@ -306,9 +333,12 @@ def decode_supervisor(msgs: RunMessages, data: bytes | memoryview) -> Supervisor
 class StateAssembler:
     """Pairs odometry and joint-state messages of one stamp into a validated state.
 
-    Pure and stamp-driven (the nodes feed it serialized messages as they arrive). A half
-    whose partner has not come within ``max_wait_ns`` of newer stamps is dropped. Stamps of
-    complete states must increase (:class:`~eely_msgs_py.validation.StampGuard`).
+    Pure and stamp-driven (the nodes feed it serialized messages as they arrive). Each half
+    is validated on arrival, so a malformed message (a foreign one with the awaited stamp,
+    say) is rejected at once and never takes the place of the good half it would otherwise
+    be paired with. A half whose partner has not come within ``max_wait_ns`` of newer
+    stamps is dropped. Stamps of complete states must increase
+    (:class:`~eely_msgs_py.validation.StampGuard`).
     """
 
     def __init__(self, msgs: RunMessages, limits: InputLimits = DEFAULT_LIMITS,
@@ -316,24 +346,34 @@ class StateAssembler:
         self.msgs = msgs
         self.limits = limits
         self.max_wait_ns = max_wait_ns
-        self.halves: tuple[dict[int, bytes], dict[int, bytes]] = ({}, {})
+        self.odometry: dict[int, OdometryHalf] = {}
+        self.joints: dict[int, JointSample] = {}
         self.guard = StampGuard("/eely/state")
 
     def add(self, data: bytes, is_odometry: bool) -> StateInput | None:
-        """Store one serialized half; the decoded state once both halves of a stamp are in.
+        """Validate one serialized half; the state once both halves of a stamp are in.
 
-        Raises :class:`MessageError` for a message without a stamp, or a pair that does
-        not decode or validate.
+        Raises :class:`MessageError` for a half that does not decode or validate, or a
+        state whose stamp does not increase.
         """
-        stamp = header_stamp_ns(data)
-        mine, other = self.halves if is_odometry else self.halves[::-1]
-        partner = other.pop(stamp, None)
-        if partner is None:
-            mine[stamp] = bytes(data)
-            for old in [s for s in mine if s < stamp - self.max_wait_ns]:
-                del mine[old]                     # a half never matched
-            return None
-        odom, joints = (data, partner) if is_odometry else (partner, data)
-        got = decode_state(self.msgs, odom, joints, self.limits)
+        if is_odometry:
+            odo = decode_odometry(self.msgs, data, self.limits)
+            partner_j = self.joints.pop(odo.stamp_ns, None)
+            if partner_j is None:
+                self._store(self.odometry, odo.stamp_ns, odo)
+                return None
+            got = assemble_state(odo, partner_j)
+        else:
+            jnt = decode_joints(self.msgs, data, self.limits)
+            partner_o = self.odometry.pop(jnt.stamp_ns, None)
+            if partner_o is None:
+                self._store(self.joints, jnt.stamp_ns, jnt)
+                return None
+            got = assemble_state(partner_o, jnt)
         self.guard.check(got.stamp_ns)
         return got
+
+    def _store(self, table: dict[int, Any], stamp: int, half: Any) -> None:
+        table.setdefault(stamp, half)                # the first valid half of a stamp stays
+        for old in [s for s in table if s < stamp - self.max_wait_ns]:
+            del table[old]                           # a half never matched

@@ -157,10 +157,14 @@ class RunMessages:
         return self.templates[T.CONTROLLER_STATUS].encode(
             stamp_ns, np.append(e, sigma), np.append(e_dot, sigma_dot))
 
-    def sim_status(self, stamp_ns: int, timeouts: int, rejected: int) -> bytes:
-        """``sensor_msgs/JointState`` status of the simulator: command timeouts, rejections."""
-        return self.templates[T.SIM_STATUS].encode(stamp_ns,
-                                                   np.array([float(timeouts), float(rejected)]))
+    def sim_status(self, stamp_ns: int, timeouts: int, rejected: int,
+                   foreign_publishers: int = 0) -> bytes:
+        """``sensor_msgs/JointState`` status of the simulator (``topics.SIM_STATUS_NAMES``).
+
+        Command timeouts, rejected commands, foreign publishers on control topics.
+        """
+        return self.templates[T.SIM_STATUS].encode(stamp_ns, np.array(
+            [float(timeouts), float(rejected), float(foreign_publishers)]))
 
     # ------------------------------------------------------------------ decode
     def decode(self, topic: str, data: bytes | memoryview, check: bool = False

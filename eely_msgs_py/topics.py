@@ -59,8 +59,15 @@ SUPERVISOR_NAMES = ("mode", "setpoint", "sigma", "sigma_dot", "sigma_d", "sigma_
 measured actuation index and its rate [1/s], and the filtered reference of the set-based
 task with its rate [1/s] and acceleration [1/s^2]. The status is the supervisor's only
 output, so that the controller waits for one message per step, not two."""
-SIM_STATUS_NAMES = ("command_timeouts", "rejected_commands")
-"""Entries of ``/eely/sim/status`` (``position`` field): counters since the start."""
+SIM_STATUS_NAMES = ("command_timeouts", "rejected_commands", "foreign_publishers")
+"""Entries of ``/eely/sim/status`` (``position`` field): counters since the start (the
+publishers of a control topic that are not the run's own: :data:`CONTROL_PUBLISHERS`)."""
+LEGACY_SIM_STATUS_NAMES = ("command_timeouts", "rejected_commands")
+"""``/eely/sim/status`` entries of bags recorded before ``foreign_publishers`` existed."""
+CONTROL_PUBLISHERS = {ACTUATORS: ("eely_controller",), ODOMETRY: ("eely_sim",),
+                      JOINTS: ("eely_sim",), CLOCK: ("eely_sim",)}
+"""The control topics and the nodes of a run that publish them: any other publisher on one
+of them is a foreign publisher (noticed, logged and counted by the simulator)."""
 ACTUATION_INDEX_NAME = "actuation_index"
 """Last entry of ``/eely/controller/status``: sigma (position) and sigma_dot (velocity)."""
 

@@ -21,6 +21,8 @@ from eely_sim_node.plant import Plant, PlantSample
 SANE_LIMITS = {"position_m": 1e3, "velocity": 50.0, "joint_rate_rad_s": 50.0}
 """A state beyond these is a divergence: |t_b| [m], |nu_b| [m/s, rad/s], |q_dot| [rad/s]."""
 
+FOREIGN_STOP_EXIT = 4
+"""Exit status of a simulator that stopped the run for a foreign publisher."""
 TIMEOUT_POLICIES = ("hold", "zero")
 """What a step without a valid command applies: the last valid command, or none."""
 
@@ -87,7 +89,7 @@ class LockstepPlant:
         self.timeouts = 0
         self.finished = False
         self.reason = ""
-        self._status_sent: tuple[int, int] | None = None
+        self._status_sent: tuple[int, int, int] | None = None
         self._layout = plant.model.layout
         self._limits = sane_limits(self._layout)
 
@@ -137,13 +139,14 @@ class LockstepPlant:
         self.finished = why is not None or plant.k >= self.steps
         return not self.finished
 
-    def status_due(self, rejected: int, final: bool = False) -> tuple[int, int] | None:
-        """``(command_timeouts, rejected_commands)`` if they changed since last sent.
+    def status_due(self, rejected: int, final: bool = False, foreign_publishers: int = 0
+                   ) -> tuple[int, int, int] | None:
+        """``(command_timeouts, rejected_commands, foreign_publishers)`` if changed since sent.
 
         The status goes out at the first step, whenever a count changes and, with
         ``final``, at the end.
         """
-        counts = (self.timeouts, int(rejected))
+        counts = (self.timeouts, int(rejected), int(foreign_publishers))
         if final or counts != self._status_sent:
             self._status_sent = counts
             return counts

@@ -24,6 +24,7 @@ recorder's progress (``max_record_wait``, then the run goes on without waiting f
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Sequence
 
@@ -51,8 +52,26 @@ from eely_msgs_py.ros import (
     run_nodes,
 )
 from eely_msgs_py.validation import InputLimits
-from eely_sim_node.lockstep import TIMEOUT_POLICIES, LockstepPlant
+from eely_sim_node.lockstep import FOREIGN_STOP_EXIT, TIMEOUT_POLICIES, LockstepPlant
 from eely_sim_node.plant import Plant
+
+PUBLISHER_CHECK_S = 0.5
+"""How often the simulator looks at the publishers of the control topics [s]."""
+
+
+def publisher_lists(v: object) -> str | None:
+    """Validator: a JSON object mapping control topics to lists of node names."""
+    try:
+        got = json.loads(str(v) or "{}")
+    except json.JSONDecodeError as exc:
+        return f"must be a JSON object of topic -> [node names], got {v!r} ({exc})"
+    if not isinstance(got, dict) or not all(
+            t in T.CONTROL_PUBLISHERS and isinstance(n, list)
+            and all(isinstance(x, str) for x in n) for t, n in got.items()):
+        return (f"must be a JSON object of control topic ({', '.join(T.CONTROL_PUBLISHERS)}) "
+                f"-> list of node names, got {v!r}")
+    return None
+
 
 SUPERVISOR_NODE = "eely_supervisor"
 """The supervisor's node name: a run without a set-based task has none to wait for."""
@@ -88,6 +107,12 @@ class SimNode(EelyNode):
         "start_timeout": Param(300.0, "wall seconds to wait for the graph before giving up "
                                "(exit 1, saying what never came; 0: wait without limit)",
                                non_negative),
+        "foreign_publishers": Param("warn", "a publisher on a control topic that is not the "
+                                    "run's own: warn (log and count it), or stop the run "
+                                    "(exit 4)", one_of("warn", "stop")),
+        "expected_publishers": Param("{}", "JSON object: control topic -> list of further node "
+                                     "names allowed to publish it (a driver, a test tool)",
+                                     publisher_lists),
     }
 
     def __init__(self) -> None:
@@ -130,6 +155,10 @@ class SimNode(EelyNode):
         self.ready_since: float | None = None
         self.published_at = 0.0
         self.timer = self.wall_timer(0.01, self.on_timer)
+        self.allowed = {t: set(names) | set(json.loads(self.p("expected_publishers")).get(t, []))
+                        for t, names in T.CONTROL_PUBLISHERS.items()}
+        self.foreign_seen: set[tuple[str, str]] = set()
+        self.wall_timer(PUBLISHER_CHECK_S, self.check_publishers)
 
     # -- start
     def warm_up(self) -> None:
@@ -240,12 +269,34 @@ class SimNode(EelyNode):
         self.publish_status(st)
         self.published_at = time.monotonic()
 
+    def check_publishers(self) -> None:
+        """Notice a publisher on a control topic that is not the run's own (once per node).
+
+        It is logged with its node name and counted (``/eely/sim/status``); with
+        ``foreign_publishers: stop`` the run stops cleanly (exit 4).
+        """
+        for topic, allowed in self.allowed.items():
+            for info in self.get_publishers_info_by_topic(topic):
+                name = info.node_name
+                key = (topic, f"{info.node_namespace.rstrip('/')}/{name}")
+                if name in allowed or key in self.foreign_seen:
+                    continue
+                self.foreign_seen.add(key)
+                self.get_logger().warning(f"foreign publisher on {topic}: node {key[1]} "
+                                          f"(expected only {', '.join(sorted(allowed))})")
+                if self.p("foreign_publishers") == "stop" and not self.finished:
+                    self.get_logger().error(f"stopping the run: foreign publisher {key[1]} "
+                                            f"on {topic}")
+                    self.finished = True
+                    self.exit_code = FOREIGN_STOP_EXIT
+                    self.publish_status(self.plant.stamp_ns, final=True)
+
     def publish_status(self, stamp_ns: int, final: bool = False) -> None:
         """``/eely/sim/status`` if the counts changed since last published, or ``final``.
 
         ``final`` marks the run's end (stamped one step after the last state).
         """
-        counts = self.loop.status_due(self.rejected, final)
+        counts = self.loop.status_due(self.rejected, final, len(self.foreign_seen))
         if counts is not None:
             self.pub[T.SIM_STATUS].publish(self.msgs.sim_status(stamp_ns, *counts))
 

@@ -87,6 +87,7 @@ def test_full_run_metrics_equal_the_fixture(runs, scenario, law):
     got = dict(_metrics(runs, scenario, law))
     got.pop("wall_s")
     assert got.pop("foreign_messages") == {}          # added after the fixture: a clean run
+    assert got.pop("foreign_publishers") == 0
     mismatches: list[str] = []
     _compare(got, FIXTURE[f"{scenario}-{law}"], f"{scenario}-{law}", mismatches)
     assert not mismatches, "\n".join(mismatches)

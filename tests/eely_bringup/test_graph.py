@@ -176,3 +176,43 @@ def test_launch_options_are_checked():
     bad = eely(["launch", "I.I", "--controller", "pid", "--max-record-lag", "0", "--out",
                 "/tmp/never-written"], 64)
     assert bad.returncode != 0 and "--max-record-lag: must be in (0, inf)" in bad.stderr
+
+
+def test_a_hostile_node_on_the_domain_costs_the_run_nothing(tmp_path):
+    """A node on the run's domain floods every input topic with malformed messages at the
+    awaited stamps (about 850 a second: NaN, Inf, wrong lengths, 20 000 values, unknown and
+    repeated names, absurd magnitudes, long frame ids, zero quaternions, frame `map`, a
+    /clock of 0). The run completes, its trajectory equals the clean in-process run bit for
+    bit, every output is written, and the foreign messages and publisher are counted."""
+    import subprocess
+
+    domain = 66
+    injector = subprocess.Popen(
+        [sys.executable, "-m", "eely_bringup.fault_injector", "--rate", "850",
+         "--duration", "600"], env=ros_env(domain), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, start_new_session=True)
+    args = ["III", "--controller", "gsta", "--duration", "4"]
+    try:
+        graph = eely(["launch", *args, "--command-timeout", "30", "--out",
+                      str(tmp_path / "graph")], domain)
+    finally:
+        injector.send_signal(signal.SIGINT)
+        injector.communicate(timeout=60)
+    assert graph.returncode == 0, graph.stderr + graph.stdout
+    sim = eely(["sim", *args, "--out", str(tmp_path / "sim")], domain)
+    assert sim.returncode == 0, sim.stderr
+    a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
+    assert sorted(a) == sorted(b) and len(a) == 2000
+    assert all(a[t].tobytes() == b[t].tobytes() for t in a)         # bit for bit
+    m = json.loads((tmp_path / "graph" / "metrics.json").read_text())
+    assert m["status"] == "completed" and (tmp_path / "graph" / "report.md").exists()
+    assert m["command_timeouts"] == 0
+    assert m["rejected_commands"] > 100                      # the foreign commands
+    assert m["foreign_publishers"] >= 1                      # the injector, noticed
+    assert sum(m["foreign_messages"].values()) > 100         # kept in the bag, skipped
+    assert "/eely/cmd/actuators" in m["foreign_messages"]
+    sim_log = (tmp_path / "graph" / "logs" / "sim.log").read_text()
+    assert "foreign publisher on /eely/cmd/actuators: node /eely_fault_injector" in sim_log
+    mg, ms = _metrics(tmp_path / "graph"), _metrics(tmp_path / "sim")
+    for key in ("ame", "rmse", "sigma", "steps", "recorded_steps"):
+        assert mg[key] == ms[key], key

@@ -78,6 +78,7 @@ COMMAND_VARIANTS = [
     ("no names", lambda m: _set(m, "name", []), r"name: missing thruster1"),
     ("bad nanosec", lambda m: _set(m.header.stamp, "nanosec", 2_000_000_000), r"header.stamp"),
     ("negative sec", lambda m: _set(m.header.stamp, "sec", -1), r"header.stamp: must have sec >= 0"),
+    ("1000-char frame", lambda m: _set(m.header, "frame_id", "f" * 1000), r"frame_id: at most 256 characters, got 1000"),
 ]
 
 
@@ -253,3 +254,17 @@ def test_joint_state_paths_agree_and_return_writable_arrays():
     for a, b in zip(fast[1:], slow[1:], strict=True):
         np.testing.assert_array_equal(a, b)
         assert a.flags.writeable and b.flags.writeable   # kernels take writable arrays
+
+
+def test_a_malformed_half_with_the_awaited_stamp_cannot_take_a_good_halfs_place():
+    """A foreign odometry (zero quaternion) stamped like the real one arrives first: it is
+    rejected at once, and the real halves of that stamp still make the state."""
+    asm = StateAssembler(MSGS)
+    odom, joints = good_state(8_000_000)
+    bad = copy.deepcopy(odom)
+    bad.pose.pose.orientation.w = 0.0
+    with pytest.raises(MessageError, match="unit quaternion"):
+        asm.add(_bytes(bad, T.ODOMETRY), True)
+    assert asm.add(_bytes(joints, T.JOINTS), False) is None
+    got = asm.add(_bytes(odom, T.ODOMETRY), True)
+    assert got is not None and got.stamp_ns == 8_000_000

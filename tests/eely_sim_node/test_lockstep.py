@@ -48,13 +48,14 @@ def test_timeout_policies(scenario):
 
 def test_status_goes_out_first_on_change_and_at_the_end(scenario):
     loop = LockstepPlant(Plant.from_scenario(scenario), 5)
-    assert loop.status_due(0) == (0, 0)
+    assert loop.status_due(0) == (0, 0, 0)
     assert loop.status_due(0) is None
-    assert loop.status_due(1) == (0, 1)                   # a rejected command
+    assert loop.status_due(1) == (0, 1, 0)                # a rejected command
     loop.timeout()
-    assert loop.status_due(1) == (1, 1)
+    assert loop.status_due(1) == (1, 1, 0)
     assert loop.status_due(1) is None
-    assert loop.status_due(1, final=True) == (1, 1)
+    assert loop.status_due(1, foreign_publishers=1) == (1, 1, 1)   # a foreign publisher
+    assert loop.status_due(1, final=True, foreign_publishers=1) == (1, 1, 1)
 
 
 def test_divergence_ends_the_run_with_the_reason(scenario):
