@@ -14,7 +14,7 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -282,6 +282,33 @@ class EelyNode(Node):
             self.report_wait("; ".join(missing))
 
         timer = self.wall_timer(0.02, check)
+
+    def watch_publishers(self, allowed: Mapping[str, Collection[str]],
+                         on_foreign: Callable[[str, str], None] | None = None,
+                         period_s: float = 0.5) -> set[tuple[str, str]]:
+        """Notice publishers of ``allowed``'s topics whose node is not listed (each once).
+
+        Every ``period_s`` the graph is read; a publisher whose node name is not allowed for
+        the topic is logged with its full name and handed to ``on_foreign(topic, node)``.
+        Returns the (live) set of ``(topic, node)`` noticed so far.
+        """
+        seen: set[tuple[str, str]] = set()
+
+        def check() -> None:
+            for topic, names in allowed.items():
+                for info in self.get_publishers_info_by_topic(topic):
+                    node = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                    if info.node_name in names or (topic, node) in seen:
+                        continue
+                    seen.add((topic, node))
+                    self.get_logger().warning(
+                        f"foreign publisher on {topic}: node {node} (expected only "
+                        f"{', '.join(sorted(names)) or 'none'})")
+                    if on_foreign is not None:
+                        on_foreign(topic, node)
+
+        self.wall_timer(period_s, check)
+        return seen
 
     def report_wait(self, what: str) -> None:
         """Say what the node waits for, after :data:`WAIT_FIRST_S`, then every WAIT_REPORT_S.

@@ -134,6 +134,11 @@ class ControllerNode(EelyNode):
         self.stale = False
         if not self.sync.lockstep:
             self.wall_timer(0.05, self.watchdog)
+        else:                                 # in simulation every input has a known author
+            self.watch_publishers({
+                T.ODOMETRY: ("eely_sim",), T.JOINTS: ("eely_sim",),
+                **{T.REFERENCE_TOPICS[k]: ("eely_reference",) for k in scenario.scheduled_kinds},
+                **({T.SUPERVISOR_STATUS: ("eely_supervisor",)} if supervised else {})})
         self.announce_when_connected(inputs, [self.cmd_pub, self.status_pub])
 
     def warm_up(self, x0: np.ndarray) -> None:
@@ -236,6 +241,8 @@ class SupervisorNode(EelyNode):
                                                 qos_profile(T.CONTROL_QOS))
         self.loop.step(q0, np.zeros_like(q0))
         self.loop.reset()                     # the kernels are loaded; start afresh
+        if self.get_parameter("use_sim_time").value:
+            self.watch_publishers({T.JOINTS: ("eely_sim",)})
         self.announce_when_connected([joints], [self.status_pub])
 
     def on_joints(self, data: bytes) -> None:

@@ -66,6 +66,7 @@ class ReferenceNode(EelyNode):
         inputs = []
         if self.get_parameter("use_sim_time").value:
             inputs.append(self.subscribe_clock(self.on_clock))
+            self.watch_publishers({T.CLOCK: ("eely_sim",)})
         else:
             self.create_timer(scenario.step, self.on_timer)
         self.announce_when_connected(inputs, list(self.pubs.values()))

@@ -155,10 +155,10 @@ class SimNode(EelyNode):
         self.ready_since: float | None = None
         self.published_at = 0.0
         self.timer = self.wall_timer(0.01, self.on_timer)
-        self.allowed = {t: set(names) | set(json.loads(self.p("expected_publishers")).get(t, []))
-                        for t, names in T.CONTROL_PUBLISHERS.items()}
-        self.foreign_seen: set[tuple[str, str]] = set()
-        self.wall_timer(PUBLISHER_CHECK_S, self.check_publishers)
+        extra = json.loads(self.p("expected_publishers"))
+        self.foreign_seen = self.watch_publishers(
+            {t: set(names) | set(extra.get(t, [])) for t, names in T.CONTROL_PUBLISHERS.items()},
+            self.on_foreign_publisher, PUBLISHER_CHECK_S)
 
     # -- start
     def warm_up(self) -> None:
@@ -269,27 +269,17 @@ class SimNode(EelyNode):
         self.publish_status(st)
         self.published_at = time.monotonic()
 
-    def check_publishers(self) -> None:
-        """Notice a publisher on a control topic that is not the run's own (once per node).
+    def on_foreign_publisher(self, topic: str, node: str) -> None:
+        """A publisher on a control topic that is not the run's own (logged by the watch).
 
-        It is logged with its node name and counted (``/eely/sim/status``); with
-        ``foreign_publishers: stop`` the run stops cleanly (exit 4).
+        It is counted (``/eely/sim/status``); with ``foreign_publishers: stop`` the run stops
+        cleanly (exit 4).
         """
-        for topic, allowed in self.allowed.items():
-            for info in self.get_publishers_info_by_topic(topic):
-                name = info.node_name
-                key = (topic, f"{info.node_namespace.rstrip('/')}/{name}")
-                if name in allowed or key in self.foreign_seen:
-                    continue
-                self.foreign_seen.add(key)
-                self.get_logger().warning(f"foreign publisher on {topic}: node {key[1]} "
-                                          f"(expected only {', '.join(sorted(allowed))})")
-                if self.p("foreign_publishers") == "stop" and not self.finished:
-                    self.get_logger().error(f"stopping the run: foreign publisher {key[1]} "
-                                            f"on {topic}")
-                    self.finished = True
-                    self.exit_code = FOREIGN_STOP_EXIT
-                    self.publish_status(self.plant.stamp_ns, final=True)
+        if self.p("foreign_publishers") == "stop" and not self.finished:
+            self.get_logger().error(f"stopping the run: foreign publisher {node} on {topic}")
+            self.finished = True
+            self.exit_code = FOREIGN_STOP_EXIT
+            self.publish_status(self.plant.stamp_ns, final=True)
 
     def publish_status(self, stamp_ns: int, final: bool = False) -> None:
         """``/eely/sim/status`` if the counts changed since last published, or ``final``.
