@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +24,15 @@ from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import read_messages, read_run_info
 from eely_msgs_py.cdr import header_stamp_ns
+from eely_msgs_py.codec import (
+    decode_command,
+    decode_joints,
+    decode_odometry,
+    decode_reference,
+    decode_supervisor,
+)
+from eely_msgs_py.errors import MessageError
+from eely_msgs_py.validation import InputLimits
 
 TRANSITION = (10.0, 60.0)
 """Transition window [s), SPEC 8."""
@@ -66,32 +75,16 @@ def load_run(run_dir: str | Path) -> RunData:
     info = read_run_info(bag)
     if "joint_names" not in info:
         raise RunError(f"{bag}: no eely run description in this bag")
-    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
-    h_ns = round(float(info.get("step_s", 0.002)) * 1e9)
     raw: dict[str, tuple[list[int], dict[str, list[np.ndarray]]]] = {}
     foreign: dict[str, int] = {}
-    last: dict[str, int] = {}
-    counted_only = {T.CLOCK, T.ODOMETRY}          # checked for foreign messages, not decoded
-    legacy = _legacy_status_template()
-    for topic, _, data in read_messages(bag, set(T.TOPIC_TYPES)):
-        template = msgs.templates[topic]
-        if topic == T.SIM_STATUS and not template.matches(data) and legacy.matches(data):
-            template = legacy                      # a bag from before foreign_publishers
-        stamp = _stamp_of_run(template, data, h_ns, last.get(topic, -1))
-        if stamp is None:                         # not of the run: skipped and counted
-            foreign[topic] = foreign.get(topic, 0) + 1
+    skip = frozenset({T.CLOCK, T.ODOMETRY})
+    for topic, stamp, vals in messages_of_run(bag, info, foreign, decode_skip=skip):
+        if vals is None:                          # checked and counted, not decoded
             continue
-        last[topic] = stamp
-        if topic in counted_only:
-            continue
-        vals = template.decode(data)
-        if template is legacy:                     # the same columns, the new one zero
-            vals["position"] = np.append(np.asarray(vals["position"]), 0.0)
         stamps, slots = raw.setdefault(topic, ([], {}))
         stamps.append(stamp)
-        vals.pop("stamp")
         for k, v in vals.items():
-            slots.setdefault(k, []).append(v)  # type: ignore[arg-type]
+            slots.setdefault(k, []).append(v)
     if T.HEAD not in raw:
         raise RunError(f"{bag}: no {T.HEAD} messages recorded")
     events: dict[str, dict[str, np.ndarray]] = {}
@@ -111,6 +104,36 @@ def load_run(run_dir: str | Path) -> RunData:
     return RunData(info, base / 1e9, series, events, dict(sorted(foreign.items())))
 
 
+def messages_of_run(bag: Path, info: dict[str, Any], foreign: dict[str, int] | None = None,
+                 topics: set[str] | None = None, decode_skip: frozenset[str] = frozenset()
+                 ) -> Iterator[tuple[str, int, dict[str, np.ndarray] | None]]:
+    """``(topic, stamp, slot values)`` of the bag's messages that belong to the run.
+
+    A message of the run has the run's layout (every constant byte), finite values, a stamp
+    on the step grid and a stamp after the topic's previous one of the run; any other is
+    skipped and counted per topic in ``foreign``. Topics in ``decode_skip`` are checked
+    but not returned decoded (``None``). Reads the bag once, streaming.
+    """
+    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
+    h_ns = round(float(info.get("step_s", 0.002)) * 1e9)
+    last: dict[str, int] = {}
+    legacy = _legacy_status_template()
+    counts = foreign if foreign is not None else {}
+    for topic, _, data in read_messages(bag, topics or set(T.TOPIC_TYPES)):
+        template = msgs.templates[topic]
+        if topic == T.SIM_STATUS and not template.matches(data) and legacy.matches(data):
+            template = legacy                      # a bag from before foreign_publishers
+        got = _of_run(msgs, topic, template, data, h_ns, last.get(topic, -1))
+        if got is None:
+            counts[topic] = counts.get(topic, 0) + 1
+            continue
+        stamp, vals = got
+        last[topic] = stamp
+        if template is legacy:                     # the same columns, the new one zero
+            vals["position"] = np.append(np.asarray(vals["position"]), 0.0)
+        yield topic, stamp, None if topic in decode_skip else vals
+
+
 def _legacy_status_template() -> Any:
     """The ``/eely/sim/status`` layout of bags recorded before ``foreign_publishers``."""
     from eely_msgs_py.cdr import CdrTemplate
@@ -121,18 +144,45 @@ def _legacy_status_template() -> Any:
             .add_f64("effort", 0))
 
 
-def _stamp_of_run(template: Any, data: bytes, h_ns: int, last: int) -> int | None:
-    """The stamp of a message of the run, or None for one that is not (foreign).
+ANALYSIS_LIMITS = InputLimits(max_thrust=math.inf, max_torque=math.inf,
+                              max_position=math.inf, max_speed=math.inf,
+                              max_joint_angle=math.inf)
+"""The analysis keeps a diverging run's own messages: only finiteness, names, frames, unit
+quaternions and modes decide what belongs to the run, not the nodes' input limits."""
 
-    A message of the run has the run's layout (names, frames, lengths: every constant
-    byte), a stamp on the step grid and a stamp after the topic's previous one.
+
+def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int, last: int
+            ) -> tuple[int, dict[str, np.ndarray]] | None:
+    """Stamp and slot values (no time slot) of a message of the run; None if foreign.
+
+    The run's layout, a stamp on the step grid after the topic's last one, and values the
+    contract's decoder of that kind accepts (finite values elsewhere).
     """
     if not template.matches(data):
         return None
     stamp = header_stamp_ns(data)
     if stamp % h_ns or stamp <= last:
         return None
-    return stamp
+    vals = {k: v for k, v in template.decode(data).items() if k not in ("stamp", "clock")}
+    check = _VALIDATORS.get(topic)
+    try:
+        if check is not None:
+            check(msgs, topic, data)
+        elif not all(np.isfinite(v).all() for v in vals.values()):
+            return None
+    except MessageError:
+        return None
+    return stamp, vals
+
+
+_VALIDATORS: dict[str, Any] = {
+    T.ODOMETRY: lambda m, t, d: decode_odometry(m, d, ANALYSIS_LIMITS),
+    T.JOINTS: lambda m, t, d: decode_joints(m, d, ANALYSIS_LIMITS),
+    T.ACTUATORS: lambda m, t, d: decode_command(m, d, ANALYSIS_LIMITS),
+    T.SUPERVISOR_STATUS: lambda m, t, d: decode_supervisor(m, d),
+    **{topic: (lambda m, t, d: decode_reference(m, t, d)) for topic in T.REFERENCE_TOPICS.values()},
+}
+"""The contract's decoder of each input kind (the same the nodes use)."""
 
 
 def _wrap_deg(a: np.ndarray) -> np.ndarray:

@@ -219,13 +219,16 @@ class EelyNode(Node):
             sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
             source.clock_callback(Clock(clock=Time(sec=sec, nanosec=nanosec)))
 
-    def subscribe_clock(self, callback: Callable[[int], None]) -> Any:
+    def subscribe_clock(self, callback: Callable[[int], None],
+                        repeats: bool = False) -> Any:
         """Subscribe ``/clock`` (raw, keep last 1000), driving this node's ROS clock with it.
 
         ``callback(stamp_ns)`` runs on every tick, after the clock is set; the time source's
         own subscription is dropped (:meth:`take_over_sim_time`), so that there is one
         reliable ``/clock`` delivery per step instead of two. Ticks that are not a valid,
-        increasing stamp are rejected (``StampGuard``).
+        increasing stamp are rejected (``StampGuard``); with ``repeats`` a tick that does not
+        increase still reaches ``callback`` (the clock is left where it is), for a node that
+        can answer it again (the reference node, after a foreign tick took its place).
         """
         from rosgraph_msgs.msg import Clock
 
@@ -242,7 +245,10 @@ class EelyNode(Node):
                 stamp = header_stamp_ns(data)
                 guard.check(stamp)
             except MessageError as exc:
-                self.reject(str(exc))
+                if not (repeats and len(data) >= 12):
+                    self.reject(str(exc))
+                    return
+                callback(stamp)               # a repeat: answered again, time stays
                 return
             self.set_sim_time(stamp)
             callback(stamp)

@@ -17,6 +17,8 @@ from eely_reference.generator import ReferenceGenerator
 
 MAX_LEAD = 1000
 """Largest lead [steps]."""
+KEEP_STEPS = 4
+"""References produced are held this many steps behind the last tick, to answer repeats."""
 
 
 class ReferenceTicker:
@@ -43,6 +45,8 @@ class ReferenceTicker:
         self.lead = lead
         self.next_ns: int | None = None
         """The next stamp to produce (None before the first tick)."""
+        self.last_tick: int | None = None
+        self._recent: dict[int, dict[str, FilterOutput]] = {}
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, generator: ReferenceGenerator,
@@ -54,15 +58,24 @@ class ReferenceTicker:
         """Back to the start (the generator too)."""
         self.generator.reset()
         self.next_ns = None
+        self.last_tick = None
+        self._recent.clear()
 
     def tick(self, stamp_ns: int) -> list[tuple[int, dict[str, FilterOutput]]]:
         """References brought by the tick stamped ``stamp_ns``: ``[(stamp, refs), ...]``.
 
-        Ticks are on the step grid and increase (the node rejects others). A stamp that
-        was already produced (lead > 0) brings only what is new; after a gap in the ticks
-        production resumes at the tick's own stamp (the filter is advanced once per
-        reference produced, as in the runner).
+        A tick after the last one brings what is new: the stamps not produced yet up to
+        ``lead`` steps ahead (after a gap in the ticks, production resumes at the tick's own
+        stamp; the filter is advanced once per reference produced, as in the runner). A
+        tick at or before the last one (a repeat: the real tick after a foreign one of the
+        same stamp took its place) brings again the references of its stamp and the
+        ``lead`` next ones that are still held, unchanged.
         """
+        if self.last_tick is not None and stamp_ns <= self.last_tick:
+            return [(s, self._recent[s]) for s in
+                    range(stamp_ns, stamp_ns + (self.lead + 1) * self.h_ns, self.h_ns)
+                    if s in self._recent]
+        self.last_tick = stamp_ns
         upto = stamp_ns + self.lead * self.h_ns         # max(stamp, min(stamp + lead h,
         if upto > self.end_ns - self.h_ns:               #     last stamp)), without calls
             upto = self.end_ns - self.h_ns
@@ -73,7 +86,11 @@ class ReferenceTicker:
             nxt = stamp_ns
         out = []
         while nxt <= upto:
-            out.append((nxt, self.generator.step(seconds(nxt))))
+            refs = self.generator.step(seconds(nxt))
+            out.append((nxt, refs))
+            self._recent[nxt] = refs
             nxt += self.h_ns
         self.next_ns = nxt
+        for s in [s for s in self._recent if s < stamp_ns - KEEP_STEPS * self.h_ns]:
+            del self._recent[s]
         return out

@@ -65,7 +65,7 @@ class ReferenceNode(EelyNode):
         self.t0_ns: int | None = None
         inputs = []
         if self.get_parameter("use_sim_time").value:
-            inputs.append(self.subscribe_clock(self.on_clock))
+            inputs.append(self.subscribe_clock(self.on_clock, repeats=True))
             self.watch_publishers({T.CLOCK: ("eely_sim",)})
         else:
             self.create_timer(scenario.step, self.on_timer)

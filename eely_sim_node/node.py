@@ -31,6 +31,7 @@ from collections.abc import Sequence
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -55,6 +56,8 @@ from eely_msgs_py.validation import InputLimits
 from eely_sim_node.lockstep import FOREIGN_STOP_EXIT, TIMEOUT_POLICIES, LockstepPlant
 from eely_sim_node.plant import Plant
 
+ACK_WAIT_S = 10.0
+"""Longest wall time the finished simulator waits for its last samples to be acknowledged."""
 PUBLISHER_CHECK_S = 0.5
 """How often the simulator looks at the publishers of the control topics [s]."""
 
@@ -307,9 +310,20 @@ class SimNode(EelyNode):
         self.after_step(self.loop.command(cmd.stamp_ns, cmd.u))
 
     def close(self) -> None:
-        """Say where the run stopped (simulated time), however it ended."""
+        """Say where the run stopped; let reliable readers (the recorder) have the last samples.
+
+        A reliable writer that is destroyed at once can take unacknowledged samples with it:
+        before the node goes, each publisher waits (at most :data:`ACK_WAIT_S` in all) until
+        every reliable subscriber has acknowledged what it sent.
+        """
         self.get_logger().info(f"stopped at t = {self.plant.k * self.plant.h:.3f} s after "
                                f"{self.plant.k} steps")
+        end = time.monotonic() + ACK_WAIT_S
+        for topic, pub in self.pub.items():
+            left = end - time.monotonic()
+            if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
+                self.get_logger().warning(f"{topic}: not every subscriber acknowledged the "
+                                          f"last samples within {ACK_WAIT_S:g} s")
 
     def after_step(self, going_on: bool) -> None:
         """Publish the next state, or finish (the run's steps are done or it diverged)."""

@@ -10,10 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
+from eely_bringup.analysis import messages_of_run
 from eely_bringup.launcher import ros_environment
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.bag import read_messages, read_run_info
+from eely_msgs_py.bag import read_run_info
 
 
 def ros_env(domain: int) -> dict[str, str]:
@@ -85,18 +86,29 @@ def wait_for_bag(run_dir: Path, min_bytes: int, timeout: float = 120.0) -> None:
 
 
 def states(run_dir: Path) -> dict[int, np.ndarray]:
-    """stamp -> state x from a run's bag (odometry + joints)."""
+    """stamp -> state x from a run's bag (odometry + joints of the run, as the analysis
+    reads them: foreign messages in the bag are left out)."""
     bag = run_dir / "bag"
     info = read_run_info(bag)
     msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
     od, js = {}, {}
-    for topic, t, data in read_messages(bag, {T.ODOMETRY, T.JOINTS}):
-        (od if topic == T.ODOMETRY else js)[t] = data
-    return {t: msgs.state(od[t], js[t]).x for t in sorted(od) if t in js}
+    for topic, stamp, vals in messages_of_run(bag, info, topics={T.ODOMETRY, T.JOINTS}):
+        (od if topic == T.ODOMETRY else js)[stamp] = vals
+    lay = msgs.layout
+    out = {}
+    for t in sorted(od):
+        if t in js:
+            pose = np.asarray(od[t]["pose"])
+            x = np.empty(lay.n_x)
+            x[lay.t_b], x[lay.p_b] = pose[0:3], pose[[6, 3, 4, 5]]
+            x[lay.nu_b] = od[t]["twist"]
+            x[lay.q], x[lay.q_dot] = js[t]["position"], js[t]["velocity"]
+            out[t] = x
+    return out
 
 
 def commands(run_dir: Path) -> dict[int, np.ndarray]:
-    info = read_run_info(run_dir / "bag")
-    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
-    return {t: np.array(msgs.decode(T.ACTUATORS, d)["effort"])
-            for _, t, d in read_messages(run_dir / "bag", {T.ACTUATORS})}
+    bag = run_dir / "bag"
+    info = read_run_info(bag)
+    return {t: np.array(v["effort"])
+            for _, t, v in messages_of_run(bag, info, topics={T.ACTUATORS})}

@@ -193,8 +193,8 @@ def test_a_hostile_node_on_the_domain_costs_the_run_nothing(tmp_path):
         stderr=subprocess.STDOUT, start_new_session=True)
     args = ["III", "--controller", "gsta", "--duration", "4"]
     try:
-        graph = eely(["launch", *args, "--command-timeout", "30", "--out",
-                      str(tmp_path / "graph")], domain)
+        graph = eely(["launch", *args, "--command-timeout", "30", "--domain-id", str(domain),
+                      "--out", str(tmp_path / "graph")], domain)
     finally:
         injector.send_signal(signal.SIGINT)
         injector.communicate(timeout=60)

@@ -51,3 +51,24 @@ def test_reset_starts_again_and_bad_lead_is_named():
     for bad in (-1, 1001, 1.5, True):
         with pytest.raises(ReferenceError, match=r"lead: must be an integer in \[0, 1000\]"):
             _ticker(lead=bad)  # type: ignore[arg-type]
+
+
+def test_a_repeated_tick_brings_the_same_references_again():
+    """A foreign /clock of 0 before the run took the first tick's place (its references
+    were published before anyone listened): the real tick 0 brings them again, unchanged,
+    and the run goes on as if nothing happened."""
+    hostile, clean = _ticker(lead=1, duration=1.0), _ticker(lead=1, duration=1.0)
+    h = hostile.h_ns
+    first = hostile.tick(0)                                # the foreign tick
+    again = hostile.tick(0)                                # the real one
+    assert [s for s, _ in again] == [s for s, _ in first] == [0, h]
+    for (_, a), (_, b) in zip(first, again, strict=True):
+        assert a["head"].value.tobytes() == b["head"].value.tobytes()
+    ref = {s: r for s, r in clean.tick(0)}
+    for k in range(1, 50):
+        got = dict(hostile.tick(k * h))
+        want = dict(clean.tick(k * h))
+        assert got.keys() == want.keys() == {(k + 1) * h}
+        ref.update(want)
+        assert got[(k + 1) * h]["head"].accel.tobytes() == want[(k + 1) * h]["head"].accel.tobytes()
+    assert hostile.tick(0) == []                           # a stale tick later: nothing
