@@ -185,3 +185,24 @@ def test_the_wait_for_the_recorder_has_a_bound(tmp_path):
     assert "waiting for the recorder" in log
     assert log.count("going on without waiting for it again") == 1
     assert "finished after 20 steps" in log
+
+
+def test_a_foreign_command_publisher_can_stop_the_run(tmp_path):
+    """With foreign_publishers: stop, a second node publishing /eely/cmd/actuators stops the
+    run cleanly (exit 4), named in the log."""
+    from sensor_msgs.msg import JointState
+
+    from eely_msgs_py.ros import qos_profile
+    from tests.eely_bringup.test_nodes import _Probe
+
+    probe = _Probe(83)
+    probe.node.create_publisher(JointState, T.ACTUATORS, qos_profile(T.CONTROL_QOS))
+    try:
+        code, log = _sim(tmp_path, 83, "wait_for_nodes:=''", "wait_for_subscribers:=0",
+                         "command_timeout:=0.05", "foreign_publishers:=stop",
+                         "start_delay:=2.0")
+    finally:
+        probe.close()
+    assert code == 4, log
+    assert "foreign publisher on /eely/cmd/actuators: node /eely_test_probe" in log
+    assert "stopping the run: foreign publisher /eely_test_probe" in log
