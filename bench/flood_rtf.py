@@ -38,12 +38,22 @@ def _rtf(folder: Path, duration: float, domain: int, rate: float) -> tuple[float
         if injector is not None:
             injector.terminate()
             injector.wait(timeout=30)
-    info = read_run_info(folder / "bag")
-    wall = float(info.get("wall_s") or metrics.get("wall_s") or 0.0)
     steps = int(metrics["recorded_steps"])
-    complete = steps == int(metrics["steps"])
-    return (steps * 0.002 / wall if wall > 0 else float("nan"),
+    complete = steps == int(metrics["steps"]) and read_run_info(folder / "bag")["status"] == \
+        "completed"
+    return (steps * 0.002 / _stepping_wall_s(folder / "logs" / "sim.log"),
             sum(metrics.get("foreign_messages", {}).values()), complete)
+
+
+def _stepping_wall_s(log: Path) -> float:
+    """Wall seconds from the simulator's first step to its last (its log's time stamps), so
+    that the nodes' start-up is not counted."""
+    times = {}
+    for line in log.read_text().splitlines():
+        for key in ("starting:", "finished after"):
+            if key in line:
+                times[key] = float(line.split("] [", 2)[1].rstrip("]"))
+    return times["finished after"] - times["starting:"]
 
 
 def main() -> None:

@@ -98,7 +98,9 @@ def load_run(run_dir: str | Path) -> RunData:
         common = np.intersect1d(common, np.array(stamps, dtype=np.int64))
     series: dict[str, dict[str, np.ndarray]] = {}
     for topic, (stamps, slots) in raw.items():
-        idx = np.searchsorted(np.array(stamps, dtype=np.int64), common)
+        st = np.array(stamps, dtype=np.int64)     # in arrival order: sort, then align
+        order = np.argsort(st, kind="stable")
+        idx = order[np.searchsorted(st[order], common)]
         series[topic] = {k: np.array(v)[idx] for k, v in slots.items()}
     base = common
     return RunData(info, base / 1e9, series, events, dict(sorted(foreign.items())))
@@ -116,19 +118,19 @@ def messages_of_run(bag: Path, info: dict[str, Any], foreign: dict[str, int] | N
     """
     msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
     h_ns = round(float(info.get("step_s", 0.002)) * 1e9)
-    last: dict[str, int] = {}
+    seen: dict[str, set[int]] = {}
     legacy = _legacy_status_template()
     counts = foreign if foreign is not None else {}
     for topic, _, data in read_messages(bag, topics or set(T.TOPIC_TYPES)):
         template = msgs.templates[topic]
         if topic == T.SIM_STATUS and not template.matches(data) and legacy.matches(data):
             template = legacy                      # a bag from before foreign_publishers
-        got = _of_run(msgs, topic, template, data, h_ns, last.get(topic, -1))
+        got = _of_run(msgs, topic, template, data, h_ns, seen.setdefault(topic, set()))
         if got is None:
             counts[topic] = counts.get(topic, 0) + 1
             continue
         stamp, vals = got
-        last[topic] = stamp
+        seen[topic].add(stamp)
         if template is legacy:                     # the same columns, the new one zero
             vals["position"] = np.append(np.asarray(vals["position"]), 0.0)
         yield topic, stamp, None if topic in decode_skip else vals
@@ -144,24 +146,25 @@ def _legacy_status_template() -> Any:
             .add_f64("effort", 0))
 
 
-ANALYSIS_LIMITS = InputLimits(max_thrust=math.inf, max_torque=math.inf,
-                              max_position=math.inf, max_speed=math.inf,
+ANALYSIS_LIMITS = InputLimits(max_position=math.inf, max_speed=math.inf,
                               max_joint_angle=math.inf)
-"""The analysis keeps a diverging run's own messages: only finiteness, names, frames, unit
-quaternions and modes decide what belongs to the run, not the nodes' input limits."""
+"""A diverging run's states are its own whatever their size: for states only finiteness,
+names, frames and unit quaternions decide what belongs to the run. A command beyond the
+simulator's limits (1000 N, 1000 N m) could never have been applied: it is not the run's."""
 
 
-def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int, last: int
-            ) -> tuple[int, dict[str, np.ndarray]] | None:
+def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int,
+            seen: set[int]) -> tuple[int, dict[str, np.ndarray]] | None:
     """Stamp and slot values (no time slot) of a message of the run; None if foreign.
 
-    The run's layout, a stamp on the step grid after the topic's last one, and values the
-    contract's decoder of that kind accepts (finite values elsewhere).
+    The run's layout, a stamp on the step grid not seen yet on the topic (the first valid
+    message of a stamp counts: publishers' messages may interleave in any order), and
+    values the contract's decoder of that kind accepts (finite values elsewhere).
     """
     if not template.matches(data):
         return None
     stamp = header_stamp_ns(data)
-    if stamp % h_ns or stamp <= last:
+    if stamp % h_ns or stamp in seen:
         return None
     vals = {k: v for k, v in template.decode(data).items() if k not in ("stamp", "clock")}
     check = _VALIDATORS.get(topic)
@@ -331,8 +334,8 @@ def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
                for m in metrics if m.get("foreign_messages")]
     if foreign:
         lines += ["", "Messages in the bag that do not belong to the run (other layout, off "
-                  "the step grid or out of order; kept in the bag, left out of the metrics): "
-                  + "; ".join(foreign) + "."]
+                  "the step grid, repeated or with rejected values; kept in the bag, left out "
+                  "of the metrics): " + "; ".join(foreign) + "."]
     lines += ["", f"AME over the transition window [{TRANSITION[0]:g} s, {TRANSITION[1]:g} s) "
               f"and the last {SETTLED_S:g} s (settled); RMSE over the whole run.", "",
               comparison_table(metrics), "", "Actuation index:", "", sigma_table(metrics), ""]
