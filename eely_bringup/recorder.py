@@ -193,10 +193,10 @@ class RecorderNode(EelyNode):
             self.bag.write(topic, stamp, data)
         if not ours:
             self.foreign[topic] = self.foreign.get(topic, 0) + 1
-            self.get_logger().warning(
+            self.warn_every(5.0, "foreign", lambda: (
                 f"{topic}: a message stamped {stamp} ns is not of this run (off the step grid, "
                 f"outside the run or out of order): kept in the bag, not counted "
-                f"({sum(self.foreign.values())} so far)", throttle_duration_sec=5.0)
+                f"({sum(self.foreign.values())} so far)"))
             return
         self.last_of_run[topic] = stamp
         if self.ends_run and topic in self.pending and (

@@ -167,6 +167,7 @@ class EelyNode(Node):
         self.finished = False
         self.exit_code = 0
         self.rejected = 0
+        self._warned: dict[str, float] = {}
         self._trace: list[tuple[str, int, int]] | None = (
             [] if os.environ.get("EELY_TRACE_DIR") else None)
 
@@ -394,9 +395,21 @@ class EelyNode(Node):
     def reject(self, what: str) -> None:
         """Count a rejected input and warn about it (throttled)."""
         self.rejected += 1
-        self.get_logger().warning(f"rejected: {what} (kept the last valid input; "
-                                  f"{self.rejected} rejected so far)",
-                                  throttle_duration_sec=THROTTLE_S)
+        self.warn_every(THROTTLE_S, "reject", lambda: f"rejected: {what} (kept the last valid "
+                        f"input; {self.rejected} rejected so far)")
+
+    def warn_every(self, period_s: float, key: str, text: Callable[[], str]) -> None:
+        """Log ``text()`` as a warning at most once per ``period_s`` for ``key``.
+
+        Cheap when it does not log: rclpy's own throttled logging costs about 0.2 ms a call
+        (it inspects the caller's frame), which a flood of bad input would pay every time.
+        """
+        now = time.monotonic()
+        said = self._warned.get(key)
+        if said is not None and now - said < period_s:
+            return
+        self._warned[key] = now
+        self.get_logger().warning(text())
 
     def close(self) -> None:
         """Release resources before the node is destroyed (override)."""
