@@ -320,7 +320,12 @@ class SimNode(EelyNode):
                                f"{self.plant.k} steps")
         end = time.monotonic() + ACK_WAIT_S
         for topic, pub in self.pub.items():
+            if pub.wait_for_all_acked(Duration(seconds=2.0)):
+                continue
             left = end - time.monotonic()
+            self.get_logger().info(f"waiting up to {max(left, 0.0):.0f} s more for the "
+                                   f"subscribers of {topic} (the recorder) to acknowledge the "
+                                   f"last samples")
             if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
                 self.get_logger().warning(f"{topic}: not every subscriber acknowledged the "
                                           f"last samples within {ACK_WAIT_S:g} s")
