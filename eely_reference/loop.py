@@ -91,6 +91,7 @@ class ReferenceTicker:
             self._recent[nxt] = refs
             nxt += self.h_ns
         self.next_ns = nxt
-        for s in [s for s in self._recent if s < stamp_ns - KEEP_STEPS * self.h_ns]:
-            del self._recent[s]
+        if len(self._recent) > KEEP_STEPS + self.lead + 1:   # drop what fell behind
+            for s in [s for s in self._recent if s < stamp_ns - KEEP_STEPS * self.h_ns]:
+                del self._recent[s]
         return out
