@@ -8,7 +8,6 @@ bytes.
 from eely_msgs_py import topics
 from eely_msgs_py.cdr import CdrTemplate, stamp_to_time
 from eely_msgs_py.errors import BagError, MessageError
-from eely_msgs_py.messages import RunMessages, StateSample
+from eely_msgs_py.messages import RunMessages
 
-__all__ = ["BagError", "CdrTemplate", "MessageError", "RunMessages", "StateSample",
-           "stamp_to_time", "topics"]
+__all__ = ["BagError", "CdrTemplate", "MessageError", "RunMessages", "stamp_to_time", "topics"]

@@ -2,7 +2,8 @@
 
 :class:`RunMessages` holds one :class:`~eely_msgs_py.cdr.CdrTemplate` per topic, laid out
 for a run's joint, thruster and task-component names, and converts between numpy values
-and serialized CDR messages. Nothing else in the project builds or parses messages.
+and serialized CDR messages; the validated decoding of each input kind is
+:mod:`eely_msgs_py.codec`'s. Nothing else in the project builds or parses messages.
 
 Conventions: quaternions are ``[w, x, y, z]`` on the numpy side and ``(x, y, z, w)`` in the
 messages; stamps are integer nanoseconds of simulated (or driver) time.
@@ -11,7 +12,6 @@ messages; stamps are integer nanoseconds of simulated (or driver) time.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -24,10 +24,6 @@ from eely_msgs_py.errors import MessageError
 
 def _wxyz_to_xyzw(p: np.ndarray) -> np.ndarray:
     return np.array([p[1], p[2], p[3], p[0]])
-
-
-def _xyzw_to_wxyz(p: np.ndarray) -> np.ndarray:
-    return np.array([p[3], p[0], p[1], p[2]])
 
 
 def _header(t: CdrTemplate, frame: str) -> CdrTemplate:
@@ -46,22 +42,6 @@ def _trajectory(topic: str, names: Sequence[str], frame: str = "") -> CdrTemplat
     t.add_f64("positions", n).add_f64("velocities", n).add_f64("accelerations", n)
     t.add_f64("effort", 0)
     return t.add_u32(0).add_u32(0)          # time_from_start = 0 (int32 sec, uint32 nanosec)
-
-
-@dataclass(frozen=True)
-class StateSample:
-    """What the state topics carry at one stamp (decoded from odometry and joints).
-
-    Attributes
-    ----------
-    stamp_ns : stamp [ns].
-    x : (n_x,) state ``[t_b, p_b (wxyz), q, nu_b, q_dot]``.
-    effort : (n_q,) joint torques applied [N m].
-    """
-
-    stamp_ns: int
-    x: np.ndarray
-    effort: np.ndarray
 
 
 class RunMessages:
@@ -175,15 +155,3 @@ class RunMessages:
         except KeyError:
             raise MessageError(f"{topic}: not a topic of this run") from None
         return template.decode(data, check)
-
-    def state(self, odometry: bytes | memoryview, joints: bytes | memoryview) -> StateSample:
-        """The state ``x`` from an odometry and a joint-state message of the same stamp."""
-        od = self.decode(T.ODOMETRY, odometry)
-        js = self.decode(T.JOINTS, joints)
-        if od["stamp"] != js["stamp"]:
-            raise MessageError(f"{T.JOINTS}.header.stamp: {js['stamp']} ns differs from the "
-                               f"odometry stamp {od['stamp']} ns")
-        pose = np.asarray(od["pose"])
-        x = np.concatenate([pose[0:3], _xyzw_to_wxyz(pose[3:7]), np.asarray(js["position"]),
-                            np.asarray(od["twist"]), np.asarray(js["velocity"])])
-        return StateSample(int(od["stamp"]), x, np.asarray(js["effort"]).copy())  # type: ignore[call-overload]

@@ -4,6 +4,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
+from eely_msgs_py.codec import decode_state
 
 STORE = get_typestore(Stores.ROS2_KILTED)
 JOINTS = [f"joint{i}" for i in range(1, 9)]
@@ -69,7 +70,7 @@ def test_decoded_fields_have_the_contract_meaning(msgs):
     np.testing.assert_allclose(js.velocity, x[21:29])
     cmd = STORE.deserialize_cdr(enc[T.ACTUATORS], "sensor_msgs/msg/JointState")
     assert list(cmd.name) == THRUSTERS + JOINTS and len(cmd.position) == 0
-    sample = msgs.state(enc[T.ODOMETRY], enc[T.JOINTS])
+    sample = decode_state(msgs, enc[T.ODOMETRY], enc[T.JOINTS])
     np.testing.assert_allclose(sample.x, x)
     assert sample.stamp_ns == 5_002_000_001
 
@@ -96,4 +97,4 @@ def test_malformed_inputs_name_the_field(msgs):
     odom = msgs.odometry(1, _state(np.random.default_rng(3)))
     joints = msgs.joints(2, _state(np.random.default_rng(3)), np.zeros(8))
     with pytest.raises(MessageError, match="differs from the odometry stamp"):
-        msgs.state(odom, joints)
+        decode_state(msgs, odom, joints)
