@@ -106,8 +106,7 @@ def build_run(scenario: Scenario, law: str, gains: Gains,
         supervisor = SupervisorLoop(SetBasedSupervisor.from_scenario(scenario, sigma0),
                                     controller_model)
     generator = ReferenceGenerator.from_scenario(scenario, sigma0)
-    messages = RunMessages(plant.model.joint_names, plant.model.thruster_names,
-                           controller.components)
+    messages = run_messages(scenario, plant.model.params)
     return RunObjects(scenario, law, plant, ReferenceTicker.from_scenario(scenario, generator),
                       supervisor, controller, messages, controller.tasks)
 
