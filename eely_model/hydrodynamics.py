@@ -30,7 +30,8 @@ def rigid_body_inertia(link: Link) -> np.ndarray:
     r_g = np.asarray(link.center_of_gravity, dtype=float)
     # inertia about the centre of mass, moved to the frame origin (parallel axis):
     # I_o = I_c - m S(r_g)^2; with r_g = [l/2, 0, 0] this is the about-the-end value.
-    i_c = m * np.diag([r**2 / 2, r**2 / 4 + length**2 / 12, r**2 / 4 + length**2 / 12])
+    i_c = link.inertia_factor * m * np.diag([r**2 / 2, r**2 / 4 + length**2 / 12,
+                                             r**2 / 4 + length**2 / 12])
     s_g = skew(r_g)
     i_o = i_c - m * s_g @ s_g
     out = np.zeros((6, 6))

@@ -195,6 +195,16 @@ def quat_rate(qu: np.ndarray, omega: np.ndarray) -> np.ndarray:
     return out
 
 
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a (x) b`` of quaternions ``[w, x, y, z]`` (4,)."""
+    w1, x1, y1, z1 = float(a[0]), float(a[1]), float(a[2]), float(a[3])
+    w2, x2, y2, z2 = float(b[0]), float(b[1]), float(b[2]), float(b[3])
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
 @kernel
 def rpy_to_quat(rpy: np.ndarray) -> np.ndarray:
     """Unit quaternion ``[w, x, y, z]`` (4,) of ZYX Euler angles ``[phi, theta, psi]`` [rad]."""

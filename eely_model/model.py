@@ -262,6 +262,25 @@ class EelyModel:
         return plant_step(self.kernel, self._state(x), self._vec(u, self.n_inputs, "u"),
                           float(h), v_c, v_c_dot)
 
+    def step_in_current(self, x: np.ndarray, u: np.ndarray, h: float, v_c: np.ndarray,
+                        v_c_dot: np.ndarray) -> np.ndarray:
+        """:meth:`step` in a given current: ``v_c``, ``v_c_dot`` (3, 3) at the stage times
+        ``t + (0, 1/2, 3/4) h`` (inertial frame [m/s], [m/s^2]); the model's own current is
+        not used."""
+        if not (np.isfinite(h) and h > 0.0):
+            raise StateError(f"h: step must be a finite number > 0 s, got {h!r}")
+        return plant_step(self.kernel, self._state(x), self._vec(u, self.n_inputs, "u"),
+                          float(h), np.ascontiguousarray(v_c, dtype=float),
+                          np.ascontiguousarray(v_c_dot, dtype=float))
+
+    def dynamics_in_current(self, x: np.ndarray, v_c: np.ndarray, v_c_dot: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(M, C zeta, D zeta, g)`` at ``x`` in the current ``v_c`` (3,) with rate
+        ``v_c_dot`` (3,)."""
+        return dynamics_at_state(self.kernel, self._state(x),
+                                 np.ascontiguousarray(v_c, dtype=float).reshape(3),
+                                 np.ascontiguousarray(v_c_dot, dtype=float).reshape(3))
+
     def kinetic_energy(self, x: np.ndarray) -> float:
         """``T = 1/2 zeta^T M(q) zeta`` [J]."""
         _, _, q, nu_b, qd = self.split_state(x)

@@ -99,6 +99,8 @@ class Link:
     center_of_gravity: Vector3
     center_of_buoyancy: Vector3
     hydrodynamics: HydroCoefficients
+    inertia_factor: float = 1.0
+    """Scale of the rotational inertia about the centre of mass [-] (1: a solid cylinder)."""
 
     @property
     def volume(self) -> float:
@@ -139,6 +141,25 @@ class Thruster:
 
 
 @dataclass(frozen=True)
+class ActuatorLimits:
+    """What the actuators can deliver (felt by the plant when a scenario's world says so).
+
+    Attributes
+    ----------
+    thrust_min, thrust_max : thruster force range [N] (reverse, forward).
+    torque_max : joint torque limit |tau| <= torque_max [N m].
+    time_constant : thruster first-order lag T_T [s].
+    rate : thruster force rate limit [N/s].
+    """
+
+    thrust_min: float = -30.0
+    thrust_max: float = 40.0
+    torque_max: float = 50.0
+    time_constant: float = 0.1
+    rate: float = 400.0
+
+
+@dataclass(frozen=True)
 class ModelParameters:
     """All parameters of the articulated vehicle model."""
 
@@ -148,6 +169,7 @@ class ModelParameters:
     thrusters: tuple[Thruster, ...]
     quadrature_nodes: int = 8
     allocation_damping: float = 0.0071
+    actuator_limits: ActuatorLimits = ActuatorLimits()
     source: str = field(default="<memory>", compare=False)
 
     @property
@@ -219,7 +241,7 @@ def parameters_from_dict(data: Any) -> ModelParameters:
     """Validate a parsed parameter mapping and build :class:`ModelParameters`."""
     root = _mapping(data, "<root>")
     _keys(root, "<root>", required={"environment", "hydrodynamics", "links", "joints",
-                                     "thrusters"}, optional={"actuation"})
+                                     "thrusters"}, optional={"actuation", "actuator_limits"})
 
     env_map = _mapping(root["environment"], "environment")
     _keys(env_map, "environment", {"rho", "gravity"}, {"buoyancy_ratio", "current"})
@@ -263,8 +285,35 @@ def parameters_from_dict(data: Any) -> ModelParameters:
         _keys(act, "actuation", set(), {"allocation_damping"})
         damping = _number(act.get("allocation_damping", damping), "actuation.allocation_damping",
                           low=0.0, unit="-")
+    limits = ActuatorLimits()
+    if "actuator_limits" in root:
+        lim = _mapping(root["actuator_limits"], "actuator_limits")
+        _keys(lim, "actuator_limits", set(), {"thrust_n", "torque_max_nm", "time_constant_s",
+                                              "rate_limit_n_s"})
+        lo, hi = limits.thrust_min, limits.thrust_max
+        if "thrust_n" in lim:
+            pair = lim["thrust_n"]
+            if not isinstance(pair, list | tuple) or len(pair) != 2:
+                raise ParameterError("actuator_limits.thrust_n", f"must be [min, max] [N] with "
+                                     f"min <= 0 < max, got {pair!r}")
+            lo = _number(pair[0], "actuator_limits.thrust_n[0]", unit="N")
+            if lo > 0.0:
+                raise ParameterError("actuator_limits.thrust_n[0]",
+                                     f"must be in (-inf, 0] N (the reverse limit), got {lo:g}")
+            hi = _number(pair[1], "actuator_limits.thrust_n[1]", low=0.0, open_low=True,
+                         unit="N")
+        limits = ActuatorLimits(
+            thrust_min=lo, thrust_max=hi,
+            torque_max=_number(lim.get("torque_max_nm", limits.torque_max),
+                               "actuator_limits.torque_max_nm", low=0.0, open_low=True,
+                               unit="N m"),
+            time_constant=_number(lim.get("time_constant_s", limits.time_constant),
+                                  "actuator_limits.time_constant_s", low=0.0, unit="s"),
+            rate=_number(lim.get("rate_limit_n_s", limits.rate), "actuator_limits.rate_limit_n_s",
+                         low=0.0, open_low=True, unit="N/s"))
     return ModelParameters(environment=env, links=links, joints=joints, thrusters=thrusters,
-                           quadrature_nodes=nodes_raw, allocation_damping=damping)
+                           quadrature_nodes=nodes_raw, allocation_damping=damping,
+                           actuator_limits=limits)
 
 
 # --------------------------------------------------------------------------- fields

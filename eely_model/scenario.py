@@ -19,6 +19,7 @@ controller's (:func:`split_overrides`).
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import math
 from collections.abc import Mapping
@@ -32,6 +33,7 @@ import yaml
 
 from eely_model.errors import ScenarioError
 from eely_model.files import read_yaml_mapping
+from eely_model.world import World, world_from_dict
 
 if TYPE_CHECKING:
     from eely_model.model import EelyModel
@@ -43,7 +45,7 @@ SHAPES = {"U": (30.0, 0.0, 30.0, 0.0, 30.0, 0.0, 30.0, 0.0), "I": (0.0,) * 8}
 """Named initial shapes [deg] (SPEC 1)."""
 
 _TOP_KEYS = {"id", "title", "duration", "step", "initial", "tasks", "current", "reference",
-             "record_every"}
+             "record_every", "world"}
 _INITIAL_KEYS = {"shape", "q_deg", "head_position", "head_rpy_deg"}
 _TASK_KEYS = {"kind", "setpoints", "set_based"}
 _SETPOINT_KEYS = {"t", "value", "shape"}
@@ -139,6 +141,7 @@ class Scenario:
     current: tuple[float, float, float] = (0.0, 0.0, 0.0)
     reference: ReferenceParameters = ReferenceParameters()
     record_every: int = 1
+    world: World | None = None
     source: str = "<dict>"
 
     @property
@@ -392,12 +395,28 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
         raise ScenarioError("record_every", f"must be an integer in [1, inf), got "
                             f"{record_every!r}")
+    world = None
+    if "world" in data:
+        thrusters, joints = _actuator_names()
+        world = world_from_dict(data["world"], step, duration, thrusters, joints)
+        if world.current is not None and any(current):
+            raise ScenarioError("world.current", "give the current once: either the constant "
+                                "`current` or `world.current`, not both")
     return Scenario(
         id=str(data["id"]), title=str(data.get("title", "")), duration=duration, step=step,
         q0=tuple(math.radians(v) for v in q_deg), head_position=head_pos,  # type: ignore[arg-type]
         head_rpy=tuple(math.radians(v) for v in head_rpy),  # type: ignore[arg-type]
         tasks=tuple(tasks), current=current, reference=reference,  # type: ignore[arg-type]
-        record_every=record_every, source=source)
+        record_every=record_every, world=world, source=source)
+
+
+@functools.cache
+def _actuator_names() -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Thruster and joint names of the shipped parameter file (what faults refer to)."""
+    from eely_model.parameters import load_parameters
+
+    params = load_parameters()
+    return (tuple(t.name for t in params.thrusters), tuple(j.name for j in params.joints))
 
 
 def _task(raw: Mapping[str, Any], field: str, duration: float) -> ScenarioTask:

@@ -1,27 +1,92 @@
-"""The simulated vehicle: fixed-step plant with optional disturbances (SPEC 1).
+"""The simulated vehicle: fixed-step plant in its world (SPEC 1, SPEC 11).
 
 :class:`Plant` owns simulated time as an integer step count (stamp ``k h`` in ns), so that
 every run path stamps the same instants exactly, and integrates the model with one
-Bogacki-Shampine step per control step, the command held over the step (zero-order hold).
+Bogacki-Shampine step per control step, the delivered actuation held over the step
+(zero-order hold). A scenario's ``world`` (:class:`PlantWorld`) gives the plant its own
+perturbed model, the water, the actuators and the sensors; without one the plant is the
+study's perfect world, bit for bit as before.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from eely_model import ConstantCurrent, EelyModel, StateError, load_model
+from eely_model import (
+    ConstantCurrent,
+    EelyModel,
+    ModelParameters,
+    StateError,
+    load_model,
+    load_parameters,
+)
+from eely_model.integrators import STAGE_TIMES
+from eely_model.layout import layout
 from eely_model.scenario import NS_PER_S, Scenario, initial_state, seconds, step_ns
+from eely_model.world import World
+from eely_sim_node.world import Actuators, Sensors, WorldCurrent, WorldDraw, draw_parameters
+
+STAGE_FRACTIONS = np.array(STAGE_TIMES)
+"""Stage instants of the integrator as fractions of the step."""
 
 
 class PlantSample(NamedTuple):
-    """The plant at one step: stamp [ns], time [s] and state x (n_x,)."""
+    """The plant at one step: stamp [ns], time [s], the measured state x (n_x,) (what the
+    state topics carry) and the true state (n_x,) (the same array without sensors)."""
 
     step: int
     stamp_ns: int
     t: float
     x: np.ndarray
+    truth: np.ndarray
+
+
+@dataclass
+class PlantWorld:
+    """A scenario's world on the plant side: the draw, the water, actuators and sensors."""
+
+    world: World
+    draw: WorldDraw
+    current: WorldCurrent | None
+    actuators: Actuators
+    sensors: Sensors | None
+
+    @classmethod
+    def build(cls, world: World, nominal: ModelParameters, h_ns: int) -> PlantWorld:
+        """Draw the plant's parameters from ``nominal`` and build the world's objects."""
+        draw = draw_parameters(nominal, world.uncertainty, world.seed)
+        n_joints = nominal.n_joints
+        h = h_ns / NS_PER_S
+        current = (WorldCurrent(world.current, h, world.seed) if world.current is not None
+                   else None)
+        actuators = Actuators(world.actuators, draw.params.actuator_limits, draw.thruster_gain,
+                              n_joints, h_ns)
+        sensors = (Sensors(world.sensors, layout(n_joints), h, world.seed) if world.sensors
+                   else None)
+        return cls(world, draw, current, actuators, sensors)
+
+    def describe(self) -> dict[str, Any]:
+        """The world's entry of the run info and ``metrics.json``: seed and every draw."""
+        out: dict[str, Any] = {"seed": self.world.seed, "drawn": self.draw.values}
+        a = self.actuators
+        if self.world.actuators is not None:
+            m = self.world.actuators
+            out["actuators"] = {
+                "saturation": m.saturation, "lag": m.lag, "rate_limit": m.rate_limit,
+                "thrust_n": [a.f_min, a.f_max], "torque_max_nm": a.tau_max,
+                "time_constant_s": a.time_constant, "rate_limit_n_s": a.rate,
+                "faults": [{"kind": f.kind, "index": f.index + 1, "t": f.t,
+                            **({"efficiency": f.efficiency} if f.kind == "thruster" else
+                               {"stuck": True})} for f in m.faults]}
+        out["effects"] = [name for name, on in (
+            ("uncertainty", self.world.uncertainty is not None),
+            ("current", self.current is not None),
+            ("actuators", self.world.actuators is not None),
+            ("sensors", self.sensors is not None)) if on]
+        return out
 
 
 class Plant:
@@ -29,12 +94,18 @@ class Plant:
 
     Parameters
     ----------
-    model : the plant's model (carries the ocean current, if any).
+    model : the plant's model (carries the constant ocean current, if any).
     x0 : (n_x,) initial state.
     h : step [s]; must be a whole number of nanoseconds.
+    world : the world's objects (None: the perfect world).
+
+    Attributes
+    ----------
+    delivered : (n_u,) what the actuators delivered over the last step [N, N m].
     """
 
-    def __init__(self, model: EelyModel, x0: np.ndarray, h: float) -> None:
+    def __init__(self, model: EelyModel, x0: np.ndarray, h: float,
+                 world: PlantWorld | None = None) -> None:
         try:
             h_ns = step_ns(h)
         except ValueError as exc:
@@ -45,19 +116,27 @@ class Plant:
         self.x0 = np.array(x0, dtype=float)
         if self.x0.shape != (model.n_state,) or not np.all(np.isfinite(self.x0)):
             raise StateError(f"x0: expected {model.n_state} finite values")
-        self.k = 0
-        self.x = self.x0.copy()
+        self.world = world
+        self._still = (np.tile(np.asarray(model.current(0.0)[0], dtype=float), (3, 1)),
+                       np.zeros((3, 3)))
+        self.reset()
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, model: EelyModel | None = None) -> Plant:
-        """The plant of a scenario: its initial state and step, in its current.
+        """The plant of a scenario: its initial state and step, in its current and world.
 
-        ``model`` (default: the shipped parameters in the scenario's constant current) is
-        the plant's own model, a separate instance from the controller's.
+        ``model`` (default: the shipped parameters in the scenario's constant current, drawn
+        under the world's uncertainty) is the plant's own model, a separate instance from
+        the controller's.
         """
+        world = None
+        if scenario.world is not None:
+            params = model.params if model is not None else load_parameters()
+            world = PlantWorld.build(scenario.world, params, scenario.step_ns)
+            model = EelyModel(world.draw.params, current=ConstantCurrent(scenario.current))
         if model is None:
             model = load_model(current=ConstantCurrent(scenario.current))
-        return cls(model, initial_state(model, scenario), scenario.step)
+        return cls(model, initial_state(model, scenario), scenario.step, world)
 
     @property
     def stamp_ns(self) -> int:
@@ -65,17 +144,74 @@ class Plant:
         return self.k * self.h_ns
 
     def reset(self) -> None:
-        """Back to the initial state at step 0."""
+        """Back to the initial state at step 0 (the world's state too)."""
         self.k = 0
         self.x = self.x0.copy()
+        self.delivered = np.zeros(self.model.n_inputs)
+        self._stuck: dict[int, float] = {}
+        if self.world is not None:
+            self.world.actuators.reset()
+            if self.world.sensors is not None:
+                self.world.sensors.reset()
 
     def sample(self) -> PlantSample:
-        """The current step, stamp and state (a copy)."""
+        """The current step, stamp, measured state and true state (copies)."""
         stamp = self.k * self.h_ns
-        return PlantSample(self.k, stamp, seconds(stamp), self.x.copy())
+        truth = self.x.copy()
+        x = truth
+        if self.world is not None and self.world.sensors is not None:
+            x = self.world.sensors.measure(self.k, truth).copy()
+        return PlantSample(self.k, stamp, seconds(stamp), x, truth)
 
     def advance(self, u: np.ndarray) -> None:
         """Integrate from step k to k + 1 with the command ``u`` (n_u,) held."""
-        t = seconds(self.k * self.h_ns)
-        self.x = self.model.step(t, self.x, u, self.h)
+        w = self.world
+        if w is None:
+            t = seconds(self.k * self.h_ns)
+            self.x = self.model.step(t, self.x, u, self.h)
+            self.delivered = u
+            self.k += 1
+            return
+        k = self.k
+        lay = self.model.layout
+        delivered = w.actuators.apply(k, u)
+        if w.current is not None:
+            v_c, v_c_dot = w.current.stages(k, float(self.x[lay.t_b][2]), STAGE_FRACTIONS)
+        else:
+            v_c, v_c_dot = self._still
+        stuck = w.actuators.stuck(k) if w.actuators.joint_faults else []
+        if stuck:
+            for j in stuck:
+                self._stuck.setdefault(j, float(self.x[lay.q][j]))
+            delivered = self._holding(delivered, stuck, v_c[0], v_c_dot[0])
+        x = self.model.step_in_current(self.x, delivered, self.h, v_c, v_c_dot)
+        if stuck:                            # the brake: the joint stays where it stopped
+            q0 = lay.q.start
+            qd0 = lay.q_dot.start
+            for j in stuck:
+                x[q0 + j] = self._stuck[j]
+                x[qd0 + j] = 0.0
+        self.x = x
+        self.delivered = delivered
         self.k += 1
+
+    def _holding(self, u: np.ndarray, stuck: list[int], v_c: np.ndarray,
+                 v_c_dot: np.ndarray) -> np.ndarray:
+        """``u`` with the stuck joints' torques replaced by the brake's holding torque.
+
+        The torque that makes their accelerations zero at the step's start: with
+        ``a = M^-1 (B u - C zeta - D zeta - g)`` linear in those torques,
+        ``(M^-1 B_S)_{S,:} tau_S = -a0_S``.
+        """
+        model = self.model
+        n_t = model.n_thrusters
+        u = np.array(u, dtype=float)
+        cols = [n_t + j for j in stuck]
+        rows = [6 + j for j in stuck]
+        u[cols] = 0.0
+        m, c, d, g = model.dynamics_in_current(self.x, v_c, v_c_dot)
+        b = model.actuation_matrix(self.x[model.layout.q])
+        a0 = np.linalg.solve(m, b @ u - c - d - g)
+        gain = np.linalg.solve(m, b[:, cols])[rows, :]
+        u[cols] = np.linalg.solve(gain, -a0[rows])
+        return u

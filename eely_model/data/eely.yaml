@@ -78,3 +78,17 @@ thrusters:
 actuation:
   # Damping factor lambda of the damped least-squares allocation (SPEC 1) [-].
   allocation_damping: 0.0071
+
+# What the actuators can deliver. The plant applies these only when a scenario's `world`
+# section asks for it (world.actuators); the study's perfect world has ideal actuators.
+# ASSUMPTIONS: the study gives no limits, no thruster dynamics and no joint torque limit.
+# The numbers below are assumptions of the order of a small ROV thruster (a T200-class
+# thruster delivers about 50 N forward and 40 N reverse at 16 V and reaches its set-point in
+# about 0.1-0.2 s) and of an articulated joint module; the study's own runs command at most
+# 32 N per thruster and 88 N m per joint in spikes, 99 % of the time under 10 N and 2 N m
+# (measured on scenario III with the three controllers).
+actuator_limits:
+  thrust_n: [-30.0, 40.0]     # [min, max] thruster force [N]: assumption (reverse weaker)
+  torque_max_nm: 50.0         # |joint torque| limit [N m]: assumption
+  time_constant_s: 0.1        # thruster first-order lag T_T [s]: assumption
+  rate_limit_n_s: 400.0       # thruster force rate limit [N/s]: assumption

@@ -1,0 +1,508 @@
+"""The imperfect world, plant side (SPEC 11): draws, water, actuators and sensors.
+
+Pure and deterministic: every random number comes from the scenario's ``world.seed``, a
+stream number and the step index only (:func:`stream_normals`), so that the node graph and
+the in-process run see the same water, the same noise and the same faults, bit for bit,
+whatever the order in which they ask.
+
+- :func:`draw_parameters`: the plant's perturbed :class:`~eely_model.ModelParameters` and
+  the values drawn (written to the bag's run info and ``metrics.json``).
+- :class:`WorldCurrent`: Gauss-Markov speed and direction, linear in t between step
+  instants, optionally scaled with depth.
+- :class:`Actuators`: saturation, exact first-order lag, rate limit, gains, faults.
+- :class:`Sensors`: ``y = x + b + n`` per channel, sample and hold, latency.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from scipy.special import ndtr, ndtri
+
+from eely_model.layout import StateLayout
+from eely_model.lie import quat_multiply
+from eely_model.parameters import ActuatorLimits, HydroCoefficients, ModelParameters
+from eely_model.world import (
+    SENSOR_CHANNELS,
+    ActuatorModel,
+    CurrentModel,
+    Distribution,
+    GaussMarkov,
+    SensorChannel,
+    Uncertainty,
+)
+
+BLOCK = 4096
+"""Steps per block of random numbers: block b of stream s is drawn from (seed, s, b) alone."""
+STREAM_PARAMETERS = 0
+STREAM_CURRENT = 1                 # + 0, 1, 2: speed, direction, elevation
+STREAM_SENSORS = 8
+DRAG_FIELDS = ("C_dx", "C_dc", "C_dphi", "C_dl", "beta", "gamma")
+"""The drag coefficients a ``drag`` factor applies to (each drawn on its own)."""
+
+
+def rng(seed: int, stream: int, block: int = 0) -> np.random.Generator:
+    """The generator of one block of one stream (a pure function of its arguments)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream, block)))
+
+
+def stream_normals(seed: int, stream: int, block: int, width: int) -> np.ndarray:
+    """Standard normals (BLOCK, width) of steps ``block * BLOCK ...`` of a stream."""
+    return rng(seed, stream, block).standard_normal((BLOCK, width))
+
+
+def draw(dist: Distribution, gen: np.random.Generator, size: int) -> np.ndarray:
+    """``size`` draws of ``dist`` (inverse-CDF for the truncated normal: exact, one uniform)."""
+    if dist.kind == "fixed":
+        return np.full(size, dist.a)
+    if dist.kind == "uniform":
+        return gen.uniform(dist.a, dist.b, size)
+    if dist.kind == "normal":
+        return dist.a + dist.b * gen.standard_normal(size)
+    lo = ndtr((dist.low - dist.a) / dist.b)
+    hi = ndtr((dist.high - dist.a) / dist.b)
+    x = dist.a + dist.b * ndtri(gen.uniform(lo, hi, size))
+    return np.clip(x, dist.low, dist.high)
+
+
+# --------------------------------------------------------------------------- parameters
+
+
+@dataclass(frozen=True)
+class WorldDraw:
+    """The plant's parameters of a world and what was drawn for them.
+
+    Attributes
+    ----------
+    params : the plant's model parameters.
+    thruster_gain : (n_t,) delivered-force factor of each thruster [-].
+    values : the drawn values, JSON-ready (per link, per thruster, and the buoyancy ratio).
+    """
+
+    params: ModelParameters
+    thruster_gain: np.ndarray
+    values: dict[str, Any]
+
+
+def _tilt(direction: tuple[float, float, float], a: float, b: float
+          ) -> tuple[float, float, float]:
+    """``direction`` tilted by ``a`` and ``b`` [rad] about two axes perpendicular to it."""
+    d = np.asarray(direction, dtype=float)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(d[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = np.cross(d, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(d, e1)
+    out = d * math.cos(a) * math.cos(b) + e1 * math.sin(a) * math.cos(b) + e2 * math.sin(b)
+    out /= np.linalg.norm(out)
+    return (float(out[0]), float(out[1]), float(out[2]))
+
+
+def draw_parameters(params: ModelParameters, unc: Uncertainty | None, seed: int) -> WorldDraw:
+    """The plant's parameters under ``unc``, drawn from ``seed`` (stream 0), and the draws.
+
+    Draw order is fixed (field by field as listed in :class:`~eely_model.world.Uncertainty`,
+    link by link), so a seed always gives the same vehicle. Factors multiply the nominal
+    value; the buoyancy ratio replaces it; offsets are added to r_g and r_b [m]; two tilt
+    angles per thruster turn its axis.
+    """
+    n, n_t = params.n_links, params.n_thrusters
+    gain = np.ones(n_t)
+    if unc is None:
+        return WorldDraw(params, gain, {})
+    gen = rng(seed, STREAM_PARAMETERS)
+    values: dict[str, Any] = {}
+    links = list(params.links)
+
+    def take(name: str, size: int) -> np.ndarray | None:
+        dist = getattr(unc, name)
+        if dist is None:
+            return None
+        got = draw(dist, gen, size)
+        values[name] = got.tolist()
+        return got
+
+    mass = take("mass", n)
+    inertia = take("inertia", n)
+    added = take("added_mass", n)
+    ratio = take("added_mass_ratio", n)
+    drag = take("drag", n * len(DRAG_FIELDS))
+    buoy = take("buoyancy_ratio", 1)
+    cog = take("center_of_gravity", 3 * n)
+    cob = take("center_of_buoyancy", 3 * n)
+    g = take("thruster_gain", n_t)
+    tilt = take("thruster_misalignment", 2 * n_t)
+    if drag is not None:
+        values["drag"] = {f: drag[k::len(DRAG_FIELDS)].tolist()
+                          for k, f in enumerate(DRAG_FIELDS)}
+    for key, arr in (("center_of_gravity", cog), ("center_of_buoyancy", cob)):
+        if arr is not None:
+            values[key] = arr.reshape(n, 3).tolist()
+    if tilt is not None:
+        values["thruster_misalignment"] = tilt.reshape(n_t, 2).tolist()
+    for i, link in enumerate(links):
+        h = link.hydrodynamics
+        coeff: dict[str, float] = {}
+        if added is not None:
+            coeff["C_a"] = h.C_a * float(added[i])
+        if ratio is not None:
+            coeff["alpha"] = h.alpha * float(ratio[i])
+        if drag is not None:
+            for k, f in enumerate(DRAG_FIELDS):
+                coeff[f] = getattr(h, f) * float(drag[i * len(DRAG_FIELDS) + k])
+        hydro: HydroCoefficients = replace(h, **coeff)
+        r_g, r_b = link.center_of_gravity, link.center_of_buoyancy
+        if cog is not None:
+            r_g = tuple(float(a + b) for a, b in zip(r_g, cog[3 * i:3 * i + 3], strict=True))  # type: ignore[assignment]
+        if cob is not None:
+            r_b = tuple(float(a + b) for a, b in zip(r_b, cob[3 * i:3 * i + 3], strict=True))  # type: ignore[assignment]
+        links[i] = replace(link, hydrodynamics=hydro, center_of_gravity=r_g,
+                           center_of_buoyancy=r_b,
+                           mass=link.mass * (float(mass[i]) if mass is not None else 1.0),
+                           inertia_factor=float(inertia[i]) if inertia is not None else 1.0)
+    thrusters = list(params.thrusters)
+    if tilt is not None:
+        for k, t in enumerate(thrusters):
+            thrusters[k] = replace(t, direction=_tilt(t.direction, float(tilt[2 * k]),
+                                                      float(tilt[2 * k + 1])))
+    out = replace(params, links=tuple(links), thrusters=tuple(thrusters))
+    if buoy is not None:
+        out = out.with_environment(buoyancy_ratio=float(buoy[0]))
+        values["buoyancy_ratio"] = float(buoy[0])
+    if g is not None:
+        gain = g.copy()
+    return WorldDraw(out, gain, values)
+
+
+# --------------------------------------------------------------------------- Gauss-Markov
+
+
+class GaussMarkovSeries:
+    """One Gauss-Markov process sampled at the step instants (SPEC 11), by step index.
+
+    ``x[0] = clip(m + s n[0])``, ``x[k+1] = clip(m + e^(-h/T) (x[k] - m) + s sqrt(1 -
+    e^(-2h/T)) n[k+1])`` with ``n`` the normals of ``(seed, stream)``; blocks are computed
+    once, in order, when first asked for.
+    """
+
+    def __init__(self, gm: GaussMarkov, h: float, seed: int, stream: int) -> None:
+        self.gm = gm
+        self.seed = seed
+        self.stream = stream
+        self.a = math.exp(-h / gm.time_constant)
+        self.c = gm.std * math.sqrt(1.0 - self.a * self.a)
+        self._blocks: list[np.ndarray] = []
+
+    def _extend(self) -> None:
+        gm, a, c = self.gm, self.a, self.c
+        n = stream_normals(self.seed, self.stream, len(self._blocks), 1)[:, 0].tolist()
+        out = [0.0] * BLOCK
+        lo, hi, m = gm.low, gm.high, gm.mean
+        if self._blocks:
+            x = float(self._blocks[-1][-1])
+            start = 0
+        else:
+            x = min(max(m + gm.std * n[0], lo), hi)
+            out[0] = x
+            start = 1
+        for k in range(start, BLOCK):
+            x = min(max(m + a * (x - m) + c * n[k], lo), hi)
+            out[k] = x
+        self._blocks.append(np.array(out))
+
+    def block(self, b: int) -> np.ndarray:
+        """Values (BLOCK,) of steps ``b * BLOCK ...``."""
+        while len(self._blocks) <= b:
+            self._extend()
+        return self._blocks[b]
+
+    def at(self, k: int) -> float:
+        """The value at step ``k``."""
+        return float(self.block(k // BLOCK)[k % BLOCK])
+
+    def series(self, steps: int) -> np.ndarray:
+        """Values (steps,) of steps 0 ... steps - 1."""
+        blocks = [self.block(b) for b in range((steps + BLOCK - 1) // BLOCK)]
+        return np.concatenate(blocks)[:steps] if blocks else np.zeros(0)
+
+
+class WorldCurrent:
+    """The water's velocity of a world (SPEC 11), inertial NED frame [m/s].
+
+    ``v_c^n[k] = V_c[k] [cos a cos b, cos a sin b, sin a]`` at step instants, linear in t in
+    between (``v_c_dot`` its slope); with a depth gradient the speed is scaled by
+    ``max(0, 1 + g (z - z_ref))`` at the base depth z at the start of the step.
+    """
+
+    def __init__(self, model: CurrentModel, h: float, seed: int) -> None:
+        self.model = model
+        self.h = h
+        self.speed = GaussMarkovSeries(model.speed, h, seed, STREAM_CURRENT)
+        self.direction = GaussMarkovSeries(model.direction, h, seed, STREAM_CURRENT + 1)
+        self.elevation = GaussMarkovSeries(model.elevation, h, seed, STREAM_CURRENT + 2)
+        self._block = -1
+        self._v = np.zeros((BLOCK, 3))
+        self._next = np.zeros((BLOCK, 3))
+
+    def _velocities(self, b: int) -> np.ndarray:
+        v = self.speed.block(b)
+        a = self.elevation.block(b)
+        d = self.direction.block(b)
+        ca = np.cos(a)
+        return np.stack([v * ca * np.cos(d), v * ca * np.sin(d), v * np.sin(a)], axis=1)
+
+    def velocity(self, k: int) -> np.ndarray:
+        """``v_c^n`` (3,) at step ``k``, without the depth scaling [m/s]."""
+        b = k // BLOCK
+        if b == self._block + 1 and self._block >= 0:
+            self._v, self._next = self._next, self._velocities(b + 1)
+            self._block = b
+        elif b != self._block:
+            self._v, self._next = self._velocities(b), self._velocities(b + 1)
+            self._block = b
+        return self._v[k % BLOCK]
+
+    def step_pair(self, k: int, depth: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(v_c[k], v_c[k+1])`` (3,), both scaled at ``depth`` [m] (NED z of the base)."""
+        v0 = self.velocity(k)
+        i = k % BLOCK
+        v1 = self._v[i + 1] if i + 1 < BLOCK else self._next[0]
+        m = self.model
+        if m.depth_gradient != 0.0:
+            f = max(0.0, 1.0 + m.depth_gradient * (depth - m.reference_depth))
+            return v0 * f, v1 * f
+        return v0, v1
+
+    def stages(self, k: int, depth: float, fractions: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Current (S, 3) and its rate (S, 3) at the stage times ``t_k + frac h``."""
+        v0, v1 = self.step_pair(k, depth)
+        dv = v1 - v0
+        return v0 + fractions[:, None] * dv, np.tile(dv / self.h, (fractions.size, 1))
+
+
+# --------------------------------------------------------------------------- actuators
+
+
+class Actuators:
+    """What the actuators deliver for a command (SPEC 11), step by step.
+
+    Thrusters: ``f_sat = clip(f_cmd, f_min, f_max)``; lag, exact over the step with the
+    set-point held, ``f[k+1] = f_sat + e^(-h/T_T) (f[k] - f_sat)``; rate limit
+    ``|f[k+1] - f[k]| <= r h``; delivered ``gain * eta(t) * f[k+1]`` held over step k
+    (``T_T = 0``: ``f[k+1] = f_sat``, the ideal thruster). Joints: ``clip(tau, +-tau_max)``;
+    a stuck joint's torque is the plant's to set (:class:`~eely_sim_node.plant.Plant`).
+
+    Parameters
+    ----------
+    model : the effects and faults; ``None``: ideal actuators (gains only).
+    limits : the parameter file's values (``model``'s overrides win).
+    gain : (n_t,) delivered-force factor of each thruster.
+    h_ns : step [ns].
+    """
+
+    def __init__(self, model: ActuatorModel | None, limits: ActuatorLimits, gain: np.ndarray,
+                 n_joints: int, h_ns: int) -> None:
+        m = model or ActuatorModel(saturation=False, lag=False)
+        self.model = m
+        n_t = gain.size
+        self.n_t = n_t
+        self.n_q = n_joints
+        h = h_ns / 1e9
+        pick = (lambda own, default: default if own is None else own)  # noqa: E731
+        self.f_min = pick(m.thrust_min, limits.thrust_min)
+        self.f_max = pick(m.thrust_max, limits.thrust_max)
+        self.tau_max = pick(m.torque_max, limits.torque_max)
+        tc = pick(m.time_constant, limits.time_constant)
+        self.time_constant = tc
+        self.decay = math.exp(-h / tc) if m.lag and tc > 0 else 0.0
+        self.rate = pick(m.rate, limits.rate)
+        self.max_change = self.rate * h
+        self.gain = gain.astype(float)
+        self.thruster_faults = [(_fault_step(f.t, h_ns), f.index, f.efficiency)
+                                for f in m.faults if f.kind == "thruster"]
+        self.joint_faults = [(_fault_step(f.t, h_ns), f.index)
+                             for f in m.faults if f.kind == "joint"]
+        self.identity = (not m.saturation and not m.lag and not m.rate_limit
+                         and not m.faults and bool(np.all(self.gain == 1.0)))
+        self.reset()
+
+    def reset(self) -> None:
+        """Thrusters at rest, every fault undone."""
+        self.f = np.zeros(self.n_t)
+        self.eta = np.ones(self.n_t)
+        self.scale = self.gain.copy()
+        self._next_fault = 0
+
+    def efficiency(self, k: int) -> np.ndarray:
+        """``eta`` (n_t,) in force over step ``k`` (advances the fault schedule)."""
+        faults = self.thruster_faults
+        changed = False
+        while self._next_fault < len(faults) and faults[self._next_fault][0] <= k:
+            _, i, eff = faults[self._next_fault]
+            self.eta[i] = eff
+            self._next_fault += 1
+            changed = True
+        if changed:
+            self.scale = self.gain * self.eta
+        return self.eta
+
+    def stuck(self, k: int) -> list[int]:
+        """Indices of the joints stuck over step ``k``."""
+        return [i for step, i in self.joint_faults if step <= k]
+
+    def apply(self, k: int, u: np.ndarray) -> np.ndarray:
+        """Delivered ``[forces (n_t); torques (n_q)]`` over step ``k`` for the command ``u``."""
+        if self.identity:
+            return u
+        m = self.model
+        n_t = self.n_t
+        f_cmd = u[:n_t]
+        tau = u[n_t:]
+        if m.saturation:
+            f_cmd = np.clip(f_cmd, self.f_min, self.f_max)
+            tau = np.clip(tau, -self.tau_max, self.tau_max)
+        f_new = f_cmd + self.decay * (self.f - f_cmd) if self.decay > 0.0 else f_cmd
+        if m.rate_limit:
+            f_new = self.f + np.clip(f_new - self.f, -self.max_change, self.max_change)
+        self.f = f_new
+        self.efficiency(k)
+        out = np.empty(u.size)
+        out[:n_t] = self.scale * f_new
+        out[n_t:] = tau
+        return out
+
+
+def _fault_step(t: float, h_ns: int) -> int:
+    """The first step whose instant is at or after ``t`` [s]."""
+    t_ns = round(t * 1e9)
+    return -(-t_ns // h_ns)
+
+
+# --------------------------------------------------------------------------- sensors
+
+
+class Sensors:
+    """What the navigation system gives (SPEC 11): ``y = x + b + n`` per channel.
+
+    Each channel (:data:`~eely_model.world.SENSOR_CHANNELS`) adds a Gauss-Markov bias b
+    (stationary from the start) and white noise n, drawn at every step from the stream of
+    ``(seed, 8)``; attitude errors are a small body-frame rotation, ``p (x) exp(dtheta / 2)``.
+    Then sample and hold (a channel updates every ``period_steps``) and latency: the value
+    given at step k is the held value of step ``k - latency`` (the first one before that).
+    Channels not listed carry the true value.
+    """
+
+    def __init__(self, channels: dict[str, SensorChannel], lay: StateLayout, h: float,
+                 seed: int) -> None:
+        self.lay = lay
+        self.seed = seed
+        n_q = lay.n_q
+        parts = {"t_b": range(lay.t_b.start, lay.t_b.stop), "p_b": None,
+                 "v_b": range(lay.nu_b.start, lay.nu_b.start + 3),
+                 "w_b": range(lay.nu_b.start + 3, lay.nu_b.stop),
+                 "q": range(lay.q.start, lay.q.stop),
+                 "q_dot": range(lay.q_dot.start, lay.q_dot.stop)}
+        # error vector e: [position 3, attitude 3, v 3, w 3, q n_q, q_dot n_q]
+        sizes = {"t_b": 3, "p_b": 3, "v_b": 3, "w_b": 3, "q": n_q, "q_dot": n_q}
+        offset = {}
+        pos = 0
+        for part in ("t_b", "p_b", "v_b", "w_b", "q", "q_dot"):
+            offset[part] = pos
+            pos += sizes[part]
+        self.n_e = pos
+        self.noise = np.zeros(pos)
+        self.bias_std = np.zeros(pos)
+        self.bias_a = np.ones(pos)
+        self.bias_c = np.zeros(pos)
+        period = np.ones(lay.n_x, dtype=np.int64)
+        latency = np.zeros(lay.n_x, dtype=np.int64)
+        for _, (name, _, part) in SENSOR_CHANNELS.items():
+            ch = channels.get(name)
+            if ch is None:
+                continue
+            sl = slice(offset[part], offset[part] + sizes[part])
+            a = math.exp(-h / ch.bias_time_constant)
+            self.noise[sl] = ch.noise_std
+            self.bias_std[sl] = ch.bias_std
+            self.bias_a[sl] = a
+            self.bias_c[sl] = ch.bias_std * math.sqrt(1.0 - a * a)
+            idx = (list(range(lay.p_b.start, lay.p_b.stop)) if part == "p_b"
+                   else list(parts[part] or ()))
+            period[idx] = ch.period_steps
+            latency[idx] = ch.latency_steps
+        self.offset = offset
+        self.period = period
+        self.latency = latency
+        self.depth = int(latency.max()) + 1
+        self.columns = np.arange(lay.n_x)
+        self.sampled = bool(np.any(period > 1))
+        self.delayed = bool(np.any(latency > 0))
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to step 0: the bias restarts from its first draw, the history is empty."""
+        self._block = -1
+        self._normals = np.zeros((BLOCK, 2 * self.n_e))
+        self.bias = np.zeros(self.n_e)
+        self.k = -1
+        self.held = np.zeros(self.lay.n_x)
+        self.history = np.zeros((self.depth, self.lay.n_x))
+        self.last = np.zeros(self.lay.n_x)
+
+    def _normal(self, k: int) -> np.ndarray:
+        b = k // BLOCK
+        if b != self._block:
+            self._normals = stream_normals(self.seed, STREAM_SENSORS, b, 2 * self.n_e)
+            self._block = b
+        return self._normals[k % BLOCK]
+
+    def error(self, k: int) -> np.ndarray:
+        """``b + n`` (n_e,) of step ``k`` (advances the bias; steps in order from 0)."""
+        n = self._normal(k)
+        ne = self.n_e
+        if k == 0:
+            self.bias = self.bias_std * n[:ne]
+        else:
+            self.bias = self.bias_a * self.bias + self.bias_c * n[:ne]
+        return self.bias + self.noise * n[ne:]
+
+    def measure(self, k: int, x: np.ndarray) -> np.ndarray:
+        """The measured state (n_x,) given at step ``k`` for the true state ``x``.
+
+        Steps come in order from 0 (a repeated ``k`` gives the same answer again).
+        """
+        if k == self.k:
+            return self.last
+        if k != self.k + 1:
+            raise ValueError(f"sensors: step {k} after step {self.k} (steps go in order "
+                             f"from 0; reset() to start again)")
+        self.k = k
+        e = self.error(k)
+        lay, o = self.lay, self.offset
+        y = x.copy()
+        y[lay.t_b] += e[o["t_b"]:o["t_b"] + 3]
+        dth = e[o["p_b"]:o["p_b"] + 3]
+        angle = math.sqrt(float(dth @ dth))
+        if angle > 0.0:
+            dq = np.empty(4)
+            dq[0] = math.cos(0.5 * angle)
+            dq[1:] = dth * (math.sin(0.5 * angle) / angle)
+            p = quat_multiply(x[lay.p_b], dq)
+            y[lay.p_b] = p / np.linalg.norm(p)
+        y[lay.nu_b] += e[o["v_b"]:o["v_b"] + 6]
+        n_q = lay.n_q
+        y[lay.q] += e[o["q"]:o["q"] + n_q]
+        y[lay.q_dot] += e[o["q_dot"]:o["q_dot"] + n_q]
+        if self.sampled:
+            update = (k % self.period) == 0
+            self.held = np.where(update, y, self.held)
+            y = self.held.copy()
+        if self.delayed:
+            self.history[k % self.depth] = y
+            rows = np.maximum(k - self.latency, 0) % self.depth
+            y = self.history[rows, self.columns]
+        self.last = y
+        return y
