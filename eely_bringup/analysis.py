@@ -77,7 +77,7 @@ def load_run(run_dir: str | Path) -> RunData:
         raise RunError(f"{bag}: no eely run description in this bag")
     raw: dict[str, tuple[list[int], dict[str, list[np.ndarray]]]] = {}
     foreign: dict[str, int] = {}
-    skip = frozenset({T.CLOCK, T.ODOMETRY})
+    skip = frozenset({T.CLOCK, T.ODOMETRY, T.GROUND_TRUTH_ODOMETRY})
     for topic, stamp, vals in messages_of_run(bag, info, foreign, decode_skip=skip):
         if vals is None:                          # checked and counted, not decoded
             continue
@@ -181,6 +181,8 @@ def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int
 _VALIDATORS: dict[str, Any] = {
     T.ODOMETRY: lambda m, t, d: decode_odometry(m, d, ANALYSIS_LIMITS),
     T.JOINTS: lambda m, t, d: decode_joints(m, d, ANALYSIS_LIMITS),
+    T.GROUND_TRUTH_ODOMETRY: lambda m, t, d: decode_odometry(m, d, ANALYSIS_LIMITS),
+    T.GROUND_TRUTH_JOINTS: lambda m, t, d: decode_joints(m, d, ANALYSIS_LIMITS),
     T.ACTUATORS: lambda m, t, d: decode_command(m, d, ANALYSIS_LIMITS),
     T.SUPERVISOR_STATUS: lambda m, t, d: decode_supervisor(m, d),
     **{topic: (lambda m, t, d: decode_reference(m, t, d)) for topic in T.REFERENCE_TOPICS.values()},
@@ -209,7 +211,7 @@ def errors(run: RunData) -> dict[str, np.ndarray]:
         for i, c in enumerate(("roll", "pitch", "yaw")):
             out[c] = d[:, i]
     if "joints" in tasks and run.has(T.REFERENCE_JOINTS):
-        q = s[T.JOINTS]["position"]
+        q = s[true_joints(run)]["position"]
         ref = s[T.REFERENCE_JOINTS]["positions"]
         for i in range(q.shape[1]):
             out[f"q{i + 1}"] = np.degrees(q[:, i] - ref[:, i])
@@ -218,9 +220,77 @@ def errors(run: RunData) -> dict[str, np.ndarray]:
     return out
 
 
+def true_joints(run: RunData) -> str:
+    """The topic of the true joint state: the ground truth in a world, else the state."""
+    return T.GROUND_TRUTH_JOINTS if run.has(T.GROUND_TRUTH_JOINTS) else T.JOINTS
+
+
 def sigma_series(run: RunData) -> np.ndarray:
-    """Measured actuation index (N,) (last entry of the controller status)."""
+    """True actuation index (N,) of the nominal vehicle at the recorded joint angles.
+
+    Without a world it is the controller's (last entry of its status: the state is the
+    truth); in a world it is computed from the ground-truth joint angles, since the
+    controller's is that of the measured ones (:func:`measured_sigma_series`).
+    """
+    if not run.has(T.GROUND_TRUTH_JOINTS):
+        return measured_sigma_series(run)
+    cached = run.series[T.GROUND_TRUTH_JOINTS].get("sigma")
+    if cached is None:
+        from eely_model import load_model
+
+        model = load_model()
+        q = run.series[T.GROUND_TRUTH_JOINTS]["position"]
+        cached = np.array([model.index_and_gradient(row)[0] for row in q])
+        run.series[T.GROUND_TRUTH_JOINTS]["sigma"] = cached
+    return cached
+
+
+def measured_sigma_series(run: RunData) -> np.ndarray:
+    """The controller's actuation index (N,) (last entry of its status)."""
     return run.series[T.CONTROLLER_STATUS]["position"][:, -1]
+
+
+SURVIVAL = {"position_m": 0.1, "attitude_deg": 5.0}
+"""A run survives when it completes and, over the settled window, the head's position errors
+stay within ``position_m`` and its attitude errors within ``attitude_deg`` (runs without a
+head task: when it completes)."""
+
+
+def survived(status: str, settled: dict[str, float | None]) -> bool:
+    """Whether a run survives (:data:`SURVIVAL`) from its status and settled-window AME."""
+    if status != "completed":
+        return False
+    pos = [settled.get(c) for c in ("x", "y", "z")]
+    att = [settled.get(c) for c in ("roll", "pitch", "yaw")]
+    return (all(v is None or v <= SURVIVAL["position_m"] for v in pos)
+            and all(v is None or v <= SURVIVAL["attitude_deg"] for v in att))
+
+
+def actuation_metrics(run: RunData) -> dict[str, Any] | None:
+    """What the actuators did in a world: commanded against delivered.
+
+    ``saturated_fraction``: share of steps where some command was beyond the actuator
+    limits; ``max_shortfall``: the largest |command - delivered| [N or N m]; per thruster
+    the mean |delivered| [N].
+    """
+    if not run.has(T.APPLIED_ACTUATORS):
+        return None
+    delivered = run.series[T.APPLIED_ACTUATORS]["effort"]
+    command = run.series[T.ACTUATORS]["effort"]
+    act = (run.info.get("world") or {}).get("actuators")
+    n_t = len(run.info["thruster_names"])
+    out: dict[str, Any] = {"max_shortfall": float(np.max(np.abs(command - delivered)))
+                           if command.size else None,
+                           "mean_abs_thrust_n": np.mean(np.abs(delivered[:, :n_t]), axis=0
+                                                        ).round(6).tolist()
+                           if delivered.size else None}
+    if act is not None and command.size:
+        lo, hi = act["thrust_n"]
+        tmax = act["torque_max_nm"]
+        beyond = ((command[:, :n_t] < lo) | (command[:, :n_t] > hi)).any(axis=1)
+        beyond |= (np.abs(command[:, n_t:]) > tmax).any(axis=1)
+        out["saturated_fraction"] = float(np.mean(beyond))
+    return out
 
 
 def _window_max(err: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float | None]:
@@ -243,21 +313,25 @@ def compute_metrics(run: RunData) -> dict[str, Any]:
                            "min_t": float(t[int(np.argmin(sigma))]) if sigma.size else None,
                            "mode2_fraction": None, "mode_switches": None,
                            "sigma_min": info.get("sigma_min")}
+    if run.has(T.GROUND_TRUTH_JOINTS):
+        measured = measured_sigma_series(run)
+        sig["min_measured"] = float(np.min(measured)) if measured.size else None
     if run.has(T.SUPERVISOR_STATUS):
         mode = run.series[T.SUPERVISOR_STATUS]["position"][:, 0]
         sig["mode2_fraction"] = float(np.mean(mode == 2.0))
         sig["mode_switches"] = int(np.count_nonzero(np.diff(mode) != 0.0))
-    return {
+    ame = {"transition": _window_max(err, transition), "settled": _window_max(err, settled)}
+    status = info.get("status", "unknown")
+    out = {
         "scenario": info.get("scenario"),
         "controller": info.get("controller"),
         "duration_s": round(end, 9),
         "steps": int(info.get("steps", t.size)),
         "recorded_steps": int(t.size),
         "wall_s": info.get("wall_s"),
-        "status": info.get("status", "unknown"),
+        "status": status,
         "reason": info.get("reason", ""),
-        "ame": {"transition": _window_max(err, transition),
-                "settled": _window_max(err, settled)},
+        "ame": ame,
         "rmse": {k: float(np.sqrt(np.mean(v ** 2))) for k, v in err.items()},
         "sigma": sig,
         "command_timeouts": _last_status(run, 0),
@@ -265,6 +339,11 @@ def compute_metrics(run: RunData) -> dict[str, Any]:
         "foreign_messages": dict(run.foreign),
         "foreign_publishers": _last_status(run, 2),
     }
+    if "world" in info:
+        out["world"] = info["world"]
+        out["survived"] = survived(str(status), ame["settled"])
+        out["actuation"] = actuation_metrics(run)
+    return out
 
 
 def _last_status(run: RunData, i: int) -> int | None:
@@ -320,6 +399,27 @@ def sigma_table(metrics: Sequence[dict[str, Any]]) -> str:
     return "\n".join(rows)
 
 
+def robustness_table(metrics: Sequence[dict[str, Any]]) -> str:
+    """Markdown table of runs in an imperfect world: survival, sigma, head errors, actuation."""
+    rows = ["| controller | seed | survived | status | sigma min (true) | sigma min (measured) "
+            "| settled AME pos [m] | settled AME att [deg] | saturated steps |",
+            "|---|---:|---|---|---:|---:|---:|---:|---:|"]
+    for m in metrics:
+        st = m["ame"]["settled"]
+        pos = [v for c, v in st.items() if c in ("x", "y", "z") and v is not None]
+        att = [v for c, v in st.items() if c in ("roll", "pitch", "yaw") and v is not None]
+        act = m.get("actuation") or {}
+        sat = act.get("saturated_fraction")
+        meas = m["sigma"].get("min_measured")
+        rows.append(
+            f"| {m['controller']} | {m['world'].get('seed')} | "
+            f"{'yes' if m.get('survived') else 'no'} | {m['status']} | {m['sigma']['min']:.4f} | "
+            f"{'-' if meas is None else f'{meas:.4f}'} | "
+            f"{'-' if not pos else f'{max(pos):.4f}'} | {'-' if not att else f'{max(att):.3f}'} | "
+            f"{'-' if sat is None else f'{100 * sat:.2f} %'} |")
+    return "\n".join(rows)
+
+
 def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
     """A report with the error table and the sigma statistics of one or more runs."""
     lines = [f"# {title}", ""]
@@ -339,6 +439,13 @@ def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
     lines += ["", f"AME over the transition window [{TRANSITION[0]:g} s, {TRANSITION[1]:g} s) "
               f"and the last {SETTLED_S:g} s (settled); RMSE over the whole run.", "",
               comparison_table(metrics), "", "Actuation index:", "", sigma_table(metrics), ""]
+    in_world = [m for m in metrics if "world" in m]
+    if in_world:
+        effects = sorted({e for m in in_world for e in m["world"].get("effects", [])})
+        lines += ["In an imperfect world (" + ", ".join(effects) + "; SPEC 11): errors, sigma "
+                  "and survival from ground truth. A run survives when it completes with the "
+                  f"head within {SURVIVAL['position_m']:g} m and {SURVIVAL['attitude_deg']:g} deg "
+                  f"over the last {SETTLED_S:g} s.", "", robustness_table(in_world), ""]
     return "\n".join(lines)
 
 

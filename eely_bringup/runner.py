@@ -41,6 +41,7 @@ from eely_reference import ReferenceGenerator
 from eely_reference.loop import ReferenceTicker
 from eely_sim_node import Plant
 from eely_sim_node.lockstep import LockstepPlant
+from eely_sim_node.plant import world_description
 
 PARTS = ("plant", "reference", "supervisor", "controller", "recording")
 
@@ -67,13 +68,15 @@ class RunObjects:
 def run_topics(scenario: Scenario) -> dict[str, str]:
     """Topic -> type of everything a run of ``scenario`` publishes (SPEC 9).
 
-    No supervisor status without a set-based task, and only the reference topics of the
+    No supervisor status without a set-based task, only the reference topics of the
     scheduled tasks (a set-based sigma task takes its reference from
-    ``/eely/supervisor/status``).
+    ``/eely/supervisor/status``), and the ground-truth and delivered-actuator topics
+    (:data:`~eely_msgs_py.topics.WORLD_TOPICS`) only in a scenario with a ``world``.
     """
     kinds = set(scenario.scheduled_kinds)
     return {topic: msgtype for topic, msgtype in T.TOPIC_TYPES.items()
             if not (topic == T.SUPERVISOR_STATUS and scenario.set_based_task is None)
+            and not (topic in T.WORLD_TOPICS and scenario.world is None)
             and not any(topic == ref and kind not in kinds
                         for kind, ref in T.REFERENCE_TOPICS.items())}
 
@@ -133,6 +136,7 @@ def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int
                  record_every: int = 1) -> dict[str, Any]:
     """The run description of a scenario run with a law (the bag's ``eely_run``)."""
     sup = scenario.set_based_task
+    world = {} if scenario.world is None else {"world": world_description(scenario)}
     return {"scenario": scenario.id, "title": scenario.title, "controller": law,
             "duration_s": scenario.duration, "step_s": scenario.step, "steps": steps,
             "record_every": record_every,
@@ -140,7 +144,7 @@ def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int
             "sigma_min": sup.sigma_min if sup else None,
             "joint_names": list(messages.joint_names),
             "thruster_names": list(messages.thruster_names),
-            "components": list(messages.components)}
+            "components": list(messages.components), **world}
 
 
 def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
@@ -162,6 +166,7 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
     model = plant.model
     lay = model.layout
     n_t = model.n_thrusters
+    world = plant.world is not None
     recorded_refs = [(kind, topic) for kind, topic in T.REFERENCE_TOPICS.items()
                      if kind in sc.scheduled_kinds]
     shares = dict.fromkeys(PARTS, 0.0)
@@ -193,11 +198,18 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
                             inp.evaluation, t=s.t)
             t3 = clock()
             if bag is not None and k % every == 0:
-                p_h, q_h = model.head_pose_of_state(s.x)
+                p_h, q_h = model.head_pose_of_state(s.truth)
                 bag.write(T.CLOCK, st, msg.clock(st))
                 bag.write(T.ODOMETRY, st, msg.odometry(st, s.x))
                 bag.write(T.JOINTS, st, msg.joints(st, s.x, loop.applied[n_t:]))
                 bag.write(T.HEAD, st, msg.head(st, p_h, q_h))
+                if world:
+                    bag.write(T.GROUND_TRUTH_ODOMETRY, st,
+                              msg.odometry(st, s.truth, T.GROUND_TRUTH_ODOMETRY))
+                    bag.write(T.GROUND_TRUTH_JOINTS, st,
+                              msg.joints(st, s.truth, plant.delivered[n_t:],
+                                         T.GROUND_TRUTH_JOINTS))
+
                 for kind, topic in recorded_refs:
                     r = inp.references[kind]
                     bag.write(topic, st, msg.reference(topic, st, r.value, r.rate, r.accel))
@@ -213,6 +225,9 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
                     bag.write(T.SIM_STATUS, st, msg.sim_status(st, *counts))
             t4 = clock()
             going_on = loop.command(st, out.u)
+            if world and bag is not None and k % every == 0:   # delivered over step k
+                bag.write(T.APPLIED_ACTUATORS, st,
+                          msg.actuators(st, plant.delivered, T.APPLIED_ACTUATORS))
             t5 = clock()
             shares["reference"] += t1 - t0
             shares["supervisor"] += t2 - t1b

@@ -264,9 +264,11 @@ class EelyModel:
 
     def step_in_current(self, x: np.ndarray, u: np.ndarray, h: float, v_c: np.ndarray,
                         v_c_dot: np.ndarray) -> np.ndarray:
-        """:meth:`step` in a given current: ``v_c``, ``v_c_dot`` (3, 3) at the stage times
-        ``t + (0, 1/2, 3/4) h`` (inertial frame [m/s], [m/s^2]); the model's own current is
-        not used."""
+        """:meth:`step` in a given current (the model's own is not used).
+
+        ``v_c``, ``v_c_dot`` (3, 3): the current and its rate at the stage times
+        ``t + (0, 1/2, 3/4) h`` (inertial frame [m/s], [m/s^2]).
+        """
         if not (np.isfinite(h) and h > 0.0):
             raise StateError(f"h: step must be a finite number > 0 s, got {h!r}")
         return plant_step(self.kernel, self._state(x), self._vec(u, self.n_inputs, "u"),
@@ -275,8 +277,7 @@ class EelyModel:
 
     def dynamics_in_current(self, x: np.ndarray, v_c: np.ndarray, v_c_dot: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(M, C zeta, D zeta, g)`` at ``x`` in the current ``v_c`` (3,) with rate
-        ``v_c_dot`` (3,)."""
+        """``(M, C zeta, D zeta, g)`` at ``x`` in the current ``v_c`` (3,), rate ``v_c_dot``."""
         return dynamics_at_state(self.kernel, self._state(x),
                                  np.ascontiguousarray(v_c, dtype=float).reshape(3),
                                  np.ascontiguousarray(v_c_dot, dtype=float).reshape(3))

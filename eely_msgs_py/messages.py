@@ -36,6 +36,12 @@ def _joint_state(topic: str, names: Sequence[str], n_pos: int, n_vel: int, n_eff
     return t.add_f64("position", n_pos).add_f64("velocity", n_vel).add_f64("effort", n_eff)
 
 
+def _odometry(topic: str) -> CdrTemplate:
+    return (_header(CdrTemplate(topic), T.WORLD_FRAME).add_string(T.BASE_FRAME)
+            .add_f64("pose", 7, sequence=False).add_f64("pose_covariance", 36, sequence=False)
+            .add_f64("twist", 6, sequence=False).add_f64("twist_covariance", 36, sequence=False))
+
+
 def _trajectory(topic: str, names: Sequence[str], frame: str = "") -> CdrTemplate:
     n = len(names)
     t = _header(CdrTemplate(topic), frame).add_strings(names).add_u32(1)
@@ -61,13 +67,16 @@ class RunMessages:
         self.components = tuple(components)
         n_q = len(self.joint_names)
         self.n_q = n_q
+        n_u = len(self.thruster_names) + n_q
         self.templates: dict[str, CdrTemplate] = {
             T.CLOCK: CdrTemplate(T.CLOCK).add_time("clock"),
-            T.ODOMETRY: _header(CdrTemplate(T.ODOMETRY), T.WORLD_FRAME)
-            .add_string(T.BASE_FRAME).add_f64("pose", 7, sequence=False)
-            .add_f64("pose_covariance", 36, sequence=False).add_f64("twist", 6, sequence=False)
-            .add_f64("twist_covariance", 36, sequence=False),
+            T.ODOMETRY: _odometry(T.ODOMETRY),
             T.JOINTS: _joint_state(T.JOINTS, self.joint_names, n_q, n_q, n_q),
+            T.GROUND_TRUTH_ODOMETRY: _odometry(T.GROUND_TRUTH_ODOMETRY),
+            T.GROUND_TRUTH_JOINTS: _joint_state(T.GROUND_TRUTH_JOINTS, self.joint_names, n_q,
+                                                n_q, n_q),
+            T.APPLIED_ACTUATORS: _joint_state(T.APPLIED_ACTUATORS,
+                                              self.thruster_names + self.joint_names, 0, 0, n_u),
             T.HEAD: _header(CdrTemplate(T.HEAD), T.WORLD_FRAME).add_f64("pose", 7, False),
             T.ACTUATORS: _joint_state(T.ACTUATORS, self.thruster_names + self.joint_names, 0, 0,
                                       len(self.thruster_names) + n_q),
@@ -95,26 +104,37 @@ class RunMessages:
         """``rosgraph_msgs/Clock``."""
         return self.templates[T.CLOCK].encode(stamp_ns)
 
-    def odometry(self, stamp_ns: int, x: np.ndarray) -> bytes:
-        """``nav_msgs/Odometry``: base pose in world_ned, body twist in eely/base_link."""
+    def odometry(self, stamp_ns: int, x: np.ndarray, topic: str = T.ODOMETRY) -> bytes:
+        """``nav_msgs/Odometry``: base pose in world_ned, body twist in eely/base_link.
+
+        ``topic``: the state topic, or :data:`~eely_msgs_py.topics.GROUND_TRUTH_ODOMETRY`.
+        """
         lay = self.layout
         pose = np.concatenate([x[lay.t_b], _wxyz_to_xyzw(x[lay.p_b])])
-        return self.templates[T.ODOMETRY].encode(stamp_ns, pose, self._zeros36, x[lay.nu_b],
-                                                 self._zeros36)
+        return self.templates[topic].encode(stamp_ns, pose, self._zeros36, x[lay.nu_b],
+                                            self._zeros36)
 
-    def joints(self, stamp_ns: int, x: np.ndarray, effort: np.ndarray) -> bytes:
-        """``sensor_msgs/JointState``: positions [rad], velocities [rad/s], torques [N m]."""
+    def joints(self, stamp_ns: int, x: np.ndarray, effort: np.ndarray,
+               topic: str = T.JOINTS) -> bytes:
+        """``sensor_msgs/JointState``: positions [rad], velocities [rad/s], torques [N m].
+
+        ``topic``: the state topic, or :data:`~eely_msgs_py.topics.GROUND_TRUTH_JOINTS`.
+        """
         lay = self.layout
-        return self.templates[T.JOINTS].encode(stamp_ns, x[lay.q], x[lay.q_dot], effort)
+        return self.templates[topic].encode(stamp_ns, x[lay.q], x[lay.q_dot], effort)
 
     def head(self, stamp_ns: int, position: np.ndarray, quaternion: np.ndarray) -> bytes:
         """``geometry_msgs/PoseStamped``: head pose in world_ned (quaternion wxyz in)."""
         return self.templates[T.HEAD].encode(
             stamp_ns, np.concatenate([position, _wxyz_to_xyzw(quaternion)]))
 
-    def actuators(self, stamp_ns: int, u: np.ndarray) -> bytes:
-        """``sensor_msgs/JointState`` command: thruster forces [N] then joint torques [N m]."""
-        return self.templates[T.ACTUATORS].encode(stamp_ns, u)
+    def actuators(self, stamp_ns: int, u: np.ndarray, topic: str = T.ACTUATORS) -> bytes:
+        """``sensor_msgs/JointState`` command: thruster forces [N] then joint torques [N m].
+
+        ``topic``: the command, or :data:`~eely_msgs_py.topics.APPLIED_ACTUATORS` (what the
+        actuators delivered).
+        """
+        return self.templates[topic].encode(stamp_ns, u)
 
     def reference(self, topic: str, stamp_ns: int, value: np.ndarray, rate: np.ndarray,
                   accel: np.ndarray) -> bytes:

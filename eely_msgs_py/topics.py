@@ -28,6 +28,15 @@ REFERENCE_SIGMA = "/eely/reference/sigma"
 SUPERVISOR_STATUS = "/eely/supervisor/status"
 CONTROLLER_STATUS = "/eely/controller/status"
 SIM_STATUS = "/eely/sim/status"
+GROUND_TRUTH_ODOMETRY = "/eely/ground_truth/odometry"
+GROUND_TRUTH_JOINTS = "/eely/ground_truth/joints"
+APPLIED_ACTUATORS = "/eely/sim/actuators"
+WORLD_TOPICS = (GROUND_TRUTH_ODOMETRY, GROUND_TRUTH_JOINTS, APPLIED_ACTUATORS)
+"""Published by the simulator of a run with a ``world`` (SPEC 11): the true base odometry
+and joint state (the state topics then carry what the sensors give; ``/eely/state/head``
+stays ground truth), and what the actuators delivered over each step (``effort``: thruster
+forces [N], then joint torques [N m]; the command is ``/eely/cmd/actuators``). The
+ground-truth joints' ``effort`` is the delivered joint torque."""
 REFERENCE_TOPICS = {"head": REFERENCE_HEAD, "joints": REFERENCE_JOINTS, "sigma": REFERENCE_SIGMA}
 """The reference topic of each task kind."""
 READY = "/eely/ready"
@@ -48,6 +57,9 @@ TOPIC_TYPES: dict[str, str] = {
     SUPERVISOR_STATUS: "sensor_msgs/msg/JointState",
     CONTROLLER_STATUS: "sensor_msgs/msg/JointState",
     SIM_STATUS: "sensor_msgs/msg/JointState",
+    GROUND_TRUTH_ODOMETRY: "nav_msgs/msg/Odometry",
+    GROUND_TRUTH_JOINTS: "sensor_msgs/msg/JointState",
+    APPLIED_ACTUATORS: "sensor_msgs/msg/JointState",
 }
 """Every topic of a run and its ROS 2 message type."""
 

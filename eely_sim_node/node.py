@@ -1,6 +1,8 @@
 """The plant simulator node: owns simulated time and steps in lockstep with the command.
 
-It publishes ``/clock`` and the state of step k (odometry, joints, head ground truth), and
+It publishes ``/clock`` and the state of step k (odometry, joints, head ground truth; in a
+scenario with a ``world``, the state topics carry what the sensors give, and the true state
+and the delivered actuation go out on :data:`~eely_msgs_py.topics.WORLD_TOPICS`), and
 integrates to k + 1 only when the actuator command stamped with step k's stamp has arrived
 (:class:`~eely_sim_node.lockstep.LockstepPlant`, the object the in-process runner drives
 too). A command that does not arrive within ``command_timeout`` wall seconds is handled by
@@ -136,6 +138,14 @@ class SimNode(EelyNode):
             T.HEAD: self.create_publisher(PoseStamped, T.HEAD, qos),
             T.SIM_STATUS: self.create_publisher(JointState, T.SIM_STATUS, qos),
         }
+        self.world = scenario.world is not None     # ground truth and delivered actuators
+        if self.world:
+            self.pub[T.GROUND_TRUTH_ODOMETRY] = self.create_publisher(
+                Odometry, T.GROUND_TRUTH_ODOMETRY, qos)
+            self.pub[T.GROUND_TRUTH_JOINTS] = self.create_publisher(
+                JointState, T.GROUND_TRUTH_JOINTS, qos)
+            self.pub[T.APPLIED_ACTUATORS] = self.create_publisher(
+                JointState, T.APPLIED_ACTUATORS, qos)
         self.command_sub = self.create_subscription(JointState, T.ACTUATORS, self.on_command,
                                                     qos_profile(T.LOOP_SUB_QOS), raw=True)
         self.waiting = {n.strip() for n in str(self.p("wait_for_nodes")).split(",") if n.strip()}
@@ -267,8 +277,13 @@ class SimNode(EelyNode):
         self.pub[T.JOINTS].publish(m.joints(st, s.x, self.loop.applied[self.n_t:]))
         self.pub[T.ODOMETRY].publish(m.odometry(st, s.x))
         self.pub[T.CLOCK].publish(m.clock(st))
-        p_h, q_h = self.plant.model.head_pose_of_state(s.x)
+        p_h, q_h = self.plant.model.head_pose_of_state(s.truth)
         self.pub[T.HEAD].publish(m.head(st, p_h, q_h))
+        if self.world:
+            self.pub[T.GROUND_TRUTH_ODOMETRY].publish(
+                m.odometry(st, s.truth, T.GROUND_TRUTH_ODOMETRY))
+            self.pub[T.GROUND_TRUTH_JOINTS].publish(
+                m.joints(st, s.truth, self.plant.delivered[self.n_t:], T.GROUND_TRUTH_JOINTS))
         self.publish_status(st)
         self.published_at = time.monotonic()
 
@@ -331,7 +346,14 @@ class SimNode(EelyNode):
                                           f"last samples within {ACK_WAIT_S:g} s")
 
     def after_step(self, going_on: bool) -> None:
-        """Publish the next state, or finish (the run's steps are done or it diverged)."""
+        """Publish the next state, or finish (the run's steps are done or it diverged).
+
+        In a world, what the actuators delivered over the step just taken goes out first.
+        """
+        if self.world:
+            st = (self.plant.k - 1) * self.plant.h_ns
+            self.pub[T.APPLIED_ACTUATORS].publish(
+                self.msgs.actuators(st, self.plant.delivered, T.APPLIED_ACTUATORS))
         if going_on:
             self.publish_next()
             return

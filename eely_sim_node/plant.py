@@ -23,19 +23,18 @@ from eely_model import (
     load_model,
     load_parameters,
 )
-from eely_model.integrators import STAGE_TIMES
 from eely_model.layout import layout
 from eely_model.scenario import NS_PER_S, Scenario, initial_state, seconds, step_ns
 from eely_model.world import World
 from eely_sim_node.world import Actuators, Sensors, WorldCurrent, WorldDraw, draw_parameters
 
-STAGE_FRACTIONS = np.array(STAGE_TIMES)
-"""Stage instants of the integrator as fractions of the step."""
-
 
 class PlantSample(NamedTuple):
-    """The plant at one step: stamp [ns], time [s], the measured state x (n_x,) (what the
-    state topics carry) and the true state (n_x,) (the same array without sensors)."""
+    """The plant at one step: stamp [ns], time [s], measured state x and true state.
+
+    ``x`` (n_x,) is what the state topics carry; ``truth`` (n_x,) the true state (the same
+    array without sensors).
+    """
 
     step: int
     stamp_ns: int
@@ -176,7 +175,7 @@ class Plant:
         lay = self.model.layout
         delivered = w.actuators.apply(k, u)
         if w.current is not None:
-            v_c, v_c_dot = w.current.stages(k, float(self.x[lay.t_b][2]), STAGE_FRACTIONS)
+            v_c, v_c_dot = w.current.stages(k, float(self.x[2]))   # x[0:3] = t_b
         else:
             v_c, v_c_dot = self._still
         stuck = w.actuators.stuck(k) if w.actuators.joint_faults else []
@@ -215,3 +214,16 @@ class Plant:
         gain = np.linalg.solve(m, b[:, cols])[rows, :]
         u[cols] = np.linalg.solve(gain, -a0[rows])
         return u
+
+
+def world_description(scenario: Scenario, nominal: ModelParameters | None = None
+                      ) -> dict[str, Any] | None:
+    """The world's entry of a scenario's run info: seed, effects and every value drawn.
+
+    The same draw the plant makes (:meth:`PlantWorld.build`), so the recorder and the
+    launcher write what the simulator feels without asking it.
+    """
+    if scenario.world is None:
+        return None
+    params = load_parameters() if nominal is None else nominal
+    return PlantWorld.build(scenario.world, params, scenario.step_ns).describe()

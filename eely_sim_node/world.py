@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from scipy.special import ndtr, ndtri
 
+from eely_model.integrators import STAGE_TIMES
 from eely_model.layout import StateLayout
 from eely_model.lie import quat_multiply
 from eely_model.parameters import ActuatorLimits, HydroCoefficients, ModelParameters
@@ -35,6 +36,8 @@ from eely_model.world import (
     Uncertainty,
 )
 
+STAGE_FRACTIONS = np.array(STAGE_TIMES)
+"""Stage instants of the plant's integrator as fractions of the step."""
 BLOCK = 4096
 """Steps per block of random numbers: block b of stream s is drawn from (seed, s, b) alone."""
 STREAM_PARAMETERS = 0
@@ -140,8 +143,9 @@ def draw_parameters(params: ModelParameters, unc: Uncertainty | None, seed: int)
     for key, arr in (("center_of_gravity", cog), ("center_of_buoyancy", cob)):
         if arr is not None:
             values[key] = arr.reshape(n, 3).tolist()
-    if tilt is not None:
-        values["thruster_misalignment"] = tilt.reshape(n_t, 2).tolist()
+    if tilt is not None:                    # reported in degrees, as the file gives them
+        del values["thruster_misalignment"]
+        values["thruster_misalignment_deg"] = np.degrees(tilt).reshape(n_t, 2).tolist()
     for i, link in enumerate(links):
         h = link.hydrodynamics
         coeff: dict[str, float] = {}
@@ -243,8 +247,9 @@ class WorldCurrent:
         self.direction = GaussMarkovSeries(model.direction, h, seed, STREAM_CURRENT + 1)
         self.elevation = GaussMarkovSeries(model.elevation, h, seed, STREAM_CURRENT + 2)
         self._block = -1
-        self._v = np.zeros((BLOCK, 3))
-        self._next = np.zeros((BLOCK, 3))
+        self._v = np.zeros((BLOCK + 1, 3))
+        self._stage_v = np.zeros((BLOCK, 3, 3))
+        self._stage_dv = np.zeros((BLOCK, 3, 3))
 
     def _velocities(self, b: int) -> np.ndarray:
         v = self.speed.block(b)
@@ -253,34 +258,37 @@ class WorldCurrent:
         ca = np.cos(a)
         return np.stack([v * ca * np.cos(d), v * ca * np.sin(d), v * np.sin(a)], axis=1)
 
+    def _load(self, b: int) -> None:
+        """Stage currents and rates of every step of block ``b`` (computed once per block)."""
+        v = np.concatenate([self._velocities(b), self._velocities(b + 1)[:1]])
+        dv = v[1:] - v[:-1]
+        fr = STAGE_FRACTIONS
+        self._v = v
+        self._stage_v = np.ascontiguousarray(v[:-1, None, :] + fr[None, :, None] * dv[:, None, :])
+        self._stage_dv = np.ascontiguousarray(np.repeat((dv / self.h)[:, None, :], fr.size,
+                                                        axis=1))
+        self._block = b
+
     def velocity(self, k: int) -> np.ndarray:
         """``v_c^n`` (3,) at step ``k``, without the depth scaling [m/s]."""
-        b = k // BLOCK
-        if b == self._block + 1 and self._block >= 0:
-            self._v, self._next = self._next, self._velocities(b + 1)
-            self._block = b
-        elif b != self._block:
-            self._v, self._next = self._velocities(b), self._velocities(b + 1)
-            self._block = b
+        if k // BLOCK != self._block:
+            self._load(k // BLOCK)
         return self._v[k % BLOCK]
 
-    def step_pair(self, k: int, depth: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(v_c[k], v_c[k+1])`` (3,), both scaled at ``depth`` [m] (NED z of the base)."""
-        v0 = self.velocity(k)
+    def stages(self, k: int, depth: float) -> tuple[np.ndarray, np.ndarray]:
+        """Current (3, 3) and its rate (3, 3) at the stage times ``t_k + (0, 1/2, 3/4) h``.
+
+        Linear between ``v_c[k]`` and ``v_c[k+1]``, scaled at the base depth ``depth`` [m]
+        (NED z) when the water has a profile.
+        """
+        if k // BLOCK != self._block:
+            self._load(k // BLOCK)
         i = k % BLOCK
-        v1 = self._v[i + 1] if i + 1 < BLOCK else self._next[0]
         m = self.model
         if m.depth_gradient != 0.0:
             f = max(0.0, 1.0 + m.depth_gradient * (depth - m.reference_depth))
-            return v0 * f, v1 * f
-        return v0, v1
-
-    def stages(self, k: int, depth: float, fractions: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray]:
-        """Current (S, 3) and its rate (S, 3) at the stage times ``t_k + frac h``."""
-        v0, v1 = self.step_pair(k, depth)
-        dv = v1 - v0
-        return v0 + fractions[:, None] * dv, np.tile(dv / self.h, (fractions.size, 1))
+            return self._stage_v[i] * f, self._stage_dv[i] * f
+        return self._stage_v[i], self._stage_dv[i]
 
 
 # --------------------------------------------------------------------------- actuators
@@ -321,6 +329,8 @@ class Actuators:
         self.rate = pick(m.rate, limits.rate)
         self.max_change = self.rate * h
         self.gain = gain.astype(float)
+        self.u_min = np.concatenate([np.full(n_t, self.f_min), np.full(n_joints, -self.tau_max)])
+        self.u_max = np.concatenate([np.full(n_t, self.f_max), np.full(n_joints, self.tau_max)])
         self.thruster_faults = [(_fault_step(f.t, h_ns), f.index, f.efficiency)
                                 for f in m.faults if f.kind == "thruster"]
         self.joint_faults = [(_fault_step(f.t, h_ns), f.index)
@@ -359,19 +369,19 @@ class Actuators:
             return u
         m = self.model
         n_t = self.n_t
-        f_cmd = u[:n_t]
-        tau = u[n_t:]
-        if m.saturation:
-            f_cmd = np.clip(f_cmd, self.f_min, self.f_max)
-            tau = np.clip(tau, -self.tau_max, self.tau_max)
-        f_new = f_cmd + self.decay * (self.f - f_cmd) if self.decay > 0.0 else f_cmd
+        out = np.minimum(np.maximum(u, self.u_min), self.u_max) if m.saturation else u.copy()
+        f_sat = out[:n_t]
+        if self.decay > 0.0:                 # [SPEC 11] exact first-order lag over the step
+            f_new = f_sat + self.decay * (self.f - f_sat)
+        else:
+            f_new = f_sat.copy()
         if m.rate_limit:
-            f_new = self.f + np.clip(f_new - self.f, -self.max_change, self.max_change)
+            f_new = self.f + np.minimum(np.maximum(f_new - self.f, -self.max_change),
+                                        self.max_change)
         self.f = f_new
-        self.efficiency(k)
-        out = np.empty(u.size)
+        if self._next_fault < len(self.thruster_faults):
+            self.efficiency(k)
         out[:n_t] = self.scale * f_new
-        out[n_t:] = tau
         return out
 
 
@@ -393,53 +403,50 @@ class Sensors:
     Then sample and hold (a channel updates every ``period_steps``) and latency: the value
     given at step k is the held value of step ``k - latency`` (the first one before that).
     Channels not listed carry the true value.
+
+    The error vector has the state's layout (n_x entries, zero on the quaternion) followed
+    by the attitude error dtheta (3): one vector operation per step adds every channel.
     """
 
     def __init__(self, channels: dict[str, SensorChannel], lay: StateLayout, h: float,
                  seed: int) -> None:
         self.lay = lay
         self.seed = seed
-        n_q = lay.n_q
-        parts = {"t_b": range(lay.t_b.start, lay.t_b.stop), "p_b": None,
-                 "v_b": range(lay.nu_b.start, lay.nu_b.start + 3),
-                 "w_b": range(lay.nu_b.start + 3, lay.nu_b.stop),
-                 "q": range(lay.q.start, lay.q.stop),
-                 "q_dot": range(lay.q_dot.start, lay.q_dot.stop)}
-        # error vector e: [position 3, attitude 3, v 3, w 3, q n_q, q_dot n_q]
-        sizes = {"t_b": 3, "p_b": 3, "v_b": 3, "w_b": 3, "q": n_q, "q_dot": n_q}
-        offset = {}
-        pos = 0
-        for part in ("t_b", "p_b", "v_b", "w_b", "q", "q_dot"):
-            offset[part] = pos
-            pos += sizes[part]
-        self.n_e = pos
-        self.noise = np.zeros(pos)
-        self.bias_std = np.zeros(pos)
-        self.bias_a = np.ones(pos)
-        self.bias_c = np.zeros(pos)
-        period = np.ones(lay.n_x, dtype=np.int64)
-        latency = np.zeros(lay.n_x, dtype=np.int64)
-        for _, (name, _, part) in SENSOR_CHANNELS.items():
+        n_x = lay.n_x
+        self.n_e = n_e = n_x + 3
+        where = {"t_b": [lay.t_b.start + i for i in range(3)],
+                 "p_b": [n_x, n_x + 1, n_x + 2],
+                 "v_b": [lay.nu_b.start + i for i in range(3)],
+                 "w_b": [lay.nu_b.start + 3 + i for i in range(3)],
+                 "q": list(range(lay.q.start, lay.q.stop)),
+                 "q_dot": list(range(lay.q_dot.start, lay.q_dot.stop))}
+        self.noise = np.zeros(n_e)
+        self.bias_std = np.zeros(n_e)
+        self.bias_a = np.ones(n_e)
+        self.bias_c = np.zeros(n_e)
+        period = np.ones(n_x, dtype=np.int64)
+        latency = np.zeros(n_x, dtype=np.int64)
+        for name, _, part in SENSOR_CHANNELS.values():
             ch = channels.get(name)
             if ch is None:
                 continue
-            sl = slice(offset[part], offset[part] + sizes[part])
+            idx = where[part]
             a = math.exp(-h / ch.bias_time_constant)
-            self.noise[sl] = ch.noise_std
-            self.bias_std[sl] = ch.bias_std
-            self.bias_a[sl] = a
-            self.bias_c[sl] = ch.bias_std * math.sqrt(1.0 - a * a)
-            idx = (list(range(lay.p_b.start, lay.p_b.stop)) if part == "p_b"
-                   else list(parts[part] or ()))
-            period[idx] = ch.period_steps
-            latency[idx] = ch.latency_steps
-        self.offset = offset
+            self.noise[idx] = ch.noise_std
+            self.bias_std[idx] = ch.bias_std
+            self.bias_a[idx] = a
+            self.bias_c[idx] = ch.bias_std * math.sqrt(1.0 - a * a)
+            held = list(range(lay.p_b.start, lay.p_b.stop)) if part == "p_b" else idx
+            period[held] = ch.period_steps
+            latency[held] = ch.latency_steps
+        self.biased = bool(np.any(self.bias_std > 0))
         self.period = period
         self.latency = latency
         self.depth = int(latency.max()) + 1
-        self.columns = np.arange(lay.n_x)
+        self.columns = np.arange(n_x)
         self.sampled = bool(np.any(period > 1))
         self.delayed = bool(np.any(latency > 0))
+        self._p = slice(lay.p_b.start, lay.p_b.stop)
         self.reset()
 
     def reset(self) -> None:
@@ -460,9 +467,11 @@ class Sensors:
         return self._normals[k % BLOCK]
 
     def error(self, k: int) -> np.ndarray:
-        """``b + n`` (n_e,) of step ``k`` (advances the bias; steps in order from 0)."""
+        """``b + n`` (n_x + 3,) of step ``k`` (advances the bias; steps in order from 0)."""
         n = self._normal(k)
         ne = self.n_e
+        if not self.biased:
+            return self.noise * n[ne:]
         if k == 0:
             self.bias = self.bias_std * n[:ne]
         else:
@@ -481,21 +490,15 @@ class Sensors:
                              f"from 0; reset() to start again)")
         self.k = k
         e = self.error(k)
-        lay, o = self.lay, self.offset
-        y = x.copy()
-        y[lay.t_b] += e[o["t_b"]:o["t_b"] + 3]
-        dth = e[o["p_b"]:o["p_b"] + 3]
-        angle = math.sqrt(float(dth @ dth))
-        if angle > 0.0:
-            dq = np.empty(4)
-            dq[0] = math.cos(0.5 * angle)
-            dq[1:] = dth * (math.sin(0.5 * angle) / angle)
-            p = quat_multiply(x[lay.p_b], dq)
-            y[lay.p_b] = p / np.linalg.norm(p)
-        y[lay.nu_b] += e[o["v_b"]:o["v_b"] + 6]
-        n_q = lay.n_q
-        y[lay.q] += e[o["q"]:o["q"] + n_q]
-        y[lay.q_dot] += e[o["q_dot"]:o["q_dot"] + n_q]
+        n_x = self.lay.n_x
+        y = x + e[:n_x]                     # the quaternion entries of e are zero
+        d1, d2, d3 = float(e[n_x]), float(e[n_x + 1]), float(e[n_x + 2])
+        angle = math.sqrt(d1 * d1 + d2 * d2 + d3 * d3)
+        if angle > 0.0:                     # p (x) exp(dtheta / 2), renormalised
+            c = math.cos(0.5 * angle)
+            sn = math.sin(0.5 * angle) / angle
+            p = quat_multiply(x[self._p], np.array([c, d1 * sn, d2 * sn, d3 * sn]))
+            y[self._p] = p / math.sqrt(float(p @ p))
         if self.sampled:
             update = (k % self.period) == 0
             self.held = np.where(update, y, self.held)
