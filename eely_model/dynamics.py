@@ -29,7 +29,7 @@ from eely_model.kinematics import (
 )
 from eely_model.layout import POSE_SIZE, POSITION_SIZE
 from eely_model.lie import cross, momentum_cross, quat_rate, quat_to_rot
-from eely_model.linalg import cholesky_solve
+from eely_model.linalg import cholesky, cholesky_solve, cholesky_solve_factored
 
 
 @kernel
@@ -52,6 +52,56 @@ def mat6_vec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
             s += a[r, c] * x[c]
         out[r] = s
     return out
+
+
+@kernel
+def current_wrench(m_a: np.ndarray, rot_i: np.ndarray, nu_i: np.ndarray, v_c: np.ndarray,
+                   v_c_dot: np.ndarray, nu_r: np.ndarray, h_r: np.ndarray, h_i: np.ndarray,
+                   wrench: np.ndarray) -> None:
+    """The added-mass terms of a current on link i, in place, without allocating.
+
+    ``nu_r = nu_i - [v_cb; 0]`` with ``v_cb = R_i^T v_c`` (written into ``nu_r``), and
+    ``wrench += M_A a_c - W(M_A nu_r) nu_r + W(M_A nu_i) nu_i`` with
+    ``a_c = [w x v_cb - R_i^T v_c_dot; 0]`` (module docstring); ``h_r``, ``h_i`` (6,) are
+    scratch.
+    """
+    vb0 = rot_i[0, 0] * v_c[0] + rot_i[1, 0] * v_c[1] + rot_i[2, 0] * v_c[2]
+    vb1 = rot_i[0, 1] * v_c[0] + rot_i[1, 1] * v_c[1] + rot_i[2, 1] * v_c[2]
+    vb2 = rot_i[0, 2] * v_c[0] + rot_i[1, 2] * v_c[1] + rot_i[2, 2] * v_c[2]
+    vd0 = rot_i[0, 0] * v_c_dot[0] + rot_i[1, 0] * v_c_dot[1] + rot_i[2, 0] * v_c_dot[2]
+    vd1 = rot_i[0, 1] * v_c_dot[0] + rot_i[1, 1] * v_c_dot[1] + rot_i[2, 1] * v_c_dot[2]
+    vd2 = rot_i[0, 2] * v_c_dot[0] + rot_i[1, 2] * v_c_dot[1] + rot_i[2, 2] * v_c_dot[2]
+    w0, w1, w2 = nu_i[3], nu_i[4], nu_i[5]
+    a0 = w1 * vb2 - w2 * vb1 - vd0
+    a1 = w2 * vb0 - w0 * vb2 - vd1
+    a2 = w0 * vb1 - w1 * vb0 - vd2
+    nu_r[0] = nu_i[0] - vb0
+    nu_r[1] = nu_i[1] - vb1
+    nu_r[2] = nu_i[2] - vb2
+    for r in range(6):
+        sr = 0.0
+        si = 0.0
+        for c in range(6):
+            sr += m_a[r, c] * nu_r[c]
+            si += m_a[r, c] * nu_i[c]
+        h_r[r] = sr
+        h_i[r] = si
+        wrench[r] += m_a[r, 0] * a0 + m_a[r, 1] * a1 + m_a[r, 2] * a2
+    add_momentum_cross(h_r, nu_r, -1.0, wrench)      # - W(h_r) nu_r + W(h_i) nu_i [2.10]
+    add_momentum_cross(h_i, nu_i, 1.0, wrench)
+
+
+@kernel
+def add_momentum_cross(h: np.ndarray, nu: np.ndarray, sign: float, out: np.ndarray) -> None:
+    """``out += sign W(h) nu`` (:func:`~eely_model.lie.momentum_cross`, in place)."""
+    hv0, hv1, hv2, hw0, hw1, hw2 = h[0], h[1], h[2], h[3], h[4], h[5]
+    v0, v1, v2, x0, x1, x2 = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
+    out[0] += sign * (hv1 * x2 - hv2 * x1)
+    out[1] += sign * (hv2 * x0 - hv0 * x2)
+    out[2] += sign * (hv0 * x1 - hv1 * x0)
+    out[3] += sign * (hv1 * v2 - hv2 * v1 + hw1 * x2 - hw2 * x1)
+    out[4] += sign * (hv2 * v0 - hv0 * v2 + hw2 * x0 - hw0 * x2)
+    out[5] += sign * (hv0 * v1 - hv1 * v0 + hw0 * x1 - hw1 * x0)
 
 
 @kernel
@@ -112,6 +162,9 @@ def dynamics_terms(km: KernelModel, r_rel: np.ndarray, r_joint: np.ndarray, jac:
     has_current = (v_c[0] != 0.0 or v_c[1] != 0.0 or v_c[2] != 0.0
                    or v_c_dot[0] != 0.0 or v_c_dot[1] != 0.0 or v_c_dot[2] != 0.0)
     wrench = np.empty(6)
+    nu_r = np.empty(6)
+    h_r = np.empty(6)
+    h_i = np.empty(6)
     for i in range(n):
         n_cols = 6 + i
         rot_i = rot_b @ r_rel[i]
@@ -119,15 +172,10 @@ def dynamics_terms(km: KernelModel, r_rel: np.ndarray, r_joint: np.ndarray, jac:
         # Coriolis-centripetal and J_dot zeta terms [2.10]
         wrench[:] = mat6_vec(km.mass[i], acc[i]) - momentum_cross(mat6_vec(km.mass[i], nu_i),
                                                                    nu_i)
-        nu_r = nu_i.copy()
+        nu_r[:] = nu_i
         if has_current:
-            v_cb = rot_i.T @ v_c
-            nu_r[:3] -= v_cb
-            m_a = km.mass_added[i]
-            a_c = np.zeros(6)
-            a_c[:3] = cross(nu_i[3:], v_cb) - rot_i.T @ v_c_dot
-            wrench += (mat6_vec(m_a, a_c) - momentum_cross(mat6_vec(m_a, nu_r), nu_r)
-                       + momentum_cross(mat6_vec(m_a, nu_i), nu_i))
+            current_wrench(km.mass_added[i], rot_i, nu_i, v_c, v_c_dot, nu_r, h_r, h_i,
+                           wrench)
         add_projected(jac[i], n_cols, wrench, c_out)
         # damping with the relative twist
         wrench[:] = link_damping(i, nu_r, km.damping_linear, km.drag_surge, km.drag_roll,
@@ -181,6 +229,43 @@ def state_derivative(km: KernelModel, x: np.ndarray, u: np.ndarray, v_c: np.ndar
     xdot[POSE_SIZE:z0] = qd
     xdot[z0:] = cholesky_solve(m, tau - c - d - g)
     return xdot
+
+
+@kernel
+def holding_torques(km: KernelModel, x: np.ndarray, u: np.ndarray, stuck: np.ndarray,
+                    v_c: np.ndarray, v_c_dot: np.ndarray) -> np.ndarray:
+    """Torques on the joints ``stuck`` (int64 indices) that hold them: zero acceleration.
+
+    ``zeta_dot = M^-1 (B u - C zeta - D zeta - g)`` is affine in those joints' torques
+    (joint torque j enters as ``e_(6+j)``): with ``a0`` the accelerations with their
+    torques in ``u`` set to zero, ``(M^-1)_(S,S) tau_S = -a0_S``. One kernel call: the
+    dynamics once, one Cholesky factor.
+    """
+    n_q = km.lengths.shape[0] - 1
+    n_t = km.thruster_link.shape[0]
+    _, quat, q, nu_b, qd = state_parts(x, n_q)
+    rot_b = quat_to_rot(quat)
+    r_rel, _, r_joint = chain_placements(q, km.axes, km.lengths)
+    jac = link_jacobians(r_joint, km.axes, km.lengths)
+    m, c, d, g = dynamics_terms(km, r_rel, r_joint, jac, nu_b, qd, rot_b, v_c, v_c_dot)
+    free = u.copy()
+    n_s = stuck.shape[0]
+    for s in range(n_s):
+        free[n_t + stuck[s]] = 0.0
+    n_z = 6 + n_q
+    rhs = np.zeros((n_z, 1 + n_s))
+    rhs[:, 0] = generalized_force(km, jac, free) - c - d - g
+    for s in range(n_s):
+        rhs[6 + stuck[s], 1 + s] = 1.0
+    low, _ = cholesky(m)
+    sol = cholesky_solve_factored(low, rhs)
+    gain = np.empty((n_s, n_s))
+    a0 = np.empty(n_s)
+    for r in range(n_s):
+        a0[r] = -sol[6 + stuck[r], 0]
+        for s in range(n_s):
+            gain[r, s] = sol[6 + stuck[r], 1 + s]
+    return np.linalg.solve(gain, a0)
 
 
 @kernel

@@ -195,14 +195,15 @@ def quat_rate(qu: np.ndarray, omega: np.ndarray) -> np.ndarray:
     return out
 
 
+@kernel
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a (x) b`` of quaternions ``[w, x, y, z]`` (4,)."""
-    w1, x1, y1, z1 = float(a[0]), float(a[1]), float(a[2]), float(a[3])
-    w2, x2, y2, z2 = float(b[0]), float(b[1]), float(b[2]), float(b[3])
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    """Hamilton product ``a (x) b`` of quaternions ``[w, x, y, z]``."""
+    out = np.empty(4)
+    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
+    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
+    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
+    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
+    return out
 
 
 @kernel

@@ -29,7 +29,12 @@ from eely_model.actuation import (
     damped_least_squares,
 )
 from eely_model.arrays import KernelModel, build_kernel_model
-from eely_model.dynamics import dynamics_at_state, mass_matrix_from_jacobians, state_derivative
+from eely_model.dynamics import (
+    dynamics_at_state,
+    holding_torques,
+    mass_matrix_from_jacobians,
+    state_derivative,
+)
 from eely_model.errors import StateError
 from eely_model.evaluation import evaluate_all, index_and_gradient
 from eely_model.integrators import STAGE_TIMES, plant_step
@@ -275,12 +280,16 @@ class EelyModel:
                           float(h), np.ascontiguousarray(v_c, dtype=float),
                           np.ascontiguousarray(v_c_dot, dtype=float))
 
-    def dynamics_in_current(self, x: np.ndarray, v_c: np.ndarray, v_c_dot: np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(M, C zeta, D zeta, g)`` at ``x`` in the current ``v_c`` (3,), rate ``v_c_dot``."""
-        return dynamics_at_state(self.kernel, self._state(x),
-                                 np.ascontiguousarray(v_c, dtype=float).reshape(3),
-                                 np.ascontiguousarray(v_c_dot, dtype=float).reshape(3))
+    def holding_torques(self, x: np.ndarray, u: np.ndarray, joints: np.ndarray,
+                        v_c: np.ndarray, v_c_dot: np.ndarray) -> np.ndarray:
+        """Torques [N m] on ``joints`` (0-based) that keep their accelerations zero at ``x``.
+
+        The other inputs of ``u`` act as given; ``v_c``, ``v_c_dot`` (3,) the current.
+        """
+        return holding_torques(self.kernel, self._state(x), self._vec(u, self.n_inputs, "u"),
+                               np.ascontiguousarray(joints, dtype=np.int64),
+                               np.ascontiguousarray(v_c, dtype=float).reshape(3),
+                               np.ascontiguousarray(v_c_dot, dtype=float).reshape(3))
 
     def kinetic_energy(self, x: np.ndarray) -> float:
         """``T = 1/2 zeta^T M(q) zeta`` [J]."""

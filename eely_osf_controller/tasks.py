@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from eely_model.jit import kernel
-from eely_model.lie import quat_to_rot, rot_to_quat, skew
+from eely_model.lie import quat_multiply, quat_to_rot, rot_to_quat, skew
 
 TASK_KINDS = ("head", "joints", "sigma")
 """Task kinds: end-effector pose, joint angles, actuation index."""
@@ -64,17 +64,6 @@ class TaskSpec:
     def size(self, n_joints: int) -> int:
         """Task dimension m."""
         return len(self.components(n_joints))
-
-
-@kernel
-def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a (x) b`` of quaternions ``[w, x, y, z]``."""
-    out = np.empty(4)
-    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
-    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
-    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
-    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
-    return out
 
 
 @kernel

@@ -159,7 +159,7 @@ class Plant:
         truth = self.x.copy()
         x = truth
         if self.world is not None and self.world.sensors is not None:
-            x = self.world.sensors.measure(self.k, truth).copy()
+            x = self.world.sensors.measure(self.k, truth)     # a new array each call
         return PlantSample(self.k, stamp, seconds(stamp), x, truth)
 
     def advance(self, u: np.ndarray) -> None:
@@ -198,23 +198,14 @@ class Plant:
                  v_c_dot: np.ndarray) -> np.ndarray:
         """``u`` with the stuck joints' torques replaced by the brake's holding torque.
 
-        The torque that makes their accelerations zero at the step's start: with
-        ``a = M^-1 (B u - C zeta - D zeta - g)`` linear in those torques,
-        ``(M^-1 B_S)_{S,:} tau_S = -a0_S``.
+        The torque that makes their accelerations zero at the step's start
+        (:meth:`~eely_model.EelyModel.holding_torques`).
         """
-        model = self.model
-        n_t = model.n_thrusters
         u = np.array(u, dtype=float)
-        cols = [n_t + j for j in stuck]
-        rows = [6 + j for j in stuck]
-        u[cols] = 0.0
-        m, c, d, g = model.dynamics_in_current(self.x, v_c, v_c_dot)
-        b = model.actuation_matrix(self.x[model.layout.q])
-        a0 = np.linalg.solve(m, b @ u - c - d - g)
-        gain = np.linalg.solve(m, b[:, cols])[rows, :]
-        u[cols] = np.linalg.solve(gain, -a0[rows])
+        n_t = self.model.n_thrusters
+        u[[n_t + j for j in stuck]] = self.model.holding_torques(self.x, u, np.array(stuck),
+                                                                 v_c, v_c_dot)
         return u
-
 
 def world_description(scenario: Scenario, nominal: ModelParameters | None = None
                       ) -> dict[str, Any] | None:

@@ -20,11 +20,11 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+from scipy.signal import lfilter
 from scipy.special import ndtr, ndtri
 
 from eely_model.integrators import STAGE_TIMES
 from eely_model.layout import StateLayout
-from eely_model.lie import quat_multiply
 from eely_model.parameters import ActuatorLimits, HydroCoefficients, ModelParameters
 from eely_model.world import (
     SENSOR_CHANNELS,
@@ -442,41 +442,71 @@ class Sensors:
         self.biased = bool(np.any(self.bias_std > 0))
         self.period = period
         self.latency = latency
-        self.depth = int(latency.max()) + 1
+        self.depth = int((latency + period).max())   # oldest sample still given: k - L - P + 1
         self.columns = np.arange(n_x)
-        self.sampled = bool(np.any(period > 1))
-        self.delayed = bool(np.any(latency > 0))
+        self.shifted = bool(np.any(period > 1) or np.any(latency > 0))
         self._p = slice(lay.p_b.start, lay.p_b.stop)
         self.reset()
 
     def reset(self) -> None:
         """Back to step 0: the bias restarts from its first draw, the history is empty."""
         self._block = -1
-        self._normals = np.zeros((BLOCK, 2 * self.n_e))
-        self.bias = np.zeros(self.n_e)
+        self._errors = np.zeros((BLOCK, self.lay.n_x))
+        self._rotations = np.zeros((BLOCK, 4))
+        self._bias_end = np.zeros(self.n_e)
         self.k = -1
-        self.held = np.zeros(self.lay.n_x)
         self.history = np.zeros((self.depth, self.lay.n_x))
         self.last = np.zeros(self.lay.n_x)
 
-    def _normal(self, k: int) -> np.ndarray:
-        b = k // BLOCK
-        if b != self._block:
-            self._normals = stream_normals(self.seed, STREAM_SENSORS, b, 2 * self.n_e)
-            self._block = b
-        return self._normals[k % BLOCK]
+    def _load(self, b: int) -> None:
+        """Errors of every step of block ``b`` (blocks in order), vectorised.
 
-    def error(self, k: int) -> np.ndarray:
-        """``b + n`` (n_x + 3,) of step ``k`` (advances the bias; steps in order from 0)."""
-        n = self._normal(k)
+        The bias runs ``b[k] = a b[k-1] + c n1[k]`` from ``b[0] = s n1[0]`` (stationary),
+        column by column (:func:`scipy.signal.lfilter`, one call per time constant); the
+        attitude errors become the rotations ``exp(dtheta / 2)``.
+        """
+        if b != self._block + 1:
+            raise ValueError(f"sensors: block {b} after block {self._block} (in order)")
+        n = stream_normals(self.seed, STREAM_SENSORS, b, 2 * self.n_e)
         ne = self.n_e
-        if not self.biased:
-            return self.noise * n[ne:]
-        if k == 0:
-            self.bias = self.bias_std * n[:ne]
-        else:
-            self.bias = self.bias_a * self.bias + self.bias_c * n[:ne]
-        return self.bias + self.noise * n[ne:]
+        e = self.noise * n[:, ne:]
+        if self.biased:
+            drive = self.bias_c * n[:, :ne]
+            bias = np.empty_like(drive)
+            for a in np.unique(self.bias_a):
+                cols = np.flatnonzero(self.bias_a == a)
+                if b == 0:                       # b[0] = s n[0], then the recurrence
+                    start = self.bias_std[cols] * n[0, cols]
+                    x = drive[:, cols].copy()
+                    x[0] = start
+                    bias[:, cols] = lfilter([1.0], [1.0, -a], x, axis=0,
+                                            zi=np.zeros((1, cols.size)))[0]
+                else:
+                    bias[:, cols] = lfilter([1.0], [1.0, -a], drive[:, cols], axis=0,
+                                            zi=(a * self._bias_end[cols])[None, :])[0]
+            self._bias_end = bias[-1].copy()
+            e = e + bias
+        n_x = self.lay.n_x
+        self._errors = np.ascontiguousarray(e[:, :n_x])
+        dth = e[:, n_x:]
+        angle = np.sqrt(np.einsum("ij,ij->i", dth, dth))
+        half = 0.5 * angle
+        scale = np.divide(np.sin(half), angle, out=np.full_like(angle, 0.5), where=angle > 0)
+        self._rotations = np.concatenate([np.cos(half)[:, None], dth * scale[:, None]], axis=1)
+        self._rotated = bool(np.any(angle > 0))
+        self._rotation_rows = self._rotations.tolist()
+        if self.shifted:                    # the step each entry's given value was taken at
+            ks = np.arange(b * BLOCK, (b + 1) * BLOCK)[:, None] - self.latency[None, :]
+            taken = self.period[None, :] * (np.maximum(ks, 0) // self.period[None, :])
+            self._rows = np.ascontiguousarray(taken % self.depth)
+        self._block = b
+
+    def error(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Additive error (n_x,) and attitude rotation (4,) of step ``k`` (in order)."""
+        if k // BLOCK != self._block:
+            self._load(k // BLOCK)
+        i = k % BLOCK
+        return self._errors[i], self._rotations[i]
 
     def measure(self, k: int, x: np.ndarray) -> np.ndarray:
         """The measured state (n_x,) given at step ``k`` for the true state ``x``.
@@ -484,28 +514,23 @@ class Sensors:
         Steps come in order from 0 (a repeated ``k`` gives the same answer again).
         """
         if k == self.k:
-            return self.last
+            return self.last.copy()
         if k != self.k + 1:
             raise ValueError(f"sensors: step {k} after step {self.k} (steps go in order "
                              f"from 0; reset() to start again)")
         self.k = k
-        e = self.error(k)
-        n_x = self.lay.n_x
-        y = x + e[:n_x]                     # the quaternion entries of e are zero
-        d1, d2, d3 = float(e[n_x]), float(e[n_x + 1]), float(e[n_x + 2])
-        angle = math.sqrt(d1 * d1 + d2 * d2 + d3 * d3)
-        if angle > 0.0:                     # p (x) exp(dtheta / 2), renormalised
-            c = math.cos(0.5 * angle)
-            sn = math.sin(0.5 * angle) / angle
-            p = quat_multiply(x[self._p], np.array([c, d1 * sn, d2 * sn, d3 * sn]))
-            y[self._p] = p / math.sqrt(float(p @ p))
-        if self.sampled:
-            update = (k % self.period) == 0
-            self.held = np.where(update, y, self.held)
-            y = self.held.copy()
-        if self.delayed:
+        e, dq = self.error(k)
+        y = x + e                           # the quaternion entries of e are zero
+        if self._rotated:                   # p (x) exp(dtheta / 2): unit times unit
+            i = self._p.start
+            w1, x1, y1, z1 = x[i:i + 4].tolist()
+            w2, x2, y2, z2 = self._rotation_rows[k % BLOCK]
+            y[i:i + 4] = (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                          w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                          w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                          w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)
+        if self.shifted:                    # sample and hold, then latency
             self.history[k % self.depth] = y
-            rows = np.maximum(k - self.latency, 0) % self.depth
-            y = self.history[rows, self.columns]
+            y = self.history[self._rows[k % BLOCK], self.columns]
         self.last = y
         return y

@@ -112,3 +112,11 @@ def commands(run_dir: Path) -> dict[int, np.ndarray]:
     info = read_run_info(bag)
     return {t: np.array(v["effort"])
             for _, t, v in messages_of_run(bag, info, topics={T.ACTUATORS})}
+
+
+def topic_values(run_dir: Path, topic: str) -> dict[int, dict[str, np.ndarray]]:
+    """stamp -> slot values of one topic of a run's bag (the run's messages only)."""
+    bag = run_dir / "bag"
+    info = read_run_info(bag)
+    return {t: {k: np.asarray(v) for k, v in vals.items()}
+            for _, t, vals in messages_of_run(bag, info, topics={topic})}

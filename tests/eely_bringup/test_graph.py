@@ -15,6 +15,7 @@ from tests.eely_bringup.graph_helpers import (
     node_pid,
     ros_env,
     states,
+    topic_values,
     wait_for_bag,
     wait_for_log,
 )
@@ -52,6 +53,43 @@ def test_lockstep_graph_reproduces_the_in_process_run(tmp_path):
     assert mg["sigma"]["mode_switches"] > 100
     assert mg["command_timeouts"] == 0 and mg["rejected_commands"] == 0
     assert mg == ms
+
+
+def test_the_graph_sees_the_same_imperfect_world_bit_for_bit(tmp_path):
+    """Scenario IV with every effect on (uncertainty, Gauss-Markov current, saturation,
+    lag, a thruster dying at 1 s and a joint stuck at 2 s, sensor noise, bias, hold and
+    latency): the node graph and the in-process run give the same measured states, ground
+    truth, delivered actuation and metrics, bit for bit."""
+    from eely_msgs_py import topics as T
+    args = ["IV", "--controller", "gsta", "--duration", "4", "--set",
+            "world.actuators.faults=[{thruster: thruster4, t: 1.0}, {joint: joint5, t: 2.0}]",
+            "--set", "world.actuators.rate_limit=true",
+            "--set", "world.current.depth_gradient_per_m=0.05"]
+    graph = eely(["launch", *args, "--command-timeout", "30", "--out", str(tmp_path / "graph")],
+                 67)
+    assert graph.returncode == 0, graph.stderr + graph.stdout
+    sim = eely(["sim", *args, "--out", str(tmp_path / "sim")], 67)
+    assert sim.returncode == 0, sim.stderr
+    a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
+    assert sorted(a) == sorted(b) and len(a) == 2000
+    assert all(a[t].tobytes() == b[t].tobytes() for t in a)         # bit for bit
+    for topic in T.WORLD_TOPICS:
+        ga, sa = topic_values(tmp_path / "graph", topic), topic_values(tmp_path / "sim", topic)
+        assert sorted(ga) == sorted(sa) and len(ga) == 2000, topic
+        assert all(ga[t][k].tobytes() == sa[t][k].tobytes() for t in ga for k in ga[t]), topic
+    truth = topic_values(tmp_path / "sim", T.GROUND_TRUTH_JOINTS)
+    delivered = topic_values(tmp_path / "sim", T.APPLIED_ACTUATORS)
+    late = [t for t in sorted(truth) if t >= 2_100_000_000]
+    assert all(delivered[t]["effort"][3] == 0.0 for t in delivered if t >= 1_000_000_000)
+    assert any(delivered[t]["effort"][3] != 0.0 for t in delivered if t < 1_000_000_000)
+    assert len({float(truth[t]["position"][4]) for t in late}) == 1     # joint5 stuck
+    measured = topic_values(tmp_path / "sim", T.JOINTS)
+    assert all(not np.array_equal(measured[t]["position"], truth[t]["position"])
+               for t in late)                                         # the sensors' view
+    mg, ms = _metrics(tmp_path / "graph"), _metrics(tmp_path / "sim")
+    assert mg == ms
+    assert mg["world"]["seed"] == 1 and set(mg["world"]["drawn"]) >= {"drag", "added_mass"}
+    assert mg["world"]["effects"] == ["uncertainty", "current", "actuators", "sensors"]
 
 
 def test_composed_graph_reproduces_scenario_i_i(tmp_path):

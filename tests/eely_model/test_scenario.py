@@ -18,7 +18,16 @@ from eely_model.scenario import (
 
 def test_shipped_scenarios_match_the_spec():
     ids = [sid for sid, _, _ in list_scenarios()]
-    assert ids == ["I.I", "I.II", "II", "III"]
+    assert ids == ["I.I", "I.II", "II", "III", "IV"]
+    iv = load_scenario("IV")                 # III in an imperfect world (SPEC 11)
+    assert iv.tasks == load_scenario("III").tasks and iv.duration == 250.0
+    assert iv.world is not None and iv.world.current.speed.mean == 0.3
+    assert iv.world.uncertainty.drag.support == (0.8, 1.2)
+    assert iv.world.uncertainty.added_mass.support == (0.9, 1.1)
+    assert [(f.kind, f.index, f.t, f.efficiency) for f in iv.world.actuators.faults] == [
+        ("thruster", 3, 120.0, 0.0)]
+    assert iv.world.actuators.saturation and iv.world.actuators.lag and iv.world.sensors
+    assert all(load_scenario(sid).world is None for sid in ids[:4])   # the study: perfect
     s = load_scenario("III")
     assert s.duration == 250.0 and s.steps == 125_000
     assert [t.kind for t in s.tasks] == ["sigma", "head"] and s.tasks[0].set_based
