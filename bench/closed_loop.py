@@ -7,9 +7,17 @@ Prints, measured in one run on this machine:
 * the time share of plant, controller (model evaluation included), supervisor, reference
   and recording, in microseconds per step;
 * the resident memory during the recorded run at a quarter, half and the end of it (the
-  bag is streamed: memory must not grow with run length).
+  bag is streamed: memory must not grow with run length);
+* the cost of the imperfect world (SPEC 11): the closed-loop step of III in the perfect
+  world against III in scenario IV's world with every effect on (parameter uncertainty,
+  Gauss-Markov current with a depth profile, thruster saturation, lag and rate limit, a
+  thruster failing, noise, bias, hold and latency on every sensor channel), no bag, in
+  alternating runs of the same minutes; target: at most 15 % more. The thruster fails at a
+  quarter of the run and a joint sticks at half of it; what a stuck joint costs per step
+  is also measured on its own.
 
-Run: ``python bench/closed_loop.py [--duration S]`` (default: the full 250 s).
+Run: ``python bench/closed_loop.py [--duration S] [--world-duration S] [--pairs N]``
+(default: the full 250 s; 30 s world runs, 3 pairs).
 """
 
 from __future__ import annotations
@@ -37,6 +45,9 @@ def main() -> None:
     check_kernel_cache()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds")
+    parser.add_argument("--world-duration", type=float, default=30.0,
+                        help="simulated seconds of each world comparison run")
+    parser.add_argument("--pairs", type=int, default=3, help="alternating world/perfect pairs")
     args = parser.parse_args()
     over = {} if args.duration is None else {"duration": args.duration}
     scenario = load_scenario("III", over)
@@ -80,7 +91,58 @@ def main() -> None:
         print(f"  bag size {size:.1f} MiB")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    world_cost(args.world_duration, args.pairs)
 
+
+EVERY_EFFECT = {
+    "world.actuators.rate_limit": True,
+    "world.current.depth_gradient_per_m": 0.05,
+    "world.uncertainty.buoyancy_ratio": 1.005,
+    "world.uncertainty.mass": {"dist": "uniform", "low": 0.98, "high": 1.02},
+    "world.uncertainty.inertia": {"dist": "uniform", "low": 0.95, "high": 1.05},
+    "world.uncertainty.center_of_gravity_m": {"dist": "uniform", "low": -0.002, "high": 0.002},
+    "world.sensors.joint_rate_deg_s": {"noise_std": 0.1, "bias_std": 0.05, "rate_hz": 250.0,
+                                       "latency_steps": 2},
+}
+"""Scenario IV's world plus the effects IV leaves off: every effect on."""
+
+
+def world_cost(duration: float, pairs: int) -> None:
+    """Print the closed-loop step in the perfect world against every effect on."""
+    import statistics
+
+    gains = load_gains()
+    thruster = {"thruster": "thruster4", "t": duration / 4}
+    runs: dict[str, tuple[str, dict[str, object]]] = {
+        "perfect": ("III", {}),
+        "world": ("IV", {**EVERY_EFFECT, "world.actuators.faults": [
+            thruster, {"joint": "joint5", "t": duration / 2}]}),
+        "no stuck joint": ("IV", {**EVERY_EFFECT, "world.actuators.faults": [thruster]}),
+        "stuck from t = 0": ("IV", {**EVERY_EFFECT, "world.actuators.faults": [
+            thruster, {"joint": "joint5", "t": 0.0}]}),
+    }
+    simulate(build_run(load_scenario("IV", EVERY_EFFECT, 1.0), "gsta", gains), None)
+    per_step: dict[str, list[float]] = {k: [] for k in runs}
+    parts: dict[str, list[dict[str, float]]] = {k: [] for k in runs}
+    for _ in range(pairs):
+        for label, (sid, over) in runs.items():
+            result = simulate(build_run(load_scenario(sid, over, duration), "gsta", gains),
+                              None)
+            per_step[label].append(result.wall_s / result.steps * 1e6)
+            parts[label].append({p: v / result.steps * 1e6 for p, v in result.shares.items()})
+    med = {k: statistics.median(v) for k, v in per_step.items()}
+    print(f"imperfect world, GSTA, {duration:g} s runs, {pairs} alternating sets, "
+          f"no bag (median us/step):")
+    for label in runs:
+        shares = "  ".join(f"{p} {statistics.median(s[p] for s in parts[label]):.1f}"
+                           for p in PARTS if p != "recording")
+        print(f"  {label:18s} {med[label]:7.1f} us/step  ({shares})")
+    ratio = med["world"] / med["perfect"]
+    print(f"  every effect on / perfect world: {ratio:.3f}   (target <= 1.15; the thruster "
+          f"fails at {duration / 4:g} s, the joint sticks at {duration / 2:g} s)")
+    plant = {k: statistics.median(s["plant"] for s in v) for k, v in parts.items()}
+    print(f"  a stuck joint costs the plant {plant['stuck from t = 0'] - plant['no stuck joint']:.1f}"
+          f" us/step while it is stuck (its brake torque, from the first stage's dynamics)")
 
 if __name__ == "__main__":
     main()

@@ -232,14 +232,16 @@ def state_derivative(km: KernelModel, x: np.ndarray, u: np.ndarray, v_c: np.ndar
 
 
 @kernel
-def holding_torques(km: KernelModel, x: np.ndarray, u: np.ndarray, stuck: np.ndarray,
-                    v_c: np.ndarray, v_c_dot: np.ndarray) -> np.ndarray:
-    """Torques on the joints ``stuck`` (int64 indices) that hold them: zero acceleration.
+def held_state_derivative(km: KernelModel, x: np.ndarray, u: np.ndarray, stuck: np.ndarray,
+                          v_c: np.ndarray, v_c_dot: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """``(x_dot, u_held)``: :func:`state_derivative` with the joints ``stuck`` held.
 
-    ``zeta_dot = M^-1 (B u - C zeta - D zeta - g)`` is affine in those joints' torques
-    (joint torque j enters as ``e_(6+j)``): with ``a0`` the accelerations with their
-    torques in ``u`` set to zero, ``(M^-1)_(S,S) tau_S = -a0_S``. One kernel call: the
-    dynamics once, one Cholesky factor.
+    A held joint's torque is the brake's: the one that makes its acceleration zero.
+    ``zeta_dot = M^-1 (B u - C zeta - D zeta - g)`` is affine in those torques (joint
+    torque j enters as ``e_(6+j)``): with ``a0`` the accelerations with their torques set
+    to zero and ``G = (M^-1)_(S,S)``, ``tau_S = -G^-1 a0_S``, and
+    ``zeta_dot = a0 + M^-1 E_S tau_S``. The dynamics once, one Cholesky factor.
     """
     n_q = km.lengths.shape[0] - 1
     n_t = km.thruster_link.shape[0]
@@ -248,13 +250,13 @@ def holding_torques(km: KernelModel, x: np.ndarray, u: np.ndarray, stuck: np.nda
     r_rel, _, r_joint = chain_placements(q, km.axes, km.lengths)
     jac = link_jacobians(r_joint, km.axes, km.lengths)
     m, c, d, g = dynamics_terms(km, r_rel, r_joint, jac, nu_b, qd, rot_b, v_c, v_c_dot)
-    free = u.copy()
+    held = u.copy()
     n_s = stuck.shape[0]
     for s in range(n_s):
-        free[n_t + stuck[s]] = 0.0
+        held[n_t + stuck[s]] = 0.0
     n_z = 6 + n_q
     rhs = np.zeros((n_z, 1 + n_s))
-    rhs[:, 0] = generalized_force(km, jac, free) - c - d - g
+    rhs[:, 0] = generalized_force(km, jac, held) - c - d - g
     for s in range(n_s):
         rhs[6 + stuck[s], 1 + s] = 1.0
     low, _ = cholesky(m)
@@ -265,7 +267,18 @@ def holding_torques(km: KernelModel, x: np.ndarray, u: np.ndarray, stuck: np.nda
         a0[r] = -sol[6 + stuck[r], 0]
         for s in range(n_s):
             gain[r, s] = sol[6 + stuck[r], 1 + s]
-    return np.linalg.solve(gain, a0)
+    tau_s = np.linalg.solve(gain, a0)
+    zeta_dot = sol[:, 0].copy()
+    for s in range(n_s):
+        held[n_t + stuck[s]] = tau_s[s]
+        zeta_dot += tau_s[s] * sol[:, 1 + s]
+    xdot = np.empty_like(x)
+    z0 = POSE_SIZE + n_q
+    xdot[0:POSITION_SIZE] = rot_b @ nu_b[:3]
+    xdot[POSITION_SIZE:POSE_SIZE] = quat_rate(quat, nu_b[3:])
+    xdot[POSE_SIZE:z0] = qd
+    xdot[z0:] = zeta_dot
+    return xdot, held
 
 
 @kernel

@@ -21,7 +21,7 @@ from collections.abc import Callable
 import numpy as np
 
 from eely_model.arrays import KernelModel
-from eely_model.dynamics import state_derivative
+from eely_model.dynamics import held_state_derivative, state_derivative
 from eely_model.jit import kernel
 from eely_model.layout import POSE_SIZE, POSITION_SIZE
 
@@ -54,3 +54,23 @@ def plant_step(km: KernelModel, x: np.ndarray, u: np.ndarray, h: float,
     norm = np.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
     quat /= norm
     return out
+
+
+@kernel
+def held_plant_step(km: KernelModel, x: np.ndarray, u: np.ndarray, h: float,
+                    v_c: np.ndarray, v_c_dot: np.ndarray, stuck: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`plant_step` with the joints ``stuck`` held by a brake: ``(x_next, u_held)``.
+
+    The brake's torques (:func:`~eely_model.dynamics.held_state_derivative`) are found at
+    the step's start and held over the step with the rest of ``u``; the first stage
+    reuses that evaluation.
+    """
+    k1, held = held_state_derivative(km, x, u, stuck, v_c[0], v_c_dot[0])
+    k2 = state_derivative(km, x + 0.5 * h * k1, held, v_c[1], v_c_dot[1])
+    k3 = state_derivative(km, x + 0.75 * h * k2, held, v_c[2], v_c_dot[2])
+    out = x + h * (2.0 / 9.0 * k1 + 1.0 / 3.0 * k2 + 4.0 / 9.0 * k3)
+    quat = out[POSITION_SIZE:POSE_SIZE]
+    norm = np.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
+    quat /= norm
+    return out, held

@@ -31,13 +31,12 @@ from eely_model.actuation import (
 from eely_model.arrays import KernelModel, build_kernel_model
 from eely_model.dynamics import (
     dynamics_at_state,
-    holding_torques,
     mass_matrix_from_jacobians,
     state_derivative,
 )
 from eely_model.errors import StateError
 from eely_model.evaluation import evaluate_all, index_and_gradient
-from eely_model.integrators import STAGE_TIMES, plant_step
+from eely_model.integrators import STAGE_TIMES, held_plant_step, plant_step
 from eely_model.kinematics import (
     chain_placements,
     head_pose_of_state,
@@ -280,16 +279,20 @@ class EelyModel:
                           float(h), np.ascontiguousarray(v_c, dtype=float),
                           np.ascontiguousarray(v_c_dot, dtype=float))
 
-    def holding_torques(self, x: np.ndarray, u: np.ndarray, joints: np.ndarray,
-                        v_c: np.ndarray, v_c_dot: np.ndarray) -> np.ndarray:
-        """Torques [N m] on ``joints`` (0-based) that keep their accelerations zero at ``x``.
+    def step_held(self, x: np.ndarray, u: np.ndarray, h: float, v_c: np.ndarray,
+                  v_c_dot: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step_in_current` with ``joints`` (0-based) held by a brake.
 
-        The other inputs of ``u`` act as given; ``v_c``, ``v_c_dot`` (3,) the current.
+        Returns the next state and the input applied: ``u`` with the held joints' torques
+        replaced by the brake's, those that make their accelerations zero at the step's
+        start (held over the step).
         """
-        return holding_torques(self.kernel, self._state(x), self._vec(u, self.n_inputs, "u"),
-                               np.ascontiguousarray(joints, dtype=np.int64),
-                               np.ascontiguousarray(v_c, dtype=float).reshape(3),
-                               np.ascontiguousarray(v_c_dot, dtype=float).reshape(3))
+        if not (np.isfinite(h) and h > 0.0):
+            raise StateError(f"h: step must be a finite number > 0 s, got {h!r}")
+        return held_plant_step(self.kernel, self._state(x), self._vec(u, self.n_inputs, "u"),
+                               float(h), np.ascontiguousarray(v_c, dtype=float),
+                               np.ascontiguousarray(v_c_dot, dtype=float),
+                               np.ascontiguousarray(joints, dtype=np.int64))
 
     def kinetic_energy(self, x: np.ndarray) -> float:
         """``T = 1/2 zeta^T M(q) zeta`` [J]."""

@@ -179,33 +179,22 @@ class Plant:
         else:
             v_c, v_c_dot = self._still
         stuck = w.actuators.stuck(k) if w.actuators.joint_faults else []
-        if stuck:
+        if stuck:                            # the brake: the joint stays where it stopped
             for j in stuck:
                 self._stuck.setdefault(j, float(self.x[lay.q][j]))
-            delivered = self._holding(delivered, stuck, v_c[0], v_c_dot[0])
-        x = self.model.step_in_current(self.x, delivered, self.h, v_c, v_c_dot)
-        if stuck:                            # the brake: the joint stays where it stopped
+            x, delivered = self.model.step_held(self.x, delivered, self.h, v_c, v_c_dot,
+                                                np.array(stuck))
             q0 = lay.q.start
             qd0 = lay.q_dot.start
-            for j in stuck:
+            for j in stuck:                  # no drift over the step
                 x[q0 + j] = self._stuck[j]
                 x[qd0 + j] = 0.0
+        else:
+            x = self.model.step_in_current(self.x, delivered, self.h, v_c, v_c_dot)
         self.x = x
         self.delivered = delivered
         self.k += 1
 
-    def _holding(self, u: np.ndarray, stuck: list[int], v_c: np.ndarray,
-                 v_c_dot: np.ndarray) -> np.ndarray:
-        """``u`` with the stuck joints' torques replaced by the brake's holding torque.
-
-        The torque that makes their accelerations zero at the step's start
-        (:meth:`~eely_model.EelyModel.holding_torques`).
-        """
-        u = np.array(u, dtype=float)
-        n_t = self.model.n_thrusters
-        u[[n_t + j for j in stuck]] = self.model.holding_torques(self.x, u, np.array(stuck),
-                                                                 v_c, v_c_dot)
-        return u
 
 def world_description(scenario: Scenario, nominal: ModelParameters | None = None
                       ) -> dict[str, Any] | None:

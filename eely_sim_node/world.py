@@ -24,6 +24,7 @@ from scipy.signal import lfilter
 from scipy.special import ndtr, ndtri
 
 from eely_model.integrators import STAGE_TIMES
+from eely_model.jit import kernel
 from eely_model.layout import StateLayout
 from eely_model.parameters import ActuatorLimits, HydroCoefficients, ModelParameters
 from eely_model.world import (
@@ -367,22 +368,35 @@ class Actuators:
         """Delivered ``[forces (n_t); torques (n_q)]`` over step ``k`` for the command ``u``."""
         if self.identity:
             return u
-        m = self.model
-        n_t = self.n_t
-        out = np.minimum(np.maximum(u, self.u_min), self.u_max) if m.saturation else u.copy()
-        f_sat = out[:n_t]
-        if self.decay > 0.0:                 # [SPEC 11] exact first-order lag over the step
-            f_new = f_sat + self.decay * (self.f - f_sat)
-        else:
-            f_new = f_sat.copy()
-        if m.rate_limit:
-            f_new = self.f + np.minimum(np.maximum(f_new - self.f, -self.max_change),
-                                        self.max_change)
-        self.f = f_new
         if self._next_fault < len(self.thruster_faults):
             self.efficiency(k)
-        out[:n_t] = self.scale * f_new
-        return out
+        m = self.model
+        return deliver(u, self.u_min, self.u_max, m.saturation, self.f, self.decay,
+                       m.rate_limit, self.max_change, self.scale)
+
+
+@kernel
+def deliver(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray, saturate: bool,
+            f: np.ndarray, decay: float, rate_limit: bool, max_change: float,
+            scale: np.ndarray) -> np.ndarray:
+    """:meth:`Actuators.apply`'s arithmetic: the delivered input; ``f`` (n_t,) updated.
+
+    ``f_sat = clip(u, u_min, u_max)``; ``f_new = f_sat + decay (f - f_sat)`` [SPEC 11];
+    ``|f_new - f| <= max_change``; delivered ``scale * f_new``, torques ``clip(tau)``.
+    """
+    n_t = f.shape[0]
+    out = u.copy()
+    if saturate:
+        for i in range(u.shape[0]):
+            out[i] = min(max(u[i], u_min[i]), u_max[i])
+    for i in range(n_t):
+        f_sat = out[i]
+        f_new = f_sat + decay * (f[i] - f_sat) if decay > 0.0 else f_sat
+        if rate_limit:
+            f_new = f[i] + min(max(f_new - f[i], -max_change), max_change)
+        f[i] = f_new
+        out[i] = scale[i] * f_new
+    return out
 
 
 def _fault_step(t: float, h_ns: int) -> int:
@@ -494,7 +508,7 @@ class Sensors:
         scale = np.divide(np.sin(half), angle, out=np.full_like(angle, 0.5), where=angle > 0)
         self._rotations = np.concatenate([np.cos(half)[:, None], dth * scale[:, None]], axis=1)
         self._rotated = bool(np.any(angle > 0))
-        self._rotation_rows = self._rotations.tolist()
+        self._rows = np.zeros((BLOCK, self.lay.n_x), dtype=np.int64)
         if self.shifted:                    # the step each entry's given value was taken at
             ks = np.arange(b * BLOCK, (b + 1) * BLOCK)[:, None] - self.latency[None, :]
             taken = self.period[None, :] * (np.maximum(ks, 0) // self.period[None, :])
@@ -520,17 +534,32 @@ class Sensors:
                              f"from 0; reset() to start again)")
         self.k = k
         e, dq = self.error(k)
-        y = x + e                           # the quaternion entries of e are zero
-        if self._rotated:                   # p (x) exp(dtheta / 2): unit times unit
-            i = self._p.start
-            w1, x1, y1, z1 = x[i:i + 4].tolist()
-            w2, x2, y2, z2 = self._rotation_rows[k % BLOCK]
-            y[i:i + 4] = (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                          w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                          w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                          w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)
-        if self.shifted:                    # sample and hold, then latency
-            self.history[k % self.depth] = y
-            y = self.history[self._rows[k % BLOCK], self.columns]
+        y = sense(x, e, dq, self._p.start, self._rotated, self.shifted, self.history,
+                  k % self.depth, self._rows[k % BLOCK])
         self.last = y
         return y
+
+
+@kernel
+def sense(x: np.ndarray, e: np.ndarray, dq: np.ndarray, p0: int, rotate: bool, shifted: bool,
+          history: np.ndarray, slot: int, rows: np.ndarray) -> np.ndarray:
+    """:meth:`Sensors.measure`'s arithmetic: ``y = x + e`` and the attitude ``p (x) dq``.
+
+    Then, when ``shifted``, y is stored in ``history[slot]`` and each entry j is read back
+    from ``history[rows[j]]`` (sample and hold, latency).
+    """
+    y = x + e                             # the quaternion entries of e are zero
+    if rotate:                            # p (x) exp(dtheta / 2): unit times unit
+        w1, x1, y1, z1 = x[p0], x[p0 + 1], x[p0 + 2], x[p0 + 3]
+        w2, x2, y2, z2 = dq[0], dq[1], dq[2], dq[3]
+        y[p0] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+        y[p0 + 1] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+        y[p0 + 2] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+        y[p0 + 3] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    if not shifted:
+        return y
+    history[slot] = y
+    out = np.empty_like(y)
+    for j in range(y.shape[0]):
+        out[j] = history[rows[j], j]
+    return out
