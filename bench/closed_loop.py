@@ -141,8 +141,9 @@ def world_cost(duration: float, pairs: int) -> None:
     print(f"  every effect on / perfect world: {ratio:.3f}   (target <= 1.15; the thruster "
           f"fails at {duration / 4:g} s, the joint sticks at {duration / 2:g} s)")
     plant = {k: statistics.median(s["plant"] for s in v) for k, v in parts.items()}
-    print(f"  a stuck joint costs the plant {plant['stuck from t = 0'] - plant['no stuck joint']:.1f}"
-          f" us/step while it is stuck (its brake torque, from the first stage's dynamics)")
+    extra = plant["stuck from t = 0"] - plant["no stuck joint"]
+    print(f"  a stuck joint costs the plant {extra:.1f} us/step while it is stuck (its brake "
+          f"torque, from the first stage's dynamics)")
 
 if __name__ == "__main__":
     main()
