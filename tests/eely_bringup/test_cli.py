@@ -22,10 +22,10 @@ def test_eely_model_reports_a_bad_file(tmp_path, capsys):
     assert "eely: error:" in capsys.readouterr().err
 
 
-def test_eely_scenarios_lists_the_four(capsys):
+def test_eely_scenarios_lists_the_five(capsys):
     assert main(["scenarios"]) == 0
     out = capsys.readouterr().out
-    for sid in ("I.I", "I.II", "II", "III"):
+    for sid in ("I.I", "I.II", "II", "III", "IV"):
         assert re.search(rf"^{re.escape(sid)}\s", out, re.M)
     assert "sigma (set-based) > head" in out
 
@@ -50,8 +50,49 @@ def test_eely_sim_rejects_bad_overrides(tmp_path, capsys):
     assert main(["sim", "III", "--controller", "pid", "--out", str(tmp_path / "b"),
                  "--set", "durration=5"]) == 2
     assert "durration: unknown key" in capsys.readouterr().err
-    assert main(["sim", "IV", "--controller", "pid", "--out", str(tmp_path / "c")]) == 2
-    assert "unknown scenario 'IV'" in capsys.readouterr().err
+    assert main(["sim", "V", "--controller", "pid", "--out", str(tmp_path / "c")]) == 2
+    assert "unknown scenario 'V'" in capsys.readouterr().err
     assert main(["sim", "III", "--controller", "pid", "--out", str(tmp_path / "d"),
                  "--set", "gains.pid.head.kp=-3"]) == 2
     assert "pid.head.kp: must be in [0, inf)" in capsys.readouterr().err
+
+
+def test_eely_sim_in_an_imperfect_world(tmp_path, capsys):
+    """--set world.* reaches the plant: the seed picks the draw, metrics.json holds it, the
+    bag has ground truth and the delivered actuation; bad values stop before anything runs."""
+    import json
+
+    from eely_msgs_py import topics as T
+    from eely_msgs_py.bag import read_run_info
+    runs = {}
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        out = tmp_path / name
+        assert main(["sim", "IV", "--controller", "gsta", "--out", str(out), "--duration", "1",
+                     "--set", f"world.seed={seed}",
+                     "--set", "world.uncertainty.mass={dist: uniform, low: 0.99, high: 1.01}"]
+                    ) == 0
+        runs[name] = json.loads((out / "metrics.json").read_text())
+    report = capsys.readouterr().out
+    assert "| gsta | 3 | yes | completed |" in report
+    a, b, c = runs["a"], runs["b"], runs["c"]
+    assert a["world"]["seed"] == 3 and c["world"]["seed"] == 4
+    assert len(a["world"]["drawn"]["mass"]) == 9 and a["world"]["drawn"] == b["world"]["drawn"]
+    assert a["world"]["drawn"] != c["world"]["drawn"]
+    assert a["rmse"] == b["rmse"] and a["rmse"] != c["rmse"]
+    assert a["survived"] is True and a["world"]["actuators"]["thrust_n"] == [-30.0, 40.0]
+    assert read_run_info(tmp_path / "a" / "bag")["world"] == a["world"]
+    import yaml
+    meta = yaml.safe_load((tmp_path / "a" / "bag" / "metadata.yaml").read_text())
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    assert all(counts[t] == 500 for t in T.WORLD_TOPICS)
+    # the perfect world has none of them
+    assert main(["sim", "III", "--controller", "gsta", "--out", str(tmp_path / "p"),
+                 "--duration", "0.1"]) == 0
+    assert "world" not in json.loads((tmp_path / "p" / "metrics.json").read_text())
+    capsys.readouterr()
+    bad = tmp_path / "bad"
+    assert main(["sim", "IV", "--controller", "pid", "--out", str(bad),
+                 "--set", "world.current.speed.std=-1"]) == 2
+    assert "world.current.speed.std: must be in [0, 5], got -1" in capsys.readouterr().err
+    assert not bad.exists()                                # nothing ran, nothing written

@@ -214,6 +214,11 @@ def test_launch_options_are_checked():
     bad = eely(["launch", "I.I", "--controller", "pid", "--max-record-lag", "0", "--out",
                 "/tmp/never-written"], 64)
     assert bad.returncode != 0 and "--max-record-lag: must be in (0, inf)" in bad.stderr
+    bad = eely(["launch", "IV", "--controller", "pid", "--set", "world.seed=-1", "--out",
+                "/tmp/never-written"], 64)
+    assert bad.returncode == 2 and "world.seed: must be an integer in [0, 2^63)" in bad.stderr
+    from pathlib import Path
+    assert not Path("/tmp/never-written").exists()
 
 
 def test_a_hostile_node_on_the_domain_costs_the_run_nothing(tmp_path):

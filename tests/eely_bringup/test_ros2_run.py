@@ -90,7 +90,7 @@ def test_five_executables_one_by_one_run_scenario_iii_to_a_complete_bag(tmp_path
 
 
 @pytest.mark.parametrize("args,message", [
-    (["scenario:=IV"], "scenario: unknown scenario 'IV'"),
+    (["scenario:=V"], "scenario: unknown scenario 'V'"),
     (["duration:=-1.0"], "parameter duration: must be in [0, inf), got -1.0"),
     (["overrides:='{\"tasks.0.kind\": \"elbow\"}'"],
      "tasks[0].kind: must be head, joints or sigma"),

@@ -47,7 +47,8 @@ def test_bag_opens_with_rosbags_and_holds_every_step(tmp_path):
     out, result, _ = _run(tmp_path, "III", "pid", 0.2)
     with AnyReader([out / "bag"]) as reader:
         topics = {c.topic for c in reader.connections}
-        assert topics == set(T.TOPIC_TYPES) - {T.REFERENCE_JOINTS, T.REFERENCE_SIGMA}
+        assert topics == (set(T.TOPIC_TYPES) - {T.REFERENCE_JOINTS, T.REFERENCE_SIGMA}
+                          - set(T.WORLD_TOPICS))
         n: dict[str, int] = {}
         for conn, _stamp, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)
@@ -117,3 +118,26 @@ def test_foreign_messages_in_a_bag_cost_nothing_and_are_counted(tmp_path):
     assert written.pop("foreign_messages") == {}
     assert got == written
     assert "do not belong to the run" in (dirty / "report.md").read_text()
+
+
+def test_the_controller_keeps_its_nominal_model():
+    """A world changes the plant's parameters, never the controller's."""
+    from eely_bringup.runner import build_run
+    from eely_model import EelyModel, load_parameters
+    from eely_model.scenario import load_scenario
+    from eely_osf_controller import load_gains
+    objs = build_run(load_scenario("IV", duration=1.0), "gsta", load_gains())
+    nominal = load_parameters()
+    assert objs.controller.model.params.links == nominal.links
+    assert objs.plant.model.params.links != nominal.links
+    assert isinstance(objs.plant.model, EelyModel)
+
+
+def test_world_topics_belong_to_a_run_with_a_world():
+    from eely_bringup.runner import run_topics
+    from eely_model.scenario import load_scenario
+    from eely_msgs_py import topics as T
+    assert not set(T.WORLD_TOPICS) & set(run_topics(load_scenario("III")))
+    assert set(T.WORLD_TOPICS) <= set(run_topics(load_scenario("IV")))
+    assert set(run_topics(load_scenario("IV"))) - set(T.WORLD_TOPICS) == set(
+        run_topics(load_scenario("III")))

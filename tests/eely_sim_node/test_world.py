@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from eely_model import EelyModel, load_parameters
+from eely_model import load_parameters
 from eely_model.errors import ScenarioError
 from eely_model.layout import layout
 from eely_model.lie import quat_multiply
@@ -378,14 +378,3 @@ def test_parameter_file_actuator_limits_are_validated(tmp_path):
     bad.write_text(yaml.safe_dump(data))
     with pytest.raises(ParameterError, match=r"actuator_limits.time_constant_s"):
         load_parameters(bad)
-
-
-def test_the_controller_keeps_its_nominal_model():
-    """A world changes the plant's parameters, never the controller's."""
-    from eely_bringup.runner import build_run
-    from eely_osf_controller import load_gains
-    objs = build_run(load_scenario("IV", duration=1.0), "gsta", load_gains())
-    nominal = load_parameters()
-    assert objs.controller.model.params.links == nominal.links
-    assert objs.plant.model.params.links != nominal.links
-    assert isinstance(objs.plant.model, EelyModel)
