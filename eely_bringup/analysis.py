@@ -41,6 +41,10 @@ SETTLED_S = 10.0
 HEAD_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
 EVENT_TOPICS = {T.SIM_STATUS}
 """Topics published when their content changes, not at every step (not aligned with t)."""
+GAPPED_TOPICS = frozenset({T.ACTUATORS, T.APPLIED_ACTUATORS})
+"""Per-step topics that may miss a step without taking it out of the run's time line: a
+command the simulator rejected (beyond its limits, counted in ``rejected_commands``) is
+not the run's, and the step it answered stays; its row is NaN."""
 
 
 @dataclass
@@ -94,14 +98,22 @@ def load_run(run_dir: str | Path) -> RunData:
         events[topic] = {"stamp": np.array(stamps, dtype=np.int64)[order],
                          **{k: np.array(v)[order] for k, v in slots.items()}}
     common = np.array(raw[T.HEAD][0], dtype=np.int64)
-    for stamps, _ in raw.values():
-        common = np.intersect1d(common, np.array(stamps, dtype=np.int64))
+    for topic, (stamps, _) in raw.items():
+        if topic not in GAPPED_TOPICS:
+            common = np.intersect1d(common, np.array(stamps, dtype=np.int64))
     series: dict[str, dict[str, np.ndarray]] = {}
     for topic, (stamps, slots) in raw.items():
         st = np.array(stamps, dtype=np.int64)     # in arrival order: sort, then align
         order = np.argsort(st, kind="stable")
-        idx = order[np.searchsorted(st[order], common)]
-        series[topic] = {k: np.array(v)[idx] for k, v in slots.items()}
+        pos = np.minimum(np.searchsorted(st[order], common), max(st.size - 1, 0))
+        idx = order[pos]
+        if topic in GAPPED_TOPICS:                # a step without one: NaN
+            hit = st[idx] == common
+            series[topic] = {k: np.where(hit.reshape(-1, *([1] * (np.ndim(v[0])))),
+                                         np.array(v)[idx], np.nan)
+                             for k, v in slots.items()}
+        else:
+            series[topic] = {k: np.array(v)[idx] for k, v in slots.items()}
     base = common
     return RunData(info, base / 1e9, series, events, dict(sorted(foreign.items())))
 
@@ -279,6 +291,8 @@ def actuation_metrics(run: RunData) -> dict[str, Any] | None:
     command = run.series[T.ACTUATORS]["effort"]
     act = (run.info.get("world") or {}).get("actuators")
     n_t = len(run.info["thruster_names"])
+    gap = np.isnan(command).any(axis=1) | np.isnan(delivered).any(axis=1)
+    command, delivered = command[~gap], delivered[~gap]
     out: dict[str, Any] = {"max_shortfall": float(np.max(np.abs(command - delivered)))
                            if command.size else None,
                            "mean_abs_thrust_n": np.mean(np.abs(delivered[:, :n_t]), axis=0

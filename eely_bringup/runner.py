@@ -35,6 +35,7 @@ from eely_model.scenario import Scenario, initial_state
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import BagWriter
+from eely_msgs_py.codec import command_accepted
 from eely_osf_controller import Gains, OSFController, SetBasedSupervisor, TaskSpec, task_specs
 from eely_osf_controller.loop import InputSync, SupervisorLoop, active_mask
 from eely_reference import ReferenceGenerator
@@ -167,6 +168,7 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
     lay = model.layout
     n_t = model.n_thrusters
     world = plant.world is not None
+    rejected = 0
     recorded_refs = [(kind, topic) for kind, topic in T.REFERENCE_TOPICS.items()
                      if kind in sc.scheduled_kinds]
     shares = dict.fromkeys(PARTS, 0.0)
@@ -220,11 +222,15 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
                 bag.write(T.CONTROLLER_STATUS, st,
                           msg.controller(st, out.e, out.e_dot, out.sigma, out.sigma_dot))
                 bag.write(T.ACTUATORS, st, msg.actuators(st, out.u))
-                counts = loop.status_due(0)        # published when the counts change
+                counts = loop.status_due(rejected)  # published when the counts change
                 if counts is not None:
                     bag.write(T.SIM_STATUS, st, msg.sim_status(st, *counts))
             t4 = clock()
-            going_on = loop.command(st, out.u)
+            if command_accepted(msg, out.u):
+                going_on = loop.command(st, out.u)
+            else:                              # as the simulator node: rejected, the policy
+                rejected += 1
+                going_on = loop.timeout()
             if world and bag is not None and k % every == 0:   # delivered over step k
                 bag.write(T.APPLIED_ACTUATORS, st,
                           msg.actuators(st, plant.delivered, T.APPLIED_ACTUATORS))
@@ -247,7 +253,7 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
     except (EelyModelError, FloatingPointError, np.linalg.LinAlgError) as exc:
         result.status, result.reason = "diverged", f"{exc} at t = {plant.k * plant.h:.3f} s"
     if bag is not None and result.steps > 0:     # the end, as the simulator node marks it
-        counts = loop.status_due(0, final=True)
+        counts = loop.status_due(rejected, final=True)
         bag.write(T.SIM_STATUS, plant.stamp_ns,
                   msg.sim_status(plant.stamp_ns, *counts or (0, 0, 0)))
     result.wall_s = clock() - t_start

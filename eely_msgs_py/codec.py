@@ -144,8 +144,20 @@ def _named_arrays(data: bytes | memoryview, topic: str, names: Sequence[str],
 # ---------------------------------------------------------------------- command
 
 @functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=8)
 def _command_bounds(n_t: int, n_q: int, limits: InputLimits) -> np.ndarray:
     return np.concatenate([np.full(n_t, limits.max_thrust), np.full(n_q, limits.max_torque)])
+
+
+def command_accepted(msgs: RunMessages, u: np.ndarray, limits: InputLimits = DEFAULT_LIMITS
+                     ) -> bool:
+    """Whether the simulator accepts the command values ``u`` (finite, within ``limits``).
+
+    What :func:`decode_command` checks of the values; the in-process runner asks it so
+    that it rejects what the simulator node rejects.
+    """
+    return u.shape == (len(msgs.thruster_names) + len(msgs.joint_names),) and within(
+        u, _command_bounds(len(msgs.thruster_names), len(msgs.joint_names), limits))
 
 
 def decode_command(msgs: RunMessages, data: bytes | memoryview,

@@ -69,7 +69,9 @@ def test_in_process_runs_are_deterministic(tmp_path):
 
 def test_divergence_stops_with_a_readable_bag_and_says_so(tmp_path):
     sc = load_scenario("I.II", {"duration": 20.0})
-    gains = load_gains(overrides={"pid": {"head": {"kp": 1e9, "kd": 0.0, "ki": 1e9}}})
+    # unstable gains whose commands stay within the simulator's limits (absurd ones are
+    # rejected and the last valid command held, as the simulator node does)
+    gains = load_gains(overrides={"pid": {"head": {"kp": 1e4, "kd": 0.0, "ki": 1e4}}})
     objs = build_run(sc, "pid", gains)
     with pytest.raises(RunError, match="diverged"):
         run_to_directory(objs, tmp_path / "bad")
@@ -141,3 +143,17 @@ def test_world_topics_belong_to_a_run_with_a_world():
     assert set(T.WORLD_TOPICS) <= set(run_topics(load_scenario("IV")))
     assert set(run_topics(load_scenario("IV"))) - set(T.WORLD_TOPICS) == set(
         run_topics(load_scenario("III")))
+
+
+def test_commands_beyond_the_simulators_limits_are_rejected_as_the_node_does(tmp_path):
+    """Absurd commands (here > 1000 N) are not applied in-process either: each is rejected,
+    the last valid command is held (the simulator node's policy), both are counted, and the
+    analysis keeps every step of the run (the rejected command's row is NaN)."""
+    sc = load_scenario("I.II", {"duration": 2.0})
+    gains = load_gains(overrides={"pid": {"head": {"kp": 1e9, "kd": 0.0, "ki": 1e9}}})
+    objs = build_run(sc, "pid", gains)
+    run_to_directory(objs, tmp_path / "run")
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert m["status"] == "completed" and m["recorded_steps"] == 1000
+    assert m["rejected_commands"] > 0 and m["command_timeouts"] == m["rejected_commands"]
+    assert m["foreign_messages"]["/eely/cmd/actuators"] == m["rejected_commands"]

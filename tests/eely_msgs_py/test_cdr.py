@@ -39,6 +39,9 @@ def _all(msgs, rng, stamp):
         T.CONTROLLER_STATUS: msgs.controller(stamp, rng.normal(size=7), rng.normal(size=7),
                                              0.2, 0.01),
         T.SIM_STATUS: msgs.sim_status(stamp, 3, 1),
+        T.GROUND_TRUTH_ODOMETRY: msgs.odometry(stamp, x, T.GROUND_TRUTH_ODOMETRY),
+        T.GROUND_TRUTH_JOINTS: msgs.joints(stamp, x, rng.normal(size=8), T.GROUND_TRUTH_JOINTS),
+        T.APPLIED_ACTUATORS: msgs.actuators(stamp, rng.normal(size=15), T.APPLIED_ACTUATORS),
     }
 
 
