@@ -464,7 +464,10 @@ def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
 
 
 def plot_run(run: RunData, out_dir: Path) -> list[Path]:
-    """Plots of SPEC 8: task errors, sigma and mode, actuator commands, 3-D head path."""
+    """Plots of SPEC 8: task errors, sigma and mode, actuator commands, 3-D head path.
+
+    In a world the actuator plot also shows what was delivered (dashed).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -528,10 +531,18 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
     u = run.series[T.ACTUATORS]["effort"][::stride]
     n_t = len(run.info["thruster_names"])
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.2), sharex=True)
+    delivered = (run.series[T.APPLIED_ACTUATORS]["effort"][::stride]
+                 if run.has(T.APPLIED_ACTUATORS) else None)
     for i in range(n_t):
-        axes[0].plot(t, u[:, i], lw=0.7, label=run.info["thruster_names"][i])
+        line, = axes[0].plot(t, u[:, i], lw=0.7, label=run.info["thruster_names"][i])
+        if delivered is not None:               # in a world: what was delivered, dashed
+            axes[0].plot(t, delivered[:, i], lw=0.7, ls="--", color=line.get_color())
     for i in range(u.shape[1] - n_t):
-        axes[1].plot(t, u[:, n_t + i], lw=0.7, label=run.info["joint_names"][i])
+        line, = axes[1].plot(t, u[:, n_t + i], lw=0.7, label=run.info["joint_names"][i])
+        if delivered is not None:
+            axes[1].plot(t, delivered[:, n_t + i], lw=0.7, ls="--", color=line.get_color())
+    if delivered is not None:
+        axes[0].set_title("commanded (solid) and delivered (dashed)", fontsize=8, loc="right")
     axes[0].set_ylabel("thruster force [N]")
     axes[1].set_ylabel("joint torque [N m]")
     axes[1].set_xlabel("t [s]")
