@@ -130,14 +130,23 @@ class RunResult:
 
 def run_info(objs: RunObjects, steps: int, record_every: int) -> dict[str, Any]:
     """Run description stored in the bag (so that reports need the bag alone)."""
-    return describe_run(objs.scenario, objs.law, objs.messages, steps, record_every)
+    plant_world = objs.plant.world
+    return describe_run(objs.scenario, objs.law, objs.messages, steps, record_every,
+                        None if plant_world is None else plant_world.describe())
 
 
 def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int,
-                 record_every: int = 1) -> dict[str, Any]:
-    """The run description of a scenario run with a law (the bag's ``eely_run``)."""
+                 record_every: int = 1, world: dict[str, Any] | None = None
+                 ) -> dict[str, Any]:
+    """The run description of a scenario run with a law (the bag's ``eely_run``).
+
+    ``world``: the plant's world description if at hand (default: drawn again from the
+    scenario, :func:`~eely_sim_node.plant.world_description`, the same values).
+    """
     sup = scenario.set_based_task
-    world = {} if scenario.world is None else {"world": world_description(scenario)}
+    if scenario.world is not None and world is None:
+        world = world_description(scenario)
+    world_entry = {} if world is None else {"world": world}
     return {"scenario": scenario.id, "title": scenario.title, "controller": law,
             "duration_s": scenario.duration, "step_s": scenario.step, "steps": steps,
             "record_every": record_every,
@@ -145,7 +154,7 @@ def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int
             "sigma_min": sup.sigma_min if sup else None,
             "joint_names": list(messages.joint_names),
             "thruster_names": list(messages.thruster_names),
-            "components": list(messages.components), **world}
+            "components": list(messages.components), **world_entry}
 
 
 def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,

@@ -47,6 +47,16 @@ def plant_step(km: KernelModel, x: np.ndarray, u: np.ndarray, h: float,
     ``t, t + h/2, t + 3h/4`` (inertial frame, [m/s], [m/s^2]).
     """
     k1 = state_derivative(km, x, u, v_c[0], v_c_dot[0])
+    return _later_stages(km, x, u, h, v_c, v_c_dot, k1)
+
+
+@kernel
+def _later_stages(km: KernelModel, x: np.ndarray, u: np.ndarray, h: float, v_c: np.ndarray,
+                  v_c_dot: np.ndarray, k1: np.ndarray) -> np.ndarray:
+    """Stages 2 and 3 from the first stage's ``k1``, combined, the quaternion renormalised.
+
+    The Butcher tableau of the module docstring; ``u`` held over the step.
+    """
     k2 = state_derivative(km, x + 0.5 * h * k1, u, v_c[1], v_c_dot[1])
     k3 = state_derivative(km, x + 0.75 * h * k2, u, v_c[2], v_c_dot[2])
     out = x + h * (2.0 / 9.0 * k1 + 1.0 / 3.0 * k2 + 4.0 / 9.0 * k3)
@@ -67,10 +77,4 @@ def held_plant_step(km: KernelModel, x: np.ndarray, u: np.ndarray, h: float,
     reuses that evaluation.
     """
     k1, held = held_state_derivative(km, x, u, stuck, v_c[0], v_c_dot[0])
-    k2 = state_derivative(km, x + 0.5 * h * k1, held, v_c[1], v_c_dot[1])
-    k3 = state_derivative(km, x + 0.75 * h * k2, held, v_c[2], v_c_dot[2])
-    out = x + h * (2.0 / 9.0 * k1 + 1.0 / 3.0 * k2 + 4.0 / 9.0 * k3)
-    quat = out[POSITION_SIZE:POSE_SIZE]
-    norm = np.sqrt(quat[0] ** 2 + quat[1] ** 2 + quat[2] ** 2 + quat[3] ** 2)
-    quat /= norm
-    return out, held
+    return _later_stages(km, x, held, h, v_c, v_c_dot, k1), held

@@ -32,6 +32,9 @@ import numpy as np
 import yaml
 
 from eely_model.errors import ScenarioError
+from eely_model.fields import mapping as _mapping
+from eely_model.fields import number as _number
+from eely_model.fields import unknown as _unknown
 from eely_model.files import read_yaml_mapping
 from eely_model.world import World, world_from_dict
 
@@ -321,35 +324,10 @@ def overrides_from_json(text: str, field: str = "overrides") -> dict[str, Any]:
     return over
 
 
-def _unknown(data: Mapping[str, Any], allowed: set[str], field: str) -> None:
-    extra = sorted(set(data) - allowed)
-    if extra:
-        where = f"{field}.{extra[0]}" if field else extra[0]
-        raise ScenarioError(where, f"unknown key; allowed: {', '.join(sorted(allowed))}")
-
-
-def _number(v: Any, field: str, low: float = -math.inf, high: float = math.inf,
-            low_open: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise ScenarioError(field, f"must be a number, got {v!r}")
-    x = float(v)
-    ok = math.isfinite(x) and (x > low if low_open else x >= low) and x <= high
-    if not ok:
-        lo = "(" if low_open else "["
-        raise ScenarioError(field, f"must be in {lo}{low:g}, {high:g}], got {x:g}")
-    return x
-
-
 def _vector(v: Any, n: int, field: str, bound: float = 1e6) -> tuple[float, ...]:
     if not isinstance(v, list | tuple) or len(v) != n:
         raise ScenarioError(field, f"must be a list of {n} numbers, got {v!r}")
     return tuple(_number(x, f"{field}[{i}]", -bound, bound) for i, x in enumerate(v))
-
-
-def _mapping(v: Any, field: str) -> Mapping[str, Any]:
-    if not isinstance(v, Mapping):
-        raise ScenarioError(field, f"must be a mapping, got {v!r}")
-    return v
 
 
 def _shape(v: Any, field: str) -> tuple[float, ...]:
@@ -398,7 +376,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
     world = None
     if "world" in data:
         thrusters, joints = _actuator_names()
-        world = world_from_dict(data["world"], step, duration, thrusters, joints)
+        world = world_from_dict(data["world"], step, thrusters, joints)
         if world.current is not None and any(current):
             raise ScenarioError("world.current", "give the current once: either the constant "
                                 "`current` or `world.current`, not both")

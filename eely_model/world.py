@@ -33,6 +33,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from eely_model.errors import ScenarioError
+from eely_model.fields import keyed_mapping as _keyed
+from eely_model.fields import number as _number
 
 DISTRIBUTIONS = ("fixed", "uniform", "normal", "truncated_normal")
 """Kinds of :class:`Distribution`."""
@@ -237,28 +239,6 @@ _FAULT_KEYS = {"thruster", "joint", "t", "efficiency", "stuck"}
 _SENSOR_KEYS = {"noise_std", "bias_std", "bias_time_constant_s", "rate_hz", "latency_steps"}
 
 
-def _num(v: Any, field: str, low: float = -math.inf, high: float = math.inf,
-         low_open: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise ScenarioError(field, f"must be a number in {'(' if low_open else '['}{low:g}, "
-                            f"{high:g}], got {v!r}")
-    x = float(v)
-    if not (math.isfinite(x) and (x > low if low_open else x >= low) and x <= high):
-        raise ScenarioError(field, f"must be in {'(' if low_open else '['}{low:g}, {high:g}], "
-                            f"got {v!r}")
-    return x
-
-
-def _map(v: Any, field: str, allowed: set[str]) -> Mapping[str, Any]:
-    if not isinstance(v, Mapping):
-        raise ScenarioError(field, f"must be a mapping, got {v!r}")
-    extra = sorted(set(v) - allowed)
-    if extra:
-        raise ScenarioError(f"{field}.{extra[0]}",
-                            f"unknown key; allowed: {', '.join(sorted(allowed))}")
-    return v
-
-
 def _flag(v: Any, field: str) -> bool:
     if not isinstance(v, bool):
         raise ScenarioError(field, f"must be true or false, got {v!r}")
@@ -273,32 +253,32 @@ def distribution(v: Any, field: str, low: float, high: float, scale: float = 1.0
     accepted where the range is; otherwise use ``truncated_normal``.
     """
     if not isinstance(v, Mapping):
-        return Distribution("fixed", _num(v, field, low, high) * scale)
+        return Distribution("fixed", _number(v, field, low, high) * scale)
     kind = v.get("dist")
     if kind not in DISTRIBUTIONS[1:]:
         raise ScenarioError(f"{field}.dist", f"must be one of {', '.join(DISTRIBUTIONS[1:])} "
                             f"(or give a number), got {kind!r}")
     keys = {"uniform": {"low", "high"}, "normal": {"mean", "std"},
             "truncated_normal": {"mean", "std", "low", "high"}}[kind]
-    _map(v, field, keys | {"dist"})
+    _keyed(v, field, keys | {"dist"})
     for k in sorted(keys):
         if k not in v:
             raise ScenarioError(f"{field}.{k}", f"missing (a {kind} law takes "
                                 f"{', '.join(sorted(keys))})")
     if kind == "uniform":
-        lo = _num(v["low"], f"{field}.low", low, high)
-        hi = _num(v["high"], f"{field}.high", lo, high)
+        lo = _number(v["low"], f"{field}.low", low, high)
+        hi = _number(v["high"], f"{field}.high", lo, high)
         return Distribution(kind, lo * scale, hi * scale, lo * scale, hi * scale)
-    std = _num(v["std"], f"{field}.std", 0.0, max(high - low, 0.0))
+    std = _number(v["std"], f"{field}.std", 0.0, max(high - low, 0.0))
     if kind == "normal":
         if std > 0 and (math.isfinite(low) or math.isfinite(high)):
             raise ScenarioError(f"{field}.dist", f"a normal law is unbounded and draws must "
                                 f"lie in [{low:g}, {high:g}]: use truncated_normal")
-        mean = _num(v["mean"], f"{field}.mean", low, high)
+        mean = _number(v["mean"], f"{field}.mean", low, high)
         return Distribution(kind, mean * scale, std * scale)
-    lo = _num(v["low"], f"{field}.low", low, high)
-    hi = _num(v["high"], f"{field}.high", lo, high, low_open=True)
-    mean = _num(v["mean"], f"{field}.mean", lo, hi)
+    lo = _number(v["low"], f"{field}.low", low, high)
+    hi = _number(v["high"], f"{field}.high", lo, high, low_open=True)
+    mean = _number(v["mean"], f"{field}.mean", lo, hi)
     if std <= 0:
         raise ScenarioError(f"{field}.std", f"must be in (0, {high - low:g}] for a truncated "
                             f"normal law, got {std:g}")
@@ -307,22 +287,22 @@ def distribution(v: Any, field: str, low: float, high: float, scale: float = 1.0
 
 def _gauss_markov(v: Any, field: str, low: float, high: float, scale: float) -> GaussMarkov:
     if not isinstance(v, Mapping):
-        return GaussMarkov(_num(v, field, low, high) * scale, 0.0, 60.0, low * scale,
+        return GaussMarkov(_number(v, field, low, high) * scale, 0.0, 60.0, low * scale,
                            high * scale)
-    _map(v, field, _GM_KEYS)
+    _keyed(v, field, _GM_KEYS)
     if "mean" not in v:
         raise ScenarioError(f"{field}.mean", "missing")
-    lo = _num(v.get("min", low), f"{field}.min", low, high)
-    hi = _num(v.get("max", high), f"{field}.max", lo, high)
-    mean = _num(v["mean"], f"{field}.mean", lo, hi)
-    std = _num(v.get("std", 0.0), f"{field}.std", 0.0, high - low)
-    tc = _num(v.get("time_constant_s", 60.0), f"{field}.time_constant_s", 0.0, 1e6,
+    lo = _number(v.get("min", low), f"{field}.min", low, high)
+    hi = _number(v.get("max", high), f"{field}.max", lo, high)
+    mean = _number(v["mean"], f"{field}.mean", lo, hi)
+    std = _number(v.get("std", 0.0), f"{field}.std", 0.0, high - low)
+    tc = _number(v.get("time_constant_s", 60.0), f"{field}.time_constant_s", 0.0, 1e6,
               low_open=True)
     return GaussMarkov(mean * scale, std * scale, tc, lo * scale, hi * scale)
 
 
 def _current(v: Any, field: str) -> CurrentModel:
-    m = _map(v, field, _CURRENT_KEYS)
+    m = _keyed(v, field, _CURRENT_KEYS)
     if "speed" not in m:
         raise ScenarioError(f"{field}.speed", "missing (a number [m/s] or a Gauss-Markov "
                             "mapping {mean, std, time_constant_s, min, max})")
@@ -333,9 +313,9 @@ def _current(v: Any, field: str) -> CurrentModel:
                                 -360.0, 360.0, rad),
         elevation=_gauss_markov(m.get("elevation_deg", 0.0), f"{field}.elevation_deg",
                                 -90.0, 90.0, rad),
-        depth_gradient=_num(m.get("depth_gradient_per_m", 0.0),
+        depth_gradient=_number(m.get("depth_gradient_per_m", 0.0),
                             f"{field}.depth_gradient_per_m", -10.0, 10.0),
-        reference_depth=_num(m.get("reference_depth_m", 0.0), f"{field}.reference_depth_m",
+        reference_depth=_number(m.get("reference_depth_m", 0.0), f"{field}.reference_depth_m",
                              -1e4, 1e4))
 
 
@@ -348,17 +328,17 @@ def _index(v: Any, field: str, names: tuple[str, ...], what: str) -> int:
                         f"[1, {len(names)}], got {v!r}")
 
 
-def _fault(v: Any, field: str, duration: float, thrusters: tuple[str, ...],
+def _fault(v: Any, field: str, thrusters: tuple[str, ...],
            joints: tuple[str, ...]) -> Fault:
-    m = _map(v, field, _FAULT_KEYS)
+    m = _keyed(v, field, _FAULT_KEYS)
     if ("thruster" in m) == ("joint" in m):
         raise ScenarioError(field, "give exactly one of thruster and joint")
-    t = _num(m.get("t"), f"{field}.t", 0.0, 1e6)
+    t = _number(m.get("t"), f"{field}.t", 0.0, 1e6)
     if "thruster" in m:
         if "stuck" in m:
             raise ScenarioError(f"{field}.stuck", "only a joint gets stuck; a thruster takes "
                                 "an efficiency")
-        eff = _num(m.get("efficiency", 0.0), f"{field}.efficiency", 0.0, 1.0)
+        eff = _number(m.get("efficiency", 0.0), f"{field}.efficiency", 0.0, 1.0)
         return Fault("thruster", _index(m["thruster"], f"{field}.thruster", thrusters,
                                         "thruster"), t, eff)
     if "efficiency" in m:
@@ -369,19 +349,19 @@ def _fault(v: Any, field: str, duration: float, thrusters: tuple[str, ...],
     return Fault("joint", _index(m["joint"], f"{field}.joint", joints, "joint"), t)
 
 
-def _actuators(v: Any, field: str, duration: float, thrusters: tuple[str, ...],
+def _actuators(v: Any, field: str, thrusters: tuple[str, ...],
                joints: tuple[str, ...]) -> ActuatorModel:
-    m = _map(v, field, _ACTUATOR_KEYS)
+    m = _keyed(v, field, _ACTUATOR_KEYS)
 
     def opt(key: str, low: float, high: float, low_open: bool = False) -> float | None:
-        return None if key not in m else _num(m[key], f"{field}.{key}", low, high, low_open)
+        return None if key not in m else _number(m[key], f"{field}.{key}", low, high, low_open)
 
     thrust_min = opt("thrust_min_n", -1e4, 0.0)
     thrust_max = opt("thrust_max_n", 0.0, 1e4, low_open=True)
     faults_raw = m.get("faults", [])
     if not isinstance(faults_raw, list):
         raise ScenarioError(f"{field}.faults", f"must be a list of faults, got {faults_raw!r}")
-    faults = tuple(sorted((_fault(f, f"{field}.faults[{i}]", duration, thrusters, joints)
+    faults = tuple(sorted((_fault(f, f"{field}.faults[{i}]", thrusters, joints)
                            for i, f in enumerate(faults_raw)), key=lambda f: f.t))
     return ActuatorModel(
         saturation=_flag(m.get("saturation", True), f"{field}.saturation"),
@@ -394,14 +374,14 @@ def _actuators(v: Any, field: str, duration: float, thrusters: tuple[str, ...],
 
 
 def _sensors(v: Any, field: str, step: float) -> dict[str, SensorChannel]:
-    m = _map(v, field, set(SENSOR_CHANNELS))
+    m = _keyed(v, field, set(SENSOR_CHANNELS))
     out = {}
     rate_max = 1.0 / step
     for key, raw in m.items():
         name, scale, _ = SENSOR_CHANNELS[key]
         f = f"{field}.{key}"
-        c = _map(raw, f, _SENSOR_KEYS)
-        rate = _num(c.get("rate_hz", rate_max), f"{f}.rate_hz", 0.0, rate_max * (1 + 1e-9),
+        c = _keyed(raw, f, _SENSOR_KEYS)
+        rate = _number(c.get("rate_hz", rate_max), f"{f}.rate_hz", 0.0, rate_max * (1 + 1e-9),
                     low_open=True)
         period = max(1, round(rate_max / rate))
         if abs(period * rate - rate_max) > 1e-6 * rate_max:
@@ -412,28 +392,28 @@ def _sensors(v: Any, field: str, step: float) -> dict[str, SensorChannel]:
             raise ScenarioError(f"{f}.latency_steps", f"must be an integer in [0, 10000], "
                                 f"got {lat!r}")
         out[name] = SensorChannel(
-            noise_std=_num(c.get("noise_std", 0.0), f"{f}.noise_std", 0.0, 1e3) * scale,
-            bias_std=_num(c.get("bias_std", 0.0), f"{f}.bias_std", 0.0, 1e3) * scale,
-            bias_time_constant=_num(c.get("bias_time_constant_s", 100.0),
+            noise_std=_number(c.get("noise_std", 0.0), f"{f}.noise_std", 0.0, 1e3) * scale,
+            bias_std=_number(c.get("bias_std", 0.0), f"{f}.bias_std", 0.0, 1e3) * scale,
+            bias_time_constant=_number(c.get("bias_time_constant_s", 100.0),
                                     f"{f}.bias_time_constant_s", 0.0, 1e6, low_open=True),
             period_steps=period, latency_steps=lat)
     return out
 
 
-def world_from_dict(data: Any, step: float, duration: float, thrusters: tuple[str, ...],
+def world_from_dict(data: Any, step: float, thrusters: tuple[str, ...],
                     joints: tuple[str, ...], field: str = "world") -> World:
     """Validate a ``world`` mapping (file units) into a :class:`World`.
 
     ``thrusters`` and ``joints`` are the names faults may refer to; ``step`` [s] bounds the
     sensor rates.
     """
-    m = _map(data, field, _WORLD_KEYS)
+    m = _keyed(data, field, _WORLD_KEYS)
     seed = m.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
         raise ScenarioError(f"{field}.seed", f"must be an integer in [0, 2^63), got {seed!r}")
     unc = None
     if "uncertainty" in m:
-        u = _map(m["uncertainty"], f"{field}.uncertainty", set(UNCERTAINTY_FIELDS))
+        u = _keyed(m["uncertainty"], f"{field}.uncertainty", set(UNCERTAINTY_FIELDS))
         unc = Uncertainty(**{attr: distribution(u[key], f"{field}.uncertainty.{key}", lo, hi,
                                                 scale)
                              for key, (attr, scale, lo, hi) in UNCERTAINTY_FIELDS.items()
@@ -441,6 +421,6 @@ def world_from_dict(data: Any, step: float, duration: float, thrusters: tuple[st
     return World(
         seed=seed, uncertainty=unc,
         current=_current(m["current"], f"{field}.current") if "current" in m else None,
-        actuators=(_actuators(m["actuators"], f"{field}.actuators", duration, thrusters,
+        actuators=(_actuators(m["actuators"], f"{field}.actuators", thrusters,
                               joints) if "actuators" in m else None),
         sensors=_sensors(m["sensors"], f"{field}.sensors", step) if "sensors" in m else None)

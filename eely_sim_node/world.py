@@ -457,7 +457,6 @@ class Sensors:
         self.period = period
         self.latency = latency
         self.depth = int((latency + period).max())   # oldest sample still given: k - L - P + 1
-        self.columns = np.arange(n_x)
         self.shifted = bool(np.any(period > 1) or np.any(latency > 0))
         self._p = slice(lay.p_b.start, lay.p_b.stop)
         self.reset()
@@ -508,11 +507,12 @@ class Sensors:
         scale = np.divide(np.sin(half), angle, out=np.full_like(angle, 0.5), where=angle > 0)
         self._rotations = np.concatenate([np.cos(half)[:, None], dth * scale[:, None]], axis=1)
         self._rotated = bool(np.any(angle > 0))
-        self._rows = np.zeros((BLOCK, self.lay.n_x), dtype=np.int64)
         if self.shifted:                    # the step each entry's given value was taken at
             ks = np.arange(b * BLOCK, (b + 1) * BLOCK)[:, None] - self.latency[None, :]
             taken = self.period[None, :] * (np.maximum(ks, 0) // self.period[None, :])
             self._rows = np.ascontiguousarray(taken % self.depth)
+        else:                               # unused by the kernel: every entry is now
+            self._rows = np.zeros((BLOCK, self.lay.n_x), dtype=np.int64)
         self._block = b
 
     def error(self, k: int) -> tuple[np.ndarray, np.ndarray]:

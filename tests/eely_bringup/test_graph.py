@@ -28,16 +28,23 @@ def _metrics(d):
     return m
 
 
+def _graph_and_sim(tmp_path, args, domain, *launch_options):
+    """The same run as the node graph (``eely launch``) and in-process (``eely sim``):
+    both must succeed; returns their stdout (graph, sim)."""
+    graph = eely(["launch", *args, *launch_options, "--command-timeout", "30", "--out",
+                  str(tmp_path / "graph")], domain)
+    assert graph.returncode == 0, graph.stderr + graph.stdout
+    sim = eely(["sim", *args, "--out", str(tmp_path / "sim")], domain)
+    assert sim.returncode == 0, sim.stderr
+    return graph.stdout, sim.stdout
+
+
 def test_lockstep_graph_reproduces_the_in_process_run(tmp_path):
     """20 s of III (sigma_min raised to 0.27, so the supervisor switches modes) as separate
     processes: the same trajectory as the in-process run, and the same metrics."""
     args = ["III", "--controller", "gsta", "--duration", "20", "--set",
             "tasks.0.set_based.sigma_min=0.27"]
-    graph = eely(["launch", *args, "--command-timeout", "30", "--out", str(tmp_path / "graph")],
-                 61)
-    assert graph.returncode == 0, graph.stderr + graph.stdout
-    sim = eely(["sim", *args, "--out", str(tmp_path / "sim")], 61)
-    assert sim.returncode == 0, sim.stderr
+    _graph_and_sim(tmp_path, args, 61)
     a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
     assert sorted(a) == sorted(b) and len(a) == 10_000
     diff = max(float(np.max(np.abs(a[t] - b[t]))) for t in a)
@@ -65,11 +72,7 @@ def test_the_graph_sees_the_same_imperfect_world_bit_for_bit(tmp_path):
             "world.actuators.faults=[{thruster: thruster4, t: 1.0}, {joint: joint5, t: 2.0}]",
             "--set", "world.actuators.rate_limit=true",
             "--set", "world.current.depth_gradient_per_m=0.05"]
-    graph = eely(["launch", *args, "--command-timeout", "30", "--out", str(tmp_path / "graph")],
-                 67)
-    assert graph.returncode == 0, graph.stderr + graph.stdout
-    sim = eely(["sim", *args, "--out", str(tmp_path / "sim")], 67)
-    assert sim.returncode == 0, sim.stderr
+    _graph_and_sim(tmp_path, args, 67)
     a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
     assert sorted(a) == sorted(b) and len(a) == 2000
     assert all(a[t].tobytes() == b[t].tobytes() for t in a)         # bit for bit
@@ -94,11 +97,8 @@ def test_the_graph_sees_the_same_imperfect_world_bit_for_bit(tmp_path):
 
 def test_composed_graph_reproduces_scenario_i_i(tmp_path):
     args = ["I.I", "--controller", "pid", "--duration", "12"]
-    graph = eely(["launch", *args, "--composed", "--command-timeout", "30", "--out",
-                  str(tmp_path / "graph")], 62)
-    assert graph.returncode == 0, graph.stderr + graph.stdout
-    assert "composed" in graph.stdout
-    assert eely(["sim", *args, "--out", str(tmp_path / "sim")], 62).returncode == 0
+    graph_out, _ = _graph_and_sim(tmp_path, args, 62, "--composed")
+    assert "composed" in graph_out
     a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
     assert len(a) == len(b) == 6000
     assert max(float(np.max(np.abs(a[t] - b[t]))) for t in a) <= 1e-9
