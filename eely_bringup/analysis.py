@@ -131,31 +131,34 @@ def messages_of_run(bag: Path, info: dict[str, Any], foreign: dict[str, int] | N
     msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
     h_ns = round(float(info.get("step_s", 0.002)) * 1e9)
     seen: dict[str, set[int]] = {}
-    legacy = _legacy_status_template()
+    legacy = {T.SIM_STATUS: _legacy_status_template(T.SIM_STATUS, T.LEGACY_SIM_STATUS_NAMES),
+              T.SUPERVISOR_STATUS: _legacy_status_template(T.SUPERVISOR_STATUS,
+                                                           T.LEGACY_SUPERVISOR_NAMES)}
     counts = foreign if foreign is not None else {}
     for topic, _, data in read_messages(bag, topics or set(T.TOPIC_TYPES)):
         template = msgs.templates[topic]
-        if topic == T.SIM_STATUS and not template.matches(data) and legacy.matches(data):
-            template = legacy                      # a bag from before foreign_publishers
+        old = legacy.get(topic)
+        if old is not None and not template.matches(data) and old.matches(data):
+            template = old                         # a bag from before the last entry
         got = _of_run(msgs, topic, template, data, h_ns, seen.setdefault(topic, set()))
         if got is None:
             counts[topic] = counts.get(topic, 0) + 1
             continue
         stamp, vals = got
         seen[topic].add(stamp)
-        if template is legacy:                     # the same columns, the new one zero
-            vals["position"] = np.append(np.asarray(vals["position"]), 0.0)
+        if template is old:                        # the same columns and the new one:
+            pos = np.asarray(vals["position"])     # no foreign publishers counted, the
+            new = float(pos[0] == 2.0) if topic == T.SUPERVISOR_STATUS else 0.0  # switch
+            vals["position"] = np.append(pos, new)
         yield topic, stamp, None if topic in decode_skip else vals
 
 
-def _legacy_status_template() -> Any:
-    """The ``/eely/sim/status`` layout of bags recorded before ``foreign_publishers``."""
+def _legacy_status_template(topic: str, names: Sequence[str]) -> Any:
+    """A status layout of bags recorded before its last entry existed."""
     from eely_msgs_py.cdr import CdrTemplate
 
-    t = CdrTemplate(T.SIM_STATUS).add_time("stamp").add_string("")
-    t.add_strings(T.LEGACY_SIM_STATUS_NAMES)
-    return (t.add_f64("position", len(T.LEGACY_SIM_STATUS_NAMES)).add_f64("velocity", 0)
-            .add_f64("effort", 0))
+    t = CdrTemplate(topic).add_time("stamp").add_string("").add_strings(names)
+    return t.add_f64("position", len(names)).add_f64("velocity", 0).add_f64("effort", 0)
 
 
 ANALYSIS_LIMITS = InputLimits(max_position=math.inf, max_speed=math.inf,
@@ -307,6 +310,64 @@ def actuation_metrics(run: RunData) -> dict[str, Any] | None:
     return out
 
 
+SWITCH_WINDOW_STEPS = 2
+"""Steps either side of a change of the supervisor's mode counted as 'at the switch'."""
+
+
+def command_metrics(run: RunData) -> dict[str, Any]:
+    """How the command moves: ``||u_k - u_(k-1)||_inf`` [N or N m] per recorded step.
+
+    ``max_step_change`` over the run; ``max_step_change_at_switches`` within
+    :data:`SWITCH_WINDOW_STEPS` of a change of the supervisor's mode (the set-based task
+    entering or leaving, hard or smooth); ``max_step_change_elsewhere`` over the other
+    steps (None without a supervisor). Steps whose command was rejected (NaN) are left out.
+    """
+    u = run.series[T.ACTUATORS]["effort"]
+    out: dict[str, Any] = {"max_step_change": None, "max_step_change_t": None,
+                           "max_step_change_at_switches": None,
+                           "max_step_change_elsewhere": None}
+    if u.shape[0] < 2:
+        return out
+    du = np.max(np.abs(np.diff(u, axis=0)), axis=1)        # step k-1 -> k at index k-1
+    ok = np.isfinite(du)
+    if not ok.any():
+        return out
+    k = int(np.nanargmax(np.where(ok, du, -np.inf)))
+    out["max_step_change"] = float(du[k])
+    out["max_step_change_t"] = float(run.t[k + 1])
+    if run.has(T.SUPERVISOR_STATUS):
+        mode = run.series[T.SUPERVISOR_STATUS]["position"][:, 0]
+        near = np.zeros(du.size, dtype=bool)
+        for j in np.flatnonzero(np.diff(mode) != 0.0):         # mode changes at step j + 1
+            near[max(0, j - SWITCH_WINDOW_STEPS):j + 1 + SWITCH_WINDOW_STEPS] = True
+        at, away = near & ok, ~near & ok
+        out["max_step_change_at_switches"] = float(du[at].max()) if at.any() else None
+        out["max_step_change_elsewhere"] = float(du[away].max()) if away.any() else None
+    return out
+
+
+def allocation_metrics(run: RunData) -> dict[str, Any] | None:
+    """The allocation's own record (``/eely/controller/allocation``; None before it existed).
+
+    Residual ``||B u - tau||`` (max and mean), the share of steps with an actuator at or
+    beyond a limit, and the steps of each status (``inside``, ``exceeds``, ...).
+    """
+    if not run.has(T.ALLOCATION_STATUS):
+        return None
+    a = run.series[T.ALLOCATION_STATUS]["position"]
+    a = a[np.isfinite(a).all(axis=1)]
+    if a.shape[0] == 0:
+        return None
+    from eely_osf_controller.allocation import STATUS_NAMES
+
+    status = a[:, 2].astype(int)
+    return {"residual_max": float(a[:, 0].max()), "residual_mean": float(a[:, 0].mean()),
+            "saturated_fraction": float(np.mean(a[:, 1] > 0)),
+            "min_scale": float(a[:, 3].min()),
+            "steps": {name: int(np.sum(status == code)) for code, name in STATUS_NAMES.items()
+                      if np.any(status == code)}}
+
+
 def _window_max(err: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float | None]:
     if not mask.any():
         return dict.fromkeys(err)
@@ -334,6 +395,7 @@ def compute_metrics(run: RunData) -> dict[str, Any]:
         mode = run.series[T.SUPERVISOR_STATUS]["position"][:, 0]
         sig["mode2_fraction"] = float(np.mean(mode == 2.0))
         sig["mode_switches"] = int(np.count_nonzero(np.diff(mode) != 0.0))
+        sig["activation"] = (info.get("activation") or {}).get("law", "switch")
     ame = {"transition": _window_max(err, transition), "settled": _window_max(err, settled)}
     status = info.get("status", "unknown")
     out = {
@@ -352,6 +414,9 @@ def compute_metrics(run: RunData) -> dict[str, Any]:
         "rejected_commands": _last_status(run, 1),
         "foreign_messages": dict(run.foreign),
         "foreign_publishers": _last_status(run, 2),
+        "command": command_metrics(run),
+        "allocation": allocation_metrics(run),
+        "allocation_options": info.get("allocation"),
     }
     if "world" in info:
         out["world"] = info["world"]
@@ -434,6 +499,48 @@ def robustness_table(metrics: Sequence[dict[str, Any]]) -> str:
     return "\n".join(rows)
 
 
+def _g(v: float | None, fmt: str) -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def _pct(v: float | None, digits: int = 2) -> str:
+    return "-" if v is None else f"{100 * v:.{digits}f} %"
+
+
+def command_table(metrics: Sequence[dict[str, Any]]) -> str:
+    """Markdown table: switching against smooth, DLS against constrained (issue 11).
+
+    Per run: the activation law and allocation method, the largest per-step change of the
+    command ``||u_k - u_(k-1)||_inf`` at the set-based task's switches and elsewhere, the
+    switches and the time the task is active, sigma min, the head's position AME (settled)
+    and RMSE, the allocation residual and the steps with an actuator at a limit.
+    """
+    rows = ["| controller | activation | allocation | max du at switches | max du elsewhere | "
+            "switches | time active | sigma min | head AME settled [m] | head RMSE [m] | "
+            "residual max | at limit |",
+            "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for m in metrics:
+        cmd = m.get("command") or {}
+        al = m.get("allocation") or {}
+        opts = m.get("allocation_options") or {}
+        s = m["sigma"]
+        pos_a = [v for c, v in m["ame"]["settled"].items() if c in "xyz" and v is not None]
+        pos_r = [v for c, v in m["rmse"].items() if c in "xyz"]
+        alloc = f"{opts.get('method', 'dls')} ({opts.get('damping', 'fixed')})"
+        frac = s.get("mode2_fraction")
+        rows.append(
+            f"| {m['controller']} | {s.get('activation') or '-'} | {alloc} | "
+            f"{_g(cmd.get('max_step_change_at_switches'), '.3f')} | "
+            f"{_g(cmd.get('max_step_change_elsewhere', cmd.get('max_step_change')), '.3f')} | "
+            f"{_g(s.get('mode_switches'), 'd')} | "
+            f"{_pct(frac, 1)} | {s['min']:.4f} | "
+            f"{'-' if not pos_a else f'{max(pos_a):.4f}'} | "
+            f"{'-' if not pos_r else f'{max(pos_r):.4f}'} | "
+            f"{_g(al.get('residual_max'), '.3g')} | "
+            f"{_pct(al.get('saturated_fraction'))} |")
+    return "\n".join(rows)
+
+
 def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
     """A report with the error table and the sigma statistics of one or more runs."""
     lines = [f"# {title}", ""]
@@ -452,7 +559,12 @@ def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
                   "of the metrics): " + "; ".join(foreign) + "."]
     lines += ["", f"AME over the transition window [{TRANSITION[0]:g} s, {TRANSITION[1]:g} s) "
               f"and the last {SETTLED_S:g} s (settled); RMSE over the whole run.", "",
-              comparison_table(metrics), "", "Actuation index:", "", sigma_table(metrics), ""]
+              comparison_table(metrics), "", "Actuation index:", "", sigma_table(metrics), "",
+              "Command and allocation: du = ||u_k - u_(k-1)||_inf [N or N m] per step, at the "
+              f"set-based task's switches (within {SWITCH_WINDOW_STEPS} steps of a change of "
+              "mode) and elsewhere; time active = share of steps in mode 2; residual = "
+              "||B u - tau||; at limit = share of steps with an actuator at or beyond its "
+              "limit.", "", command_table(metrics), ""]
     in_world = [m for m in metrics if "world" in m]
     if in_world:
         effects = sorted({e for m in in_world for e in m["world"].get("effects", [])})

@@ -107,7 +107,7 @@ def expected_matches(topics: list[str], set_based: bool) -> dict[str, dict[str, 
                T.SUPERVISOR_STATUS: 2, **dict.fromkeys(T.REFERENCE_TOPICS.values(), 2)}
     subs = {t: readers.get(t, 1) for t in topics}
     owners = {"eely_sim": (T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD, T.SIM_STATUS),
-              "eely_controller": (T.ACTUATORS, T.CONTROLLER_STATUS),
+              "eely_controller": (T.ACTUATORS, T.CONTROLLER_STATUS, T.ALLOCATION_STATUS),
               "eely_supervisor": (T.SUPERVISOR_STATUS,),
               "eely_reference": tuple(T.REFERENCE_TOPICS.values())}
     out = {node: {t: subs[t] for t in mine if t in subs} for node, mine in owners.items()}

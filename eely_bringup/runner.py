@@ -147,11 +147,18 @@ def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int
     if scenario.world is not None and world is None:
         world = world_description(scenario)
     world_entry = {} if world is None else {"world": world}
+    alloc = scenario.allocation
     return {"scenario": scenario.id, "title": scenario.title, "controller": law,
             "duration_s": scenario.duration, "step_s": scenario.step, "steps": steps,
             "record_every": record_every,
             "tasks": [t.kind + (" (set-based)" if t.set_based else "") for t in scenario.tasks],
             "sigma_min": sup.sigma_min if sup else None,
+            "activation": ({"law": sup.activation, "band": sup.band,
+                            "release_rate": sup.release_rate} if sup and
+                           sup.activation == "smooth" else {"law": "switch"} if sup else None),
+            "allocation": {"method": alloc.method, "damping": alloc.damping,
+                           "lambda": alloc.lam, "threshold": alloc.threshold,
+                           "failed": list(alloc.failed)},
             "joint_names": list(messages.joint_names),
             "thruster_names": list(messages.thruster_names),
             "components": list(messages.components), **world_entry}
@@ -200,13 +207,14 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
             so = None
             if sup is not None:
                 so = sup.step(s.x[lay.q], s.x[lay.q_dot], (ev.sigma, ev.J_sigma[6:]))
-                sync.add_supervisor(st, so.mode, so.reference)
+                sync.add_supervisor(st, so.mode, so.reference, so.activation)
             t2 = clock()
             inp = sync.take(st)
             if inp is None:                    # pragma: no cover - every input was added
                 raise RunError(f"the controller's inputs of t = {s.t:.3f} s are incomplete")
             out = ctrl.step(st, inp.x, inp.references, active_mask(objs.task_specs, inp.mode),
-                            inp.evaluation, t=s.t)
+                            inp.evaluation, t=s.t,
+                            activation=inp.activation if ctrl.smooth else None)
             t3 = clock()
             if bag is not None and k % every == 0:
                 p_h, q_h = model.head_pose_of_state(s.truth)
@@ -227,10 +235,13 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
                 if so is not None:                 # the set-based reference is in the status
                     bag.write(T.SUPERVISOR_STATUS, st,
                               msg.supervisor(st, so.mode, so.setpoint, so.sigma, so.sigma_dot,
-                                             so.reference))
+                                             so.reference, so.activation))
                 bag.write(T.CONTROLLER_STATUS, st,
                           msg.controller(st, out.e, out.e_dot, out.sigma, out.sigma_dot))
                 bag.write(T.ACTUATORS, st, msg.actuators(st, out.u))
+                a = out.allocation
+                bag.write(T.ALLOCATION_STATUS, st,
+                          msg.allocation(st, a.residual, a.saturated, a.status, a.scale))
                 counts = loop.status_due(rejected)  # published when the counts change
                 if counts is not None:
                     bag.write(T.SIM_STATUS, st, msg.sim_status(st, *counts))

@@ -294,3 +294,56 @@ def damped_least_squares(b: np.ndarray, tau: np.ndarray, damping: float) -> np.n
     for k in range(gram.shape[0]):
         gram[k, k] += damping * damping
     return b.T @ cholesky_solve(gram, tau)
+
+
+INVERSE_ITERATIONS = 6
+"""Inverse-iteration sweeps of :func:`smallest_singular_value` (from a fixed start)."""
+
+
+@kernel
+def smallest_singular_value(a: np.ndarray) -> float:
+    """An estimate of the smallest singular value ``s_min`` of a wide ``a`` (m, n), m <= n.
+
+    Inverse iteration on ``G = A A^T`` with its Cholesky factor, from the fixed start
+    ``(1, ..., 1)`` (so the estimate is a continuous function of ``a``), then the Rayleigh
+    quotient; it never lies below the true ``s_min`` and converges fastest exactly where
+    it matters, when ``s_min`` is small against the next singular value. 0 where ``G``
+    has no Cholesky factor (rank-deficient ``a``).
+    """
+    m = a.shape[0]
+    gram = a @ a.T
+    low, ratio = cholesky(gram)
+    if not ratio > 0.0:
+        return 0.0
+    v = np.ones((m, 1)) / np.sqrt(m)
+    for _ in range(INVERSE_ITERATIONS):
+        w = cholesky_solve_factored(low, v)
+        v = w / np.sqrt(np.sum(w * w))
+    return float(np.sqrt(max(np.sum(v * (gram @ v)), 0.0)))
+
+
+@kernel
+def adaptive_damping(s_min: float, damping: float, threshold: float) -> float:
+    """``lambda_a = lambda sqrt(1 - (s_min / eps)^2)`` for ``s_min < eps``, else 0.
+
+    The damping of the DLS literature (Nakamura and Hanafusa 1986; Chiaverini,
+    Siciliano and Egeland 1994): zero while the smallest singular value is above the
+    threshold ``eps``, rising smoothly (``lambda_a^2`` is C^1 in ``s_min``) to ``lambda``
+    as ``s_min`` falls to zero.
+    """
+    if s_min >= threshold:
+        return 0.0
+    r = s_min / threshold
+    return damping * np.sqrt(1.0 - r * r)
+
+
+@kernel
+def adaptive_least_squares(b: np.ndarray, tau: np.ndarray, damping: float,
+                           threshold: float) -> np.ndarray:
+    """Damped least squares with :func:`adaptive_damping` of B's smallest singular value.
+
+    ``u = B^T (B B^T + lambda_a^2 I)^-1 tau``: the exact minimum-norm solution of
+    ``B u = tau`` while ``s_min(B) >= eps``, bounded as B loses rank.
+    """
+    lam = adaptive_damping(smallest_singular_value(b), damping, threshold)
+    return damped_least_squares(b, tau, lam)

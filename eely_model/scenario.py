@@ -48,11 +48,21 @@ SHAPES = {"U": (30.0, 0.0, 30.0, 0.0, 30.0, 0.0, 30.0, 0.0), "I": (0.0,) * 8}
 """Named initial shapes [deg] (SPEC 1)."""
 
 _TOP_KEYS = {"id", "title", "duration", "step", "initial", "tasks", "current", "reference",
-             "record_every", "world"}
+             "record_every", "world", "allocation"}
 _INITIAL_KEYS = {"shape", "q_deg", "head_position", "head_rpy_deg"}
 _TASK_KEYS = {"kind", "setpoints", "set_based"}
 _SETPOINT_KEYS = {"t", "value", "shape"}
-_SET_BASED_KEYS = {"sigma_min", "sigma_max"}
+_SET_BASED_KEYS = {"sigma_min", "sigma_max", "activation", "band", "release_rate"}
+_ALLOCATION_KEYS = {"method", "damping", "lambda", "threshold", "failed"}
+ALLOCATION_METHODS = ("dls", "constrained")
+"""Allocation methods: the study's damped least squares (SPEC 1), or within the actuator
+limits with priorities (SPEC 12)."""
+DAMPING_LAWS = ("fixed", "adaptive")
+"""How the allocation is damped: lambda in every configuration (the study), or only as the
+smallest singular value of B falls below a threshold (and kept out of the top task)."""
+ACTIVATIONS = ("switch", "smooth")
+"""How the set-based task enters the hierarchy: the study's switch (SPEC 6) or a continuous
+activation over a band above sigma_min (SPEC 13)."""
 
 
 @dataclass(frozen=True)
@@ -120,6 +130,11 @@ class ScenarioTask:
     setpoints : ``(t [s], value)`` switches; values in m / rad / unitless.
     set_based : switched by the set-based supervisor (sigma only).
     sigma_min, sigma_max : bounds of the set-based task.
+    activation : ``switch`` (the study) or ``smooth`` (SPEC 13).
+    band : Delta [-], the width of the smooth activation's band above sigma_min.
+    release_rate : rho [1/s]; if positive, the smooth activation is also multiplied by a
+        bell in sigma_dot (1 for sigma_dot <= 0, 0 for sigma_dot >= rho), so that the task
+        lets go while sigma rises; 0: no bell.
     """
 
     kind: str
@@ -127,6 +142,35 @@ class ScenarioTask:
     set_based: bool = False
     sigma_min: float = 0.0
     sigma_max: float = math.inf
+    activation: str = "switch"
+    band: float = 0.05
+    release_rate: float = 0.0
+
+
+@dataclass(frozen=True)
+class AllocationOptions:
+    """The scenario's ``allocation`` section: how the controller maps tau to u.
+
+    Attributes
+    ----------
+    method : ``dls`` (the study's damped least squares, the default) or ``constrained``
+        (within the parameter file's actuator limits, priorities deciding what gives way;
+        SPEC 12).
+    damping : ``fixed`` (lambda in every configuration: the study's tables) or ``adaptive``
+        (lambda only as the smallest singular value of B falls below ``threshold``, and the
+        damping's residual kept out of the highest-priority task). Default: ``fixed`` with
+        ``dls``, ``adaptive`` with ``constrained``.
+    lam : lambda [-]; None: the parameter file's (0.0071).
+    threshold : eps [-] of the adaptive damping (singular values of B, in its mixed units).
+    failed : names of the thrusters the controller knows to have failed (bounds [0, 0];
+        the constrained method only).
+    """
+
+    method: str = "dls"
+    damping: str = "fixed"
+    lam: float | None = None
+    threshold: float = 0.05
+    failed: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -145,6 +189,7 @@ class Scenario:
     reference: ReferenceParameters = ReferenceParameters()
     record_every: int = 1
     world: World | None = None
+    allocation: AllocationOptions = AllocationOptions()
     source: str = "<dict>"
 
     @property
@@ -385,7 +430,36 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         q0=tuple(math.radians(v) for v in q_deg), head_position=head_pos,  # type: ignore[arg-type]
         head_rpy=tuple(math.radians(v) for v in head_rpy),  # type: ignore[arg-type]
         tasks=tuple(tasks), current=current, reference=reference,  # type: ignore[arg-type]
-        record_every=record_every, world=world, source=source)
+        record_every=record_every, world=world, allocation=_allocation(
+            data.get("allocation", {})), source=source)
+
+
+def _allocation(raw: Any) -> AllocationOptions:
+    m = _mapping(raw, "allocation")
+    _unknown(m, _ALLOCATION_KEYS, "allocation")
+    method = m.get("method", "dls")
+    if method not in ALLOCATION_METHODS:
+        raise ScenarioError("allocation.method", f"must be one of "
+                            f"{', '.join(ALLOCATION_METHODS)}, got {method!r}")
+    damping = m.get("damping", "fixed" if method == "dls" else "adaptive")
+    if damping not in DAMPING_LAWS:
+        raise ScenarioError("allocation.damping", f"must be one of {', '.join(DAMPING_LAWS)}, "
+                            f"got {damping!r}")
+    lam = None if m.get("lambda") is None else _number(m["lambda"], "allocation.lambda",
+                                                       0.0, 10.0)
+    threshold = _number(m.get("threshold", 0.05), "allocation.threshold", 0.0, 100.0,
+                        low_open=True)
+    failed = m.get("failed", [])
+    thrusters = _actuator_names()[0] if failed else ()
+    if not isinstance(failed, list) or any(f not in thrusters for f in failed):
+        raise ScenarioError("allocation.failed", f"must be a list of thruster names "
+                            f"({', '.join(thrusters)}), got {failed!r}")
+    if failed and method != "constrained":
+        raise ScenarioError("allocation.failed", "failed thrusters are taken out by the "
+                            "constrained allocation: set allocation.method: constrained")
+    if len(set(failed)) != len(failed):
+        raise ScenarioError("allocation.failed", f"each thruster once, got {failed!r}")
+    return AllocationOptions(method, damping, lam, threshold, tuple(failed))
 
 
 @functools.cache
@@ -416,7 +490,21 @@ def _task(raw: Mapping[str, Any], field: str, duration: float) -> ScenarioTask:
         hi_raw = sb.get("sigma_max", math.inf)
         hi = math.inf if hi_raw in (math.inf, ".inf", "inf", None) else _number(
             hi_raw, f"{field}.set_based.sigma_max", lo, 1e6, low_open=True)
-        return ScenarioTask(kind, (), True, lo, hi)
+        activation = sb.get("activation", "switch")
+        if activation not in ACTIVATIONS:
+            raise ScenarioError(f"{field}.set_based.activation", f"must be one of "
+                                f"{', '.join(ACTIVATIONS)}, got {activation!r}")
+        band = _number(sb.get("band", 0.05), f"{field}.set_based.band", 0.0, 1e3,
+                       low_open=True)
+        rate = _number(sb.get("release_rate", 0.0), f"{field}.set_based.release_rate", 0.0,
+                       1e3)
+        if activation == "switch" and ("band" in sb or "release_rate" in sb):
+            raise ScenarioError(f"{field}.set_based.band", "band and release_rate belong to "
+                                "the smooth activation: set activation: smooth")
+        if lo + band >= hi:
+            raise ScenarioError(f"{field}.set_based.band", f"must leave sigma_min + band "
+                                f"below sigma_max = {hi:g}, got {band:g}")
+        return ScenarioTask(kind, (), True, lo, hi, activation, band, rate)
     points = raw.get("setpoints", [])
     if not isinstance(points, list):
         raise ScenarioError(f"{field}.setpoints", "must be a list of {t, value} entries")

@@ -87,6 +87,7 @@ class SupervisorStatus(NamedTuple):
     mode : 1 (set-based task inactive) or 2 (active).
     setpoint, sigma, sigma_dot : filter set-point [-], measured sigma [-] and rate [1/s].
     reference : the filtered reference ``(value, rate, accel)``, each a (1,) array.
+    activation : A in [0, 1] (a status without it, from before it existed: the switch's).
     """
 
     stamp_ns: int
@@ -95,6 +96,7 @@ class SupervisorStatus(NamedTuple):
     sigma: float
     sigma_dot: float
     reference: tuple[np.ndarray, np.ndarray, np.ndarray]
+    activation: float = 1.0
 
 
 @functools.lru_cache(maxsize=1)
@@ -332,14 +334,22 @@ def decode_supervisor(msgs: RunMessages, data: bytes | memoryview) -> Supervisor
     if d is not None:
         stamp, values = int(d["stamp"]), np.asarray(d["position"])
     else:
-        stamp, (values,) = _named_arrays(data, topic, names, ("position",))
+        try:
+            stamp, (values,) = _named_arrays(data, topic, names, ("position",))
+        except MessageError:                  # a status from before ``activation``
+            names = T.LEGACY_SUPERVISOR_NAMES
+            stamp, (values,) = _named_arrays(data, topic, names, ("position",))
     values = checked_array(values, len(names), topic, "position", names)
     mode = values[0]
     if mode not in (1.0, 2.0):
         raise MessageError(f"{topic}.position[0] (mode): must be 1 or 2, got {mode:g}")
+    act = float(mode == 2.0) if len(names) == 7 else float(values[7])
+    if not 0.0 <= act <= 1.0 or (act > 0.0) != (mode == 2.0):
+        raise MessageError(f"{topic}.position[7] (activation): must be in [0, 1], above 0 "
+                           f"exactly in mode 2, got {act:g} in mode {mode:g}")
     return SupervisorStatus(stamp, int(mode), float(values[1]), float(values[2]),
                             float(values[3]),
-                            (values[4:5].copy(), values[5:6].copy(), values[6:7].copy()))
+                            (values[4:5].copy(), values[5:6].copy(), values[6:7].copy()), act)
 
 
 class StateAssembler:

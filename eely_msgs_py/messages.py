@@ -89,6 +89,8 @@ class RunMessages:
             T.CONTROLLER_STATUS: _joint_state(
                 T.CONTROLLER_STATUS, (*self.components, T.ACTUATION_INDEX_NAME),
                 len(self.components) + 1, len(self.components) + 1, 0),
+            T.ALLOCATION_STATUS: _joint_state(T.ALLOCATION_STATUS, T.ALLOCATION_NAMES,
+                                              len(T.ALLOCATION_NAMES), 0, 0),
             T.SIM_STATUS: _joint_state(T.SIM_STATUS, T.SIM_STATUS_NAMES,
                                        len(T.SIM_STATUS_NAMES), 0, 0),
         }
@@ -142,20 +144,29 @@ class RunMessages:
         return self.templates[topic].encode(stamp_ns, value, rate, accel)
 
     def supervisor(self, stamp_ns: int, mode: int, setpoint: float, sigma: float,
-                   sigma_dot: float, reference: Sequence[Any]) -> bytes:
+                   sigma_dot: float, reference: Sequence[Any],
+                   activation: float | None = None) -> bytes:
         """``sensor_msgs/JointState`` status (``topics.SUPERVISOR_NAMES``).
 
-        ``reference`` is the filtered ``(value, rate, accel)``, scalars or (1,) arrays.
+        ``reference`` is the filtered ``(value, rate, accel)``, scalars or (1,) arrays;
+        ``activation`` A in [0, 1] (default: the switch's, 1 in mode 2 and 0 in mode 1).
         """
         r = [float(np.asarray(v).reshape(-1)[0]) for v in reference]
+        act = float(mode == 2) if activation is None else float(activation)
         return self.templates[T.SUPERVISOR_STATUS].encode(
-            stamp_ns, np.array([float(mode), setpoint, sigma, sigma_dot, *r]))
+            stamp_ns, np.array([float(mode), setpoint, sigma, sigma_dot, *r, act]))
 
     def controller(self, stamp_ns: int, e: np.ndarray, e_dot: np.ndarray, sigma: float,
                    sigma_dot: float) -> bytes:
         """``sensor_msgs/JointState`` status: task errors (position), rates (velocity)."""
         return self.templates[T.CONTROLLER_STATUS].encode(
             stamp_ns, np.append(e, sigma), np.append(e_dot, sigma_dot))
+
+    def allocation(self, stamp_ns: int, residual: float, saturated: int, status: int,
+                   scale: float) -> bytes:
+        """``sensor_msgs/JointState`` allocation status (``topics.ALLOCATION_NAMES``)."""
+        return self.templates[T.ALLOCATION_STATUS].encode(
+            stamp_ns, np.array([residual, float(saturated), float(status), scale]))
 
     def sim_status(self, stamp_ns: int, timeouts: int, rejected: int,
                    foreign_publishers: int = 0) -> bytes:

@@ -27,6 +27,7 @@ REFERENCE_JOINTS = "/eely/reference/joints"
 REFERENCE_SIGMA = "/eely/reference/sigma"
 SUPERVISOR_STATUS = "/eely/supervisor/status"
 CONTROLLER_STATUS = "/eely/controller/status"
+ALLOCATION_STATUS = "/eely/controller/allocation"
 SIM_STATUS = "/eely/sim/status"
 GROUND_TRUTH_ODOMETRY = "/eely/ground_truth/odometry"
 GROUND_TRUTH_JOINTS = "/eely/ground_truth/joints"
@@ -56,6 +57,7 @@ TOPIC_TYPES: dict[str, str] = {
     REFERENCE_SIGMA: "trajectory_msgs/msg/JointTrajectory",
     SUPERVISOR_STATUS: "sensor_msgs/msg/JointState",
     CONTROLLER_STATUS: "sensor_msgs/msg/JointState",
+    ALLOCATION_STATUS: "sensor_msgs/msg/JointState",
     SIM_STATUS: "sensor_msgs/msg/JointState",
     GROUND_TRUTH_ODOMETRY: "nav_msgs/msg/Odometry",
     GROUND_TRUTH_JOINTS: "sensor_msgs/msg/JointState",
@@ -66,11 +68,19 @@ TOPIC_TYPES: dict[str, str] = {
 HEAD_REFERENCE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 """Coordinates of ``/eely/reference/head`` [m, m, m, rad, rad, rad] (ZYX angles)."""
 SUPERVISOR_NAMES = ("mode", "setpoint", "sigma", "sigma_dot", "sigma_d", "sigma_d_dot",
-                    "sigma_d_ddot")
+                    "sigma_d_ddot", "activation")
 """Entries of ``/eely/supervisor/status`` (``position`` field): mode 1/2, filter set-point,
-measured actuation index and its rate [1/s], and the filtered reference of the set-based
-task with its rate [1/s] and acceleration [1/s^2]. The status is the supervisor's only
+measured actuation index and its rate [1/s], the filtered reference of the set-based
+task with its rate [1/s] and acceleration [1/s^2], and its activation A in [0, 1] (the
+switch: 0 in mode 1, 1 in mode 2; smooth: SPEC 13). The status is the supervisor's only
 output, so that the controller waits for one message per step, not two."""
+LEGACY_SUPERVISOR_NAMES = SUPERVISOR_NAMES[:7]
+"""``/eely/supervisor/status`` entries before ``activation`` existed (a switch's status)."""
+ALLOCATION_NAMES = ("residual", "saturated", "status", "scale")
+"""Entries of ``/eely/controller/allocation`` (``position`` field), one message per step:
+``||B u - tau||`` (N and N m), the number of actuators at or beyond a limit, the status code
+(0 inside the limits, 1 beyond them (``dls``), 2 redistributed within them, 3 scaled by
+priority, 4 solver fallback) and the smallest task scale alpha (1: every task met)."""
 SIM_STATUS_NAMES = ("command_timeouts", "rejected_commands", "foreign_publishers")
 """Entries of ``/eely/sim/status`` (``position`` field): counters since the start (the
 publishers of a control topic that are not the run's own: :data:`CONTROL_PUBLISHERS`)."""

@@ -15,12 +15,18 @@ from typing import NamedTuple
 import numpy as np
 
 from eely_model import ConstantCurrent, EelyModel, ModelEvaluation, load_model
-from eely_model.actuation import damped_least_squares
-from eely_model.scenario import Scenario, seconds
+from eely_model.scenario import AllocationOptions, Scenario, seconds
+from eely_osf_controller.allocation import AllocationResult, Allocator, consistent_force_map
 from eely_osf_controller.errors import ControllerError
 from eely_osf_controller.gains import Gains
 from eely_osf_controller.laws import LAW_CLASSES, LAWS, ControlLaw, LawInputs
-from eely_osf_controller.operational_space import compose_torques, operational_space
+from eely_osf_controller.operational_space import (
+    blend_set_based,
+    compose_torque_parts,
+    operational_space,
+    sum_parts,
+    task_projector,
+)
 from eely_osf_controller.tasks import (
     TaskSpec,
     TaskTerms,
@@ -46,6 +52,7 @@ class ControlOutput(NamedTuple):
         order of :attr:`OSFController.components` (m, rad-vector part, rad, unitless).
     active : (k,) which tasks took part in the hierarchy.
     sigma, sigma_dot : actuation index and its rate at this state (controller's model).
+    allocation : the allocation's residual, saturated actuators, status and scale.
     """
 
     u: np.ndarray
@@ -55,6 +62,7 @@ class ControlOutput(NamedTuple):
     active: tuple[bool, ...]
     sigma: float
     sigma_dot: float
+    allocation: AllocationResult
 
 
 class OSFController:
@@ -68,10 +76,13 @@ class OSFController:
     gains : validated gains (:func:`eely_osf_controller.gains.load_gains`).
     period : nominal control period [s], the ``dt`` of the first step.
     allocation_damping : lambda of the DLS allocation (default: the model's, 0.0071).
+    allocation : the allocation's options (default: the study's DLS with fixed damping);
+        the limits come from the model's parameters (``actuator_limits``).
     """
 
     def __init__(self, model: EelyModel, tasks: Sequence[TaskSpec], law: str, gains: Gains,
-                 period: float, allocation_damping: float | None = None) -> None:
+                 period: float, allocation_damping: float | None = None,
+                 allocation: AllocationOptions | None = None) -> None:
         if law not in LAWS:
             raise ControllerError(f"controller: must be one of {', '.join(LAWS)}, got {law!r}")
         if not tasks:
@@ -89,6 +100,14 @@ class OSFController:
         self.n_q = n_q
         self.damping = (model.params.allocation_damping if allocation_damping is None
                         else float(allocation_damping))
+        self.allocator = Allocator.from_parameters(
+            AllocationOptions() if allocation is None else allocation, model.params)
+        if allocation_damping is not None:
+            self.allocator.damping = self.damping
+        self._set_based = next((i for i, t in enumerate(tasks) if t.set_based), None)
+        self.smooth = False
+        """Whether the set-based task is activated smoothly (SPEC 13): then the callers pass
+        the supervisor's activation to :meth:`step`."""
         sizes = [t.size(n_q) for t in self.tasks]
         self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
         self.components: tuple[str, ...] = tuple(c for t in self.tasks for c in t.components(n_q))
@@ -115,7 +134,15 @@ class OSFController:
         """
         if model is None:
             model = load_model(current=ConstantCurrent())
-        return cls(model, task_specs(scenario), law, gains, scenario.step)
+        ctrl = cls(model, task_specs(scenario), law, gains, scenario.step,
+                   allocation=scenario.allocation)
+        sb = scenario.set_based_task
+        if sb is not None and sb.activation == "smooth":
+            if scenario.tasks[0] is not sb:
+                raise ControllerError("tasks: the smooth activation needs the set-based task "
+                                      "first in the priority list")
+            ctrl.smooth = True
+        return ctrl
 
     def reset(self) -> None:
         """Zero the law's integrator states and forget the last stamp."""
@@ -173,7 +200,7 @@ class OSFController:
 
     def step(self, stamp_ns: int, x: np.ndarray, references: Mapping[str, FilterOutput],
              active: Sequence[bool] | None = None, evaluation: ModelEvaluation | None = None,
-             t: float | None = None) -> ControlOutput:
+             t: float | None = None, activation: float | None = None) -> ControlOutput:
         """Command for the state ``x`` stamped ``stamp_ns``.
 
         Parameters
@@ -185,6 +212,9 @@ class OSFController:
         active : per task, whether it is in the hierarchy (default: all).
         evaluation : the controller model's evaluation at ``x``, if already computed.
         t : time [s] for a time-varying current in the controller model (default: stamp).
+        activation : A in [0, 1] of the set-based task (smooth activation, SPEC 13): its
+            torque and projector are blended with A and ``active`` is not used for it;
+            None: the switch (``active`` decides).
         """
         if self._last_ns is None:
             dt = self.period
@@ -198,6 +228,14 @@ class OSFController:
         flags = tuple(map(bool, active)) if active is not None else self._all_on
         if len(flags) != len(self.tasks):
             raise ControllerError(f"active: expected {len(self.tasks)} flags, got {len(flags)}")
+        smooth = activation is not None
+        if smooth:
+            if self._set_based != 0:
+                raise ControllerError("activation: the smooth activation needs the set-based "
+                                      "task first in the priority list")
+            if not 0.0 <= activation <= 1.0:                    # type: ignore[operator]
+                raise ControllerError(f"activation: must be in [0, 1], got {activation}")
+            flags = (activation > 0.0,) + flags[1:]            # type: ignore[operator]
         terms = self.task_terms(x, ev, references)
         zeta = x[self._layout.zeta]
         e_all = np.concatenate([tt.e for tt in terms])
@@ -214,20 +252,50 @@ class OSFController:
         else:                                      # STA/GSTA: no model in f_x
             lam = jmn = _EMPTY
         force = self.law.force(LawInputs(all_rows, e_all, e_dot_all, h, lam, jmn, dt))
-        if all(flags):
+        if smooth and 0.0 < activation:             # type: ignore[operator]
+            parts = self._blended(ev, jac, force, zeta, flags, float(activation))  # type: ignore[arg-type]
+        elif all(flags):
             if not self.law.uses_model:
                 minv, lam, own, aug = operational_space(ev.M, jac, all_splits)
-            tau = compose_torques(jac, all_splits, force, own, aug, self.k_dis, zeta)
+            parts = compose_torque_parts(jac, all_splits, force, own, aug, self.k_dis, zeta)
         elif not any(flags):
-            tau = np.zeros(self.model.n_zeta)
+            parts = np.zeros((1, self.model.n_zeta))
         else:
             rows, splits, k_dis = self._pattern(flags)
             jac_on = np.ascontiguousarray(jac[rows])
             _, _, own_on, aug_on = operational_space(ev.M, jac_on, splits)
-            tau = compose_torques(jac_on, splits, force[rows], own_on, aug_on, k_dis, zeta)
-        u = damped_least_squares(ev.B, tau, self.damping)
+            parts = compose_torque_parts(jac_on, splits, force[rows], own_on, aug_on, k_dis,
+                                         zeta)
+        tau = sum_parts(parts)
+        alloc = self.allocator
+        force_map = None
+        if alloc.adaptive:                          # the first task is kept exact
+            force_map = consistent_force_map(ev.M, np.ascontiguousarray(
+                jac[self.offsets[0]:self.offsets[1]]))
+        res = alloc.allocate(ev.B, tau, parts if alloc.needs_parts else None, force_map)
         self._last_ns = stamp_ns
-        return ControlOutput(u, tau, e_all, e_dot_all, flags, ev.sigma, sigma_dot)
+        return ControlOutput(res.u, tau, e_all, e_dot_all, flags, ev.sigma, sigma_dot, res)
+
+    def _blended(self, ev: ModelEvaluation, jac: np.ndarray, force: np.ndarray,
+                 zeta: np.ndarray, flags: tuple[bool, ...], activation: float) -> np.ndarray:
+        """Torque parts of the smooth activation (SPEC 13): the set-based task first."""
+        a, b = self.offsets[0], self.offsets[1]
+        jac_s = np.ascontiguousarray(jac[a:b])
+        minv, _, _, _ = operational_space(ev.M, jac_s, np.array([0, b - a], dtype=np.int64))
+        _, proj_s = task_projector(minv, jac_s)
+        tau_s = jac_s.T @ force[a:b]
+        if self.k_dis[0] != 0.0:
+            tau_s = tau_s - self.k_dis[0] * (proj_s @ zeta)
+        rest = (False,) + flags[1:]
+        if any(rest):
+            rows, splits, k_dis = self._pattern(rest)
+            jac_on = np.ascontiguousarray(jac[rows])
+            _, _, own_on, aug_on = operational_space(ev.M, jac_on, splits)
+            parts_e = compose_torque_parts(jac_on, splits, force[rows], own_on, aug_on, k_dis,
+                                           zeta)
+        else:
+            parts_e = np.zeros((0, jac.shape[1]))
+        return blend_set_based(tau_s, proj_s, parts_e, activation)
 
 
 def task_specs(scenario: Scenario) -> tuple[TaskSpec, ...]:

@@ -88,6 +88,7 @@ class ControlInputs(NamedTuple):
     evaluation : the controller model's evaluation at x.
     references : task kind -> filtered reference.
     mode : the supervisor's mode (None without a set-based task).
+    activation : the set-based task's activation A in [0, 1] (None without one).
     """
 
     stamp_ns: int
@@ -95,6 +96,7 @@ class ControlInputs(NamedTuple):
     evaluation: ModelEvaluation
     references: dict[str, FilterOutput]
     mode: int | None
+    activation: float | None = None
 
 
 class InputSync:
@@ -115,7 +117,7 @@ class InputSync:
         self.refs: dict[str, dict[int, FilterOutput]] = {k: {} for k in reference_kinds}
         if supervised:
             self.refs["sigma"] = {}
-        self.modes: dict[int, int] = {}
+        self.modes: dict[int, tuple[int, float]] = {}
         self.last_ns: int | None = None
         """Stamp of the last inputs handed out."""
         self._taken = 0
@@ -128,9 +130,11 @@ class InputSync:
         """The reference of one task for a stamp."""
         self.refs[kind][stamp_ns] = ref
 
-    def add_supervisor(self, stamp_ns: int, mode: int, ref: FilterOutput) -> None:
-        """The supervisor's mode and sigma reference for a stamp."""
-        self.modes[stamp_ns] = mode
+    def add_supervisor(self, stamp_ns: int, mode: int, ref: FilterOutput,
+                       activation: float | None = None) -> None:
+        """The supervisor's mode, sigma reference and activation (default: the switch's)."""
+        self.modes[stamp_ns] = (mode, float(mode == MODE_ACTIVE) if activation is None
+                                else float(activation))
         self.refs["sigma"][stamp_ns] = ref
 
     def take(self, stamp_ns: int) -> ControlInputs | None:
@@ -149,16 +153,16 @@ class InputSync:
             if not table:
                 return None
             refs[kind] = table[stamp_ns] if stamp_ns in table else table[max(table)]
-        mode = None
+        mode = act = None
         if self.supervised:
             if not self.modes:
                 return None
-            mode = (self.modes[stamp_ns] if stamp_ns in self.modes
-                    else self.modes[max(self.modes)])
+            mode, act = (self.modes[stamp_ns] if stamp_ns in self.modes
+                         else self.modes[max(self.modes)])
         x, ev = self.states[stamp_ns]
         self.forget(stamp_ns)
         self.last_ns = stamp_ns
-        return ControlInputs(stamp_ns, x, ev, refs, mode)
+        return ControlInputs(stamp_ns, x, ev, refs, mode, act)
 
     def _take_exact(self, stamp_ns: int) -> ControlInputs | None:
         """Lockstep: every input of exactly ``stamp_ns`` (the hot path: no sweep)."""
@@ -169,12 +173,12 @@ class InputSync:
                 return None
         x, ev = self.states.pop(stamp_ns)
         refs = {kind: table.pop(stamp_ns) for kind, table in self.refs.items()}
-        mode = self.modes.pop(stamp_ns) if self.supervised else None
+        mode, act = self.modes.pop(stamp_ns) if self.supervised else (None, None)
         self._taken += 1
         if self._taken % SWEEP_EVERY == 0:
             self.forget(stamp_ns)                 # inputs of stamps that never completed
         self.last_ns = stamp_ns
-        return ControlInputs(stamp_ns, x, ev, refs, mode)
+        return ControlInputs(stamp_ns, x, ev, refs, mode, act)
 
     def forget(self, stamp_ns: int) -> None:
         """Drop inputs up to ``stamp_ns`` (off lockstep the newest of each is kept)."""

@@ -130,6 +130,7 @@ class ControllerNode(EelyNode):
         qos = qos_profile(T.CONTROL_QOS)
         self.cmd_pub = self.create_publisher(JointState, T.ACTUATORS, qos)
         self.status_pub = self.create_publisher(JointState, T.CONTROLLER_STATUS, qos)
+        self.alloc_pub = self.create_publisher(JointState, T.ALLOCATION_STATUS, qos)
         self.last_state_wall = time.monotonic()
         self.stale = False
         if not self.sync.lockstep:
@@ -139,7 +140,7 @@ class ControllerNode(EelyNode):
                 T.ODOMETRY: ("eely_sim",), T.JOINTS: ("eely_sim",),
                 **{T.REFERENCE_TOPICS[k]: ("eely_reference",) for k in scenario.scheduled_kinds},
                 **({T.SUPERVISOR_STATUS: ("eely_supervisor",)} if supervised else {})})
-        self.announce_when_connected(inputs, [self.cmd_pub, self.status_pub])
+        self.announce_when_connected(inputs, [self.cmd_pub, self.status_pub, self.alloc_pub])
 
     def warm_up(self, x0: np.ndarray) -> None:
         """One step on the initial state (loads every kernel), then a reset controller."""
@@ -187,7 +188,8 @@ class ControllerNode(EelyNode):
             self.reject(str(exc))
             return
         self.trace("sup_recv", got.stamp_ns)
-        self.sync.add_supervisor(got.stamp_ns, got.mode, FilterOutput(*got.reference))
+        self.sync.add_supervisor(got.stamp_ns, got.mode, FilterOutput(*got.reference),
+                                 got.activation)
         self.try_compute(got.stamp_ns)
 
     # -- compute
@@ -199,7 +201,8 @@ class ControllerNode(EelyNode):
         t = seconds(inp.stamp_ns)
         try:
             out = self.ctrl.step(inp.stamp_ns, inp.x, inp.references,
-                                 active_mask(self.specs, inp.mode), inp.evaluation, t=t)
+                                 active_mask(self.specs, inp.mode), inp.evaluation, t=t,
+                                 activation=inp.activation if self.ctrl.smooth else None)
         except Exception as exc:  # noqa: BLE001 - a bad step must not kill the node
             self.reject(f"control step at t = {t:.3f} s failed: {exc}")
             return
@@ -207,6 +210,9 @@ class ControllerNode(EelyNode):
         self.trace("cmd_pub", inp.stamp_ns)
         self.status_pub.publish(self.msgs.controller(inp.stamp_ns, out.e, out.e_dot, out.sigma,
                                                      out.sigma_dot))
+        a = out.allocation
+        self.alloc_pub.publish(self.msgs.allocation(inp.stamp_ns, a.residual, a.saturated,
+                                                    a.status, a.scale))
 
     def watchdog(self) -> None:
         """Wall mode: command zero while the state is stale."""
@@ -258,7 +264,8 @@ class SupervisorNode(EelyNode):
             self.set_sim_time(js.stamp_ns)
         so = self.loop.step(js.q, js.q_dot)
         self.status_pub.publish(self.msgs.supervisor(js.stamp_ns, so.mode, so.setpoint,
-                                                     so.sigma, so.sigma_dot, so.reference))
+                                                     so.sigma, so.sigma_dot, so.reference,
+                                                     so.activation))
         self.trace("sup_pub", js.stamp_ns)
 
 

@@ -96,9 +96,10 @@ def operational_space(mass: np.ndarray, jac: np.ndarray, splits: np.ndarray
 
 
 @kernel
-def compose_torques(jac: np.ndarray, splits: np.ndarray, force: np.ndarray, own: np.ndarray,
-                    aug: np.ndarray, k_dis: np.ndarray, zeta: np.ndarray) -> np.ndarray:
-    """``tau = sum_i N_{<i} (J_i^T f_i - N_i K_dis,i zeta)`` [3.18], [3.21], [8.5].
+def compose_torque_parts(jac: np.ndarray, splits: np.ndarray, force: np.ndarray,
+                         own: np.ndarray, aug: np.ndarray, k_dis: np.ndarray,
+                         zeta: np.ndarray) -> np.ndarray:
+    """Each task's contribution ``N_{<i} (J_i^T f_i - N_i K_dis,i zeta)`` (k, n_z) [3.18].
 
     Parameters
     ----------
@@ -110,14 +111,51 @@ def compose_torques(jac: np.ndarray, splits: np.ndarray, force: np.ndarray, own:
     """
     n = jac.shape[1]
     k = splits.shape[0] - 1
-    tau = np.zeros(n)
+    parts = np.zeros((k, n))
     for i in range(k):
         a, b = splits[i], splits[i + 1]
         tau_i = jac[a:b].T @ force[a:b]
         if k_dis[i] != 0.0:
             tau_i -= k_dis[i] * (own[i] @ zeta)
         if i == 0:
-            tau += tau_i
+            parts[i] = tau_i
         else:
-            tau += aug[i - 1] @ tau_i
+            parts[i] = aug[i - 1] @ tau_i
+    return parts
+
+
+@kernel
+def sum_parts(parts: np.ndarray) -> np.ndarray:
+    """``tau = sum_i parts[i]``, added in priority order."""
+    tau = np.zeros(parts.shape[1])
+    for i in range(parts.shape[0]):
+        tau += parts[i]
     return tau
+
+
+@kernel
+def compose_torques(jac: np.ndarray, splits: np.ndarray, force: np.ndarray, own: np.ndarray,
+                    aug: np.ndarray, k_dis: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+    """``tau = sum_i N_{<i} (J_i^T f_i - N_i K_dis,i zeta)`` [3.18], [3.21], [8.5].
+
+    The sum of :func:`compose_torque_parts` (same arguments).
+    """
+    return sum_parts(compose_torque_parts(jac, splits, force, own, aug, k_dis, zeta))
+
+
+@kernel
+def blend_set_based(tau_s: np.ndarray, proj_s: np.ndarray, parts_e: np.ndarray,
+                    activation: float) -> np.ndarray:
+    """Parts of ``tau = A tau_s + (I - A J_s^T J_bar_s^T) tau_e`` (SPEC 13), (1 + k, n_z).
+
+    ``tau_s``: the set-based task's own torque ``J_s^T f_s - N_s K_dis zeta``; ``proj_s``:
+    its projector ``N_s = I - J_s^T J_bar_s^T`` [3.17]; ``parts_e``: the contributions of the
+    hierarchy without it; ``activation``: A in [0, 1]. ``(I - A (I - N_s)) tau_e =
+    (1 - A) tau_e + A N_s tau_e``: tau_e at A = 0, ``tau_s + N_s tau_e`` at A = 1.
+    """
+    k, n = parts_e.shape
+    out = np.zeros((k + 1, n))
+    out[0] = activation * tau_s
+    for i in range(k):
+        out[i + 1] = (1.0 - activation) * parts_e[i] + activation * (proj_s @ parts_e[i])
+    return out

@@ -7,6 +7,15 @@ at the top of the hierarchy (mode 2). Mode 1: the set-point is the measured sigm
 ``tau = tau_e``; mode 2: the set-point is the violated bound and
 ``tau = tau_sigma + N_sigma tau_e``. The set-point passes through the reference filter in
 both modes, so that the reference is continuous at a switch.
+
+Smooth activation (SPEC 13, iCAT of Simetti and Casalino 2016): instead of the switch the
+task has an activation ``A`` in [0, 1], 1 at or below sigma_min, 0 at or above
+``sigma_min + Delta`` and ``1/2 (1 + cos(pi (sigma - sigma_min) / Delta))`` between
+(mirrored below sigma_max), optionally times a bell in sigma_dot that lets go while sigma
+rises (1 for ``sigma_dot <= 0``, 0 for ``sigma_dot >= rho``). The controller blends the
+task's torque and projector with A (``tau = A tau_sigma + (I - A J^T J_bar^T) tau_e``), so
+the commanded torque is continuous. While A > 0 (mode 2) the set-point is the band's inner
+edge ``sigma_min + Delta``; at A = 0 (mode 1) it is the measured sigma.
 """
 
 from __future__ import annotations
@@ -22,6 +31,32 @@ from eely_reference.filter import FilterOutput, ThirdOrderFilter
 
 MODE_FREE = 1
 MODE_ACTIVE = 2
+ACTIVATIONS = ("switch", "smooth")
+
+
+def cosine_bell(x: float, width: float) -> float:
+    """1 for ``x <= 0``, 0 for ``x >= width``, ``1/2 (1 + cos(pi x / width))`` between (C^1)."""
+    if x <= 0.0:
+        return 1.0
+    if x >= width:
+        return 0.0
+    return 0.5 * (1.0 + math.cos(math.pi * x / width))
+
+
+def smooth_activation(value: float, rate: float, lower: float, upper: float, band: float,
+                      release_rate: float = 0.0) -> float:
+    """A in [0, 1] of the set ``[lower, upper]`` over bands of width ``band`` (SPEC 13).
+
+    ``release_rate`` rho > 0 multiplies each side's activation by a bell in the rate
+    pointing back into the set (``sigma_dot`` at the lower bound, ``-sigma_dot`` at the
+    upper one), 0 once it reaches rho.
+    """
+    low = cosine_bell(value - lower, band)
+    high = cosine_bell(upper - value, band) if math.isfinite(upper) else 0.0
+    if release_rate > 0.0:
+        low *= cosine_bell(rate, release_rate)
+        high *= cosine_bell(-rate, release_rate)
+    return max(low, high)
 
 
 def index_rate(grad: np.ndarray, q_dot: np.ndarray) -> float:
@@ -56,6 +91,7 @@ class SupervisorOutput(NamedTuple):
     setpoint : the set-point fed to the filter this step [-].
     reference : the filtered sigma reference (value, rate, accel), each (1,).
     sigma, sigma_dot : the measurements it decided on.
+    activation : A in [0, 1] (the switch: 1 in mode 2, 0 in mode 1).
     """
 
     mode: int
@@ -63,6 +99,7 @@ class SupervisorOutput(NamedTuple):
     reference: FilterOutput
     sigma: float
     sigma_dot: float
+    activation: float
 
 
 class SetBasedSupervisor:
@@ -74,14 +111,29 @@ class SetBasedSupervisor:
     omega, lam, delta : constants of the sigma reference filter (SPEC 5: 0.75, 1, 1).
     sigma0 : initial measured sigma (the filter starts there, at rest).
     h : control step [s].
+    activation : ``switch`` (the study) or ``smooth`` (module docstring).
+    band : Delta [-] of the smooth activation.
+    release_rate : rho [1/s] of its rate bell (0: none).
     """
 
     def __init__(self, sigma_min: float, sigma0: float, h: float, omega: float = 0.75,
-                 lam: float = 1.0, delta: float = 1.0, sigma_max: float = math.inf) -> None:
+                 lam: float = 1.0, delta: float = 1.0, sigma_max: float = math.inf,
+                 activation: str = "switch", band: float = 0.05,
+                 release_rate: float = 0.0) -> None:
         if not (math.isfinite(sigma_min) and sigma_min >= 0.0):
             raise GainsError("sigma_min", f"must be in [0, inf), got {sigma_min}")
         if not sigma_max > sigma_min:
             raise GainsError("sigma_max", f"must be in (sigma_min, inf], got {sigma_max}")
+        if activation not in ACTIVATIONS:
+            raise GainsError("activation", f"must be one of {', '.join(ACTIVATIONS)}, got "
+                             f"{activation!r}")
+        if not (math.isfinite(band) and band > 0.0):
+            raise GainsError("band", f"must be in (0, inf), got {band}")
+        if not (math.isfinite(release_rate) and release_rate >= 0.0):
+            raise GainsError("release_rate", f"must be in [0, inf), got {release_rate}")
+        self.smooth = activation == "smooth"
+        self.band = float(band)
+        self.release_rate = float(release_rate)
         self.sigma_min = float(sigma_min)
         self.sigma_max = float(sigma_max)
         self.h = float(h)
@@ -102,7 +154,7 @@ class SetBasedSupervisor:
                              "needs no supervisor")
         ref = scenario.reference
         return cls(task.sigma_min, sigma0, scenario.step, ref.omega_sigma, ref.lam, ref.delta,
-                   task.sigma_max)
+                   task.sigma_max, task.activation, task.band, task.release_rate)
 
     def reset(self, sigma0: float | None = None) -> None:
         """Back to mode 1 with the filter at rest at ``sigma0`` (default: the initial one)."""
@@ -113,12 +165,18 @@ class SetBasedSupervisor:
 
     def step(self, sigma: float, sigma_dot: float) -> SupervisorOutput:
         """Decide the mode at this step, output the reference, advance the filter by h."""
-        free = in_extended_tangent_cone(sigma, sigma_dot, self.sigma_min, self.sigma_max)
-        self.mode = MODE_FREE if free else MODE_ACTIVE
-        if free:
-            setpoint = float(sigma)
+        if self.smooth:
+            act = smooth_activation(sigma, sigma_dot, self.sigma_min, self.sigma_max,
+                                    self.band, self.release_rate)
+            free = act == 0.0
+            lower_side = sigma - self.sigma_min <= self.sigma_max - sigma
+            edge = (self.sigma_min + self.band if lower_side else self.sigma_max - self.band)
         else:
-            setpoint = self.sigma_min if sigma <= self.sigma_min else self.sigma_max
+            free = in_extended_tangent_cone(sigma, sigma_dot, self.sigma_min, self.sigma_max)
+            act = 0.0 if free else 1.0
+            edge = self.sigma_min if sigma <= self.sigma_min else self.sigma_max
+        self.mode = MODE_FREE if free else MODE_ACTIVE
+        setpoint = float(sigma) if free else edge
         ref = self.filter.output()
         self.filter.advance(np.array([setpoint]), self.h)
-        return SupervisorOutput(self.mode, setpoint, ref, float(sigma), float(sigma_dot))
+        return SupervisorOutput(self.mode, setpoint, ref, float(sigma), float(sigma_dot), act)

@@ -216,9 +216,27 @@ def test_references_and_supervisor_status_are_validated():
     sup.position = np.concatenate([sup.position[4:], sup.position[:4]])
     assert not _fast(T.SUPERVISOR_STATUS, _bytes(sup, T.SUPERVISOR_STATUS))
     assert decode_supervisor(MSGS, _bytes(sup, T.SUPERVISOR_STATUS))[:5] == got[:5]
-    sup.name, sup.position = list(T.SUPERVISOR_NAMES), np.array([3.0, 0.1, 0.09, -0.01, 0, 0, 0])
+    sup.name, sup.position = list(T.SUPERVISOR_NAMES), np.array([3.0, 0.1, 0.09, -0.01, 0, 0, 0,
+                                                                  1.0])
     with pytest.raises(MessageError, match=r"position\[0\] \(mode\): must be 1 or 2"):
         decode_supervisor(MSGS, _bytes(sup, T.SUPERVISOR_STATUS))
+    for mode, act in ((2.0, 1.5), (1.0, 0.3), (2.0, 0.0)):
+        sup.position = np.array([mode, 0.1, 0.09, -0.01, 0, 0, 0, act])
+        with pytest.raises(MessageError, match=r"position\[7\] \(activation\)"):
+            decode_supervisor(MSGS, _bytes(sup, T.SUPERVISOR_STATUS))
+    assert decode_supervisor(MSGS, MSGS.supervisor(8, 2, 0.1, 0.09, -0.01, (0, 0, 0),
+                                                   0.25)).activation == 0.25
+
+
+def test_a_supervisor_status_from_before_the_activation_is_the_switch():
+    """Bags recorded before ``activation`` existed (seven entries) still replay."""
+    data = MSGS.supervisor(6, 2, 0.1, 0.09, -0.01, (0.095, -0.002, 4e-4))
+    sup = _decode(T.SUPERVISOR_STATUS, data)
+    sup.name, sup.position = list(T.LEGACY_SUPERVISOR_NAMES), sup.position[:7]
+    got = decode_supervisor(MSGS, _bytes(sup, T.SUPERVISOR_STATUS))
+    assert got[:5] == (6, 2, 0.1, 0.09, -0.01) and got.activation == 1.0
+    sup.position = np.array([1.0, 0.1, 0.09, -0.01, 0, 0, 0])
+    assert decode_supervisor(MSGS, _bytes(sup, T.SUPERVISOR_STATUS)).activation == 0.0
 
 
 def test_at_least_twenty_variants():
