@@ -329,7 +329,7 @@ def decode_reference(msgs: RunMessages, topic: str, data: bytes | memoryview
 def decode_supervisor(msgs: RunMessages, data: bytes | memoryview) -> SupervisorStatus:
     """``/eely/supervisor/status`` (``sensor_msgs/JointState``, ``position``; any name order)."""
     topic = T.SUPERVISOR_STATUS
-    names = T.SUPERVISOR_NAMES
+    names: tuple[str, ...] = T.SUPERVISOR_NAMES
     d = _fast(msgs, topic, data)
     if d is not None:
         stamp, values = int(d["stamp"]), np.asarray(d["position"])

@@ -14,6 +14,7 @@
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- daqp (the constrained allocation's QP solver) has no rosdep key: pip install daqp -->
   <export>
     <build_type>ament_python</build_type>
   </export>

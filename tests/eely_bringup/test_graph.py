@@ -95,6 +95,36 @@ def test_the_graph_sees_the_same_imperfect_world_bit_for_bit(tmp_path):
     assert mg["world"]["effects"] == ["uncertainty", "current", "actuators", "sensors"]
 
 
+def test_constrained_allocation_and_smooth_activation_are_the_same_in_the_graph(tmp_path):
+    """III with both options on (constrained allocation with a failed thruster, asked far
+    beyond the limits so the priorities scale the head's torque; smooth activation crossing
+    its band): the node graph and the in-process run agree bit for bit, allocation status
+    and activation included."""
+    from eely_msgs_py import topics as T
+    args = ["III", "--controller", "gsta", "--duration", "8",
+            "--set", "tasks.0.set_based.sigma_min=0.2",
+            "--set", "tasks.0.set_based.activation=smooth",
+            "--set", "allocation.method=constrained", "--set", "allocation.failed=[thruster1]",
+            "--set", "tasks.1.setpoints=[{t: 0.5, value: [4.0, 4.0, 4.0, 60.0, 40.0, 90.0]}]"]
+    _graph_and_sim(tmp_path, args, 68)
+    a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
+    assert sorted(a) == sorted(b) and len(a) == 4000
+    assert all(a[t].tobytes() == b[t].tobytes() for t in a)         # bit for bit
+    for topic in (T.ALLOCATION_STATUS, T.SUPERVISOR_STATUS, T.ACTUATORS):
+        ga, sa = topic_values(tmp_path / "graph", topic), topic_values(tmp_path / "sim", topic)
+        assert sorted(ga) == sorted(sa) and len(ga) == 4000, topic
+        assert all(ga[t][k].tobytes() == sa[t][k].tobytes() for t in ga for k in ga[t]), topic
+    act = np.array([v["position"][7] for v in topic_values(tmp_path / "sim",
+                                                           T.SUPERVISOR_STATUS).values()])
+    assert np.any((act > 0.0) & (act < 1.0)) and np.any(act == 0.0)
+    cmd = topic_values(tmp_path / "sim", T.ACTUATORS)
+    assert all(v["effort"][0] == 0.0 for v in cmd.values())          # the failed thruster
+    mg, ms = _metrics(tmp_path / "graph"), _metrics(tmp_path / "sim")
+    assert mg == ms
+    assert mg["allocation"]["steps"].get("scaled", 0) > 100
+    assert mg["allocation_options"]["method"] == "constrained"
+
+
 def test_composed_graph_reproduces_scenario_i_i(tmp_path):
     args = ["I.I", "--controller", "pid", "--duration", "12"]
     graph_out, _ = _graph_and_sim(tmp_path, args, 62, "--composed")

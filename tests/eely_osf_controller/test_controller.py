@@ -83,3 +83,38 @@ def test_zero_error_at_rest_gives_gravity_compensation_only(model):
     ev = ctrl.evaluate(x)
     out = ctrl.step(0, x, _refs(ev, x), None, ev)
     assert np.max(np.abs(out.u)) < 1e-5
+
+
+@pytest.mark.parametrize("law", ["pid", "sta", "gsta"])
+def test_smooth_activation_blends_between_the_two_hierarchies(model, law):
+    """A = 0 gives the hierarchy without the set-based task, A = 1 the switch's mode 2
+    (sigma first, one task below: tau_s + N_s tau_e), and tau is Lipschitz in A."""
+    x = random_state(model, np.random.default_rng(13))
+    ev = model.evaluate(x, 0.0)
+    refs = _refs(ev, x)
+    refs["sigma"] = FilterOutput(np.array([ev.sigma + 0.01]), np.full(1, 0.02), np.zeros(1))
+    refs["head"] = FilterOutput(refs["head"].value + 0.05, np.full(6, 0.1), np.zeros(6))
+
+    def fresh():            # one step taken (the adaptive STA gains start from zero)
+        c = OSFController(model, [TaskSpec("sigma", True), TaskSpec("head")], law,
+                          load_gains(), 0.002)
+        c.step(-2_000_000, x, refs, None, ev)
+        return c
+
+    on = fresh().step(0, x, refs, [True, True], ev)
+    off = fresh().step(0, x, refs, [False, True], ev)
+    a0 = fresh().step(0, x, refs, [True, True], ev, activation=0.0)
+    a1 = fresh().step(0, x, refs, [True, True], ev, activation=1.0)
+    np.testing.assert_array_equal(a0.tau, off.tau)
+    np.testing.assert_allclose(a1.tau, on.tau, rtol=0, atol=1e-9 * np.linalg.norm(on.tau))
+    assert np.linalg.norm(on.tau - off.tau) > 1e-3              # the switch jumps
+    grid = np.linspace(0.0, 1.0, 101)
+    taus = np.array([fresh().step(0, x, refs, None, ev, activation=a).tau for a in grid])
+    steps = np.linalg.norm(np.diff(taus, axis=0), axis=1)
+    assert steps.max() <= 1.01 * np.linalg.norm(on.tau - off.tau) * (grid[1] - grid[0])
+    with pytest.raises(ControllerError, match="activation"):
+        fresh().step(0, x, refs, None, ev, activation=1.5)
+    back = OSFController(model, [TaskSpec("head"), TaskSpec("sigma", True)], law,
+                         load_gains(), 0.002)
+    with pytest.raises(ControllerError, match="first in the priority list"):
+        back.step(0, x, refs, None, ev, activation=0.5)

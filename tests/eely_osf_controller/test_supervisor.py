@@ -57,3 +57,42 @@ def test_supervisor_rejects_bad_bounds():
         SetBasedSupervisor(-1.0, 0.2, 0.002)
     with pytest.raises(GainsError, match="sigma_max"):
         SetBasedSupervisor(0.2, 0.2, 0.002, sigma_max=0.1)
+
+
+# ------------------------------------------------------------------ smooth (SPEC 13)
+
+def test_smooth_activation_is_one_below_zero_above_and_continuous_between():
+    from eely_osf_controller.supervisor import smooth_activation
+    lo, band = 0.1, 0.05
+    assert smooth_activation(0.09, -1.0, lo, math.inf, band) == 1.0
+    assert smooth_activation(0.1, 0.0, lo, math.inf, band) == 1.0
+    assert smooth_activation(0.125, 0.0, lo, math.inf, band) == pytest.approx(0.5)
+    assert smooth_activation(0.15, 0.0, lo, math.inf, band) == 0.0
+    s = np.linspace(0.05, 0.2, 30001)
+    a = np.array([smooth_activation(v, 0.0, lo, math.inf, band) for v in s])
+    assert np.all(np.diff(a) <= 0.0)                                # monotone in sigma
+    assert np.max(np.abs(np.diff(a))) <= math.pi / (2 * band) * (s[1] - s[0]) * 1.001  # Lipschitz
+    # mirrored below a finite upper bound
+    assert smooth_activation(0.9, 0.0, lo, 1.0, band) == 0.0
+    assert smooth_activation(1.0, 0.0, lo, 1.0, band) == 1.0
+    # the rate bell lets go while sigma rises
+    assert smooth_activation(0.11, -0.01, lo, math.inf, band, 0.02) == pytest.approx(
+        smooth_activation(0.11, 0.0, lo, math.inf, band))
+    assert smooth_activation(0.11, 0.02, lo, math.inf, band, 0.02) == 0.0
+    assert 0.0 < smooth_activation(0.11, 0.01, lo, math.inf, band, 0.02) < 1.0
+
+
+def test_smooth_supervisor_modes_setpoints_and_activation():
+    sup = SetBasedSupervisor(0.1, 0.3, 0.002, activation="smooth", band=0.05)
+    out = sup.step(0.3, -0.1)
+    assert out.mode == MODE_FREE and out.activation == 0.0 and out.setpoint == 0.3
+    out = sup.step(0.13, -0.1)
+    assert out.mode == MODE_ACTIVE and 0.0 < out.activation < 1.0
+    assert out.setpoint == pytest.approx(0.15)                       # the band's inner edge
+    out = sup.step(0.13, 0.5)                                         # no bell: still active
+    assert out.mode == MODE_ACTIVE
+    sw = SetBasedSupervisor(0.1, 0.3, 0.002)
+    assert sw.step(0.09, -0.1).activation == 1.0 and sw.step(0.2, -0.1).activation == 0.0
+    for bad in ({"activation": "fade"}, {"band": 0.0}, {"release_rate": -1.0}):
+        with pytest.raises(GainsError, match=next(iter(bad))):
+            SetBasedSupervisor(0.1, 0.3, 0.002, **bad)
