@@ -71,7 +71,7 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=3, help="alternating rounds")
     args = parser.parse_args()
     for over in VARIANTS.values():                          # load every kernel once
-        timed_run({**over, **HARD}, 1.0)
+        timed_run({**over, **HARD} if "allocation.method" in over else over, 1.0)
     rtf: dict[str, list[float]] = {k: [] for k in VARIANTS}
     alloc_us: dict[str, list[np.ndarray]] = {k: [] for k in VARIANTS}
     counts: dict[str, dict[str, int]] = {}

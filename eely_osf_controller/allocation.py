@@ -124,6 +124,26 @@ def unconstrained(b: np.ndarray, tau: np.ndarray, damping: float, threshold: flo
     return u
 
 
+@kernel
+def allocation_report(b: np.ndarray, u: np.ndarray, tau: np.ndarray, lower: np.ndarray,
+                      upper: np.ndarray) -> tuple[float, int, bool]:
+    """``(||B u - tau||, actuators within BOUND_TOL of a bound or beyond, inside bounds)``.
+
+    A failed actuator (bounds [0, 0]) is not counted as saturated.
+    """
+    r = b @ u - tau
+    n_sat = 0
+    inside = True
+    for i in range(u.shape[0]):
+        if lower[i] == upper[i]:
+            continue
+        if u[i] < lower[i] or u[i] > upper[i]:
+            inside = False
+        if u[i] <= lower[i] + BOUND_TOL or u[i] >= upper[i] - BOUND_TOL:
+            n_sat += 1
+    return float(np.sqrt(np.dot(r, r))), n_sat, inside
+
+
 def _null_space(b: np.ndarray) -> np.ndarray:
     """Orthonormal basis (n_u, k) of B's null space (singular values < NULL_RCOND s_max)."""
     _, s, vt = np.linalg.svd(b)
@@ -166,8 +186,9 @@ class Allocator:
         upper[~alive] = 0.0
         self.lower, self.upper, self.alive = lower, upper, alive
         self._reduced = not bool(np.all(alive))
+        self._lo, self._hi = lower[alive].copy(), upper[alive].copy()
         self._models: dict[int, Any] = {}
-        self._no_map = np.zeros((0, 0))
+        self._no_map: dict[int, np.ndarray] = {}
 
     @classmethod
     def from_parameters(cls, options: AllocationOptions, params: ModelParameters
@@ -186,8 +207,7 @@ class Allocator:
         return self.method == "constrained"
 
     def _solve(self, b: np.ndarray, tau: np.ndarray, force_map: np.ndarray) -> np.ndarray:
-        fm = force_map if force_map.size else np.zeros((0, b.shape[0]))
-        return unconstrained(b, tau, self.damping, self.threshold, self.adaptive, fm)
+        return unconstrained(b, tau, self.damping, self.threshold, self.adaptive, force_map)
 
     def allocate(self, b: np.ndarray, tau: np.ndarray, parts: np.ndarray | None = None,
                  force_map: np.ndarray | None = None) -> AllocationResult:
@@ -199,17 +219,26 @@ class Allocator:
             tau); the constrained method scales them (default: tau as one part).
         force_map : J_bar_1^T (m_1, n_z) of the task the adaptive damping keeps exact.
         """
-        fm = self._no_map if force_map is None or not self.adaptive else force_map
+        if force_map is None or not self.adaptive:
+            n_z = b.shape[0]
+            fm = self._no_map.get(n_z)
+            if fm is None:
+                fm = self._no_map[n_z] = np.zeros((0, n_z))
+        else:
+            fm = force_map
         if self.method == "dls":
             u = self._solve(b, tau, fm)
-            out = (u < self.lower - BOUND_TOL) | (u > self.upper + BOUND_TOL)
-            status = STATUS_EXCEEDS if out.any() else STATUS_INSIDE
-            return AllocationResult(u, float(np.linalg.norm(b @ u - tau)),
-                                    self._saturated(u), status, 1.0)
+            residual, n_sat, inside = allocation_report(b, u, tau, self.lower, self.upper)
+            return AllocationResult(u, residual, n_sat,
+                                    STATUS_INSIDE if inside else STATUS_EXCEEDS, 1.0)
         br = np.ascontiguousarray(b[:, self.alive]) if self._reduced else b
-        lo, hi = self.lower[self.alive], self.upper[self.alive]
+        lo, hi = self._lo, self._hi
         ur = self._solve(br, tau, fm)
-        if np.all(ur >= lo) and np.all(ur <= hi):
+        if not self._reduced:
+            residual, n_sat, inside = allocation_report(b, ur, tau, lo, hi)
+            if inside:
+                return AllocationResult(ur, residual, n_sat, STATUS_INSIDE, 1.0)
+        elif np.all(ur >= lo) and np.all(ur <= hi):
             return self._result(b, tau, ur, STATUS_INSIDE, 1.0)
         parts_ = tau[None, :] if parts is None else parts
         try:
@@ -226,12 +255,8 @@ class Allocator:
             u[self.alive] = ur
         else:
             u = ur
-        return AllocationResult(u, float(np.linalg.norm(b @ u - tau)), self._saturated(u),
-                                status, float(scale))
-
-    def _saturated(self, u: np.ndarray) -> int:
-        at = (u <= self.lower + BOUND_TOL) | (u >= self.upper - BOUND_TOL)
-        return int(np.sum(at & self.alive))
+        residual, n_sat, _ = allocation_report(b, u, tau, self.lower, self.upper)
+        return AllocationResult(u, residual, n_sat, status, float(scale))
 
     def _levels(self, br: np.ndarray, parts: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 fm: np.ndarray) -> tuple[np.ndarray, float]:

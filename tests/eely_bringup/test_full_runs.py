@@ -88,6 +88,16 @@ def test_full_run_metrics_equal_the_fixture(runs, scenario, law):
     got.pop("wall_s")
     assert got.pop("foreign_messages") == {}          # added after the fixture: a clean run
     assert got.pop("foreign_publishers") == 0
+    # added after the fixture (issue 11): the study's allocation and switch, reported
+    assert got.pop("allocation_options") == {"method": "dls", "damping": "fixed",
+                                             "lambda": None, "threshold": 0.05, "failed": []}
+    assert got.pop("command")["max_step_change"] > 0.0
+    alloc = got.pop("allocation")
+    assert sum(alloc["steps"].values()) == got["recorded_steps"]
+    assert set(alloc["steps"]) <= {"inside", "exceeds"} and alloc["min_scale"] == 1.0
+    sigma = dict(got["sigma"])
+    assert sigma.pop("activation", "switch") == "switch"
+    got["sigma"] = sigma
     mismatches: list[str] = []
     _compare(got, FIXTURE[f"{scenario}-{law}"], f"{scenario}-{law}", mismatches)
     assert not mismatches, "\n".join(mismatches)
