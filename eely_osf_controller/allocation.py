@@ -144,11 +144,68 @@ def allocation_report(b: np.ndarray, u: np.ndarray, tau: np.ndarray, lower: np.n
     return float(np.sqrt(np.dot(r, r))), n_sat, inside
 
 
+@kernel
+def null_space_of_full_rank(b: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (n_u, n_u - n_z) of the null space of a full-row-rank B.
+
+    The range of the projector ``P = I - B^T (B B^T)^-1 B`` by pivoted Gram-Schmidt on its
+    columns; (n_u, 0) if ``B B^T`` is not well conditioned (the caller then takes an SVD).
+    """
+    n_z, n_u = b.shape
+    low, ratio = cholesky(b @ b.T)
+    k = n_u - n_z
+    if not ratio > 1e-10 or k <= 0:
+        return np.zeros((n_u, 0))
+    proj = np.eye(n_u) - b.T @ cholesky_solve_factored(low, b)
+    out = np.zeros((n_u, k))
+    for j in range(k):                    # P is symmetric: its rows are its columns
+        best, col = -1.0, 0
+        for c in range(n_u):
+            v = np.dot(proj[c], proj[c])
+            if v > best:
+                best, col = v, c
+        q = proj[col] / np.sqrt(best)
+        out[:, j] = q
+        proj = proj - np.outer(q, q @ proj)
+    return out
+
+
 def _null_space(b: np.ndarray) -> np.ndarray:
     """Orthonormal basis (n_u, k) of B's null space (singular values < NULL_RCOND s_max)."""
+    if b.shape[1] > b.shape[0]:
+        fast = null_space_of_full_rank(b)
+        if fast.shape[1] > 0:
+            return fast
     _, s, vt = np.linalg.svd(b)
     rank = int(np.sum(s > NULL_RCOND * (s[0] if s.size else 0.0)))
     return np.ascontiguousarray(vt[rank:].T)
+
+
+@kernel
+def level_problem(c: np.ndarray, u_i: np.ndarray, null: np.ndarray, lo: np.ndarray,
+                  hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                           np.ndarray]:
+    """One level's QP data in ``z = (alpha, v)``: ``(A, H, f, b_upper, b_lower)``.
+
+    ``u = c + A z`` with ``A = [u_i, N]``; ``min (eps_u / 2) ||u||^2 - alpha`` with
+    ``0 <= alpha <= 1`` and ``lo <= u <= hi`` (the first bound is alpha's, DAQP's form).
+    """
+    n_u, k = null.shape
+    a = np.empty((n_u, 1 + k))
+    a[:, 0] = u_i
+    a[:, 1:] = null
+    scale = np.sqrt(np.dot(u_i, u_i)) * (np.sqrt(np.dot(c, c)) + np.sqrt(np.dot(u_i, u_i))
+                                         + np.max(np.maximum(hi, -lo)))
+    eps_u = EFFORT_WEIGHT / max(1.0, scale)
+    h = eps_u * (a.T @ a) + 1e-12 * np.eye(1 + k)
+    f = eps_u * (a.T @ c)
+    f[0] -= 1.0
+    bu = np.empty(1 + n_u)
+    bl = np.empty(1 + n_u)
+    bu[0], bl[0] = 1.0, 0.0
+    bu[1:] = hi - c
+    bl[1:] = lo - c
+    return a, h, f, bu, bl
 
 
 class Allocator:
@@ -279,16 +336,8 @@ class Allocator:
         """One level's QP in ``z = (alpha, v)``: ``(alpha, u)``."""
         import daqp
 
-        a = np.ascontiguousarray(np.column_stack([u_i, null]))     # u = c + a z
+        a, h, f, bu, bl = level_problem(c, u_i, null, lo, hi)     # u = c + a z
         n = a.shape[1]
-        eps_u = EFFORT_WEIGHT / max(1.0, float(np.linalg.norm(u_i))
-                                    * (float(np.linalg.norm(c)) + float(np.linalg.norm(u_i))
-                                       + float(np.max(np.maximum(hi, -lo)))))
-        h = eps_u * (a.T @ a) + 1e-12 * np.eye(n)
-        f = eps_u * (a.T @ c)
-        f[0] -= 1.0
-        bu = np.concatenate([[1.0], hi - c])
-        bl = np.concatenate([[0.0], lo - c])
         model = self._models.get(n)
         if model is None or model.update(H=h, f=f, A=a, bupper=bu, blower=bl) != 0:
             model = daqp.Model()                 # one workspace per size, kept warm

@@ -228,14 +228,14 @@ class OSFController:
         flags = tuple(map(bool, active)) if active is not None else self._all_on
         if len(flags) != len(self.tasks):
             raise ControllerError(f"active: expected {len(self.tasks)} flags, got {len(flags)}")
-        smooth = activation is not None
-        if smooth:
+        act = None if activation is None else float(activation)
+        if act is not None:
             if self._set_based != 0:
                 raise ControllerError("activation: the smooth activation needs the set-based "
                                       "task first in the priority list")
-            if not 0.0 <= activation <= 1.0:                    # type: ignore[operator]
-                raise ControllerError(f"activation: must be in [0, 1], got {activation}")
-            flags = (activation > 0.0,) + flags[1:]            # type: ignore[operator]
+            if not 0.0 <= act <= 1.0:
+                raise ControllerError(f"activation: must be in [0, 1], got {act}")
+            flags = (act > 0.0,) + flags[1:]
         terms = self.task_terms(x, ev, references)
         zeta = x[self._layout.zeta]
         e_all = np.concatenate([tt.e for tt in terms])
@@ -252,8 +252,8 @@ class OSFController:
         else:                                      # STA/GSTA: no model in f_x
             lam = jmn = _EMPTY
         force = self.law.force(LawInputs(all_rows, e_all, e_dot_all, h, lam, jmn, dt))
-        if smooth and 0.0 < activation:             # type: ignore[operator]
-            parts = self._blended(ev, jac, force, zeta, flags, float(activation))  # type: ignore[arg-type]
+        if act is not None and act > 0.0:
+            parts = self._blended(ev, jac, force, zeta, flags, act)
         elif all(flags):
             if not self.law.uses_model:
                 minv, lam, own, aug = operational_space(ev.M, jac, all_splits)
@@ -269,7 +269,7 @@ class OSFController:
         tau = sum_parts(parts)
         alloc = self.allocator
         force_map = None
-        if alloc.adaptive:                          # the first task is kept exact
+        if alloc.adaptive:     # the list's first task is kept exact (active or not: continuous)
             force_map = consistent_force_map(ev.M, np.ascontiguousarray(
                 jac[self.offsets[0]:self.offsets[1]]))
         res = alloc.allocate(ev.B, tau, parts if alloc.needs_parts else None, force_map)

@@ -25,13 +25,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from eely_model.scenario import Scenario
+from eely_model.scenario import ACTIVATIONS, Scenario
 from eely_osf_controller.errors import GainsError
 from eely_reference.filter import FilterOutput, ThirdOrderFilter
 
 MODE_FREE = 1
 MODE_ACTIVE = 2
-ACTIVATIONS = ("switch", "smooth")
 
 
 def cosine_bell(x: float, width: float) -> float:

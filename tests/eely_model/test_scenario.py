@@ -70,12 +70,43 @@ def _base():
      r"setpoints\[1\]\.t: switch times must increase"),
     ("tasks", [{"kind": "head", "setpoints": [{"t": 1, "speed": 2}]}],
      r"setpoints\[0\]\.speed: unknown key"),
+    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "activation": "fade"}}],
+     r"set_based.activation: must be one of switch, smooth, got 'fade'"),
+    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "activation": "smooth",
+                                               "band": 0}}],
+     r"set_based.band: must be in \(0, 1000\]"),
+    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "band": 0.1}}],
+     r"set_based.band: band and release_rate belong to the smooth activation"),
+    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "sigma_max": 0.12,
+                                               "activation": "smooth", "band": 0.05}}],
+     r"set_based.band: must leave sigma_min \+ band below sigma_max"),
+    ("allocation", {"method": "qp"}, "allocation.method: must be one of dls, constrained"),
+    ("allocation", {"damping": "auto"}, "allocation.damping: must be one of fixed, adaptive"),
+    ("allocation", {"threshold": 0}, r"allocation.threshold: must be in \(0, 100\]"),
+    ("allocation", {"lambda": -1}, r"allocation.lambda: must be in \[0, 10\]"),
+    ("allocation", {"method": "constrained", "failed": ["thruster9"]},
+     r"allocation.failed: must be a list of thruster names"),
+    ("allocation", {"failed": ["thruster1"]}, "set allocation.method: constrained"),
+    ("allocation", {"method": "constrained", "failed": ["thruster1", "thruster1"]},
+     "each thruster once"),
+    ("allocation", {"solver": "osqp"}, "allocation.solver: unknown key"),
 ])
 def test_bad_scenarios_name_the_field(path, value, match):
     data = _base()
     data[path] = value
     with pytest.raises(ScenarioError, match=match):
         scenario_from_dict(data)
+
+
+def test_allocation_and_activation_defaults_and_overrides():
+    from eely_model.scenario import load_scenario
+    sc = load_scenario("III")
+    assert sc.allocation.method == "dls" and sc.allocation.damping == "fixed"
+    assert sc.tasks[0].activation == "switch"
+    sc = load_scenario("III", {"allocation.method": "constrained",
+                               "tasks.0.set_based.activation": "smooth"})
+    assert sc.allocation.damping == "adaptive"          # the constrained method's default
+    assert sc.tasks[0].activation == "smooth" and sc.tasks[0].band == 0.05
 
 
 def test_user_scenario_file_and_overrides(tmp_path):

@@ -112,6 +112,21 @@ def test_adaptive_allocation_keeps_the_top_task_exact_at_the_i_shape(model):
 
 # ------------------------------------------------------------------ constrained
 
+def test_the_null_space_matches_the_svd(model, b_u):
+    """The projector-based null space of a full-rank B against numpy's SVD (and the SVD
+    fallback at the I-shape, where B loses rank)."""
+    from eely_osf_controller.allocation import null_space_of_full_rank
+    n = null_space_of_full_rank(b_u)
+    v = np.linalg.svd(b_u)[2][-1]
+    assert n.shape == (15, 1) and abs(abs(float(n[:, 0] @ v)) - 1.0) <= 1e-12
+    assert np.max(np.abs(b_u @ n)) <= 1e-12
+    b_i = _evaluation(model, SHAPES["I"]).B
+    assert null_space_of_full_rank(b_i).shape == (15, 0)
+    n_i = _null_space(b_i)
+    assert n_i.shape == (15, 2) and np.max(np.abs(b_i @ n_i)) <= 1e-9
+    assert np.allclose(n_i.T @ n_i, np.eye(2), atol=1e-12)
+
+
 def test_equals_dls_where_dls_is_feasible(model, b_u):
     al = _allocator(model)
     rng = np.random.default_rng(7)
@@ -162,11 +177,14 @@ def test_scaled_request_keeps_its_direction_and_is_the_largest_feasible(model, b
         v = float(null[:, 0] @ (r.u - alpha * u1))
         base = alpha * u1
         n = null[:, 0]
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):
             lo_v = np.where(n > 0, (al.lower - base) / n, (al.upper - base) / n)
             hi_v = np.where(n > 0, (al.upper - base) / n, (al.lower - base) / n)
         lo_v, hi_v = np.max(lo_v[np.abs(n) > 1e-12]), np.min(hi_v[np.abs(n) > 1e-12])
         grad = float(n @ (base + v * n))                  # d/dv ||u||^2 / 2
+        assert lo_v - 1e-7 <= v <= hi_v + 1e-7
+        if hi_v - lo_v <= 1e-6:                          # the largest alpha pins v
+            continue
         if lo_v + 1e-7 < v < hi_v - 1e-7:
             assert abs(grad) <= 1e-5 * (1 + np.linalg.norm(base))
         elif v >= hi_v - 1e-7:
