@@ -96,3 +96,27 @@ def test_eely_sim_in_an_imperfect_world(tmp_path, capsys):
                  "--set", "world.current.speed.std=-1"]) == 2
     assert "world.current.speed.std: must be in [0, 5], got -1" in capsys.readouterr().err
     assert not bad.exists()                                # nothing ran, nothing written
+
+
+def test_eely_sim_and_report_compare_switch_and_smooth_dls_and_constrained(tmp_path, capsys):
+    """``--set allocation.method=constrained`` and ``--set tasks.0.set_based.activation=
+    smooth`` from the command line; ``eely report`` puts the runs side by side with the
+    command's per-step change at the switches, the switches and the allocation's record."""
+    common = ["--controller", "gsta", "--duration", "15", "--set",
+              "tasks.0.set_based.sigma_min=0.27"]
+    runs = {"switch": [], "smooth": ["--set", "tasks.0.set_based.activation=smooth",
+                                     "--set", "allocation.method=constrained"]}
+    for name, extra in runs.items():
+        assert main(["sim", "III", *common, *extra, "--out", str(tmp_path / name)]) == 0
+    capsys.readouterr()
+    assert main(["report", str(tmp_path / "switch"), str(tmp_path / "smooth")]) == 0
+    out = capsys.readouterr().out
+    rows = {m.group(1): m.group(0) for m in re.finditer(
+        r"^\| gsta \| (switch|smooth) \| .*$", out, re.M)}
+    assert "| dls (fixed) |" in rows["switch"]
+    assert "| constrained (adaptive) |" in rows["smooth"]
+    cells = {k: [c.strip() for c in v.split("|")[1:-1]] for k, v in rows.items()}
+    smooth_du = max(float(c) for c in cells["smooth"][3:5] if c != "-")
+    assert float(cells["switch"][3]) > 10 * smooth_du           # du at the switches
+    assert int(cells["switch"][5]) > 50 and int(cells["smooth"][5]) <= 5  # switches
+    assert cells["smooth"][6] == "100.0 %"                      # the band holds sigma
