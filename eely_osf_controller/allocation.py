@@ -38,6 +38,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
+import daqp
 import numpy as np
 
 from eely_model.actuation import (
@@ -334,8 +335,6 @@ class Allocator:
     def _level(self, c: np.ndarray, u_i: np.ndarray, null: np.ndarray, lo: np.ndarray,
                hi: np.ndarray) -> tuple[float, np.ndarray]:
         """One level's QP in ``z = (alpha, v)``: ``(alpha, u)``."""
-        import daqp
-
         a, h, f, bu, bl = level_problem(c, u_i, null, lo, hi)     # u = c + a z
         n = a.shape[1]
         model = self._models.get(n)
