@@ -80,7 +80,7 @@ def test_five_executables_one_by_one_run_scenario_iii_to_a_complete_bag(tmp_path
               for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
     assert set(counts) == {T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD, T.ACTUATORS,
                            T.REFERENCE_HEAD, T.SUPERVISOR_STATUS, T.CONTROLLER_STATUS,
-                           T.SIM_STATUS}
+                           T.ALLOCATION_STATUS, T.SIM_STATUS}
     assert {n for t, n in counts.items() if t != T.SIM_STATUS} == {1000}, counts
     report = eely(["report", str(out)], domain)      # the bag describes its own run
     assert report.returncode == 0, report.stderr
