@@ -1,0 +1,113 @@
+"""``viz.mcap`` from a run's bag: readable, a complete tf tree, the head where the bag says."""
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rosbags.highlevel import AnyReader
+
+from eely_bringup.cli import main
+from eely_bringup.viz import (
+    HEAD_REFERENCE_FRAME,
+    MARKERS,
+    PATH,
+    ROBOT_DESCRIPTION,
+    TF,
+    TF_STATIC,
+    VIEW_FRAME,
+    Frame,
+    compose,
+    write_viz,
+)
+from eely_model import load_model
+from eely_model.lie import quat_to_rot
+from eely_model.urdf import HEAD_LINK, link_frame_names, thruster_frame_names
+from eely_msgs_py import topics as T
+from tests.eely_bringup.graph_helpers import topic_values
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """1 s of IV (a world: ground truth and delivered thrust in the bag), in-process."""
+    out = tmp_path_factory.mktemp("viz") / "run"
+    assert main(["sim", "IV", "--controller", "gsta", "--out", str(out), "--duration",
+                 "1"]) == 0
+    return out
+
+
+def _frames(msg):
+    return [Frame(t.header.frame_id, t.child_frame_id,
+                  np.array([t.transform.translation.x, t.transform.translation.y,
+                            t.transform.translation.z]),
+                  np.array([t.transform.rotation.w, t.transform.rotation.x,
+                            t.transform.rotation.y, t.transform.rotation.z]))
+            for t in msg.transforms]
+
+
+def test_viz_reads_back_with_a_complete_tree_and_the_head_of_the_bag(run):
+    res = write_viz(run, path_every=25)
+    assert res.steps == 500
+    model = load_model()
+    heads = topic_values(run, T.HEAD)
+    assert sorted(heads) == sorted(topic_values(run, T.ACTUATORS))
+    static, moving, markers, paths, description = [], {}, {}, [], []
+    with AnyReader([res.path]) as reader:
+        for conn, stamp, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == TF_STATIC:
+                static += _frames(msg)
+            elif conn.topic == TF:
+                assert stamp not in moving
+                moving[stamp] = _frames(msg)
+                assert all(t.header.stamp.sec * 10**9 + t.header.stamp.nanosec == stamp
+                           for t in msg.transforms)
+            elif conn.topic == MARKERS:
+                markers[stamp] = msg.markers
+            elif conn.topic == PATH:
+                paths.append(msg.markers)
+            elif conn.topic == ROBOT_DESCRIPTION:
+                description.append(msg.data)
+    assert len(description) == 1 and description[0].startswith("<?xml")
+    assert sorted(moving) == sorted(heads) == sorted(markers)     # one per state, same stamps
+    frames_all = (link_frame_names(model.params) + [HEAD_LINK, HEAD_REFERENCE_FRAME]
+                  + thruster_frame_names(model.params))
+    for stamp, frames in moving.items():
+        tree = static + frames
+        for f in frames_all:                                       # every frame reachable
+            compose(tree, f, VIEW_FRAME)
+        p, r = compose(tree, HEAD_LINK, T.WORLD_FRAME)             # the head from /tf
+        pose = heads[stamp]["pose"]
+        want_r = quat_to_rot(np.array([pose[6], pose[3], pose[4], pose[5]]))
+        assert np.max(np.abs(p - pose[0:3])) <= 1e-9
+        assert np.max(np.abs(r - want_r)) <= 1e-9
+    # the viewer's frame: z up (depth downward), by a fixed transform, not by flipping data
+    up = compose(static, T.WORLD_FRAME, VIEW_FRAME)[1]
+    assert np.allclose(up @ np.array([0.0, 0.0, 1.0]), [0.0, 0.0, -1.0])
+    n_t = model.n_thrusters
+    cmd = topic_values(run, T.ACTUATORS)
+    applied = topic_values(run, T.APPLIED_ACTUATORS)
+    for stamp, items in markers.items():
+        by_ns = {}
+        for m in items:
+            by_ns.setdefault(m.ns, []).append(m)
+            assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == stamp
+        assert len(by_ns["thrust_command"]) == len(by_ns["thrust_delivered"]) == n_t
+        assert len(by_ns["sigma"]) == 1 and "sigma" in by_ns["sigma"][0].text
+        assert len(by_ns["head_reference_axes"]) == 3
+        lengths = [m.points[1].x for m in sorted(by_ns["thrust_command"], key=lambda m: m.id)]
+        np.testing.assert_allclose(lengths, cmd[stamp]["effort"][:n_t] * 0.02, rtol=1e-12)
+        got = [m.points[1].x for m in sorted(by_ns["thrust_delivered"], key=lambda m: m.id)]
+        np.testing.assert_allclose(got, applied[stamp]["effort"][:n_t] * 0.02, rtol=1e-12)
+    assert len(paths) == 20 and len(paths[-1][0].points) == 20      # every 25th step
+    assert res.path == run / "viz.mcap" and res.path.is_file()
+    with open(res.path, "rb") as fh:                    # and with mcap itself
+        summary = make_reader(fh).get_summary()
+    counts = {summary.channels[c].topic: n
+              for c, n in summary.statistics.channel_message_counts.items()}
+    assert counts == {ROBOT_DESCRIPTION: 1, TF_STATIC: 1, TF: 500, MARKERS: 500, PATH: 20}
+
+
+def test_viz_refuses_what_is_not_a_run(tmp_path):
+    from eely_msgs_py.errors import BagError
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagError):
+        write_viz(tmp_path / "empty")
