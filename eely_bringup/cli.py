@@ -181,6 +181,31 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _urdf(args: argparse.Namespace) -> int:
+    from eely_model.parameters import load_parameters
+    from eely_model.urdf import urdf_xml
+
+    sys.stdout.write(urdf_xml(load_parameters(args.params)))
+    return 0
+
+
+def _viz(args: argparse.Namespace) -> int:
+    from eely_bringup.viz import write_viz
+
+    res = write_viz(args.dir, args.out, path_every=args.path_every)
+    sys.stdout.write(f"wrote {res.path}: {res.steps} steps; "
+                     + ", ".join(f"{t} {n}" for t, n in res.counts.items()) + "\n"
+                     "open it in Foxglove (File > Open local file) with the layout "
+                     f"{_layout_path()}\n")
+    return 0
+
+
+def _layout_path() -> str:
+    from importlib import resources
+
+    return str(resources.files("eely_bringup") / "config" / "foxglove_layout.json")
+
+
 def _scenarios() -> int:
     from eely_model.scenario import list_scenarios, load_scenario
 
@@ -247,6 +272,14 @@ def build_parser() -> argparse.ArgumentParser:
     bag_sub = p_bag.add_subparsers(dest="bag_command", required=True)
     p_rec = bag_sub.add_parser("recover", help="rebuild a readable bag after a killed recorder")
     p_rec.add_argument("dir", help="run or bag directory")
+    p_urdf = sub.add_parser("urdf", help="print the URDF generated from the parameter file")
+    p_urdf.add_argument("--params", default=None, help="parameter file (default: shipped)")
+    p_viz = sub.add_parser("viz", help="write RUN/viz.mcap (tf, robot description, markers) "
+                                       "from a run's bag, for Foxglove or RViz")
+    p_viz.add_argument("dir", help="run or bag directory")
+    p_viz.add_argument("--out", default=None, help="MCAP file to write (default RUN/viz.mcap)")
+    p_viz.add_argument("--path-every", type=int, default=50, metavar="N",
+                       help="add a point to the head's path every N steps (default 50)")
     p_rep = sub.add_parser("report", help="metrics, tables and plots again from run bags")
     p_rep.add_argument("dirs", nargs="+", help="run directories")
     p_rep.add_argument("--out", default=None, help="also write the comparison to this file")
@@ -273,6 +306,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _replay(args)
         if args.command == "bag":
             return _bag(args)
+        if args.command == "urdf":
+            return _urdf(args)
+        if args.command == "viz":
+            return _viz(args)
     except (EelyModelError, ContractError) as exc:
         sys.stderr.write(f"eely: error: {exc}\n")
         return 2

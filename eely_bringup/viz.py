@@ -21,9 +21,9 @@ Every message is stamped with the state's stamp and logged at it.
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +51,8 @@ VIZ_TOPICS = {ROBOT_DESCRIPTION: "std_msgs/msg/String", TF_STATIC: "tf2_msgs/msg
 """The topics of ``viz.mcap`` and their types."""
 NED_IN_VIEW = np.array([0.0, 1.0, 0.0, 0.0])
 """Quaternion [w, x, y, z] of ``world_ned`` in ``world``: pi about x."""
+ARROW, LINE_STRIP, TEXT_VIEW_FACING = 0, 4, 9
+"""visualization_msgs/Marker types used here."""
 NEWTONS_TO_METRES = 0.02
 """Length of a thruster's arrow per newton [m/N]."""
 
@@ -168,7 +170,7 @@ class _Messages:
         pts = [self.P(x=float(a), y=float(b), z=float(c)) for a, b, c in (points or [])]
         return self.Marker(
             header=self.header(stamp_ns, frame), ns=ns, id=ident, type=kind,
-            action=self.Marker.ADD,
+            action=0,                                             # ADD
             pose=self.Pose(position=self.P(x=position[0], y=position[1], z=position[2]),
                            orientation=self.Q(x=0.0, y=0.0, z=0.0, w=1.0)),
             scale=self.V3(x=scale[0], y=scale[1], z=scale[2]),
@@ -271,10 +273,10 @@ def write_viz(run_dir: str | Path, out: str | Path | None = None, path_every: in
                 path.append((float(head[0]), float(head[1]), float(head[2])))
                 if ref_v is not None:
                     ref_path.append((float(ref_v[0]), float(ref_v[1]), float(ref_v[2])))
-                strips = [msgs.marker(stamp, T.WORLD_FRAME, "head_path", 0, 4, path,
+                strips = [msgs.marker(stamp, T.WORLD_FRAME, "head_path", 0, LINE_STRIP, path,
                                       (0.02, 0.0, 0.0), (0.1, 0.6, 1.0, 1.0))]
                 if ref_path:
-                    strips.append(msgs.marker(stamp, T.WORLD_FRAME, "reference_path", 0, 4,
+                    strips.append(msgs.marker(stamp, T.WORLD_FRAME, "reference_path", 0, LINE_STRIP,
                                               ref_path, (0.015, 0.0, 0.0),
                                               (1.0, 0.3, 0.3, 1.0)))
                 w.write(PATH, stamp, msgs.markers(strips))
@@ -295,30 +297,29 @@ def _step_markers(msgs: _Messages, stamp: int, row: dict[str, Any], thrusters: l
     u = np.asarray(row[T.ACTUATORS]["effort"]) if T.ACTUATORS in row else None
     if u is not None and np.all(np.isfinite(u)):
         for k, frame in enumerate(thrusters):
-            items.append(msgs.marker(stamp, frame, "thrust_command", k, 0,
+            items.append(msgs.marker(stamp, frame, "thrust_command", k, ARROW,
                                      [(0.0, 0.0, 0.0), (float(u[k]) * NEWTONS_TO_METRES, 0, 0)],
                                      rgba=(1.0, 0.5, 0.0, 0.9)))
     applied = row.get(T.APPLIED_ACTUATORS)
     if applied is not None:
         d = np.asarray(applied["effort"])
         for k, frame in enumerate(thrusters):
-            items.append(msgs.marker(stamp, frame, "thrust_delivered", k, 0,
+            items.append(msgs.marker(stamp, frame, "thrust_delivered", k, ARROW,
                                      [(0.0, 0.0, 0.0), (float(d[k]) * NEWTONS_TO_METRES, 0, 0)],
                                      (0.015, 0.03, 0.05), (0.2, 0.9, 0.2, 0.9)))
     if ref_v is not None:
-        for k, rgba in enumerate(((1, 0, 0, 1), (0, 1, 0, 1), (0, 0, 1, 1))):
-            tip = [0.0, 0.0, 0.0]
-            tip[k] = 0.3
-            items.append(msgs.marker(stamp, HEAD_REFERENCE_FRAME, "head_reference_axes", k, 0,
-                                     [(0.0, 0.0, 0.0), tuple(tip)], (0.015, 0.03, 0.04),
-                                     tuple(float(c) for c in rgba)))
+        axes = (((0.3, 0.0, 0.0), (1.0, 0.0, 0.0, 1.0)), ((0.0, 0.3, 0.0), (0.0, 1.0, 0.0, 1.0)),
+                ((0.0, 0.0, 0.3), (0.0, 0.0, 1.0, 1.0)))
+        for k, (tip, rgba) in enumerate(axes):
+            items.append(msgs.marker(stamp, HEAD_REFERENCE_FRAME, "head_reference_axes", k, ARROW,
+                                     [(0.0, 0.0, 0.0), tip], (0.015, 0.03, 0.04), rgba))
     status = row.get(T.CONTROLLER_STATUS)
     if status is not None:
         sigma = float(np.asarray(status["position"])[-1])
         sup = row.get(T.SUPERVISOR_STATUS)
         mode = "" if sup is None else f", mode {int(np.asarray(sup['position'])[0])}"
         bound = "" if sigma_min is None else f" (min {sigma_min:g})"
-        items.append(msgs.marker(stamp, HEAD_LINK, "sigma", 0, 9, None, (0.0, 0.0, 0.12),
-                                 (1.0, 1.0, 1.0, 1.0), f"sigma {sigma:.4f}{bound}{mode}",
-                                 (0.0, 0.0, -0.35)))
+        items.append(msgs.marker(stamp, HEAD_LINK, "sigma", 0, TEXT_VIEW_FACING, None,
+                                 (0.0, 0.0, 0.12), (1.0, 1.0, 1.0, 1.0),
+                                 f"sigma {sigma:.4f}{bound}{mode}", (0.0, 0.0, -0.35)))
     return items

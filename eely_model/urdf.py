@@ -36,12 +36,12 @@ JOINT_LIMIT_RAD = math.pi / 2
 
 
 def link_frame_names(params: ModelParameters) -> list[str]:
-    """tf frame of each link: the base link, then ``eely/<link name>``."""
+    """The tf frame of each link: the base link, then ``eely/<link name>``."""
     return [BASE_LINK] + [f"eely/{link.name}" for link in params.links[1:]]
 
 
 def thruster_frame_names(params: ModelParameters) -> list[str]:
-    """tf frame of each thruster: ``eely/<thruster name>``."""
+    """The tf frame of each thruster: ``eely/<thruster name>``."""
     return [f"eely/{t.name}" for t in params.thrusters]
 
 

@@ -40,6 +40,10 @@ forces [N], then joint torques [N m]; the command is ``/eely/cmd/actuators``). T
 ground-truth joints' ``effort`` is the delivered joint torque."""
 REFERENCE_TOPICS = {"head": REFERENCE_HEAD, "joints": REFERENCE_JOINTS, "sigma": REFERENCE_SIGMA}
 """The reference topic of each task kind."""
+ROBOT_DESCRIPTION = "/robot_description"
+"""std_msgs/String: the URDF (:mod:`eely_model.urdf`), latched by the simulator (the driver's
+contract: a real driver may publish its own). Not recorded (``eely viz`` writes it into
+``viz.mcap``)."""
 READY = "/eely/ready"
 RECORDER_PROGRESS = "/eely/recorder/progress"
 """rosgraph_msgs/Clock: the stamp up to which the recorder holds every per-step topic (sent
@@ -129,6 +133,9 @@ also matches a best-effort publisher (a driver that sends sensor-data QoS)."""
 TOPIC_QOS: dict[str, QosSpec] = {t: (CLOCK_QOS if t == CLOCK else CONTROL_QOS)
                                  for t in TOPIC_TYPES}
 """The QoS each topic is offered with."""
+DESCRIPTION_QOS = QosSpec("reliable", "transient_local", 1)
+"""``/robot_description``: latched, as robot_state_publisher offers it, so that a viewer or
+tool started at any time gets it."""
 READY_QOS = QosSpec("reliable", "transient_local", 1)
 """``/eely/ready`` (std_msgs/String, the node's name): each node latches it once it is
 warmed up and subscribed (the recorder once its bag is open); the simulator starts when

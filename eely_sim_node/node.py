@@ -39,6 +39,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from eely_model.jit import check_kernel_cache
+from eely_model.urdf import urdf_xml
 from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.cdr import header_stamp_ns
@@ -146,6 +147,9 @@ class SimNode(EelyNode):
                 JointState, T.GROUND_TRUTH_JOINTS, qos)
             self.pub[T.APPLIED_ACTUATORS] = self.create_publisher(
                 JointState, T.APPLIED_ACTUATORS, qos)
+        self.description_pub = self.create_publisher(String, T.ROBOT_DESCRIPTION,
+                                                     qos_profile(T.DESCRIPTION_QOS))
+        self.description_pub.publish(String(data=urdf_xml(model.params)))   # latched
         self.command_sub = self.create_subscription(JointState, T.ACTUATORS, self.on_command,
                                                     qos_profile(T.LOOP_SUB_QOS), raw=True)
         self.waiting = {n.strip() for n in str(self.p("wait_for_nodes")).split(",") if n.strip()}
