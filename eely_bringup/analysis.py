@@ -696,10 +696,27 @@ def analyse_run(run_dir: str | Path, plots: bool = True) -> dict[str, Any]:
         json.dump(metrics, fh, indent=2, allow_nan=False, default=_json_default)
         fh.write("\n")
     title = f"Scenario {metrics['scenario']} ({run.info.get('title', '')}), {metrics['controller']}"
-    (run_dir / "report.md").write_text(report_markdown([metrics], title))
+    text = report_markdown([metrics], title)
     if plots and run.t.size > 1:
-        plot_run(run, run_dir / "plots")
+        from eely_bringup.figures import animate, study_figures
+
+        made = plot_run(run, run_dir / "plots") + study_figures(run, run_dir / "plots")
+        gif, _ = animate(run, run_dir / "plots")
+        names = {p.stem: p.name for p in [*made, gif]}
+        text += "\n## Figures\n\n" + "\n".join(
+            f"![{caption}](plots/{names[stem]})" for stem, caption in FIGURES
+            if stem in names) + "\n"
+    (run_dir / "report.md").write_text(text)
     return metrics
+
+
+FIGURES = (("positions", "head position and its reference"),
+           ("orientation", "head roll, pitch, yaw and their references"),
+           ("joints", "joint angles and their references"),
+           ("sigma", "actuation index, sigma_min and the supervisor's mode"),
+           ("errors", "task errors"), ("actuators", "actuator commands"),
+           ("path3d", "the head's 3-D path"), ("snake", "the snake in 3-D (animation)"))
+"""The figures ``report.md`` shows, in order, with their captions."""
 
 
 def _json_default(v: object) -> object:

@@ -289,3 +289,40 @@ def test_a_hostile_node_on_the_domain_costs_the_run_nothing(tmp_path):
     mg, ms = _metrics(tmp_path / "graph"), _metrics(tmp_path / "sim")
     for key in ("ame", "rmse", "sigma", "steps", "recorded_steps"):
         assert mg[key] == ms[key], key
+
+
+def test_a_late_subscriber_gets_the_robot_description(tmp_path):
+    """The simulator latches the URDF on /robot_description (transient local): a viewer
+    that joins when the run is already under way still receives it, once."""
+    import threading
+    import time
+
+    from std_msgs.msg import String
+
+    from eely_model.urdf import urdf_xml
+    from eely_msgs_py import topics as T
+    from eely_msgs_py.ros import qos_profile
+    from tests.eely_bringup.test_nodes import _Probe
+
+    proc, out = _launch_bg(tmp_path, 69, duration="20")
+    try:
+        wait_for_bag(out, 1_000_000_000)                   # a simulated second recorded
+        probe = _Probe(69)
+        got: list[str] = []
+        done = threading.Event()
+
+        def on_description(msg):
+            got.append(msg.data)
+            done.set()
+
+        probe.node.create_subscription(String, T.ROBOT_DESCRIPTION, on_description,
+                                       qos_profile(T.DESCRIPTION_QOS))
+        try:
+            assert done.wait(30), "no /robot_description within 30 s of subscribing"
+            time.sleep(0.5)
+        finally:
+            probe.close()
+        assert got == [urdf_xml()]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=120)

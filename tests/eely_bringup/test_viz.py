@@ -111,3 +111,54 @@ def test_viz_refuses_what_is_not_a_run(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(BagError):
         write_viz(tmp_path / "empty")
+
+
+def test_every_run_report_shows_the_study_figures_and_the_animation(run):
+    from PIL import Image
+
+    from eely_bringup.figures import ANIMATION_FRAMES
+    report = (run / "report.md").read_text()
+    for name in ("positions.png", "orientation.png", "joints.png", "sigma.png",
+                 "path3d.png", "snake.gif"):
+        assert (run / "plots" / name).is_file(), name
+        assert f"(plots/{name})" in report, name
+    with Image.open(run / "plots" / "snake.gif") as gif:
+        assert gif.n_frames == ANIMATION_FRAMES
+
+
+def test_the_snake_of_the_animation_is_the_model_chain():
+    """The animation's chain from the head pose and q: its tail is the base, its joint
+    points the link origins, its last point the head's tip."""
+    from eely_bringup.figures import snake_points
+    model = load_model()
+    q = np.random.default_rng(5).uniform(-0.6, 0.6, 8)
+    t_b, p_b = np.array([1.0, -2.0, 3.0]), np.array([0.9, 0.1, -0.3, 0.2])
+    p_b /= np.linalg.norm(p_b)
+    head_p, head_q = model.head_pose(t_b, p_b, q)
+    pts = snake_points(model, head_p, head_q, q)
+    assert pts.shape == (10, 3)
+    np.testing.assert_allclose(pts[0], t_b, atol=1e-9)
+    np.testing.assert_allclose(pts[-2], head_p, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(pts[-1] - pts[-2]), 0.37, atol=1e-12)
+
+
+def test_the_foxglove_layout_names_topics_and_entries_that_exist():
+    """The shipped layout: JSON, a 3-D panel following the head, plots whose paths are
+    topics of the run or of viz.mcap, indices within their messages (scenario III)."""
+    import json
+    import re
+    from importlib import resources
+
+    from eely_bringup.viz import VIZ_TOPICS
+    layout = json.loads((resources.files("eely_bringup") / "config" /
+                         "foxglove_layout.json").read_text())
+    cfg = layout["configById"]
+    assert cfg["3D!eely"]["followTf"] == HEAD_LINK
+    sizes = {T.CONTROLLER_STATUS: 8, T.SUPERVISOR_STATUS: len(T.SUPERVISOR_NAMES),
+             T.ACTUATORS: 15}
+    for pid, panel in cfg.items():
+        assert set(panel.get("topics", {})) <= set(VIZ_TOPICS), pid
+        for path in panel.get("paths", []):
+            m = re.fullmatch(r"(/[\w/]+)\.(\w+)\[(\d+)\]", path["value"])
+            assert m and m.group(1) in T.TOPIC_TYPES, path
+            assert int(m.group(3)) < sizes[m.group(1)], path
