@@ -22,7 +22,7 @@ Every message is stamped with the state's stamp and logged at it.
 from __future__ import annotations
 
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -163,7 +163,7 @@ class _Messages:
         return self.ser(self.String(data=text), "std_msgs/msg/String")
 
     def marker(self, stamp_ns: int, frame: str, ns: str, ident: int, kind: int,
-               points: list[tuple[float, float, float]] | None = None,
+               points: Sequence[Sequence[float]] | None = None,
                scale: tuple[float, float, float] = (0.02, 0.04, 0.06),
                rgba: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0),
                text: str = "", position: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Any:
@@ -218,6 +218,14 @@ def _series(bag: Path, info: dict[str, Any]) -> Iterator[tuple[int, dict[str, An
             yield stamp, row
 
 
+def _finite(row: dict[str, Any], topic: str) -> np.ndarray | None:
+    got = row.get(topic)
+    if got is None:
+        return None
+    u = np.asarray(got["effort"], dtype=float)
+    return u if np.all(np.isfinite(u)) else None
+
+
 def write_viz(run_dir: str | Path, out: str | Path | None = None, path_every: int = 50,
               model: EelyModel | None = None) -> VizResult:
     """Write ``viz.mcap`` (module docstring) from a run's bag; returns what it wrote.
@@ -241,9 +249,7 @@ def write_viz(run_dir: str | Path, out: str | Path | None = None, path_every: in
     if tmp.exists():
         shutil.rmtree(tmp)
     msgs = _Messages()
-    n_t = len(info["thruster_names"])
-    thrusters = thruster_frame_names(model.params)
-    sigma_min = info.get("sigma_min")
+    maker = MarkerMaker(model, info.get("sigma_min"))
     counts = dict.fromkeys(VIZ_TOPICS, 0)
     path: list[tuple[float, float, float]] = []
     ref_path: list[tuple[float, float, float]] = []
@@ -264,8 +270,11 @@ def write_viz(run_dir: str | Path, out: str | Path | None = None, path_every: in
             ref = row.get(T.REFERENCE_HEAD)
             ref_v = None if ref is None else np.asarray(ref["positions"])
             w.write(TF, stamp, msgs.tf(stamp, moving_frames(model, t_b, p_b, q, ref_v)))
-            items = _step_markers(msgs, stamp, row, thrusters, n_t, ref_v, sigma_min)
-            w.write(MARKERS, stamp, msgs.markers(items))
+            sup = row.get(T.SUPERVISOR_STATUS)
+            w.write(MARKERS, stamp, maker.markers(VizState(
+                stamp, t_b, p_b, q,
+                _finite(row, T.ACTUATORS), _finite(row, T.APPLIED_ACTUATORS), ref_v,
+                None if sup is None else int(np.asarray(sup["position"])[0]))))
             counts[TF] += 1
             counts[MARKERS] += 1
             head = np.asarray(row[T.HEAD]["pose"])
@@ -290,36 +299,90 @@ def write_viz(run_dir: str | Path, out: str | Path | None = None, path_every: in
     return VizResult(dest, steps, counts)
 
 
-def _step_markers(msgs: _Messages, stamp: int, row: dict[str, Any], thrusters: list[str],
-                  n_t: int, ref_v: np.ndarray | None, sigma_min: float | None) -> list[Any]:
-    """One step's markers: thruster arrows, the set-point axes, sigma's text."""
-    items = []
-    u = np.asarray(row[T.ACTUATORS]["effort"]) if T.ACTUATORS in row else None
-    if u is not None and np.all(np.isfinite(u)):
-        for k, frame in enumerate(thrusters):
-            items.append(msgs.marker(stamp, frame, "thrust_command", k, ARROW,
-                                     [(0.0, 0.0, 0.0), (float(u[k]) * NEWTONS_TO_METRES, 0, 0)],
-                                     rgba=(1.0, 0.5, 0.0, 0.9)))
-    applied = row.get(T.APPLIED_ACTUATORS)
-    if applied is not None:
-        d = np.asarray(applied["effort"])
-        for k, frame in enumerate(thrusters):
-            items.append(msgs.marker(stamp, frame, "thrust_delivered", k, ARROW,
-                                     [(0.0, 0.0, 0.0), (float(d[k]) * NEWTONS_TO_METRES, 0, 0)],
-                                     (0.015, 0.03, 0.05), (0.2, 0.9, 0.2, 0.9)))
-    if ref_v is not None:
-        axes = (((0.3, 0.0, 0.0), (1.0, 0.0, 0.0, 1.0)), ((0.0, 0.3, 0.0), (0.0, 1.0, 0.0, 1.0)),
-                ((0.0, 0.0, 0.3), (0.0, 0.0, 1.0, 1.0)))
-        for k, (tip, rgba) in enumerate(axes):
-            items.append(msgs.marker(stamp, HEAD_REFERENCE_FRAME, "head_reference_axes", k, ARROW,
-                                     [(0.0, 0.0, 0.0), tip], (0.015, 0.03, 0.04), rgba))
-    status = row.get(T.CONTROLLER_STATUS)
-    if status is not None:
-        sigma = float(np.asarray(status["position"])[-1])
-        sup = row.get(T.SUPERVISOR_STATUS)
-        mode = "" if sup is None else f", mode {int(np.asarray(sup['position'])[0])}"
-        bound = "" if sigma_min is None else f" (min {sigma_min:g})"
-        items.append(msgs.marker(stamp, HEAD_LINK, "sigma", 0, TEXT_VIEW_FACING, None,
-                                 (0.0, 0.0, 0.12), (1.0, 1.0, 1.0, 1.0),
-                                 f"sigma {sigma:.4f}{bound}{mode}", (0.0, 0.0, -0.35)))
-    return items
+@dataclass(frozen=True)
+class VizState:
+    """What one step's markers show (world_ned, SI units).
+
+    Attributes
+    ----------
+    stamp_ns : the state's stamp.
+    t_b, p_b : base position [m] and quaternion [w, x, y, z].
+    q : joint angles [rad].
+    command : (n_u,) commanded actuators [N, N m], or None.
+    delivered : (n_u,) delivered actuators (a world), or None.
+    head_reference : ``[x y z roll pitch yaw]`` [m, rad], or None.
+    mode : the supervisor's mode, or None.
+    """
+
+    stamp_ns: int
+    t_b: np.ndarray
+    p_b: np.ndarray
+    q: np.ndarray
+    command: np.ndarray | None = None
+    delivered: np.ndarray | None = None
+    head_reference: np.ndarray | None = None
+    mode: int | None = None
+
+
+class MarkerMaker:
+    """One step's ``/eely/viz/markers`` from a :class:`VizState`, in world_ned coordinates.
+
+    The snake (a line strip through the link origins to the head's tip), an arrow per
+    thruster from its point along its axis, ``NEWTONS_TO_METRES`` per newton (commanded;
+    delivered too in a world), the head set-point's axes (0.3 m) and sigma (from the joint
+    angles, the nominal model) with its bound and the mode as text above the head. World
+    coordinates need no tf: the file writer and the live node (:mod:`eely_bringup.viz_node`)
+    publish the same bytes for the same state.
+    """
+
+    def __init__(self, model: EelyModel, sigma_min: float | None = None) -> None:
+        self.model = model
+        self.sigma_min = sigma_min
+        self.msgs = _Messages()
+        p = model.params
+        self._th_link = [t.link for t in p.thrusters]
+        self._th_pos = [np.asarray(t.position, dtype=float) for t in p.thrusters]
+        self._th_dir = [np.asarray(t.direction, dtype=float) for t in p.thrusters]
+        self._tip = p.links[-1].length
+
+    def markers(self, st: VizState) -> bytes:
+        """The serialized MarkerArray of one step."""
+        from eely_model.lie import quat_to_rot
+
+        m, frame, stamp = self.msgs, T.WORLD_FRAME, st.stamp_ns
+        pos, rot = self.model.link_poses(st.t_b, st.p_b, st.q)
+        chain = [tuple(map(float, x)) for x in pos]
+        chain.append(tuple(map(float, pos[-1] + rot[-1][:, 0] * self._tip)))
+        items = [m.marker(stamp, frame, "snake", 0, LINE_STRIP, chain, (0.18, 0.0, 0.0),
+                          (0.95, 0.75, 0.1, 1.0))]
+        for ns, u, scale, rgba in (("thrust_command", st.command, (0.02, 0.04, 0.06),
+                                    (1.0, 0.5, 0.0, 0.9)),
+                                   ("thrust_delivered", st.delivered, (0.015, 0.03, 0.05),
+                                    (0.2, 0.9, 0.2, 0.9))):
+            if u is None or not np.all(np.isfinite(u)):
+                continue
+            for k, (i, r_k, d_k) in enumerate(zip(self._th_link, self._th_pos, self._th_dir,
+                                                  strict=True)):
+                start = pos[i] + rot[i] @ r_k
+                end = start + rot[i] @ d_k * (float(u[k]) * NEWTONS_TO_METRES)
+                items.append(m.marker(stamp, frame, ns, k, ARROW,
+                                      [tuple(map(float, start)), tuple(map(float, end))],
+                                      scale, rgba))
+        if st.head_reference is not None:
+            ref = np.asarray(st.head_reference, dtype=float)
+            r_d = quat_to_rot(rpy_to_quat(ref[3:6]))
+            for k, rgba in enumerate(((1.0, 0.0, 0.0, 1.0), (0.0, 1.0, 0.0, 1.0),
+                                      (0.0, 0.0, 1.0, 1.0))):
+                end = ref[0:3] + r_d[:, k] * 0.3
+                items.append(m.marker(stamp, frame, "head_reference_axes", k, ARROW,
+                                      [tuple(map(float, ref[0:3])), tuple(map(float, end))],
+                                      (0.015, 0.03, 0.04), rgba))
+        sigma = float(self.model.index_and_gradient(np.asarray(st.q, dtype=float))[0])
+        bound = "" if self.sigma_min is None else f" (min {self.sigma_min:g})"
+        mode = "" if st.mode is None else f", mode {st.mode}"
+        above = pos[-1] + np.array([0.0, 0.0, -0.35])           # NED: up is -z
+        items.append(m.marker(stamp, frame, "sigma", 0, TEXT_VIEW_FACING, None,
+                              (0.0, 0.0, 0.12), (1.0, 1.0, 1.0, 1.0),
+                              f"sigma {sigma:.4f}{bound}{mode}",
+                              (float(above[0]), float(above[1]), float(above[2]))))
+        return m.markers(items)

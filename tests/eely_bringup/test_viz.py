@@ -85,18 +85,28 @@ def test_viz_reads_back_with_a_complete_tree_and_the_head_of_the_bag(run):
     n_t = model.n_thrusters
     cmd = topic_values(run, T.ACTUATORS)
     applied = topic_values(run, T.APPLIED_ACTUATORS)
+    thrusters = thruster_frame_names(model.params)
     for stamp, items in markers.items():
         by_ns = {}
         for m in items:
             by_ns.setdefault(m.ns, []).append(m)
             assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == stamp
+            assert m.header.frame_id == T.WORLD_FRAME
         assert len(by_ns["thrust_command"]) == len(by_ns["thrust_delivered"]) == n_t
         assert len(by_ns["sigma"]) == 1 and "sigma" in by_ns["sigma"][0].text
-        assert len(by_ns["head_reference_axes"]) == 3
-        lengths = [m.points[1].x for m in sorted(by_ns["thrust_command"], key=lambda m: m.id)]
-        np.testing.assert_allclose(lengths, cmd[stamp]["effort"][:n_t] * 0.02, rtol=1e-12)
-        got = [m.points[1].x for m in sorted(by_ns["thrust_delivered"], key=lambda m: m.id)]
-        np.testing.assert_allclose(got, applied[stamp]["effort"][:n_t] * 0.02, rtol=1e-12)
+        assert len(by_ns["head_reference_axes"]) == 3 and len(by_ns["snake"]) == 1
+        tree = static + moving[stamp]
+        for ns, u in (("thrust_command", cmd[stamp]["effort"]),
+                      ("thrust_delivered", applied[stamp]["effort"])):
+            for mk in by_ns[ns]:                  # the arrow starts at the thruster's frame
+                p_th, r_th = compose(tree, thrusters[mk.id], T.WORLD_FRAME)   # and points
+                a = np.array([mk.points[0].x, mk.points[0].y, mk.points[0].z])  # along x
+                b = np.array([mk.points[1].x, mk.points[1].y, mk.points[1].z])
+                np.testing.assert_allclose(a, p_th, atol=1e-9)
+                np.testing.assert_allclose(b - a, r_th[:, 0] * u[mk.id] * 0.02, atol=1e-9)
+        snake = by_ns["snake"][0].points
+        p_h, _ = compose(tree, HEAD_LINK, T.WORLD_FRAME)
+        np.testing.assert_allclose([snake[-2].x, snake[-2].y, snake[-2].z], p_h, atol=1e-9)
     assert len(paths) == 20 and len(paths[-1][0].points) == 20      # every 25th step
     assert res.path == run / "viz.mcap" and res.path.is_file()
     with open(res.path, "rb") as fh:                    # and with mcap itself
