@@ -1,8 +1,9 @@
 """One entry point for every node process the launcher starts (``python -m ...``).
 
 ``python -m eely_bringup.nodes_entry NAME --ros-args ...`` with NAME one of ``sim``,
-``reference``, ``supervisor``, ``controller``, ``recorder`` or ``composed`` (all of them as
-separate rclpy nodes in one process).
+``reference``, ``supervisor``, ``controller``, ``recorder``, ``viz`` (live markers, not
+started by the launcher) or ``composed`` (the run's nodes as separate rclpy nodes in one
+process).
 """
 
 from __future__ import annotations
@@ -11,17 +12,18 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-NAMES = ("sim", "reference", "supervisor", "controller", "recorder", "composed")
+NAMES = ("sim", "reference", "supervisor", "controller", "recorder", "viz", "composed")
 
 
 def _factory(name: str, with_supervisor: bool = True) -> Callable[[], list[Any]]:
     from eely_bringup.recorder import RecorderNode
+    from eely_bringup.viz_node import VizNode
     from eely_osf_controller.nodes import ControllerNode, SupervisorNode
     from eely_reference.node import ReferenceNode
     from eely_sim_node.node import SimNode
 
     table = {"sim": SimNode, "reference": ReferenceNode, "supervisor": SupervisorNode,
-             "controller": ControllerNode, "recorder": RecorderNode}
+             "controller": ControllerNode, "recorder": RecorderNode, "viz": VizNode}
     if name != "composed":
         return lambda: [table[name]()]
 

@@ -42,7 +42,7 @@ HEAD_REFERENCE_FRAME = "eely/head_reference"
 """The filtered head set-point as a tf frame."""
 TF = "/tf"
 TF_STATIC = "/tf_static"
-ROBOT_DESCRIPTION = "/robot_description"
+ROBOT_DESCRIPTION = T.ROBOT_DESCRIPTION
 MARKERS = "/eely/viz/markers"
 PATH = "/eely/viz/path"
 VIZ_TOPICS = {ROBOT_DESCRIPTION: "std_msgs/msg/String", TF_STATIC: "tf2_msgs/msg/TFMessage",

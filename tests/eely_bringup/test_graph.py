@@ -326,3 +326,52 @@ def test_a_late_subscriber_gets_the_robot_description(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=120)
+
+
+def test_the_live_viz_node_publishes_what_eely_viz_writes(tmp_path):
+    """``viz_node`` beside a graph run (III, STA, 10 s): every MarkerArray it publishes is,
+    byte for byte, the one ``eely viz`` writes from the run's bag for that stamp."""
+    import threading
+
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_typestore
+    from visualization_msgs.msg import MarkerArray
+
+    from eely_bringup.viz import MARKERS, write_viz
+    from eely_msgs_py.ros import qos_profile
+    from eely_msgs_py.topics import QosSpec
+    from tests.eely_bringup.graph_helpers import spawn, stop
+    from tests.eely_bringup.test_nodes import _Probe
+
+    store = get_typestore(Stores.ROS2_KILTED)
+
+    def stamp_of(data):
+        m = store.deserialize_cdr(data, "visualization_msgs/msg/MarkerArray").markers[0]
+        return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+    probe = _Probe(77)
+    got: dict[int, bytes] = {}
+    lock = threading.Lock()
+
+    def on_markers(data):
+        with lock:
+            got[stamp_of(data)] = bytes(data)
+
+    probe.node.create_subscription(MarkerArray, MARKERS, on_markers,
+                                   qos_profile(QosSpec("reliable", "volatile", 50)), raw=True)
+    viz = spawn(["-m", "eely_bringup.nodes_entry", "viz", "--ros-args", "-p", "scenario:=III",
+                 "-p", "every:=10"], 77, tmp_path / "viz.log")
+    try:
+        assert wait_for_log(tmp_path / "viz.log", "publishing", 120), \
+            (tmp_path / "viz.log").read_text()
+        proc, out = _launch_bg(tmp_path, 77, duration="10")
+        assert proc.wait(timeout=600) == 0, proc.stderr.read() if proc.stderr else ""
+    finally:
+        stop(viz)
+        probe.close()
+    res = write_viz(out)
+    with open(res.path, "rb") as fh:
+        written = {stamp_of(msg.data): msg.data
+                   for _, ch, msg in make_reader(fh).iter_messages(topics=[MARKERS])}
+    assert len(got) >= 400                              # 5000 states, every 10th
+    assert all(got[s] == written[s] for s in got)

@@ -1,0 +1,153 @@
+"""Live markers during a graph run (``ros2 run eely_bringup viz_node``), issue 13.
+
+Subscribes to the state topics (odometry and joints, paired and validated as every node
+pairs them) and, where the run has them, the command, the head reference and the
+supervisor's status; publishes ``/eely/viz/markers`` (visualization_msgs/MarkerArray) for
+every ``every``-th state: the same bytes ``eely viz`` writes into ``viz.mcap`` for that
+state (:class:`eely_bringup.viz.MarkerMaker`, world_ned coordinates: no tf needed; the
+simulator latches ``/robot_description``).
+
+The markers of a stamp go out once its command (and reference and supervisor status, if
+the run has them) have arrived, or when a newer state comes first (then with what there
+is). It is not part of the loop: nobody waits for it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from eely_bringup.viz import MARKERS, MarkerMaker, VizState
+from eely_model import load_model
+from eely_model.jit import check_kernel_cache
+from eely_msgs_py import MessageError, RunMessages
+from eely_msgs_py import topics as T
+from eely_msgs_py.codec import decode_command, decode_reference, decode_supervisor
+from eely_msgs_py.ros import SCENARIO_PARAMS, EelyNode, Param, qos_profile, run_nodes
+from eely_msgs_py.topics import QosSpec
+from eely_osf_controller.nodes import StatePairer
+
+MARKER_QOS = QosSpec("reliable", "volatile", 50)
+"""``/eely/viz/markers``: reliable, keep last 50 (a viewer that falls behind drops old ones)."""
+KEEP = 64
+"""Stamps of inputs kept while waiting for their state's turn."""
+
+
+def _every(v: Any) -> str | None:
+    return None if isinstance(v, int) and v >= 1 else f"must be an integer >= 1, got {v!r}"
+
+
+class VizNode(EelyNode):
+    """The live marker publisher (module docstring)."""
+
+    PARAMS = {**SCENARIO_PARAMS,
+              "every": Param(25, "publish the markers of every N-th state (25: 20 Hz of a "
+                             "500 Hz run)", _every)}
+
+    def __init__(self) -> None:
+        super().__init__("eely_viz")
+        scenario, _ = self.load_scenario()
+        model = load_model()
+        sb = scenario.set_based_task
+        self.maker = MarkerMaker(model, None if sb is None else sb.sigma_min)
+        self.maker.markers(VizState(0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
+                                    np.zeros(model.n_joints)))       # loads the kernels
+        self.msgs = RunMessages(model.joint_names, model.thruster_names)
+        self.layout = model.layout
+        self.every = int(self.p("every"))
+        self.needs = {"command": True, "reference": scenario.task("head") is not None
+                      and not scenario.task("head").set_based,      # type: ignore[union-attr]
+                      "supervisor": sb is not None}
+        self.inputs: dict[str, dict[int, Any]] = {k: {} for k in self.needs}
+        self.pending: dict[int, np.ndarray] = {}
+        self.count = 0
+        self.published = 0
+        self.pairer = StatePairer(self, self.msgs, self.on_state)
+        qos = qos_profile(T.LOOP_SUB_QOS)
+        self.create_subscription(JointState, T.ACTUATORS, self.on_command, qos, raw=True)
+        if self.needs["reference"]:
+            self.create_subscription(JointTrajectory, T.REFERENCE_HEAD, self.on_reference, qos,
+                                     raw=True)
+        if self.needs["supervisor"]:
+            self.create_subscription(JointState, T.SUPERVISOR_STATUS, self.on_supervisor, qos,
+                                     raw=True)
+        self.pub = self.create_publisher(MarkerArray, MARKERS, qos_profile(MARKER_QOS))
+        self.get_logger().info(f"publishing {MARKERS} for every {self.every}-th state")
+
+    # -- inputs
+    def on_state(self, stamp: int, x: np.ndarray) -> None:
+        """A valid state: due every ``every`` states; older pending ones go out now."""
+        self.count += 1
+        for old in [s for s in self.pending if s < stamp]:
+            self.publish(old)
+        if (self.count - 1) % self.every == 0:
+            self.pending[stamp] = x
+            self.try_publish(stamp)
+
+    def on_command(self, data: bytes) -> None:
+        """The command of a stamp (serialized)."""
+        try:
+            got = decode_command(self.msgs, data)
+        except MessageError as exc:
+            self.reject(str(exc))
+            return
+        self._add("command", got.stamp_ns, got.u)
+
+    def on_reference(self, data: bytes) -> None:
+        """The head reference of a stamp (serialized)."""
+        try:
+            got = decode_reference(self.msgs, T.REFERENCE_HEAD, data)
+        except MessageError as exc:
+            self.reject(str(exc))
+            return
+        self._add("reference", got.stamp_ns, got.value)
+
+    def on_supervisor(self, data: bytes) -> None:
+        """The supervisor's status of a stamp (serialized)."""
+        try:
+            got = decode_supervisor(self.msgs, data)
+        except MessageError as exc:
+            self.reject(str(exc))
+            return
+        self._add("supervisor", got.stamp_ns, got.mode)
+
+    def _add(self, kind: str, stamp: int, value: Any) -> None:
+        table = self.inputs[kind]
+        table[stamp] = value
+        if len(table) > KEEP:
+            for s in sorted(table)[:-KEEP]:
+                del table[s]
+        self.try_publish(stamp)
+
+    # -- output
+    def try_publish(self, stamp: int) -> None:
+        """Publish the markers of ``stamp`` if its state and every needed input are there."""
+        if stamp in self.pending and all(stamp in self.inputs[k]
+                                         for k, need in self.needs.items() if need):
+            self.publish(stamp)
+
+    def publish(self, stamp: int) -> None:
+        """Publish the markers of a pending stamp with what there is, then forget it."""
+        x = self.pending.pop(stamp)
+        lay = self.layout
+        mode = self.inputs["supervisor"].get(stamp)
+        data = self.maker.markers(VizState(
+            stamp, x[lay.t_b], x[lay.p_b], x[lay.q], self.inputs["command"].get(stamp), None,
+            self.inputs["reference"].get(stamp), None if mode is None else int(mode)))
+        self.pub.publish(data)
+        self.published += 1
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry point ``eely-viz-node``."""
+    check_kernel_cache()
+    return run_nodes(lambda: [VizNode()], args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
