@@ -1,15 +1,18 @@
 """Live markers during a graph run (``ros2 run eely_bringup viz_node``), issue 13.
 
-Subscribes to the state topics (odometry and joints, paired and validated as every node
-pairs them) and, where the run has them, the command, the head reference and the
-supervisor's status; publishes ``/eely/viz/markers`` (visualization_msgs/MarkerArray) for
-every ``every``-th state: the same bytes ``eely viz`` writes into ``viz.mcap`` for that
-state (:class:`eely_bringup.viz.MarkerMaker`, world_ned coordinates: no tf needed; the
-simulator latches ``/robot_description``).
+Subscribes (reliable, as the recorder: it loses nothing) to the state topics (odometry and
+joints, paired and validated as every node pairs them; only the shown stamps are decoded)
+and, where the run has them, the command, the head reference and the supervisor's status;
+publishes ``/eely/viz/markers`` (visualization_msgs/MarkerArray) for every ``every``-th
+state: the same bytes ``eely viz`` writes into ``viz.mcap`` for that state
+(:class:`eely_bringup.viz.MarkerMaker`, world_ned coordinates: no tf needed; the simulator
+latches ``/robot_description``).
 
-The markers of a stamp go out once its command (and reference and supervisor status, if
-the run has them) have arrived, or when a newer state comes first (then with what there
-is). It is not part of the loop: nobody waits for it.
+The states shown are those whose step index is a multiple of ``every`` (so a lost message
+never shifts the choice). The markers of a stamp go out once its command (and reference
+and supervisor status, if the run has them) have arrived, or, with what there is, once a
+state :data:`PATIENCE` steps newer has come. It is not part of the loop: nobody waits for
+it.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
@@ -27,15 +31,24 @@ from eely_model import load_model
 from eely_model.jit import check_kernel_cache
 from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.codec import decode_command, decode_reference, decode_supervisor
+from eely_msgs_py.cdr import header_stamp_ns
+from eely_msgs_py.codec import (
+    StateAssembler,
+    decode_command,
+    decode_reference,
+    decode_supervisor,
+)
 from eely_msgs_py.ros import SCENARIO_PARAMS, EelyNode, Param, qos_profile, run_nodes
 from eely_msgs_py.topics import QosSpec
-from eely_osf_controller.nodes import StatePairer
 
 MARKER_QOS = QosSpec("reliable", "volatile", 50)
 """``/eely/viz/markers``: reliable, keep last 50 (a viewer that falls behind drops old ones)."""
-KEEP = 64
-"""Stamps of inputs kept while waiting for their state's turn."""
+KEEP = 1000
+"""Stamps of inputs kept while waiting for their state (references may run ahead of it)."""
+PATIENCE = 250
+"""Steps (0.5 s of a 2 ms run) a shown state waits for its other inputs before its markers
+go out with what there is: they come from other publishers, and one executor takes the
+subscriptions' messages in any order."""
 
 
 def _every(v: Any) -> str | None:
@@ -60,6 +73,7 @@ class VizNode(EelyNode):
         self.msgs = RunMessages(model.joint_names, model.thruster_names)
         self.layout = model.layout
         self.every = int(self.p("every"))
+        self.step_ns = scenario.step_ns
         self.needs = {"command": True, "reference": scenario.task("head") is not None
                       and not scenario.task("head").set_based,      # type: ignore[union-attr]
                       "supervisor": sb is not None}
@@ -67,8 +81,15 @@ class VizNode(EelyNode):
         self.pending: dict[int, np.ndarray] = {}
         self.count = 0
         self.published = 0
-        self.pairer = StatePairer(self, self.msgs, self.on_state)
-        qos = qos_profile(T.LOOP_SUB_QOS)
+        self.incomplete = 0
+        # reliable, as the recorder: a monitor that loses nothing (the publishers offer it);
+        # only the shown stamps are decoded (the stamp is read from the bytes first)
+        self.assembler = StateAssembler(self.msgs)
+        qos = qos_profile(T.CONTROL_QOS)
+        self.create_subscription(Odometry, T.ODOMETRY, lambda d: self.on_half(d, True), qos,
+                                 raw=True)
+        self.create_subscription(JointState, T.JOINTS, lambda d: self.on_half(d, False), qos,
+                                 raw=True)
         self.create_subscription(JointState, T.ACTUATORS, self.on_command, qos, raw=True)
         if self.needs["reference"]:
             self.create_subscription(JointTrajectory, T.REFERENCE_HEAD, self.on_reference, qos,
@@ -80,17 +101,37 @@ class VizNode(EelyNode):
         self.get_logger().info(f"publishing {MARKERS} for every {self.every}-th state")
 
     # -- inputs
+    def shown(self, data: bytes) -> bool:
+        """Whether the message's stamp is one whose markers are shown (cheap: no decoding)."""
+        try:
+            return (header_stamp_ns(data) // self.step_ns) % self.every == 0
+        except (MessageError, ValueError, IndexError):
+            return True                      # let the decoder say what is wrong with it
+
+    def on_half(self, data: bytes, is_odometry: bool) -> None:
+        """Odometry or joints (serialized): a complete valid state of a shown stamp is kept."""
+        self.count += int(not is_odometry)
+        if not self.shown(data):
+            return
+        try:
+            got = self.assembler.add(data, is_odometry)
+        except MessageError as exc:
+            self.reject(str(exc))
+            return
+        if got is not None:
+            self.on_state(got.stamp_ns, got.x)
+
     def on_state(self, stamp: int, x: np.ndarray) -> None:
-        """A valid state: due every ``every`` states; older pending ones go out now."""
-        self.count += 1
-        for old in [s for s in self.pending if s < stamp]:
+        """A valid state of a shown stamp: pending until its inputs are there."""
+        for old in [s for s in self.pending if s <= stamp - PATIENCE * self.step_ns]:
             self.publish(old)
-        if (self.count - 1) % self.every == 0:
-            self.pending[stamp] = x
-            self.try_publish(stamp)
+        self.pending[stamp] = x
+        self.try_publish(stamp)
 
     def on_command(self, data: bytes) -> None:
         """The command of a stamp (serialized)."""
+        if not self.shown(data):
+            return
         try:
             got = decode_command(self.msgs, data)
         except MessageError as exc:
@@ -100,6 +141,8 @@ class VizNode(EelyNode):
 
     def on_reference(self, data: bytes) -> None:
         """The head reference of a stamp (serialized)."""
+        if not self.shown(data):
+            return
         try:
             got = decode_reference(self.msgs, T.REFERENCE_HEAD, data)
         except MessageError as exc:
@@ -109,6 +152,8 @@ class VizNode(EelyNode):
 
     def on_supervisor(self, data: bytes) -> None:
         """The supervisor's status of a stamp (serialized)."""
+        if not self.shown(data):
+            return
         try:
             got = decode_supervisor(self.msgs, data)
         except MessageError as exc:
@@ -141,6 +186,14 @@ class VizNode(EelyNode):
             self.inputs["reference"].get(stamp), None if mode is None else int(mode)))
         self.pub.publish(data)
         self.published += 1
+        if any(stamp not in self.inputs[k] for k, need in self.needs.items() if need):
+            self.incomplete += 1
+
+    def close(self) -> None:
+        """Say what was shown, then close."""
+        self.get_logger().info(f"published {self.published} marker arrays for {self.count} "
+                               f"states ({self.incomplete} without every input)")
+        super().close()
 
 
 def main(args: Sequence[str] | None = None) -> int:
