@@ -172,3 +172,17 @@ def test_the_foxglove_layout_names_topics_and_entries_that_exist():
             m = re.fullmatch(r"(/[\w/]+)\.(\w+)\[(\d+)\]", path["value"])
             assert m and m.group(1) in T.TOPIC_TYPES, path
             assert int(m.group(3)) < sizes[m.group(1)], path
+
+
+def test_eely_urdf_and_eely_viz_commands(run, tmp_path, capsys):
+    assert main(["urdf"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("<?xml") and 'name="joint8"' in out and "eely/thruster7" in out
+    dest = tmp_path / "v.mcap"
+    assert main(["viz", str(run), "--out", str(dest), "--path-every", "100"]) == 0
+    said = capsys.readouterr().out
+    assert dest.is_file() and "500 steps" in said and "foxglove_layout.json" in said
+    assert main(["viz", str(run), "--out", str(dest)]) == 2           # never overwritten
+    assert "already exists" in capsys.readouterr().err
+    assert main(["viz", str(run), "--path-every", "0"]) == 2
+    assert "path_every: must be an integer >= 1" in capsys.readouterr().err
