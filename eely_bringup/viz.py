@@ -53,6 +53,8 @@ NED_IN_VIEW = np.array([0.0, 1.0, 0.0, 0.0])
 """Quaternion [w, x, y, z] of ``world_ned`` in ``world``: pi about x."""
 ARROW, LINE_STRIP, TEXT_VIEW_FACING = 0, 4, 9
 """visualization_msgs/Marker types used here."""
+STREAM_MARGIN_STEPS = 50
+"""A step's messages are taken as complete once the bag has reached this many steps later."""
 NEWTONS_TO_METRES = 0.02
 """Length of a thruster's arrow per newton [m/N]."""
 
@@ -205,17 +207,27 @@ def _series(bag: Path, info: dict[str, Any]) -> Iterator[tuple[int, dict[str, An
               T.REFERENCE_HEAD, T.SUPERVISOR_STATUS, T.CONTROLLER_STATUS}
     if world:
         wanted.add(T.APPLIED_ACTUATORS)
-    rows: dict[int, dict[str, Any]] = {}
-    for topic, stamp, vals in messages_of_run(bag, info, topics=wanted):
-        if vals is not None:
-            rows.setdefault(stamp, {})[topic] = vals
     odom = T.GROUND_TRUTH_ODOMETRY if world else T.ODOMETRY
     joints = T.GROUND_TRUTH_JOINTS if world else T.JOINTS
-    for stamp in sorted(rows):
-        row = rows[stamp]
-        if odom in row and joints in row and T.HEAD in row:
-            row["_odom"], row["_joints"] = row[odom], row[joints]
-            yield stamp, row
+    margin = STREAM_MARGIN_STEPS * round(float(info.get("step_s", 0.002)) * 1e9)
+    rows: dict[int, dict[str, Any]] = {}
+
+    def ready(upto: float) -> Iterator[tuple[int, dict[str, Any]]]:
+        for stamp in sorted(s for s in rows if s <= upto):
+            row = rows.pop(stamp)
+            if odom in row and joints in row and T.HEAD in row:
+                row["_odom"], row["_joints"] = row[odom], row[joints]
+                yield stamp, row
+
+    latest = -1
+    for topic, stamp, vals in messages_of_run(bag, info, topics=wanted):
+        if vals is None:
+            continue
+        rows.setdefault(stamp, {})[topic] = vals
+        if stamp > latest + margin:         # the bag is in log-time order: older rows are
+            latest = stamp                  # complete (streamed: memory stays flat)
+            yield from ready(stamp - margin)
+    yield from ready(float("inf"))
 
 
 def _finite(row: dict[str, Any], topic: str) -> np.ndarray | None:
