@@ -10,9 +10,10 @@ file (serialized with ``rosbags``' type store; no ROS runtime):
 - ``/tf`` (tf2_msgs/TFMessage), one per recorded step: ``world_ned`` -> ``eely/base_link``
   (the ground truth in a world, else the state), each joint's link -> next link (the
   joint angles), and ``world_ned`` -> ``eely/head_reference`` (the filtered set-point).
-- ``/eely/viz/markers`` (visualization_msgs/MarkerArray), one per recorded step: an arrow
-  per thruster along its axis scaled by its force (commanded; delivered too in a world),
-  the head set-point frame's axes, and sigma with its bound as text near the head.
+- ``/eely/viz/markers`` (visualization_msgs/MarkerArray in world_ned), one per recorded
+  step (:class:`MarkerMaker`): the snake, an arrow per thruster along its axis scaled by
+  its force (commanded; delivered too in a world), the head set-point's axes, and sigma
+  with its bound and the mode as text above the head.
 - ``/eely/viz/path`` (MarkerArray) every ``path_every`` steps: the head's path and its
   reference so far (line strips, decimated to that step).
 
