@@ -1,21 +1,39 @@
 """Closed-loop checks of issue 11: allocation options and the smooth activation, in-process.
 
 Each run drives the same pure objects as the node graph (``build_run`` + ``simulate``);
-the controller's outputs are observed step by step (its own step, wrapped).
+the controller's outputs are observed step by step (its own step, wrapped). The runs are
+done once, two at a time (one per core, in spawned processes, as the full runs).
 """
+
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
 
-from eely_bringup.runner import build_run, simulate
-from eely_model.scenario import load_scenario
-from eely_osf_controller import load_gains
-
 PITCH = [1, 3, 5, 7]                     # q2, q4, q6, q8
+SMOOTH = {"tasks.0.set_based.activation": "smooth"}
+BAND = {"duration": 20.0, "tasks.0.set_based.sigma_min": 0.2}
+RUNS = {
+    "II-adaptive": ("II", "pid", {"duration": 80.0, "allocation.damping": "adaptive"}),
+    "II-constrained": ("II", "pid", {"duration": 80.0, "allocation.method": "constrained"}),
+    **{f"III-{law}-smooth": ("III", law, SMOOTH) for law in ("pid", "sta", "gsta")},
+    "band-smooth": ("III", "gsta", {**BAND, **SMOOTH}),
+    "band-smooth-half-step": ("III", "gsta", {**BAND, **SMOOTH, "step": 0.001}),
+    "band-switch": ("III", "gsta", BAND),
+}
+"""Every run of this module: key -> (scenario, law, overrides)."""
 
 
 def _run(scenario_id, law, overrides):
-    """Run in-process; per step (q, u, activation, sigma) and the result."""
+    """Run in-process: (status, step, per step q, u, activation, sigma)."""
+    from eely_bringup.runner import build_run, simulate
+    from eely_model.jit import check_kernel_cache
+    from eely_model.scenario import load_scenario
+    from eely_osf_controller import load_gains
+
+    check_kernel_cache()
     sc = load_scenario(scenario_id, overrides)
     objs = build_run(sc, law, load_gains())
     ctrl = objs.controller
@@ -34,19 +52,26 @@ def _run(scenario_id, law, overrides):
     u = np.array([r[1] for r in rec])
     act = np.array([np.nan if r[2] is None else r[2] for r in rec])
     sigma = np.array([r[3] for r in rec])
-    return result, sc, q, u, act, sigma
+    return result.status, sc.step, q, u, act, sigma
 
 
-@pytest.mark.parametrize("allocation", [{"allocation.damping": "adaptive"},
-                                        {"allocation.method": "constrained"}])
-def test_the_damping_no_longer_leaks_into_the_joint_task_of_ii(allocation):
+@pytest.fixture(scope="module")
+def runs():
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
+                             mp_context=ctx) as pool:
+        futures = {k: pool.submit(_run, *args) for k, args in RUNS.items()}
+        return {k: f.result() for k, f in futures.items()}
+
+
+@pytest.mark.parametrize("key", ["II-adaptive", "II-constrained"])
+def test_the_damping_no_longer_leaks_into_the_joint_task_of_ii(runs, key):
     """II with PID, 80 s. The study's fixed damping drifts the pitch joints by 5e-3 to
     9e-3 deg RMSE (most of it in [60, 80) s: 1e-2 to 1.8e-2); adaptive damping and the
     constrained allocation keep the joint task exact up to the zero-order hold of the
     2 ms step (halving the step halves what is left)."""
-    result, sc, q, u, _, _ = _run("II", "pid", {"duration": 80.0, **allocation})
-    assert result.status == "completed"
-    h = sc.step
+    status, h, q, u, _, _ = runs[key]
+    assert status == "completed"
     rmse = np.degrees(np.sqrt(np.mean(q[:, PITCH] ** 2, axis=0)))
     late = np.degrees(np.sqrt(np.mean(q[int(60 / h):, PITCH] ** 2, axis=0)))
     assert np.all(late <= 5e-5), late                   # fixed damping: 1.0e-2 .. 1.8e-2
@@ -55,37 +80,34 @@ def test_the_damping_no_longer_leaks_into_the_joint_task_of_ii(allocation):
     assert np.all(np.isfinite(u)) and np.max(np.abs(u[: int(10 / h)])) < 100.0
 
 
-def test_smooth_activation_keeps_sigma_above_its_bound_in_iii_for_every_controller():
+def test_smooth_activation_keeps_sigma_above_its_bound_in_iii_for_every_controller(runs):
     """Scenario III (250 s) with the smooth activation: sigma >= sigma_min - 0.005 for PID,
     STA and GSTA, and the commanded actuators never jump (the study's switch steps them by
     29 to 87 N or N m in one step)."""
     for law in ("pid", "sta", "gsta"):
-        result, sc, _, u, act, sigma = _run(
-            "III", law, {"tasks.0.set_based.activation": "smooth"})
-        assert result.status == "completed", law
+        status, _, _, u, act, sigma = runs[f"III-{law}-smooth"]
+        assert status == "completed", law
         assert sigma.min() >= 0.1 - 0.005, (law, sigma.min())
         assert np.nanmax(act) > 0.0, law                     # the task did take part
         du = np.max(np.abs(np.diff(u, axis=0)), axis=1)
         assert du.max() < 10.0, (law, du.max())
 
 
-def test_smooth_activation_is_continuous_in_time():
+def test_smooth_activation_is_continuous_in_time(runs):
     """Across the band the per-step change of the command is a constant times h: halving
     the step halves it; the switch's jump does not shrink with the step."""
-    over = {"duration": 20.0, "tasks.0.set_based.sigma_min": 0.2}
-
-    def band_jump(extra):
-        _, sc, _, u, act, _ = _run("III", "gsta", {**over, **extra})
+    def band_jump(key):
+        _, h, _, u, act, _ = runs[key]
         du = np.max(np.abs(np.diff(u, axis=0)), axis=1)
         inside = (act[1:] > 0.0) & (act[1:] < 1.0)
-        return sc.step, du, inside, act
+        return h, du, inside, act
 
-    h, du, inside, act = band_jump({"tasks.0.set_based.activation": "smooth"})
-    h2, du2, inside2, _ = band_jump({"tasks.0.set_based.activation": "smooth", "step": 0.001})
+    h, du, inside, act = band_jump("band-smooth")
+    h2, du2, inside2, _ = band_jump("band-smooth-half-step")
     assert inside.sum() > 1000 and inside2.sum() > 2000     # the band was crossed
     assert h2 == h / 2
     c1, c2 = du[inside].max() / h, du2[inside2].max() / h2
     assert c2 <= 1.2 * c1 and du2[inside2].max() <= 0.6 * du[inside].max(), (c1, c2)
-    _, du_sw, _, _ = band_jump({})
+    _, du_sw, _, _ = band_jump("band-switch")
     assert np.isnan(act).sum() == 0
     assert du_sw.max() > 20 * du[inside].max()               # the switch: a step change
