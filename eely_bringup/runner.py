@@ -284,8 +284,11 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
 
 def run_to_directory(objs: RunObjects, out: str | Path, steps: int | None = None,
                      record_every: int | None = None,
-                     progress: Callable[[int, int], None] | None = None) -> RunResult:
+                     progress: Callable[[int, int], None] | None = None,
+                     plots: bool = True) -> RunResult:
     """Run and write the run directory of SPEC 10 (``bag/``, ``metrics.json``, ...).
+
+    ``plots``: also the figures and the animation (``plots/``, linked from ``report.md``).
 
     Raises
     ------
@@ -309,7 +312,7 @@ def run_to_directory(objs: RunObjects, out: str | Path, steps: int | None = None
     bag.add_run_info({**result.info, "status": result.status, "reason": result.reason,
                       "wall_s": round(result.wall_s, 3)})
     bag.close()
-    analyse_run(out)
+    analyse_run(out, plots=plots)
     if result.status != "completed":
         raise RunError(f"run {result.status}: {result.reason}; {out} holds the bag up to "
                        f"t = {result.t_end:.3f} s and metrics.json says so")

@@ -27,8 +27,8 @@ LAWS = ("pid", "sta", "gsta")
 
 
 def _run(out: Path, scenario: str, law: str) -> None:
-    check_kernel_cache()
-    run_to_directory(build_run(load_scenario(scenario), law, load_gains()), out)
+    check_kernel_cache()          # the metrics are checked here; figures in test_viz, test_cli
+    run_to_directory(build_run(load_scenario(scenario), law, load_gains()), out, plots=False)
 
 
 @pytest.fixture(scope="module")
