@@ -40,6 +40,17 @@ def _true_joints(run: Any) -> np.ndarray:
     return np.asarray(run.series[true_joints(run)]["position"])
 
 
+def _against_reference(ax: Any, t: np.ndarray, value: np.ndarray, ref: np.ndarray | None,
+                       label: str, unit: str) -> None:
+    """One coordinate (solid) and its reference (dashed, ``label_d``) over time."""
+    ax.plot(t, value, lw=1.0, label=label)
+    if ref is not None:
+        ax.plot(t, ref, lw=0.9, ls="--", label=f"{label}_d")
+    ax.set_ylabel(f"{label} [{unit}]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper right")
+
+
 def study_figures(run: Any, out_dir: Path) -> list[Path]:
     """The head's position and attitude and the joints against their references."""
     import matplotlib
@@ -62,12 +73,8 @@ def study_figures(run: Any, out_dir: Path) -> list[Path]:
              ("roll", "pitch", "yaw"), "deg")):
         fig, axes = plt.subplots(3, 1, figsize=(9, 6.5), sharex=True)
         for i, ax in enumerate(axes):
-            ax.plot(t, values[:, i], lw=1.0, label=f"{labels[i]}")
-            if refs is not None:
-                ax.plot(t, refs[:, i], lw=0.9, ls="--", label=f"{labels[i]}_d")
-            ax.set_ylabel(f"{labels[i]} [{unit}]")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=7, loc="upper right")
+            _against_reference(ax, t, values[:, i], None if refs is None else refs[:, i],
+                               labels[i], unit)
         axes[0].set_title(f"{title}: head {name}")
         axes[-1].set_xlabel("t [s]")
         fig.tight_layout()
@@ -79,12 +86,8 @@ def study_figures(run: Any, out_dir: Path) -> list[Path]:
             if run.has(T.REFERENCE_JOINTS) else None)
     fig, axes = plt.subplots(4, 2, figsize=(10, 8), sharex=True)
     for i, ax in enumerate(axes.T.reshape(-1)):
-        ax.plot(t, q[:, i], lw=1.0, label=f"q{i + 1}")
-        if qref is not None:
-            ax.plot(t, qref[:, i], lw=0.9, ls="--", label=f"q{i + 1}_d")
-        ax.set_ylabel(f"q{i + 1} [deg]")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        _against_reference(ax, t, q[:, i], None if qref is None else qref[:, i], f"q{i + 1}",
+                           "deg")
     axes[0, 0].set_title(f"{title}: joint angles")
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")

@@ -72,16 +72,15 @@ class Frame:
 
 def static_frames(model: EelyModel) -> list[Frame]:
     """The fixed transforms: viewer -> NED, link 9 -> head, links -> thrusters."""
-    from eely_model.urdf import thruster_frame_rotation
+    from eely_model.urdf import thruster_frame_quaternion
 
     params = model.params
     links = link_frame_names(params)
     out = [Frame(VIEW_FRAME, T.WORLD_FRAME, np.zeros(3), NED_IN_VIEW.copy()),
            Frame(links[-1], HEAD_LINK, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))]
     for th, name in zip(params.thrusters, thruster_frame_names(params), strict=True):
-        rot = thruster_frame_rotation(np.asarray(th.direction, dtype=float))
         out.append(Frame(links[th.link], name, np.asarray(th.position, dtype=float),
-                         rot_to_quat(np.ascontiguousarray(rot))))
+                         thruster_frame_quaternion(np.asarray(th.direction, dtype=float))))
     return out
 
 

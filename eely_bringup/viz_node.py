@@ -17,7 +17,7 @@ it.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -90,13 +90,14 @@ class VizNode(EelyNode):
                                  raw=True)
         self.create_subscription(JointState, T.JOINTS, lambda d: self.on_half(d, False), qos,
                                  raw=True)
-        self.create_subscription(JointState, T.ACTUATORS, self.on_command, qos, raw=True)
-        if self.needs["reference"]:
-            self.create_subscription(JointTrajectory, T.REFERENCE_HEAD, self.on_reference, qos,
-                                     raw=True)
-        if self.needs["supervisor"]:
-            self.create_subscription(JointState, T.SUPERVISOR_STATUS, self.on_supervisor, qos,
-                                     raw=True)
+        inputs = (("command", JointState, T.ACTUATORS, self._command),
+                  ("reference", JointTrajectory, T.REFERENCE_HEAD, self._reference),
+                  ("supervisor", JointState, T.SUPERVISOR_STATUS, self._supervisor))
+        for kind, msgtype, topic, decode in inputs:
+            if self.needs[kind]:
+                self.create_subscription(
+                    msgtype, topic, lambda d, k=kind, f=decode: self.on_input(k, f, d), qos,
+                    raw=True)
         self.pub = self.create_publisher(MarkerArray, MARKERS, qos_profile(MARKER_QOS))
         self.get_logger().info(f"publishing {MARKERS} for every {self.every}-th state")
 
@@ -128,45 +129,32 @@ class VizNode(EelyNode):
         self.pending[stamp] = x
         self.try_publish(stamp)
 
-    def on_command(self, data: bytes) -> None:
-        """The command of a stamp (serialized)."""
+    def _command(self, data: bytes) -> tuple[int, Any]:
+        got = decode_command(self.msgs, data)
+        return got.stamp_ns, got.u
+
+    def _reference(self, data: bytes) -> tuple[int, Any]:
+        got = decode_reference(self.msgs, T.REFERENCE_HEAD, data)
+        return got.stamp_ns, got.value
+
+    def _supervisor(self, data: bytes) -> tuple[int, Any]:
+        got = decode_supervisor(self.msgs, data)
+        return got.stamp_ns, got.mode
+
+    def on_input(self, kind: str, decode: Callable[[bytes], tuple[int, Any]],
+                 data: bytes) -> None:
+        """A command, head reference or supervisor status (serialized) of a shown stamp."""
         if not self.shown(data):
             return
         try:
-            got = decode_command(self.msgs, data)
+            stamp, value = decode(data)
         except MessageError as exc:
             self.reject(str(exc))
             return
-        self._add("command", got.stamp_ns, got.u)
-
-    def on_reference(self, data: bytes) -> None:
-        """The head reference of a stamp (serialized)."""
-        if not self.shown(data):
-            return
-        try:
-            got = decode_reference(self.msgs, T.REFERENCE_HEAD, data)
-        except MessageError as exc:
-            self.reject(str(exc))
-            return
-        self._add("reference", got.stamp_ns, got.value)
-
-    def on_supervisor(self, data: bytes) -> None:
-        """The supervisor's status of a stamp (serialized)."""
-        if not self.shown(data):
-            return
-        try:
-            got = decode_supervisor(self.msgs, data)
-        except MessageError as exc:
-            self.reject(str(exc))
-            return
-        self._add("supervisor", got.stamp_ns, got.mode)
-
-    def _add(self, kind: str, stamp: int, value: Any) -> None:
         table = self.inputs[kind]
         table[stamp] = value
-        if len(table) > KEEP:
-            for s in sorted(table)[:-KEEP]:
-                del table[s]
+        while len(table) > KEEP:              # drop the first kept (stamps come in order)
+            del table[next(iter(table))]
         self.try_publish(stamp)
 
     # -- output

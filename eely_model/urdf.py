@@ -25,6 +25,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
+from eely_model.lie import rpy_to_quat, skew
 from eely_model.parameters import ModelParameters, load_parameters
 
 BASE_LINK = "eely/base_link"
@@ -60,14 +61,12 @@ def _rpy_of_x_axis(d: np.ndarray) -> np.ndarray:
     return np.array([0.0, pitch, yaw])
 
 
-def thruster_frame_rotation(direction: np.ndarray) -> np.ndarray:
-    """Rotation (3, 3) of a thruster frame in its link frame: x along ``direction``.
+def thruster_frame_quaternion(direction: np.ndarray) -> np.ndarray:
+    """Quaternion [w, x, y, z] of a thruster frame in its link frame: x along ``direction``.
 
     The frame the URDF's ``rpy`` of :func:`_rpy_of_x_axis` describes (ZYX, roll 0).
     """
-    _, pitch, yaw = _rpy_of_x_axis(direction)
-    cy, sy, cp, sp = math.cos(yaw), math.sin(yaw), math.cos(pitch), math.sin(pitch)
-    return np.array([[cy * cp, -sy, cy * sp], [sy * cp, cy, sy * sp], [-sp, 0.0, cp]])
+    return rpy_to_quat(_rpy_of_x_axis(np.asarray(direction, dtype=float)))
 
 
 def urdf_xml(params: ModelParameters | None = None, name: str = "eely") -> str:
@@ -84,7 +83,7 @@ def urdf_xml(params: ModelParameters | None = None, name: str = "eely") -> str:
         m = link.mass
         r_g = np.asarray(link.center_of_gravity, dtype=float)
         m_rb = rigid_body_inertia(link)
-        i_c = m_rb[3:, 3:] + m * _skew(r_g) @ _skew(r_g)   # back to the centre of mass
+        i_c = m_rb[3:, 3:] + m * skew(r_g) @ skew(r_g)     # back to the centre of mass
         shape = (f'<cylinder radius="{_f(link.radius)}" length="{_f(link.length)}"/>')
         place = f'<origin xyz="{_f(link.length / 2)} 0 0" rpy="0 {_f(math.pi / 2)} 0"/>'
         out += [f'  <link name="{frame}">',
@@ -126,6 +125,3 @@ def urdf_xml(params: ModelParameters | None = None, name: str = "eely") -> str:
     out.append("</robot>")
     return "\n".join(out) + "\n"
 
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

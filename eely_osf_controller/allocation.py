@@ -249,15 +249,18 @@ class Allocator:
         self._no_map: dict[int, np.ndarray] = {}
 
     @classmethod
-    def from_parameters(cls, options: AllocationOptions, params: ModelParameters
-                        ) -> Allocator:
-        """The allocator of a scenario's options with the parameter file's limits."""
+    def from_parameters(cls, options: AllocationOptions, params: ModelParameters,
+                        damping: float | None = None) -> Allocator:
+        """The allocator of a scenario's options with the parameter file's limits.
+
+        ``damping``: lambda when the options give none (default: the parameter file's).
+        """
         lim = params.actuator_limits
         n_t, n_q = len(params.thrusters), len(params.joints)
         lower = np.concatenate([np.full(n_t, lim.thrust_min), np.full(n_q, -lim.torque_max)])
         upper = np.concatenate([np.full(n_t, lim.thrust_max), np.full(n_q, lim.torque_max)])
-        return cls(options, params.allocation_damping, lower, upper,
-                   [t.name for t in params.thrusters])
+        return cls(options, params.allocation_damping if damping is None else float(damping),
+                   lower, upper, [t.name for t in params.thrusters])
 
     @property
     def needs_parts(self) -> bool:
@@ -292,29 +295,29 @@ class Allocator:
         br = np.ascontiguousarray(b[:, self.alive]) if self._reduced else b
         lo, hi = self._lo, self._hi
         ur = self._solve(br, tau, fm)
-        if not self._reduced:
-            residual, n_sat, inside = allocation_report(b, ur, tau, lo, hi)
-            if inside:
-                return AllocationResult(ur, residual, n_sat, STATUS_INSIDE, 1.0)
-        elif np.all(ur >= lo) and np.all(ur <= hi):
-            return self._result(b, tau, ur, STATUS_INSIDE, 1.0)
+        residual, n_sat, inside = allocation_report(br, ur, tau, lo, hi)
+        if inside:
+            return AllocationResult(self._full(ur), residual, n_sat, STATUS_INSIDE, 1.0)
         parts_ = tau[None, :] if parts is None else parts
         try:
             ur, scale = self._levels(br, parts_, lo, hi, fm)
         except ControllerError:
-            return self._result(b, tau, np.clip(ur, lo, hi), STATUS_FALLBACK, 0.0)
-        return self._result(b, tau, ur, STATUS_REDISTRIBUTED if scale >= 1.0 else
+            return self._result(br, tau, np.clip(ur, lo, hi), STATUS_FALLBACK, 0.0)
+        return self._result(br, tau, ur, STATUS_REDISTRIBUTED if scale >= 1.0 else
                             STATUS_SCALED, scale)
 
-    def _result(self, b: np.ndarray, tau: np.ndarray, ur: np.ndarray, status: int,
+    def _full(self, ur: np.ndarray) -> np.ndarray:
+        """The command of every actuator from the living ones' (failed ones 0)."""
+        if not self._reduced:
+            return ur
+        u = np.zeros(self.alive.size)
+        u[self.alive] = ur
+        return u
+
+    def _result(self, br: np.ndarray, tau: np.ndarray, ur: np.ndarray, status: int,
                 scale: float) -> AllocationResult:
-        if self._reduced:
-            u = np.zeros(self.alive.size)
-            u[self.alive] = ur
-        else:
-            u = ur
-        residual, n_sat, _ = allocation_report(b, u, tau, self.lower, self.upper)
-        return AllocationResult(u, residual, n_sat, status, float(scale))
+        residual, n_sat, _ = allocation_report(br, ur, tau, self._lo, self._hi)
+        return AllocationResult(self._full(ur), residual, n_sat, status, float(scale))
 
     def _levels(self, br: np.ndarray, parts: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 fm: np.ndarray) -> tuple[np.ndarray, float]:

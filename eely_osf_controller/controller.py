@@ -25,7 +25,6 @@ from eely_osf_controller.operational_space import (
     compose_torque_parts,
     operational_space,
     sum_parts,
-    task_projector,
 )
 from eely_osf_controller.tasks import (
     TaskSpec,
@@ -98,12 +97,9 @@ class OSFController:
         self.period = float(period)
         n_q = model.n_joints
         self.n_q = n_q
-        self.damping = (model.params.allocation_damping if allocation_damping is None
-                        else float(allocation_damping))
         self.allocator = Allocator.from_parameters(
-            AllocationOptions() if allocation is None else allocation, model.params)
-        if allocation_damping is not None:
-            self.allocator.damping = self.damping
+            AllocationOptions() if allocation is None else allocation, model.params,
+            allocation_damping)
         self._set_based = next((i for i, t in enumerate(tasks) if t.set_based), None)
         self.smooth = False
         """Whether the set-based task is activated smoothly (SPEC 13): then the callers pass
@@ -138,7 +134,7 @@ class OSFController:
                    allocation=scenario.allocation)
         sb = scenario.set_based_task
         if sb is not None and sb.activation == "smooth":
-            if scenario.tasks[0] is not sb:
+            if ctrl._set_based != 0:
                 raise ControllerError("tasks: the smooth activation needs the set-based task "
                                       "first in the priority list")
             ctrl.smooth = True
@@ -281,8 +277,8 @@ class OSFController:
         """Torque parts of the smooth activation (SPEC 13): the set-based task first."""
         a, b = self.offsets[0], self.offsets[1]
         jac_s = np.ascontiguousarray(jac[a:b])
-        minv, _, _, _ = operational_space(ev.M, jac_s, np.array([0, b - a], dtype=np.int64))
-        _, proj_s = task_projector(minv, jac_s)
+        _, _, own_s, _ = operational_space(ev.M, jac_s, np.array([0, b - a], dtype=np.int64))
+        proj_s = own_s[0]                                   # N_s [3.17]
         tau_s = jac_s.T @ force[a:b]
         if self.k_dis[0] != 0.0:
             tau_s = tau_s - self.k_dis[0] * (proj_s @ zeta)
