@@ -7,6 +7,9 @@
   ``--record-every N``).
 - ``eely report DIR [DIR ...] [--out FILE]``: metrics, tables and plots again from the bags;
   several runs side by side.
+- ``eely campaign ID|FILE --out DIR [--workers N | --scheduler ADDRESS] [--resume]
+  [--set KEY=VALUE]``: a robustness campaign on Dask (``eely campaigns`` lists the shipped
+  ones).
 """
 
 from __future__ import annotations
@@ -14,11 +17,10 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
-import yaml
 
+from eely_bringup.overrides import parse_overrides
 from eely_model import EelyModelError, load_model
 from eely_model.jit import check_kernel_cache
 from eely_msgs_py.errors import ContractError
@@ -50,26 +52,6 @@ def _model_report(params: str | None) -> str:
     return "\n".join(lines)
 
 
-def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """``KEY=VALUE`` pairs -> flat dotted overrides (values are YAML).
-
-    Keys starting with ``gains.`` are gains (see :func:`eely_model.scenario.split_overrides`).
-    """
-    from eely_bringup.errors import ScenarioError
-
-    over: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ScenarioError("--set", f"expected KEY=VALUE, got {item!r}")
-        try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ScenarioError(f"--set {key}", f"value is not valid YAML: {exc}") from exc
-        over[key] = value
-    return over
-
-
 class _Progress:
     """A one-line progress bar on a terminal (stderr); silent otherwise."""
 
@@ -92,22 +74,19 @@ def _sim(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from eely_bringup.errors import RunError
-    from eely_bringup.runner import build_run, real_time_factor, run_to_directory
-    from eely_model.scenario import load_scenario, split_overrides
-    from eely_osf_controller import load_gains
+    from eely_bringup.runner import real_time_factor, run_to_directory, sim_objects
 
-    sc_over, gain_over = split_overrides(parse_overrides(args.set or []))
+    over = parse_overrides(args.set or [])
     if args.duration is not None:
-        sc_over["duration"] = args.duration
+        over["duration"] = args.duration
     if args.record_every is not None:
-        sc_over["record_every"] = args.record_every
-    scenario = load_scenario(args.scenario, sc_over)
-    gains = load_gains(args.gains, gain_over)
+        over["record_every"] = args.record_every
+    objs = sim_objects(args.scenario, args.controller, over, args.gains)
+    scenario = objs.scenario
     out = Path(args.out)
     if (out / "bag").exists():
         sys.stderr.write(f"eely: error: {out / 'bag'} already exists (runs never overwrite)\n")
         return 2
-    objs = build_run(scenario, args.controller, gains)
     try:
         result = run_to_directory(objs, out,
                                   progress=_Progress(f"{scenario.id}/{args.controller}"))
@@ -206,6 +185,88 @@ def _layout_path() -> str:
     return str(resources.files("eely_bringup") / "config" / "foxglove_layout.json")
 
 
+def _campaign(args: argparse.Namespace) -> int:
+    import json
+    import os
+    import platform
+    import shlex
+    from pathlib import Path
+
+    from eely_bringup.campaign import load_campaign
+    from eely_bringup.campaign_exec import CampaignInterrupted, execute
+    from eely_bringup.campaign_report import report_markdown, results_frame, write_results
+
+    camp = load_campaign(args.campaign, parse_overrides(args.set or []))
+    out = Path(args.out)
+
+    def say(text: str) -> None:
+        sys.stderr.write(f"eely campaign: {text}\n")
+        sys.stderr.flush()
+
+    say(f"{camp.id}: {camp.n_runs} runs ({len(camp.scenarios)} scenario(s) x "
+        f"{len(camp.variants)} variant(s) x {camp.grid_points} grid point(s) x "
+        f"{camp.draws} draws x {len(camp.controllers)} controllers) into {out}")
+    interrupted = None
+    try:
+        outcome = execute(camp, out, args.workers, args.scheduler, args.resume, log=say)
+        rows, ran, wall, workers = outcome.rows, len(outcome.ran), outcome.wall_s, \
+            outcome.workers
+    except CampaignInterrupted as exc:
+        from eely_bringup.campaign import expand
+        from eely_bringup.campaign_exec import read_rows
+
+        interrupted = exc
+        runs = expand(camp)
+        got = read_rows(out / "runs", runs)
+        rows = [got[r.id] for r in runs if r.id in got]
+        ran, wall, workers = 0, 0.0, 0
+    timing_file = out / "timing.json"
+    timing = json.loads(timing_file.read_text()) if timing_file.exists() else {"sessions": []}
+    if ran:
+        timing["sessions"].append({"runs": ran, "wall_s": round(wall, 3), "workers": workers})
+    sessions = timing["sessions"]
+    total_wall = sum(x["wall_s"] for x in sessions)
+    timing.update({"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
+                              f"Python {platform.python_version()}",
+                   "workers": max((x["workers"] for x in sessions), default=0),
+                   "wall_s": round(total_wall, 3),
+                   "runs_per_hour": (sum(x["runs"] for x in sessions) / total_wall * 3600
+                                     if total_wall > 0 else 0.0)})
+    timing_file.write_text(json.dumps(timing, indent=1) + "\n")
+    frame = results_frame(rows)
+    if not frame.empty:
+        write_results(frame, out)
+    (out / "report.md").write_text(report_markdown(frame, camp, out, timing))
+    if interrupted is not None:
+        words = ["eely", "campaign", args.campaign, "--out", str(out), "--resume"]
+        for item in args.set or []:
+            words += ["--set", item]
+        if args.scheduler:
+            words += ["--scheduler", args.scheduler]
+        elif args.workers:
+            words += ["--workers", str(args.workers)]
+        say(f"interrupted: {interrupted.done} of {interrupted.total} runs are kept in "
+            f"{out / 'runs'} (results and report so far written); resume with:\n  "
+            + " ".join(shlex.quote(w) for w in words))
+        return 130
+    failed = int((frame["status"] != "completed").sum()) if not frame.empty else 0
+    passed = int(frame["pass"].sum()) if not frame.empty else 0
+    sys.stdout.write(f"campaign {camp.id}: {len(frame)} runs ({ran} run now, "
+                     f"{len(frame) - ran} kept), {passed} passed, {failed} did not complete; "
+                     f"wrote {out / 'results.parquet'}, {out / 'results.csv'}, "
+                     f"{out / 'report.md'}\n")
+    return 0
+
+
+def _campaigns() -> int:
+    from eely_bringup.campaign import list_campaigns, load_campaign
+
+    for cid, title, path in list_campaigns():
+        camp = load_campaign(path)
+        sys.stdout.write(f"{cid:16s} {title:48s} {camp.n_runs:5d} runs  [{path}]\n")
+    return 0
+
+
 def _scenarios() -> int:
     from eely_model.scenario import list_scenarios, load_scenario
 
@@ -214,6 +275,16 @@ def _scenarios() -> int:
         tasks = " > ".join(t.kind + (" (set-based)" if t.set_based else "") for t in sc.tasks)
         sys.stdout.write(f"{sid:5s} {title:32s} {sc.duration:6.0f} s  {tasks}  [{path}]\n")
     return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if not 1 <= v <= 1024:
+        raise argparse.ArgumentTypeError(f"must be an integer in [1, 1024], got {text!r}")
+    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -280,6 +351,21 @@ def build_parser() -> argparse.ArgumentParser:
     p_viz.add_argument("--out", default=None, help="MCAP file to write (default RUN/viz.mcap)")
     p_viz.add_argument("--path-every", type=int, default=50, metavar="N",
                        help="add a point to the head's path every N steps (default 50)")
+    p_camp = sub.add_parser("campaign", help="run a robustness campaign on Dask and write "
+                                             "results.parquet, results.csv and report.md")
+    p_camp.add_argument("campaign", help="shipped campaign id (eely campaigns) or a YAML file")
+    p_camp.add_argument("--out", required=True, help="campaign directory to write")
+    where = p_camp.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                       help="worker processes of the local cluster (default: one per core)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run on an existing Dask cluster (tcp://host:8786)")
+    p_camp.add_argument("--resume", action="store_true",
+                        help="run only the runs missing from --out")
+    p_camp.add_argument("--set", action="append", metavar="KEY=VALUE",
+                        help="override a campaign key (draws=4, seed=7) or, for any other "
+                             "key, every run's scenario or gains (duration=10); repeatable")
+    sub.add_parser("campaigns", help="list the shipped campaign files")
     p_rep = sub.add_parser("report", help="metrics, tables and plots again from run bags")
     p_rep.add_argument("dirs", nargs="+", help="run directories")
     p_rep.add_argument("--out", default=None, help="also write the comparison to this file")
@@ -310,6 +396,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _urdf(args)
         if args.command == "viz":
             return _viz(args)
+        if args.command == "campaign":
+            return _campaign(args)
+        if args.command == "campaigns":
+            return _campaigns()
     except (EelyModelError, ContractError) as exc:
         sys.stderr.write(f"eely: error: {exc}\n")
         return 2

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,12 +31,19 @@ from eely_model import (
     load_model,
     load_parameters,
 )
-from eely_model.scenario import Scenario, initial_state
+from eely_model.scenario import Scenario, initial_state, load_scenario, split_overrides
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import BagWriter
 from eely_msgs_py.codec import command_accepted
-from eely_osf_controller import Gains, OSFController, SetBasedSupervisor, TaskSpec, task_specs
+from eely_osf_controller import (
+    Gains,
+    OSFController,
+    SetBasedSupervisor,
+    TaskSpec,
+    load_gains,
+    task_specs,
+)
 from eely_osf_controller.loop import InputSync, SupervisorLoop, active_mask
 from eely_reference import ReferenceGenerator
 from eely_reference.loop import ReferenceTicker
@@ -113,6 +120,19 @@ def build_run(scenario: Scenario, law: str, gains: Gains,
     messages = run_messages(scenario, plant.model.params)
     return RunObjects(scenario, law, plant, ReferenceTicker.from_scenario(scenario, generator),
                       supervisor, controller, messages, controller.tasks)
+
+
+def sim_objects(scenario_ref: str | Path, law: str, overrides: Mapping[str, Any],
+                gains_file: str | Path | None = None) -> RunObjects:
+    """The run objects of ``eely sim SCENARIO --controller LAW --set ...``.
+
+    ``overrides``: flat dotted keys as :func:`~eely_bringup.overrides.parse_overrides` gives
+    them (``gains.*`` keys go to the gains). ``eely sim`` and every campaign run build their
+    objects here, so a campaign's printed command reproduces its run bit for bit.
+    """
+    sc_over, gain_over = split_overrides(overrides)
+    scenario = load_scenario(scenario_ref, sc_over)
+    return build_run(scenario, law, load_gains(gains_file, gain_over))
 
 
 @dataclass

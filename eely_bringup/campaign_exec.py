@@ -1,0 +1,293 @@
+"""Running a campaign on Dask distributed: a task per run, results as they come.
+
+By default :func:`execute` starts a ``LocalCluster`` of single-threaded worker processes
+(one per core) on the loopback interface and stops it at the end; with ``scheduler`` it
+connects to an existing cluster (whose workers have the suite installed) and leaves it
+running. Each worker warms the numba cache once (:class:`WarmUp`, a worker plugin: also on
+a worker the nanny restarted). Each run is :func:`~eely_bringup.campaign.run_task`, which
+renames its finished directory into ``DIR/runs/<id>`` with its ``row.json``: that rename is
+the run's commit, so
+
+- a worker killed mid-run (SIGKILL) leaves only a ``.tmp-<pid>`` directory; the scheduler
+  gives its task to another worker (``distributed.scheduler.allowed-failures`` times, then
+  the run is a row with status ``error``), and the campaign completes with every row once;
+- Ctrl-C cancels what runs and keeps what finished (:class:`CampaignInterrupted`);
+- ``resume`` runs exactly the runs without a ``row.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from distributed import WorkerPlugin
+
+from eely_bringup.campaign import (
+    Campaign,
+    CampaignError,
+    CampaignRun,
+    describe,
+    expand,
+    row_of,
+    run_task,
+    validate_runs,
+    write_campaign,
+)
+
+WARM_STEPS = 3
+
+
+class CampaignInterrupted(Exception):  # noqa: N818 - it is what happened, not a fault
+    """Ctrl-C during a campaign: ``done`` of ``total`` runs are kept in the directory."""
+
+    def __init__(self, done: int, total: int) -> None:
+        self.done = done
+        self.total = total
+        super().__init__(f"interrupted: {done} of {total} runs are kept")
+
+
+def warm_up() -> float:
+    """Load (or compile) every kernel of a run once in this process; returns seconds."""
+    from eely_bringup.runner import sim_objects, simulate
+    from eely_model.jit import check_kernel_cache
+
+    t0 = time.perf_counter()
+    check_kernel_cache()
+    for law in ("pid", "sta", "gsta"):
+        for method in ("dls", "constrained"):
+            objs = sim_objects("IV", law, {"allocation.method": method})
+            simulate(objs, None, steps=WARM_STEPS)
+    return time.perf_counter() - t0
+
+
+class WarmUp(WorkerPlugin):
+    """Worker plugin: the worker's numba kernels loaded before its first run."""
+
+    name = "eely-warm-up"
+
+    def setup(self, worker: Any) -> None:
+        """Run when the plugin reaches a worker (also one the nanny restarted)."""
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        worker.eely_warm_up_s = warm_up()
+
+
+@dataclass
+class Progress:
+    """Runs done, failed, running and the ETA: a live line on a terminal, lines otherwise.
+
+    Off a terminal a line is written when another 10 % is done or 30 s have passed, so a
+    long campaign never waits silently.
+    """
+
+    total: int
+    kept: int = 0                   # runs finished before this session (resume)
+    stream: IO[str] = field(default_factory=lambda: sys.stderr)
+    start: float = field(default_factory=time.monotonic)
+    _last_line: float = 0.0
+    _last_frac: float = -1.0
+
+    def __call__(self, done: int, failed: int, running: int, final: bool = False) -> None:
+        """Show ``done`` runs of this session, ``failed`` of them, ``running`` now."""
+        now = time.monotonic()
+        all_done = self.kept + done
+        elapsed = now - self.start
+        remaining = self.total - all_done
+        if done and remaining:
+            eta = f"ETA {_duration(elapsed / done * remaining)}"
+        else:
+            eta = "ETA --" if remaining else f"took {_duration(elapsed)}"
+        text = (f"campaign: {all_done}/{self.total} done, {failed} failed, {running} running, "
+                f"{eta}")
+        tty = getattr(self.stream, "isatty", lambda: False)()
+        if tty:
+            self.stream.write("\r" + text.ljust(78) + ("\n" if final else ""))
+        else:
+            frac = all_done / self.total if self.total else 1.0
+            if not (final or frac >= self._last_frac + 0.1 or now - self._last_line >= 30.0):
+                return
+            self._last_frac, self._last_line = frac, now
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+def _duration(s: float) -> str:
+    s = int(round(s))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {(s % 3600) // 60:02d} min"
+
+
+@dataclass
+class Outcome:
+    """What :func:`execute` did."""
+
+    rows: list[dict[str, Any]]
+    ran: list[str]                          # ids run in this session
+    kept: int                               # rows found from before
+    wall_s: float
+    workers: int
+    dashboard: str
+
+
+def read_rows(runs_dir: Path, runs: Sequence[CampaignRun]) -> dict[str, dict[str, Any]]:
+    """The rows of the finished runs (each ``RUNS/<id>/row.json``), by id."""
+    out: dict[str, dict[str, Any]] = {}
+    for run in runs:
+        f = runs_dir / run.id / "row.json"
+        if f.exists():
+            try:
+                out[run.id] = json.loads(f.read_text())
+            except json.JSONDecodeError:    # a row cut short: the run is missing
+                continue
+    return out
+
+
+def prepare_directory(camp: Campaign, out: Path, resume: bool) -> None:
+    """Check ``out`` against ``resume`` and record the campaign in it.
+
+    Raises
+    ------
+    CampaignError
+        ``out`` holds a campaign and ``resume`` is off, holds another campaign, or holds
+        none and ``resume`` is on.
+    """
+    stored = out / "campaign.json"
+    if stored.exists():
+        if not resume:
+            raise CampaignError("--out", f"{out} already holds a campaign: add --resume to run "
+                                "what is missing, or choose another directory")
+        old = json.loads(stored.read_text())
+        new = describe(camp)
+        if old != new:
+            diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+            raise CampaignError("--resume", f"{out} holds a different campaign (differs in "
+                                f"{', '.join(diff)}); resume with the same file and --set "
+                                "values, or choose another directory")
+    elif resume:
+        raise CampaignError("--resume", f"{out} holds no campaign to resume "
+                            f"(no {stored.name})")
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    stored.write_text(json.dumps(describe(camp), indent=1) + "\n")
+    write_campaign(camp, out / "campaign.yaml")
+    for tmp in (out / "runs").glob("*.tmp-*"):     # a killed worker's or session's leftovers
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _error_row(camp: Campaign, run: CampaignRun, reason: str, runs_dir: Path
+               ) -> dict[str, Any]:
+    row = row_of(run, camp.id, None, "error", reason, camp.criteria, {})
+    d = runs_dir / run.id
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "command.txt").write_text(run.command() + "\n")
+    tmp = d / "row.json.tmp"
+    tmp.write_text(json.dumps(row) + "\n")
+    os.replace(tmp, d / "row.json")
+    return row
+
+
+def execute(camp: Campaign, out: str | Path, workers: int | None = None,
+            scheduler: str | None = None, resume: bool = False,
+            log: Callable[[str], None] | None = None,
+            progress: Progress | None = None) -> Outcome:
+    """Run the campaign's missing runs on Dask and return every row, in campaign order.
+
+    ``log`` gets the lines a user should see (the dashboard address, what is resumed).
+
+    Raises
+    ------
+    CampaignError
+        the campaign, a run's scenario or the directory is invalid (nothing ran).
+    CampaignInterrupted
+        on Ctrl-C, after the cluster is stopped; the finished runs are kept.
+    """
+    from distributed import Client, LocalCluster, wait
+    from distributed.core import CommClosedError
+
+    say = log or (lambda _text: None)
+    out = Path(out)
+    runs = expand(camp)
+    validate_runs(runs)
+    prepare_directory(camp, out, resume)
+    runs_dir = out / "runs"
+    done = read_rows(runs_dir, runs)
+    pending = [r for r in runs if r.id not in done]
+    if resume:
+        say(f"resume: {len(done)} of {len(runs)} runs are done; running the {len(pending)} "
+            "missing")
+    t0 = time.monotonic()
+    ran: list[str] = []
+    n_workers = 0
+    dashboard = ""
+    if pending:
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        cluster = None
+        if scheduler:
+            say(f"connecting to the Dask scheduler at {scheduler}")
+            client = Client(scheduler, timeout="20s")
+        else:
+            n = workers or os.cpu_count() or 1
+            say(f"starting a local Dask cluster: {n} worker process(es), one thread each")
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address="127.0.0.1:8787")
+            client = Client(cluster)
+        try:
+            dashboard = client.dashboard_link or ""
+            say(f"Dask dashboard: {dashboard}")
+            say("warming the numba cache on each worker")
+            client.register_plugin(WarmUp())
+            n_workers = len(client.scheduler_info().get("workers", {}))
+            prog = progress or Progress(len(runs), kept=len(done))
+            prog.kept = len(done)
+            by_key: dict[str, CampaignRun] = {}
+            futures = []
+            token = f"{os.getpid()}-{time.time_ns()}"
+            for run in pending:
+                key = f"eely-{camp.id}-{run.id}-{token}"
+                by_key[key] = run
+                futures.append(client.submit(run_task, run, camp.id, str(runs_dir.resolve()),
+                                             camp.record, camp.criteria, key=key, pure=False,
+                                             priority=-run.index))
+            left = set(futures)
+            failed = 0
+            try:
+                while left:
+                    try:
+                        res = wait(list(left), timeout=1.0, return_when="FIRST_COMPLETED")
+                        finished, left = set(res.done), set(res.not_done)
+                    except TimeoutError:
+                        finished = set()
+                    for f in finished:
+                        run = by_key[str(f.key)]
+                        if f.status == "finished":
+                            row = f.result()
+                        else:               # KilledWorker (the run killed its workers), ...
+                            exc = f.exception()
+                            row = _error_row(camp, run, f"{type(exc).__name__}: {exc}",
+                                             runs_dir)
+                        done[run.id] = row
+                        ran.append(run.id)
+                        failed += row["status"] != "completed"
+                    try:
+                        running = sum(len(v) for v in client.processing().values())
+                    except (OSError, CommClosedError):
+                        running = 0
+                    prog(len(ran), failed, min(running, len(left)), final=not left)
+            except KeyboardInterrupt:
+                client.cancel(futures)
+                raise CampaignInterrupted(len(done), len(runs)) from None
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    rows = [done[r.id] for r in runs if r.id in done]
+    return Outcome(rows, ran, len(runs) - len(pending), time.monotonic() - t0, n_workers,
+                   dashboard)
