@@ -22,7 +22,7 @@ from eely_bringup.errors import RunError
 from eely_model.lie import quat_to_rpy
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.bag import read_messages, read_run_info
+from eely_msgs_py.bag import MemoryBag, read_messages, read_run_info
 from eely_msgs_py.cdr import header_stamp_ns
 from eely_msgs_py.codec import (
     decode_command,
@@ -72,11 +72,15 @@ class RunData:
         return topic in self.series or topic in self.events
 
 
-def load_run(run_dir: str | Path) -> RunData:
-    """Decode the bag of a run directory (or a bag directory)."""
-    run_dir = Path(run_dir)
-    bag = run_dir / "bag" if (run_dir / "bag").is_dir() else run_dir
-    info = read_run_info(bag)
+def load_run(run_dir: str | Path | MemoryBag) -> RunData:
+    """Decode the bag of a run directory (or a bag directory, or a run's memory bag)."""
+    bag: Path | MemoryBag
+    if isinstance(run_dir, MemoryBag):
+        bag, info = run_dir, dict(run_dir.info)
+    else:
+        run_dir = Path(run_dir)
+        bag = run_dir / "bag" if (run_dir / "bag").is_dir() else run_dir
+        info = read_run_info(bag)
     if "joint_names" not in info:
         raise RunError(f"{bag}: no eely run description in this bag")
     raw: dict[str, tuple[list[int], dict[str, list[np.ndarray]]]] = {}
@@ -118,7 +122,8 @@ def load_run(run_dir: str | Path) -> RunData:
     return RunData(info, base / 1e9, series, events, dict(sorted(foreign.items())))
 
 
-def messages_of_run(bag: Path, info: dict[str, Any], foreign: dict[str, int] | None = None,
+def messages_of_run(bag: Path | MemoryBag, info: dict[str, Any],
+                    foreign: dict[str, int] | None = None,
                  topics: set[str] | None = None, decode_skip: frozenset[str] = frozenset()
                  ) -> Iterator[tuple[str, int, dict[str, np.ndarray] | None]]:
     """``(topic, stamp, slot values)`` of the bag's messages that belong to the run.
@@ -135,7 +140,10 @@ def messages_of_run(bag: Path, info: dict[str, Any], foreign: dict[str, int] | N
               T.SUPERVISOR_STATUS: _legacy_status_template(T.SUPERVISOR_STATUS,
                                                            T.LEGACY_SUPERVISOR_NAMES)}
     counts = foreign if foreign is not None else {}
-    for topic, _, data in read_messages(bag, topics or set(T.TOPIC_TYPES)):
+    wanted = topics or set(T.TOPIC_TYPES)
+    source = (bag.messages(wanted) if isinstance(bag, MemoryBag)
+              else read_messages(bag, wanted))
+    for topic, _, data in source:
         template = msgs.templates[topic]
         old = legacy.get(topic)
         if old is not None and not template.matches(data) and old.matches(data):
@@ -687,10 +695,14 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
     return paths
 
 
-def analyse_run(run_dir: str | Path, plots: bool = True) -> dict[str, Any]:
-    """Recompute ``metrics.json``, ``report.md`` and ``plots/`` of a run from its bag."""
+def analyse_run(run_dir: str | Path, plots: bool = True, bag: MemoryBag | None = None
+                ) -> dict[str, Any]:
+    """Recompute ``metrics.json``, ``report.md`` and ``plots/`` of a run from its bag.
+
+    ``bag``: the run's messages in memory (a run that kept no bag) instead of ``RUN/bag``.
+    """
     run_dir = Path(run_dir)
-    run = load_run(run_dir)
+    run = load_run(run_dir if bag is None else bag)
     metrics = compute_metrics(run)
     with (run_dir / "metrics.json").open("w") as fh:
         json.dump(metrics, fh, indent=2, allow_nan=False, default=_json_default)

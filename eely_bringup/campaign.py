@@ -330,8 +330,11 @@ def campaign_from_dict(data: Mapping[str, Any], source: str = "<dict>",
             raise CampaignError(f"parameters.{key}", "must be a distribution {dist: uniform, "
                                 "low, high} (normal: mean, std; truncated_normal: mean, std, "
                                 f"low, high), got {spec!r}")
-        params.append((str(key), distribution(spec, f"parameters.{key}", -math.inf,
-                                              math.inf)))
+        try:
+            dist = distribution(spec, f"parameters.{key}", -math.inf, math.inf)
+        except ScenarioError as exc:
+            raise CampaignError(exc.field, str(exc).removeprefix(f"{exc.field}: ")) from exc
+        params.append((str(key), dist))
     raw_grid = data.get("grid") or {}
     if not isinstance(raw_grid, Mapping):
         raise CampaignError("grid", "must map dotted keys to lists of values")
@@ -537,7 +540,8 @@ def run_task(run: CampaignRun, camp_id: str, runs_dir: str, record: str,
     The run goes to ``RUNS/<id>.tmp-<pid>`` and is renamed to ``RUNS/<id>`` when complete,
     so a worker killed mid-run leaves no half directory under the run's name. A run that
     diverges is a row with its status and reason; any other failure a row with status
-    ``error`` (the campaign goes on). ``record == "metrics"`` deletes the bag once analysed.
+    ``error`` (the campaign goes on). ``record == "metrics"`` keeps the messages in memory
+    for the analysis and writes no bag (the metrics are the bag's, bit for bit).
     """
     from eely_bringup.runner import real_time_factor, run_to_directory, sim_objects
 
@@ -555,7 +559,7 @@ def run_task(run: CampaignRun, camp_id: str, runs_dir: str, record: str,
         objs = sim_objects(run.scenario, run.controller, parse_overrides(run.sets))
         t1 = time.perf_counter()
         try:
-            result = run_to_directory(objs, tmp, plots=False)
+            result = run_to_directory(objs, tmp, plots=False, keep_bag=record == "bag")
             sim_s = result.wall_s
             extra["real_time_factor"] = real_time_factor(result, objs.plant.h)
         except RunError as exc:
@@ -576,8 +580,6 @@ def run_task(run: CampaignRun, camp_id: str, runs_dir: str, record: str,
             status = "error"
     except Exception as exc:  # noqa: BLE001 - a run's failure is a row, never the campaign's
         status, reason = "error", f"{type(exc).__name__}: {exc}"
-    if record == "metrics":
-        shutil.rmtree(tmp / "bag", ignore_errors=True)
     extra["task_wall_s"] = time.perf_counter() - t0
     extra["analysis_s"] = max(0.0, extra["task_wall_s"] - sim_s - extra.get("build_s", 0.0))
     row = row_of(run, camp_id, metrics, status, reason, criteria, extra)

@@ -280,7 +280,8 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
                         running = sum(len(v) for v in client.processing().values())
                     except (OSError, CommClosedError):
                         running = 0
-                    prog(len(ran), failed, min(running, len(left)), final=not left)
+                    prog(len(ran), failed, min(running, len(left), n_workers or 1),
+                         final=not left)
             except KeyboardInterrupt:
                 client.cancel(futures)
                 raise CampaignInterrupted(len(done), len(runs)) from None
@@ -288,6 +289,9 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
             client.close()
             if cluster is not None:
                 cluster.close()
+    for tmp in runs_dir.glob("*.tmp-*"):     # a killed worker's run, finished elsewhere
+        if tmp.name.rpartition(".tmp-")[0] in done:
+            shutil.rmtree(tmp, ignore_errors=True)
     rows = [done[r.id] for r in runs if r.id in done]
     return Outcome(rows, ran, len(runs) - len(pending), time.monotonic() - t0, n_workers,
                    dashboard)

@@ -245,7 +245,7 @@ def _campaign(args: argparse.Namespace) -> int:
             words += ["--scheduler", args.scheduler]
         elif args.workers:
             words += ["--workers", str(args.workers)]
-        say(f"interrupted: {interrupted.done} of {interrupted.total} runs are kept in "
+        say(f"interrupted: {len(rows)} of {interrupted.total} runs are kept in "
             f"{out / 'runs'} (results and report so far written); resume with:\n  "
             + " ".join(shlex.quote(w) for w in words))
         return 130

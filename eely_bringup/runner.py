@@ -34,7 +34,7 @@ from eely_model import (
 from eely_model.scenario import Scenario, initial_state, load_scenario, split_overrides
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.bag import BagWriter
+from eely_msgs_py.bag import BagWriter, MemoryBag
 from eely_msgs_py.codec import command_accepted
 from eely_osf_controller import (
     Gains,
@@ -184,7 +184,7 @@ def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int
             "components": list(messages.components), **world_entry}
 
 
-def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
+def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | None = None,
              record_every: int | None = None,
              progress: Callable[[int, int], None] | None = None) -> RunResult:
     """Run the loop for ``steps`` (default: the scenario's) and record into ``bag``.
@@ -305,10 +305,12 @@ def simulate(objs: RunObjects, bag: BagWriter | None, steps: int | None = None,
 def run_to_directory(objs: RunObjects, out: str | Path, steps: int | None = None,
                      record_every: int | None = None,
                      progress: Callable[[int, int], None] | None = None,
-                     plots: bool = True) -> RunResult:
+                     plots: bool = True, keep_bag: bool = True) -> RunResult:
     """Run and write the run directory of SPEC 10 (``bag/``, ``metrics.json``, ...).
 
     ``plots``: also the figures and the animation (``plots/``, linked from ``report.md``).
+    ``keep_bag``: False keeps the messages in memory (:class:`~eely_msgs_py.bag.MemoryBag`)
+    and writes no ``bag/``: the same metrics, bit for bit, for runs that keep only those.
 
     Raises
     ------
@@ -320,7 +322,8 @@ def run_to_directory(objs: RunObjects, out: str | Path, steps: int | None = None
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    bag = BagWriter(out / "bag", run_topics(objs.scenario))
+    bag: BagWriter | MemoryBag = (BagWriter(out / "bag", run_topics(objs.scenario)) if keep_bag
+                                  else MemoryBag(run_topics(objs.scenario)))
     every = objs.scenario.record_every if record_every is None else int(record_every)
     n = objs.scenario.steps if steps is None else int(steps)
     bag.add_run_info(run_info(objs, n, every))
@@ -332,7 +335,7 @@ def run_to_directory(objs: RunObjects, out: str | Path, steps: int | None = None
     bag.add_run_info({**result.info, "status": result.status, "reason": result.reason,
                       "wall_s": round(result.wall_s, 3)})
     bag.close()
-    analyse_run(out, plots=plots)
+    analyse_run(out, plots=plots, bag=bag if isinstance(bag, MemoryBag) else None)
     if result.status != "completed":
         raise RunError(f"run {result.status}: {result.reason}; {out} holds the bag up to "
                        f"t = {result.t_end:.3f} s and metrics.json says so")

@@ -174,6 +174,46 @@ class BagWriter:
         self.close()
 
 
+class MemoryBag:
+    """What :class:`BagWriter` would write, kept in memory (runs that keep only metrics).
+
+    The analysis reads it as it reads a bag (:meth:`messages`: the same bytes, in the same
+    log-time order), so the metrics are those of the bag, bit for bit, without writing,
+    compressing and reading back an MCAP file.
+    """
+
+    def __init__(self, topics: Mapping[str, str] | None = None) -> None:
+        self.topics = frozenset(topics or TOPIC_TYPES)
+        self.info: dict[str, Any] = {}
+        self.closed = False
+        self._items: list[tuple[str, int, bytes]] = []
+
+    def write(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
+        """Keep one serialized message (a copy: encoders reuse their buffers)."""
+        if topic not in self.topics:
+            raise BagError(f"{topic}: not a registered topic of this bag")
+        self._items.append((topic, stamp_ns, bytes(data)))
+
+    def add_run_info(self, info: Mapping[str, object]) -> None:
+        """Store (or extend) the run description."""
+        self.info.update(info)
+
+    def close(self) -> None:
+        """Nothing to finish; the messages stay readable."""
+        self.closed = True
+
+    def messages(self, topics: set[str] | None = None) -> Iterator[tuple[str, int, bytes]]:
+        """``(topic, log_time_ns, data)`` in log-time order (ties in write order, as MCAP)."""
+        order = sorted(range(len(self._items)), key=lambda i: self._items[i][1])
+        for i in order:
+            item = self._items[i]
+            if topics is None or item[0] in topics:
+                yield item
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
 def _write_run_info(bag: Path, info: Mapping[str, object]) -> None:
     tmp = bag / f".{RUN_INFO_FILE}.tmp"
     tmp.write_text(json.dumps(dict(info), indent=1) + "\n")
