@@ -136,6 +136,8 @@ class Outcome:
     wall_s: float
     workers: int
     dashboard: str
+    startup_s: float = 0.0                  # cluster start (or connection) and warm-up
+    runs_wall_s: float = 0.0                # first submission to last result
 
 
 def read_rows(runs_dir: Path, runs: Sequence[CampaignRun]) -> dict[str, dict[str, Any]]:
@@ -225,6 +227,7 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
             "missing")
     t0 = time.monotonic()
     ran: list[str] = []
+    startup = runs_wall = 0.0
     n_workers = 0
     dashboard = ""
     if pending:
@@ -250,6 +253,8 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
             by_key: dict[str, CampaignRun] = {}
             futures = []
             token = f"{os.getpid()}-{time.time_ns()}"
+            t_runs = time.monotonic()
+            startup = t_runs - t0
             for run in pending:
                 key = f"eely-{camp.id}-{run.id}-{token}"
                 by_key[key] = run
@@ -285,6 +290,7 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
             except KeyboardInterrupt:
                 client.cancel(futures)
                 raise CampaignInterrupted(len(done), len(runs)) from None
+            runs_wall = time.monotonic() - t_runs
         finally:
             client.close()
             if cluster is not None:
@@ -294,4 +300,4 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
             shutil.rmtree(tmp, ignore_errors=True)
     rows = [done[r.id] for r in runs if r.id in done]
     return Outcome(rows, ran, len(runs) - len(pending), time.monotonic() - t0, n_workers,
-                   dashboard)
+                   dashboard, startup, runs_wall)

@@ -25,7 +25,8 @@ ROS_PACKAGES = {"rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "nav_msgs",
 PYTHON_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
                "numba": "python3-numba", "matplotlib": "python3-matplotlib",
                "rosbags": "python3-rosbags", "mcap": "python3-mcap",
-               "zstandard": "python3-zstandard"}
+               "zstandard": "python3-zstandard", "pandas": "python3-pandas",
+               "distributed": "python3-distributed"}
 """Import name -> the rosdep key a package.xml declares for it."""
 
 

@@ -20,6 +20,12 @@
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- campaigns: Dask distributed (pip: dask[distributed], bokeh for its dashboard), pandas
+       and pyarrow for the results table; Debian has python3-distributed, python3-pandas and
+       python3-pyarrow -->
+  <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-pandas</exec_depend>
+  <exec_depend>python3-pyarrow</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-rosbags</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -33,10 +33,16 @@ def campaign_argv(out: Path, draws: int, *more: str) -> list[str]:
             *more]
 
 
+def _terminal_ctrl_c() -> None:
+    """Ctrl-C as on a terminal: a test run in the background inherits SIGINT ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(out: Path, draws: int) -> subprocess.Popen[str]:
     return subprocess.Popen([sys.executable, "-m", "eely_bringup.cli",
                              *campaign_argv(out, draws, "--workers", "2")],
-                            env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_terminal_ctrl_c)
 
 
 def table(out: Path) -> pd.DataFrame:
