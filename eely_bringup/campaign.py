@@ -210,6 +210,10 @@ def load_campaign(name: str | Path, overrides: Mapping[str, Any] | None = None) 
                 if group == "criteria" and "." in rest:
                     metric, _, attr = rest.rpartition(".")
                     node.setdefault(metric, {})[attr] = value
+                elif group == "parameters" and rest.rpartition(".")[0] in node \
+                        and isinstance(node[rest.rpartition(".")[0]], dict):
+                    key_, _, attr = rest.rpartition(".")   # one law's low, high, mean, std
+                    node[key_][attr] = value
                 elif group == "variants" and "." in rest:
                     name_, _, sub = rest.partition(".")
                     node.setdefault(name_, {})[sub] = value

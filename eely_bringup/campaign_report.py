@@ -32,6 +32,8 @@ WALL_COLUMNS = ("sim_wall_s", "task_wall_s", "build_s", "analysis_s", "real_time
 """Columns that depend on the machine and its load (all else is reproducible)."""
 KEY_METRICS = ("ame.settled.position", "ame.settled.attitude", "sigma.min", "rmse.position")
 Z95 = 1.959963984540054
+MIN_SENSITIVITY_RUNS = 8
+"""Completed runs a group needs for its sensitivity table."""
 
 
 def results_frame(rows: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
@@ -163,10 +165,15 @@ def _plots(frame: pd.DataFrame, labels: pd.Series, metrics: Sequence[str],
              and pd.api.types.is_numeric_dtype(frame[m])]
     if shown:
         fig, axes = plt.subplots(1, len(shown), figsize=(4.2 * len(shown), 4.2), squeeze=False)
+        completed = frame["status"] == "completed"
         for ax, m in zip(axes[0], shown, strict=True):
-            data = [frame.loc[labels == g, m].dropna().to_numpy(dtype=float) for g in names]
+            data = [frame.loc[(labels == g) & completed, m].dropna().to_numpy(dtype=float)
+                    for g in names]
             ax.boxplot(data, tick_labels=names, showmeans=True)
-            ax.set_title(m)
+            values = np.concatenate(data) if data else np.zeros(0)
+            if values.size and values.min() > 0 and values.max() > 100 * values.min():
+                ax.set_yscale("log")            # controllers an order of magnitude apart
+            ax.set_title(f"{m} (completed runs)")
             ax.tick_params(axis="x", rotation=30)
             ax.grid(alpha=0.3)
         fig.tight_layout()
@@ -179,8 +186,8 @@ def _plots(frame: pd.DataFrame, labels: pd.Series, metrics: Sequence[str],
     p = np.array([k / n if n else 0.0 for _, k, n in rates])
     lo_hi = np.array([wilson(k, n) for _, k, n in rates]).reshape(-1, 2)
     ax.bar(x, p, color="tab:blue", alpha=0.7)
-    ax.errorbar(x, p, yerr=[p - lo_hi[:, 0], lo_hi[:, 1] - p], fmt="none", color="k",
-                capsize=4)
+    yerr = np.maximum(0.0, [p - lo_hi[:, 0], lo_hi[:, 1] - p])   # round-off at 0 and 1
+    ax.errorbar(x, p, yerr=yerr, fmt="none", color="k", capsize=4)
     ax.set_xticks(x, [g for g, _, _ in rates], rotation=30)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("pass rate (95 % Wilson interval)")
@@ -279,6 +286,10 @@ def report_markdown(frame: pd.DataFrame, camp: Campaign, out: Path,
                   "*: about the 5 % level); rows by the largest |rho|.", ""]
         for g in dict.fromkeys(labels):
             sub = frame[(labels == g) & (frame["status"] == "completed")]
+            if len(sub) < MIN_SENSITIVITY_RUNS:
+                lines += [f"### {g}: {len(sub)} completed runs, too few for a rank "
+                          f"correlation (at least {MIN_SENSITIVITY_RUNS})", ""]
+                continue
             table = []
             for p in params:
                 cells, top = [], 0.0

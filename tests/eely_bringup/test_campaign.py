@@ -138,3 +138,20 @@ def test_criteria_and_rows():
     assert row["command"].startswith("eely sim IV --controller pid --set duration=60.0")
     failed = row_of(run, camp.id, metrics, "diverged", "x", camp.criteria, {})
     assert failed["pass"] is False
+
+
+def test_the_command_line_names_the_fault_and_writes_nothing(tmp_path, capsys):
+    from eely_bringup.cli import main
+
+    bad = write(tmp_path, dict(BASE, controllers=["pid", "lqr"]))
+    out = tmp_path / "out"
+    assert main(["campaign", str(bad), "--out", str(out)]) == 2
+    assert "eely: error: controllers[1]: must be one of pid, sta, gsta, got 'lqr'" in \
+        capsys.readouterr().err
+    assert main(["campaign", "IV-robustness", "--out", str(out), "--set",
+                 "parameters.world.current.speed.mean.high=7.0"]) == 2
+    assert "run IV-default-pid-d00" in capsys.readouterr().err
+    assert not out.exists()
+    assert main(["campaigns"]) == 0
+    listed = capsys.readouterr().out
+    assert "IV-robustness" in listed and "150 runs" in listed

@@ -45,3 +45,26 @@ def test_badness_orders_runs_and_the_table_keeps_campaign_order():
     assert list(frame.columns[:2]) == ["run", "index"]
     assert isinstance(frame, pd.DataFrame) and pd.isna(frame["x"][0])
     assert frame["x"].tolist()[1:] == ["text", "1.0"]
+
+
+def test_report_of_groups_that_never_pass_or_always_pass(tmp_path):
+    """Pass rates of exactly 0 and 1 (their intervals touch the bounds), a group with too
+    few completed runs for a sensitivity table, and the plots drawn."""
+    from eely_bringup.campaign_report import report_markdown
+
+    camp = load_campaign("IV-robustness")
+    rng = np.random.default_rng(4)
+    rows = []
+    for i in range(60):
+        law = ("pid", "gsta")[i % 2]
+        rows.append({"index": i, "run": f"r{i}", "scenario": "IV", "variant": "default",
+                     "grid_point": 0, "controller": law, "draw": i // 2,
+                     "status": "completed" if law == "gsta" or i < 4 else "diverged",
+                     "reason": "", "pass": law == "gsta", "param.x": float(rng.uniform()),
+                     "ame.settled.position": float(rng.uniform(0.01, 0.04)),
+                     "sigma.min": 0.1, "sigma.sigma_min": 0.1, "command": "eely sim"})
+    text = report_markdown(results_frame(rows), camp, tmp_path)
+    assert "| pid | 30 | 2 | 0 | 0.0 % | [0.0, 11.4] % |" in text
+    assert "| gsta | 30 | 30 | 30 | 100.0 % | [88.6, 100.0] % |" in text
+    assert "### pid: 2 completed runs, too few" in text and "### gsta (30 completed runs)" in text
+    assert (tmp_path / "plots" / "pass_rate.png").is_file()

@@ -1,4 +1,7 @@
 import json
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -7,6 +10,7 @@ from rosbags.highlevel import AnyReader
 from eely_bringup.analysis import analyse_run, load_run
 from eely_bringup.errors import RunError
 from eely_bringup.runner import build_run, run_to_directory, simulate
+from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
 from eely_msgs_py import topics as T
 from eely_osf_controller import load_gains
@@ -20,10 +24,29 @@ def _run(tmp_path, scenario, law, duration, name=None, gains=None, **over):
     return out, result, json.loads((out / "metrics.json").read_text())
 
 
+def _metrics_only(out, scenario, law, duration):
+    check_kernel_cache()
+    objs = build_run(load_scenario(scenario, {"duration": duration}), law, load_gains())
+    run_to_directory(objs, out, plots=False, keep_bag=False)
+    return json.loads((out / "metrics.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def first_switches(tmp_path_factory):
+    """70 s of III per law, one process per core (metrics only: no bag, no figures)."""
+    root = tmp_path_factory.mktemp("iii70")
+    laws = ("pid", "sta", "gsta")
+    with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        jobs = {law: pool.submit(_metrics_only, root / law, "III", law, 70.0) for law in laws}
+        return {law: f.result() for law, f in jobs.items()}
+
+
 @pytest.mark.parametrize("law", ["pid", "sta", "gsta"])
-def test_scenario_iii_keeps_sigma_above_its_bound_through_the_first_switches(tmp_path, law):
+def test_scenario_iii_keeps_sigma_above_its_bound_through_the_first_switches(first_switches,
+                                                                             law):
     """70 s of III cover the first approach to sigma_min (mode switches near t = 63 s)."""
-    _, _, m = _run(tmp_path, "III", law, 70.0)
+    m = first_switches[law]
     assert m["status"] == "completed"
     assert m["sigma"]["min"] >= 0.10 - 0.005
     assert m["sigma"]["mode_switches"] > 0 and 0.0 < m["sigma"]["mode2_fraction"] < 1.0
