@@ -578,6 +578,7 @@ def run_task(run: CampaignRun, camp_id: str, runs_dir: str, record: str,
         mfile = tmp / "metrics.json"
         if mfile.exists():
             metrics = json.loads(mfile.read_text())
+            sim_s = float(metrics.get("wall_s") or sim_s)   # a diverged run's loop too
             status = str(metrics.get("status", status))
             reason = str(metrics.get("reason", "")) or reason
         elif reason:
