@@ -219,15 +219,17 @@ def _campaign(args: argparse.Namespace) -> int:
         runs = expand(camp)
         got = read_rows(out / "runs", runs)
         rows = [got[r.id] for r in runs if r.id in got]
-        ran, wall, workers = 0, 0.0, 0
+        ran, wall, workers = exc.ran, exc.wall_s, exc.workers
     timing_file = out / "timing.json"
     timing = json.loads(timing_file.read_text()) if timing_file.exists() else {"sessions": []}
     if ran:
         timing["sessions"].append({"runs": ran, "wall_s": round(wall, 3), "workers": workers})
     sessions = timing["sessions"]
     total_wall = sum(x["wall_s"] for x in sessions)
-    timing.update({"machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-                              f"Python {platform.python_version()}",
+    import llvmlite.binding as llvm
+
+    timing.update({"machine": f"{platform.machine()} ({llvm.get_host_cpu_name()}), "
+                              f"{os.cpu_count()} cores, Python {platform.python_version()}",
                    "workers": max((x["workers"] for x in sessions), default=0),
                    "wall_s": round(total_wall, 3),
                    "runs_per_hour": (sum(x["runs"] for x in sessions) / total_wall * 3600
