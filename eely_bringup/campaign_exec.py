@@ -47,11 +47,11 @@ WARM_STEPS = 3
 class CampaignInterrupted(Exception):  # noqa: N818 - it is what happened, not a fault
     """Ctrl-C during a campaign: ``done`` of ``total`` runs are kept in the directory."""
 
-    def __init__(self, done: int, total: int, ran: int = 0, wall_s: float = 0.0,
+    def __init__(self, done: int, total: int, kept: int = 0, wall_s: float = 0.0,
                  workers: int = 0) -> None:
         self.done = done
         self.total = total
-        self.ran = ran                      # finished in this session
+        self.kept = kept                    # finished before this session
         self.wall_s = wall_s
         self.workers = workers
         super().__init__(f"interrupted: {done} of {total} runs are kept")
@@ -293,7 +293,7 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
                          final=not left)
             except KeyboardInterrupt:
                 client.cancel(futures)
-                raise CampaignInterrupted(len(done), len(runs), len(ran),
+                raise CampaignInterrupted(len(done), len(runs), len(runs) - len(pending),
                                           time.monotonic() - t0, n_workers) from None
             runs_wall = time.monotonic() - t_runs
         finally:

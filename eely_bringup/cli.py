@@ -219,7 +219,7 @@ def _campaign(args: argparse.Namespace) -> int:
         runs = expand(camp)
         got = read_rows(out / "runs", runs)
         rows = [got[r.id] for r in runs if r.id in got]
-        ran, wall, workers = exc.ran, exc.wall_s, exc.workers
+        ran, wall, workers = len(rows) - exc.kept, exc.wall_s, exc.workers  # on disk now
     timing_file = out / "timing.json"
     timing = json.loads(timing_file.read_text()) if timing_file.exists() else {"sessions": []}
     if ran:

@@ -156,6 +156,8 @@ def test_ctrl_c_keeps_what_finished_and_resume_runs_only_the_rest(small, tmp_pat
             in captured.err)
     assert f"({8 - len(kept)} run now, {len(kept)} kept)" in captured.out
     assert {p: p.stat().st_mtime_ns for p in kept} == stamps      # finished runs untouched
+    sessions = json.loads((out / "timing.json").read_text())["sessions"]
+    assert [s["runs"] for s in sessions] == [len(kept), 8 - len(kept)]
     frame = table(out)
     assert len(frame) == 8 and frame["run"].is_unique
     ref = table(small)

@@ -40,7 +40,8 @@ LAWS = ("pid", "sta", "gsta")
 
 def _run(out: Path, scenario: str, law: str) -> None:
     check_kernel_cache()          # the metrics are checked here; figures in test_viz, test_cli
-    run_to_directory(build_run(load_scenario(scenario), law, load_gains()), out, plots=False)
+    run_to_directory(build_run(load_scenario(scenario), law, load_gains()), out, plots=False,
+                     keep_bag=False)        # the same metrics as from the bag, bit for bit
 
 
 @pytest.fixture(scope="module")
