@@ -116,3 +116,26 @@ def test_a_killed_writer_loses_at_most_the_flush_interval_and_is_recovered(tmp_p
     qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0]
            for t in meta["topics_with_message_count"]}
     assert qos[T.JOINTS]["reliability"] == "reliable" and qos[T.JOINTS]["depth"] == 1000
+
+
+def test_memory_bag_keeps_copies_in_log_time_order_as_mcap_does(tmp_path):
+    """The same messages written to an MCAP bag and to a MemoryBag read back the same: the
+    same bytes, log-time order, ties in write order (an encoder's reused buffer is copied)."""
+    from eely_msgs_py import topics as T
+    from eely_msgs_py.bag import BagError, BagWriter, MemoryBag, read_messages
+
+    topics = {T.CLOCK: T.TOPIC_TYPES[T.CLOCK], T.HEAD: T.TOPIC_TYPES[T.HEAD]}
+    mem, disk = MemoryBag(topics), BagWriter(tmp_path / "bag", topics)
+    buf = bytearray(8)
+    for stamp, topic in ((2, T.HEAD), (1, T.CLOCK), (2, T.CLOCK), (1, T.HEAD), (3, T.HEAD)):
+        buf[:] = bytes([stamp, len(topic)]) * 4
+        for bag in (mem, disk):
+            bag.write(topic, stamp, memoryview(buf))
+    disk.close()
+    got = list(mem.messages())
+    assert got == list(read_messages(tmp_path / "bag"))
+    assert [(t, s) for t, s, _ in got] == [(T.CLOCK, 1), (T.HEAD, 1), (T.HEAD, 2), (T.CLOCK, 2),
+                                           (T.HEAD, 3)]
+    assert list(mem.messages({T.CLOCK})) == [m for m in got if m[0] == T.CLOCK]
+    with pytest.raises(BagError, match="not a registered topic"):
+        mem.write(T.ODOMETRY, 4, b"x")
