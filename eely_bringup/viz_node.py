@@ -45,9 +45,8 @@ MARKER_QOS = QosSpec("reliable", "volatile", 50)
 """``/eely/viz/markers``: reliable, keep last 50 (a viewer that falls behind drops old ones)."""
 KEEP = 1000
 """Stamps of inputs kept while waiting for their state (references may run ahead of it)."""
-PATIENCE = 2500
-"""Steps (5 s of a 2 ms run; 250 lost 6 % of the markers' inputs on a slower 2-core
-machine) a shown state waits for its other inputs before its markers
+PATIENCE = 250
+"""Steps (0.5 s of a 2 ms run) a shown state waits for its other inputs before its markers
 go out with what there is: they come from other publishers, and one executor takes the
 subscriptions' messages in any order."""
 

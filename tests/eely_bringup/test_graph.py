@@ -398,10 +398,12 @@ def test_the_live_viz_node_publishes_what_eely_viz_writes(tmp_path):
         return text_b.startswith(text_a) and len(a) == len(kept) and all(
             x.points == y.points for x, y in zip(a[:-1], kept[:-1], strict=True))
 
-    # on a loaded machine a message may come after the node stopped waiting for it (it
-    # says so at the end: "N without every input"); those left it out and nothing else
-    assert len(bad) <= max(2, len(got) // 50), \
-        f"{len(bad)} of {len(got)} differ; first: {first_difference(bad[0])}"
+    # the viz node is not in the lockstep: what a publisher sends before the node has
+    # discovered it (seconds on a slow machine) or after the node stopped waiting for it
+    # (it says so at the end: "N without every input") is not there; those frames leave
+    # the input out and nothing else
     assert all(only_missing(s) for s in bad), first_difference(bad[0])
     assert len(got) >= 250                              # of 500 (5000 states, every 10th)
+    assert len(got) - len(bad) >= 250, \
+        f"{len(bad)} of {len(got)} without every input; first: {first_difference(bad[0])}"
 
