@@ -47,7 +47,7 @@ import yaml
 
 from eely_bringup.errors import RunError, ScenarioError
 from eely_bringup.overrides import format_override, parse_overrides, sim_command
-from eely_model.files import read_yaml_mapping
+from eely_model.files import list_shipped, read_yaml_mapping, resolve_shipped
 from eely_model.scenario import resolve_scenario_path, scenario_data, set_path
 from eely_model.world import Distribution, distribution
 
@@ -168,25 +168,12 @@ def campaign_dir() -> Path:
 
 def list_campaigns() -> list[tuple[str, str, Path]]:
     """``(id, title, path)`` of every shipped campaign."""
-    out = []
-    for path in sorted(campaign_dir().glob("*.yaml")):
-        data = read_yaml_mapping(path, "campaign", error=CampaignError)
-        out.append((str(data.get("id", path.stem)), str(data.get("title", "")), path))
-    return out
+    return list_shipped(campaign_dir(), "campaign", CampaignError)
 
 
 def resolve_campaign_path(name: str | Path) -> Path:
     """A shipped campaign id or a path to a YAML file."""
-    p = Path(name)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.is_file():
-            raise CampaignError("campaign", f"{p}: no such file")
-        return p
-    shipped = {cid: path for cid, _, path in list_campaigns()}
-    if str(name) not in shipped:
-        raise CampaignError("campaign", f"unknown campaign {name!r}; shipped: "
-                            f"{', '.join(shipped) or 'none'} (or give a path to a YAML file)")
-    return shipped[str(name)]
+    return resolve_shipped(name, "campaign", list_campaigns(), CampaignError)
 
 
 def load_campaign(name: str | Path, overrides: Mapping[str, Any] | None = None) -> Campaign:

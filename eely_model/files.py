@@ -30,3 +30,28 @@ def read_yaml_mapping(path: str | Path, field: str, what: str = "a mapping",
     if not isinstance(data, dict):
         raise error(field, f"{path} must hold {what}")
     return data
+
+
+def list_shipped(folder: Path, field: str, error: type[ParameterError] = ParameterError
+                 ) -> list[tuple[str, str, Path]]:
+    """``(id, title, path)`` of every YAML file in ``folder`` (scenarios, campaigns)."""
+    out = []
+    for path in sorted(folder.glob("*.yaml")):
+        data = read_yaml_mapping(path, field, error=error)
+        out.append((str(data.get("id", path.stem)), str(data.get("title", "")), path))
+    return out
+
+
+def resolve_shipped(name: str | Path, field: str, shipped: list[tuple[str, str, Path]],
+                    error: type[ParameterError] = ParameterError) -> Path:
+    """A shipped id (from :func:`list_shipped`) or a path to a YAML file."""
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.is_file():
+            raise error(field, f"{p}: no such file")
+        return p
+    by_id = {sid: path for sid, _, path in shipped}
+    if str(name) not in by_id:
+        raise error(field, f"unknown {field} {name!r}; shipped: "
+                    f"{', '.join(by_id) or 'none'} (or give a path to a YAML file)")
+    return by_id[str(name)]

@@ -35,7 +35,7 @@ from eely_model.errors import ScenarioError
 from eely_model.fields import mapping as _mapping
 from eely_model.fields import number as _number
 from eely_model.fields import unknown as _unknown
-from eely_model.files import read_yaml_mapping
+from eely_model.files import list_shipped, read_yaml_mapping, resolve_shipped
 from eely_model.world import World, world_from_dict
 
 if TYPE_CHECKING:
@@ -242,11 +242,7 @@ def scenario_dir() -> Path:
 
 def list_scenarios() -> list[tuple[str, str, Path]]:
     """``(id, title, path)`` of every shipped scenario."""
-    out = []
-    for path in sorted(scenario_dir().glob("*.yaml")):
-        data = _read_yaml(path)
-        out.append((str(data.get("id", path.stem)), str(data.get("title", "")), path))
-    return out
+    return list_shipped(scenario_dir(), "scenario", ScenarioError)
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
@@ -255,16 +251,7 @@ def _read_yaml(path: Path) -> dict[str, Any]:
 
 def resolve_scenario_path(name: str | Path) -> Path:
     """A shipped scenario id (``III``) or a path to a YAML file."""
-    p = Path(name)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        if not p.is_file():
-            raise ScenarioError("scenario", f"{p}: no such file")
-        return p
-    shipped = {sid: path for sid, _, path in list_scenarios()}
-    if str(name) not in shipped:
-        raise ScenarioError("scenario", f"unknown scenario {name!r}; shipped: "
-                            f"{', '.join(shipped)} (or give a path to a YAML file)")
-    return shipped[str(name)]
+    return resolve_shipped(name, "scenario", list_scenarios(), ScenarioError)
 
 
 def set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
