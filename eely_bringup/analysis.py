@@ -11,206 +11,37 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from eely_bringup.errors import RunError
-from eely_model.lie import quat_to_rpy
-from eely_msgs_py import RunMessages
-from eely_msgs_py import topics as T
-from eely_msgs_py.bag import MemoryBag, read_messages, read_run_info
-from eely_msgs_py.cdr import header_stamp_ns
-from eely_msgs_py.codec import (
-    decode_command,
-    decode_joints,
-    decode_odometry,
-    decode_reference,
-    decode_supervisor,
+from eely_bringup.run_data import (
+    SINGLE_PASS_STEPS,
+    RunData,
+    iter_windows,
+    load_run,
+    messages_of_run,
+    recorded_steps_planned,
+    run_description,
 )
-from eely_msgs_py.errors import MessageError
-from eely_msgs_py.validation import InputLimits
+from eely_model.lie import quat_to_rpy
+from eely_msgs_py import topics as T
+from eely_msgs_py.bag import MemoryBag
 
 TRANSITION = (10.0, 60.0)
 """Transition window [s), SPEC 8."""
 SETTLED_S = 10.0
 """Length of the settled window at the end of the run [s]."""
 HEAD_COMPONENTS = ("x", "y", "z", "roll", "pitch", "yaw")
-EVENT_TOPICS = {T.SIM_STATUS}
-"""Topics published when their content changes, not at every step (not aligned with t)."""
-GAPPED_TOPICS = frozenset({T.ACTUATORS, T.APPLIED_ACTUATORS})
-"""Per-step topics that may miss a step without taking it out of the run's time line: a
-command the simulator rejected (beyond its limits, counted in ``rejected_commands``) is
-not the run's, and the step it answered stays; its row is NaN."""
+PLOT_ROWS = 40_000
+"""Rows of a run longer than :data:`~eely_bringup.run_data.SINGLE_PASS_STEPS` kept for its
+figures (every k-th step; a shorter run's figures see every step)."""
 
-
-@dataclass
-class RunData:
-    """Decoded time series of a run (one row per recorded step).
-
-    Attributes
-    ----------
-    info : the run description stored in the bag.
-    t : (N,) time [s].
-    series : topic -> slot -> (N, n) arrays, aligned with ``t``.
-    events : topics sent on change (``EVENT_TOPICS``) -> slot -> (M, n) arrays, in stamp
-        order, with their own stamps [ns] under ``"stamp"``.
-    """
-
-    info: dict[str, Any]
-    t: np.ndarray
-    series: dict[str, dict[str, np.ndarray]]
-    events: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
-    foreign: dict[str, int] = field(default_factory=dict)
-    """Per topic, messages in the bag that do not belong to the run (skipped)."""
-
-    def has(self, topic: str) -> bool:
-        """Whether the run recorded ``topic``."""
-        return topic in self.series or topic in self.events
-
-
-def load_run(run_dir: str | Path | MemoryBag) -> RunData:
-    """Decode the bag of a run directory (or a bag directory, or a run's memory bag)."""
-    bag: Path | MemoryBag
-    if isinstance(run_dir, MemoryBag):
-        bag, info = run_dir, dict(run_dir.info)
-    else:
-        run_dir = Path(run_dir)
-        bag = run_dir / "bag" if (run_dir / "bag").is_dir() else run_dir
-        info = read_run_info(bag)
-    if "joint_names" not in info:
-        raise RunError(f"{bag}: no eely run description in this bag")
-    raw: dict[str, tuple[list[int], dict[str, list[np.ndarray]]]] = {}
-    foreign: dict[str, int] = {}
-    skip = frozenset({T.CLOCK, T.ODOMETRY, T.GROUND_TRUTH_ODOMETRY})
-    for topic, stamp, vals in messages_of_run(bag, info, foreign, decode_skip=skip):
-        if vals is None:                          # checked and counted, not decoded
-            continue
-        stamps, slots = raw.setdefault(topic, ([], {}))
-        stamps.append(stamp)
-        for k, v in vals.items():
-            slots.setdefault(k, []).append(v)
-    if T.HEAD not in raw:
-        raise RunError(f"{bag}: no {T.HEAD} messages recorded")
-    events: dict[str, dict[str, np.ndarray]] = {}
-    for topic in EVENT_TOPICS & set(raw):
-        stamps, slots = raw.pop(topic)
-        order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
-        events[topic] = {"stamp": np.array(stamps, dtype=np.int64)[order],
-                         **{k: np.array(v)[order] for k, v in slots.items()}}
-    common = np.array(raw[T.HEAD][0], dtype=np.int64)
-    for topic, (stamps, _) in raw.items():
-        if topic not in GAPPED_TOPICS:
-            common = np.intersect1d(common, np.array(stamps, dtype=np.int64))
-    series: dict[str, dict[str, np.ndarray]] = {}
-    for topic, (stamps, slots) in raw.items():
-        st = np.array(stamps, dtype=np.int64)     # in arrival order: sort, then align
-        order = np.argsort(st, kind="stable")
-        pos = np.minimum(np.searchsorted(st[order], common), max(st.size - 1, 0))
-        idx = order[pos]
-        if topic in GAPPED_TOPICS:                # a step without one: NaN
-            hit = st[idx] == common
-            series[topic] = {k: np.where(hit.reshape(-1, *([1] * (np.ndim(v[0])))),
-                                         np.array(v)[idx], np.nan)
-                             for k, v in slots.items()}
-        else:
-            series[topic] = {k: np.array(v)[idx] for k, v in slots.items()}
-    base = common
-    return RunData(info, base / 1e9, series, events, dict(sorted(foreign.items())))
-
-
-def messages_of_run(bag: Path | MemoryBag, info: dict[str, Any],
-                    foreign: dict[str, int] | None = None,
-                 topics: set[str] | None = None, decode_skip: frozenset[str] = frozenset()
-                 ) -> Iterator[tuple[str, int, dict[str, np.ndarray] | None]]:
-    """``(topic, stamp, slot values)`` of the bag's messages that belong to the run.
-
-    A message of the run has the run's layout (every constant byte), finite values, a stamp
-    on the step grid and a stamp after the topic's previous one of the run; any other is
-    skipped and counted per topic in ``foreign``. Topics in ``decode_skip`` are checked
-    but not returned decoded (``None``). Reads the bag once, streaming.
-    """
-    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
-    h_ns = round(float(info.get("step_s", 0.002)) * 1e9)
-    seen: dict[str, set[int]] = {}
-    legacy = {T.SIM_STATUS: _legacy_status_template(T.SIM_STATUS, T.LEGACY_SIM_STATUS_NAMES),
-              T.SUPERVISOR_STATUS: _legacy_status_template(T.SUPERVISOR_STATUS,
-                                                           T.LEGACY_SUPERVISOR_NAMES)}
-    counts = foreign if foreign is not None else {}
-    wanted = topics or set(T.TOPIC_TYPES)
-    source = (bag.messages(wanted) if isinstance(bag, MemoryBag)
-              else read_messages(bag, wanted))
-    for topic, _, data in source:
-        template = msgs.templates[topic]
-        old = legacy.get(topic)
-        if old is not None and not template.matches(data) and old.matches(data):
-            template = old                         # a bag from before the last entry
-        got = _of_run(msgs, topic, template, data, h_ns, seen.setdefault(topic, set()))
-        if got is None:
-            counts[topic] = counts.get(topic, 0) + 1
-            continue
-        stamp, vals = got
-        seen[topic].add(stamp)
-        if template is old:                        # the same columns and the new one:
-            pos = np.asarray(vals["position"])     # no foreign publishers counted, the
-            new = float(pos[0] == 2.0) if topic == T.SUPERVISOR_STATUS else 0.0  # switch
-            vals["position"] = np.append(pos, new)
-        yield topic, stamp, None if topic in decode_skip else vals
-
-
-def _legacy_status_template(topic: str, names: Sequence[str]) -> Any:
-    """A status layout of bags recorded before its last entry existed."""
-    from eely_msgs_py.cdr import CdrTemplate
-
-    t = CdrTemplate(topic).add_time("stamp").add_string("").add_strings(names)
-    return t.add_f64("position", len(names)).add_f64("velocity", 0).add_f64("effort", 0)
-
-
-ANALYSIS_LIMITS = InputLimits(max_position=math.inf, max_speed=math.inf,
-                              max_joint_angle=math.inf)
-"""A diverging run's states are its own whatever their size: for states only finiteness,
-names, frames and unit quaternions decide what belongs to the run. A command beyond the
-simulator's limits (1000 N, 1000 N m) could never have been applied: it is not the run's."""
-
-
-def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int,
-            seen: set[int]) -> tuple[int, dict[str, np.ndarray]] | None:
-    """Stamp and slot values (no time slot) of a message of the run; None if foreign.
-
-    The run's layout, a stamp on the step grid not seen yet on the topic (the first valid
-    message of a stamp counts: publishers' messages may interleave in any order), and
-    values the contract's decoder of that kind accepts (finite values elsewhere).
-    """
-    if not template.matches(data):
-        return None
-    stamp = header_stamp_ns(data)
-    if stamp % h_ns or stamp in seen:
-        return None
-    vals = {k: v for k, v in template.decode(data).items() if k not in ("stamp", "clock")}
-    check = _VALIDATORS.get(topic)
-    try:
-        if check is not None:
-            check(msgs, topic, data)
-        elif not all(np.isfinite(v).all() for v in vals.values()):
-            return None
-    except MessageError:
-        return None
-    return stamp, vals
-
-
-_VALIDATORS: dict[str, Any] = {
-    T.ODOMETRY: lambda m, t, d: decode_odometry(m, d, ANALYSIS_LIMITS),
-    T.JOINTS: lambda m, t, d: decode_joints(m, d, ANALYSIS_LIMITS),
-    T.GROUND_TRUTH_ODOMETRY: lambda m, t, d: decode_odometry(m, d, ANALYSIS_LIMITS),
-    T.GROUND_TRUTH_JOINTS: lambda m, t, d: decode_joints(m, d, ANALYSIS_LIMITS),
-    T.ACTUATORS: lambda m, t, d: decode_command(m, d, ANALYSIS_LIMITS),
-    T.SUPERVISOR_STATUS: lambda m, t, d: decode_supervisor(m, d),
-    **{topic: (lambda m, t, d: decode_reference(m, t, d)) for topic in T.REFERENCE_TOPICS.values()},
-}
-"""The contract's decoder of each input kind (the same the nodes use)."""
+__all__ = ["MetricsAccumulator", "RunData", "analyse_run", "compute_metrics", "load_run",
+           "messages_of_run", "measure_run"]
 
 
 def _wrap_deg(a: np.ndarray) -> np.ndarray:
@@ -289,62 +120,31 @@ def survived(status: str, settled: dict[str, float | None]) -> bool:
             and all(v is None or v <= SURVIVAL["attitude_deg"] for v in att))
 
 
-def actuation_metrics(run: RunData) -> dict[str, Any] | None:
-    """What the actuators did in a world: commanded against delivered.
-
-    ``saturated_fraction``: share of steps where some command was beyond the actuator
-    limits; ``max_shortfall``: the largest |command - delivered| [N or N m]; per thruster
-    the mean |delivered| [N].
-    """
-    if not run.has(T.APPLIED_ACTUATORS):
-        return None
-    delivered = run.series[T.APPLIED_ACTUATORS]["effort"]
-    command = run.series[T.ACTUATORS]["effort"]
-    act = (run.info.get("world") or {}).get("actuators")
-    n_t = len(run.info["thruster_names"])
-    gap = np.isnan(command).any(axis=1) | np.isnan(delivered).any(axis=1)
-    command, delivered = command[~gap], delivered[~gap]
-    out: dict[str, Any] = {"max_shortfall": float(np.max(np.abs(command - delivered)))
-                           if command.size else None,
-                           "mean_abs_thrust_n": np.mean(np.abs(delivered[:, :n_t]), axis=0
-                                                        ).round(6).tolist()
-                           if delivered.size else None}
-    if act is not None and command.size:
-        lo, hi = act["thrust_n"]
-        tmax = act["torque_max_nm"]
-        beyond = ((command[:, :n_t] < lo) | (command[:, :n_t] > hi)).any(axis=1)
-        beyond |= (np.abs(command[:, n_t:]) > tmax).any(axis=1)
-        out["saturated_fraction"] = float(np.mean(beyond))
-    return out
-
-
 SWITCH_WINDOW_STEPS = 2
 """Steps either side of a change of the supervisor's mode counted as 'at the switch'."""
 
 
-def command_metrics(run: RunData) -> dict[str, Any]:
+def _command_metrics(du: np.ndarray, t: np.ndarray, mode: np.ndarray | None) -> dict[str, Any]:
     """How the command moves: ``||u_k - u_(k-1)||_inf`` [N or N m] per recorded step.
 
-    ``max_step_change`` over the run; ``max_step_change_at_switches`` within
-    :data:`SWITCH_WINDOW_STEPS` of a change of the supervisor's mode (the set-based task
-    entering or leaving, hard or smooth); ``max_step_change_elsewhere`` over the other
-    steps (None without a supervisor). Steps whose command was rejected (NaN) are left out.
+    ``du`` (N - 1,): step k-1 -> k at index k-1 (NaN where a command was rejected);
+    ``mode`` (N,): the supervisor's mode, None without a supervisor. ``max_step_change``
+    over the run; ``max_step_change_at_switches`` within :data:`SWITCH_WINDOW_STEPS` of a
+    change of the mode (the set-based task entering or leaving, hard or smooth);
+    ``max_step_change_elsewhere`` over the other steps. Rejected steps are left out.
     """
-    u = run.series[T.ACTUATORS]["effort"]
     out: dict[str, Any] = {"max_step_change": None, "max_step_change_t": None,
                            "max_step_change_at_switches": None,
                            "max_step_change_elsewhere": None}
-    if u.shape[0] < 2:
+    if du.size == 0:
         return out
-    du = np.max(np.abs(np.diff(u, axis=0)), axis=1)        # step k-1 -> k at index k-1
     ok = np.isfinite(du)
     if not ok.any():
         return out
     k = int(np.nanargmax(np.where(ok, du, -np.inf)))
     out["max_step_change"] = float(du[k])
-    out["max_step_change_t"] = float(run.t[k + 1])
-    if run.has(T.SUPERVISOR_STATUS):
-        mode = run.series[T.SUPERVISOR_STATUS]["position"][:, 0]
+    out["max_step_change_t"] = float(t[k + 1])
+    if mode is not None:
         near = np.zeros(du.size, dtype=bool)
         for j in np.flatnonzero(np.diff(mode) != 0.0):         # mode changes at step j + 1
             near[max(0, j - SWITCH_WINDOW_STEPS):j + 1 + SWITCH_WINDOW_STEPS] = True
@@ -354,90 +154,219 @@ def command_metrics(run: RunData) -> dict[str, Any]:
     return out
 
 
-def allocation_metrics(run: RunData) -> dict[str, Any] | None:
-    """The allocation's own record (``/eely/controller/allocation``; None before it existed).
+def _joined(parts: Sequence[np.ndarray]) -> np.ndarray:
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
-    Residual ``||B u - tau||`` (max and mean), the share of steps with an actuator at or
-    beyond a limit, and the steps of each status (``inside``, ``exceeds``, ...).
+
+def _larger(old: float | None, new: float) -> float:
+    """max(old, new), NaN winning as in ``np.max``."""
+    return new if old is None else float(np.max(np.array([old, new])))
+
+
+def _smaller(old: float | None, new: float) -> float:
+    return new if old is None else float(np.min(np.array([old, new])))
+
+
+class MetricsAccumulator:
+    """The ``metrics.json`` content of SPEC 10 from a run's windows, added in time order.
+
+    What needs every step (the actuation index and its minimum, the supervisor's mode, the
+    command's step changes and where they fall) is kept at 8 bytes per step and quantity;
+    the rest is reduced window by window: maxima, minima and counts exactly, sums of
+    squares and means up to round-off. One window (:func:`compute_metrics`) gives exactly
+    what a computation over whole arrays gives.
+
+    Parameters
+    ----------
+    info : the run description.
+    last_t : time of the run's last recorded step [s] (None: no step), for the settled
+        window.
     """
-    if not run.has(T.ALLOCATION_STATUS):
-        return None
-    a = run.series[T.ALLOCATION_STATUS]["position"]
-    a = a[np.isfinite(a).all(axis=1)]
-    if a.shape[0] == 0:
-        return None
-    from eely_osf_controller.allocation import STATUS_NAMES
 
-    status = a[:, 2].astype(int)
-    return {"residual_max": float(a[:, 0].max()), "residual_mean": float(a[:, 0].mean()),
-            "saturated_fraction": float(np.mean(a[:, 1] > 0)),
-            "min_scale": float(a[:, 3].min()),
-            "steps": {name: int(np.sum(status == code)) for code, name in STATUS_NAMES.items()
-                      if np.any(status == code)}}
+    def __init__(self, info: dict[str, Any], last_t: float | None) -> None:
+        self.info = info
+        h = float(info.get("step_s", 0.002))
+        self.end = float(last_t) + h if last_t is not None else 0.0
+        self.rows = 0
+        self._t: list[np.ndarray] = []
+        self._sigma: list[np.ndarray] = []
+        self._measured: list[np.ndarray] = []
+        self._mode: list[np.ndarray] = []
+        self._du: list[np.ndarray] = []
+        self._last_u: np.ndarray | None = None
+        self._ame: dict[str, dict[str, float | None]] = {"transition": {}, "settled": {}}
+        self._sq: dict[str, Any] = {}
+        self._count: dict[str, int] = {}
+        self._act: dict[str, Any] | None = None
+        self._alloc: dict[str, Any] | None = None
+        self._run: RunData | None = None
 
+    def add(self, run: RunData) -> None:
+        """Take the next window of the run (every window has the same topics)."""
+        self._run = run
+        t = run.t
+        self.rows += t.size
+        self._t.append(t)
+        err = errors(run)
+        transition = (t >= TRANSITION[0]) & (t < TRANSITION[1])
+        settled = t >= self.end - SETTLED_S - 1e-9
+        for name, mask in (("transition", transition), ("settled", settled)):
+            ame = self._ame[name]
+            for k, v in err.items():
+                ame.setdefault(k, None)
+                if mask.any():
+                    ame[k] = _larger(ame[k], float(np.max(np.abs(v[mask]))))
+        for k, v in err.items():
+            self._sq[k] = self._sq.get(k, 0.0) + np.sum(v ** 2)
+            self._count[k] = self._count.get(k, 0) + v.size
+        self._sigma.append(sigma_series(run))
+        if run.has(T.GROUND_TRUTH_JOINTS):
+            self._measured.append(measured_sigma_series(run))
+        if run.has(T.SUPERVISOR_STATUS):
+            self._mode.append(run.series[T.SUPERVISOR_STATUS]["position"][:, 0])
+        u = run.series[T.ACTUATORS]["effort"]
+        if u.shape[0]:
+            ext = u if self._last_u is None else np.vstack([self._last_u[None], u])
+            self._du.append(np.max(np.abs(np.diff(ext, axis=0)), axis=1))
+            self._last_u = u[-1]
+        if run.has(T.APPLIED_ACTUATORS):
+            self._add_actuation(run, u)
+        if run.has(T.ALLOCATION_STATUS):
+            self._add_allocation(run)
 
-def _window_max(err: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, float | None]:
-    if not mask.any():
-        return dict.fromkeys(err)
-    return {k: float(np.max(np.abs(v[mask]))) for k, v in err.items()}
+    def _add_actuation(self, run: RunData, command: np.ndarray) -> None:
+        """Commanded against delivered (:meth:`result`'s ``actuation``)."""
+        delivered = run.series[T.APPLIED_ACTUATORS]["effort"]
+        n_t = len(run.info["thruster_names"])
+        gap = np.isnan(command).any(axis=1) | np.isnan(delivered).any(axis=1)
+        command, delivered = command[~gap], delivered[~gap]
+        a = self._act = self._act or {"shortfall": None, "abs": 0.0, "n": 0, "beyond": 0}
+        if not command.size:
+            return
+        a["shortfall"] = _larger(a["shortfall"], float(np.max(np.abs(command - delivered))))
+        a["abs"] = a["abs"] + np.sum(np.abs(delivered[:, :n_t]), axis=0)
+        a["n"] += command.shape[0]
+        act = (run.info.get("world") or {}).get("actuators")
+        if act is not None:
+            lo, hi = act["thrust_n"]
+            tmax = act["torque_max_nm"]
+            beyond = ((command[:, :n_t] < lo) | (command[:, :n_t] > hi)).any(axis=1)
+            beyond |= (np.abs(command[:, n_t:]) > tmax).any(axis=1)
+            a["beyond"] += int(np.count_nonzero(beyond))
+
+    def _add_allocation(self, run: RunData) -> None:
+        a = run.series[T.ALLOCATION_STATUS]["position"]
+        a = a[np.isfinite(a).all(axis=1)]
+        s = self._alloc = self._alloc or {"max": None, "sum": 0.0, "n": 0, "saturated": 0,
+                                          "min_scale": None, "steps": {}}
+        if a.shape[0] == 0:
+            return
+        s["max"] = _larger(s["max"], float(a[:, 0].max()))
+        s["sum"] = s["sum"] + np.sum(a[:, 0])
+        s["n"] += a.shape[0]
+        s["saturated"] += int(np.count_nonzero(a[:, 1] > 0))
+        s["min_scale"] = _smaller(s["min_scale"], float(a[:, 3].min()))
+        status = a[:, 2].astype(int)
+        for code in np.unique(status):
+            s["steps"][int(code)] = s["steps"].get(int(code), 0) + int(np.sum(status == code))
+
+    def _actuation(self) -> dict[str, Any] | None:
+        """What the actuators did in a world: commanded against delivered.
+
+        ``saturated_fraction``: share of steps where some command was beyond the actuator
+        limits; ``max_shortfall``: the largest |command - delivered| [N or N m]; per
+        thruster the mean |delivered| [N].
+        """
+        a = self._act
+        if a is None:
+            return None
+        n = a["n"]
+        out: dict[str, Any] = {"max_shortfall": a["shortfall"],
+                               "mean_abs_thrust_n": (a["abs"] / n).round(6).tolist()
+                               if n else None}
+        if (self.info.get("world") or {}).get("actuators") is not None and n:
+            out["saturated_fraction"] = a["beyond"] / n
+        return out
+
+    def _allocation(self) -> dict[str, Any] | None:
+        """The allocation's own record (``/eely/controller/allocation``).
+
+        Residual ``||B u - tau||`` (max and mean), the share of steps with an actuator at
+        or beyond a limit, and the steps of each status (``inside``, ``exceeds``, ...); None
+        for runs recorded before it existed.
+        """
+        s = self._alloc
+        if s is None or s["n"] == 0:
+            return None
+        from eely_osf_controller.allocation import STATUS_NAMES
+
+        n = s["n"]
+        return {"residual_max": s["max"], "residual_mean": float(s["sum"] / n),
+                "saturated_fraction": s["saturated"] / n, "min_scale": s["min_scale"],
+                "steps": {name: s["steps"][code] for code, name in STATUS_NAMES.items()
+                          if s["steps"].get(code)}}
+
+    def result(self) -> dict[str, Any]:
+        """The metrics of the windows added so far (the run, once every window is in)."""
+        run = self._run
+        if run is None:
+            raise RunError("metrics: no window of the run was added")
+        info = self.info
+        t = _joined(self._t)
+        sigma = _joined(self._sigma)
+        sig: dict[str, Any] = {"min": float(np.min(sigma)) if sigma.size else None,
+                               "min_t": float(t[int(np.argmin(sigma))]) if sigma.size else None,
+                               "mode2_fraction": None, "mode_switches": None,
+                               "sigma_min": info.get("sigma_min")}
+        if self._measured:
+            measured = _joined(self._measured)
+            sig["min_measured"] = float(np.min(measured)) if measured.size else None
+        mode = _joined(self._mode) if self._mode else None
+        if mode is not None:
+            sig["mode2_fraction"] = float(np.mean(mode == 2.0))
+            sig["mode_switches"] = int(np.count_nonzero(np.diff(mode) != 0.0))
+            sig["activation"] = (info.get("activation") or {}).get("law", "switch")
+        du = _joined(self._du) if self._du else np.zeros(0)
+        status = info.get("status", "unknown")
+        rmse = {k: float(np.sqrt(self._sq[k] / self._count[k])) for k in self._sq}
+        out = {
+            "scenario": info.get("scenario"),
+            "controller": info.get("controller"),
+            "duration_s": round(self.end, 9),
+            "steps": int(info.get("steps", self.rows)),
+            "recorded_steps": int(self.rows),
+            "wall_s": info.get("wall_s"),
+            "status": status,
+            "reason": info.get("reason", ""),
+            "ame": self._ame,
+            "rmse": rmse,
+            "sigma": sig,
+            "command_timeouts": self._last_status(run, 0),
+            "rejected_commands": self._last_status(run, 1),
+            "foreign_messages": dict(run.foreign),
+            "foreign_publishers": self._last_status(run, 2),
+            "command": _command_metrics(du, t, mode),
+            "allocation": self._allocation(),
+            "allocation_options": info.get("allocation"),
+        }
+        if "world" in info:
+            out["world"] = info["world"]
+            out["survived"] = survived(str(status), self._ame["settled"])
+            out["actuation"] = self._actuation()
+        return out
+
+    def _last_status(self, run: RunData, i: int) -> int | None:
+        status = run.events.get(T.SIM_STATUS)
+        if status is None or self.rows == 0 or i >= status["position"].shape[1]:
+            return None
+        return int(status["position"][-1, i])
 
 
 def compute_metrics(run: RunData) -> dict[str, Any]:
-    """The ``metrics.json`` content of SPEC 10 from decoded run data."""
-    info = run.info
-    h = float(info.get("step_s", 0.002))
-    t = run.t
-    err = errors(run)
-    end = float(t[-1]) + h if t.size else 0.0
-    transition = (t >= TRANSITION[0]) & (t < TRANSITION[1])
-    settled = t >= end - SETTLED_S - 1e-9
-    sigma = sigma_series(run)
-    sig: dict[str, Any] = {"min": float(np.min(sigma)) if sigma.size else None,
-                           "min_t": float(t[int(np.argmin(sigma))]) if sigma.size else None,
-                           "mode2_fraction": None, "mode_switches": None,
-                           "sigma_min": info.get("sigma_min")}
-    if run.has(T.GROUND_TRUTH_JOINTS):
-        measured = measured_sigma_series(run)
-        sig["min_measured"] = float(np.min(measured)) if measured.size else None
-    if run.has(T.SUPERVISOR_STATUS):
-        mode = run.series[T.SUPERVISOR_STATUS]["position"][:, 0]
-        sig["mode2_fraction"] = float(np.mean(mode == 2.0))
-        sig["mode_switches"] = int(np.count_nonzero(np.diff(mode) != 0.0))
-        sig["activation"] = (info.get("activation") or {}).get("law", "switch")
-    ame = {"transition": _window_max(err, transition), "settled": _window_max(err, settled)}
-    status = info.get("status", "unknown")
-    out = {
-        "scenario": info.get("scenario"),
-        "controller": info.get("controller"),
-        "duration_s": round(end, 9),
-        "steps": int(info.get("steps", t.size)),
-        "recorded_steps": int(t.size),
-        "wall_s": info.get("wall_s"),
-        "status": status,
-        "reason": info.get("reason", ""),
-        "ame": ame,
-        "rmse": {k: float(np.sqrt(np.mean(v ** 2))) for k, v in err.items()},
-        "sigma": sig,
-        "command_timeouts": _last_status(run, 0),
-        "rejected_commands": _last_status(run, 1),
-        "foreign_messages": dict(run.foreign),
-        "foreign_publishers": _last_status(run, 2),
-        "command": command_metrics(run),
-        "allocation": allocation_metrics(run),
-        "allocation_options": info.get("allocation"),
-    }
-    if "world" in info:
-        out["world"] = info["world"]
-        out["survived"] = survived(str(status), ame["settled"])
-        out["actuation"] = actuation_metrics(run)
-    return out
-
-
-def _last_status(run: RunData, i: int) -> int | None:
-    status = run.events.get(T.SIM_STATUS)
-    if status is None or run.t.size == 0 or i >= status["position"].shape[1]:
-        return None
-    return int(status["position"][-1, i])
+    """The ``metrics.json`` content of SPEC 10 from a whole run's decoded data."""
+    acc = MetricsAccumulator(run.info, run.last_t)
+    acc.add(run)
+    return acc.result()
 
 
 def _fmt(v: float | None, comp: str) -> str:
@@ -702,8 +631,7 @@ def analyse_run(run_dir: str | Path, plots: bool = True, bag: MemoryBag | None =
     ``bag``: the run's messages in memory (a run that kept no bag) instead of ``RUN/bag``.
     """
     run_dir = Path(run_dir)
-    run = load_run(run_dir if bag is None else bag)
-    metrics = compute_metrics(run)
+    metrics, run = measure_run(run_dir if bag is None else bag, PLOT_ROWS if plots else 0)
     with (run_dir / "metrics.json").open("w") as fh:
         json.dump(metrics, fh, indent=2, allow_nan=False, default=_json_default)
         fh.write("\n")
@@ -729,6 +657,46 @@ FIGURES = (("positions", "head position and its reference"),
            ("errors", "task errors"), ("actuators", "actuator commands"),
            ("path3d", "the head's 3-D path"), ("snake", "the snake in 3-D (animation)"))
 """The figures ``report.md`` shows, in order, with their captions."""
+
+
+def measure_run(source: str | Path | MemoryBag, plot_rows: int = PLOT_ROWS
+                ) -> tuple[dict[str, Any], RunData]:
+    """A run's metrics and the rows its figures are drawn from.
+
+    A run of at most :data:`~eely_bringup.run_data.SINGLE_PASS_STEPS` recorded steps is read
+    whole (:func:`load_run`; the figures see every step); a longer one window by window
+    (:func:`~eely_bringup.run_data.iter_windows`), its metrics accumulated
+    (:class:`MetricsAccumulator`) and every k-th row kept for the figures, at most
+    ``plot_rows`` of them, so that memory does not grow with the run's length.
+    """
+    _, info = run_description(source)
+    planned = recorded_steps_planned(info)
+    if planned is not None and planned <= SINGLE_PASS_STEPS:
+        run = load_run(source)
+        return compute_metrics(run), run
+    acc: MetricsAccumulator | None = None
+    kept: list[RunData] = []
+    stride = 1
+    for w in iter_windows(source):
+        assert w.window is not None
+        if acc is None:
+            acc = MetricsAccumulator(w.info, w.window.last_t)
+            stride = max(1, -(-w.window.total // plot_rows)) if plot_rows > 0 else 0
+        acc.add(w)
+        if stride:
+            first = -w.window.offset % stride
+            kept.append(w.rows(slice(first, None, stride)))
+    assert acc is not None                        # iter_windows yields at least one window
+    return acc.result(), _concatenate(kept) if kept else RunData(info, np.zeros(0), {})
+
+
+def _concatenate(parts: Sequence[RunData]) -> RunData:
+    """Windows of a run as one RunData (its figures' rows)."""
+    first = parts[0]
+    return RunData(first.info, np.concatenate([p.t for p in parts]),
+                   {topic: {k: np.concatenate([p.series[topic][k] for p in parts])
+                            for k in slots} for topic, slots in first.series.items()},
+                   first.events, first.foreign)
 
 
 def _json_default(v: object) -> object:

@@ -22,7 +22,9 @@ log time is its stamp in simulated time. ``rosbags`` (``AnyReader``) and ``mcap`
 from __future__ import annotations
 
 import functools
+import heapq
 import json
+import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +32,9 @@ from types import TracebackType
 from typing import Any, Literal
 
 import yaml
+from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
+from mcap.records import Chunk, ChunkIndex
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2.metadata import (
@@ -239,17 +243,85 @@ def mcap_file(path: str | Path) -> Path:
 
 def read_messages(path: str | Path, topics: set[str] | None = None
                   ) -> Iterator[tuple[str, int, bytes]]:
-    """``(topic, log_time_ns, data)`` of every message of a bag, in log-time order."""
+    """``(topic, log_time_ns, data)`` of every message of a bag, in log-time order.
+
+    Ties in log time come in file order: the order of ``mcap``'s
+    ``iter_messages(log_time_order=True)``, merged here over the chunk index with plain
+    tuple keys (a tenth of its cost per message). A bag without a chunk index (an
+    unfinished file) is read by ``mcap`` itself.
+    """
     try:
         with mcap_file(path).open("rb") as fh:
             reader = make_reader(fh)
-            for _, channel, message in reader.iter_messages(
-                    topics=list(topics) if topics else None, log_time_order=True):
-                yield channel.topic, message.log_time, message.data
+            summary = reader.get_summary()
+            if summary is None or not summary.chunk_indexes:
+                for _, channel, message in reader.iter_messages(
+                        topics=list(topics) if topics else None, log_time_order=True):
+                    yield channel.topic, message.log_time, message.data
+                return
+            yield from _merge_chunks(fh, summary, topics)
     except BagError:
         raise
     except Exception as exc:  # mcap raises plain exceptions on truncated files
         raise BagError(f"{path}: cannot read the bag ({exc}); try `eely bag recover`") from exc
+
+
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+"""A Message record's fixed part (MCAP spec): channel id, sequence, log time, publish time."""
+_RECORD_HEAD = struct.Struct("<BQ")
+"""Every record's opcode and content length."""
+
+
+def _merge_chunks(fh: Any, summary: Any, topics: set[str] | None
+                  ) -> Iterator[tuple[str, int, bytes]]:
+    """Messages of the wanted channels in (log time, chunk offset, position) order.
+
+    A chunk enters the heap at its first message's log time and is opened when it comes
+    to the top, so only chunks that overlap in time are held at once.
+    """
+    names = {cid: ch.topic for cid, ch in summary.channels.items()
+             if topics is None or ch.topic in topics}
+    heap: list[tuple[int, int, int, Any]] = [
+        (ci.message_start_time, ci.chunk_start_offset, -1, ci)
+        for ci in summary.chunk_indexes
+        if not ci.message_index_offsets or names.keys() & ci.message_index_offsets.keys()]
+    heapq.heapify(heap)
+    while heap:
+        log_time, offset, index, item = heapq.heappop(heap)
+        if index >= 0:
+            yield item[0], log_time, item[1]
+            continue
+        assert isinstance(item, ChunkIndex)
+        fh.seek(item.chunk_start_offset + 1 + 8)
+        chunk = Chunk.read(ReadDataStream(fh))
+        for i, (cid, t, data) in enumerate(_chunk_messages(chunk)):
+            topic = names.get(cid)
+            if topic is not None:
+                heapq.heappush(heap, (t, offset, i, (topic, data)))
+
+
+def _chunk_messages(chunk: Any) -> Iterator[tuple[int, int, bytes]]:
+    """``(channel id, log time, data)`` of a chunk's Message records, in file order."""
+    if chunk.compression == "zstd":
+        import zstandard
+
+        raw = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "":
+        raw = chunk.data
+    else:                                         # lz4, or what mcap supports next
+        from mcap.stream_reader import get_chunk_data_stream
+
+        stream, size = get_chunk_data_stream(chunk)
+        raw = stream.read(size)
+    pos, end = 0, len(raw)
+    while pos < end:
+        opcode, length = _RECORD_HEAD.unpack_from(raw, pos)
+        start = pos + _RECORD_HEAD.size
+        if opcode == _MESSAGE_OPCODE:
+            cid, _, log_time, _ = _MESSAGE_HEAD.unpack_from(raw, start)
+            yield cid, log_time, raw[start + _MESSAGE_HEAD.size:start + length]
+        pos = start + length
 
 
 def read_run_info(path: str | Path) -> dict[str, Any]:

@@ -1,0 +1,436 @@
+"""A run's messages as aligned time series, read from its bag (SPEC 8, 10).
+
+Two readers give the same rows:
+
+* :func:`load_run` reads the bag once and holds the whole run (:class:`RunData`): what a
+  run of up to :data:`SINGLE_PASS_STEPS` recorded steps is analysed from, and what tests
+  and figures use.
+* :func:`iter_windows` reads it twice and yields the run as consecutive windows of at most
+  ``window`` steps, each a :class:`RunData` of its own: the first pass finds which messages
+  belong to the run (every check of the first reader) and the steps every topic recorded,
+  the second decodes only those into the window they fall in. Memory is bounded by a
+  window, whatever the run's length (issue 15: a run of hours is analysed in at most
+  0.5 GiB).
+
+Both keep one value per topic and step: the first message of the run at that stamp (the
+run's layout, finite values, a stamp on the step grid; anything else is counted as foreign).
+A step belongs to the run when every per-step topic recorded it (:data:`GAPPED_TOPICS`
+may miss a step: NaN there).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eely_bringup.errors import RunError
+from eely_msgs_py import RunMessages
+from eely_msgs_py import topics as T
+from eely_msgs_py.bag import MemoryBag, read_messages, read_run_info
+from eely_msgs_py.cdr import header_stamp_ns
+from eely_msgs_py.codec import (
+    decode_command,
+    decode_joints,
+    decode_odometry,
+    decode_reference,
+    decode_supervisor,
+)
+from eely_msgs_py.errors import MessageError
+from eely_msgs_py.validation import InputLimits
+
+EVENT_TOPICS = {T.SIM_STATUS}
+"""Topics published when their content changes, not at every step (not aligned with t)."""
+GAPPED_TOPICS = frozenset({T.ACTUATORS, T.APPLIED_ACTUATORS})
+"""Per-step topics that may miss a step without taking it out of the run's time line: a
+command the simulator rejected (beyond its limits, counted in ``rejected_commands``) is
+not the run's, and the step it answered stays; its row is NaN."""
+SKIPPED_TOPICS = frozenset({T.CLOCK, T.ODOMETRY, T.GROUND_TRUTH_ODOMETRY})
+"""Checked and counted, not kept: no metric or figure reads them."""
+SINGLE_PASS_STEPS = 1 << 17
+"""Runs of at most this many recorded steps (262 s at 2 ms) are read whole, in one pass."""
+WINDOW_STEPS = 1 << 16
+"""Steps per window of a longer run (:func:`iter_windows`)."""
+
+
+@dataclass(frozen=True)
+class Window:
+    """Where a window lies in its run: its first row, the run's rows, the run's last time."""
+
+    offset: int
+    total: int
+    last_t: float | None
+    """Time of the run's last recorded step [s] (None: the run recorded no step)."""
+
+
+@dataclass
+class RunData:
+    """Decoded time series of a run, or of a window of it (one row per recorded step).
+
+    Attributes
+    ----------
+    info : the run description stored in the bag.
+    t : (N,) time [s].
+    series : topic -> slot -> (N, n) arrays, aligned with ``t``.
+    events : topics sent on change (``EVENT_TOPICS``) -> slot -> (M, n) arrays, in stamp
+        order, with their own stamps [ns] under ``"stamp"`` (the whole run's, in every
+        window).
+    """
+
+    info: dict[str, Any]
+    t: np.ndarray
+    series: dict[str, dict[str, np.ndarray]]
+    events: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    foreign: dict[str, int] = field(default_factory=dict)
+    """Per topic, messages in the bag that do not belong to the run (skipped)."""
+    window: Window | None = None
+    """Set on a window of a run (:func:`iter_windows`); None: the whole run."""
+
+    @property
+    def last_t(self) -> float | None:
+        """Time of the run's last recorded step [s] (None: no step), window or not."""
+        if self.window is not None:
+            return self.window.last_t
+        return float(self.t[-1]) if self.t.size else None
+
+    def has(self, topic: str) -> bool:
+        """Whether the run recorded ``topic``."""
+        return topic in self.series or topic in self.events
+
+    def rows(self, index: np.ndarray | slice) -> RunData:
+        """The same run at the rows ``index`` of ``t`` and of every series."""
+        return RunData(self.info, self.t[index],
+                       {topic: {k: v[index] for k, v in slots.items()}
+                        for topic, slots in self.series.items()},
+                       self.events, self.foreign, self.window)
+
+
+class StepSet:
+    """A set of stamps [ns] on a step grid of ``h_ns``: a bitmap of step indices.
+
+    One byte per step up to the largest step seen (the bitmap doubles as the run goes on);
+    a stamp more than 2^20 steps beyond it, or before 0 (a foreign publisher's), is kept in
+    a plain set instead, so that no stamp makes the bitmap huge. Every stamp added must be
+    a multiple of ``h_ns``.
+    """
+
+    def __init__(self, h_ns: int, capacity: int = 4096) -> None:
+        self.h_ns = h_ns
+        self._bits = np.zeros(capacity, dtype=bool)
+        self._far: set[int] = set()
+
+    def __contains__(self, stamp: int) -> bool:
+        k = stamp // self.h_ns
+        if 0 <= k < self._bits.size:
+            return bool(self._bits[k])
+        return stamp in self._far
+
+    def add(self, stamp: int) -> None:
+        """Add a stamp on the grid."""
+        k = stamp // self.h_ns
+        size = self._bits.size
+        if 0 <= k < size + (1 << 20):             # at most 1 MiB more for any stamp
+            if k >= size:
+                grow = max(size, k + 1 - size)
+                self._bits = np.concatenate([self._bits, np.zeros(grow, dtype=bool)])
+            self._bits[k] = True
+        else:
+            self._far.add(stamp)
+
+    def stamps(self) -> np.ndarray:
+        """Every stamp of the set, ascending (int64 [ns])."""
+        near = np.flatnonzero(self._bits).astype(np.int64) * self.h_ns
+        if not self._far:
+            return near
+        return np.union1d(near, np.array(sorted(self._far), dtype=np.int64))
+
+
+def step_ns(info: Mapping[str, Any]) -> int:
+    """The run's step [ns] (2 ms when the description predates the field)."""
+    return round(float(info.get("step_s", 0.002)) * 1e9)
+
+
+def messages_of_run(bag: Path | MemoryBag, info: dict[str, Any],
+                    foreign: dict[str, int] | None = None,
+                    topics: set[str] | None = None, decode_skip: frozenset[str] = frozenset(),
+                    seen: dict[str, StepSet] | None = None
+                    ) -> Iterator[tuple[str, int, dict[str, np.ndarray] | None]]:
+    """``(topic, stamp, slot values)`` of the bag's messages that belong to the run.
+
+    A message of the run has the run's layout (every constant byte), finite values, a stamp
+    on the step grid and a stamp the topic has not had yet in the run; any other is
+    skipped and counted per topic in ``foreign``. Topics in ``decode_skip`` are checked
+    but not returned decoded (``None``). ``seen`` receives, per topic, the stamps of the
+    run's messages. Reads the bag once, streaming.
+    """
+    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
+    h_ns = step_ns(info)
+    seen = {} if seen is None else seen
+    legacy = {T.SIM_STATUS: _legacy_status_template(T.SIM_STATUS, T.LEGACY_SIM_STATUS_NAMES),
+              T.SUPERVISOR_STATUS: _legacy_status_template(T.SUPERVISOR_STATUS,
+                                                           T.LEGACY_SUPERVISOR_NAMES)}
+    counts = foreign if foreign is not None else {}
+    wanted = topics or set(T.TOPIC_TYPES)
+    source = (bag.messages(wanted) if isinstance(bag, MemoryBag)
+              else read_messages(bag, wanted))
+    for topic, _, data in source:
+        template = msgs.templates[topic]
+        old = legacy.get(topic)
+        if old is not None and not template.matches(data) and old.matches(data):
+            template = old                         # a bag from before the last entry
+        stamps = seen.get(topic)
+        if stamps is None:
+            stamps = seen[topic] = StepSet(h_ns)
+        got = _of_run(msgs, topic, template, data, h_ns, stamps)
+        if got is None:
+            counts[topic] = counts.get(topic, 0) + 1
+            continue
+        stamp, vals = got
+        stamps.add(stamp)
+        if template is old:                        # the same columns and the new one:
+            pos = np.asarray(vals["position"])     # no foreign publishers counted, the
+            new = float(pos[0] == 2.0) if topic == T.SUPERVISOR_STATUS else 0.0  # switch
+            vals["position"] = np.append(pos, new)
+        yield topic, stamp, None if topic in decode_skip else vals
+
+
+def _legacy_status_template(topic: str, names: Sequence[str]) -> Any:
+    """A status layout of bags recorded before its last entry existed."""
+    from eely_msgs_py.cdr import CdrTemplate
+
+    t = CdrTemplate(topic).add_time("stamp").add_string("").add_strings(names)
+    return t.add_f64("position", len(names)).add_f64("velocity", 0).add_f64("effort", 0)
+
+
+ANALYSIS_LIMITS = InputLimits(max_position=math.inf, max_speed=math.inf,
+                              max_joint_angle=math.inf)
+"""A diverging run's states are its own whatever their size: for states only finiteness,
+names, frames and unit quaternions decide what belongs to the run. A command beyond the
+simulator's limits (1000 N, 1000 N m) could never have been applied: it is not the run's."""
+
+
+def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int,
+            seen: StepSet) -> tuple[int, dict[str, np.ndarray]] | None:
+    """Stamp and slot values (no time slot) of a message of the run; None if foreign.
+
+    The run's layout, a stamp on the step grid not seen yet on the topic (the first valid
+    message of a stamp counts: publishers' messages may interleave in any order), and
+    values the contract's decoder of that kind accepts (finite values elsewhere).
+    """
+    if not template.matches(data):
+        return None
+    stamp = header_stamp_ns(data)
+    if stamp % h_ns or stamp in seen:
+        return None
+    vals = {k: v for k, v in template.decode(data).items() if k not in ("stamp", "clock")}
+    check = _VALIDATORS.get(topic)
+    try:
+        if check is not None:
+            check(msgs, topic, data)
+        elif not all(np.isfinite(v).all() for v in vals.values()):
+            return None
+    except MessageError:
+        return None
+    return stamp, vals
+
+
+_VALIDATORS: dict[str, Any] = {
+    T.ODOMETRY: lambda m, t, d: decode_odometry(m, d, ANALYSIS_LIMITS),
+    T.JOINTS: lambda m, t, d: decode_joints(m, d, ANALYSIS_LIMITS),
+    T.GROUND_TRUTH_ODOMETRY: lambda m, t, d: decode_odometry(m, d, ANALYSIS_LIMITS),
+    T.GROUND_TRUTH_JOINTS: lambda m, t, d: decode_joints(m, d, ANALYSIS_LIMITS),
+    T.ACTUATORS: lambda m, t, d: decode_command(m, d, ANALYSIS_LIMITS),
+    T.SUPERVISOR_STATUS: lambda m, t, d: decode_supervisor(m, d),
+    **{topic: (lambda m, t, d: decode_reference(m, t, d)) for topic in T.REFERENCE_TOPICS.values()},
+}
+"""The contract's decoder of each input kind (the same the nodes use)."""
+
+
+class _Columns:
+    """One topic's messages as they arrive: stamps and one growing array per slot."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self._stamps = np.empty(1024, dtype=np.int64)
+        self._slots: dict[str, np.ndarray] = {}
+
+    def append(self, stamp: int, vals: Mapping[str, Any]) -> None:
+        if self.n == self._stamps.size:
+            grow = self._stamps.size
+            self._stamps = np.concatenate([self._stamps, np.empty(grow, np.int64)])
+            self._slots = {k: np.concatenate([v, np.empty((grow, *v.shape[1:]), v.dtype)])
+                           for k, v in self._slots.items()}
+        self._stamps[self.n] = stamp
+        for k, v in vals.items():
+            col = self._slots.get(k)
+            if col is None:
+                a = np.asarray(v)
+                col = self._slots[k] = np.empty((self._stamps.size, *a.shape), a.dtype)
+            col[self.n] = v
+        self.n += 1
+
+    @property
+    def stamps(self) -> np.ndarray:
+        return self._stamps[:self.n]
+
+    def slots(self) -> dict[str, np.ndarray]:
+        return {k: v[:self.n] for k, v in self._slots.items()}
+
+
+def run_description(run_dir: str | Path | MemoryBag) -> tuple[Path | MemoryBag, dict[str, Any]]:
+    """The bag of a run directory (or a bag directory, or a memory bag) and its description."""
+    if isinstance(run_dir, MemoryBag):
+        bag: Path | MemoryBag = run_dir
+        info = dict(run_dir.info)
+    else:
+        run_dir = Path(run_dir)
+        bag = run_dir / "bag" if (run_dir / "bag").is_dir() else run_dir
+        info = read_run_info(bag)
+    if "joint_names" not in info:
+        raise RunError(f"{bag}: no eely run description in this bag")
+    return bag, info
+
+
+def _events(cols: Mapping[str, _Columns]) -> dict[str, dict[str, np.ndarray]]:
+    """The event topics' messages in stamp order (ties in arrival order)."""
+    events: dict[str, dict[str, np.ndarray]] = {}
+    for topic in sorted(EVENT_TOPICS & set(cols)):
+        c = cols[topic]
+        order = np.argsort(c.stamps, kind="stable")
+        events[topic] = {"stamp": c.stamps[order], **{k: v[order] for k, v in c.slots().items()}}
+    return events
+
+
+def _common(stamps: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The steps every per-step topic recorded (ascending stamps [ns])."""
+    common = stamps[T.HEAD]
+    for topic, st in stamps.items():
+        if topic not in GAPPED_TOPICS:
+            common = np.intersect1d(common, st)
+    return common
+
+
+def load_run(run_dir: str | Path | MemoryBag) -> RunData:
+    """Decode the bag of a run directory (or a bag directory, or a run's memory bag), whole."""
+    bag, info = run_description(run_dir)
+    cols: dict[str, _Columns] = {}
+    foreign: dict[str, int] = {}
+    for topic, stamp, vals in messages_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS):
+        if vals is None:                          # checked and counted, not decoded
+            continue
+        c = cols.get(topic)
+        if c is None:
+            c = cols[topic] = _Columns()
+        c.append(stamp, vals)
+    if T.HEAD not in cols:
+        raise RunError(f"{bag}: no {T.HEAD} messages recorded")
+    events = _events(cols)
+    steps = {topic: c for topic, c in cols.items() if topic not in EVENT_TOPICS}
+    common = _common({topic: c.stamps for topic, c in steps.items()})
+    series: dict[str, dict[str, np.ndarray]] = {}
+    for topic, c in steps.items():
+        st = c.stamps                             # in arrival order: sort, then align
+        order = np.argsort(st, kind="stable")
+        pos = np.minimum(np.searchsorted(st[order], common), max(st.size - 1, 0))
+        idx = order[pos]
+        if topic in GAPPED_TOPICS:                # a step without one: NaN
+            hit = st[idx] == common
+            series[topic] = {k: np.where(hit.reshape(-1, *([1] * (v.ndim - 1))), v[idx], np.nan)
+                             for k, v in c.slots().items()}
+        else:
+            series[topic] = {k: v[idx] for k, v in c.slots().items()}
+    return RunData(info, common / 1e9, series, events, dict(sorted(foreign.items())))
+
+
+def recorded_steps_planned(info: Mapping[str, Any]) -> int | None:
+    """How many steps the run description says were recorded (None if it does not say)."""
+    steps = info.get("steps")
+    if steps is None:
+        return None
+    return -(-int(steps) // max(1, int(info.get("record_every", 1))))
+
+
+def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
+                 ) -> Iterator[RunData]:
+    """The run of a bag as consecutive windows of at most ``window`` steps, in time order.
+
+    Concatenated, the windows' rows are :func:`load_run`'s, value for value. The bag is
+    read twice (the first pass decides which messages and steps are the run's); at most
+    the windows whose messages are still arriving are held (one or two: the bag is in
+    log-time order).
+    """
+    if window < 1:
+        raise RunError(f"window: must be at least 1 step, got {window}")
+    bag, info = run_description(run_dir)
+    seen: dict[str, StepSet] = {}
+    foreign: dict[str, int] = {}
+    kept: dict[str, _Columns] = {}
+    shapes: dict[str, dict[str, tuple[tuple[int, ...], np.dtype[Any]]]] = {}
+    for topic, stamp, vals in messages_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS,
+                                              seen=seen):
+        if vals is None:
+            continue
+        if topic in EVENT_TOPICS:
+            c = kept.get(topic)
+            if c is None:
+                c = kept[topic] = _Columns()
+            c.append(stamp, vals)
+        elif topic not in shapes:
+            shapes[topic] = {k: (np.shape(v), np.asarray(v).dtype) for k, v in vals.items()}
+    if T.HEAD not in shapes:
+        raise RunError(f"{bag}: no {T.HEAD} messages recorded")
+    events = _events(kept)
+    stamps = {topic: seen[topic].stamps() for topic in shapes}
+    common = _common(stamps)
+    n = common.size
+    starts = np.arange(0, n, window)
+    expected = np.zeros(starts.size, dtype=np.int64)
+    for topic, st in stamps.items():
+        hit = np.isin(common, st) if topic in GAPPED_TOPICS else np.ones(n, dtype=bool)
+        if n:
+            expected += np.add.reduceat(hit.astype(np.int64), starts)
+    foreign = dict(sorted(foreign.items()))
+    if n == 0:                                    # no step of the run: one empty window
+        yield RunData(info, common / 1e9,
+                      {topic: {k: np.empty((0, *shape), dtype) for k, (shape, dtype)
+                               in slots.items()} for topic, slots in shapes.items()},
+                      events, foreign, Window(0, 0, None))
+        return
+    last_t = float((common[-1:] / 1e9)[0])
+    open_: dict[int, tuple[dict[str, dict[str, np.ndarray]], list[int]]] = {}
+    done: dict[int, RunData] = {}
+    next_w = 0
+
+    def new_window(w: int) -> tuple[dict[str, dict[str, np.ndarray]], list[int]]:
+        rows = min(window, n - w * window)
+        return ({topic: {k: np.full((rows, *shape), np.nan, dtype)
+                         for k, (shape, dtype) in slots.items()}
+                 for topic, slots in shapes.items()}, [0])
+
+    for topic, stamp, vals in messages_of_run(bag, info, topics=set(shapes)):
+        if vals is None:
+            continue
+        pos = int(np.searchsorted(common, stamp))
+        if pos >= n or common[pos] != stamp:
+            continue                              # a step not every topic recorded
+        w, row = divmod(pos, window)
+        got = open_.get(w)
+        if got is None:
+            got = open_[w] = new_window(w)
+        for k, v in vals.items():
+            got[0][topic][k][row] = v
+        got[1][0] += 1
+        if got[1][0] == expected[w]:
+            del open_[w]
+            t = common[w * window:(w + 1) * window] / 1e9
+            done[w] = RunData(info, t, got[0], events, foreign, Window(w * window, n, last_t))
+            while next_w in done:
+                yield done.pop(next_w)
+                next_w += 1
+    if next_w != starts.size:
+        raise RunError(f"{bag}: the bag changed while it was read (window {next_w} of "
+                       f"{starts.size} incomplete)")
