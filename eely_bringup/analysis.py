@@ -20,6 +20,7 @@ import numpy as np
 from eely_bringup.errors import RunError
 from eely_bringup.run_data import (
     SINGLE_PASS_STEPS,
+    WINDOW_STEPS,
     RunData,
     iter_windows,
     load_run,
@@ -659,25 +660,26 @@ FIGURES = (("positions", "head position and its reference"),
 """The figures ``report.md`` shows, in order, with their captions."""
 
 
-def measure_run(source: str | Path | MemoryBag, plot_rows: int = PLOT_ROWS
+def measure_run(source: str | Path | MemoryBag, plot_rows: int = PLOT_ROWS,
+                single_pass: int = SINGLE_PASS_STEPS, window: int = WINDOW_STEPS
                 ) -> tuple[dict[str, Any], RunData]:
     """A run's metrics and the rows its figures are drawn from.
 
-    A run of at most :data:`~eely_bringup.run_data.SINGLE_PASS_STEPS` recorded steps is read
-    whole (:func:`load_run`; the figures see every step); a longer one window by window
-    (:func:`~eely_bringup.run_data.iter_windows`), its metrics accumulated
+    A run of at most ``single_pass`` recorded steps (as its description plans them) is read
+    whole (:func:`load_run`; the figures see every step); a longer one in windows of
+    ``window`` steps (:func:`~eely_bringup.run_data.iter_windows`), its metrics accumulated
     (:class:`MetricsAccumulator`) and every k-th row kept for the figures, at most
-    ``plot_rows`` of them, so that memory does not grow with the run's length.
+    ``plot_rows`` of them (none with 0), so that memory does not grow with the run's length.
     """
     _, info = run_description(source)
     planned = recorded_steps_planned(info)
-    if planned is not None and planned <= SINGLE_PASS_STEPS:
+    if planned is not None and planned <= single_pass:
         run = load_run(source)
         return compute_metrics(run), run
     acc: MetricsAccumulator | None = None
     kept: list[RunData] = []
     stride = 1
-    for w in iter_windows(source):
+    for w in iter_windows(source, window):
         assert w.window is not None
         if acc is None:
             acc = MetricsAccumulator(w.info, w.window.last_t)

@@ -12,8 +12,9 @@ what a ROS 2 CDR serializer produces for the same values, byte for byte against
 
 from __future__ import annotations
 
+import operator
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -179,7 +180,18 @@ class CdrTemplate:
         if not self.size <= len(data) <= self.size + 8:
             return False
         buf = data if isinstance(data, bytes) else bytes(data)
-        return all(buf[a:b] == c for a, b, c in self._runs())
+        pick, constant = self._constants()
+        return pick(buf) == constant
+
+    def _constants(self) -> tuple[Callable[[bytes], tuple[bytes, ...]], tuple[bytes, ...]]:
+        """One C call that slices every constant run out of a message, and their bytes."""
+        got = getattr(self, "_constant_cache", None)
+        if got is None:
+            runs = self._runs()
+            slices = [slice(a, b) for a, b, _ in runs]
+            pick = operator.itemgetter(*slices, slice(0, 0), slice(0, 0))   # always a tuple
+            got = self._constant_cache = (pick, (*(c for _, _, c in runs), b"", b""))
+        return got
 
     def decode(self, data: bytes | memoryview, check: bool = False) -> dict[str, object]:
         """Slot values of a message: stamps as int ns, float64 slots as (n,) arrays.

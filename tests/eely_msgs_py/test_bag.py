@@ -139,3 +139,26 @@ def test_memory_bag_keeps_copies_in_log_time_order_as_mcap_does(tmp_path):
     assert list(mem.messages({T.CLOCK})) == [m for m in got if m[0] == T.CLOCK]
     with pytest.raises(BagError, match="not a registered topic"):
         mem.write(T.ODOMETRY, 4, b"x")
+
+
+def test_read_messages_merges_chunks_in_mcaps_log_time_order(tmp_path):
+    """Messages written out of log-time order across many chunks that overlap in time read
+    back as mcap's own ``iter_messages(log_time_order=True)`` reads them: the same bytes,
+    log-time order, ties in file order; with a topic filter, that order's subsequence."""
+    topics = {t: T.TOPIC_TYPES[t] for t in (T.CLOCK, T.HEAD, T.JOINTS)}
+    rng = np.random.default_rng(11)
+    with BagWriter(tmp_path / "bag", topics, flush_interval_ns=40) as w:
+        for k in range(3000):
+            stamp = int(10 * (k // 7) + rng.integers(-60, 60))          # late and early
+            topic = list(topics)[int(rng.integers(0, 3))]
+            w.write(topic, max(stamp, 0), rng.bytes(int(rng.integers(1, 40))))
+    with (tmp_path / "bag" / "bag.mcap").open("rb") as fh:
+        reader = make_reader(fh)
+        assert len(reader.get_summary().chunk_indexes) > 50
+        ref = [(c.topic, m.log_time, m.data) for _, c, m in reader.iter_messages(
+            log_time_order=True)]
+    got = list(read_messages(tmp_path / "bag"))
+    assert len(got) == 3000 and got == ref
+    assert [m[1] for m in got] == sorted(m[1] for m in got)
+    assert list(read_messages(tmp_path / "bag", {T.HEAD, T.CLOCK})) == \
+        [m for m in ref if m[0] in (T.HEAD, T.CLOCK)]

@@ -1,0 +1,178 @@
+"""The run's time series read whole or window by window: the same rows, the same metrics."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from eely_bringup.analysis import MetricsAccumulator, compute_metrics, measure_run
+from eely_bringup.errors import RunError
+from eely_bringup.run_data import StepSet, iter_windows, load_run
+from eely_bringup.runner import build_run, run_to_directory
+from eely_model.jit import check_kernel_cache
+from eely_model.scenario import load_scenario
+from eely_msgs_py import RunMessages
+from eely_msgs_py import topics as T
+from eely_msgs_py.bag import BagWriter, MemoryBag, read_messages, read_run_info
+from eely_osf_controller import load_gains
+
+MEANS = {("rmse",), ("allocation", "residual_mean"), ("actuation", "mean_abs_thrust_n")}
+"""Metrics that are sums over the run: window by window they agree up to round-off."""
+
+
+@pytest.fixture(scope="module")
+def dirty(tmp_path_factory):
+    """6 s of IV (a world: ground truth, delivered actuators, the allocation's record),
+    rewritten with what a bag of the graph may hold: foreign messages, a step one topic
+    missed (out of the run), commands missing at some steps (NaN rows), messages written
+    out of log-time order."""
+    check_kernel_cache()
+    root = tmp_path_factory.mktemp("rundata")
+    run_to_directory(build_run(load_scenario("IV", {"duration": 6.0}), "gsta", load_gains()),
+                     root / "clean", plots=False)
+    info = read_run_info(root / "clean" / "bag")
+    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
+    topics = {topic for topic, _, _ in read_messages(root / "clean" / "bag")}
+    out = root / "dirty"
+    out.mkdir()
+    held: list[tuple[str, int, bytes]] = []
+    with BagWriter(out / "bag", {t: T.TOPIC_TYPES[t] for t in topics},
+                   flush_interval_ns=50_000_000) as w:      # many chunks
+        w.add_run_info(info)
+        for topic, stamp, data in read_messages(root / "clean" / "bag"):
+            if topic == T.HEAD and stamp == 2_000_000_000:
+                continue                                     # the step leaves the run
+            if topic == T.ACTUATORS and stamp % 700_000_000 == 0:
+                continue                                     # a gap: NaN row
+            if topic == T.JOINTS and stamp % 500_000_000 == 0:
+                held.append((topic, stamp, data))            # written late
+                continue
+            w.write(topic, stamp, data)
+            if topic == T.ACTUATORS and stamp % 300_000_000 == 0:
+                w.write(topic, stamp + 1, msgs.actuators(stamp + 1, np.zeros(15)))  # off-grid
+            if len(held) > 3:
+                for item in held:
+                    w.write(*item)
+                held.clear()
+        for item in held:
+            w.write(*item)
+    return root
+
+
+def _same_rows(whole, parts):
+    assert sum(p.t.size for p in parts) == whole.t.size
+    assert np.array_equal(np.concatenate([p.t for p in parts]), whole.t)
+    assert {topic: set(s) for topic, s in whole.series.items()} == \
+        {topic: set(s) for topic, s in parts[0].series.items()}
+    for topic, slots in whole.series.items():
+        for k, v in slots.items():
+            got = np.concatenate([p.series[topic][k] for p in parts])
+            assert got.dtype == v.dtype and got.shape == v.shape, (topic, k)
+            assert np.array_equal(got, v, equal_nan=True), (topic, k)
+    for p in parts:
+        assert p.foreign == whole.foreign
+        assert p.events.keys() == whole.events.keys()
+        for topic, slots in whole.events.items():
+            for k, v in slots.items():
+                assert np.array_equal(p.events[topic][k], v)
+
+
+def _close(a, b, path=()):
+    """Equal, or within 1e-12 relative where the metric is a sum over the run."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            _close(a[k], b[k], (*path, k))
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for x, y in zip(a, b, strict=True):
+            _close(x, y, path)
+    elif isinstance(a, float) and any(path[:len(m)] == m for m in MEANS):
+        assert math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-300), (path, a, b)
+    else:
+        assert a == b, (path, a, b)
+
+
+def _windowed_metrics(source, window):
+    acc = None
+    for w in iter_windows(source, window):
+        if acc is None:
+            acc = MetricsAccumulator(w.info, w.window.last_t)
+        acc.add(w)
+    return acc.result()
+
+
+@pytest.mark.parametrize("window", [1, 997, 10**6])
+def test_windows_hold_the_rows_of_the_whole_run(dirty, window):
+    whole = load_run(dirty / "dirty")
+    assert whole.foreign == {T.ACTUATORS: 17}        # every 0.3 s but where a gap is
+    assert whole.t.size == 2999                       # the step without a head state left
+    assert np.isnan(whole.series[T.ACTUATORS]["effort"]).any(axis=1).sum() == 9
+    parts = list(iter_windows(dirty / "dirty", window))
+    assert [p.window.offset for p in parts] == list(range(0, whole.t.size, window))
+    assert all(p.window.total == whole.t.size and p.window.last_t == whole.t[-1]
+               for p in parts)
+    assert max(p.t.size for p in parts) == min(window, whole.t.size)
+    _same_rows(whole, parts)
+
+
+def test_a_clean_run_reads_the_same_from_its_bag_and_from_memory(dirty):
+    mem = MemoryBag()
+    mem.add_run_info(read_run_info(dirty / "clean" / "bag"))
+    for item in read_messages(dirty / "clean" / "bag"):
+        mem.write(*item)
+    _same_rows(load_run(dirty / "clean"), list(iter_windows(mem, 500)))
+
+
+def test_metrics_of_windows_are_the_whole_runs(dirty):
+    for name in ("clean", "dirty"):
+        whole = compute_metrics(load_run(dirty / name))
+        _close(_windowed_metrics(dirty / name, 997), whole)
+        assert _windowed_metrics(dirty / name, 10**6) == whole     # one window: exact
+    written = json.loads((dirty / "clean" / "metrics.json").read_text())
+    assert json.loads(json.dumps(compute_metrics(load_run(dirty / "clean")))) == written
+
+
+def test_a_long_run_is_measured_in_windows_and_its_figures_see_every_kth_step(dirty):
+    whole = load_run(dirty / "dirty")
+    metrics, rows = measure_run(dirty / "dirty", plot_rows=400, single_pass=100, window=256)
+    _close(metrics, compute_metrics(whole))
+    k = math.ceil(whole.t.size / 400)
+    assert rows.t.size <= 400
+    assert np.array_equal(rows.t, whole.t[::k])
+    assert np.array_equal(rows.series[T.HEAD]["pose"], whole.series[T.HEAD]["pose"][::k])
+    short, all_rows = measure_run(dirty / "dirty")                  # one pass, every row
+    assert short == compute_metrics(whole) and all_rows.t.size == whole.t.size
+
+
+def test_a_bag_without_a_head_state_is_refused_in_both_readers(tmp_path, dirty):
+    info = read_run_info(dirty / "clean" / "bag")
+    with BagWriter(tmp_path / "bag", {T.JOINTS: T.TOPIC_TYPES[T.JOINTS]}) as w:
+        w.add_run_info(info)
+        for topic, stamp, data in read_messages(dirty / "clean" / "bag", {T.JOINTS}):
+            w.write(topic, stamp, data)
+    for read in (load_run, lambda p: list(iter_windows(p))):
+        with pytest.raises(RunError, match="no /eely/state/head messages"):
+            read(tmp_path)
+    with pytest.raises(RunError, match="window: must be at least 1"):
+        list(iter_windows(dirty / "clean", 0))
+
+
+def test_step_set_is_a_set_of_stamps_on_the_grid():
+    h = 2_000_000
+    steps = StepSet(h, capacity=4)
+    rng = np.random.default_rng(7)
+    ref: set[int] = set()
+    for k in rng.integers(0, 5000, 600):
+        steps.add(int(k) * h)
+        ref.add(int(k) * h)
+    far = [-h, -7 * h, (1 << 40) * h, (1 << 21) * h]     # before 0, far beyond
+    for stamp in far:
+        steps.add(stamp)
+        ref.add(stamp)
+    assert steps._bits.size < 20_000                 # the far stamps did not grow it
+    for k in range(-10, 6000):
+        assert (k * h in steps) == (k * h in ref)
+    assert all(stamp in steps for stamp in far)
+    assert np.array_equal(steps.stamps(), np.array(sorted(ref), dtype=np.int64))
