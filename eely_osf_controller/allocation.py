@@ -267,6 +267,13 @@ class Allocator:
         """Whether :meth:`allocate` uses the tasks' torque contributions."""
         return self.method == "constrained"
 
+    def no_map(self, n_z: int) -> np.ndarray:
+        """The empty (0, n_z) force map: no task kept free of the damping's residual."""
+        fm = self._no_map.get(n_z)
+        if fm is None:
+            fm = self._no_map[n_z] = np.zeros((0, n_z))
+        return fm
+
     def _solve(self, b: np.ndarray, tau: np.ndarray, force_map: np.ndarray) -> np.ndarray:
         return unconstrained(b, tau, self.damping, self.threshold, self.adaptive, force_map)
 
@@ -281,10 +288,7 @@ class Allocator:
         force_map : J_bar_1^T (m_1, n_z) of the task the adaptive damping keeps exact.
         """
         if force_map is None or not self.adaptive:
-            n_z = b.shape[0]
-            fm = self._no_map.get(n_z)
-            if fm is None:
-                fm = self._no_map[n_z] = np.zeros((0, n_z))
+            fm = self.no_map(b.shape[0])
         else:
             fm = force_map
         if self.method == "dls":

@@ -16,8 +16,15 @@ import numpy as np
 
 from eely_model import ConstantCurrent, EelyModel, ModelEvaluation, load_model
 from eely_model.scenario import AllocationOptions, Scenario, seconds
-from eely_osf_controller.allocation import AllocationResult, Allocator, consistent_force_map
+from eely_osf_controller.allocation import (
+    STATUS_EXCEEDS,
+    STATUS_INSIDE,
+    AllocationResult,
+    Allocator,
+    consistent_force_map,
+)
 from eely_osf_controller.errors import ControllerError
+from eely_osf_controller.fused import KIND_CODES, LAW_CODES, sliding_mode_step
 from eely_osf_controller.gains import Gains
 from eely_osf_controller.laws import LAW_CLASSES, LAWS, ControlLaw, LawInputs
 from eely_osf_controller.operational_space import (
@@ -38,6 +45,8 @@ from eely_reference.filter import FilterOutput
 from eely_reference.orientation import orientation_reference
 
 _EMPTY = np.zeros(0)
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_REF = (_EMPTY, _EMPTY, _EMPTY)
 
 
 class ControlOutput(NamedTuple):
@@ -119,6 +128,12 @@ class OSFController:
         self._j_q = joint_jacobian(n_q)
         self._layout = model.layout
         self._all_on = (True,) * len(self.tasks)
+        self._kinds = np.array([KIND_CODES[t.kind] for t in self.tasks], dtype=np.int64)
+        self.fused = law in LAW_CODES and self.allocator.method == "dls" \
+            and not self.allocator.adaptive
+        """Whether a switched step goes through one compiled call (:mod:`.fused`): the STA and
+        GSTA laws with the fixed-damping DLS allocation. Set it False for the general path
+        (the same results, bit for bit)."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, law: str, gains: Gains,
@@ -232,6 +247,8 @@ class OSFController:
             if not 0.0 <= act <= 1.0:
                 raise ControllerError(f"activation: must be in [0, 1], got {act}")
             flags = (act > 0.0,) + flags[1:]
+        if act is None and self.fused:
+            return self._fused_step(stamp_ns, x, references, flags, ev, dt)
         terms = self.task_terms(x, ev, references)
         zeta = x[self._layout.zeta]
         e_all = np.concatenate([tt.e for tt in terms])
@@ -271,6 +288,51 @@ class OSFController:
         res = alloc.allocate(ev.B, tau, parts if alloc.needs_parts else None, force_map)
         self._last_ns = stamp_ns
         return ControlOutput(res.u, tau, e_all, e_dot_all, flags, ev.sigma, sigma_dot, res)
+
+    def _fused_step(self, stamp_ns: int, x: np.ndarray, references: Mapping[str, FilterOutput],
+                    flags: tuple[bool, ...], ev: ModelEvaluation, dt: float) -> ControlOutput:
+        """:meth:`step`'s switched path in one kernel call (:func:`.fused.sliding_mode_step`)."""
+        lay = self._layout
+        zeta = x[lay.zeta]
+        for task in self.tasks:
+            if task.kind not in references:
+                raise ControllerError(f"references: no reference for the {task.kind} task")
+        head = references.get("head")
+        joints = references.get("joints")
+        sig = references.get("sigma")
+        sigma_dot = float(ev.J_sigma @ zeta)
+        jsd = float(ev.J_sigma_dot @ zeta) if sig is not None else 0.0
+        if all(flags):
+            pattern, rows, splits, k_dis = 0, _NO_ROWS, _NO_ROWS, _EMPTY
+        elif not any(flags):
+            pattern, rows, splits, k_dis = 1, _NO_ROWS, _NO_ROWS, _EMPTY
+        else:
+            pattern = 2
+            rows, splits, k_dis = self._pattern(flags)
+        st = self.law.state
+        g = self.law.gains
+        if self.law_name == "sta":
+            gains = (g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"])
+            s0, s1 = st["alpha"], st["v"]
+        else:
+            gains = (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY)
+            s0, s1 = st["z"], _EMPTY
+        hv, hr, ha = (head.value, head.rate, head.accel) if head is not None else _NO_REF
+        jv, jr, ja = (joints.value, joints.rate, joints.accel) if joints is not None else _NO_REF
+        sv, sr, sa = ((float(sig.value[0]), float(sig.rate[0]), float(sig.accel[0]))
+                      if sig is not None else (0.0, 0.0, 0.0))
+        alloc = self.allocator
+        u, tau, e, e_dot, residual, n_sat, inside = sliding_mode_step(
+            self._kinds, self.offsets, zeta, x[lay.q], x[lay.q_dot], ev.head_position,
+            ev.head_rotation, ev.J_h, ev.J_h_dot, ev.sigma, ev.J_sigma, sigma_dot, jsd,
+            hv, hr, ha, jv, jr, ja, sv, sr, sa, LAW_CODES[self.law_name], gains[0], gains[1],
+            gains[2], gains[3], gains[4], s0, s1, dt, ev.M, pattern, rows, splits, k_dis,
+            self.k_dis, ev.B, alloc.damping, alloc.threshold, alloc.lower, alloc.upper,
+            alloc.no_map(ev.B.shape[0]))
+        self._last_ns = stamp_ns
+        result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
+                                  1.0)
+        return ControlOutput(u, tau, e, e_dot, flags, ev.sigma, sigma_dot, result)
 
     def _blended(self, ev: ModelEvaluation, jac: np.ndarray, force: np.ndarray,
                  zeta: np.ndarray, flags: tuple[bool, ...], activation: float) -> np.ndarray:

@@ -1,0 +1,118 @@
+"""One compiled call for a control step of the sliding-mode laws (issue 15).
+
+:func:`sliding_mode_step` is :meth:`OSFController.step <eely_osf_controller.controller.
+OSFController.step>` from the task terms to the allocation, for the cases that make nearly
+every step of a run: the STA or GSTA law, the set-based task switched (not blended), the
+DLS allocation with fixed damping. It calls the same kernels in the same order on the same
+values as the step's general path, so its results are the general path's bit for bit
+(tests compare them step by step); the general path stays for everything else (the PID's
+model terms, the smooth activation, the adaptive and constrained allocations).
+
+Task kinds are coded :data:`KIND_CODES`; laws :data:`LAW_CODES`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from eely_model.jit import kernel
+from eely_osf_controller.allocation import allocation_report, unconstrained
+from eely_osf_controller.laws import gsta_force, sta_force
+from eely_osf_controller.operational_space import (
+    compose_torque_parts,
+    operational_space,
+    sum_parts,
+)
+from eely_osf_controller.tasks import head_task_terms
+from eely_reference.orientation import orientation_reference
+
+KIND_CODES = {"head": 0, "joints": 1, "sigma": 2}
+LAW_CODES = {"sta": 1, "gsta": 2}
+
+
+@kernel
+def sliding_mode_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
+                      q: np.ndarray, qd: np.ndarray, t_h: np.ndarray, r_h: np.ndarray,
+                      j_h: np.ndarray, j_h_dot: np.ndarray, sigma: float,
+                      j_sigma: np.ndarray, js_zeta: float, jsd_zeta: float,
+                      head_v: np.ndarray, head_r: np.ndarray, head_a: np.ndarray,
+                      joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray,
+                      sig_v: float, sig_r: float, sig_a: float,
+                      law: int, g0: np.ndarray, g1: np.ndarray, g2: np.ndarray,
+                      g3: np.ndarray, g4: np.ndarray, st0: np.ndarray, st1: np.ndarray,
+                      dt: float, mass: np.ndarray, pattern: int, rows_on: np.ndarray,
+                      splits_on: np.ndarray, k_dis_on: np.ndarray, k_dis_all: np.ndarray,
+                      b: np.ndarray, damping: float, threshold: float, lower: np.ndarray,
+                      upper: np.ndarray, no_map: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int,
+                                 bool]:
+    """``(u, tau, e, e_dot, residual, saturated, inside)`` of one control step.
+
+    Parameters
+    ----------
+    kinds, offsets : (k,) task kind codes in priority order and (k + 1,) row offsets.
+    zeta, q, qd : (n_z,), (n_q,), (n_q,) the measured state's parts.
+    t_h, r_h, j_h, j_h_dot, sigma, j_sigma : the controller model's evaluation.
+    js_zeta, jsd_zeta : ``J_sigma zeta`` and ``J_sigma_dot zeta`` (computed by the caller).
+    head_v, head_r, head_a, joint_v, ..., sig_a : each task's filtered reference, rate
+        and acceleration (empty or 0 for a kind not in the list).
+    law, g0 ... g4, st0, st1 : law code, per-component gains (STA: alpha_m, eps1, omega1,
+        lambda1, gamma1; GSTA: k1, k2, beta) and states (STA: alpha, v; GSTA: z), the
+        states advanced in place.
+    dt : step [s]. mass : (n_z, n_z) M.
+    pattern : 0 every task active, 1 none, 2 those of ``rows_on``, ``splits_on``,
+        ``k_dis_on``; ``k_dis_all`` the damping gains of every task.
+    b, damping, threshold, lower, upper, no_map : the DLS allocation and its limits.
+    """
+    n_z = zeta.shape[0]
+    k = kinds.shape[0]
+    m = offsets[k]
+    e_all = np.empty(m)
+    e_dot_all = np.empty(m)
+    jac = np.zeros((m, n_z))
+    h = np.empty(m)
+    for i in range(k):                                         # the task terms [6.8]-[6.19]
+        a, z = offsets[i], offsets[i + 1]
+        if kinds[i] == 0:
+            p_d, w_d, w_dot_d = orientation_reference(head_v[3:6], head_r[3:6], head_a[3:6])
+            e, e_dot, jac_i, h_i = head_task_terms(t_h, r_h, j_h, j_h_dot, zeta,
+                                                   head_v[0:3], head_r[0:3], head_a[0:3],
+                                                   p_d, w_d, w_dot_d)
+            e_all[a:z] = e
+            e_dot_all[a:z] = e_dot
+            jac[a:z] = jac_i
+            h[a:z] = h_i
+        elif kinds[i] == 1:
+            n_q = q.shape[0]
+            e_all[a:z] = q - joint_v
+            e_dot_all[a:z] = qd - joint_r
+            for j in range(n_q):
+                jac[a + j, 6 + j] = 1.0
+            h[a:z] = -joint_a
+        else:
+            e_all[a] = sigma - sig_v
+            e_dot_all[a] = js_zeta - sig_r
+            jac[a] = j_sigma
+            h[a] = jsd_zeta - sig_a
+    s = e_all + e_dot_all                                      # [4.3]
+    if law == 1:
+        f, alpha, v = sta_force(s, st0.copy(), st1.copy(), g0, g1, g2, g3, g4, dt)
+        st0[:] = alpha
+        st1[:] = v
+    else:
+        f, z_next = gsta_force(s, st0.copy(), g0, g1, g2, dt)
+        st0[:] = z_next
+    if pattern == 0:
+        _, _, own, aug = operational_space(mass, jac, offsets)
+        parts = compose_torque_parts(jac, offsets, f, own, aug, k_dis_all, zeta)
+    elif pattern == 1:
+        parts = np.zeros((1, n_z))
+    else:
+        jac_on = np.ascontiguousarray(jac[rows_on])
+        _, _, own_on, aug_on = operational_space(mass, jac_on, splits_on)
+        parts = compose_torque_parts(jac_on, splits_on, f[rows_on], own_on, aug_on,
+                                     k_dis_on, zeta)
+    tau = sum_parts(parts)
+    u = unconstrained(b, tau, damping, threshold, False, no_map)
+    residual, n_sat, inside = allocation_report(b, u, tau, lower, upper)
+    return u, tau, e_all, e_dot_all, residual, n_sat, inside
