@@ -133,23 +133,41 @@ class CdrTemplate:
 
     # -- codec
     def encode(self, *values: object) -> bytes:
-        """Bytes of a message; one value per slot, in slot order (stamps in ns)."""
+        """Bytes of a message; one value per slot, in slot order (stamps in ns).
+
+        The values are written into one image of the message (its constant bytes in place,
+        built once) through a float64 view per slot, and the image is copied out.
+        """
         if len(values) != len(self._slots):
             raise MessageError(f"{self.name}: expected {len(self._slots)} values "
                                f"({', '.join(self.slots)}), got {len(values)}")
-        pieces: list[bytes] = []
-        for part, slot, value in zip(self._parts, self._slots, values, strict=True):
-            pieces.append(part)
-            if slot.kind == "time":
-                pieces.append(_TIME.pack(*stamp_to_time(value)))  # type: ignore[arg-type]
-            else:
-                arr = np.asarray(value, dtype="<f8")
-                if arr.size != slot.size:
-                    raise MessageError(f"{self.name}.{slot.name}: expected {slot.size} "
-                                       f"values, got {arr.size}")
-                pieces.append(arr.tobytes())
-        pieces.append(self._tail())
-        return b"".join(pieces)
+        image, views = self._image()
+        for slot, view, value in zip(self._slots, views, values, strict=True):
+            if view is None:
+                _TIME.pack_into(image, slot.offset, *stamp_to_time(value))  # type: ignore[arg-type]
+                continue
+            arr = np.asarray(value, dtype="<f8")
+            if arr.size != slot.size:
+                raise MessageError(f"{self.name}.{slot.name}: expected {slot.size} "
+                                   f"values, got {arr.size}")
+            view[:] = arr.reshape(-1)
+        return bytes(image)
+
+    def _image(self) -> tuple[bytearray, list[np.ndarray | None]]:
+        """The message's bytes with every slot zero, and a float64 view per float slot."""
+        got = getattr(self, "_image_cache", None)
+        if got is None:
+            pieces: list[bytes] = []
+            for part, slot in zip(self._parts, self._slots, strict=True):
+                pieces.append(part)
+                pieces.append(bytes(8 if slot.kind == "time" else 8 * slot.size))
+            image = bytearray(b"".join(pieces) + self._tail())
+            views: list[np.ndarray | None] = [
+                None if slot.kind == "time" else
+                np.ndarray((slot.size,), dtype="<f8", buffer=image, offset=slot.offset)
+                for slot in self._slots]
+            got = self._image_cache = (image, views)
+        return got
 
     def _runs(self) -> list[tuple[int, int, bytes]]:
         """(start, end, bytes) of every run of constant, non-padding bytes (cached)."""

@@ -102,3 +102,16 @@ def test_malformed_inputs_name_the_field(msgs):
     joints = msgs.joints(2, _state(np.random.default_rng(3)), np.zeros(8))
     with pytest.raises(MessageError, match="differs from the odometry stamp"):
         decode_state(msgs, odom, joints)
+
+
+def test_encodings_are_independent_copies(msgs):
+    """Each encode writes into the template's one image and copies it out: an earlier
+    message's bytes do not change, and a value of the wrong size is refused by name."""
+    rng = np.random.default_rng(5)
+    first = _all(msgs, rng, 2_000_000)[1]
+    kept = {topic: bytes(data) for topic, data in first.items()}
+    second = _all(msgs, rng, 4_000_000)[1]
+    assert first == kept
+    assert all(second[t] != first[t] for t in first)          # new stamps, new values
+    with pytest.raises(MessageError, match="effort: expected 15 values, got 3"):
+        msgs.actuators(0, np.zeros(3))
