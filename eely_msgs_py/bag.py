@@ -64,6 +64,33 @@ def _typestore() -> Any:
     return get_typestore(Stores.ROS2_KILTED)
 
 
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+"""A Message record's fixed part (MCAP spec): channel id, sequence, log time, publish time."""
+_RECORD_HEAD = struct.Struct("<BQ")
+"""Every record's opcode and content length."""
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")
+"""A Message record up to its data: opcode, length, then :data:`_MESSAGE_HEAD`."""
+_ROSBAGS_CHUNK_BYTES = 2**20
+"""rosbags closes a chunk beyond this many bytes."""
+
+
+def _fast_path_fits(writer: Any) -> bool:
+    """Whether rosbags' MCAP storage has the fields :meth:`BagWriter.write` fills itself.
+
+    Checked once per bag (a rosbags release that changes them gets the public ``write``).
+    """
+    storage = getattr(writer, "storage", None)
+    chunk = getattr(storage, "chunk", None)
+    return (writer.compression_mode != CompressionMode.MESSAGE
+            and all(hasattr(storage, a) for a in ("message_start_time", "message_end_time",
+                                                  "channel_stats", "close_chunk"))
+            and all(hasattr(chunk, a) for a in ("message_start_time", "message_end_time",
+                                                "bio", "msgs"))
+            and isinstance(getattr(writer, "counts", None), dict)
+            and all(hasattr(writer, a) for a in ("min_timestamp", "max_timestamp")))
+
+
 def message_definition(msgtype: str) -> str:
     """The ``ros2msg`` definition text (with dependencies) of a standard message type."""
     store = _typestore()
@@ -115,6 +142,7 @@ class BagWriter:
         except WriterError as exc:
             raise BagError(f"{self.path}: {exc}") from exc
         self._connections: dict[str, Any] = {}
+        self._storage: Any = self._writer.storage if _fast_path_fits(self._writer) else None
         self.info: dict[str, Any] = {}
         self.closed = False
         self.flush_interval_ns = int(flush_interval_ns)
@@ -139,7 +167,28 @@ class BagWriter:
         conn = self._connections.get(topic)
         if conn is None:
             raise BagError(f"{topic}: not a registered topic of this bag")
-        self._writer.write(conn, stamp_ns, data)
+        storage = self._storage
+        if storage is None:
+            self._writer.write(conn, stamp_ns, data)
+        else:                                   # rosbags' own write, without its per-call
+            cid = conn.id                       # connection search and record buffers:
+            storage.message_start_time = min(stamp_ns, storage.message_start_time)  # the
+            storage.message_end_time = max(stamp_ns, storage.message_end_time)      # same
+            storage.channel_stats[cid] += 1                                         # bytes
+            chunk = storage.chunk
+            chunk.message_start_time = min(stamp_ns, chunk.message_start_time)
+            chunk.message_end_time = max(stamp_ns, chunk.message_end_time)
+            bio = chunk.bio
+            chunk.msgs[cid].append((stamp_ns, bio.tell()))
+            bio.write(_MESSAGE_RECORD.pack(_MESSAGE_OPCODE, _MESSAGE_HEAD.size + len(data), cid,
+                                           0, stamp_ns, stamp_ns))
+            bio.write(data)
+            writer = self._writer
+            writer.counts[cid] += 1
+            writer.min_timestamp = min(stamp_ns, writer.min_timestamp)
+            writer.max_timestamp = max(stamp_ns, writer.max_timestamp)
+            if bio.tell() > _ROSBAGS_CHUNK_BYTES:
+                storage.close_chunk()
         if self._last_flush_ns is None:
             self._last_flush_ns = stamp_ns
         elif stamp_ns - self._last_flush_ns >= self.flush_interval_ns:
@@ -266,11 +315,6 @@ def read_messages(path: str | Path, topics: set[str] | None = None
         raise BagError(f"{path}: cannot read the bag ({exc}); try `eely bag recover`") from exc
 
 
-_MESSAGE_OPCODE = 0x05
-_MESSAGE_HEAD = struct.Struct("<HIQQ")
-"""A Message record's fixed part (MCAP spec): channel id, sequence, log time, publish time."""
-_RECORD_HEAD = struct.Struct("<BQ")
-"""Every record's opcode and content length."""
 
 
 def _merge_chunks(fh: Any, summary: Any, topics: set[str] | None

@@ -10,6 +10,7 @@ from eely_msgs_py import BagError, RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import (
     BagWriter,
+    mcap_file,
     read_messages,
     read_run_info,
     recover,
@@ -162,3 +163,27 @@ def test_read_messages_merges_chunks_in_mcaps_log_time_order(tmp_path):
     assert [m[1] for m in got] == sorted(m[1] for m in got)
     assert list(read_messages(tmp_path / "bag", {T.HEAD, T.CLOCK})) == \
         [m for m in ref if m[0] in (T.HEAD, T.CLOCK)]
+
+
+def test_the_writers_fast_path_writes_rosbags_bytes(tmp_path):
+    """BagWriter fills rosbags' MCAP storage itself (no per-message connection search or
+    record buffers): the file and metadata.yaml are byte for byte those of rosbags' own
+    ``Writer.write``, chunk boundaries (flushes and 1 MiB) included."""
+    msgs = RunMessages(JOINTS, THRUSTERS, COMPONENTS)
+    files = {}
+    for name, fast in (("fast", True), ("public", False)):
+        rng = np.random.default_rng(8)
+        with BagWriter(tmp_path / name / "bag", flush_interval_ns=30_000_000) as w:
+            assert w._storage is not None             # this rosbags has the fields
+            if not fast:
+                w._storage = None                     # rosbags' Writer.write for each one
+            w.add_run_info({"scenario": "test"})
+            for k in range(400):
+                _, enc = _all(msgs, rng, k * 2_000_000)
+                for topic, data in enc.items():
+                    w.write(topic, k * 2_000_000, data)
+            w.write(T.HEAD, 0, bytes(3_000_000))       # one message beyond a chunk's size
+        files[name] = (mcap_file(tmp_path / name / "bag").read_bytes(),
+                       (tmp_path / name / "bag" / "metadata.yaml").read_bytes())
+    assert files["fast"] == files["public"]
+    assert len(list(read_messages(tmp_path / "fast" / "bag"))) == 400 * 15 + 1   # 15 topics
