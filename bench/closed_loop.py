@@ -2,8 +2,9 @@
 
 Prints, measured in one run on this machine:
 
-* the real-time factor (simulated s per wall s) without writing a bag (target >= 10) and
-  with every topic recorded at every step (target >= 5);
+* the real-time factor (simulated s per wall s) without writing a bag (target >= 40, issue
+  15; >= 10 before it) and with every topic recorded at every step (target >= 25; >= 5
+  before);
 * the time share of plant, controller (model evaluation included), supervisor, reference
   and recording, in microseconds per step;
 * the resident memory during the recorded run at a quarter, half and the end of it (the
@@ -78,7 +79,7 @@ def main() -> None:
         print(f"scenario III, GSTA, {scenario.duration:g} s simulated ({scenario.steps} steps)")
         for label, r in rows:
             rtf = real_time_factor(r, h)
-            target = 5.0 if "bag" in label and label != "no bag" else 10.0
+            target = 25.0 if "bag" in label and label != "no bag" else 40.0
             print(f"  {label:18s} real-time factor {rtf:6.2f}   (target >= {target:g}), "
                   f"{r.wall_s / r.steps * 1e6:6.1f} us/step")
         print("  time per step [us]: " + "  ".join(

@@ -89,7 +89,7 @@ def main() -> None:
     t_vac = _per_call_us(lambda: vacuum.dynamics(x), args.repeat)
     print(f"pinocchio crba + nonLinearEffects (rigid)    {t_pin:8.1f} us")
     print(f"ours, same rigid chain in vacuum             {t_vac:8.1f} us")
-    print(f"ratio ours / pinocchio (rigid chain)         {t_vac / t_pin:8.2f}")
+    print(f"ratio ours / pinocchio (rigid chain)         {t_vac / t_pin:8.2f}   target <= 4")
     print(f"ratio ours (hydrodynamic) / pinocchio        {t_dyn / t_pin:8.2f}")
 
 

@@ -146,11 +146,11 @@ class CdrTemplate:
             if view is None:
                 _TIME.pack_into(image, slot.offset, *stamp_to_time(value))  # type: ignore[arg-type]
                 continue
-            arr = np.asarray(value, dtype="<f8")
+            arr = value if type(value) is np.ndarray else np.asarray(value, dtype="<f8")
             if arr.size != slot.size:
                 raise MessageError(f"{self.name}.{slot.name}: expected {slot.size} "
                                    f"values, got {arr.size}")
-            view[:] = arr.reshape(-1)
+            view[:] = arr if arr.ndim == 1 else arr.reshape(-1)     # cast to float64 here
         return bytes(image)
 
     def _image(self) -> tuple[bytearray, list[np.ndarray | None]]:
