@@ -200,11 +200,12 @@ class MetricsAccumulator:
         self._count: dict[str, int] = {}
         self._act: dict[str, Any] | None = None
         self._alloc: dict[str, Any] | None = None
-        self._run: RunData | None = None
+        self._events: dict[str, dict[str, np.ndarray]] | None = None   # the run's, in every
+        self._foreign: dict[str, int] = {}                               # window
 
     def add(self, run: RunData) -> None:
         """Take the next window of the run (every window has the same topics)."""
-        self._run = run
+        self._events, self._foreign = run.events, run.foreign
         t = run.t
         self.rows += t.size
         self._t.append(t)
@@ -220,16 +221,16 @@ class MetricsAccumulator:
         for k, v in err.items():
             self._sq[k] = self._sq.get(k, 0.0) + np.sum(v ** 2)
             self._count[k] = self._count.get(k, 0) + v.size
-        self._sigma.append(sigma_series(run))
-        if run.has(T.GROUND_TRUTH_JOINTS):
-            self._measured.append(measured_sigma_series(run))
+        self._sigma.append(np.array(sigma_series(run)))     # copies, not views that
+        if run.has(T.GROUND_TRUTH_JOINTS):                  # would keep the window alive
+            self._measured.append(np.array(measured_sigma_series(run)))
         if run.has(T.SUPERVISOR_STATUS):
-            self._mode.append(run.series[T.SUPERVISOR_STATUS]["position"][:, 0])
+            self._mode.append(np.array(run.series[T.SUPERVISOR_STATUS]["position"][:, 0]))
         u = run.series[T.ACTUATORS]["effort"]
         if u.shape[0]:
             ext = u if self._last_u is None else np.vstack([self._last_u[None], u])
             self._du.append(np.max(np.abs(np.diff(ext, axis=0)), axis=1))
-            self._last_u = u[-1]
+            self._last_u = u[-1].copy()
         if run.has(T.APPLIED_ACTUATORS):
             self._add_actuation(run, u)
         if run.has(T.ALLOCATION_STATUS):
@@ -309,8 +310,7 @@ class MetricsAccumulator:
 
     def result(self) -> dict[str, Any]:
         """The metrics of the windows added so far (the run, once every window is in)."""
-        run = self._run
-        if run is None:
+        if self._events is None:
             raise RunError("metrics: no window of the run was added")
         info = self.info
         t = _joined(self._t)
@@ -342,10 +342,10 @@ class MetricsAccumulator:
             "ame": self._ame,
             "rmse": rmse,
             "sigma": sig,
-            "command_timeouts": self._last_status(run, 0),
-            "rejected_commands": self._last_status(run, 1),
-            "foreign_messages": dict(run.foreign),
-            "foreign_publishers": self._last_status(run, 2),
+            "command_timeouts": self._last_status(0),
+            "rejected_commands": self._last_status(1),
+            "foreign_messages": dict(self._foreign),
+            "foreign_publishers": self._last_status(2),
             "command": _command_metrics(du, t, mode),
             "allocation": self._allocation(),
             "allocation_options": info.get("allocation"),
@@ -356,8 +356,8 @@ class MetricsAccumulator:
             out["actuation"] = self._actuation()
         return out
 
-    def _last_status(self, run: RunData, i: int) -> int | None:
-        status = run.events.get(T.SIM_STATUS)
+    def _last_status(self, i: int) -> int | None:
+        status = (self._events or {}).get(T.SIM_STATUS)
         if status is None or self.rows == 0 or i >= status["position"].shape[1]:
             return None
         return int(status["position"][-1, i])

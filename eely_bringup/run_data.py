@@ -102,9 +102,12 @@ class RunData:
         return topic in self.series or topic in self.events
 
     def rows(self, index: np.ndarray | slice) -> RunData:
-        """The same run at the rows ``index`` of ``t`` and of every series."""
-        return RunData(self.info, self.t[index],
-                       {topic: {k: v[index] for k, v in slots.items()}
+        """The same run at the rows ``index`` of ``t`` and of every series.
+
+        Copies: a window's arrays are not kept alive by the rows taken from it.
+        """
+        return RunData(self.info, np.array(self.t[index]),
+                       {topic: {k: np.array(v[index]) for k, v in slots.items()}
                         for topic, slots in self.series.items()},
                        self.events, self.foreign, self.window)
 

@@ -1,7 +1,9 @@
 """The run's time series read whole or window by window: the same rows, the same metrics."""
 
+import gc
 import json
 import math
+import weakref
 
 import numpy as np
 import pytest
@@ -144,6 +146,23 @@ def test_a_long_run_is_measured_in_windows_and_its_figures_see_every_kth_step(di
     assert np.array_equal(rows.series[T.HEAD]["pose"], whole.series[T.HEAD]["pose"][::k])
     short, all_rows = measure_run(dirty / "dirty")                  # one pass, every row
     assert short == compute_metrics(whole) and all_rows.t.size == whole.t.size
+
+
+def test_nothing_kept_from_a_window_holds_it_alive(dirty):
+    """What the accumulator and the figures keep of a window are copies: once reduced, a
+    window's arrays are freed (a view would keep each whole window: memory growing with
+    the run, as the first version of this reader did over a 1-hour run)."""
+    acc, kept, refs = None, [], []
+    for w in iter_windows(dirty / "dirty", 256):
+        if acc is None:
+            acc = MetricsAccumulator(w.info, w.window.last_t)
+        acc.add(w)
+        kept.append(w.rows(slice(0, None, 7)))
+        refs += [weakref.ref(v) for slots in w.series.values() for v in slots.values()]
+    del w
+    gc.collect()
+    assert len(refs) > 100 and all(r() is None for r in refs)
+    assert acc.result()["recorded_steps"] == 2999
 
 
 def test_a_bag_without_a_head_state_is_refused_in_both_readers(tmp_path, dirty):
