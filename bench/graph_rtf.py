@@ -5,8 +5,9 @@ Prints, measured in one run on this machine:
 * the real-time factor (simulated s per wall s, from the first state to the last command)
   of the graph as separate processes as the launcher runs them (the loop nodes SCHED_FIFO
   where permitted; target >= 2, issue 15; >= 1.0 before it), as separate processes with
-  normal scheduling (target >= 1.3), and composed in one process, next to the in-process runner's; for each graph
-  run the scheduling obtained and whether its bag holds every step of every topic;
+  normal scheduling (target >= 1.3), and composed in one process, next to the in-process
+  runner's; for each graph run the scheduling obtained and whether its bag holds every
+  step of every topic;
 * per hop, the median and 99th percentile latency [us] from publication to reception:
   simulator -> controller (state), simulator -> supervisor (state), supervisor ->
   controller (mode), reference -> controller (reference), controller -> simulator

@@ -10,7 +10,9 @@ finished, then ``analysing``), and at the end each process's peak (VmHWM) and gr
 simulating.
 
 Targets (issue 15): memory flat while simulating; peak of ``eely sim`` and of
-``eely report`` at most 0.5 GiB for a 1-hour run.
+``eely report`` at most 0.5 GiB for a 1-hour run. A short ``eely sim`` runs first so that
+numba's cache is filled: compiling the kernels in a process costs it a few hundred MiB
+that it keeps (a fresh install's first run).
 
 Run: ``python bench/memory.py [--duration S] [--graph] [--every S] [--out DIR]`` (the
 in-process hour takes 10-20 min of wall time here; the graph's hour more than an hour).
@@ -153,6 +155,11 @@ def main() -> None:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     common = ["III", "--controller", "gsta", "--duration", str(args.duration)]
     try:
+        warm = root / "warm-up"                   # numba's cache filled first: compiling a
+        subprocess.run([eely, "sim", "III", "--controller", "gsta", "--duration", "1",  # kernel
+                        "--out", str(warm)], check=True, env=env,     # costs hundreds of MiB
+                       stdout=subprocess.DEVNULL)                    # that are never returned
+        shutil.rmtree(warm)
         print(f"eely sim, {args.duration:.0f} s of III with GSTA, every topic recorded:")
         run = root / "sim"
         summary(watch([eely, "sim", *common, "--out", str(run)], run / "bag", args.every,
