@@ -188,7 +188,7 @@ def messages_of_run(bag: Path | MemoryBag, info: dict[str, Any],
         stamps = seen.get(topic)
         if stamps is None:
             stamps = seen[topic] = StepSet(h_ns)
-        got = _of_run(msgs, topic, template, data, h_ns, stamps)
+        got = _of_run(msgs, topic, template, data, h_ns, stamps, topic not in decode_skip)
         if got is None:
             counts[topic] = counts.get(topic, 0) + 1
             continue
@@ -217,20 +217,27 @@ simulator's limits (1000 N, 1000 N m) could never have been applied: it is not t
 
 
 def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int,
-            seen: StepSet) -> tuple[int, dict[str, np.ndarray]] | None:
+            seen: StepSet, values: bool = True) -> tuple[int, dict[str, np.ndarray]] | None:
     """Stamp and slot values (no time slot) of a message of the run; None if foreign.
 
     The run's layout, a stamp on the step grid not seen yet on the topic (the first valid
     message of a stamp counts: publishers' messages may interleave in any order), and
     values the contract's decoder of that kind accepts (finite values elsewhere).
+    ``values=False``: checked the same, an empty dict returned where a decoder checks.
     """
     if not template.matches(data):
         return None
     stamp = header_stamp_ns(data)
     if stamp % h_ns or stamp in seen:
         return None
-    vals = {k: v for k, v in template.decode(data).items() if k not in ("stamp", "clock")}
     check = _VALIDATORS.get(topic)
+    if not values and check is not None:
+        try:
+            check(msgs, topic, data)
+        except MessageError:
+            return None
+        return stamp, {}
+    vals = {k: v for k, v in template.decode(data).items() if k not in ("stamp", "clock")}
     try:
         if check is not None:
             check(msgs, topic, data)

@@ -63,13 +63,20 @@ class CdrTemplate:
         self._pos = 0                      # offset after the encapsulation header
 
     # -- layout
+    def _changed(self) -> None:
+        """Forget what the codec caches of the layout (it is being built further)."""
+        for cache in ("_run_cache", "_constant_cache", "_image_cache", "_decode_cache"):
+            self.__dict__.pop(cache, None)
+
     def _align(self, n: int) -> None:
+        self._changed()
         pad = (-self._pos) % n
         self._cur += b"\x00" * pad
         self._mask += b"\x00" * pad
         self._pos += pad
 
     def _raw(self, data: bytes) -> None:
+        self._changed()
         self._cur += data
         self._mask += b"\x01" * len(data)
         self._pos += len(data)
@@ -95,6 +102,7 @@ class CdrTemplate:
         return self
 
     def _slot(self, name: str, kind: str, size: int) -> None:
+        self._changed()
         self._parts.append(bytes(self._cur))
         self._masks.append((self._start, bytes(self._cur), bytes(self._mask)))
         self._cur = bytearray()
@@ -195,20 +203,24 @@ class CdrTemplate:
         Every constant byte (names, frames, counts) must be equal; padding is ignored
         (serializers differ there) and at most 8 trailing bytes are allowed.
         """
-        if not self.size <= len(data) <= self.size + 8:
+        pick, constant, size = self._constants()
+        if not size <= len(data) <= size + 8:
             return False
         buf = data if isinstance(data, bytes) else bytes(data)
-        pick, constant = self._constants()
         return pick(buf) == constant
 
-    def _constants(self) -> tuple[Callable[[bytes], tuple[bytes, ...]], tuple[bytes, ...]]:
-        """One C call that slices every constant run out of a message, and their bytes."""
+    def _constants(self) -> tuple[Callable[[bytes], tuple[bytes, ...]], tuple[bytes, ...], int]:
+        """The layout's check: one C call slicing every constant run out of a message.
+
+        Returns the call, the runs' bytes and the message's length (cached).
+        """
         got = getattr(self, "_constant_cache", None)
         if got is None:
             runs = self._runs()
             slices = [slice(a, b) for a, b, _ in runs]
             pick = operator.itemgetter(*slices, slice(0, 0), slice(0, 0))   # always a tuple
-            got = self._constant_cache = (pick, (*(c for _, _, c in runs), b"", b""))
+            got = self._constant_cache = (pick, (*(c for _, _, c in runs), b"", b""),
+                                          self.size)
         return got
 
     def decode(self, data: bytes | memoryview, check: bool = False) -> dict[str, object]:
@@ -217,23 +229,31 @@ class CdrTemplate:
         The length is always checked (up to 8 trailing bytes allowed, as fastcdr adds); with
         ``check`` every constant byte is compared too (:meth:`matches`).
         """
-        if not self.size <= len(data) <= self.size + 8 or (check and not self.matches(data)):
+        size = self._constants()[2]
+        if not size <= len(data) <= size + 8 or (check and not self.matches(data)):
             raise MessageError(f"{self.name}: the message does not have this run's layout "
-                               f"({self.size} bytes expected, got {len(data)}: different "
+                               f"({size} bytes expected, got {len(data)}: different "
                                f"names, frames or array lengths)")
         out: dict[str, object] = {}
-        for slot in self._slots:
-            if slot.kind == "time":
-                sec, nsec = _TIME.unpack_from(data, slot.offset)
+        for name, is_time, count, offset in self._decoding():
+            if is_time:
+                sec, nsec = _TIME.unpack_from(data, offset)
                 if sec < 0 or nsec >= _NS:
-                    field = "header.stamp" if slot.name == "stamp" else slot.name
+                    field = "header.stamp" if name == "stamp" else name
                     raise MessageError(f"{self.name}.{field}: must have sec >= 0 and "
                                        f"nanosec in [0, 1e9), got sec={sec}, nanosec={nsec}")
-                out[slot.name] = sec * _NS + nsec
+                out[name] = sec * _NS + nsec
             else:
-                out[slot.name] = np.frombuffer(data, dtype="<f8", count=slot.size,
-                                               offset=slot.offset)
+                out[name] = np.frombuffer(data, dtype="<f8", count=count, offset=offset)
         return out
+
+    def _decoding(self) -> tuple[tuple[str, bool, int, int], ...]:
+        """Per slot: name, whether a time, float count, byte offset (cached)."""
+        got = getattr(self, "_decode_cache", None)
+        if got is None:
+            got = self._decode_cache = tuple((s.name, s.kind == "time", s.size, s.offset)
+                                             for s in self._slots)
+        return got
 
 
 def header_stamp_ns(data: bytes | memoryview) -> int:
