@@ -34,6 +34,7 @@ from eely_msgs_py import topics as T
 from eely_msgs_py.bag import MemoryBag, read_messages, read_run_info
 from eely_msgs_py.cdr import header_stamp_ns
 from eely_msgs_py.codec import (
+    DECODED,
     decode_command,
     decode_joints,
     decode_odometry,
@@ -237,10 +238,12 @@ def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int
         except MessageError:
             return None
         return stamp, {}
-    vals = {k: v for k, v in template.decode(data).items() if k not in ("stamp", "clock")}
+    decoded = template.decode(data)
+    vals = {k: v for k, v in decoded.items() if k not in ("stamp", "clock")}
     try:
-        if check is not None:
-            check(msgs, topic, data)
+        if check is not None:                # the contract's decoder, told what it would
+            check(msgs, topic, data,         # decode first when it is that template's
+                  decoded if topic in DECODED and template is msgs.templates[topic] else None)
         elif not all(np.isfinite(v).all() for v in vals.values()):
             return None
     except MessageError:
@@ -249,15 +252,17 @@ def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int
 
 
 _VALIDATORS: dict[str, Any] = {
-    T.ODOMETRY: lambda m, t, d: decode_odometry(m, d, ANALYSIS_LIMITS),
-    T.JOINTS: lambda m, t, d: decode_joints(m, d, ANALYSIS_LIMITS),
-    T.GROUND_TRUTH_ODOMETRY: lambda m, t, d: decode_odometry(m, d, ANALYSIS_LIMITS),
-    T.GROUND_TRUTH_JOINTS: lambda m, t, d: decode_joints(m, d, ANALYSIS_LIMITS),
-    T.ACTUATORS: lambda m, t, d: decode_command(m, d, ANALYSIS_LIMITS),
-    T.SUPERVISOR_STATUS: lambda m, t, d: decode_supervisor(m, d),
-    **{topic: (lambda m, t, d: decode_reference(m, t, d)) for topic in T.REFERENCE_TOPICS.values()},
+    T.ODOMETRY: lambda m, t, d, _=None: decode_odometry(m, d, ANALYSIS_LIMITS),
+    T.JOINTS: lambda m, t, d, pre=None: decode_joints(m, d, ANALYSIS_LIMITS, pre),
+    T.GROUND_TRUTH_ODOMETRY: lambda m, t, d, _=None: decode_odometry(m, d, ANALYSIS_LIMITS),
+    T.GROUND_TRUTH_JOINTS: lambda m, t, d, _=None: decode_joints(m, d, ANALYSIS_LIMITS),
+    T.ACTUATORS: lambda m, t, d, pre=None: decode_command(m, d, ANALYSIS_LIMITS, pre),
+    T.SUPERVISOR_STATUS: lambda m, t, d, pre=None: decode_supervisor(m, d, pre),
+    **{topic: (lambda m, t, d, pre=None: decode_reference(m, t, d, pre))
+       for topic in T.REFERENCE_TOPICS.values()},
 }
-"""The contract's decoder of each input kind (the same the nodes use)."""
+"""The contract's decoder of each input kind (the same the nodes use); the fourth argument
+is the template's decode of the message where :data:`~eely_msgs_py.codec.DECODED` allows."""
 
 
 class _Columns:

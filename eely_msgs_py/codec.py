@@ -114,6 +114,11 @@ def deserialize(data: bytes | memoryview, topic: str) -> Any:
         raise MessageError(f"{topic}: cannot decode ({type(exc).__name__}: {exc})") from exc
 
 
+DECODED = frozenset({T.ACTUATORS, T.JOINTS, T.SUPERVISOR_STATUS, *T.REFERENCE_TOPICS.values()})
+"""Topics whose decoder takes the caller's ``decoded``: what ``msgs.templates[topic]``
+decodes of a message it matches (the decoder would compute exactly that first)."""
+
+
 def _fast(msgs: RunMessages, topic: str, data: bytes | memoryview) -> dict[str, Any] | None:
     template = msgs.templates[topic]
     return template.decode(data) if template.matches(data) else None
@@ -163,11 +168,16 @@ def command_accepted(msgs: RunMessages, u: np.ndarray, limits: InputLimits = DEF
 
 
 def decode_command(msgs: RunMessages, data: bytes | memoryview,
-                   limits: InputLimits = DEFAULT_LIMITS) -> Command:
-    """``/eely/cmd/actuators`` (``sensor_msgs/JointState``, ``effort``; names in any order)."""
+                   limits: InputLimits = DEFAULT_LIMITS,
+                   decoded: dict[str, Any] | None = None) -> Command:
+    """``/eely/cmd/actuators`` (``sensor_msgs/JointState``, ``effort``; names in any order).
+
+    ``decoded``: the topic template's decode of ``data`` when the caller has matched it
+    already (:data:`DECODED`).
+    """
     topic = T.ACTUATORS
     names = (*msgs.thruster_names, *msgs.joint_names)
-    d = _fast(msgs, topic, data)
+    d = decoded if decoded is not None else _fast(msgs, topic, data)
     if d is not None:
         stamp, u = int(d["stamp"]), np.array(d["effort"])
     else:
@@ -180,11 +190,11 @@ def decode_command(msgs: RunMessages, data: bytes | memoryview,
 
 # ---------------------------------------------------------------------- joints, state
 
-def _joints_raw(msgs: RunMessages, data: bytes | memoryview
-                ) -> tuple[int, np.ndarray, np.ndarray]:
+def _joints_raw(msgs: RunMessages, data: bytes | memoryview,
+                decoded: dict[str, Any] | None = None) -> tuple[int, np.ndarray, np.ndarray]:
     """Stamp, q, q_dot in the contract's order, structure checked (values not yet)."""
     topic = T.JOINTS
-    d = _fast(msgs, topic, data)
+    d = decoded if decoded is not None else _fast(msgs, topic, data)
     if d is not None:                      # writable copies, as the kernels take
         return int(d["stamp"]), np.array(d["position"]), np.array(d["velocity"])
     stamp, (q, qd) = _named_arrays(data, topic, msgs.joint_names, ("position", "velocity"))
@@ -204,9 +214,13 @@ def _check_joints(names: Sequence[str], q: np.ndarray, qd: np.ndarray,
 
 
 def decode_joints(msgs: RunMessages, data: bytes | memoryview,
-                  limits: InputLimits = DEFAULT_LIMITS) -> JointSample:
-    """``/eely/state/joints`` alone (``sensor_msgs/JointState``; names in any order)."""
-    stamp, q, qd = _joints_raw(msgs, data)
+                  limits: InputLimits = DEFAULT_LIMITS,
+                  decoded: dict[str, Any] | None = None) -> JointSample:
+    """``/eely/state/joints`` alone (``sensor_msgs/JointState``; names in any order).
+
+    ``decoded``: as for :func:`decode_command`.
+    """
+    stamp, q, qd = _joints_raw(msgs, data, decoded)
     _check_joints(msgs.joint_names, q, qd, limits)
     return JointSample(stamp, q, qd)
 
@@ -296,12 +310,15 @@ def decode_state(msgs: RunMessages, odometry: bytes | memoryview, joints: bytes 
 
 # ---------------------------------------------------------------------- references, status
 
-def decode_reference(msgs: RunMessages, topic: str, data: bytes | memoryview
-                     ) -> ReferenceSample:
-    """A one-point ``trajectory_msgs/JointTrajectory`` reference (names in any order)."""
+def decode_reference(msgs: RunMessages, topic: str, data: bytes | memoryview,
+                     decoded: dict[str, Any] | None = None) -> ReferenceSample:
+    """A one-point ``trajectory_msgs/JointTrajectory`` reference (names in any order).
+
+    ``decoded``: as for :func:`decode_command`.
+    """
     names = msgs.reference_names[topic]
     fields = ("positions", "velocities", "accelerations")
-    d = _fast(msgs, topic, data)
+    d = decoded if decoded is not None else _fast(msgs, topic, data)
     if d is not None:
         stamp = int(d["stamp"])
         out = [np.array(d[f]) for f in fields]          # writable copies, as kernels take
@@ -326,11 +343,15 @@ def decode_reference(msgs: RunMessages, topic: str, data: bytes | memoryview
     return ReferenceSample(stamp, out[0], out[1], out[2])
 
 
-def decode_supervisor(msgs: RunMessages, data: bytes | memoryview) -> SupervisorStatus:
-    """``/eely/supervisor/status`` (``sensor_msgs/JointState``, ``position``; any name order)."""
+def decode_supervisor(msgs: RunMessages, data: bytes | memoryview,
+                      decoded: dict[str, Any] | None = None) -> SupervisorStatus:
+    """``/eely/supervisor/status`` (``sensor_msgs/JointState``, ``position``; any name order).
+
+    ``decoded``: as for :func:`decode_command`.
+    """
     topic = T.SUPERVISOR_STATUS
     names: tuple[str, ...] = T.SUPERVISOR_NAMES
-    d = _fast(msgs, topic, data)
+    d = decoded if decoded is not None else _fast(msgs, topic, data)
     if d is not None:
         stamp, values = int(d["stamp"]), np.asarray(d["position"])
     else:
