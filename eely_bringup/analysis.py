@@ -171,10 +171,10 @@ def _smaller(old: float | None, new: float) -> float:
 class MetricsAccumulator:
     """The ``metrics.json`` content of SPEC 10 from a run's windows, added in time order.
 
-    What needs every step (the actuation index and its minimum, the supervisor's mode, the
-    command's step changes and where they fall) is kept at 8 bytes per step and quantity;
-    the rest is reduced window by window: maxima, minima and counts exactly, sums of
-    squares and means up to round-off. One window (:func:`compute_metrics`) gives exactly
+    What needs every step (the supervisor's mode, the command's step changes and where
+    they fall, the time line) is kept, 20 bytes a step; the rest is reduced window by window:
+    maxima, minima (the actuation index's first minimum and its time) and counts exactly,
+    sums of squares and means up to round-off. One window (:func:`compute_metrics`) gives exactly
     what a computation over whole arrays gives.
 
     Parameters
@@ -190,8 +190,9 @@ class MetricsAccumulator:
         self.end = float(last_t) + h if last_t is not None else 0.0
         self.rows = 0
         self._t: list[np.ndarray] = []
-        self._sigma: list[np.ndarray] = []
-        self._measured: list[np.ndarray] = []
+        self._sigma_min: tuple[float, float] | None = None     # (min, its first t)
+        self._measured_min: float | None = None
+        self._has_measured = False
         self._mode: list[np.ndarray] = []
         self._du: list[np.ndarray] = []
         self._last_u: np.ndarray | None = None
@@ -221,11 +222,20 @@ class MetricsAccumulator:
         for k, v in err.items():
             self._sq[k] = self._sq.get(k, 0.0) + np.sum(v ** 2)
             self._count[k] = self._count.get(k, 0) + v.size
-        self._sigma.append(np.array(sigma_series(run)))     # copies, not views that
-        if run.has(T.GROUND_TRUTH_JOINTS):                  # would keep the window alive
-            self._measured.append(np.array(measured_sigma_series(run)))
-        if run.has(T.SUPERVISOR_STATUS):
-            self._mode.append(np.array(run.series[T.SUPERVISOR_STATUS]["position"][:, 0]))
+        sigma = sigma_series(run)
+        if sigma.size:                          # the first smallest: a later window's wins
+            first = int(np.argmin(sigma))       # only if smaller
+            low = float(np.min(sigma))
+            if self._sigma_min is None or low < self._sigma_min[0]:
+                self._sigma_min = (low, float(t[first]))
+        if run.has(T.GROUND_TRUTH_JOINTS):
+            self._has_measured = True
+            measured = measured_sigma_series(run)
+            if measured.size:
+                self._measured_min = _smaller(self._measured_min, float(np.min(measured)))
+        if run.has(T.SUPERVISOR_STATUS):        # 1 or 2 (the decoder checks): float32 exact
+            self._mode.append(run.series[T.SUPERVISOR_STATUS]["position"][:, 0].astype(
+                np.float32))
         u = run.series[T.ACTUATORS]["effort"]
         if u.shape[0]:
             ext = u if self._last_u is None else np.vstack([self._last_u[None], u])
@@ -313,21 +323,26 @@ class MetricsAccumulator:
         if self._events is None:
             raise RunError("metrics: no window of the run was added")
         info = self.info
-        t = _joined(self._t)
-        sigma = _joined(self._sigma)
-        sig: dict[str, Any] = {"min": float(np.min(sigma)) if sigma.size else None,
-                               "min_t": float(t[int(np.argmin(sigma))]) if sigma.size else None,
+        t = self._t[0] = _joined(self._t)                  # joined once, the parts freed
+        del self._t[1:]
+        low = self._sigma_min
+        sig: dict[str, Any] = {"min": low[0] if low else None, "min_t": low[1] if low else None,
                                "mode2_fraction": None, "mode_switches": None,
                                "sigma_min": info.get("sigma_min")}
-        if self._measured:
-            measured = _joined(self._measured)
-            sig["min_measured"] = float(np.min(measured)) if measured.size else None
-        mode = _joined(self._mode) if self._mode else None
+        if self._has_measured:
+            sig["min_measured"] = self._measured_min
+        mode = None
+        if self._mode:
+            mode = self._mode[0] = _joined(self._mode)
+            del self._mode[1:]
         if mode is not None:
             sig["mode2_fraction"] = float(np.mean(mode == 2.0))
             sig["mode_switches"] = int(np.count_nonzero(np.diff(mode) != 0.0))
             sig["activation"] = (info.get("activation") or {}).get("law", "switch")
-        du = _joined(self._du) if self._du else np.zeros(0)
+        du = np.zeros(0)
+        if self._du:
+            du = self._du[0] = _joined(self._du)
+            del self._du[1:]
         status = info.get("status", "unknown")
         rmse = {k: float(np.sqrt(self._sq[k] / self._count[k])) for k in self._sq}
         out = {

@@ -54,8 +54,8 @@ SKIPPED_TOPICS = frozenset({T.CLOCK, T.ODOMETRY, T.GROUND_TRUTH_ODOMETRY})
 """Checked and counted, not kept: no metric or figure reads them."""
 SINGLE_PASS_STEPS = 1 << 17
 """Runs of at most this many recorded steps (262 s at 2 ms) are read whole, in one pass."""
-WINDOW_STEPS = 1 << 16
-"""Steps per window of a longer run (:func:`iter_windows`)."""
+WINDOW_STEPS = 1 << 15
+"""Steps per window of a longer run (:func:`iter_windows`): about 32 MiB of decoded rows."""
 
 
 @dataclass(frozen=True)
@@ -408,6 +408,7 @@ def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
         hit = np.isin(common, st) if topic in GAPPED_TOPICS else np.ones(n, dtype=bool)
         if n:
             expected += np.add.reduceat(hit.astype(np.int64), starts)
+    del stamps, seen, st, hit                     # 8 bytes a step and topic: not kept
     foreign = dict(sorted(foreign.items()))
     if n == 0:                                    # no step of the run: one empty window
         yield RunData(info, common / 1e9,
