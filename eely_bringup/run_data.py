@@ -141,9 +141,33 @@ class StepSet:
             if k >= size:
                 grow = max(size, k + 1 - size)
                 self._bits = np.concatenate([self._bits, np.zeros(grow, dtype=bool)])
+                for far in [f for f in self._far if 0 <= f // self.h_ns < self._bits.size]:
+                    self._far.discard(far)        # now within the bitmap: kept there
+                    self._bits[far // self.h_ns] = True
             self._bits[k] = True
         else:
             self._far.add(stamp)
+
+    def __and__(self, other: StepSet) -> StepSet:
+        """The stamps in both sets (bitmaps and'ed: no stamp array built)."""
+        out = StepSet(self.h_ns, 1)
+        m = min(self._bits.size, other._bits.size)
+        out._bits = self._bits[:m] & other._bits[:m]
+        for stamp in (*self._far, *other._far):
+            if stamp in self and stamp in other:
+                out.add(stamp)
+        return out
+
+    def contains(self, stamps: np.ndarray) -> np.ndarray:
+        """Whether each of ``stamps`` (int64 [ns], on the grid) is in the set (bool array)."""
+        k = stamps // self.h_ns
+        near = (k >= 0) & (k < self._bits.size)
+        hit = np.zeros(stamps.size, dtype=bool)
+        hit[near] = self._bits[k[near]]
+        if self._far:
+            for i in np.flatnonzero(~near):
+                hit[i] = int(stamps[i]) in self._far
+        return hit
 
     def stamps(self) -> np.ndarray:
         """Every stamp of the set, ascending (int64 [ns])."""
@@ -399,16 +423,19 @@ def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
     if T.HEAD not in shapes:
         raise RunError(f"{bag}: no {T.HEAD} messages recorded")
     events = _events(kept)
-    stamps = {topic: seen[topic].stamps() for topic in shapes}
-    common = _common(stamps)
+    both = seen[T.HEAD]                           # the steps every per-step topic recorded,
+    for topic in shapes:                          # on the bitmaps (no stamp array per topic)
+        if topic not in GAPPED_TOPICS:
+            both = both & seen[topic]
+    common = both.stamps()
     n = common.size
     starts = np.arange(0, n, window)
     expected = np.zeros(starts.size, dtype=np.int64)
-    for topic, st in stamps.items():
-        hit = np.isin(common, st) if topic in GAPPED_TOPICS else np.ones(n, dtype=bool)
+    for topic in shapes:
+        hit = seen[topic].contains(common) if topic in GAPPED_TOPICS else np.ones(n, dtype=bool)
         if n:
             expected += np.add.reduceat(hit.astype(np.int64), starts)
-    del stamps, seen, st, hit                     # 8 bytes a step and topic: not kept
+    del seen, both, hit
     foreign = dict(sorted(foreign.items()))
     if n == 0:                                    # no step of the run: one empty window
         yield RunData(info, common / 1e9,

@@ -195,3 +195,16 @@ def test_step_set_is_a_set_of_stamps_on_the_grid():
         assert (k * h in steps) == (k * h in ref)
     assert all(stamp in steps for stamp in far)
     assert np.array_equal(steps.stamps(), np.array(sorted(ref), dtype=np.int64))
+    probe = np.array([k * h for k in range(-10, 6000)] + far, dtype=np.int64)
+    assert np.array_equal(steps.contains(probe), np.array([s in ref for s in probe]))
+    late = StepSet(h, capacity=4)                 # a far stamp the bitmap grows to cover
+    late.add((1 << 21) * h)
+    for k in range(0, (1 << 21) + 5, 1 << 18):
+        late.add(k * h)
+    assert (1 << 21) * h in late and late._far == set()
+    other = StepSet(h, capacity=4)
+    for k in (3, 7, 4000, -2):
+        other.add(k * h)
+    both = steps & other
+    assert np.array_equal(both.stamps(), np.array(sorted(ref & {3 * h, 7 * h, 4000 * h, -2 * h}),
+                                                  dtype=np.int64))
