@@ -21,7 +21,7 @@ may miss a step: NaN there).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -344,13 +344,16 @@ def _events(cols: Mapping[str, _Columns]) -> dict[str, dict[str, np.ndarray]]:
     return events
 
 
-def _common(stamps: Mapping[str, np.ndarray]) -> np.ndarray:
-    """The steps every per-step topic recorded (ascending stamps [ns])."""
-    common = stamps[T.HEAD]
-    for topic, st in stamps.items():
+def _common(seen: Mapping[str, StepSet], topics: Iterable[str]) -> np.ndarray:
+    """The steps every per-step topic of ``topics`` recorded (ascending stamps [ns]).
+
+    On the step bitmaps (and'ed): no stamp array per topic is built.
+    """
+    both = seen[T.HEAD]
+    for topic in topics:
         if topic not in GAPPED_TOPICS:
-            common = np.intersect1d(common, st)
-    return common
+            both = both & seen[topic]
+    return both.stamps()
 
 
 def load_run(run_dir: str | Path | MemoryBag) -> RunData:
@@ -358,7 +361,9 @@ def load_run(run_dir: str | Path | MemoryBag) -> RunData:
     bag, info = run_description(run_dir)
     cols: dict[str, _Columns] = {}
     foreign: dict[str, int] = {}
-    for topic, stamp, vals in messages_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS):
+    seen: dict[str, StepSet] = {}
+    for topic, stamp, vals in messages_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS,
+                                              seen=seen):
         if vals is None:                          # checked and counted, not decoded
             continue
         c = cols.get(topic)
@@ -369,7 +374,7 @@ def load_run(run_dir: str | Path | MemoryBag) -> RunData:
         raise RunError(f"{bag}: no {T.HEAD} messages recorded")
     events = _events(cols)
     steps = {topic: c for topic, c in cols.items() if topic not in EVENT_TOPICS}
-    common = _common({topic: c.stamps for topic, c in steps.items()})
+    common = _common(seen, steps)
     series: dict[str, dict[str, np.ndarray]] = {}
     for topic, c in steps.items():
         st = c.stamps                             # in arrival order: sort, then align
@@ -423,11 +428,7 @@ def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
     if T.HEAD not in shapes:
         raise RunError(f"{bag}: no {T.HEAD} messages recorded")
     events = _events(kept)
-    both = seen[T.HEAD]                           # the steps every per-step topic recorded,
-    for topic in shapes:                          # on the bitmaps (no stamp array per topic)
-        if topic not in GAPPED_TOPICS:
-            both = both & seen[topic]
-    common = both.stamps()
+    common = _common(seen, shapes)
     n = common.size
     starts = np.arange(0, n, window)
     expected = np.zeros(starts.size, dtype=np.int64)
@@ -435,7 +436,7 @@ def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
         hit = seen[topic].contains(common) if topic in GAPPED_TOPICS else np.ones(n, dtype=bool)
         if n:
             expected += np.add.reduceat(hit.astype(np.int64), starts)
-    del seen, both, hit
+    del seen, hit
     foreign = dict(sorted(foreign.items()))
     if n == 0:                                    # no step of the run: one empty window
         yield RunData(info, common / 1e9,
