@@ -32,14 +32,19 @@ from eely_bringup.errors import RunError
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import MemoryBag, read_messages, read_run_info
-from eely_msgs_py.cdr import header_stamp_ns
+from eely_msgs_py.cdr import header_stamp_ns, header_stamps
 from eely_msgs_py.codec import (
     DECODED,
+    command_rows,
     decode_command,
     decode_joints,
     decode_odometry,
     decode_reference,
     decode_supervisor,
+    joints_rows,
+    odometry_rows,
+    reference_rows,
+    supervisor_rows,
 )
 from eely_msgs_py.errors import MessageError
 from eely_msgs_py.validation import InputLimits
@@ -139,14 +144,33 @@ class StepSet:
         size = self._bits.size
         if 0 <= k < size + (1 << 20):             # at most 1 MiB more for any stamp
             if k >= size:
-                grow = max(size, k + 1 - size)
-                self._bits = np.concatenate([self._bits, np.zeros(grow, dtype=bool)])
-                for far in [f for f in self._far if 0 <= f // self.h_ns < self._bits.size]:
-                    self._far.discard(far)        # now within the bitmap: kept there
-                    self._bits[far // self.h_ns] = True
+                self._grow(k)
             self._bits[k] = True
         else:
             self._far.add(stamp)
+
+    def add_many(self, stamps: np.ndarray) -> None:
+        """Add stamps on the grid (int64 [ns]): the set :meth:`add` of each would give."""
+        if stamps.size == 0:
+            return
+        k = stamps // self.h_ns
+        top = int(k.max())
+        if int(k.min()) >= 0 and top < self._bits.size + (1 << 20):
+            if top >= self._bits.size:
+                self._grow(top)
+            self._bits[k] = True
+            return
+        for stamp in sorted(stamps.tolist()):     # far stamps among them: one by one
+            self.add(int(stamp))
+
+    def _grow(self, k: int) -> None:
+        """Extend the bitmap past step ``k`` (at least doubling it)."""
+        size = self._bits.size
+        grow = max(size, k + 1 - size)
+        self._bits = np.concatenate([self._bits, np.zeros(grow, dtype=bool)])
+        for far in [f for f in self._far if 0 <= f // self.h_ns < self._bits.size]:
+            self._far.discard(far)                # now within the bitmap: kept there
+            self._bits[far // self.h_ns] = True
 
     def __and__(self, other: StepSet) -> StepSet:
         """The stamps in both sets (bitmaps and'ed: no stamp array built)."""
@@ -198,14 +222,9 @@ def messages_of_run(bag: Path | MemoryBag, info: dict[str, Any],
     msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
     h_ns = step_ns(info)
     seen = {} if seen is None else seen
-    legacy = {T.SIM_STATUS: _legacy_status_template(T.SIM_STATUS, T.LEGACY_SIM_STATUS_NAMES),
-              T.SUPERVISOR_STATUS: _legacy_status_template(T.SUPERVISOR_STATUS,
-                                                           T.LEGACY_SUPERVISOR_NAMES)}
+    legacy = _legacy_templates()
     counts = foreign if foreign is not None else {}
-    wanted = topics or set(T.TOPIC_TYPES)
-    source = (bag.messages(wanted) if isinstance(bag, MemoryBag)
-              else read_messages(bag, wanted))
-    for topic, _, data in source:
+    for topic, _, data in _source(bag, topics):
         template = msgs.templates[topic]
         old = legacy.get(topic)
         if old is not None and not template.matches(data) and old.matches(data):
@@ -219,11 +238,168 @@ def messages_of_run(bag: Path | MemoryBag, info: dict[str, Any],
             continue
         stamp, vals = got
         stamps.add(stamp)
-        if template is old:                        # the same columns and the new one:
-            pos = np.asarray(vals["position"])     # no foreign publishers counted, the
-            new = float(pos[0] == 2.0) if topic == T.SUPERVISOR_STATUS else 0.0  # switch
-            vals["position"] = np.append(pos, new)
+        if template is old:
+            _with_last_entry(topic, vals)
         yield topic, stamp, None if topic in decode_skip else vals
+
+
+def _source(bag: Path | MemoryBag, topics: set[str] | None
+            ) -> Iterable[tuple[str, int, bytes | memoryview]]:
+    wanted = topics or set(T.TOPIC_TYPES)
+    return bag.messages(wanted) if isinstance(bag, MemoryBag) else read_messages(bag, wanted)
+
+
+def _legacy_templates() -> dict[str, Any]:
+    return {T.SIM_STATUS: _legacy_status_template(T.SIM_STATUS, T.LEGACY_SIM_STATUS_NAMES),
+            T.SUPERVISOR_STATUS: _legacy_status_template(T.SUPERVISOR_STATUS,
+                                                         T.LEGACY_SUPERVISOR_NAMES)}
+
+
+def _with_last_entry(topic: str, vals: dict[str, Any]) -> None:
+    """Give a legacy status's values the entry it lacks (the run's columns).
+
+    A supervisor's activation is its switch's; a simulator's foreign-publisher count 0.
+    """
+    pos = np.asarray(vals["position"])
+    new = float(pos[0] == 2.0) if topic == T.SUPERVISOR_STATUS else 0.0
+    vals["position"] = np.append(pos, new)
+
+
+BATCH_MESSAGES = 2048
+"""Messages of one topic :func:`batches_of_run` checks and decodes at once."""
+
+
+def batches_of_run(bag: Path | MemoryBag, info: dict[str, Any],
+                   foreign: dict[str, int] | None = None,
+                   topics: set[str] | None = None, decode_skip: frozenset[str] = frozenset(),
+                   seen: dict[str, StepSet] | None = None, batch: int = BATCH_MESSAGES
+                   ) -> Iterator[tuple[str, np.ndarray, dict[str, np.ndarray] | None]]:
+    """:func:`messages_of_run`'s messages a topic's batch at a time: ``(topic, stamps, values)``.
+
+    The same messages with the same values, foreign counts and stamps seen; ``stamps``
+    (n,) int64 [ns] and each slot's values (n, ...) in the topic's arrival order (the
+    topics' batches are not in log-time order with each other: each topic's messages are
+    gathered ``batch`` at a time). A message in the run's own layout is checked and decoded
+    with its batch as arrays (:meth:`~eely_msgs_py.cdr.CdrTemplate.decode_rows`, the
+    contract's row checks ``codec.*_rows``); any other (another serializer's bytes, a
+    status from before its last entry, a quaternion norm at a bound) is checked alone, as
+    :func:`messages_of_run` does. Reads the bag once, streaming.
+    """
+    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
+    h_ns = step_ns(info)
+    seen = {} if seen is None else seen
+    legacy = _legacy_templates()
+    counts = foreign if foreign is not None else {}
+    pending: dict[str, list[bytes | memoryview]] = {}
+
+    def flush(topic: str, datas: list[bytes | memoryview]
+              ) -> tuple[str, np.ndarray, dict[str, np.ndarray] | None] | None:
+        stamps = seen.get(topic)
+        if stamps is None:
+            stamps = seen[topic] = StepSet(h_ns)
+        got = _batch_of_run(msgs, topic, datas, h_ns, stamps, legacy.get(topic),
+                            topic not in decode_skip)
+        if got[0].size < len(datas):
+            counts[topic] = counts.get(topic, 0) + len(datas) - got[0].size
+        if not got[0].size:
+            return None
+        return topic, got[0], None if topic in decode_skip else got[1]
+
+    for topic, _, data in _source(bag, topics):
+        datas = pending.get(topic)
+        if datas is None:
+            datas = pending[topic] = []
+        datas.append(data)
+        if len(datas) >= batch:
+            del pending[topic]
+            out = flush(topic, datas)
+            if out is not None:
+                yield out
+    for topic, datas in pending.items():
+        out = flush(topic, datas)
+        if out is not None:
+            yield out
+
+
+def _batch_of_run(msgs: RunMessages, topic: str, datas: Sequence[bytes | memoryview],
+                  h_ns: int, seen: StepSet, legacy: Any, values: bool
+                  ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Stamps and values of the messages of ``datas`` that belong to the run.
+
+    ``datas``: one topic's, in arrival order; ``seen`` gets the stamps (:func:`batches_of_run`).
+    """
+    template = msgs.templates[topic]
+    n = len(datas)
+    stamps = np.zeros(n, dtype=np.int64)
+    valid = np.zeros(n, dtype=bool)
+    lengths = np.fromiter(map(len, datas), dtype=np.int64, count=n)
+    slow = np.ones(n, dtype=bool)
+    groups: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
+    size = template.size
+    for length in np.unique(lengths[(lengths >= size) & (lengths <= size + 8)]).tolist():
+        idx = np.flatnonzero(lengths == length)
+        rows = np.frombuffer(b"".join([datas[i] for i in idx.tolist()]),
+                             dtype=np.uint8).reshape(idx.size, length)
+        ok, decoded = template.decode_rows(rows)
+        vals = {k: v for k, v in decoded.items() if k not in ("stamp", "clock")}
+        check = _ROW_VALIDATORS.get(topic)
+        if check is None:
+            good = np.ones(idx.size, dtype=bool)
+            for v in vals.values():
+                good &= np.isfinite(v).all(axis=1)
+            unsure = np.zeros(idx.size, dtype=bool)
+        else:
+            good, unsure = check(msgs, vals)
+        fast = ok & ~unsure                       # the rest: one by one, below
+        slow[idx[fast]] = False
+        valid[idx[fast]] = good[fast]
+        stamps[idx] = header_stamps(rows)
+        groups.append((idx[fast], {k: v[fast] for k, v in vals.items()}))
+    alone: dict[int, dict[str, np.ndarray]] = {}
+    for i in np.flatnonzero(slow).tolist():
+        data = datas[i]
+        used = template
+        if legacy is not None and not template.matches(data) and legacy.matches(data):
+            used = legacy                         # a bag from before the last entry
+        if not used.matches(data):
+            continue
+        stamp = header_stamp_ns(data)
+        if stamp % h_ns:
+            continue
+        got = _valid(msgs, topic, used, data, stamp, values)
+        if got is None:
+            continue
+        if used is legacy:
+            _with_last_entry(topic, got[1])
+        stamps[i], valid[i], alone[i] = stamp, True, got[1]
+    cand = np.flatnonzero(valid & (stamps % h_ns == 0))
+    _, first = np.unique(stamps[cand], return_index=True)     # a stamp's first message
+    acc = cand[np.sort(first)]
+    acc = acc[~seen.contains(stamps[acc])]
+    seen.add_many(stamps[acc])
+    row = np.full(n, -1, dtype=np.int64)
+    row[acc] = np.arange(acc.size)
+    out: dict[str, np.ndarray] = {}
+    if not values:
+        return stamps[acc], out
+    for idx, vals in groups:
+        r = row[idx]
+        keep = r >= 0
+        for k, v in vals.items():
+            col = out.get(k)
+            if col is None:
+                col = out[k] = np.empty((acc.size, *v.shape[1:]), v.dtype)
+            col[r[keep]] = v[keep]
+    for i, vals in alone.items():
+        if row[i] < 0:
+            continue
+        for k, v in vals.items():
+            col = out.get(k)
+            if col is None:
+                a = np.asarray(v)
+                col = out[k] = np.empty((acc.size, *a.shape), a.dtype)
+            col[row[i]] = v
+    return stamps[acc], out
 
 
 def _legacy_status_template(topic: str, names: Sequence[str]) -> Any:
@@ -241,7 +417,7 @@ names, frames and unit quaternions decide what belongs to the run. A command bey
 simulator's limits (1000 N, 1000 N m) could never have been applied: it is not the run's."""
 
 
-def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int,
+def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes | memoryview, h_ns: int,
             seen: StepSet, values: bool = True) -> tuple[int, dict[str, np.ndarray]] | None:
     """Stamp and slot values (no time slot) of a message of the run; None if foreign.
 
@@ -255,16 +431,19 @@ def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes, h_ns: int
     stamp = header_stamp_ns(data)
     if stamp % h_ns or stamp in seen:
         return None
+    return _valid(msgs, topic, template, data, stamp, values)
+
+
+def _valid(msgs: RunMessages, topic: str, template: Any, data: bytes | memoryview, stamp: int,
+           values: bool = True) -> tuple[int, dict[str, np.ndarray]] | None:
+    """:func:`_of_run` of a message in ``template``'s layout, whatever stamps came before."""
     check = _VALIDATORS.get(topic)
-    if not values and check is not None:
-        try:
-            check(msgs, topic, data)
-        except MessageError:
-            return None
-        return stamp, {}
-    decoded = template.decode(data)
-    vals = {k: v for k, v in decoded.items() if k not in ("stamp", "clock")}
     try:
+        if not values and check is not None:
+            check(msgs, topic, data)
+            return stamp, {}
+        decoded = template.decode(data)            # a time out of range: not the run's
+        vals = {k: v for k, v in decoded.items() if k not in ("stamp", "clock")}
         if check is not None:                # the contract's decoder, told what it would
             check(msgs, topic, data,         # decode first when it is that template's
                   decoded if topic in DECODED and template is msgs.templates[topic] else None)
@@ -289,6 +468,25 @@ _VALIDATORS: dict[str, Any] = {
 is the template's decode of the message where :data:`~eely_msgs_py.codec.DECODED` allows."""
 
 
+def _all(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return valid, np.zeros(valid.size, dtype=bool)
+
+
+_ROW_VALIDATORS: dict[str, Any] = {
+    **{topic: (lambda m, v: odometry_rows(v["pose"], v["twist"], ANALYSIS_LIMITS))
+       for topic in (T.ODOMETRY, T.GROUND_TRUTH_ODOMETRY)},
+    **{topic: (lambda m, v: _all(joints_rows(v["position"], v["velocity"], ANALYSIS_LIMITS)))
+       for topic in (T.JOINTS, T.GROUND_TRUTH_JOINTS)},
+    T.ACTUATORS: lambda m, v: _all(command_rows(m, v["effort"], ANALYSIS_LIMITS)),
+    T.SUPERVISOR_STATUS: lambda m, v: _all(supervisor_rows(v["position"])),
+    **{topic: (lambda m, v: _all(reference_rows(v["positions"], v["velocities"],
+                                                v["accelerations"])))
+       for topic in T.REFERENCE_TOPICS.values()},
+}
+""":data:`_VALIDATORS` of many messages in the run's layout at once: ``(valid, unsure)``
+per row (an unsure row is asked of the decoder itself)."""
+
+
 class _Columns:
     """One topic's messages as they arrive: stamps and one growing array per slot."""
 
@@ -297,20 +495,22 @@ class _Columns:
         self._stamps = np.empty(1024, dtype=np.int64)
         self._slots: dict[str, np.ndarray] = {}
 
-    def append(self, stamp: int, vals: Mapping[str, Any]) -> None:
-        if self.n == self._stamps.size:
-            grow = self._stamps.size
+    def extend(self, stamps: np.ndarray, vals: Mapping[str, np.ndarray]) -> None:
+        """Append many messages: (m,) stamps, slot -> (m, ...) values."""
+        m = stamps.size
+        if self.n + m > self._stamps.size:
+            cap = max(2 * self._stamps.size, self.n + m)
+            grow = cap - self._stamps.size
             self._stamps = np.concatenate([self._stamps, np.empty(grow, np.int64)])
             self._slots = {k: np.concatenate([v, np.empty((grow, *v.shape[1:]), v.dtype)])
                            for k, v in self._slots.items()}
-        self._stamps[self.n] = stamp
+        self._stamps[self.n:self.n + m] = stamps
         for k, v in vals.items():
             col = self._slots.get(k)
             if col is None:
-                a = np.asarray(v)
-                col = self._slots[k] = np.empty((self._stamps.size, *a.shape), a.dtype)
-            col[self.n] = v
-        self.n += 1
+                col = self._slots[k] = np.empty((self._stamps.size, *v.shape[1:]), v.dtype)
+            col[self.n:self.n + m] = v
+        self.n += m
 
     @property
     def stamps(self) -> np.ndarray:
@@ -362,14 +562,14 @@ def load_run(run_dir: str | Path | MemoryBag) -> RunData:
     cols: dict[str, _Columns] = {}
     foreign: dict[str, int] = {}
     seen: dict[str, StepSet] = {}
-    for topic, stamp, vals in messages_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS,
+    for topic, stamps, vals in batches_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS,
                                               seen=seen):
         if vals is None:                          # checked and counted, not decoded
             continue
         c = cols.get(topic)
         if c is None:
             c = cols[topic] = _Columns()
-        c.append(stamp, vals)
+        c.extend(stamps, vals)
     if T.HEAD not in cols:
         raise RunError(f"{bag}: no {T.HEAD} messages recorded")
     events = _events(cols)
@@ -414,7 +614,7 @@ def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
     foreign: dict[str, int] = {}
     kept: dict[str, _Columns] = {}
     shapes: dict[str, dict[str, tuple[tuple[int, ...], np.dtype[Any]]]] = {}
-    for topic, stamp, vals in messages_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS,
+    for topic, stamps, vals in batches_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS,
                                               seen=seen):
         if vals is None:
             continue
@@ -422,9 +622,9 @@ def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
             c = kept.get(topic)
             if c is None:
                 c = kept[topic] = _Columns()
-            c.append(stamp, vals)
+            c.extend(stamps, vals)
         elif topic not in shapes:
-            shapes[topic] = {k: (np.shape(v), np.asarray(v).dtype) for k, v in vals.items()}
+            shapes[topic] = {k: (v.shape[1:], v.dtype) for k, v in vals.items()}
     if T.HEAD not in shapes:
         raise RunError(f"{bag}: no {T.HEAD} messages recorded")
     events = _events(kept)
@@ -455,26 +655,30 @@ def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
                          for k, (shape, dtype) in slots.items()}
                  for topic, slots in shapes.items()}, [0])
 
-    for topic, stamp, vals in messages_of_run(bag, info, topics=set(shapes)):
+    for topic, stamps, vals in batches_of_run(bag, info, topics=set(shapes)):
         if vals is None:
             continue
-        pos = int(np.searchsorted(common, stamp))
-        if pos >= n or common[pos] != stamp:
-            continue                              # a step not every topic recorded
-        w, row = divmod(pos, window)
-        got = open_.get(w)
-        if got is None:
-            got = open_[w] = new_window(w)
-        for k, v in vals.items():
-            got[0][topic][k][row] = v
-        got[1][0] += 1
-        if got[1][0] == expected[w]:
-            del open_[w]
-            t = common[w * window:(w + 1) * window] / 1e9
-            done[w] = RunData(info, t, got[0], events, foreign, Window(w * window, n, last_t))
-            while next_w in done:
-                yield done.pop(next_w)
-                next_w += 1
+        pos = np.minimum(np.searchsorted(common, stamps), n - 1)
+        src = np.flatnonzero(common[pos] == stamps)   # not: a step not every topic recorded
+        pos = pos[src]
+        ws = pos // window
+        for w in np.unique(ws).tolist():
+            sel = ws == w
+            rows, take = pos[sel] - w * window, src[sel]
+            got = open_.get(w)
+            if got is None:
+                got = open_[w] = new_window(w)
+            for k, v in vals.items():
+                got[0][topic][k][rows] = v[take]
+            got[1][0] += rows.size
+            if got[1][0] == expected[w]:
+                del open_[w]
+                t = common[w * window:(w + 1) * window] / 1e9
+                done[w] = RunData(info, t, got[0], events, foreign,
+                                  Window(w * window, n, last_t))
+        while next_w in done:
+            yield done.pop(next_w)
+            next_w += 1
     if next_w != starts.size:
         raise RunError(f"{bag}: the bag changed while it was read (window {next_w} of "
                        f"{starts.size} incomplete)")

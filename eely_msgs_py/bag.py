@@ -339,10 +339,17 @@ def _merge_chunks(fh: Any, summary: Any, topics: set[str] | None
         assert isinstance(item, ChunkIndex)
         fh.seek(item.chunk_start_offset + 1 + 8)
         chunk = Chunk.read(ReadDataStream(fh))
-        for i, (cid, t, data) in enumerate(_chunk_messages(chunk)):
-            topic = names.get(cid)
-            if topic is not None:
-                heapq.heappush(heap, (t, offset, i, (topic, data)))
+        got = [(t, offset, i, (names[cid], data))
+               for i, (cid, t, data) in enumerate(_chunk_messages(chunk)) if cid in names]
+        if not got:
+            continue
+        if (not heap or got[-1] < heap[0][:3]) and all(
+                a[0] <= b[0] for a, b in zip(got, got[1:], strict=False)):  # in order, first:
+            for t, _, _, (topic, data) in got:                # no need of the heap
+                yield topic, t, data
+            continue
+        for entry in got:
+            heapq.heappush(heap, entry)
 
 
 def _chunk_messages(chunk: Any) -> Iterator[tuple[int, int, bytes]]:

@@ -65,7 +65,8 @@ class CdrTemplate:
     # -- layout
     def _changed(self) -> None:
         """Forget what the codec caches of the layout (it is being built further)."""
-        for cache in ("_run_cache", "_constant_cache", "_image_cache", "_decode_cache"):
+        for cache in ("_run_cache", "_constant_cache", "_image_cache", "_decode_cache",
+                      "_bytes_cache"):
             self.__dict__.pop(cache, None)
 
     def _align(self, n: int) -> None:
@@ -247,6 +248,49 @@ class CdrTemplate:
                 out[name] = np.frombuffer(data, dtype="<f8", count=count, offset=offset)
         return out
 
+    def decode_rows(self, rows: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """:meth:`matches` and :meth:`decode` of many messages of one length at once.
+
+        Parameters
+        ----------
+        rows : (n, L) uint8, one message per row, ``size <= L <= size + 8``.
+
+        Returns
+        -------
+        ok : (n,) bool, the rows :meth:`decode` with ``check=True`` accepts (every constant
+            byte equal, every time with ``sec >= 0`` and ``nanosec < 1e9``).
+        values : slot -> (n,) int64 stamps [ns] or (n, count) float64 arrays (copies), the
+            same numbers :meth:`decode` gives for the rows that are ``ok``.
+        """
+        n, length = rows.shape
+        size = self._constants()[2]
+        if not size <= length <= size + 8:
+            raise MessageError(f"{self.name}: rows of {length} bytes, {size} to {size + 8} "
+                               f"expected")
+        index, expected = self._constant_bytes()
+        ok = (rows[:, index] == expected).all(axis=1)
+        out: dict[str, np.ndarray] = {}
+        for name, is_time, count, offset in self._decoding():
+            if is_time:
+                sec, nsec = _times(rows, offset)
+                ok &= (sec >= 0) & (nsec < _NS)
+                out[name] = sec * _NS + nsec
+            else:
+                out[name] = np.ascontiguousarray(
+                    rows[:, offset:offset + 8 * count]).view("<f8").astype(np.float64)
+        return ok, out
+
+    def _constant_bytes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Offsets and values of every constant byte (:meth:`_runs`; cached)."""
+        got = getattr(self, "_bytes_cache", None)
+        if got is None:
+            runs = self._runs()
+            index = np.concatenate([np.arange(a, b) for a, b, _ in runs]
+                                   or [np.empty(0, np.int64)]).astype(np.intp)
+            expected = np.frombuffer(b"".join(c for _, _, c in runs), dtype=np.uint8)
+            got = self._bytes_cache = (index, expected)
+        return got
+
     def _decoding(self) -> tuple[tuple[str, bool, int, int], ...]:
         """Per slot: name, whether a time, float count, byte offset (cached)."""
         got = getattr(self, "_decode_cache", None)
@@ -262,3 +306,17 @@ def header_stamp_ns(data: bytes | memoryview) -> int:
         raise MessageError(f"message of {len(data)} bytes has no stamp")
     sec, nsec = _TIME.unpack_from(data, 4)
     return int(sec) * _NS + int(nsec)
+
+
+def header_stamps(rows: np.ndarray) -> np.ndarray:
+    """:func:`header_stamp_ns` of every row of (n, L) uint8 messages (int64 [ns])."""
+    if rows.shape[1] < 12:
+        raise MessageError(f"messages of {rows.shape[1]} bytes have no stamp")
+    sec, nsec = _times(rows, 4)
+    return sec * _NS + nsec
+
+
+def _times(rows: np.ndarray, offset: int) -> tuple[np.ndarray, np.ndarray]:
+    """``sec`` (int32) and ``nanosec`` (uint32) of a Time at ``offset`` of each row, as int64."""
+    raw = np.ascontiguousarray(rows[:, offset:offset + 8])
+    return (raw.view("<i4")[:, 0].astype(np.int64), raw.view("<u4")[:, 1].astype(np.int64))

@@ -151,7 +151,6 @@ def _named_arrays(data: bytes | memoryview, topic: str, names: Sequence[str],
 # ---------------------------------------------------------------------- command
 
 @functools.lru_cache(maxsize=8)
-@functools.lru_cache(maxsize=8)
 def _command_bounds(n_t: int, n_q: int, limits: InputLimits) -> np.ndarray:
     return np.concatenate([np.full(n_t, limits.max_thrust), np.full(n_q, limits.max_torque)])
 
@@ -420,3 +419,66 @@ class StateAssembler:
         table.setdefault(stamp, half)                # the first valid half of a stamp stays
         for old in [s for s in table if s < stamp - self.max_wait_ns]:
             del table[old]                           # a half never matched
+
+
+# ---------------------------------------------------------------------- many at once
+
+def _rows_within(a: np.ndarray, limit: float | np.ndarray = math.inf) -> np.ndarray:
+    """Per row of (n, k) ``a``: finite and ``|v| <= limit`` throughout.
+
+    What :func:`~eely_msgs_py.validation.within`, then ``checked_array``, accept of a row.
+    """
+    return np.isfinite(a).all(axis=1) & (np.abs(a) <= limit).all(axis=1)
+
+
+def command_rows(msgs: RunMessages, effort: np.ndarray, limits: InputLimits = DEFAULT_LIMITS
+                 ) -> np.ndarray:
+    """Which rows of (n, n_u) ``effort`` :func:`decode_command` accepts (in the run's layout)."""
+    return _rows_within(effort, _command_bounds(len(msgs.thruster_names),
+                                                len(msgs.joint_names), limits))
+
+
+def joints_rows(position: np.ndarray, velocity: np.ndarray,
+                limits: InputLimits = DEFAULT_LIMITS) -> np.ndarray:
+    """Which rows of q, q_dot (n, n_q) :func:`decode_joints` accepts (in the run's layout)."""
+    return (_rows_within(position, limits.max_joint_angle)
+            & _rows_within(velocity, limits.max_speed))
+
+
+QUATERNION_MARGIN = 1e-9
+"""A quaternion norm this close to a bound of (0.5, 2) is left to :func:`decode_odometry`
+(:func:`odometry_rows` sums the squares in another order than its dot product)."""
+
+
+def odometry_rows(pose: np.ndarray, twist: np.ndarray, limits: InputLimits = DEFAULT_LIMITS
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Which rows :func:`decode_odometry` accepts: ``(valid, unsure)``.
+
+    ``pose`` (n, 7) ``[x, y, z, qx, qy, qz, qw]``, ``twist`` (n, 6), in the run's layout.
+    A row marked ``unsure`` (a norm within :data:`QUATERNION_MARGIN` of a bound) must be
+    asked of :func:`decode_odometry` itself.
+    """
+    quat = pose[:, 3:7]
+    valid = (_rows_within(pose[:, :3], limits.max_position) & _rows_within(quat)
+             & _rows_within(twist, limits.max_speed))
+    with np.errstate(over="ignore", invalid="ignore"):
+        norm = np.sqrt((quat * quat).sum(axis=1))
+    unsure = valid & ((np.abs(norm - 0.5) <= QUATERNION_MARGIN)
+                      | (np.abs(norm - 2.0) <= QUATERNION_MARGIN))
+    return valid & (norm > 0.5) & (norm < 2.0) & ~unsure, unsure
+
+
+def reference_rows(positions: np.ndarray, velocities: np.ndarray,
+                   accelerations: np.ndarray) -> np.ndarray:
+    """Which rows :func:`decode_reference` accepts (in the run's layout): finite ones."""
+    return _rows_within(positions) & _rows_within(velocities) & _rows_within(accelerations)
+
+
+def supervisor_rows(position: np.ndarray) -> np.ndarray:
+    """Which rows of (n, 8) ``position`` :func:`decode_supervisor` accepts (the run's layout).
+
+    Finite, mode 1 or 2, activation in [0, 1] and above 0 exactly in mode 2.
+    """
+    mode, act = position[:, 0], position[:, 7]
+    return (_rows_within(position) & ((mode == 1.0) | (mode == 2.0))
+            & (act >= 0.0) & (act <= 1.0) & ((act > 0.0) == (mode == 2.0)))

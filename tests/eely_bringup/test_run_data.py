@@ -3,6 +3,7 @@
 import gc
 import json
 import math
+import struct
 import weakref
 
 import numpy as np
@@ -10,7 +11,13 @@ import pytest
 
 from eely_bringup.analysis import MetricsAccumulator, compute_metrics, measure_run
 from eely_bringup.errors import RunError
-from eely_bringup.run_data import StepSet, iter_windows, load_run
+from eely_bringup.run_data import (
+    StepSet,
+    batches_of_run,
+    iter_windows,
+    load_run,
+    messages_of_run,
+)
 from eely_bringup.runner import build_run, run_to_directory
 from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
@@ -208,3 +215,116 @@ def test_step_set_is_a_set_of_stamps_on_the_grid():
     both = steps & other
     assert np.array_equal(both.stamps(), np.array(sorted(ref & {3 * h, 7 * h, 4000 * h, -2 * h}),
                                                   dtype=np.int64))
+    many = StepSet(h, capacity=4)                 # many at once: the same set
+    for chunk in np.array_split(np.array(sorted(ref, key=lambda s: (s % 7, s))), 9):
+        many.add_many(chunk.astype(np.int64))
+    assert np.array_equal(many.stamps(), steps.stamps())
+    assert many._bits.size < 20_000 and many._far == {s for s in far if not 0 <= s < (1 << 20) * h}
+
+
+def _hostile(msgs, rng, topic, stamp, data):
+    """Messages a foreign or broken publisher could put beside one of the run's."""
+    tpl = msgs.templates[topic]
+    vals = tpl.decode(data)
+    names = list(vals)
+
+    def with_(name, k, value):
+        new = {n: (np.array(v) if isinstance(v, np.ndarray) else v) for n, v in vals.items()}
+        new[name][k] = value
+        return tpl.encode(*(new[n] for n in names))
+
+    out = []
+    floats = [n for n in names if isinstance(vals[n], np.ndarray) and vals[n].size]
+    if floats:
+        name = floats[rng.integers(len(floats))]
+        k = int(rng.integers(vals[name].size))
+        bad = [np.nan, np.inf, -1e301, 2000.0, 0.5 * vals[name][k], 1e-300][rng.integers(6)]
+        out.append(with_(name, k, bad))                     # a value: finite, huge, NaN
+        out.append(with_(name, k, vals[name][k] + 1.0))     # the same stamp, other values
+    b = bytearray(data)
+    i = int(rng.integers(4, len(b)))
+    b[i] ^= 0xFF
+    out.append(bytes(b))                                    # a byte of the layout, or a value
+    out.append(data + bytes(int(rng.choice([4, 8, 9]))))    # trailing bytes: 8 allowed
+    sec, nsec = divmod(stamp, 1_000_000_000)
+    if sec:
+        out.append(data[:4] + struct.pack("<iI", sec - 1, nsec + 1_000_000_000) + data[12:])
+    out.append(data[:4] + struct.pack("<iI", -3, 0) + data[12:])       # before the run
+    out.append(data[:4] + struct.pack("<iI", 10**6, 0) + data[12:])    # far past the bitmap
+    out.append(data[:4] + struct.pack("<iI", sec, nsec + 1) + data[12:])  # off the grid
+    if topic in (T.ODOMETRY, T.GROUND_TRUTH_ODOMETRY):
+        pose = np.array(vals["pose"])
+        q = pose[3:7] / np.linalg.norm(pose[3:7])
+        for norm in (0.5, 0.5 * (1 + 1e-15), 0.5 * (1 - 1e-15), 2.0, 2.0 * (1 - 1e-15),
+                     0.49, 2.01, 1.0 + 1e-11):
+            pose[3:7] = q * norm
+            out.append(tpl.encode(*({**vals, "pose": pose}[n] for n in names)))
+    if topic == T.SUPERVISOR_STATUS:
+        pos = np.array(vals["position"])
+        for mode, act in ((3.0, 0.0), (1.0, 0.5), (2.0, 0.0), (2.0, 1.5), (2.0, 0.25)):
+            pos[0], pos[7] = mode, act
+            out.append(tpl.encode(*({**vals, "position": pos}[n] for n in names)))
+    rng.shuffle(out)
+    return out
+
+
+def _per_topic(items):
+    got = {}
+    for topic, stamps, vals in items:
+        s, v = got.setdefault(topic, ([], []))
+        s.append(stamps)
+        v.append(vals)
+    return got
+
+
+def test_batches_are_the_messages_of_the_run_one_by_one(dirty):
+    """The batch reader (row checks on arrays) against the one-message reader (the
+    contract's decoders), on every kind of message a broken or foreign publisher sends:
+    the same messages with the same values, foreign counts and stamps seen."""
+    from eely_bringup.run_data import EVENT_TOPICS, _legacy_status_template
+
+    info = read_run_info(dirty / "dirty" / "bag")
+    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
+    legacy = _legacy_status_template(T.SUPERVISOR_STATUS, T.LEGACY_SUPERVISOR_NAMES)
+    rng = np.random.default_rng(15)
+    mem = MemoryBag()
+    mem.add_run_info(info)
+    for topic, stamp, data in read_messages(dirty / "dirty" / "bag"):
+        if stamp > 1_500_000_000:
+            break
+        extra = _hostile(msgs, rng, topic, stamp, data) if rng.random() < 0.3 else []
+        if topic == T.SUPERVISOR_STATUS and rng.random() < 0.3:
+            pos = msgs.templates[topic].decode(data)["position"]
+            extra.append(legacy.encode(stamp, pos[:7]))           # before ``activation``
+        if rng.random() < 0.5:
+            extra.insert(0, data)
+        else:
+            extra.append(data)
+        for d in extra:
+            mem.write(topic, stamp, d)
+    skip = frozenset({T.ODOMETRY, T.CLOCK})
+    one_seen, one_foreign = {}, {}
+    one = {}
+    for topic, stamp, vals in messages_of_run(mem, info, one_foreign, decode_skip=skip,
+                                              seen=one_seen):
+        s, v = one.setdefault(topic, ([], []))
+        s.append(stamp)
+        v.append(vals)
+    assert sum(one_foreign.values()) > 2000 and set(one_foreign) >= set(one) - EVENT_TOPICS
+    for batch in (1, 5, 2048):
+        seen, foreign = {}, {}
+        got = _per_topic(batches_of_run(mem, info, foreign, decode_skip=skip, seen=seen,
+                                        batch=batch))
+        assert foreign == one_foreign, batch
+        assert got.keys() == one.keys()
+        assert {t: s.stamps().tolist() for t, s in seen.items()} == \
+            {t: s.stamps().tolist() for t, s in one_seen.items()}
+        for topic, (stamps, vals) in one.items():
+            assert np.concatenate(got[topic][0]).tolist() == stamps, (topic, batch)
+            if topic in skip:
+                assert all(v is None for v in got[topic][1]) and all(v is None for v in vals)
+                continue
+            for k in vals[0]:
+                whole = np.concatenate([v[k] for v in got[topic][1]])
+                assert whole.dtype == np.float64
+                assert np.array_equal(whole, np.array([v[k] for v in vals]), equal_nan=True), k

@@ -115,3 +115,38 @@ def test_encodings_are_independent_copies(msgs):
     assert all(second[t] != first[t] for t in first)          # new stamps, new values
     with pytest.raises(MessageError, match="effort: expected 15 values, got 3"):
         msgs.actuators(0, np.zeros(3))
+
+
+def test_decode_rows_is_matches_and_decode_of_each_row(msgs):
+    """The array codec of many messages against the one-message codec, every topic, with
+    bytes flipped anywhere (layout, values, stamps) and up to 8 trailing bytes."""
+    rng = np.random.default_rng(3)
+    for topic, template in msgs.templates.items():
+        datas = []
+        for k in range(60):
+            data = bytearray(_all(msgs, rng, 2_000_000 * k + 10**9 * int(rng.integers(3)))[1]
+                             [topic])
+            for _ in range(int(rng.integers(3))):
+                data[int(rng.integers(len(data)))] ^= int(rng.integers(1, 256))
+            datas.append(bytes(data))
+        for extra in (0, 4, 8):
+            rows = np.frombuffer(b"".join(d + bytes(extra) for d in datas),
+                                 dtype=np.uint8).reshape(len(datas), -1)
+            ok, values = template.decode_rows(rows)
+            assert 0 < ok.sum() < len(datas), topic          # some broken, some not
+            for i, data in enumerate(datas):
+                data = data + bytes(extra)
+                try:
+                    one = template.decode(data, check=True)
+                except MessageError:
+                    one = None
+                assert ok[i] == (one is not None), (topic, i)
+                if one is None:
+                    continue
+                for name, v in one.items():
+                    if isinstance(v, int):
+                        assert values[name][i] == v
+                    else:
+                        assert np.array_equal(values[name][i], v, equal_nan=True)
+        with pytest.raises(MessageError, match=topic):
+            template.decode_rows(np.zeros((2, template.size + 9), dtype=np.uint8))
