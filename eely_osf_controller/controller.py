@@ -24,7 +24,13 @@ from eely_osf_controller.allocation import (
     consistent_force_map,
 )
 from eely_osf_controller.errors import ControllerError
-from eely_osf_controller.fused import KIND_CODES, LAW_CODES, sliding_mode_step
+from eely_osf_controller.fused import (
+    KIND_CODES,
+    LAW_CODES,
+    sliding_mode_step,
+    stacked_terms_and_model,
+    torque_and_allocation,
+)
 from eely_osf_controller.gains import Gains
 from eely_osf_controller.laws import LAW_CLASSES, LAWS, ControlLaw, LawInputs
 from eely_osf_controller.operational_space import (
@@ -129,11 +135,11 @@ class OSFController:
         self._layout = model.layout
         self._all_on = (True,) * len(self.tasks)
         self._kinds = np.array([KIND_CODES[t.kind] for t in self.tasks], dtype=np.int64)
-        self.fused = law in LAW_CODES and self.allocator.method == "dls" \
+        self.fused = (law in LAW_CODES or law == "pid") and self.allocator.method == "dls" \
             and not self.allocator.adaptive
-        """Whether a switched step goes through one compiled call (:mod:`.fused`): the STA and
-        GSTA laws with the fixed-damping DLS allocation. Set it False for the general path
-        (the same results, bit for bit)."""
+        """Whether a switched step goes through compiled calls (:mod:`.fused`): every law
+        with the fixed-damping DLS allocation (STA, GSTA: one call; PID: two). Set it False
+        for the general path (the same results, bit for bit)."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, law: str, gains: Gains,
@@ -291,7 +297,12 @@ class OSFController:
 
     def _fused_step(self, stamp_ns: int, x: np.ndarray, references: Mapping[str, FilterOutput],
                     flags: tuple[bool, ...], ev: ModelEvaluation, dt: float) -> ControlOutput:
-        """:meth:`step`'s switched path in one kernel call (:func:`.fused.sliding_mode_step`)."""
+        """:meth:`step`'s switched path in compiled calls (:mod:`.fused`).
+
+        STA and GSTA: one call (:func:`.fused.sliding_mode_step`). PID: the task terms and
+        the operational-space quantities in one call, the law's model terms and force in
+        numpy as on the general path, the torque and the allocation in another call.
+        """
         lay = self._layout
         zeta = x[lay.zeta]
         for task in self.tasks:
@@ -309,26 +320,36 @@ class OSFController:
         else:
             pattern = 2
             rows, splits, k_dis = self._pattern(flags)
-        st = self.law.state
-        g = self.law.gains
-        if self.law_name == "sta":
-            gains = (g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"])
-            s0, s1 = st["alpha"], st["v"]
-        else:
-            gains = (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY)
-            s0, s1 = st["z"], _EMPTY
         hv, hr, ha = (head.value, head.rate, head.accel) if head is not None else _NO_REF
         jv, jr, ja = (joints.value, joints.rate, joints.accel) if joints is not None else _NO_REF
         sv, sr, sa = ((float(sig.value[0]), float(sig.rate[0]), float(sig.accel[0]))
                       if sig is not None else (0.0, 0.0, 0.0))
+        terms = (self._kinds, self.offsets, zeta, x[lay.q], x[lay.q_dot], ev.head_position,
+                 ev.head_rotation, ev.J_h, ev.J_h_dot, ev.sigma, ev.J_sigma, sigma_dot, jsd,
+                 hv, hr, ha, jv, jr, ja, sv, sr, sa)
         alloc = self.allocator
-        u, tau, e, e_dot, residual, n_sat, inside = sliding_mode_step(
-            self._kinds, self.offsets, zeta, x[lay.q], x[lay.q_dot], ev.head_position,
-            ev.head_rotation, ev.J_h, ev.J_h_dot, ev.sigma, ev.J_sigma, sigma_dot, jsd,
-            hv, hr, ha, jv, jr, ja, sv, sr, sa, LAW_CODES[self.law_name], gains[0], gains[1],
-            gains[2], gains[3], gains[4], s0, s1, dt, ev.M, pattern, rows, splits, k_dis,
-            self.k_dis, ev.B, alloc.damping, alloc.threshold, alloc.lower, alloc.upper,
-            alloc.no_map(ev.B.shape[0]))
+        allocation = (self.k_dis, ev.B, alloc.damping, alloc.threshold, alloc.lower,
+                      alloc.upper, alloc.no_map(ev.B.shape[0]))
+        if self.law_name == "pid":
+            e, e_dot, jac, h, minv, lam, own, aug = stacked_terms_and_model(*terms, ev.M)
+            jmn = jac @ (minv @ (ev.c + ev.d + ev.g))                  # as on the general
+            all_rows = self._pattern(self._all_on)[0]                  # path: numpy's BLAS
+            force = self.law.force(LawInputs(all_rows, e, e_dot, h, lam, jmn, dt))
+            u, tau, residual, n_sat, inside = torque_and_allocation(
+                jac, self.offsets, force, zeta, ev.M, pattern, own, aug, rows, splits, k_dis,
+                *allocation)
+        else:
+            st = self.law.state
+            g = self.law.gains
+            if self.law_name == "sta":
+                gains = (g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"])
+                s0, s1 = st["alpha"], st["v"]
+            else:
+                gains = (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY)
+                s0, s1 = st["z"], _EMPTY
+            u, tau, e, e_dot, residual, n_sat, inside = sliding_mode_step(
+                *terms, LAW_CODES[self.law_name], gains[0], gains[1], gains[2], gains[3],
+                gains[4], s0, s1, dt, ev.M, pattern, rows, splits, k_dis, *allocation)
         self._last_ns = stamp_ns
         result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
                                   1.0)

@@ -31,6 +31,107 @@ LAW_CODES = {"sta": 1, "gsta": 2}
 
 
 @kernel
+def stacked_terms(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
+                  q: np.ndarray, qd: np.ndarray, t_h: np.ndarray, r_h: np.ndarray,
+                  j_h: np.ndarray, j_h_dot: np.ndarray, sigma: float,
+                  j_sigma: np.ndarray, js_zeta: float, jsd_zeta: float,
+                  head_v: np.ndarray, head_r: np.ndarray, head_a: np.ndarray,
+                  joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray,
+                  sig_v: float, sig_r: float, sig_a: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every task's ``(e, e_dot, J, h)`` stacked in priority order [6.8]-[6.19].
+
+    Parameters as :func:`sliding_mode_step`'s of the same names.
+    """
+    n_z = zeta.shape[0]
+    k = kinds.shape[0]
+    m = offsets[k]
+    e_all = np.empty(m)
+    e_dot_all = np.empty(m)
+    jac = np.zeros((m, n_z))
+    h = np.empty(m)
+    for i in range(k):
+        a, z = offsets[i], offsets[i + 1]
+        if kinds[i] == 0:
+            p_d, w_d, w_dot_d = orientation_reference(head_v[3:6], head_r[3:6], head_a[3:6])
+            e, e_dot, jac_i, h_i = head_task_terms(t_h, r_h, j_h, j_h_dot, zeta,
+                                                   head_v[0:3], head_r[0:3], head_a[0:3],
+                                                   p_d, w_d, w_dot_d)
+            e_all[a:z] = e
+            e_dot_all[a:z] = e_dot
+            jac[a:z] = jac_i
+            h[a:z] = h_i
+        elif kinds[i] == 1:
+            n_q = q.shape[0]
+            e_all[a:z] = q - joint_v
+            e_dot_all[a:z] = qd - joint_r
+            for j in range(n_q):
+                jac[a + j, 6 + j] = 1.0
+            h[a:z] = -joint_a
+        else:
+            e_all[a] = sigma - sig_v
+            e_dot_all[a] = js_zeta - sig_r
+            jac[a] = j_sigma
+            h[a] = jsd_zeta - sig_a
+    return e_all, e_dot_all, jac, h
+
+
+@kernel
+def stacked_terms_and_model(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
+                            q: np.ndarray, qd: np.ndarray, t_h: np.ndarray, r_h: np.ndarray,
+                            j_h: np.ndarray, j_h_dot: np.ndarray, sigma: float,
+                            j_sigma: np.ndarray, js_zeta: float, jsd_zeta: float,
+                            head_v: np.ndarray, head_r: np.ndarray, head_a: np.ndarray,
+                            joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray,
+                            sig_v: float, sig_r: float, sig_a: float, mass: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                       np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`stacked_terms`, then the operational-space quantities of every task.
+
+    ``(e, e_dot, J, h, M^-1, M_x, own, aug)``: what the PID's model terms [8.1] need and
+    the torque of every task active uses (:func:`operational_space`).
+    """
+    e_all, e_dot_all, jac, h = stacked_terms(
+        kinds, offsets, zeta, q, qd, t_h, r_h, j_h, j_h_dot, sigma, j_sigma, js_zeta,
+        jsd_zeta, head_v, head_r, head_a, joint_v, joint_r, joint_a, sig_v, sig_r, sig_a)
+    minv, lam, own, aug = operational_space(mass, jac, offsets)
+    return e_all, e_dot_all, jac, h, minv, lam, own, aug
+
+
+@kernel
+def torque_and_allocation(jac: np.ndarray, offsets: np.ndarray, f: np.ndarray,
+                          zeta: np.ndarray, mass: np.ndarray, pattern: int,
+                          own_all: np.ndarray, aug_all: np.ndarray, rows_on: np.ndarray,
+                          splits_on: np.ndarray, k_dis_on: np.ndarray, k_dis_all: np.ndarray,
+                          b: np.ndarray, damping: float, threshold: float,
+                          lower: np.ndarray, upper: np.ndarray, no_map: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray, float, int, bool]:
+    """``(u, tau, residual, saturated, inside)`` from the stacked task forces ``f`` [3.18].
+
+    ``pattern``: 0 every task active (``own_all``, ``aug_all`` its projectors, computed
+    here when empty), 1 none, 2 those of ``rows_on``, ``splits_on``, ``k_dis_on``.
+    The other parameters as :func:`sliding_mode_step`'s.
+    """
+    n_z = zeta.shape[0]
+    if pattern == 0 and own_all.shape[0] == 0:
+        _, _, own, aug = operational_space(mass, jac, offsets)
+        parts = compose_torque_parts(jac, offsets, f, own, aug, k_dis_all, zeta)
+    elif pattern == 0:
+        parts = compose_torque_parts(jac, offsets, f, own_all, aug_all, k_dis_all, zeta)
+    elif pattern == 1:
+        parts = np.zeros((1, n_z))
+    else:
+        jac_on = np.ascontiguousarray(jac[rows_on])
+        _, _, own_on, aug_on = operational_space(mass, jac_on, splits_on)
+        parts = compose_torque_parts(jac_on, splits_on, f[rows_on], own_on, aug_on,
+                                     k_dis_on, zeta)
+    tau = sum_parts(parts)
+    u = unconstrained(b, tau, damping, threshold, False, no_map)
+    residual, n_sat, inside = allocation_report(b, u, tau, lower, upper)
+    return u, tau, residual, n_sat, inside
+
+
+@kernel
 def sliding_mode_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
                       q: np.ndarray, qd: np.ndarray, t_h: np.ndarray, r_h: np.ndarray,
                       j_h: np.ndarray, j_h_dot: np.ndarray, sigma: float,
@@ -64,36 +165,9 @@ def sliding_mode_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
         ``k_dis_on``; ``k_dis_all`` the damping gains of every task.
     b, damping, threshold, lower, upper, no_map : the DLS allocation and its limits.
     """
-    n_z = zeta.shape[0]
-    k = kinds.shape[0]
-    m = offsets[k]
-    e_all = np.empty(m)
-    e_dot_all = np.empty(m)
-    jac = np.zeros((m, n_z))
-    h = np.empty(m)
-    for i in range(k):                                         # the task terms [6.8]-[6.19]
-        a, z = offsets[i], offsets[i + 1]
-        if kinds[i] == 0:
-            p_d, w_d, w_dot_d = orientation_reference(head_v[3:6], head_r[3:6], head_a[3:6])
-            e, e_dot, jac_i, h_i = head_task_terms(t_h, r_h, j_h, j_h_dot, zeta,
-                                                   head_v[0:3], head_r[0:3], head_a[0:3],
-                                                   p_d, w_d, w_dot_d)
-            e_all[a:z] = e
-            e_dot_all[a:z] = e_dot
-            jac[a:z] = jac_i
-            h[a:z] = h_i
-        elif kinds[i] == 1:
-            n_q = q.shape[0]
-            e_all[a:z] = q - joint_v
-            e_dot_all[a:z] = qd - joint_r
-            for j in range(n_q):
-                jac[a + j, 6 + j] = 1.0
-            h[a:z] = -joint_a
-        else:
-            e_all[a] = sigma - sig_v
-            e_dot_all[a] = js_zeta - sig_r
-            jac[a] = j_sigma
-            h[a] = jsd_zeta - sig_a
+    e_all, e_dot_all, jac, h = stacked_terms(
+        kinds, offsets, zeta, q, qd, t_h, r_h, j_h, j_h_dot, sigma, j_sigma, js_zeta,
+        jsd_zeta, head_v, head_r, head_a, joint_v, joint_r, joint_a, sig_v, sig_r, sig_a)
     s = e_all + e_dot_all                                      # [4.3]
     if law == 1:
         f, alpha, v = sta_force(s, st0.copy(), st1.copy(), g0, g1, g2, g3, g4, dt)
@@ -102,17 +176,8 @@ def sliding_mode_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
     else:
         f, z_next = gsta_force(s, st0.copy(), g0, g1, g2, dt)
         st0[:] = z_next
-    if pattern == 0:
-        _, _, own, aug = operational_space(mass, jac, offsets)
-        parts = compose_torque_parts(jac, offsets, f, own, aug, k_dis_all, zeta)
-    elif pattern == 1:
-        parts = np.zeros((1, n_z))
-    else:
-        jac_on = np.ascontiguousarray(jac[rows_on])
-        _, _, own_on, aug_on = operational_space(mass, jac_on, splits_on)
-        parts = compose_torque_parts(jac_on, splits_on, f[rows_on], own_on, aug_on,
-                                     k_dis_on, zeta)
-    tau = sum_parts(parts)
-    u = unconstrained(b, tau, damping, threshold, False, no_map)
-    residual, n_sat, inside = allocation_report(b, u, tau, lower, upper)
+    none = np.empty((0, zeta.shape[0], zeta.shape[0]))       # computed there if needed
+    u, tau, residual, n_sat, inside = torque_and_allocation(
+        jac, offsets, f, zeta, mass, pattern, none, none, rows_on,
+        splits_on, k_dis_on, k_dis_all, b, damping, threshold, lower, upper, no_map)
     return u, tau, e_all, e_dot_all, residual, n_sat, inside

@@ -1,4 +1,4 @@
-"""The one-call control step (eely_osf_controller.fused) equals the general path bit for bit."""
+"""The compiled control step (eely_osf_controller.fused) equals the general path bit for bit."""
 
 import numpy as np
 import pytest
@@ -10,6 +10,8 @@ from eely_osf_controller import load_gains
 
 SWITCHING = {"tasks.0.set_based.sigma_min": 0.27}
 """III with a bound it meets at t = 12.5 s: the set-based task enters and leaves."""
+SWITCHING_PID = {"tasks.0.set_based.sigma_min": 0.3}
+"""The same for the PID, which keeps sigma higher: both patterns within 14 s."""
 
 
 def _outputs(scenario, law, fused, duration, **over):
@@ -47,20 +49,22 @@ def _same(a, b):
     ("III", "sta", 14.0, SWITCHING),
     ("II", "gsta", 3.0, {}),                 # joints > head
     ("IV", "sta", 3.0, {}),                  # a world: noisy, delayed sensors
+    ("III", "pid", 14.0, SWITCHING_PID),     # PID: its model terms in numpy between calls
+    ("II", "pid", 3.0, {}),
 ])
 def test_the_fused_step_is_the_general_one_bit_for_bit(scenario, law, duration, over):
     fused, objs = _outputs(scenario, law, True, duration, **over)
     general, _ = _outputs(scenario, law, False, duration, **over)
     _same(fused, general)
-    if over is SWITCHING:                     # both patterns of the switched task were met
+    if over in (SWITCHING, SWITCHING_PID):    # both patterns of the switched task were met
         assert {o.active for o in fused} == {(True, True), (False, True)}
     state = objs.controller.law.state        # the law's integrators advanced in place
     assert all(np.any(v != 0.0) for v in state.values())
 
 
 @pytest.mark.parametrize(("law", "over"), [
-    ("pid", {}),                                             # model terms: general path
     ("gsta", {"allocation.damping": "adaptive"}),
+    ("pid", {"allocation.damping": "adaptive"}),
     ("gsta", {"allocation.method": "constrained"}),
 ])
 def test_the_general_path_serves_what_the_fused_step_does_not(law, over):
