@@ -12,6 +12,7 @@ from typing import NamedTuple
 import numpy as np
 
 from eely_model.hydrodynamics import build_link_arrays
+from eely_model.jit import kernel
 from eely_model.parameters import ModelParameters
 
 
@@ -69,3 +70,62 @@ def build_kernel_model(params: ModelParameters, quadrature_nodes: int | None = N
         thruster_wrench=wrench,
     )
     return KernelModel(*(np.ascontiguousarray(a) for a in km))
+
+
+PackedModel = tuple[np.ndarray, np.ndarray]
+"""A :class:`KernelModel` as two arrays ``(floats, ints)`` (:func:`pack_kernel_model`)."""
+
+
+def pack_kernel_model(km: KernelModel) -> PackedModel:
+    """``km`` as two contiguous arrays, for the kernels called from Python on every step.
+
+    numba types a tuple of 16 arrays on every call (about 3 us); two arrays cost a tenth of
+    that. ``floats``: every float field raveled in field order; ``ints``: ``[n, n_t,
+    n_quad]`` then ``thruster_link``. :func:`unpack_kernel_model` gives the fields back as
+    views, of the same numba types (the kernels that take them are the same compiled code).
+    """
+    floats = np.concatenate([np.ravel(a) for name, a in km._asdict().items()
+                             if name != "thruster_link"]).astype(np.float64)
+    ints = np.concatenate([[km.lengths.shape[0], km.thruster_link.shape[0],
+                            km.quad_x.shape[1]], km.thruster_link]).astype(np.int64)
+    return np.ascontiguousarray(floats), np.ascontiguousarray(ints)
+
+
+@kernel
+def unpack_kernel_model(floats: np.ndarray, ints: np.ndarray) -> KernelModel:
+    """The :class:`KernelModel` of :func:`pack_kernel_model`'s arrays (views, no copy)."""
+    n, n_t, n_quad = ints[0], ints[1], ints[2]
+    n_q = n - 1
+    o = 0
+    axes = floats[o:o + 3 * n_q].reshape((n_q, 3))
+    o += 3 * n_q
+    lengths = floats[o:o + n]
+    o += n
+    mass = floats[o:o + 36 * n].reshape((n, 6, 6))
+    o += 36 * n
+    mass_added = floats[o:o + 36 * n].reshape((n, 6, 6))
+    o += 36 * n
+    damping_linear = floats[o:o + 36 * n].reshape((n, 6, 6))
+    o += 36 * n
+    drag_surge = floats[o:o + n]
+    o += n
+    drag_roll = floats[o:o + n]
+    o += n
+    drag_cross = floats[o:o + n]
+    o += n
+    quad_x = floats[o:o + n * n_quad].reshape((n, n_quad))
+    o += n * n_quad
+    quad_w = floats[o:o + n * n_quad].reshape((n, n_quad))
+    o += n * n_quad
+    weight = floats[o:o + n]
+    o += n
+    buoyancy = floats[o:o + n]
+    o += n
+    r_g = floats[o:o + 3 * n].reshape((n, 3))
+    o += 3 * n
+    r_b = floats[o:o + 3 * n].reshape((n, 3))
+    o += 3 * n
+    thruster_wrench = floats[o:o + 6 * n_t].reshape((n_t, 6))
+    return KernelModel(axes, lengths, mass, mass_added, damping_linear, drag_surge, drag_roll,
+                       drag_cross, quad_x, quad_w, weight, buoyancy, r_g, r_b,
+                       ints[3:3 + n_t], thruster_wrench)

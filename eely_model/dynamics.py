@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from eely_model.arrays import KernelModel
+from eely_model.arrays import KernelModel, unpack_kernel_model
 from eely_model.hydrodynamics import link_damping
 from eely_model.jit import kernel
 from eely_model.kinematics import (
@@ -290,3 +290,18 @@ def dynamics_at_state(km: KernelModel, x: np.ndarray, v_c: np.ndarray, v_c_dot: 
     r_rel, _, r_joint = chain_placements(q, km.axes, km.lengths)
     jac = link_jacobians(r_joint, km.axes, km.lengths)
     return dynamics_terms(km, r_rel, r_joint, jac, nu_b, qd, quat_to_rot(quat), v_c, v_c_dot)
+
+
+@kernel
+def state_derivative_packed(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
+                            u: np.ndarray, v_c: np.ndarray, v_c_dot: np.ndarray) -> np.ndarray:
+    """:func:`state_derivative` of a packed model (:func:`~eely_model.arrays.pack_kernel_model`)."""
+    return state_derivative(unpack_kernel_model(floats, ints), x, u, v_c, v_c_dot)
+
+
+@kernel
+def dynamics_at_state_packed(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
+                             v_c: np.ndarray, v_c_dot: np.ndarray
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`dynamics_at_state` of a packed model."""
+    return dynamics_at_state(unpack_kernel_model(floats, ints), x, v_c, v_c_dot)

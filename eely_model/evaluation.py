@@ -15,7 +15,7 @@ from eely_model.actuation import (
     actuation_index_terms,
     actuation_matrix_from_jacobians,
 )
-from eely_model.arrays import KernelModel
+from eely_model.arrays import KernelModel, unpack_kernel_model
 from eely_model.dynamics import dynamics_terms, mass_matrix_from_jacobians
 from eely_model.jit import kernel
 from eely_model.kinematics import (
@@ -88,3 +88,20 @@ def index_and_gradient(km: KernelModel, q: np.ndarray) -> tuple[float, np.ndarra
     db, d2b = actuation_derivatives(km, jac, False)
     sigma, grad, _ = actuation_index_terms(b, db, d2b, np.zeros((n_q, 0)))
     return sigma, grad
+
+
+@kernel
+def evaluate_all_packed(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, v_c: np.ndarray,
+                        v_c_dot: np.ndarray, rates: bool
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                   float, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                   np.ndarray, np.ndarray]:
+    """:func:`evaluate_all` of a packed model (:func:`~eely_model.arrays.pack_kernel_model`)."""
+    return evaluate_all(unpack_kernel_model(floats, ints), x, v_c, v_c_dot, rates)
+
+
+@kernel
+def index_and_gradient_packed(floats: np.ndarray, ints: np.ndarray, q: np.ndarray
+                              ) -> tuple[float, np.ndarray]:
+    """:func:`index_and_gradient` of a packed model."""
+    return index_and_gradient(unpack_kernel_model(floats, ints), q)

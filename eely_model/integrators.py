@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from eely_model.arrays import KernelModel
+from eely_model.arrays import KernelModel, unpack_kernel_model
 from eely_model.dynamics import held_state_derivative, state_derivative
 from eely_model.jit import kernel
 from eely_model.layout import POSE_SIZE, POSITION_SIZE
@@ -78,3 +78,18 @@ def held_plant_step(km: KernelModel, x: np.ndarray, u: np.ndarray, h: float,
     """
     k1, held = held_state_derivative(km, x, u, stuck, v_c[0], v_c_dot[0])
     return _later_stages(km, x, held, h, v_c, v_c_dot, k1), held
+
+
+@kernel
+def plant_step_packed(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarray,
+                      h: float, v_c: np.ndarray, v_c_dot: np.ndarray) -> np.ndarray:
+    """:func:`plant_step` of a packed model (:func:`~eely_model.arrays.pack_kernel_model`)."""
+    return plant_step(unpack_kernel_model(floats, ints), x, u, h, v_c, v_c_dot)
+
+
+@kernel
+def held_plant_step_packed(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
+                           u: np.ndarray, h: float, v_c: np.ndarray, v_c_dot: np.ndarray,
+                           stuck: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`held_plant_step` of a packed model."""
+    return held_plant_step(unpack_kernel_model(floats, ints), x, u, h, v_c, v_c_dot, stuck)

@@ -28,15 +28,15 @@ from eely_model.actuation import (
     actuation_matrix_from_jacobians,
     damped_least_squares,
 )
-from eely_model.arrays import KernelModel, build_kernel_model
+from eely_model.arrays import KernelModel, build_kernel_model, pack_kernel_model
 from eely_model.dynamics import (
-    dynamics_at_state,
+    dynamics_at_state_packed,
     mass_matrix_from_jacobians,
-    state_derivative,
+    state_derivative_packed,
 )
 from eely_model.errors import StateError
-from eely_model.evaluation import evaluate_all, index_and_gradient
-from eely_model.integrators import STAGE_TIMES, held_plant_step, plant_step
+from eely_model.evaluation import evaluate_all_packed, index_and_gradient_packed
+from eely_model.integrators import STAGE_TIMES, held_plant_step_packed, plant_step_packed
 from eely_model.kinematics import (
     chain_placements,
     head_pose_of_state,
@@ -108,6 +108,7 @@ class EelyModel:
     def __init__(self, params: ModelParameters, current: CurrentFunction | None = None) -> None:
         self.params = params
         self.kernel: KernelModel = build_kernel_model(params)
+        self._packed = pack_kernel_model(self.kernel)     # what the per-step calls take
         self.current: CurrentFunction = (current if current is not None
                                          else ConstantCurrent(params.environment.current))
         self._still: tuple[np.ndarray, np.ndarray] | None = None
@@ -237,7 +238,7 @@ class EelyModel:
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(M, C zeta, D zeta, g)`` at state ``x`` and time ``t`` (for the current)."""
         v_c, v_c_dot = self._current(t)
-        return dynamics_at_state(self.kernel, self._state(x), v_c, v_c_dot)
+        return dynamics_at_state_packed(*self._packed, self._state(x), v_c, v_c_dot)
 
     def forward_dynamics(self, x: np.ndarray, u: np.ndarray, t: float = 0.0) -> np.ndarray:
         """``zeta_dot = M^-1 (B u - C zeta - D zeta - g)`` (n_z,)."""
@@ -246,8 +247,8 @@ class EelyModel:
     def rhs(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """State derivative ``x_dot = f(t, x, u)`` (n_x,) with the input ``u`` (n_u,)."""
         v_c, v_c_dot = self._current(t)
-        return state_derivative(self.kernel, self._state(x), self._vec(u, self.n_inputs, "u"),
-                                v_c, v_c_dot)
+        return state_derivative_packed(*self._packed, self._state(x),
+                                       self._vec(u, self.n_inputs, "u"), v_c, v_c_dot)
 
     def step(self, t: float, x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
         """One Bogacki-Shampine step of length ``h`` [s] from ``t`` with ``u`` held.
@@ -263,8 +264,8 @@ class EelyModel:
             v_c_dot = np.empty((3, 3))
             for k, frac in enumerate(STAGE_TIMES):
                 v_c[k], v_c_dot[k] = self._current(t + frac * h)
-        return plant_step(self.kernel, self._state(x), self._vec(u, self.n_inputs, "u"),
-                          float(h), v_c, v_c_dot)
+        return plant_step_packed(*self._packed, self._state(x),
+                                 self._vec(u, self.n_inputs, "u"), float(h), v_c, v_c_dot)
 
     def step_in_current(self, x: np.ndarray, u: np.ndarray, h: float, v_c: np.ndarray,
                         v_c_dot: np.ndarray) -> np.ndarray:
@@ -275,9 +276,10 @@ class EelyModel:
         """
         if not (np.isfinite(h) and h > 0.0):
             raise StateError(f"h: step must be a finite number > 0 s, got {h!r}")
-        return plant_step(self.kernel, self._state(x), self._vec(u, self.n_inputs, "u"),
-                          float(h), np.ascontiguousarray(v_c, dtype=float),
-                          np.ascontiguousarray(v_c_dot, dtype=float))
+        return plant_step_packed(*self._packed, self._state(x),
+                                 self._vec(u, self.n_inputs, "u"), float(h),
+                                 np.ascontiguousarray(v_c, dtype=float),
+                                 np.ascontiguousarray(v_c_dot, dtype=float))
 
     def step_held(self, x: np.ndarray, u: np.ndarray, h: float, v_c: np.ndarray,
                   v_c_dot: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -289,10 +291,11 @@ class EelyModel:
         """
         if not (np.isfinite(h) and h > 0.0):
             raise StateError(f"h: step must be a finite number > 0 s, got {h!r}")
-        return held_plant_step(self.kernel, self._state(x), self._vec(u, self.n_inputs, "u"),
-                               float(h), np.ascontiguousarray(v_c, dtype=float),
-                               np.ascontiguousarray(v_c_dot, dtype=float),
-                               np.ascontiguousarray(joints, dtype=np.int64))
+        return held_plant_step_packed(*self._packed, self._state(x),
+                                      self._vec(u, self.n_inputs, "u"), float(h),
+                                      np.ascontiguousarray(v_c, dtype=float),
+                                      np.ascontiguousarray(v_c_dot, dtype=float),
+                                      np.ascontiguousarray(joints, dtype=np.int64))
 
     def kinetic_energy(self, x: np.ndarray) -> float:
         """``T = 1/2 zeta^T M(q) zeta`` [J]."""
@@ -361,7 +364,7 @@ class EelyModel:
         ``J_sigma = [0_{1x6}, d sigma/dq]`` [5.14], ``sigma_dot = (d sigma/dq) q_dot``
         needs the joint state alone.
         """
-        sigma, grad = index_and_gradient(self.kernel, self._vec(q, self.n_joints, "q"))
+        sigma, grad = index_and_gradient_packed(*self._packed, self._vec(q, self.n_joints, "q"))
         return float(sigma), grad
 
     def actuation_index_jacobian(self, q: np.ndarray) -> np.ndarray:
@@ -395,7 +398,7 @@ class EelyModel:
         ``g``, ``J_sigma_dot``, ``J_h_dot`` come back as zeros): the sliding-mode laws use it.
         """
         v_c, v_c_dot = self._current(t)
-        out = evaluate_all(self.kernel, self._state(x), v_c, v_c_dot, bool(rates))
+        out = evaluate_all_packed(*self._packed, self._state(x), v_c, v_c_dot, bool(rates))
         return ModelEvaluation(*out[:5], float(out[5]), *out[6:])
 
     # ------------------------------------------------------------------ validation
