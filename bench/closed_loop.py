@@ -7,6 +7,8 @@ Prints, measured in one run on this machine:
   before);
 * the time share of plant, controller (model evaluation included), supervisor, reference
   and recording, in microseconds per step;
+* the real-time factor of III with each law (PID, STA, GSTA; no bag, alternating runs of
+  ``--world-duration`` s): the issue asks the same order for every law;
 * the resident memory during the recorded run at a quarter, half and the end of it (the
   bag is streamed: memory must not grow with run length);
 * the cost of the imperfect world (SPEC 11): the closed-loop step of III in the perfect
@@ -92,7 +94,29 @@ def main() -> None:
         print(f"  bag size {size:.1f} MiB")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    laws(args.world_duration, args.pairs)
     world_cost(args.world_duration, args.pairs)
+
+
+def laws(duration: float, pairs: int) -> None:
+    """Print the real-time factor of III with each law, no bag, alternating runs."""
+    import statistics
+
+    gains = load_gains()
+    names = ("pid", "sta", "gsta")
+    for law in names:
+        simulate(build_run(load_scenario("III", {"duration": 1.0}), law, gains), None)
+    rtf: dict[str, list[float]] = {law: [] for law in names}
+    ctrl: dict[str, list[float]] = {law: [] for law in names}
+    scenario = load_scenario("III", {"duration": duration})
+    for _ in range(pairs):
+        for law in names:
+            r = simulate(build_run(scenario, law, gains), None)
+            rtf[law].append(real_time_factor(r, scenario.step))
+            ctrl[law].append(r.shares["controller"] / r.steps * 1e6)
+    print(f"each law, III, {duration:g} s runs, {pairs} alternating sets, no bag (median): "
+          + ", ".join(f"{law.upper()} {statistics.median(rtf[law]):.2f} (controller "
+                      f"{statistics.median(ctrl[law]):.0f} us/step)" for law in names))
 
 
 EVERY_EFFECT = {
