@@ -1,12 +1,15 @@
-"""One compiled call for a control step of the sliding-mode laws (issue 15).
+"""Compiled calls for a control step (issue 15).
 
 :func:`sliding_mode_step` is :meth:`OSFController.step <eely_osf_controller.controller.
-OSFController.step>` from the task terms to the allocation, for the cases that make nearly
-every step of a run: the STA or GSTA law, the set-based task switched (not blended), the
-DLS allocation with fixed damping. It calls the same kernels in the same order on the same
-values as the step's general path, so its results are the general path's bit for bit
-(tests compare them step by step); the general path stays for everything else (the PID's
-model terms, the smooth activation, the adaptive and constrained allocations).
+OSFController.step>` from the task terms to the allocation in one call, for the cases that
+make nearly every step of a run: the STA or GSTA law, the set-based task switched (not
+blended), the DLS allocation with fixed damping. The PID's step in those cases is two calls,
+:func:`stacked_terms_and_model` and :func:`torque_and_allocation`, with its model terms and
+law in numpy between them (numba's BLAS and numpy's differ in the last bits of small
+matrix-vector products). Both call the same kernels in the same order on the same values as
+the step's general path, so their results are the general path's bit for bit (tests
+compare them step by step); the general path stays for the smooth activation and the
+adaptive and constrained allocations.
 
 Task kinds are coded :data:`KIND_CODES`; laws :data:`LAW_CODES`.
 """
