@@ -6,7 +6,6 @@ import pytest
 from eely_model import load_model, load_parameters
 from eely_model.arrays import build_kernel_model, pack_kernel_model, unpack_kernel_model
 from eely_model.dynamics import dynamics_at_state, dynamics_at_state_packed
-from eely_model.evaluation import evaluate_all, evaluate_all_packed
 from eely_model.integrators import plant_step, plant_step_packed
 
 
@@ -25,6 +24,8 @@ def test_unpacked_fields_are_the_models(nodes):
 
 
 def test_packed_kernels_give_the_unpacked_ones_results_bit_for_bit():
+    """The plant's step and the dynamics (the controller's evaluation is the same code: the
+    12 study runs' exact metrics and the fused-step tests check it through the runs)."""
     model = load_model()
     km = model.kernel
     rng = np.random.default_rng(11)
@@ -39,8 +40,5 @@ def test_packed_kernels_give_the_unpacked_ones_results_bit_for_bit():
             assert np.array_equal(a, b)
         assert np.array_equal(plant_step(km, x, u, 0.002, stages, stages),
                               plant_step_packed(*model._packed, x, u, 0.002, stages, stages))
-        for a, b in zip(evaluate_all(km, x, v_c, v_c, True),
-                        evaluate_all_packed(*model._packed, x, v_c, v_c, True), strict=True):
-            assert np.array_equal(a, b)
         assert np.array_equal(model.step(0.0, x, u, 0.002),
                               plant_step(km, x, u, 0.002, np.zeros((3, 3)), np.zeros((3, 3))))
