@@ -225,21 +225,16 @@ def messages_of_run(bag: Path | MemoryBag, info: dict[str, Any],
     legacy = _legacy_templates()
     counts = foreign if foreign is not None else {}
     for topic, _, data in _source(bag, topics):
-        template = msgs.templates[topic]
-        old = legacy.get(topic)
-        if old is not None and not template.matches(data) and old.matches(data):
-            template = old                         # a bag from before the last entry
         stamps = seen.get(topic)
         if stamps is None:
             stamps = seen[topic] = StepSet(h_ns)
-        got = _of_run(msgs, topic, template, data, h_ns, stamps, topic not in decode_skip)
-        if got is None:
+        got = _one_of_run(msgs, topic, legacy.get(topic), data, h_ns,
+                          topic not in decode_skip)
+        if got is None or got[0] in stamps:        # the first valid message of a stamp
             counts[topic] = counts.get(topic, 0) + 1
             continue
         stamp, vals = got
         stamps.add(stamp)
-        if template is old:
-            _with_last_entry(topic, vals)
         yield topic, stamp, None if topic in decode_skip else vals
 
 
@@ -336,42 +331,24 @@ def _batch_of_run(msgs: RunMessages, topic: str, datas: Sequence[bytes | memoryv
     slow = np.ones(n, dtype=bool)
     groups: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
     size = template.size
+    check = _ROW_VALIDATORS.get(topic, _finite_rows)
     for length in np.unique(lengths[(lengths >= size) & (lengths <= size + 8)]).tolist():
         idx = np.flatnonzero(lengths == length)
         rows = np.frombuffer(b"".join([datas[i] for i in idx.tolist()]),
                              dtype=np.uint8).reshape(idx.size, length)
         ok, decoded = template.decode_rows(rows)
         vals = {k: v for k, v in decoded.items() if k not in ("stamp", "clock")}
-        check = _ROW_VALIDATORS.get(topic)
-        if check is None:
-            good = np.ones(idx.size, dtype=bool)
-            for v in vals.values():
-                good &= np.isfinite(v).all(axis=1)
-            unsure = np.zeros(idx.size, dtype=bool)
-        else:
-            good, unsure = check(msgs, vals)
+        good, unsure = check(msgs, vals) if vals else _all(np.ones(idx.size, dtype=bool))
         fast = ok & ~unsure                       # the rest: one by one, below
         slow[idx[fast]] = False
         valid[idx[fast]] = good[fast]
         stamps[idx] = header_stamps(rows)
         groups.append((idx[fast], {k: v[fast] for k, v in vals.items()}))
     alone: dict[int, dict[str, np.ndarray]] = {}
-    for i in np.flatnonzero(slow).tolist():
-        data = datas[i]
-        used = template
-        if legacy is not None and not template.matches(data) and legacy.matches(data):
-            used = legacy                         # a bag from before the last entry
-        if not used.matches(data):
-            continue
-        stamp = header_stamp_ns(data)
-        if stamp % h_ns:
-            continue
-        got = _valid(msgs, topic, used, data, stamp, values)
-        if got is None:
-            continue
-        if used is legacy:
-            _with_last_entry(topic, got[1])
-        stamps[i], valid[i], alone[i] = stamp, True, got[1]
+    for i in np.flatnonzero(slow).tolist():               # one by one, as messages_of_run
+        got = _one_of_run(msgs, topic, legacy, datas[i], h_ns, values)
+        if got is not None:
+            stamps[i], valid[i], alone[i] = got[0], True, got[1]
     cand = np.flatnonzero(valid & (stamps % h_ns == 0))
     _, first = np.unique(stamps[cand], return_index=True)     # a stamp's first message
     acc = cand[np.sort(first)]
@@ -417,26 +394,33 @@ names, frames and unit quaternions decide what belongs to the run. A command bey
 simulator's limits (1000 N, 1000 N m) could never have been applied: it is not the run's."""
 
 
-def _of_run(msgs: RunMessages, topic: str, template: Any, data: bytes | memoryview, h_ns: int,
-            seen: StepSet, values: bool = True) -> tuple[int, dict[str, np.ndarray]] | None:
+def _one_of_run(msgs: RunMessages, topic: str, legacy: Any, data: bytes | memoryview,
+                h_ns: int, values: bool = True) -> tuple[int, dict[str, np.ndarray]] | None:
     """Stamp and slot values (no time slot) of a message of the run; None if foreign.
 
-    The run's layout, a stamp on the step grid not seen yet on the topic (the first valid
-    message of a stamp counts: publishers' messages may interleave in any order), and
-    values the contract's decoder of that kind accepts (finite values elsewhere).
+    The run's layout (or ``legacy``'s, a status recorded before its last entry, which is
+    then added), a stamp on the step grid and values the contract's decoder of that kind
+    accepts (finite values elsewhere), whatever stamps came before: the readers keep the
+    first valid message of a stamp (publishers' messages may interleave in any order).
     ``values=False``: checked the same, an empty dict returned where a decoder checks.
     """
+    template = msgs.templates[topic]
     if not template.matches(data):
-        return None
+        if legacy is None or not legacy.matches(data):
+            return None
+        template = legacy                          # a bag from before the last entry
     stamp = header_stamp_ns(data)
-    if stamp % h_ns or stamp in seen:
+    if stamp % h_ns:
         return None
-    return _valid(msgs, topic, template, data, stamp, values)
+    got = _valid(msgs, topic, template, data, stamp, values)
+    if got is not None and template is legacy:
+        _with_last_entry(topic, got[1])
+    return got
 
 
 def _valid(msgs: RunMessages, topic: str, template: Any, data: bytes | memoryview, stamp: int,
            values: bool = True) -> tuple[int, dict[str, np.ndarray]] | None:
-    """:func:`_of_run` of a message in ``template``'s layout, whatever stamps came before."""
+    """:func:`_one_of_run` of a message in ``template``'s layout."""
     check = _VALIDATORS.get(topic)
     try:
         if not values and check is not None:
@@ -470,6 +454,12 @@ is the template's decode of the message where :data:`~eely_msgs_py.codec.DECODED
 
 def _all(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return valid, np.zeros(valid.size, dtype=bool)
+
+
+def _finite_rows(msgs: RunMessages, vals: Mapping[str, np.ndarray]
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The rows' check of a topic without a decoder (as :func:`_valid`): all finite."""
+    return _all(np.logical_and.reduce([np.isfinite(v).all(axis=1) for v in vals.values()]))
 
 
 _ROW_VALIDATORS: dict[str, Any] = {
