@@ -34,7 +34,7 @@ import numpy as np
 
 from eely_model.arrays import KernelModel
 from eely_model.jit import kernel
-from eely_model.lie import coadjoint_apply
+from eely_model.lie import coadjoint_apply_into
 from eely_model.linalg import cholesky, cholesky_solve, cholesky_solve_factored
 
 
@@ -75,11 +75,12 @@ def actuation_derivatives(km: KernelModel, jac: np.ndarray, second: bool = True
     db = np.zeros((n_q, n_z, n_t))
     d2b = np.zeros((n_q, n_q, n_z, n_t))
     f = np.empty((max(n_q, 1), 6))
+    g2 = np.empty(6)
     for k in range(n_t):
         i = km.thruster_link[k]
         w = km.thruster_wrench[k]
         for j in range(i):
-            f[j] = coadjoint_apply(jac[i, :, 6 + j], w)
+            coadjoint_apply_into(jac[i, :, 6 + j], w, f[j])
             for c in range(6 + j):
                 s = 0.0
                 for a in range(6):
@@ -89,7 +90,7 @@ def actuation_derivatives(km: KernelModel, jac: np.ndarray, second: bool = True
             continue
         for a_idx in range(i):
             for b_idx in range(a_idx + 1):
-                g2 = coadjoint_apply(jac[i, :, 6 + b_idx], f[a_idx])
+                coadjoint_apply_into(jac[i, :, 6 + b_idx], f[a_idx], g2)
                 for c in range(6 + b_idx):
                     s = 0.0
                     for a in range(6):
@@ -211,19 +212,32 @@ def actuation_index_terms_cholesky(b: np.ndarray, db: np.ndarray, d2b: np.ndarra
         sigma *= low[k, k] * low[k, k]
     r = np.ascontiguousarray(b[:, :n_t])
     q_mat = cholesky_solve_factored(low, r)
-    s_mat = r.T @ q_mat
-    k_mat = np.empty((n_q, n_t, n_t))
+    # row by row, the sums over e in order (contiguous inner loops)
+    s_mat = np.zeros((n_t, n_t))                          # R^T Q
+    for e in range(n_z):
+        for a in range(n_t):
+            r_ea = r[e, a]
+            for c in range(n_t):
+                s_mat[a, c] += r_ea * q_mat[e, c]
+    k_mat = np.zeros((n_q, n_t, n_t))                     # K_i = Q^T P_i
     tr_k = np.zeros(n_q)
     for i in range(n_q):
-        k_mat[i] = q_mat.T @ db[i]
+        k_i = k_mat[i]
+        db_i = db[i]
+        for e in range(n_z):
+            for a in range(n_t):
+                q_ea = q_mat[e, a]
+                for c in range(n_t):
+                    k_i[a, c] += q_ea * db_i[e, c]
         for a in range(n_t):
-            tr_k[i] += k_mat[i, a, a]
+            tr_k[i] += k_i[a, a]
     grad = 2.0 * sigma * tr_k
     s_dirs = directions.shape[1]
     hv = np.zeros((n_q, s_dirs))
     p_v = np.empty((n_z, n_t))
     k_v = np.empty((n_t, n_t))
     b_iv = np.empty((n_z, n_t))
+    zs = np.empty((n_z, n_t))
     for s in range(s_dirs):
         p_v[:, :] = 0.0
         k_v[:, :] = 0.0
@@ -231,17 +245,29 @@ def actuation_index_terms_cholesky(b: np.ndarray, db: np.ndarray, d2b: np.ndarra
         for j in range(n_q):
             vj = directions[j, s]
             if vj != 0.0:
-                p_v += vj * db[j]
-                k_v += vj * k_mat[j]
+                for a in range(n_z):
+                    for c in range(n_t):
+                        p_v[a, c] += vj * db[j, a, c]
+                for a in range(n_t):
+                    for c in range(n_t):
+                        k_v[a, c] += vj * k_mat[j, a, c]
                 tr_kv += vj * tr_k[j]
         z = cholesky_solve_factored(low, p_v)
-        zs = z @ s_mat
+        zs[:, :] = 0.0
+        for a in range(n_z):
+            for e in range(n_t):
+                z_ae = z[a, e]
+                for c in range(n_t):
+                    zs[a, c] += z_ae * s_mat[e, c]
         for i in range(n_q):
             b_iv[:, :] = 0.0
             for j in range(n_q):
                 vj = directions[j, s]
                 if vj != 0.0:
-                    b_iv += vj * d2b[i, j]
+                    d2b_ij = d2b[i, j]
+                    for a in range(n_z):
+                        for c in range(n_t):
+                            b_iv[a, c] += vj * d2b_ij[a, c]
             t_kk = 0.0
             for a in range(n_t):
                 for c in range(n_t):
@@ -257,6 +283,21 @@ def actuation_index_terms_cholesky(b: np.ndarray, db: np.ndarray, d2b: np.ndarra
             hv[i, s] = sigma * (4.0 * tr_k[i] * tr_kv - 2.0 * t_kk - 2.0 * t_pzs
                                 + 2.0 * t_qb + 2.0 * t_pz)
     return sigma, grad, hv
+
+
+@kernel
+def gram_matrix(b: np.ndarray) -> np.ndarray:
+    """``G = B B^T`` (n_z, n_z) of a small ``B``, without BLAS, exactly symmetric."""
+    n_z, n_u = b.shape
+    gram = np.empty((n_z, n_z))
+    for r in range(n_z):
+        for c in range(r, n_z):
+            acc = 0.0
+            for k in range(n_u):
+                acc += b[r, k] * b[c, k]
+            gram[r, c] = acc
+            gram[c, r] = acc
+    return gram
 
 
 @kernel
@@ -281,7 +322,7 @@ def actuation_index_terms(b: np.ndarray, db: np.ndarray, d2b: np.ndarray,
     grad : (n_q,) ``d sigma / dq``.
     hv : (n_q, s) ``H V`` with H the Hessian of sigma in q.
     """
-    low, ratio = cholesky(b @ b.T)
+    low, ratio = cholesky(gram_matrix(b))
     if ratio > CHOLESKY_PIVOT_RATIO:
         return actuation_index_terms_cholesky(b, db, d2b, directions, low)
     return actuation_index_terms_eigen(b, db, d2b, directions)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from eely_model.arrays import KernelModel, unpack_kernel_model
-from eely_model.hydrodynamics import link_damping
+from eely_model.hydrodynamics import add_link_damping
 from eely_model.jit import kernel
 from eely_model.kinematics import (
     chain_placements,
@@ -28,7 +28,7 @@ from eely_model.kinematics import (
     state_parts,
 )
 from eely_model.layout import POSE_SIZE, POSITION_SIZE
-from eely_model.lie import cross, momentum_cross, quat_rate, quat_to_rot
+from eely_model.lie import mat3_t_vec, quat_rate, quat_to_rot
 from eely_model.linalg import cholesky, cholesky_solve, cholesky_solve_factored
 
 
@@ -55,22 +55,20 @@ def mat6_vec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def current_wrench(m_a: np.ndarray, rot_i: np.ndarray, nu_i: np.ndarray, v_c: np.ndarray,
-                   v_c_dot: np.ndarray, nu_r: np.ndarray, h_r: np.ndarray, h_i: np.ndarray,
+def current_wrench(m_a: np.ndarray, r_rel_i: np.ndarray, nu_i: np.ndarray, v_cb: np.ndarray,
+                   v_cb_dot: np.ndarray, nu_r: np.ndarray, h_r: np.ndarray, h_i: np.ndarray,
                    wrench: np.ndarray) -> None:
     """The added-mass terms of a current on link i, in place, without allocating.
 
-    ``nu_r = nu_i - [v_cb; 0]`` with ``v_cb = R_i^T v_c`` (written into ``nu_r``), and
-    ``wrench += M_A a_c - W(M_A nu_r) nu_r + W(M_A nu_i) nu_i`` with
-    ``a_c = [w x v_cb - R_i^T v_c_dot; 0]`` (module docstring); ``h_r``, ``h_i`` (6,) are
-    scratch.
+    ``v_cb``, ``v_cb_dot`` (3,) are the current and its rate in the base frame
+    (``R_b^T v_c``, ``R_b^T v_c_dot``) and ``r_rel_i`` link i's rotation in the base frame,
+    so that ``R_i^T v_c = r_rel_i^T v_cb``. ``nu_r = nu_i - [R_i^T v_c; 0]`` (written into
+    ``nu_r``), and ``wrench += M_A a_c - W(M_A nu_r) nu_r + W(M_A nu_i) nu_i`` with
+    ``a_c = [w x R_i^T v_c - R_i^T v_c_dot; 0]`` (module docstring); ``h_r``, ``h_i`` (6,)
+    are scratch.
     """
-    vb0 = rot_i[0, 0] * v_c[0] + rot_i[1, 0] * v_c[1] + rot_i[2, 0] * v_c[2]
-    vb1 = rot_i[0, 1] * v_c[0] + rot_i[1, 1] * v_c[1] + rot_i[2, 1] * v_c[2]
-    vb2 = rot_i[0, 2] * v_c[0] + rot_i[1, 2] * v_c[1] + rot_i[2, 2] * v_c[2]
-    vd0 = rot_i[0, 0] * v_c_dot[0] + rot_i[1, 0] * v_c_dot[1] + rot_i[2, 0] * v_c_dot[2]
-    vd1 = rot_i[0, 1] * v_c_dot[0] + rot_i[1, 1] * v_c_dot[1] + rot_i[2, 1] * v_c_dot[2]
-    vd2 = rot_i[0, 2] * v_c_dot[0] + rot_i[1, 2] * v_c_dot[1] + rot_i[2, 2] * v_c_dot[2]
+    vb0, vb1, vb2 = mat3_t_vec(r_rel_i, v_cb[0], v_cb[1], v_cb[2])
+    vd0, vd1, vd2 = mat3_t_vec(r_rel_i, v_cb_dot[0], v_cb_dot[1], v_cb_dot[2])
     w0, w1, w2 = nu_i[3], nu_i[4], nu_i[5]
     a0 = w1 * vb2 - w2 * vb1 - vd0
     a1 = w2 * vb0 - w0 * vb2 - vd1
@@ -133,6 +131,110 @@ def mass_matrix_from_jacobians(km: KernelModel, jac: np.ndarray) -> np.ndarray:
 
 
 @kernel
+def rotate_block(r: np.ndarray, blk: np.ndarray, r0: int, c0: int, tmp: np.ndarray,
+                 out: np.ndarray) -> None:
+    """``out = R B R^T`` for the (3, 3) block ``B = blk[r0:r0+3, c0:c0+3]``; ``tmp`` scratch."""
+    for a in range(3):
+        for b in range(3):
+            tmp[a, b] = (blk[r0 + a, c0] * r[b, 0] + blk[r0 + a, c0 + 1] * r[b, 1]
+                         + blk[r0 + a, c0 + 2] * r[b, 2])
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = r[a, 0] * tmp[0, b] + r[a, 1] * tmp[1, b] + r[a, 2] * tmp[2, b]
+
+
+@kernel
+def add_transformed_inertia(inertia: np.ndarray, r: np.ndarray, p: np.ndarray,
+                            scratch: np.ndarray, out: np.ndarray) -> None:
+    """``out += X^T I X`` for ``X = Ad^-1(T)``, ``T = (R, p)``: an inertia moved to frame A.
+
+    ``I`` (6, 6) is a spatial inertia in frame B, ``T`` frame B's placement in frame A. With
+    ``Ad_T^-1 = diag(R^T, R^T) [[1, -S(p)], [0, 1]]`` and ``diag(R, R) I diag(R^T, R^T) =
+    [[A, B], [B^T, C]]`` (each block rotated): ``X^T I X = [[A, B - A S], [., C + S B +
+    (S B)^T - S A S]]`` with ``S = S(p)``. ``scratch`` is (6, 3, 3).
+    """
+    tmp = scratch[0]
+    a_blk = scratch[1]
+    b_blk = scratch[2]
+    c_blk = scratch[3]
+    sa = scratch[4]
+    sb = scratch[5]
+    rotate_block(r, inertia, 0, 0, tmp, a_blk)
+    rotate_block(r, inertia, 0, 3, tmp, b_blk)
+    rotate_block(r, inertia, 3, 3, tmp, c_blk)
+    p0, p1, p2 = p[0], p[1], p[2]
+    # S(p) = [[0, -p2, p1], [p2, 0, -p0], [-p1, p0, 0]]; sa = S A, sb = S B
+    for b in range(3):
+        sa[0, b] = -p2 * a_blk[1, b] + p1 * a_blk[2, b]
+        sa[1, b] = p2 * a_blk[0, b] - p0 * a_blk[2, b]
+        sa[2, b] = -p1 * a_blk[0, b] + p0 * a_blk[1, b]
+        sb[0, b] = -p2 * b_blk[1, b] + p1 * b_blk[2, b]
+        sb[1, b] = p2 * b_blk[0, b] - p0 * b_blk[2, b]
+        sb[2, b] = -p1 * b_blk[0, b] + p0 * b_blk[1, b]
+    sas = scratch[0]                                       # tmp is free again
+    for a in range(3):
+        # (S A S)[a, :] = sa[a, :] S
+        sas[a, 0] = sa[a, 1] * p2 - sa[a, 2] * p1
+        sas[a, 1] = -sa[a, 0] * p2 + sa[a, 2] * p0
+        sas[a, 2] = sa[a, 0] * p1 - sa[a, 1] * p0
+    # the upper triangle, mirrored: the sum stays exactly symmetric
+    for a in range(3):
+        for b in range(3):
+            top = b_blk[a, b] + sa[b, a]         # B - A S, as A S = -(S A)^T (A = A^T)
+            out[a, 3 + b] += top
+            out[3 + b, a] += top
+        for b in range(a, 3):
+            top_left = a_blk[a, b]
+            bottom_right = c_blk[a, b] + sb[a, b] + sb[b, a] - sas[a, b]
+            out[a, b] += top_left
+            out[3 + a, 3 + b] += bottom_right
+            if b != a:
+                out[b, a] += top_left
+                out[3 + b, 3 + a] += bottom_right
+
+
+@kernel
+def mass_matrix_crba(km: KernelModel, r_joint: np.ndarray, jac: np.ndarray) -> np.ndarray:
+    """``M = sum_i J_i^T M_i J_i`` (n_z, n_z) by composite rigid bodies (Featherstone's CRBA).
+
+    The composite inertia of links i..n-1 in frame i is ``I^c_i = M_i + X_i^T I^c_(i+1) X_i``
+    (``X_i = Ad^-1(A_i)``, :func:`add_transformed_inertia`). The base block is ``I^c_0``, and
+    joint j's column, above the diagonal, is ``M[c, 6 + j] = J_(j+1)[:, c]^T I^c_(j+1) S_j``
+    (``S_j = [0; a_j]``; every link beyond joint j sees column c through ``J_(j+1)``). About
+    a third of :func:`mass_matrix_from_jacobians`'s products, the same matrix up to
+    round-off.
+    """
+    n = km.lengths.shape[0]
+    n_z = 5 + n
+    comp = km.mass.copy()
+    scratch = np.empty((6, 3, 3))
+    offset = np.zeros(3)
+    for j in range(n - 2, -1, -1):
+        offset[0] = km.lengths[j]
+        add_transformed_inertia(comp[j + 1], r_joint[j], offset, scratch, comp[j])
+    m_out = np.empty((n_z, n_z))
+    for a in range(6):
+        for b in range(a, 6):
+            m_out[a, b] = comp[0, a, b]
+            m_out[b, a] = comp[0, a, b]
+    force = np.empty(6)
+    for j in range(n - 1):
+        ic = comp[j + 1]
+        a0, a1, a2 = km.axes[j, 0], km.axes[j, 1], km.axes[j, 2]
+        for a in range(6):
+            force[a] = ic[a, 3] * a0 + ic[a, 4] * a1 + ic[a, 5] * a2
+        col = 6 + j
+        jac_j = jac[j + 1]
+        for c in range(col + 1):
+            s = 0.0
+            for a in range(6):
+                s += jac_j[a, c] * force[a]
+            m_out[c, col] = s
+            m_out[col, c] = s
+    return m_out
+
+
+@kernel
 def dynamics_terms(km: KernelModel, r_rel: np.ndarray, r_joint: np.ndarray, jac: np.ndarray,
                    nu_b: np.ndarray, qd: np.ndarray, rot_b: np.ndarray, v_c: np.ndarray,
                    v_c_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -155,7 +257,7 @@ def dynamics_terms(km: KernelModel, r_rel: np.ndarray, r_joint: np.ndarray, jac:
     n = km.lengths.shape[0]
     n_z = 5 + n
     nu, acc = link_velocities(r_joint, km.axes, km.lengths, nu_b, qd)
-    m_out = mass_matrix_from_jacobians(km, jac)
+    m_out = mass_matrix_crba(km, r_joint, jac)
     c_out = np.zeros(n_z)
     d_out = np.zeros(n_z)
     g_out = np.zeros(n_z)
@@ -163,30 +265,51 @@ def dynamics_terms(km: KernelModel, r_rel: np.ndarray, r_joint: np.ndarray, jac:
                    or v_c_dot[0] != 0.0 or v_c_dot[1] != 0.0 or v_c_dot[2] != 0.0)
     wrench = np.empty(6)
     nu_r = np.empty(6)
-    h_r = np.empty(6)
+    h = np.empty(6)
     h_i = np.empty(6)
+    # the current and the gravity direction in the base frame, once
+    v_cb = np.empty(3)
+    v_cb_dot = np.empty(3)
+    v_cb[0], v_cb[1], v_cb[2] = mat3_t_vec(rot_b, v_c[0], v_c[1], v_c[2])
+    v_cb_dot[0], v_cb_dot[1], v_cb_dot[2] = mat3_t_vec(rot_b, v_c_dot[0], v_c_dot[1],
+                                                       v_c_dot[2])
     for i in range(n):
         n_cols = 6 + i
-        rot_i = rot_b @ r_rel[i]
+        r_i = r_rel[i]
         nu_i = nu[i]
-        # Coriolis-centripetal and J_dot zeta terms [2.10]
-        wrench[:] = mat6_vec(km.mass[i], acc[i]) - momentum_cross(mat6_vec(km.mass[i], nu_i),
-                                                                   nu_i)
-        nu_r[:] = nu_i
+        acc_i = acc[i]
+        m_i = km.mass[i]
+        # Coriolis-centripetal and J_dot zeta terms: M_i J_dot_i zeta - W(M_i nu_i) nu_i [2.10]
+        for a in range(6):
+            s_acc = 0.0
+            s_nu = 0.0
+            for b in range(6):
+                s_acc += m_i[a, b] * acc_i[b]
+                s_nu += m_i[a, b] * nu_i[b]
+            wrench[a] = s_acc
+            h[a] = s_nu
+            nu_r[a] = nu_i[a]
+        add_momentum_cross(h, nu_i, -1.0, wrench)
         if has_current:
-            current_wrench(km.mass_added[i], rot_i, nu_i, v_c, v_c_dot, nu_r, h_r, h_i,
-                           wrench)
+            current_wrench(km.mass_added[i], r_i, nu_i, v_cb, v_cb_dot, nu_r, h, h_i, wrench)
         add_projected(jac[i], n_cols, wrench, c_out)
         # damping with the relative twist
-        wrench[:] = link_damping(i, nu_r, km.damping_linear, km.drag_surge, km.drag_roll,
-                                 km.drag_cross, km.quad_x, km.quad_w)
+        wrench[:] = 0.0
+        add_link_damping(i, nu_r, km.damping_linear, km.drag_surge, km.drag_roll,
+                         km.drag_cross, km.quad_x, km.quad_w, wrench)
         add_projected(jac[i], n_cols, wrench, d_out)
-        # restoring wrench, gravity along inertial +z (NED)
-        e = rot_i[2, :].copy()
+        # restoring wrench, gravity along inertial +z (NED): e = R_i^T e_z = r_i^T R_b^T e_z
+        e0, e1, e2 = mat3_t_vec(r_i, rot_b[2, 0], rot_b[2, 1], rot_b[2, 2])
         w_i = km.weight[i]
         b_i = km.buoyancy[i]
-        wrench[:3] = -(w_i - b_i) * e
-        wrench[3:] = -(w_i * cross(km.r_g[i], e) - b_i * cross(km.r_b[i], e))
+        g0, g1, g2 = km.r_g[i, 0], km.r_g[i, 1], km.r_g[i, 2]
+        c0, c1, c2 = km.r_b[i, 0], km.r_b[i, 1], km.r_b[i, 2]
+        wrench[0] = -(w_i - b_i) * e0
+        wrench[1] = -(w_i - b_i) * e1
+        wrench[2] = -(w_i - b_i) * e2
+        wrench[3] = -(w_i * (g1 * e2 - g2 * e1) - b_i * (c1 * e2 - c2 * e1))
+        wrench[4] = -(w_i * (g2 * e0 - g0 * e2) - b_i * (c2 * e0 - c0 * e2))
+        wrench[5] = -(w_i * (g0 * e1 - g1 * e0) - b_i * (c0 * e1 - c1 * e0))
         add_projected(jac[i], n_cols, wrench, g_out)
     return m_out, c_out, d_out, g_out
 

@@ -16,7 +16,7 @@ from eely_model.actuation import (
     actuation_matrix_from_jacobians,
 )
 from eely_model.arrays import KernelModel, unpack_kernel_model
-from eely_model.dynamics import dynamics_terms, mass_matrix_from_jacobians
+from eely_model.dynamics import dynamics_terms, mass_matrix_crba
 from eely_model.jit import kernel
 from eely_model.kinematics import (
     chain_placements,
@@ -56,7 +56,7 @@ def evaluate_all(km: KernelModel, x: np.ndarray, v_c: np.ndarray, v_c_dot: np.nd
     t_h = t_b + rot_b @ p_rel[n - 1]
     r_h = rot_b @ r_rel[n - 1]
     if not rates:
-        m = mass_matrix_from_jacobians(km, jac)
+        m = mass_matrix_crba(km, r_joint, jac)
         db, d2b = actuation_derivatives(km, jac, False)
         sigma, grad, _ = actuation_index_terms(b, db, d2b, np.zeros((n_q, 0)))
         j_sigma[6:] = grad

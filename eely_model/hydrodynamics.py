@@ -150,7 +150,23 @@ def link_damping(i: int, nu_r: np.ndarray, damping_linear: np.ndarray, drag_surg
     terms integrate ``U_c(x) = sqrt((v + x r)^2 + (w - x q)^2)`` along x in [0, l] with the
     Gauss-Legendre rule of ``quad_x``/``quad_w`` (model-notes.md).
     """
-    out = damping_linear[i] @ nu_r
+    out = np.zeros(6)
+    add_link_damping(i, nu_r, damping_linear, drag_surge, drag_roll, drag_cross, quad_x, quad_w,
+                     out)
+    return out
+
+
+@kernel
+def add_link_damping(i: int, nu_r: np.ndarray, damping_linear: np.ndarray,
+                     drag_surge: np.ndarray, drag_roll: np.ndarray, drag_cross: np.ndarray,
+                     quad_x: np.ndarray, quad_w: np.ndarray, out: np.ndarray) -> None:
+    """``out += D_i(nu_r) nu_r`` (:func:`link_damping`, in place, without allocating)."""
+    d_l = damping_linear[i]
+    for a in range(6):
+        s = 0.0
+        for b in range(6):
+            s += d_l[a, b] * nu_r[b]
+        out[a] += s
     u, v, w, p, q, r = nu_r[0], nu_r[1], nu_r[2], nu_r[3], nu_r[4], nu_r[5]
     out[0] += drag_surge[i] * abs(u) * u
     out[3] += drag_roll[i] * abs(p) * p
@@ -172,4 +188,3 @@ def link_damping(i: int, nu_r: np.ndarray, damping_linear: np.ndarray, drag_surg
     out[2] += c * s3
     out[4] += c * s5
     out[5] += c * s6
-    return out

@@ -28,11 +28,11 @@ import numpy as np
 from eely_model.jit import kernel
 from eely_model.layout import POSE_SIZE, POSITION_SIZE, TWIST_SIZE
 from eely_model.lie import (
-    ad_apply,
     adjoint_inverse_apply,
+    mat3_mul_into,
     quat_to_rot,
     rot_to_quat,
-    rotation_about,
+    rotation_about_into,
 )
 
 
@@ -68,11 +68,14 @@ def chain_placements(q: np.ndarray, axes: np.ndarray,
     r_rel = np.empty((n, 3, 3))
     p_rel = np.zeros((n, 3))
     r_joint = np.empty((max(n_q, 0), 3, 3))
-    r_rel[0] = np.eye(3)
+    r_rel[0] = 0.0
+    for k in range(3):
+        r_rel[0, k, k] = 1.0
     for j in range(n_q):
-        r_joint[j] = rotation_about(axes[j], q[j])
-        r_rel[j + 1] = r_rel[j] @ r_joint[j]
-        p_rel[j + 1] = p_rel[j] + r_rel[j][:, 0] * lengths[j]
+        rotation_about_into(axes[j], q[j], r_joint[j])
+        mat3_mul_into(r_rel[j], r_joint[j], r_rel[j + 1])
+        for k in range(3):
+            p_rel[j + 1, k] = p_rel[j, k] + r_rel[j, k, 0] * lengths[j]
     return r_rel, p_rel, r_joint
 
 
@@ -137,16 +140,22 @@ def link_velocities(r_joint: np.ndarray, axes: np.ndarray, lengths: np.ndarray,
     acc = np.zeros((n, 6))
     nu[0] = nu_b
     offset = np.zeros(3)
-    col = np.empty(6)
-    screw = np.zeros(6)
     for j in range(n - 1):
         offset[0] = lengths[j]
-        screw[3:] = axes[j]
-        adjoint_inverse_apply(r_joint[j], offset, nu[j], col)
-        nu[j + 1] = col
-        nu[j + 1, 3:] += axes[j] * qd[j]
-        adjoint_inverse_apply(r_joint[j], offset, acc[j], col)
-        acc[j + 1] = col - qd[j] * ad_apply(screw, nu[j + 1])
+        adjoint_inverse_apply(r_joint[j], offset, nu[j], nu[j + 1])
+        a0, a1, a2 = axes[j, 0], axes[j, 1], axes[j, 2]
+        nu[j + 1, 3] += a0 * qd[j]
+        nu[j + 1, 4] += a1 * qd[j]
+        nu[j + 1, 5] += a2 * qd[j]
+        adjoint_inverse_apply(r_joint[j], offset, acc[j], acc[j + 1])
+        # - q_dot_j ad_{xi_j} nu_{j+1} with xi_j = [0; a_j]: [a x v; a x w] [2.12]
+        y = nu[j + 1]
+        acc[j + 1, 0] -= qd[j] * (a1 * y[2] - a2 * y[1])
+        acc[j + 1, 1] -= qd[j] * (a2 * y[0] - a0 * y[2])
+        acc[j + 1, 2] -= qd[j] * (a0 * y[1] - a1 * y[0])
+        acc[j + 1, 3] -= qd[j] * (a1 * y[5] - a2 * y[4])
+        acc[j + 1, 4] -= qd[j] * (a2 * y[3] - a0 * y[5])
+        acc[j + 1, 5] -= qd[j] * (a0 * y[4] - a1 * y[3])
     return nu, acc
 
 

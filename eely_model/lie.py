@@ -51,11 +51,18 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 @kernel
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rotation matrix (3, 3) of ``angle`` [rad] about the unit ``axis`` (Rodrigues)."""
+    r = np.empty((3, 3))
+    rotation_about_into(axis, angle, r)
+    return r
+
+
+@kernel
+def rotation_about_into(axis: np.ndarray, angle: float, r: np.ndarray) -> None:
+    """:func:`rotation_about` written into ``r`` (3, 3), without allocating."""
     c = np.cos(angle)
     s = np.sin(angle)
     t = 1.0 - c
     x, y, z = axis[0], axis[1], axis[2]
-    r = np.empty((3, 3))
     r[0, 0] = c + x * x * t
     r[0, 1] = x * y * t - z * s
     r[0, 2] = x * z * t + y * s
@@ -65,7 +72,23 @@ def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
     r[2, 0] = z * x * t - y * s
     r[2, 1] = z * y * t + x * s
     r[2, 2] = c + z * z * t
-    return r
+
+
+@kernel
+def mat3_mul_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out = a @ b`` for (3, 3) matrices, without BLAS or allocation (``out`` distinct)."""
+    for r in range(3):
+        a0, a1, a2 = a[r, 0], a[r, 1], a[r, 2]
+        for c in range(3):
+            out[r, c] = a0 * b[0, c] + a1 * b[1, c] + a2 * b[2, c]
+
+
+@kernel
+def mat3_t_vec(a: np.ndarray, x0: float, x1: float, x2: float) -> tuple[float, float, float]:
+    """``a^T x`` for a (3, 3) matrix and the 3-vector ``(x0, x1, x2)``, as three floats."""
+    return (a[0, 0] * x0 + a[1, 0] * x1 + a[2, 0] * x2,
+            a[0, 1] * x0 + a[1, 1] * x1 + a[2, 1] * x2,
+            a[0, 2] * x0 + a[1, 2] * x1 + a[2, 2] * x2)
 
 
 @kernel
@@ -101,6 +124,13 @@ def coadjoint_apply(xi: np.ndarray, f: np.ndarray) -> np.ndarray:
     ``ad_xi^T [n; m] = [n x w; n x v + m x w]`` for ``xi = [v; w]``.
     """
     out = np.empty(6)
+    coadjoint_apply_into(xi, f, out)
+    return out
+
+
+@kernel
+def coadjoint_apply_into(xi: np.ndarray, f: np.ndarray, out: np.ndarray) -> None:
+    """:func:`coadjoint_apply` written into ``out`` (6,), without allocating."""
     v0, v1, v2, w0, w1, w2 = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
     n0, n1, n2, m0, m1, m2 = f[0], f[1], f[2], f[3], f[4], f[5]
     out[0] = n1 * w2 - n2 * w1
@@ -109,7 +139,6 @@ def coadjoint_apply(xi: np.ndarray, f: np.ndarray) -> np.ndarray:
     out[3] = n1 * v2 - n2 * v1 + m1 * w2 - m2 * w1
     out[4] = n2 * v0 - n0 * v2 + m2 * w0 - m0 * w2
     out[5] = n0 * v1 - n1 * v0 + m0 * w1 - m1 * w0
-    return out
 
 
 @kernel

@@ -31,7 +31,7 @@ from eely_model.actuation import (
 from eely_model.arrays import KernelModel, build_kernel_model, pack_kernel_model
 from eely_model.dynamics import (
     dynamics_at_state_packed,
-    mass_matrix_from_jacobians,
+    mass_matrix_crba,
     state_derivative_packed,
 )
 from eely_model.errors import StateError
@@ -232,7 +232,9 @@ class EelyModel:
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """``M(q)`` (n_z, n_z), symmetric positive definite (rigid-body + added mass)."""
-        return mass_matrix_from_jacobians(self.kernel, self.link_jacobians(q))
+        km = self.kernel
+        _, _, r_joint = chain_placements(self._vec(q, self.n_joints, "q"), km.axes, km.lengths)
+        return mass_matrix_crba(km, r_joint, link_jacobians(r_joint, km.axes, km.lengths))
 
     def dynamics(self, x: np.ndarray, t: float = 0.0
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Sequence
 from typing import Any
 
@@ -41,6 +42,7 @@ class SetpointSchedule:
             times.append(float(t_k))
             values.append(v.copy())
         self.times = np.array(times)
+        self._times = times            # for bisect: 0.1 us a lookup, np.searchsorted 1.6 us
         self.values = values
 
     @property
@@ -50,5 +52,5 @@ class SetpointSchedule:
 
     def __call__(self, t: float) -> np.ndarray:
         """``r(t)`` (n,) at time ``t`` [s]."""
-        k = int(np.searchsorted(self.times, t, side="right"))
+        k = bisect.bisect_right(self._times, t)       # = np.searchsorted(times, t, "right")
         return self.initial if k == 0 else self.values[k - 1]

@@ -6,8 +6,13 @@ Each run's ``metrics.json`` must equal, apart from ``wall_s`` (and up to round-o
 - ``tests/fixtures/metrics_12_runs.json``: the metrics of these runs on the commit before
   the architecture redesign (issue 9), so that the redesign provably changed no behaviour;
   written on the machines of that time (CPU not recorded);
-- ``tests/fixtures/metrics_12_runs.znver3.json``: the same code's metrics where numba
-  compiles for AMD Zen 3 (``znver3``; commit 64dab22 gives them, as does this one).
+- ``tests/fixtures/metrics_12_runs.znver3.json``: the metrics where numba compiles for AMD
+  Zen 3 (``znver3``) since the composite-rigid-body dynamics (issue 15), which changed the
+  round-off of every step: the PID's metrics moved by at most 1e-8 relative, the GSTA's by
+  2e-13 (median) and up to 9 % in the settled errors at their chattering floor (1e-8 m,
+  1e-6 deg; the two CPUs' sets differ by 12 % there); the STA runs, chaotic at the ulp
+  level, moved as much as a 1-ulp change of the initial state moves them on the code
+  before (README, "Speed").
 
 numba compiles the kernels for the host CPU: another CPU (vector width, FMA contraction)
 gives other round-off, which the sliding-mode laws amplify over 100-300 s (settled errors

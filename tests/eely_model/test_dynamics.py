@@ -17,6 +17,56 @@ def test_mass_matrix_is_symmetric_positive_definite(model):
         assert np.linalg.eigvalsh(m).min() > 1e-6
 
 
+THREE_LINKS = """
+environment: {rho: 1000.0, gravity: 9.81}
+hydrodynamics: {C_a: 1.0, C_dx: 0.0, C_dphi: 0.0, C_dc: 0.0, C_dl: 0.0,
+                alpha: 0.2, beta: 0.1, gamma: 0.1}
+links:
+  - {name: a, length: 0.5, radius: 0.1, mass: 15.70796}
+  - {name: b, length: 0.3, radius: 0.1, mass: 9.42478, center_of_gravity: [0.1, 0.02, -0.03]}
+  - {name: c, length: 0.4, radius: 0.1, mass: 12.56637}
+joints:
+  - {name: j1, axis: [0.0, 0.6, 0.8]}
+  - {name: j2, axis: x}
+thrusters:
+  - {name: t1, link: 1, position: [0.2, 0.0, 0.05], direction: [1.0, 0.0, 0.0]}
+"""
+
+
+def _crba_against_jacobian_sum(model, rng, rounds):
+    from eely_model.dynamics import mass_matrix_crba, mass_matrix_from_jacobians
+
+    km = model.kernel
+    for _ in range(rounds):
+        q = rng.uniform(-np.pi, np.pi, model.n_joints)
+        jac = model.link_jacobians(q)
+        from eely_model.kinematics import chain_placements
+
+        _, _, r_joint = chain_placements(q, km.axes, km.lengths)
+        crba = mass_matrix_crba(km, r_joint, jac)
+        summed = mass_matrix_from_jacobians(km, jac)
+        assert np.array_equal(crba, crba.T)                    # exactly symmetric
+        np.testing.assert_allclose(crba, summed, rtol=0, atol=1e-13 * np.abs(summed).max())
+        np.testing.assert_array_equal(model.mass_matrix(q), crba)
+
+
+def test_composite_rigid_body_mass_matrix_equals_the_jacobian_sum(model, tmp_path):
+    """CRBA (the one the dynamics use) against ``sum J_i^T M_i J_i``, to round-off.
+
+    Also on a 3-link chain with an oblique joint axis and an off-axis centre of gravity,
+    where every block of the composite-inertia transform is non-zero.
+    """
+    from eely_model import load_model
+
+    _crba_against_jacobian_sum(model, np.random.default_rng(23), 50)
+    path = tmp_path / "three.yaml"
+    path.write_text(THREE_LINKS)
+    three = load_model(path)
+    coupling = three.kernel.mass[1][3:, :3]                     # m S(r_g) + M_A's block
+    assert np.all(np.abs(coupling[~np.eye(3, dtype=bool)]) > 1e-3)
+    _crba_against_jacobian_sum(three, np.random.default_rng(24), 50)
+
+
 def test_kinetic_energy_equals_link_sum(model):
     rng = np.random.default_rng(22)
     for _ in range(20):
