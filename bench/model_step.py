@@ -8,7 +8,8 @@ Prints, on this machine:
   target <= 100 us;
 * the ratio of our M + C zeta + g evaluation (``EelyModel.dynamics``, which also returns
   D zeta) to pinocchio's ``crba`` + ``nonLinearEffects`` on the rigid chain with the same
-  links and joints, measured in the same run.
+  links and joints, measured in alternating rounds of the same run (median of the
+  round-by-round ratios).
 
 Figures are medians over 7 rounds, with the fastest and slowest round beside them (this
 2-core machine is noisy: expect +-20 %). Run: ``python bench/model_step.py [--repeat N]``.
@@ -85,13 +86,35 @@ def main() -> None:
         pin.crba(pm, pd, q_pin)
         pin.nonLinearEffects(pm, pd, q_pin, v_pin)
 
-    t_pin = _per_call_us(pin_terms, args.repeat)
-    t_vac = _per_call_us(lambda: vacuum.dynamics(x), args.repeat)
-    print(f"pinocchio crba + nonLinearEffects (rigid)    {t_pin:8.1f} us")
+    # the three in alternating rounds, the ratios taken round by round: this machine's speed
+    # drifts by 2x within a minute, so timings taken one after the other do not compare
+    rounds = _alternating([pin_terms, lambda: vacuum.dynamics(x), lambda: model.dynamics(x)],
+                          args.repeat, 15)
+    t_pin, t_vac, t_hyd = (statistics.median(r) for r in rounds)
+    r_vac = [v / p for p, v in zip(rounds[0], rounds[1], strict=True)]
+    r_hyd = [h / p for p, h in zip(rounds[0], rounds[2], strict=True)]
+    print(f"pinocchio crba + nonLinearEffects (rigid)    {t_pin:8.1f} us   (alternating rounds)")
     print(f"ours, same rigid chain in vacuum             {t_vac:8.1f} us")
-    print(f"ratio ours / pinocchio (rigid chain)         {t_vac / t_pin:8.2f}   target <= 4")
-    print(f"ratio ours (hydrodynamic) / pinocchio        {t_dyn / t_pin:8.2f}")
+    print(f"ours, hydrodynamic (EelyModel.dynamics)      {t_hyd:8.1f} us")
+    print(f"ratio ours / pinocchio (rigid chain)         {statistics.median(r_vac):8.2f}   "
+          f"target <= 4   (rounds {min(r_vac):.2f}..{max(r_vac):.2f})")
+    print(f"ratio ours (hydrodynamic) / pinocchio        {statistics.median(r_hyd):8.2f}"
+          f"   (rounds {min(r_hyd):.2f}..{max(r_hyd):.2f})")
 
+
+def _alternating(fns: list[Callable[[], object]], repeat: int, rounds: int
+                 ) -> list[list[float]]:
+    """Mean time per call [us] of each of ``fns`` in each round, the functions alternating."""
+    for fn in fns:
+        fn()
+    out: list[list[float]] = [[] for _ in fns]
+    for _ in range(rounds):
+        for fn, samples in zip(fns, out, strict=True):
+            t0 = time.perf_counter()
+            for _ in range(repeat):
+                fn()
+            samples.append((time.perf_counter() - t0) / repeat * 1e6)
+    return out
 
 if __name__ == "__main__":
     main()

@@ -46,6 +46,7 @@ from eely_model.kinematics import (
 )
 from eely_model.layout import layout
 from eely_model.lie import quat_to_rot, rot_to_quat
+from eely_model.linalg import all_finite
 from eely_model.parameters import ModelParameters, load_parameters
 
 CurrentFunction = Callable[[float], tuple[np.ndarray, np.ndarray]]
@@ -420,7 +421,7 @@ class EelyModel:
         a = np.ascontiguousarray(v, dtype=float)
         if a.shape != (n,):
             raise StateError(f"{name}: expected shape ({n},), got {a.shape}")
-        if not np.isfinite(a).all():          # the method: no dispatch, on every call
+        if not all_finite(a):                 # on every call: one compiled loop
             raise StateError(f"{name}: every entry must be finite, got {a}")
         return a
 
