@@ -176,6 +176,5 @@ class SetBasedSupervisor:
             edge = self.sigma_min if sigma <= self.sigma_min else self.sigma_max
         self.mode = MODE_FREE if free else MODE_ACTIVE
         setpoint = float(sigma) if free else edge
-        ref = self.filter.output()
-        self.filter.advance(np.array([setpoint]), self.h)
+        ref = self.filter.output_and_advance(np.array([setpoint]), self.h)
         return SupervisorOutput(self.mode, setpoint, ref, float(sigma), float(sigma_dot), act)

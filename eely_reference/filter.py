@@ -46,6 +46,20 @@ def filter_step(s: np.ndarray, r: np.ndarray, omega: np.ndarray, lam: float, del
     return s + h * (2.0 / 9.0 * k1 + 1.0 / 3.0 * k2 + 4.0 / 9.0 * k3)
 
 
+@kernel
+def filter_output_and_step(s: np.ndarray, r: np.ndarray, omega: np.ndarray, lam: float,
+                           delta: float, h: float
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(eta_d, eta_d_dot, eta_dd_d)`` at ``s`` and the state one step on (one call).
+
+    The same arithmetic as :meth:`ThirdOrderFilter.output` then
+    :meth:`ThirdOrderFilter.advance`: the outputs of ``s`` (:func:`filter_rhs` with any set-point,
+    only the acceleration row is used), then :func:`filter_step` toward ``r``.
+    """
+    d = filter_rhs(s, s[0], omega, lam, delta)
+    return s[1].copy(), s[2].copy(), d[2].copy(), filter_step(s, r, omega, lam, delta, h)
+
+
 class FilterOutput(NamedTuple):
     """Filtered reference of one task at one instant.
 
@@ -104,6 +118,13 @@ class ThirdOrderFilter:
         """``eta_d``, ``eta_d_dot``, ``eta_dd_d`` at the current filter state."""
         d = filter_rhs(self.state, self.state[0], self.omega, self.lam, self.delta)
         return FilterOutput(self.state[1].copy(), self.state[2].copy(), d[2].copy())
+
+    def output_and_advance(self, setpoint: np.ndarray, h: float) -> FilterOutput:
+        """:meth:`output`, then :meth:`advance` by ``h`` toward ``setpoint``, in one call."""
+        r = np.ascontiguousarray(setpoint, dtype=float).reshape(-1)
+        value, rate, accel, self.state = filter_output_and_step(
+            self.state, r, self.omega, self.lam, self.delta, float(h))
+        return FilterOutput(value, rate, accel)
 
     def advance(self, setpoint: np.ndarray, h: float) -> None:
         """Integrate over one step of ``h`` [s] toward ``setpoint`` (n,), held constant."""

@@ -82,6 +82,5 @@ class ReferenceGenerator:
         """References at time ``t`` [s]; then advance every filter by ``h`` toward ``r(t)``."""
         out: dict[str, FilterOutput] = {}
         for name, filt in self.filters.items():
-            out[name] = filt.output()
-            filt.advance(self.schedules[name](t), self.h)
+            out[name] = filt.output_and_advance(self.schedules[name](t), self.h)
         return out

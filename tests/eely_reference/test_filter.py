@@ -42,6 +42,27 @@ def test_filter_matches_solve_ivp(omega):
     assert np.max(np.abs(rates - ref_rate)) < 1e-6
 
 
+def test_output_and_advance_in_one_call_equal_output_then_advance():
+    """The generator's and supervisor's one call, bit for bit the two calls, over setpoint
+    switches, the quadratic damping's sign changes and a varying step."""
+    rng = np.random.default_rng(7)
+    omega = np.array([0.15, 0.4, 0.75])
+    one = ThirdOrderFilter(omega, np.array([0.1, -0.2, 0.3]), lam=1.0, delta=1.0)
+    two = ThirdOrderFilter(omega, np.array([0.1, -0.2, 0.3]), lam=1.0, delta=1.0)
+    setpoint = np.zeros(3)
+    for k in range(3000):
+        if k % 400 == 0:
+            setpoint = rng.normal(size=3)
+        h = 0.002 if k % 7 else 0.001
+        got = one.output_and_advance(setpoint, h)
+        want = two.output()
+        two.advance(setpoint, h)
+        for a, b in zip(got, want, strict=True):
+            assert np.array_equal(a, b)
+        assert np.array_equal(one.state, two.state)
+    assert np.ptp(one.state[2]) > 0.0                 # the filter moved
+
+
 def test_filter_starts_at_rest_and_settles():
     f = ThirdOrderFilter(np.array([0.5, 0.5]), np.array([1.0, -1.0]))
     out = f.output()
