@@ -92,9 +92,12 @@ def test_in_process_runs_are_deterministic(tmp_path):
 
 def test_divergence_stops_with_a_readable_bag_and_says_so(tmp_path):
     sc = load_scenario("I.II", {"duration": 20.0})
-    # unstable gains whose commands stay within the simulator's limits (absurd ones are
-    # rejected and the last valid command held, as the simulator node does)
-    gains = load_gains(overrides={"pid": {"head": {"kp": 1e4, "kd": 0.0, "ki": 1e4}}})
+    # a joint derivative gain beyond what the 2 ms sampling can hold (kd h = 4 > 2: the
+    # joints' error grows about threefold a step), so the run diverges within half a second
+    # whatever the round-off (head gains kp = ki = 1e4 diverged at 13.4 s on one build and
+    # not within 20 s on another: commands beyond the limits are rejected and the last
+    # valid one held, as the simulator node does)
+    gains = load_gains(overrides={"pid": {"joints": {"kd": 2000.0}}})
     objs = build_run(sc, "pid", gains)
     with pytest.raises(RunError, match="diverged"):
         run_to_directory(objs, tmp_path / "bad")
