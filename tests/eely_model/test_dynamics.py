@@ -23,13 +23,14 @@ hydrodynamics: {C_a: 1.0, C_dx: 0.0, C_dphi: 0.0, C_dc: 0.0, C_dl: 0.0,
                 alpha: 0.2, beta: 0.1, gamma: 0.1}
 links:
   - {name: a, length: 0.5, radius: 0.1, mass: 15.70796}
-  - {name: b, length: 0.3, radius: 0.1, mass: 9.42478, center_of_gravity: [0.1, 0.02, -0.03]}
+  - {name: b, length: 0.3, radius: 0.1, mass: 9.42478}
   - {name: c, length: 0.4, radius: 0.1, mass: 12.56637}
 joints:
   - {name: j1, axis: [0.0, 0.6, 0.8]}
   - {name: j2, axis: x}
 thrusters:
   - {name: t1, link: 1, position: [0.2, 0.0, 0.05], direction: [1.0, 0.0, 0.0]}
+  - {name: t2, link: 3, position: [0.1, 0.0, 0.0], direction: [0.0, 1.0, 1.0]}
 """
 
 
@@ -59,8 +60,9 @@ def test_composite_rigid_body_mass_matrix_equals_the_jacobian_sum(model, tmp_pat
     from eely_model import load_model
 
     _crba_against_jacobian_sum(model, np.random.default_rng(23), 50)
-    path = tmp_path / "three.yaml"
-    path.write_text(THREE_LINKS)
+    path = tmp_path / "three.yaml"             # link b's centre of gravity off the axis
+    path.write_text(THREE_LINKS.replace(
+        "mass: 9.42478}", "mass: 9.42478, center_of_gravity: [0.1, 0.02, -0.03]}"))
     three = load_model(path)
     coupling = three.kernel.mass[1][3:, :3]                     # m S(r_g) + M_A's block
     assert np.all(np.abs(coupling[~np.eye(3, dtype=bool)]) > 1e-3)
@@ -250,23 +252,8 @@ def test_time_varying_current_is_sampled_at_stage_times():
 
 
 def test_parametric_model_with_three_links(tmp_path):
-    text = """
-environment: {rho: 1000.0, gravity: 9.81}
-hydrodynamics: {C_a: 1.0, C_dx: 0.0, C_dphi: 0.0, C_dc: 0.0, C_dl: 0.0,
-                alpha: 0.2, beta: 0.1, gamma: 0.1}
-links:
-  - {name: a, length: 0.5, radius: 0.1, mass: 15.70796}
-  - {name: b, length: 0.3, radius: 0.1, mass: 9.42478}
-  - {name: c, length: 0.4, radius: 0.1, mass: 12.56637}
-joints:
-  - {name: j1, axis: [0.0, 0.6, 0.8]}
-  - {name: j2, axis: x}
-thrusters:
-  - {name: t1, link: 1, position: [0.2, 0.0, 0.05], direction: [1.0, 0.0, 0.0]}
-  - {name: t2, link: 3, position: [0.1, 0.0, 0.0], direction: [0.0, 1.0, 1.0]}
-"""
     path = tmp_path / "three.yaml"
-    path.write_text(text)
+    path.write_text(THREE_LINKS)
     from eely_model import load_model
 
     model = load_model(path)
