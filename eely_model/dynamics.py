@@ -2,7 +2,8 @@
 
 Every term is the projection of per-link wrenches through the link Jacobians:
 
-* ``M = sum J_i^T M_i J_i`` with ``M_i = M_RB,i + M_A,i``;
+* ``M = sum J_i^T M_i J_i`` with ``M_i = M_RB,i + M_A,i``, computed by composite rigid
+  bodies (:func:`mass_matrix_crba`; the sum itself is :func:`mass_matrix_from_jacobians`);
 * ``C(q, zeta) zeta = sum J_i^T (M_i J_dot_i zeta - W(M_i nu_i) nu_i)`` [2.10];
 * ``D(q, zeta) zeta = sum J_i^T D_i(nu_r,i) nu_r,i``;
 * ``g(eta_b, q) = sum J_i^T g_i``, ``g_i = -[(W - B) e; W r_g x e - B r_b x e]`` with
@@ -12,6 +13,10 @@ With an ocean current ``v_c`` (inertial frame, [m/s]) the drag and the added-mas
 see the relative twist ``nu_r,i = nu_i - [R_i^T v_c; 0]`` (Fossen's form
 ``M_A nu_r_dot + C_A(nu_r) nu_r``); with ``nu_r_dot = nu_dot + [w x v_cb - R_i^T v_c_dot; 0]``
 the extra added-mass terms are part of the bias ``C zeta``.
+
+The per-link loops allocate nothing and call no BLAS routine (3x3 and 6x6 products are
+written out): numba's calls into BLAS for such small products, and the temporaries of
+array expressions, cost more than their arithmetic.
 """
 
 from __future__ import annotations
@@ -40,18 +45,6 @@ def add_projected(jac_i: np.ndarray, n_cols: int, wrench: np.ndarray, out: np.nd
         for a in range(6):
             s += jac_i[a, c] * wrench[a]
         out[c] += s
-
-
-@kernel
-def mat6_vec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``a @ x`` for a (6, 6) matrix and a (6,) vector."""
-    out = np.zeros(6)
-    for r in range(6):
-        s = 0.0
-        for c in range(6):
-            s += a[r, c] * x[c]
-        out[r] = s
-    return out
 
 
 @kernel
@@ -104,7 +97,11 @@ def add_momentum_cross(h: np.ndarray, nu: np.ndarray, sign: float, out: np.ndarr
 
 @kernel
 def mass_matrix_from_jacobians(km: KernelModel, jac: np.ndarray) -> np.ndarray:
-    """``M = sum_i J_i^T M_i J_i`` (n_z, n_z) [kg, kg m, kg m^2]."""
+    """``M = sum_i J_i^T M_i J_i`` (n_z, n_z) [kg, kg m, kg m^2], as defined.
+
+    The reference :func:`mass_matrix_crba` (which the dynamics use) is tested against;
+    about three times its products.
+    """
     n = km.lengths.shape[0]
     n_z = 5 + n
     m_out = np.zeros((n_z, n_z))
