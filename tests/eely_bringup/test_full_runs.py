@@ -12,7 +12,7 @@ Each run's ``metrics.json`` must equal, apart from ``wall_s`` (and up to round-o
   2e-13 (median) and up to 9 % in the settled errors at their chattering floor (1e-8 m,
   1e-6 deg; the two CPUs' sets differ by 12 % there); the STA runs, chaotic at the ulp
   level, moved as much as a 1-ulp change of the initial state moves them on the code
-  before (README, "Speed").
+  before (README, "Benchmarks").
 
 numba compiles the kernels for the host CPU: another CPU (vector width, FMA contraction)
 gives other round-off, which the sliding-mode laws amplify over 100-300 s (settled errors
