@@ -30,13 +30,7 @@ from eely_model.jit import check_kernel_cache
 
 def _per_call_us(fn: Callable[[], object], repeat: int, rounds: int = 7) -> float:
     """Median over ``rounds`` of the mean time per call [us]; the spread goes to SPREAD."""
-    fn()
-    samples = []
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(repeat):
-            fn()
-        samples.append((time.perf_counter() - t0) / repeat * 1e6)
+    samples = _alternating([fn], repeat, rounds)[0]
     SPREAD.append((min(samples), max(samples)))
     return statistics.median(samples)
 
