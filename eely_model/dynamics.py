@@ -48,6 +48,20 @@ def add_projected(jac_i: np.ndarray, n_cols: int, wrench: np.ndarray, out: np.nd
 
 
 @kernel
+def mat6_vec_pair(m: np.ndarray, x: np.ndarray, y: np.ndarray, mx: np.ndarray,
+                  my: np.ndarray) -> None:
+    """``mx = m x`` and ``my = m y`` for a (6, 6) ``m``, in one pass, without allocating."""
+    for r in range(6):
+        sx = 0.0
+        sy = 0.0
+        for c in range(6):
+            sx += m[r, c] * x[c]
+            sy += m[r, c] * y[c]
+        mx[r] = sx
+        my[r] = sy
+
+
+@kernel
 def current_wrench(m_a: np.ndarray, r_rel_i: np.ndarray, nu_i: np.ndarray, v_cb: np.ndarray,
                    v_cb_dot: np.ndarray, nu_r: np.ndarray, h_r: np.ndarray, h_i: np.ndarray,
                    wrench: np.ndarray) -> None:
@@ -69,14 +83,8 @@ def current_wrench(m_a: np.ndarray, r_rel_i: np.ndarray, nu_i: np.ndarray, v_cb:
     nu_r[0] = nu_i[0] - vb0
     nu_r[1] = nu_i[1] - vb1
     nu_r[2] = nu_i[2] - vb2
+    mat6_vec_pair(m_a, nu_r, nu_i, h_r, h_i)
     for r in range(6):
-        sr = 0.0
-        si = 0.0
-        for c in range(6):
-            sr += m_a[r, c] * nu_r[c]
-            si += m_a[r, c] * nu_i[c]
-        h_r[r] = sr
-        h_i[r] = si
         wrench[r] += m_a[r, 0] * a0 + m_a[r, 1] * a1 + m_a[r, 2] * a2
     add_momentum_cross(h_r, nu_r, -1.0, wrench)      # - W(h_r) nu_r + W(h_i) nu_i [2.10]
     add_momentum_cross(h_i, nu_i, 1.0, wrench)
@@ -84,7 +92,11 @@ def current_wrench(m_a: np.ndarray, r_rel_i: np.ndarray, nu_i: np.ndarray, v_cb:
 
 @kernel
 def add_momentum_cross(h: np.ndarray, nu: np.ndarray, sign: float, out: np.ndarray) -> None:
-    """``out += sign W(h) nu`` (:func:`~eely_model.lie.momentum_cross`, in place)."""
+    """``out += sign W(h) nu`` with ``W(h) = [[0, S(h_v)], [S(h_v), S(h_w)]]`` [2.10], in place.
+
+    For a body with (added) inertia ``M`` the Coriolis-centripetal wrench is
+    ``C(nu) nu = -W(M nu) nu``; ``nu^T W(h) nu = 0`` keeps the energy balance.
+    """
     hv0, hv1, hv2, hw0, hw1, hw2 = h[0], h[1], h[2], h[3], h[4], h[5]
     v0, v1, v2, x0, x1, x2 = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
     out[0] += sign * (hv1 * x2 - hv2 * x1)
@@ -274,18 +286,9 @@ def dynamics_terms(km: KernelModel, r_rel: np.ndarray, r_joint: np.ndarray, jac:
         n_cols = 6 + i
         r_i = r_rel[i]
         nu_i = nu[i]
-        acc_i = acc[i]
-        m_i = km.mass[i]
         # Coriolis-centripetal and J_dot zeta terms: M_i J_dot_i zeta - W(M_i nu_i) nu_i [2.10]
-        for a in range(6):
-            s_acc = 0.0
-            s_nu = 0.0
-            for b in range(6):
-                s_acc += m_i[a, b] * acc_i[b]
-                s_nu += m_i[a, b] * nu_i[b]
-            wrench[a] = s_acc
-            h[a] = s_nu
-            nu_r[a] = nu_i[a]
+        mat6_vec_pair(km.mass[i], acc[i], nu_i, wrench, h)
+        nu_r[:] = nu_i
         add_momentum_cross(h, nu_i, -1.0, wrench)
         if has_current:
             current_wrench(km.mass_added[i], r_i, nu_i, v_cb, v_cb_dot, nu_r, h, h_i, wrench)

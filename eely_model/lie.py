@@ -49,16 +49,8 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation matrix (3, 3) of ``angle`` [rad] about the unit ``axis`` (Rodrigues)."""
-    r = np.empty((3, 3))
-    rotation_about_into(axis, angle, r)
-    return r
-
-
-@kernel
 def rotation_about_into(axis: np.ndarray, angle: float, r: np.ndarray) -> None:
-    """:func:`rotation_about` written into ``r`` (3, 3), without allocating."""
+    """Rotation matrix (3, 3) of ``angle`` [rad] about the unit ``axis`` (Rodrigues), into ``r``."""
     c = np.cos(angle)
     s = np.sin(angle)
     t = 1.0 - c
@@ -104,33 +96,11 @@ def adjoint_inverse_apply(r: np.ndarray, p: np.ndarray, x: np.ndarray,
 
 
 @kernel
-def ad_apply(xi: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Lie bracket ``ad_xi y = [w x v_y + v x w_y; w x w_y]`` of two twists (6,)."""
-    out = np.empty(6)
-    v0, v1, v2, w0, w1, w2 = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
-    out[0] = w1 * y[2] - w2 * y[1] + v1 * y[5] - v2 * y[4]
-    out[1] = w2 * y[0] - w0 * y[2] + v2 * y[3] - v0 * y[5]
-    out[2] = w0 * y[1] - w1 * y[0] + v0 * y[4] - v1 * y[3]
-    out[3] = w1 * y[5] - w2 * y[4]
-    out[4] = w2 * y[3] - w0 * y[5]
-    out[5] = w0 * y[4] - w1 * y[3]
-    return out
-
-
-@kernel
-def coadjoint_apply(xi: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Co-adjoint action ``ad_xi^T f`` on a wrench ``f = [n; m]`` (6,).
+def coadjoint_apply_into(xi: np.ndarray, f: np.ndarray, out: np.ndarray) -> None:
+    """Co-adjoint action ``ad_xi^T f`` on a wrench ``f = [n; m]``, into ``out`` (6,).
 
     ``ad_xi^T [n; m] = [n x w; n x v + m x w]`` for ``xi = [v; w]``.
     """
-    out = np.empty(6)
-    coadjoint_apply_into(xi, f, out)
-    return out
-
-
-@kernel
-def coadjoint_apply_into(xi: np.ndarray, f: np.ndarray, out: np.ndarray) -> None:
-    """:func:`coadjoint_apply` written into ``out`` (6,), without allocating."""
     v0, v1, v2, w0, w1, w2 = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
     n0, n1, n2, m0, m1, m2 = f[0], f[1], f[2], f[3], f[4], f[5]
     out[0] = n1 * w2 - n2 * w1
@@ -139,25 +109,6 @@ def coadjoint_apply_into(xi: np.ndarray, f: np.ndarray, out: np.ndarray) -> None
     out[3] = n1 * v2 - n2 * v1 + m1 * w2 - m2 * w1
     out[4] = n2 * v0 - n0 * v2 + m2 * w0 - m0 * w2
     out[5] = n0 * v1 - n1 * v0 + m0 * w1 - m1 * w0
-
-
-@kernel
-def momentum_cross(h: np.ndarray, nu: np.ndarray) -> np.ndarray:
-    """``W(h) nu`` with ``W(h) = [[0, S(h_v)], [S(h_v), S(h_w)]]`` [2.10].
-
-    For a body with (added) inertia ``M`` the Coriolis-centripetal wrench is
-    ``C(nu) nu = -W(M nu) nu``; ``nu^T W(h) nu = 0`` keeps the energy balance.
-    """
-    out = np.empty(6)
-    hv0, hv1, hv2, hw0, hw1, hw2 = h[0], h[1], h[2], h[3], h[4], h[5]
-    v0, v1, v2, w0, w1, w2 = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
-    out[0] = hv1 * w2 - hv2 * w1
-    out[1] = hv2 * w0 - hv0 * w2
-    out[2] = hv0 * w1 - hv1 * w0
-    out[3] = hv1 * v2 - hv2 * v1 + hw1 * w2 - hw2 * w1
-    out[4] = hv2 * v0 - hv0 * v2 + hw2 * w0 - hw0 * w2
-    out[5] = hv0 * v1 - hv1 * v0 + hw0 * w1 - hw1 * w0
-    return out
 
 
 @kernel
