@@ -41,8 +41,7 @@ class SetpointSchedule:
                                      f"after {times[-1]}")
             times.append(float(t_k))
             values.append(v.copy())
-        self.times = np.array(times)
-        self._times = times            # for bisect: 0.1 us a lookup, np.searchsorted 1.6 us
+        self.times = tuple(times)      # for bisect: 0.1 us a lookup, np.searchsorted 1.6 us
         self.values = values
 
     @property
@@ -52,5 +51,5 @@ class SetpointSchedule:
 
     def __call__(self, t: float) -> np.ndarray:
         """``r(t)`` (n,) at time ``t`` [s]."""
-        k = bisect.bisect_right(self._times, t)       # = np.searchsorted(times, t, "right")
+        k = bisect.bisect_right(self.times, t)        # = np.searchsorted(times, t, "right")
         return self.initial if k == 0 else self.values[k - 1]

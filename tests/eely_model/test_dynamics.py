@@ -36,13 +36,12 @@ thrusters:
 
 def _crba_against_jacobian_sum(model, rng, rounds):
     from eely_model.dynamics import mass_matrix_crba, mass_matrix_from_jacobians
+    from eely_model.kinematics import chain_placements
 
     km = model.kernel
     for _ in range(rounds):
         q = rng.uniform(-np.pi, np.pi, model.n_joints)
         jac = model.link_jacobians(q)
-        from eely_model.kinematics import chain_placements
-
         _, _, r_joint = chain_placements(q, km.axes, km.lengths)
         crba = mass_matrix_crba(km, r_joint, jac)
         summed = mass_matrix_from_jacobians(km, jac)
