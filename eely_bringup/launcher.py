@@ -9,10 +9,13 @@ node's output into ``DIR/logs/<node>.log``. The loop's nodes run SCHED_FIFO wher
 permitted (``LaunchOptions.rt_priority``, their ``rt_priority`` parameter), the recorder at
 a lower niceness; the run's info says which scheduling they got.
 
-The run ends when the simulator has done its steps. Ctrl-C (SIGINT) or SIGTERM stops every
-node cleanly, the recorder last, so that the bag is finalised. A node that dies ends the run:
-the launcher stops the rest, names the node and exits non-zero; whatever was recorded stays
-(``eely bag recover`` if the recorder itself was killed).
+The run ends when the simulator has done its steps, or when it diverged (status
+``diverged``, the simulator's reason; the recorder ends at the last sane state). Ctrl-C
+(SIGINT) or SIGTERM stops every node cleanly, the recorder last, so that the bag is
+finalised. A node that dies ends the run: the launcher stops the rest, names the node and
+exits non-zero; whatever was recorded stays (``eely bag recover`` if the recorder itself was
+killed). A run whose recorder did not get every message (lost, or not within
+``drain_timeout``) is ``incomplete``.
 """
 
 from __future__ import annotations
@@ -40,9 +43,9 @@ from eely_model.scenario import (
     write_scenario,
 )
 from eely_msgs_py import topics as T
-from eely_msgs_py.bag import update_run_info
+from eely_msgs_py.bag import read_run_info, update_run_info
 from eely_osf_controller import LAWS, load_gains
-from eely_sim_node.lockstep import FOREIGN_STOP_EXIT
+from eely_sim_node.lockstep import DIVERGED_EXIT, FOREIGN_STOP_EXIT
 
 STOP_ORDER = ("sim", "reference", "supervisor", "controller", "recorder")
 
@@ -269,10 +272,18 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
                     status, reason = "stopped", (
                         f"the simulator stopped the run: a foreign publisher on a control "
                         f"topic (see {out / 'logs' / 'sim.log'})")
+                elif done == DIVERGED_EXIT:
+                    status, reason = "diverged", _sim_reason(out / "logs" / f"{main}.log")
+                    if "recorder" in procs:      # it ends at the simulator's last status
+                        _wait_for_recorder(procs["recorder"], opts.drain_timeout)
                 elif done != 0:
                     status, reason = "failed", _died(main, done, out)
                 elif "recorder" in procs:        # it ends once every topic is complete
-                    _wait_for_recorder(procs["recorder"], opts.drain_timeout)
+                    if not _wait_for_recorder(procs["recorder"], opts.drain_timeout):
+                        status, reason = "incomplete", (
+                            f"the recorder did not receive every step within "
+                            f"{opts.drain_timeout:g} s of the simulator's end (see "
+                            f"{out / 'logs' / 'recorder.log'})")
                 break
             watch.report()
             dead = [(n, p.returncode) for n, p in procs.items()
@@ -294,6 +305,9 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     wall = time.monotonic() - t0
     bag = out / "bag"
     if (bag / "metadata.yaml").exists():
+        recorded = read_run_info(bag)
+        if status == "completed" and recorded.get("status") == "incomplete":
+            status, reason = "incomplete", recorded.get("reason", "")   # messages lost
         update_run_info(bag, {**info, "status": status, "reason": reason,
                               "wall_s": round(wall, 3)})
         metrics = analyse_run(out)
@@ -338,8 +352,11 @@ class StartWatch:
         sys.stderr.write(f"eely: not started after {now - self.t0:.0f} s: {what}\n")
 
 
-def _wait_for_recorder(proc: subprocess.Popen[bytes], timeout: float) -> None:
-    """Wait for the recorder to hold every step (it ends by itself), saying so."""
+def _wait_for_recorder(proc: subprocess.Popen[bytes], timeout: float) -> bool:
+    """Wait for the recorder to hold every step (it ends by itself), saying so.
+
+    Returns whether it ended within ``timeout`` wall seconds.
+    """
     end = time.monotonic() + timeout
     said = time.monotonic()
     while proc.poll() is None and time.monotonic() < end:
@@ -349,6 +366,14 @@ def _wait_for_recorder(proc: subprocess.Popen[bytes], timeout: float) -> None:
                              f"{end - said:.0f} s more for the recorder to write the last "
                              f"steps\n")
         time.sleep(0.05)
+    return proc.poll() is not None
+
+
+def _sim_reason(log: Path) -> str:
+    """Why the simulator ended the run early: its ``finished after ...; reason`` line."""
+    text = log.read_text(errors="replace") if log.exists() else ""
+    done = [line for line in text.splitlines() if "finished after" in line and "; " in line]
+    return done[-1].split("; ", 1)[1].strip() if done else f"the simulator diverged (see {log})"
 
 
 def _rt_permitted(priority: int) -> bool:

@@ -18,7 +18,11 @@ explicitly (``topics``, ``complete_at``, ``run_info``).
 It ends by itself once every topic has reached the last step's stamp (``complete_at``;
 ``/eely/sim/status``: its final message, one step later), so a recorder that lags behind
 the run loses nothing at the end; ``until_shutdown`` records until Ctrl-C instead. While
-some topic has no publisher yet it says which, every few seconds.
+some topic has no publisher yet it says which, every few seconds. What ends the recording
+and what moves its progress must be the run's own (:mod:`eely_bringup.recording`): another
+node publishing on a recorded topic, even at the stamps the run awaits, cannot end the
+recording before the run's last messages are in. A run that ends early (the simulator's
+run diverged) ends the recording at its last state.
 
 Parameters: ``out`` (bag directory, must not exist), ``topics`` (empty: the scenario's),
 ``run_info`` (JSON stored in the bag for ``eely report``; empty: described from the
@@ -29,11 +33,13 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from rosgraph_msgs.msg import Clock
 
+from eely_bringup.recording import TopicCoverage
+from eely_bringup.run_data import is_run_message
 from eely_bringup.runner import describe_run, run_messages, run_topics
 from eely_model.jit import check_kernel_cache
 from eely_msgs_py import topics as T
@@ -113,32 +119,38 @@ class RecorderNode(EelyNode):
         self.ends_run = not self.p("until_shutdown")
         self.pending = set(self.topic_list)         # topics that have not reached the end
         self.h_ns = scenario.step_ns
-        self.last_of_run: dict[str, int] = {}       # per topic: the latest stamp of the run
-        self.foreign: dict[str, int] = {}           # per topic: messages not of the run
+        msgs = run_messages(scenario)
+
+        def check(topic: str) -> Callable[[bytes | memoryview], bool]:
+            return lambda data: is_run_message(msgs, topic, data, self.h_ns)
+
+        self.coverage = {t: TopicCoverage(
+            self.h_ns, self.complete_at + self.h_ns if t == T.SIM_STATUS else self.complete_at,
+            check(t)) for t in self.topic_list}
+        self.n_foreign = 0                          # messages not of the run (as received)
         self.progress_pub = self.create_publisher(Clock, T.RECORDER_PROGRESS,
                                                   qos_profile(T.CONTROL_QOS))
         self.wall_timer(0.02, self.publish_progress)
         self.progress_msgs = RunMessages((), ())
+        self.progress_sent = -1
+        self.end_ns = self.complete_at              # the run's last step (earlier if it ended)
+        self.early_mark: tuple[int, int] | None = None
+        if self.ends_run:
+            self.wall_timer(0.2, self.check_early_end)
 
     def publish_progress(self) -> None:
         """``/eely/recorder/progress``: every per-step topic is held up to this stamp.
 
-        It never goes back: it counts only messages of the run (:meth:`of_run`), whose
-        stamps increase per topic, whatever else is published on the recorded topics.
+        Each topic holds up to its last message of the run (:mod:`eely_bringup.recording`):
+        what other nodes publish on the recorded topics moves it by at most a step ahead of
+        the run's, and it never goes back.
         """
-        if self.bag is None or not all(t in self.last_of_run for t in self.step_topics):
+        if self.bag is None:
             return
-        self.progress_pub.publish(self.progress_msgs.clock(
-            min(self.last_of_run[t] for t in self.step_topics)))
-
-    def of_run(self, topic: str, stamp: int) -> bool:
-        """Whether a message stamped ``stamp`` [ns] can belong to the run on ``topic``.
-
-        On the step grid, within the run (the simulator's last status comes one step after
-        the last step) and after the topic's last message of the run.
-        """
-        return (stamp % self.h_ns == 0 and 0 <= stamp <= self.complete_at + self.h_ns
-                and stamp > self.last_of_run.get(topic, -1))
+        held = min(self.coverage[t].held_ns for t in self.step_topics)
+        if held >= 0 and held >= self.progress_sent:
+            self.progress_sent = held
+            self.progress_pub.publish(self.progress_msgs.clock(held))
 
     def check_ready(self) -> None:
         """Create the bag once every subscription is matched to a publisher; announce it."""
@@ -177,50 +189,90 @@ class RecorderNode(EelyNode):
     def on_message(self, topic: str, data: bytes) -> None:
         """Store one serialized message at its header stamp (every message: a bag is evidence).
 
-        Only messages of the run (:meth:`of_run`) move the progress and the completion; the
-        others are kept, counted per topic and reported (throttled). A message too short to
-        hold a stamp is logged at the topic's last stamp of the run.
+        Only the run's messages move the progress and the completion
+        (:class:`~eely_bringup.recording.TopicCoverage`); the others are kept, counted per
+        topic and reported (throttled). A message too short to hold a stamp is logged at
+        the topic's last stamp of the run.
         """
+        cov = self.coverage[topic]
         try:
-            stamp = header_stamp_ns(data)
-            ours = self.of_run(topic, stamp)
+            stamp: int | None = header_stamp_ns(data)
         except MessageError:
-            stamp, ours = self.last_of_run.get(topic, 0), False
+            stamp = None
+        ours = cov.add(stamp, data)
+        at = stamp if stamp is not None else max(cov.held_ns, 0)
         self.count += 1
         if self.bag is None:
-            self.buffer.append((topic, stamp, bytes(data)))
+            self.buffer.append((topic, at, bytes(data)))
         else:
-            self.bag.write(topic, stamp, data)
+            self.bag.write(topic, at, data)
         if not ours:
-            self.foreign[topic] = self.foreign.get(topic, 0) + 1
+            self.n_foreign += 1
             self.warn_every(5.0, "foreign", lambda: (
                 f"{topic}: a message stamped {stamp} ns is not of this run (off the step grid, "
-                f"outside the run or out of order): kept in the bag, not counted "
-                f"({sum(self.foreign.values())} so far)"))
+                f"outside the run, out of order, or not valid): kept in the bag, not counted "
+                f"({self.n_foreign} so far)"))
             return
-        self.last_of_run[topic] = stamp
-        if self.ends_run and topic in self.pending and (
-                stamp > self.complete_at if topic == T.SIM_STATUS else stamp >= self.complete_at):
-            self.pending.discard(topic)
-            if not self.pending:
-                self.finished = True
-                self.get_logger().info(f"complete: every topic reached t = "
-                                       f"{self.complete_at / 1e9:.3f} s ({self.count} messages)")
+        if self.ends_run and topic in self.pending and cov.complete:
+            self.update_pending()
+
+    def update_pending(self) -> None:
+        """Drop the topics that are complete; finish once none is left."""
+        self.pending = {t for t in self.pending if not self.coverage[t].complete}
+        if not self.pending and not self.finished:
+            self.finished = True
+            self.get_logger().info(f"complete: every topic reached t = "
+                                   f"{self.end_ns / 1e9:.3f} s ({self.count} messages)")
+
+    def check_early_end(self) -> None:
+        """Notice a run that ended before its last step (it diverged, or was stopped).
+
+        The simulator ends a run with its final status and leaves once every sample it
+        sent is acknowledged, i.e. in this recorder's queues. Once the simulator status has
+        no publisher left and the state topics have not moved for two checks (the queues
+        drained), the run's last state is the last one held (its final status is stamped
+        with it, or one step later): every topic is complete when it reaches that stamp.
+        """
+        sim = self.coverage.get(T.SIM_STATUS)
+        if self.finished or self.bag is None or sim is None or sim.last < 0:
+            return
+        gone = self.subs[T.SIM_STATUS].get_publisher_count() == 0
+        states = [self.coverage[t].held_ns for t in (T.JOINTS, T.ODOMETRY, T.CLOCK)
+                  if t in self.coverage]
+        held = max(states) if states else sim.last - self.h_ns
+        mark = (held, sim.last)
+        if not gone or mark != self.early_mark:
+            self.early_mark = mark if gone else None
+            return
+        if held >= self.complete_at or not held <= sim.last <= held + self.h_ns:
+            return           # the full length, or the final status is not of the last state
+        self.end_ns = held
+        self.get_logger().info(f"the simulator ended the run at t = {held / 1e9:.3f} s "
+                               f"(before its last step): waiting for every topic up to it")
+        for t, cov in self.coverage.items():
+            cov.end_at(sim.last if t == T.SIM_STATUS else held)
+        self.update_pending()
 
     def close(self) -> None:
         """Finalise the bag (summary, index, metadata.yaml) and say how the recording ended.
 
-        ``completed`` once every topic reached the last step, else ``incomplete`` with the
-        topics that did not (a launcher that knows more overwrites it afterwards).
+        ``completed`` once every topic reached the last step, ``ended_early`` once every
+        topic reached the end of a run the simulator ended early, else ``incomplete`` with
+        the topics that did not (a launcher that knows more overwrites it afterwards).
         """
         if self.bag is None and self.buffer:
             self.open_bag()
         if self.bag is not None:
-            self.bag.add_run_info({"recorder_foreign_messages": dict(sorted(self.foreign.items()))})
+            foreign = {t: c.foreign for t, c in sorted(self.coverage.items()) if c.foreign}
+            self.bag.add_run_info({"recorder_foreign_messages": foreign})
             if self.ends_run and not self.finished:
                 self.bag.add_run_info({"status": "incomplete", "reason": (
                     f"the recording stopped before {', '.join(sorted(self.pending))} "
-                    f"reached t = {self.complete_at / 1e9:.3f} s")})
+                    f"reached t = {self.end_ns / 1e9:.3f} s")})
+            elif self.ends_run and self.end_ns < self.complete_at:
+                self.bag.add_run_info({"status": "ended_early", "reason": (
+                    f"the simulator ended the run at t = {self.end_ns / 1e9:.3f} s, before "
+                    f"its last step (t = {self.complete_at / 1e9:.3f} s)")})
             elif self.ends_run:
                 self.bag.add_run_info({"status": "completed", "reason": ""})
             self.bag.close()

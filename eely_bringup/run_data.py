@@ -394,6 +394,18 @@ names, frames and unit quaternions decide what belongs to the run. A command bey
 simulator's limits (1000 N, 1000 N m) could never have been applied: it is not the run's."""
 
 
+def is_run_message(msgs: RunMessages, topic: str, data: bytes | memoryview, h_ns: int) -> bool:
+    """Whether one serialized message is a message of the run as the analysis reads a bag.
+
+    The run's layout, a stamp on the step grid (``h_ns``) and values the contract's decoder
+    accepts (what :func:`messages_of_run` keeps, but for its repeated stamps).
+    """
+    try:
+        return _one_of_run(msgs, topic, None, data, h_ns, values=False) is not None
+    except MessageError:
+        return False
+
+
 def _one_of_run(msgs: RunMessages, topic: str, legacy: Any, data: bytes | memoryview,
                 h_ns: int, values: bool = True) -> tuple[int, dict[str, np.ndarray]] | None:
     """Stamp and slot values (no time slot) of a message of the run; None if foreign.

@@ -23,6 +23,8 @@ SANE_LIMITS = {"position_m": 1e3, "velocity": 50.0, "joint_rate_rad_s": 50.0}
 
 FOREIGN_STOP_EXIT = 4
 """Exit status of a simulator that stopped the run for a foreign publisher."""
+DIVERGED_EXIT = 5
+"""Exit status of a simulator whose run diverged (it ends at once, its last state sane)."""
 TIMEOUT_POLICIES = ("hold", "zero")
 """What a step without a valid command applies: the last valid command, or none."""
 

@@ -22,6 +22,8 @@ the plant), ``steps`` (-1: the scenario's), ``command_timeout`` [s], ``timeout_p
 ``expect_matches`` and ``rt_priority``. Every wait has a bound: the start
 (``start_timeout``, then exit 1), a command (``command_timeout``, then the policy), the
 recorder's progress (``max_record_wait``, then the run goes on without waiting for it).
+Exit status: 0 after the run's steps, 1 a start that never came, 4 stopped for a foreign
+publisher, 5 the run diverged (its final status stamped one step after its last sane state).
 """
 
 from __future__ import annotations
@@ -56,7 +58,12 @@ from eely_msgs_py.ros import (
     run_nodes,
 )
 from eely_msgs_py.validation import InputLimits
-from eely_sim_node.lockstep import FOREIGN_STOP_EXIT, TIMEOUT_POLICIES, LockstepPlant
+from eely_sim_node.lockstep import (
+    DIVERGED_EXIT,
+    FOREIGN_STOP_EXIT,
+    TIMEOUT_POLICIES,
+    LockstepPlant,
+)
 from eely_sim_node.plant import Plant
 
 ACK_WAIT_S = 10.0
@@ -333,10 +340,13 @@ class SimNode(EelyNode):
 
         A reliable writer that is destroyed at once can take unacknowledged samples with it:
         before the node goes, each publisher waits (at most :data:`ACK_WAIT_S` in all) until
-        every reliable subscriber has acknowledged what it sent.
+        every reliable subscriber has acknowledged what it sent (not after a signal: rclpy
+        has shut the context down, and nothing more can be sent or acknowledged).
         """
         self.get_logger().info(f"stopped at t = {self.plant.k * self.plant.h:.3f} s after "
                                f"{self.plant.k} steps")
+        if not self.context.ok():
+            return
         end = time.monotonic() + ACK_WAIT_S
         for topic, pub in self.pub.items():
             if pub.wait_for_all_acked(Duration(seconds=2.0)):
@@ -362,6 +372,8 @@ class SimNode(EelyNode):
             self.publish_next()
             return
         self.finished = True
+        if self.loop.reason:
+            self.exit_code = DIVERGED_EXIT
         self.publish_status(self.plant.stamp_ns, final=True)
         why = f"; {self.loop.reason}" if self.loop.reason else ""
         self.get_logger().info(f"finished after {self.plant.k} steps ({self.loop.timeouts} "

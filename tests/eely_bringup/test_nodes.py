@@ -446,3 +446,122 @@ def test_recorder_progress_never_goes_back_and_foreign_messages_are_kept(tmp_pat
     info = read_run_info(tmp_path / "bag")
     assert sum(info["recorder_foreign_messages"].values()) == sent_foreign
     assert info["status"] == "completed"
+
+
+def test_another_publisher_at_the_last_stamp_does_not_end_the_recording(tmp_path):
+    """A second publisher on a recorded topic sends a malformed message (a NaN position) at
+    the run's last stamp while the run's own last message is still to come (what a flood
+    did to a graph run: the recorder ended on such a message and the run's last 70 ms were
+    lost). The recorder keeps recording, its progress stays with the run's messages, and it
+    ends once the run's own last message is in: every message kept, the other counted as
+    foreign."""
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    from eely_msgs_py.bag import read_messages, read_run_info
+    from eely_msgs_py.ros import qos_profile
+
+    h, last = 2_000_000, 40
+    params = _params(tmp_path / "p.yaml", {"scenario": "I.II"},
+                     eely_recorder={"use_sim_time": False, "out": str(tmp_path / "bag"),
+                                    "topics": [T.CLOCK, T.JOINTS], "run_info": "{}",
+                                    "complete_at": last * h, "ready_delay": 0.0})
+    rec = _node("recorder", params, 86, tmp_path / "recorder.log")
+    probe = _Probe(86)
+    msgs = RunMessages(JOINTS, THRUSTERS)
+    qos = qos_profile(T.CONTROL_QOS)
+    clock = probe.node.create_publisher(Clock, T.CLOCK, qos)
+    joints = probe.node.create_publisher(JointState, T.JOINTS, qos)
+    other = probe.node.create_publisher(JointState, T.JOINTS, qos)    # a second writer
+    progress: list[int] = []
+    probe.node.create_subscription(
+        Clock, T.RECORDER_PROGRESS,
+        lambda m: progress.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
+    x = np.zeros(29)
+    x[3] = 1.0
+    try:
+        end = time.monotonic() + 120
+        while "recording 2 topics" not in (tmp_path / "recorder.log").read_text():
+            assert time.monotonic() < end and rec.poll() is None, "the recorder never opened"
+            time.sleep(0.05)
+        for k in range(last):
+            clock.publish(msgs.clock(k * h))
+            joints.publish(msgs.joints(k * h, x, np.zeros(8)))
+        clock.publish(msgs.clock(last * h))
+        bad = x.copy()
+        bad[msgs.layout.q.start] = np.nan
+        other.publish(msgs.joints(last * h, bad, np.zeros(8)))       # ahead of the run's
+        end = time.monotonic() + 10
+        while not progress or progress[-1] < (last - 1) * h:
+            assert rec.poll() is None, "the recorder ended on another publisher's message"
+            assert time.monotonic() < end, f"no progress to the step before the last: {progress}"
+            time.sleep(0.01)
+        time.sleep(1.0)                                  # it would have ended by now
+        assert rec.poll() is None, "the recorder ended on another publisher's message"
+        assert max(progress) == (last - 1) * h           # the run's writer holds the pace
+        joints.publish(msgs.joints(last * h, x, np.zeros(8)))
+        assert rec.wait(timeout=60) == 0                 # complete: it ended by itself
+    finally:
+        probe.close()
+        stop(rec)
+    n = sum(1 for _ in read_messages(tmp_path / "bag"))
+    assert n == 2 * (last + 1) + 1                       # every message kept
+    info = read_run_info(tmp_path / "bag")
+    assert info["recorder_foreign_messages"] == {T.JOINTS: 1}
+    assert info["status"] == "completed"
+
+
+def test_a_diverging_run_ends_the_simulator_with_status_5_and_the_recording_at_its_end(
+        tmp_path):
+    """A controller stand-in answers every state with the largest accepted joint torques:
+    the joints spin up beyond the sane rate within a few steps. The simulator ends the run
+    there (exit 5, the reason in its log, the final status one step after the last state)
+    and the recorder, which awaited 100 steps, ends by itself at the last state it holds,
+    saying so in the bag (``ended_early``), with every step of the run in it."""
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import JointState
+
+    from eely_msgs_py.bag import read_messages, read_run_info
+    from eely_msgs_py.cdr import header_stamp_ns
+    from eely_msgs_py.ros import qos_profile
+
+    h = 2_000_000
+    params = _params(tmp_path / "p.yaml", {"scenario": "I.II"},
+                     eely_sim={"use_sim_time": False, "command_timeout": 5.0, "steps": 100,
+                               "wait_for_nodes": "eely_recorder", "wait_for_subscribers": 2},
+                     eely_recorder={"use_sim_time": False, "out": str(tmp_path / "bag"),
+                                    "topics": [T.CLOCK, T.ODOMETRY, T.JOINTS, T.SIM_STATUS],
+                                    "run_info": "{}", "complete_at": 99 * h})
+    rec = _node("recorder", params, 87, tmp_path / "recorder.log")
+    probe = _Probe(87)
+    msgs = RunMessages(JOINTS, THRUSTERS)
+    cmd = probe.node.create_publisher(JointState, T.ACTUATORS, qos_profile(T.CONTROL_QOS))
+    u = np.concatenate([np.zeros(7), np.full(8, 1000.0)])
+    probe.node.create_subscription(
+        JointState, T.JOINTS, lambda data: cmd.publish(msgs.actuators(header_stamp_ns(data), u)),
+        qos_profile(T.LOOP_SUB_QOS), raw=True)
+    probe.node.create_subscription(Odometry, T.ODOMETRY, lambda data: None,
+                                   qos_profile(T.LOOP_SUB_QOS), raw=True)  # the sim waits for 2
+    sim = _node("sim", params, 87, tmp_path / "sim.log")
+    try:
+        assert sim.wait(timeout=120) == 5
+        t_sim = time.monotonic()
+        assert rec.wait(timeout=30) == 0                 # it ended by itself
+        assert time.monotonic() - t_sim < 15
+    finally:
+        probe.close()
+        stop(rec)
+        stop(sim)
+    from eely_bringup.launcher import _sim_reason
+    reason = _sim_reason(tmp_path / "sim.log")           # what a launched run reports
+    assert reason.startswith("joint rate beyond 50") and " at t = " in reason
+    stamps: dict[str, list[int]] = {}
+    for topic, _, data in read_messages(tmp_path / "bag"):
+        stamps.setdefault(topic, []).append(header_stamp_ns(data))
+    last = max(stamps[T.JOINTS])
+    assert stamps[T.JOINTS] == list(range(0, last + 1, h)) and 0 < last < 20 * h
+    assert stamps[T.CLOCK] == stamps[T.JOINTS] == stamps[T.ODOMETRY]
+    assert max(stamps[T.SIM_STATUS]) == last + h          # the final status
+    info = read_run_info(tmp_path / "bag")
+    assert info["status"] == "ended_early"
+    assert f"ended the run at t = {last / 1e9:.3f} s" in info["reason"]
