@@ -109,12 +109,17 @@ def snake_points(model: EelyModel, head_position: np.ndarray, head_quaternion: n
 
 def animate(run: Any, out_dir: Path, frames: int = ANIMATION_FRAMES,
             model: EelyModel | None = None) -> tuple[Path, int]:
-    """``snake.gif`` (module docstring); returns its path and its number of frames."""
+    """``snake.gif`` (module docstring); returns its path and its number of frames.
+
+    The axes and artists are made once and each frame only moves the data and draws the
+    figure once (a 3-D axes rebuilt every frame, and drawn twice by matplotlib's animation
+    writer, took 10-15 s a run: 0.5 s a frame; now about 0.1).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from PIL import Image
 
     model = load_model() if model is None else model
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -128,34 +133,38 @@ def animate(run: Any, out_dir: Path, frames: int = ANIMATION_FRAMES,
     every = np.vstack([chains.reshape(-1, 3), p] + ([ref] if ref is not None else []))
     lo, hi = every.min(axis=0), every.max(axis=0)
     mid, half = (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 0.5) + 0.3
-    fig = plt.figure(figsize=(5.0, 4.2))
+    fig = plt.figure(figsize=(5.0, 4.2), dpi=70)
     ax = fig.add_subplot(projection="3d")
     title = f"scenario {run.info.get('scenario')} / {run.info.get('controller')}"
-
-    def draw(i: int) -> list[Any]:
-        ax.cla()
-        k = picks[i]
-        ax.set_xlim(mid[0] - half, mid[0] + half)
-        ax.set_ylim(mid[1] - half, mid[1] + half)
-        ax.set_zlim(mid[2] + half, mid[2] - half)            # depth downward
-        ax.set_xlabel("x north [m]", fontsize=7)
-        ax.set_ylabel("y east [m]", fontsize=7)
-        ax.set_zlabel("z down [m]", fontsize=7)
-        ax.tick_params(labelsize=6)
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] + half, mid[2] - half)                # depth downward
+    ax.set_xlabel("x north [m]", fontsize=7)
+    ax.set_ylabel("y east [m]", fontsize=7)
+    ax.set_zlabel("z down [m]", fontsize=7)
+    ax.tick_params(labelsize=6)
+    (snake,) = ax.plot([], [], [], "-o", color="#e0a000", lw=3, ms=3)
+    (head,) = ax.plot([], [], [], lw=0.8, color="tab:blue", label="head")
+    if ref is not None:
+        (ref_line,) = ax.plot([], [], [], lw=0.8, ls="--", color="tab:red",
+                              label="reference")
+        (ref_now,) = ax.plot([], [], [], "o", color="tab:red", ms=3.5)
+    ax.legend(fontsize=6, loc="upper left")
+    text = ax.set_title("", fontsize=8)
+    images = []
+    for i, k in enumerate(picks):
         ch = chains[i]
-        ax.plot(ch[:, 0], ch[:, 1], ch[:, 2], "-o", color="#e0a000", lw=3, ms=3)
-        ax.plot(p[: k + 1, 0], p[: k + 1, 1], p[: k + 1, 2], lw=0.8, color="tab:blue",
-                label="head")
+        snake.set_data_3d(ch[:, 0], ch[:, 1], ch[:, 2])
+        head.set_data_3d(p[: k + 1, 0], p[: k + 1, 1], p[: k + 1, 2])
         if ref is not None:
-            ax.plot(ref[: k + 1, 0], ref[: k + 1, 1], ref[: k + 1, 2], lw=0.8, ls="--",
-                    color="tab:red", label="reference")
-            ax.scatter(*ref[k], color="tab:red", s=12)
-        ax.set_title(f"{title}, t = {run.t[k]:.1f} s", fontsize=8)
-        ax.legend(fontsize=6, loc="upper left")
-        return []
-
-    anim = FuncAnimation(fig, draw, frames=len(picks), blit=False)
-    path = out_dir / "snake.gif"
-    anim.save(path, writer=PillowWriter(fps=max(1, round(1000 / FRAME_MS))), dpi=70)
+            ref_line.set_data_3d(ref[: k + 1, 0], ref[: k + 1, 1], ref[: k + 1, 2])
+            ref_now.set_data_3d(ref[k : k + 1, 0], ref[k : k + 1, 1], ref[k : k + 1, 2])
+        text.set_text(f"{title}, t = {run.t[k]:.1f} s")
+        fig.canvas.draw()
+        rgba = np.asarray(fig.canvas.buffer_rgba())          # type: ignore[attr-defined]
+        images.append(Image.fromarray(rgba[..., :3].copy()))
     plt.close(fig)
+    path = out_dir / "snake.gif"
+    images[0].save(path, save_all=True, append_images=images[1:], duration=FRAME_MS,
+                   loop=0)
     return path, len(picks)

@@ -37,6 +37,8 @@ WAIT_FIRST_S = 2.0
 """A node that waits says what for once it has waited this long [s] ..."""
 WAIT_REPORT_S = 5.0
 """... and then at least this often [s]."""
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+"""The node name rmw gives an endpoint discovered before its participant's node list."""
 
 
 def qos_profile(spec: QosSpec) -> QoSProfile:
@@ -296,7 +298,9 @@ class EelyNode(Node):
         """Notice publishers of ``allowed``'s topics whose node is not listed (each once).
 
         Every ``period_s`` the graph is read; a publisher whose node name is not allowed for
-        the topic is logged with its full name and handed to ``on_foreign(topic, node)``.
+        the topic is logged with its full name and handed to ``on_foreign(topic, node)``. An
+        endpoint discovered before its node's name (:data:`UNKNOWN_NODE_NAME`, for a moment
+        after it appears) is looked at again at the next check.
         Returns the (live) set of ``(topic, node)`` noticed so far.
         """
         seen: set[tuple[str, str]] = set()
@@ -304,6 +308,8 @@ class EelyNode(Node):
         def check() -> None:
             for topic, names in allowed.items():
                 for info in self.get_publishers_info_by_topic(topic):
+                    if info.node_name == UNKNOWN_NODE_NAME:
+                        continue             # discovered before its node's name: next time
                     node = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
                     if info.node_name in names or (topic, node) in seen:
                         continue

@@ -36,14 +36,50 @@ def _config(name: str) -> Path:
     return Path(get_share("eely_bringup")) / "config" / f"{name}.yaml"
 
 
+REPO = Path(__file__).resolve().parents[2]
+PACKAGES = ("eely_model", "eely_msgs_py", "eely_reference", "eely_osf_controller",
+            "eely_sim_node", "eely_bringup")
+
+
+def _env(domain):
+    """The run's environment, with this tree's packages first on the path.
+
+    The executables (``lib/<package>/``), the ament index and the parameter files are the
+    installed ones; the modules they import are this tree's, which are the installed ones
+    byte for byte (:func:`test_the_installed_packages_are_this_tree`) and whose kernels the
+    other tests have compiled already (the installed copy's would compile again: 2 min).
+    """
+    import os
+
+    env = ros_env(domain)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [env.get("PYTHONPATH")])])
+    return env
+
+
 def _start(package, exe, config, domain, log, *extra):
     """``ros2 run <package> <exe> --ros-args --params-file <config> -p ...`` (what it runs)."""
     cmd = [sys.executable, str(_executable(package, exe)), "--ros-args", "--params-file",
            str(_config(config))]
     for item in extra:
         cmd += ["-p", item]
-    return subprocess.Popen(cmd, env=ros_env(domain), stdout=log.open("wb"),
+    return subprocess.Popen(cmd, env=_env(domain), stdout=log.open("wb"),
                             stderr=subprocess.STDOUT, start_new_session=True)
+
+
+def test_the_installed_packages_are_this_tree():
+    """Every file of the six packages (modules, scenarios, parameter, gains, campaign and
+    launch files) is installed, byte for byte: what the executables import from this tree is
+    what a user's install runs."""
+    import sysconfig
+
+    site = Path(sysconfig.get_paths()["purelib"])
+    files = [f for pkg in PACKAGES for f in (REPO / pkg).rglob("*")
+             if f.is_file() and "__pycache__" not in f.parts]
+    assert len(files) > 80
+    for f in files:
+        installed = site / f.relative_to(REPO)
+        assert installed.is_file(), f"{installed} is not installed"
+        assert installed.read_bytes() == f.read_bytes(), f"{installed} differs from {f}"
 
 
 def test_five_executables_one_by_one_run_scenario_iii_to_a_complete_bag(tmp_path):
@@ -101,7 +137,7 @@ def test_a_bad_value_exits_2_naming_the_field(args, message):
     cmd = [sys.executable, str(_executable("eely_sim_node", "sim_node")), "--ros-args"]
     for a in args:
         cmd += ["-p", a]
-    out = subprocess.run(cmd, env=ros_env(77), capture_output=True, text=True, timeout=120,
+    out = subprocess.run(cmd, env=_env(77), capture_output=True, text=True, timeout=120,
                          check=False)
     assert out.returncode == 2, out.stderr
     assert message in out.stderr
