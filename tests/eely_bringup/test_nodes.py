@@ -387,56 +387,76 @@ def test_parameters_are_validated_at_start_and_on_change(tmp_path):
         rclpy.shutdown()
 
 
+class _RecordedTopics:
+    """A recorder of /clock and the joint states up to ``complete_at`` [ns], opened, and a
+    probe publishing on both (``writers`` publishers of the joints) and hearing its
+    progress."""
+
+    def __init__(self, tmp_path: Path, domain: int, complete_at: int, writers: int = 1):
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+
+        from eely_msgs_py.ros import qos_profile
+
+        params = _params(tmp_path / "p.yaml", {"scenario": "I.II"},
+                         eely_recorder={"use_sim_time": False, "out": str(tmp_path / "bag"),
+                                        "topics": [T.CLOCK, T.JOINTS], "run_info": "{}",
+                                        "complete_at": complete_at, "ready_delay": 0.0})
+        self.rec = _node("recorder", params, domain, tmp_path / "recorder.log")
+        self.probe = _Probe(domain)
+        self.msgs = RunMessages(JOINTS, THRUSTERS)
+        qos = qos_profile(T.CONTROL_QOS)
+        self.clock = self.probe.node.create_publisher(Clock, T.CLOCK, qos)
+        self.joints = [self.probe.node.create_publisher(JointState, T.JOINTS, qos)
+                       for _ in range(writers)]
+        self.progress: list[int] = []
+        self.probe.node.create_subscription(
+            Clock, T.RECORDER_PROGRESS,
+            lambda m: self.progress.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
+        self.x = np.zeros(29)
+        self.x[3] = 1.0
+        end = time.monotonic() + 120                 # the bag opens once both are matched
+        while "recording 2 topics" not in (tmp_path / "recorder.log").read_text():
+            if time.monotonic() > end or self.rec.poll() is not None:
+                self.close()
+                raise AssertionError("the recorder never opened")
+            time.sleep(0.05)
+
+    def state(self, stamp: int, x: np.ndarray | None = None) -> bytes:
+        return self.msgs.joints(stamp, self.x if x is None else x, np.zeros(8))
+
+    def close(self) -> None:
+        self.probe.close()
+        stop(self.rec)
+
+
 def test_recorder_progress_never_goes_back_and_foreign_messages_are_kept(tmp_path):
     """Foreign messages on the recorded topics (a /clock of 0, stamps off the grid, repeated
     stamps) are kept in the bag and counted, but never move the progress back nor end the
     recording early; the recorder still ends once the run's own messages are complete."""
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-
     from eely_msgs_py.bag import read_messages, read_run_info
-    from eely_msgs_py.ros import qos_profile
 
     h = 2_000_000
-    params = _params(tmp_path / "p.yaml", {"scenario": "I.II"},
-                     eely_recorder={"use_sim_time": False, "out": str(tmp_path / "bag"),
-                                    "topics": [T.CLOCK, T.JOINTS], "run_info": "{}",
-                                    "complete_at": 40 * h, "ready_delay": 0.0})
-    rec = _node("recorder", params, 79, tmp_path / "recorder.log")
-    probe = _Probe(79)
-    msgs = RunMessages(JOINTS, THRUSTERS)
-    qos = qos_profile(T.CONTROL_QOS)
-    clock = probe.node.create_publisher(Clock, T.CLOCK, qos)
-    joints = probe.node.create_publisher(JointState, T.JOINTS, qos)
-    progress: list[int] = []
-    probe.node.create_subscription(
-        Clock, T.RECORDER_PROGRESS,
-        lambda m: progress.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
-    x = np.zeros(29)
-    x[3] = 1.0
+    rt = _RecordedTopics(tmp_path, 79, 40 * h)
+    clock, (joints,), progress = rt.clock, rt.joints, rt.progress
     try:
-        end = time.monotonic() + 120                 # the bag opens once both are matched
-        while "recording 2 topics" not in (tmp_path / "recorder.log").read_text():
-            assert time.monotonic() < end and rec.poll() is None, "the recorder never opened"
-            time.sleep(0.05)
         sent_foreign = 0
         for k in range(41):
-            clock.publish(msgs.clock(k * h))
-            joints.publish(msgs.joints(k * h, x, np.zeros(8)))
+            clock.publish(rt.msgs.clock(k * h))
+            joints.publish(rt.state(k * h))
             if k % 5 == 0 and k < 40:                  # before the end, when it stops
-                clock.publish(msgs.clock(0))                       # back to zero
-                joints.publish(msgs.joints(k * h + 7, x, np.zeros(8)))  # off the grid
-                joints.publish(msgs.joints(k * h, x, np.zeros(8)))      # repeated
-                clock.publish(msgs.clock(10**15))                  # beyond the run
+                clock.publish(rt.msgs.clock(0))                    # back to zero
+                joints.publish(rt.state(k * h + 7))                # off the grid
+                joints.publish(rt.state(k * h))                    # repeated
+                clock.publish(rt.msgs.clock(10**15))               # beyond the run
                 sent_foreign += 4
             end = time.monotonic() + 10                  # the progress follows the run
             while k < 40 and (not progress or progress[-1] < k * h):
                 assert time.monotonic() < end, f"no progress to step {k}: {progress[-3:]}"
                 time.sleep(0.005)
-        assert rec.wait(timeout=60) == 0                 # complete: it ended by itself
+        assert rt.rec.wait(timeout=60) == 0              # complete: it ended by itself
     finally:
-        probe.close()
-        stop(rec)
+        rt.close()
     assert progress[-1] >= 39 * h                         # it ends at the last step
     assert all(b >= a for a, b in zip(progress, progress[1:], strict=False)), "went back"
     counts: dict[str, int] = {}
@@ -455,55 +475,31 @@ def test_another_publisher_at_the_last_stamp_does_not_end_the_recording(tmp_path
     lost). The recorder keeps recording, its progress stays with the run's messages, and it
     ends once the run's own last message is in: every message kept, the other counted as
     foreign."""
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
-
     from eely_msgs_py.bag import read_messages, read_run_info
-    from eely_msgs_py.ros import qos_profile
 
     h, last = 2_000_000, 40
-    params = _params(tmp_path / "p.yaml", {"scenario": "I.II"},
-                     eely_recorder={"use_sim_time": False, "out": str(tmp_path / "bag"),
-                                    "topics": [T.CLOCK, T.JOINTS], "run_info": "{}",
-                                    "complete_at": last * h, "ready_delay": 0.0})
-    rec = _node("recorder", params, 86, tmp_path / "recorder.log")
-    probe = _Probe(86)
-    msgs = RunMessages(JOINTS, THRUSTERS)
-    qos = qos_profile(T.CONTROL_QOS)
-    clock = probe.node.create_publisher(Clock, T.CLOCK, qos)
-    joints = probe.node.create_publisher(JointState, T.JOINTS, qos)
-    other = probe.node.create_publisher(JointState, T.JOINTS, qos)    # a second writer
-    progress: list[int] = []
-    probe.node.create_subscription(
-        Clock, T.RECORDER_PROGRESS,
-        lambda m: progress.append(m.clock.sec * 10**9 + m.clock.nanosec), qos)
-    x = np.zeros(29)
-    x[3] = 1.0
+    rt = _RecordedTopics(tmp_path, 86, last * h, writers=2)
+    (joints, other), progress = rt.joints, rt.progress
     try:
-        end = time.monotonic() + 120
-        while "recording 2 topics" not in (tmp_path / "recorder.log").read_text():
-            assert time.monotonic() < end and rec.poll() is None, "the recorder never opened"
-            time.sleep(0.05)
         for k in range(last):
-            clock.publish(msgs.clock(k * h))
-            joints.publish(msgs.joints(k * h, x, np.zeros(8)))
-        clock.publish(msgs.clock(last * h))
-        bad = x.copy()
-        bad[msgs.layout.q.start] = np.nan
-        other.publish(msgs.joints(last * h, bad, np.zeros(8)))       # ahead of the run's
+            rt.clock.publish(rt.msgs.clock(k * h))
+            joints.publish(rt.state(k * h))
+        rt.clock.publish(rt.msgs.clock(last * h))
+        bad = rt.x.copy()
+        bad[rt.msgs.layout.q.start] = np.nan
+        other.publish(rt.state(last * h, bad))           # ahead of the run's own
         end = time.monotonic() + 10
         while not progress or progress[-1] < (last - 1) * h:
-            assert rec.poll() is None, "the recorder ended on another publisher's message"
+            assert rt.rec.poll() is None, "the recorder ended on another publisher's message"
             assert time.monotonic() < end, f"no progress to the step before the last: {progress}"
             time.sleep(0.01)
         time.sleep(1.0)                                  # it would have ended by now
-        assert rec.poll() is None, "the recorder ended on another publisher's message"
-        assert max(progress) == (last - 1) * h           # the run's writer holds the pace
-        joints.publish(msgs.joints(last * h, x, np.zeros(8)))
-        assert rec.wait(timeout=60) == 0                 # complete: it ended by itself
+        assert rt.rec.poll() is None, "the recorder ended on another publisher's message"
+        assert max(progress) == (last - 1) * h           # the run's messages hold the pace
+        joints.publish(rt.state(last * h))
+        assert rt.rec.wait(timeout=60) == 0              # complete: it ended by itself
     finally:
-        probe.close()
-        stop(rec)
+        rt.close()
     n = sum(1 for _ in read_messages(tmp_path / "bag"))
     assert n == 2 * (last + 1) + 1                       # every message kept
     info = read_run_info(tmp_path / "bag")
