@@ -14,8 +14,8 @@ The run ends when the simulator has done its steps, or when it diverged (status
 (SIGINT) or SIGTERM stops every node cleanly, the recorder last, so that the bag is
 finalised. A node that dies ends the run: the launcher stops the rest, names the node and
 exits non-zero; whatever was recorded stays (``eely bag recover`` if the recorder itself was
-killed). A run whose recorder did not get every message (lost, or not within
-``drain_timeout``) is ``incomplete``.
+killed). A run whose recorder did not hold every step of every topic within
+``drain_timeout`` of the simulator's end is ``incomplete``.
 """
 
 from __future__ import annotations
@@ -307,7 +307,7 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     if (bag / "metadata.yaml").exists():
         recorded = read_run_info(bag)
         if status == "completed" and recorded.get("status") == "incomplete":
-            status, reason = "incomplete", recorded.get("reason", "")   # messages lost
+            status, reason = "incomplete", recorded.get("reason", "")   # it said why
         update_run_info(bag, {**info, "status": status, "reason": reason,
                               "wall_s": round(wall, 3)})
         metrics = analyse_run(out)
