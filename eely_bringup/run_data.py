@@ -400,10 +400,7 @@ def is_run_message(msgs: RunMessages, topic: str, data: bytes | memoryview, h_ns
     The run's layout, a stamp on the step grid (``h_ns``) and values the contract's decoder
     accepts (what :func:`messages_of_run` keeps, but for its repeated stamps).
     """
-    try:
-        return _one_of_run(msgs, topic, None, data, h_ns, values=False) is not None
-    except MessageError:
-        return False
+    return _one_of_run(msgs, topic, None, data, h_ns, values=False) is not None
 
 
 def _one_of_run(msgs: RunMessages, topic: str, legacy: Any, data: bytes | memoryview,
