@@ -127,7 +127,6 @@ class RecorderNode(EelyNode):
         self.coverage = {t: TopicCoverage(
             self.h_ns, self.complete_at + self.h_ns if t == T.SIM_STATUS else self.complete_at,
             check(t)) for t in self.topic_list}
-        self.n_foreign = 0                          # messages not of the run (as received)
         self.progress_pub = self.create_publisher(Clock, T.RECORDER_PROGRESS,
                                                   qos_profile(T.CONTROL_QOS))
         self.wall_timer(0.02, self.publish_progress)
@@ -207,11 +206,10 @@ class RecorderNode(EelyNode):
         else:
             self.bag.write(topic, at, data)
         if not ours:
-            self.n_foreign += 1
             self.warn_every(5.0, "foreign", lambda: (
                 f"{topic}: a message stamped {stamp} ns is not of this run (off the step grid, "
                 f"outside the run, out of order, or not valid): kept in the bag, not counted "
-                f"({self.n_foreign} so far)"))
+                f"({sum(c.foreign for c in self.coverage.values())} so far)"))
             return
         if self.ends_run and topic in self.pending and cov.complete:
             self.update_pending()
