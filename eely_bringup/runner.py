@@ -34,7 +34,7 @@ from eely_model import (
 from eely_model.scenario import Scenario, initial_state, load_scenario, split_overrides
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.bag import BagWriter, MemoryBag
+from eely_msgs_py.bag import BagWriter, MemoryBag, RecordBatch
 from eely_msgs_py.codec import command_accepted
 from eely_osf_controller import (
     Gains,
@@ -184,6 +184,19 @@ def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int
             "components": list(messages.components), **world_entry}
 
 
+def _step_batch(bag: BagWriter | MemoryBag, msg: RunMessages, sc: Scenario, world: bool,
+                supervised: bool) -> RecordBatch:
+    """The messages written at every recorded step, in the order the runner writes them."""
+    topics = [T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD]
+    if world:
+        topics += [T.GROUND_TRUTH_ODOMETRY, T.GROUND_TRUTH_JOINTS]
+    topics += [topic for kind, topic in T.REFERENCE_TOPICS.items() if kind in sc.scheduled_kinds]
+    if supervised:
+        topics.append(T.SUPERVISOR_STATUS)
+    topics += [T.CONTROLLER_STATUS, T.ACTUATORS, T.ALLOCATION_STATUS]
+    return RecordBatch(bag, [(topic, msg.templates[topic]) for topic in topics])
+
+
 def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | None = None,
              record_every: int | None = None,
              progress: Callable[[int, int], None] | None = None) -> RunResult:
@@ -207,6 +220,7 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     rejected = 0
     recorded_refs = [(kind, topic) for kind, topic in T.REFERENCE_TOPICS.items()
                      if kind in sc.scheduled_kinds]
+    batch = None if bag is None else _step_batch(bag, msg, sc, world, sup is not None)
     shares = dict.fromkeys(PARTS, 0.0)
     clock = time.perf_counter
     t_start = clock()
@@ -236,43 +250,38 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                             inp.evaluation, t=s.t,
                             activation=inp.activation if ctrl.smooth else None)
             t3 = clock()
-            if bag is not None and k % every == 0:
+            if batch is not None and k % every == 0:
                 p_h, q_h = model.head_pose_of_state(s.truth)
-                bag.write(T.CLOCK, st, msg.clock(st))
-                bag.write(T.ODOMETRY, st, msg.odometry(st, s.x))
-                bag.write(T.JOINTS, st, msg.joints(st, s.x, loop.applied[n_t:]))
-                bag.write(T.HEAD, st, msg.head(st, p_h, q_h))
+                msg.put_odometry(batch[T.ODOMETRY], s.x)
+                msg.put_joints(batch[T.JOINTS], s.x, loop.applied[n_t:])
+                msg.put_head(batch[T.HEAD], p_h, q_h)
                 if world:
-                    bag.write(T.GROUND_TRUTH_ODOMETRY, st,
-                              msg.odometry(st, s.truth, T.GROUND_TRUTH_ODOMETRY))
-                    bag.write(T.GROUND_TRUTH_JOINTS, st,
-                              msg.joints(st, s.truth, plant.delivered[n_t:],
-                                         T.GROUND_TRUTH_JOINTS))
-
+                    msg.put_odometry(batch[T.GROUND_TRUTH_ODOMETRY], s.truth)
+                    msg.put_joints(batch[T.GROUND_TRUTH_JOINTS], s.truth, plant.delivered[n_t:])
                 for kind, topic in recorded_refs:
                     r = inp.references[kind]
-                    bag.write(topic, st, msg.reference(topic, st, r.value, r.rate, r.accel))
+                    msg.put_reference(batch[topic], r.value, r.rate, r.accel)
                 if so is not None:                 # the set-based reference is in the status
-                    bag.write(T.SUPERVISOR_STATUS, st,
-                              msg.supervisor(st, so.mode, so.setpoint, so.sigma, so.sigma_dot,
-                                             so.reference, so.activation))
-                bag.write(T.CONTROLLER_STATUS, st,
-                          msg.controller(st, out.e, out.e_dot, out.sigma, out.sigma_dot))
-                bag.write(T.ACTUATORS, st, msg.actuators(st, out.u))
+                    msg.put_supervisor(batch[T.SUPERVISOR_STATUS], so.mode, so.setpoint,
+                                       so.sigma, so.sigma_dot, so.reference, so.activation)
+                msg.put_controller(batch[T.CONTROLLER_STATUS], out.e, out.e_dot, out.sigma,
+                                   out.sigma_dot)
+                msg.put_actuators(batch[T.ACTUATORS], out.u)
                 a = out.allocation
-                bag.write(T.ALLOCATION_STATUS, st,
-                          msg.allocation(st, a.residual, a.saturated, a.status, a.scale))
+                msg.put_allocation(batch[T.ALLOCATION_STATUS], a.residual, a.saturated,
+                                   a.status, a.scale)
+                batch.write(st)
                 counts = loop.status_due(rejected)  # published when the counts change
                 if counts is not None:
-                    bag.write(T.SIM_STATUS, st, msg.sim_status(st, *counts))
+                    batch.bag.write(T.SIM_STATUS, st, msg.sim_status(st, *counts))
             t4 = clock()
             if command_accepted(msg, out.u):
                 going_on = loop.command(st, out.u)
             else:                              # as the simulator node: rejected, the policy
                 rejected += 1
                 going_on = loop.timeout()
-            if world and bag is not None and k % every == 0:   # delivered over step k
-                bag.write(T.APPLIED_ACTUATORS, st,
+            if world and batch is not None and k % every == 0:   # delivered over step k
+                batch.bag.write(T.APPLIED_ACTUATORS, st,
                           msg.actuators(st, plant.delivered, T.APPLIED_ACTUATORS))
             t5 = clock()
             shares["reference"] += t1 - t0

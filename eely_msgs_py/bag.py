@@ -25,8 +25,11 @@ import functools
 import heapq
 import json
 import struct
-from collections.abc import Iterator, Mapping
+import sys
+from array import array
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from io import BytesIO
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
@@ -47,6 +50,7 @@ from rosbags.rosbag2.metadata import (
 )
 from rosbags.typesys import Stores, get_typestore
 
+from eely_msgs_py.cdr import TIME, CdrTemplate, PlacedMessage, stamp_to_time
 from eely_msgs_py.errors import BagError
 from eely_msgs_py.topics import TOPIC_QOS, TOPIC_TYPES, QosSpec
 
@@ -73,6 +77,28 @@ _MESSAGE_RECORD = struct.Struct("<BQHIQQ")
 """A Message record up to its data: opcode, length, then :data:`_MESSAGE_HEAD`."""
 _ROSBAGS_CHUNK_BYTES = 2**20
 """rosbags closes a chunk beyond this many bytes."""
+_CHUNK_OPCODE = 0x06
+_MESSAGE_INDEX_OPCODE = 0x07
+_CHUNK_HEAD = struct.Struct("<QQQII")
+"""A Chunk record up to its compression's name: start and end time, uncompressed size and
+CRC (0: none, as rosbags), then the name's length."""
+_INDEX_HEAD = struct.Struct("<HI")
+"""A MessageIndex record up to its entries: channel id, the entries' length in bytes."""
+_INDEX_OFFSET = struct.Struct("<HQ")
+"""A ChunkIndex's message index offset: channel id, the MessageIndex record's offset."""
+_CHUNK_INDEX_HEAD = struct.Struct("<QQQQI")
+"""A ChunkIndex up to its offsets: start and end time, the chunk's offset and length, the
+offsets' length in bytes."""
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+_LITTLE_ENDIAN = sys.byteorder == "little"
+
+
+def _swapped(entries: array) -> bytes:
+    """Little-endian bytes of uint64 entries on a big-endian machine."""
+    little = array("Q", entries)
+    little.byteswap()
+    return little.tobytes()
 
 
 def _fast_path_fits(writer: Any) -> bool:
@@ -84,7 +110,8 @@ def _fast_path_fits(writer: Any) -> bool:
     chunk = getattr(storage, "chunk", None)
     return (writer.compression_mode != CompressionMode.MESSAGE
             and all(hasattr(storage, a) for a in ("message_start_time", "message_end_time",
-                                                  "channel_stats", "close_chunk"))
+                                                  "channel_stats", "close_chunk", "chunks",
+                                                  "compressor", "compression", "bio"))
             and all(hasattr(chunk, a) for a in ("message_start_time", "message_end_time",
                                                 "bio", "msgs"))
             and isinstance(getattr(writer, "counts", None), dict)
@@ -143,6 +170,8 @@ class BagWriter:
             raise BagError(f"{self.path}: {exc}") from exc
         self._connections: dict[str, Any] = {}
         self._storage: Any = self._writer.storage if _fast_path_fits(self._writer) else None
+        self._index: dict[int, array[int]] = {}
+        """The open chunk's message index: channel id -> (log time, offset) pairs."""
         self.info: dict[str, Any] = {}
         self.closed = False
         self.flush_interval_ns = int(flush_interval_ns)
@@ -167,39 +196,132 @@ class BagWriter:
         conn = self._connections.get(topic)
         if conn is None:
             raise BagError(f"{topic}: not a registered topic of this bag")
-        storage = self._storage
-        if storage is None:
+        if self._storage is None:
             self._writer.write(conn, stamp_ns, data)
-        else:                                   # rosbags' own write, without its per-call
-            cid = conn.id                       # connection search and record buffers:
-            storage.message_start_time = min(stamp_ns, storage.message_start_time)  # the
-            storage.message_end_time = max(stamp_ns, storage.message_end_time)      # same
-            storage.channel_stats[cid] += 1                                         # bytes
-            chunk = storage.chunk
-            chunk.message_start_time = min(stamp_ns, chunk.message_start_time)
-            chunk.message_end_time = max(stamp_ns, chunk.message_end_time)
-            bio = chunk.bio
-            chunk.msgs[cid].append((stamp_ns, bio.tell()))
-            bio.write(_MESSAGE_RECORD.pack(_MESSAGE_OPCODE, _MESSAGE_HEAD.size + len(data), cid,
-                                           0, stamp_ns, stamp_ns))
-            bio.write(data)
-            writer = self._writer
-            writer.counts[cid] += 1
-            writer.min_timestamp = min(stamp_ns, writer.min_timestamp)
-            writer.max_timestamp = max(stamp_ns, writer.max_timestamp)
-            if bio.tell() > _ROSBAGS_CHUNK_BYTES:
-                storage.close_chunk()
+        else:
+            self._append(stamp_ns, ((conn.id, 0),),
+                         _MESSAGE_RECORD.pack(_MESSAGE_OPCODE, _MESSAGE_HEAD.size + len(data),
+                                              conn.id, 0, stamp_ns, stamp_ns), data)
+        self._flush_due(stamp_ns)
+
+    def write_batch(self, batch: RecordBatch, stamp_ns: int) -> None:
+        """Append every message of ``batch`` (made for this bag), logged at ``stamp_ns``.
+
+        The same records as :meth:`write` of each message in the batch's order; the batch's
+        buffer is appended to the open chunk at once. Call :meth:`RecordBatch.write`, which
+        stamps the messages first.
+        """
+        if batch.bag is not self:
+            raise BagError("a record batch is written only to the bag it was made for")
+        if self._storage is None:
+            for topic, m in batch.messages.items():
+                self._writer.write(self._connections[topic], stamp_ns, m.tobytes())
+        else:
+            self._append(stamp_ns, batch.records, batch.buffer)
+        self._flush_due(stamp_ns)
+
+    def _append(self, stamp_ns: int, records: Iterable[tuple[int, int]],
+                *parts: bytes | bytearray | memoryview) -> None:
+        """Append Message records as rosbags' write does, without its per-call overheads.
+
+        ``records``: (channel id, offset in ``parts``) of each Message record; ``parts``:
+        the records' bytes. The storage's and writer's counts and times, and the chunk's
+        message index, are kept as rosbags keeps them: the same bytes.
+        """
+        storage = self._storage
+        storage.message_start_time = min(stamp_ns, storage.message_start_time)
+        storage.message_end_time = max(stamp_ns, storage.message_end_time)
+        chunk = storage.chunk
+        chunk.message_start_time = min(stamp_ns, chunk.message_start_time)
+        chunk.message_end_time = max(stamp_ns, chunk.message_end_time)
+        writer = self._writer
+        writer.min_timestamp = min(stamp_ns, writer.min_timestamp)
+        writer.max_timestamp = max(stamp_ns, writer.max_timestamp)
+        bio = chunk.bio
+        base = bio.tell()
+        stats, counts, index = storage.channel_stats, writer.counts, self._index
+        for cid, offset in records:
+            stats[cid] += 1
+            counts[cid] += 1
+            entries = index.get(cid)
+            if entries is None:
+                entries = index[cid] = array("Q")
+            entries.append(stamp_ns)
+            entries.append(base + offset)
+        for part in parts:
+            bio.write(part)
+        if bio.tell() > _ROSBAGS_CHUNK_BYTES:
+            self._close_chunk()
+
+    def _close_chunk(self) -> None:
+        """Write the open chunk, its message indexes, and keep its chunk index (MCAP spec).
+
+        The records rosbags' ``close_chunk`` writes, byte for byte (a test compares), from
+        this writer's own message index: (log time, offset) pairs packed as they come,
+        where rosbags' writes each number by a Python call when the chunk closes.
+        """
+        storage = self._storage
+        chunk = storage.chunk
+        data = chunk.bio.getvalue()
+        compressed = storage.compressor(data)
+        compression = storage.compression.encode()
+        out = storage.bio
+        chunk_start = out.tell()
+        head = _CHUNK_HEAD.pack(chunk.message_start_time, chunk.message_end_time, len(data), 0,
+                                len(compression))
+        tail = _U64.pack(len(compressed))
+        out.write(_RECORD_HEAD.pack(_CHUNK_OPCODE, len(head) + len(compression) + len(tail)
+                                    + len(compressed)))
+        for part in (head, compression, tail, compressed):
+            out.write(part)
+        chunk_end = out.tell()
+        offsets = []
+        for cid, entries in self._index.items():
+            offsets.append(_INDEX_OFFSET.pack(cid, out.tell()))
+            pairs = entries.tobytes() if _LITTLE_ENDIAN else _swapped(entries)
+            out.write(_RECORD_HEAD.pack(_MESSAGE_INDEX_OPCODE, _INDEX_HEAD.size + len(pairs)))
+            out.write(_INDEX_HEAD.pack(cid, len(pairs)))
+            out.write(pairs)
+        index = BytesIO()
+        index.write(_CHUNK_INDEX_HEAD.pack(chunk.message_start_time, chunk.message_end_time,
+                                           chunk_start, chunk_end - chunk_start,
+                                           _INDEX_OFFSET.size * len(offsets)))
+        for entry in offsets:
+            index.write(entry)
+        index.write(_U64.pack(out.tell() - chunk_end))
+        index.write(_U32.pack(len(compression)))
+        index.write(compression)
+        index.write(_U64.pack(len(compressed)))
+        index.write(_U64.pack(len(data)))
+        storage.chunks.append(index)
+        self._index = {}
+        chunk.message_start_time = 2**63 - 1          # an empty chunk, as rosbags starts one
+        chunk.message_end_time = 0
+        chunk.bio = BytesIO()
+        chunk.msgs.clear()
+
+    def _flush_due(self, stamp_ns: int) -> None:
         if self._last_flush_ns is None:
             self._last_flush_ns = stamp_ns
         elif stamp_ns - self._last_flush_ns >= self.flush_interval_ns:
             self.flush()
             self._last_flush_ns = stamp_ns
 
+    def channel_id(self, topic: str) -> int:
+        """The MCAP channel id of a registered topic."""
+        conn = self._connections.get(topic)
+        if conn is None:
+            raise BagError(f"{topic}: not a registered topic of this bag")
+        return int(conn.id)
+
     def flush(self) -> None:
         """Close the open chunk and push it to the file (what rosbags does only at 1 MiB)."""
         storage: Any = self._writer.storage
         if storage.chunk.bio.tell():
-            storage.close_chunk()
+            if self._storage is None:
+                storage.close_chunk()
+            else:
+                self._close_chunk()
         storage.bio.flush()
 
     def add_run_info(self, info: Mapping[str, object]) -> None:
@@ -217,6 +339,8 @@ class BagWriter:
         self.closed = True
         if self.info:
             self._writer.set_custom_data(RUN_INFO, json.dumps(self.info))
+        if self._storage is not None and self._storage.chunk.bio.tell():
+            self._close_chunk()                   # rosbags then finds no open chunk
         self._writer.close()
 
     def __enter__(self) -> BagWriter:
@@ -247,6 +371,19 @@ class MemoryBag:
             raise BagError(f"{topic}: not a registered topic of this bag")
         self._items.append((topic, stamp_ns, bytes(data)))
 
+    def write_batch(self, batch: RecordBatch, stamp_ns: int) -> None:
+        """Keep every message of ``batch`` (made for this bag), logged at ``stamp_ns``."""
+        if batch.bag is not self:
+            raise BagError("a record batch is written only to the bag it was made for")
+        for topic, m in batch.messages.items():
+            self._items.append((topic, stamp_ns, m.tobytes()))
+
+    def channel_id(self, topic: str) -> int:
+        """A registered topic's place in the bag's topics (what a channel id is to MCAP)."""
+        if topic not in self.topics:
+            raise BagError(f"{topic}: not a registered topic of this bag")
+        return sorted(self.topics).index(topic)
+
     def add_run_info(self, info: Mapping[str, object]) -> None:
         """Store (or extend) the run description."""
         self.info.update(info)
@@ -265,6 +402,67 @@ class MemoryBag:
 
     def __len__(self) -> int:
         return len(self._items)
+
+
+_RECORD_TIMES = struct.Struct("<QQ")
+"""A Message record's log and publish times [ns]."""
+_RECORD_TIMES_AT = _MESSAGE_RECORD.size - _RECORD_TIMES.size
+"""Where they lie in the record (after opcode, length, channel id, sequence)."""
+
+
+class RecordBatch:
+    """The messages a run records together at a stamp, laid out once as MCAP Message records.
+
+    Each message lies in one buffer behind its record's header
+    (:class:`~eely_msgs_py.cdr.PlacedMessage`): the caller writes its values in place
+    (``batch[topic]``, e.g. through :class:`~eely_msgs_py.messages.RunMessages`'
+    ``put_*``), and :meth:`write` stamps every message and record and hands the buffer to
+    the bag at once: the records :meth:`BagWriter.write` would append for the same
+    messages one by one, without building each message's bytes and record again.
+
+    Parameters
+    ----------
+    bag : where the batch is written (:class:`BagWriter` or :class:`MemoryBag`).
+    templates : ``(topic, layout)`` of each message, in write order; each topic once, and
+        registered in ``bag``.
+    """
+
+    def __init__(self, bag: BagWriter | MemoryBag,
+                 templates: Sequence[tuple[str, CdrTemplate]]) -> None:
+        topics = [topic for topic, _ in templates]
+        if len(set(topics)) != len(topics):
+            raise BagError(f"a record batch has each topic once, got {topics}")
+        self.bag = bag
+        self.buffer = bytearray(sum(_MESSAGE_RECORD.size + t.size for _, t in templates))
+        self.messages: dict[str, PlacedMessage] = {}
+        records: list[tuple[int, int]] = []
+        pos = 0
+        for topic, template in templates:
+            cid = bag.channel_id(topic)
+            _MESSAGE_RECORD.pack_into(self.buffer, pos, _MESSAGE_OPCODE,
+                                      _MESSAGE_HEAD.size + template.size, cid, 0, 0, 0)
+            self.messages[topic] = template.place(self.buffer, pos + _MESSAGE_RECORD.size)
+            records.append((cid, pos))
+            pos += _MESSAGE_RECORD.size + template.size
+        self.records = tuple(records)
+        """(channel id, offset in :attr:`buffer`) of each record."""
+        self._stamps = tuple(offset for m in self.messages.values() for offset in m.times)
+        self._record_times = tuple(offset + _RECORD_TIMES_AT for _, offset in records)
+
+    def __getitem__(self, topic: str) -> PlacedMessage:
+        return self.messages[topic]
+
+    def write(self, stamp_ns: int) -> None:
+        """Stamp every message (header and record times) and write the batch to its bag."""
+        buffer = self.buffer
+        sec, nsec = stamp_to_time(stamp_ns)
+        pack = TIME.pack_into
+        for offset in self._stamps:
+            pack(buffer, offset, sec, nsec)
+        pack = _RECORD_TIMES.pack_into
+        for offset in self._record_times:
+            pack(buffer, offset, stamp_ns, stamp_ns)
+        self.bag.write_batch(self, stamp_ns)
 
 
 def _write_run_info(bag: Path, info: Mapping[str, object]) -> None:

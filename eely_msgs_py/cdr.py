@@ -23,7 +23,8 @@ from eely_msgs_py.errors import MessageError
 
 ENCAPSULATION = b"\x00\x01\x00\x00"
 """CDR little-endian encapsulation header."""
-_TIME = struct.Struct("<iI")
+TIME = struct.Struct("<iI")
+"""A ``builtin_interfaces/Time``: int32 sec, uint32 nanosec."""
 _NS = 1_000_000_000
 
 
@@ -153,7 +154,7 @@ class CdrTemplate:
         image, views = self._image()
         for slot, view, value in zip(self._slots, views, values, strict=True):
             if view is None:
-                _TIME.pack_into(image, slot.offset, *stamp_to_time(value))  # type: ignore[arg-type]
+                TIME.pack_into(image, slot.offset, *stamp_to_time(value))  # type: ignore[arg-type]
                 continue
             arr = value if type(value) is np.ndarray else np.asarray(value, dtype="<f8")
             if arr.size != slot.size:
@@ -166,17 +167,34 @@ class CdrTemplate:
         """The message's bytes with every slot zero, and a float64 view per float slot."""
         got = getattr(self, "_image_cache", None)
         if got is None:
-            pieces: list[bytes] = []
-            for part, slot in zip(self._parts, self._slots, strict=True):
-                pieces.append(part)
-                pieces.append(bytes(8 if slot.kind == "time" else 8 * slot.size))
-            image = bytearray(b"".join(pieces) + self._tail())
-            views: list[np.ndarray | None] = [
-                None if slot.kind == "time" else
-                np.ndarray((slot.size,), dtype="<f8", buffer=image, offset=slot.offset)
-                for slot in self._slots]
-            got = self._image_cache = (image, views)
+            image = bytearray(self.size)
+            got = self._image_cache = (image, self._lay_into(image, 0))
         return got
+
+    def _lay_into(self, buffer: bytearray, start: int) -> list[np.ndarray | None]:
+        """Copy the message with every slot zero into ``buffer[start:]``; its float views."""
+        pieces: list[bytes] = []
+        for part, slot in zip(self._parts, self._slots, strict=True):
+            pieces.append(part)
+            pieces.append(bytes(8 if slot.kind == "time" else 8 * slot.size))
+        buffer[start:start + self.size] = b"".join(pieces) + self._tail()
+        return [None if slot.kind == "time" else
+                np.ndarray((slot.size,), dtype="<f8", buffer=buffer, offset=start + slot.offset)
+                for slot in self._slots]
+
+    def place(self, buffer: bytearray | None = None, start: int = 0) -> PlacedMessage:
+        """One message of this layout laid into ``buffer`` at ``start`` (default: its own).
+
+        Its values are then written in place (:class:`PlacedMessage`): what
+        :meth:`encode` does, without building the bytes again. A run's recorder lays
+        every message of a step into one buffer this way and writes it at once.
+        """
+        if buffer is None:
+            buffer = bytearray(self.size)
+        elif not 0 <= start <= len(buffer) - self.size:
+            raise MessageError(f"{self.name}: {self.size} bytes do not fit at {start} of a "
+                               f"buffer of {len(buffer)}")
+        return PlacedMessage(self, buffer, start)
 
     def _runs(self) -> list[tuple[int, int, bytes]]:
         """(start, end, bytes) of every run of constant, non-padding bytes (cached)."""
@@ -238,7 +256,7 @@ class CdrTemplate:
         out: dict[str, object] = {}
         for name, is_time, count, offset in self._decoding():
             if is_time:
-                sec, nsec = _TIME.unpack_from(data, offset)
+                sec, nsec = TIME.unpack_from(data, offset)
                 if sec < 0 or nsec >= _NS:
                     field = "header.stamp" if name == "stamp" else name
                     raise MessageError(f"{self.name}.{field}: must have sec >= 0 and "
@@ -300,11 +318,59 @@ class CdrTemplate:
         return got
 
 
+class PlacedMessage:
+    """A message of one :class:`CdrTemplate`'s layout, laid into a buffer, written in place.
+
+    Its constant bytes are copied in once (:meth:`CdrTemplate.place`); :meth:`put` then
+    writes a float slot's values straight into the bytes and :meth:`stamp` every time slot,
+    so that the buffer holds the message :meth:`CdrTemplate.encode` would build from the
+    same values, byte for byte. A slot never written keeps zeros.
+
+    Attributes
+    ----------
+    template : the layout.
+    buffer, start : where the message lies (``template.size`` bytes from ``start``).
+    views : float slot name -> float64 view of its values in ``buffer``.
+    times : offset in ``buffer`` of each time slot.
+    """
+
+    __slots__ = ("template", "buffer", "start", "views", "times")
+
+    def __init__(self, template: CdrTemplate, buffer: bytearray, start: int) -> None:
+        self.template = template
+        self.buffer = buffer
+        self.start = start
+        slots = template._slots
+        self.views: dict[str, np.ndarray] = {
+            s.name: v for s, v in zip(slots, template._lay_into(buffer, start), strict=True)
+            if v is not None}
+        self.times = tuple(start + s.offset for s in slots if s.kind == "time")
+
+    def put(self, name: str, value: object) -> None:
+        """Write float slot ``name`` (its size of values; any shape of that size)."""
+        view = self.views[name]
+        arr = value if type(value) is np.ndarray else np.asarray(value, dtype="<f8")
+        if arr.size != view.size:
+            raise MessageError(f"{self.template.name}.{name}: expected {view.size} values, "
+                               f"got {arr.size}")
+        view[:] = arr if arr.ndim == 1 else arr.reshape(-1)     # cast to float64 here
+
+    def stamp(self, stamp_ns: int) -> None:
+        """Write every time slot (the header stamp) from a stamp [ns]."""
+        sec, nsec = stamp_to_time(stamp_ns)
+        for offset in self.times:
+            TIME.pack_into(self.buffer, offset, sec, nsec)
+
+    def tobytes(self) -> bytes:
+        """The message's bytes (a copy)."""
+        return bytes(memoryview(self.buffer)[self.start:self.start + self.template.size])
+
+
 def header_stamp_ns(data: bytes | memoryview) -> int:
     """Stamp [ns] of a serialized message whose first field is a Header or a Time."""
     if len(data) < 12:
         raise MessageError(f"message of {len(data)} bytes has no stamp")
-    sec, nsec = _TIME.unpack_from(data, 4)
+    sec, nsec = TIME.unpack_from(data, 4)
     return int(sec) * _NS + int(nsec)
 
 

@@ -18,12 +18,8 @@ import numpy as np
 
 from eely_model.layout import layout
 from eely_msgs_py import topics as T
-from eely_msgs_py.cdr import CdrTemplate
+from eely_msgs_py.cdr import CdrTemplate, PlacedMessage
 from eely_msgs_py.errors import MessageError
-
-
-def _wxyz_to_xyzw(p: np.ndarray) -> np.ndarray:
-    return np.array([p[1], p[2], p[3], p[0]])
 
 
 def _header(t: CdrTemplate, frame: str) -> CdrTemplate:
@@ -94,7 +90,7 @@ class RunMessages:
             T.SIM_STATUS: _joint_state(T.SIM_STATUS, T.SIM_STATUS_NAMES,
                                        len(T.SIM_STATUS_NAMES), 0, 0),
         }
-        self._zeros36 = np.zeros(36)
+        self._own = {topic: t.place() for topic, t in self.templates.items()}
         self.layout = layout(n_q)
         self.reference_names: dict[str, tuple[str, ...]] = {
             T.REFERENCE_HEAD: T.HEAD_REFERENCE_NAMES, T.REFERENCE_JOINTS: self.joint_names,
@@ -102,19 +98,47 @@ class RunMessages:
         """Coordinate names of each reference topic."""
 
     # ------------------------------------------------------------------ encode
+    # Each message kind has a ``put_*`` that writes its values into a laid-out message
+    # (:class:`~eely_msgs_py.cdr.PlacedMessage`: one of this object's own, or one of a
+    # recorder's batch, :class:`~eely_msgs_py.bag.RecordBatch`), and a builder that puts
+    # them into its own and returns the bytes: both give the same bytes for the same values.
+    def _encoded(self, m: PlacedMessage, stamp_ns: int) -> bytes:
+        m.stamp(stamp_ns)
+        return m.tobytes()
+
     def clock(self, stamp_ns: int) -> bytes:
         """``rosgraph_msgs/Clock``."""
-        return self.templates[T.CLOCK].encode(stamp_ns)
+        return self._encoded(self._own[T.CLOCK], stamp_ns)
+
+    def put_odometry(self, m: PlacedMessage, x: np.ndarray) -> PlacedMessage:
+        """Write the odometry of state ``x`` into ``m`` (see :meth:`odometry`)."""
+        lay = self.layout
+        if x.shape != (lay.n_x,):
+            raise MessageError(f"{m.template.name}: a state of {lay.n_x} values expected, got "
+                               f"shape {x.shape}")
+        pose = m.views["pose"]
+        pose[:3] = x[lay.t_b]
+        quat = x[lay.p_b]                                  # wxyz -> xyzw
+        pose[3:6] = quat[1:]
+        pose[6] = quat[0]
+        m.views["twist"][:] = x[lay.nu_b]
+        return m
 
     def odometry(self, stamp_ns: int, x: np.ndarray, topic: str = T.ODOMETRY) -> bytes:
         """``nav_msgs/Odometry``: base pose in world_ned, body twist in eely/base_link.
 
         ``topic``: the state topic, or :data:`~eely_msgs_py.topics.GROUND_TRUTH_ODOMETRY`.
+        The covariances are zero.
         """
+        return self._encoded(self.put_odometry(self._own[topic], x), stamp_ns)
+
+    def put_joints(self, m: PlacedMessage, x: np.ndarray, effort: np.ndarray) -> PlacedMessage:
+        """Write the joint state of ``x`` and the joint torques into ``m`` (:meth:`joints`)."""
         lay = self.layout
-        pose = np.concatenate([x[lay.t_b], _wxyz_to_xyzw(x[lay.p_b])])
-        return self.templates[topic].encode(stamp_ns, pose, self._zeros36, x[lay.nu_b],
-                                            self._zeros36)
+        m.put("position", x[lay.q])
+        m.put("velocity", x[lay.q_dot])
+        m.put("effort", effort)
+        return m
 
     def joints(self, stamp_ns: int, x: np.ndarray, effort: np.ndarray,
                topic: str = T.JOINTS) -> bytes:
@@ -122,13 +146,29 @@ class RunMessages:
 
         ``topic``: the state topic, or :data:`~eely_msgs_py.topics.GROUND_TRUTH_JOINTS`.
         """
-        lay = self.layout
-        return self.templates[topic].encode(stamp_ns, x[lay.q], x[lay.q_dot], effort)
+        return self._encoded(self.put_joints(self._own[topic], x, effort), stamp_ns)
+
+    def put_head(self, m: PlacedMessage, position: np.ndarray,
+                 quaternion: np.ndarray) -> PlacedMessage:
+        """Write the head pose into ``m`` (see :meth:`head`)."""
+        pose = m.views["pose"]
+        if position.shape != (3,) or quaternion.shape != (4,):
+            raise MessageError(f"{m.template.name}.pose: a (3,) position and a (4,) "
+                               f"quaternion expected, got {position.shape} and "
+                               f"{quaternion.shape}")
+        pose[:3] = position
+        pose[3:6] = quaternion[1:]                         # wxyz -> xyzw
+        pose[6] = quaternion[0]
+        return m
 
     def head(self, stamp_ns: int, position: np.ndarray, quaternion: np.ndarray) -> bytes:
         """``geometry_msgs/PoseStamped``: head pose in world_ned (quaternion wxyz in)."""
-        return self.templates[T.HEAD].encode(
-            stamp_ns, np.concatenate([position, _wxyz_to_xyzw(quaternion)]))
+        return self._encoded(self.put_head(self._own[T.HEAD], position, quaternion), stamp_ns)
+
+    def put_actuators(self, m: PlacedMessage, u: np.ndarray) -> PlacedMessage:
+        """Write the actuator values into ``m`` (see :meth:`actuators`)."""
+        m.put("effort", u)
+        return m
 
     def actuators(self, stamp_ns: int, u: np.ndarray, topic: str = T.ACTUATORS) -> bytes:
         """``sensor_msgs/JointState`` command: thruster forces [N] then joint torques [N m].
@@ -136,12 +176,38 @@ class RunMessages:
         ``topic``: the command, or :data:`~eely_msgs_py.topics.APPLIED_ACTUATORS` (what the
         actuators delivered).
         """
-        return self.templates[topic].encode(stamp_ns, u)
+        return self._encoded(self.put_actuators(self._own[topic], u), stamp_ns)
+
+    def put_reference(self, m: PlacedMessage, value: np.ndarray, rate: np.ndarray,
+                      accel: np.ndarray) -> PlacedMessage:
+        """Write a one-point reference into ``m`` (see :meth:`reference`)."""
+        m.put("positions", value)
+        m.put("velocities", rate)
+        m.put("accelerations", accel)
+        return m
 
     def reference(self, topic: str, stamp_ns: int, value: np.ndarray, rate: np.ndarray,
                   accel: np.ndarray) -> bytes:
         """``trajectory_msgs/JointTrajectory`` with one point (value, rate, acceleration)."""
-        return self.templates[topic].encode(stamp_ns, value, rate, accel)
+        return self._encoded(self.put_reference(self._own[topic], value, rate, accel),
+                             stamp_ns)
+
+    def put_supervisor(self, m: PlacedMessage, mode: int, setpoint: float, sigma: float,
+                       sigma_dot: float, reference: Sequence[Any],
+                       activation: float | None = None) -> PlacedMessage:
+        """Write the supervisor's status into ``m`` (see :meth:`supervisor`)."""
+        if len(reference) != 3:
+            raise MessageError(f"{m.template.name}: the reference is (value, rate, accel), "
+                               f"got {len(reference)} entries")
+        v = m.views["position"]                  # topics.SUPERVISOR_NAMES
+        v[0] = float(mode)
+        v[1] = setpoint
+        v[2] = sigma
+        v[3] = sigma_dot
+        for i, r in enumerate(reference):
+            v[4 + i] = r if type(r) is float else float(np.asarray(r).reshape(-1)[0])
+        v[7] = float(mode == 2) if activation is None else float(activation)
+        return m
 
     def supervisor(self, stamp_ns: int, mode: int, setpoint: float, sigma: float,
                    sigma_dot: float, reference: Sequence[Any],
@@ -151,22 +217,45 @@ class RunMessages:
         ``reference`` is the filtered ``(value, rate, accel)``, scalars or (1,) arrays;
         ``activation`` A in [0, 1] (default: the switch's, 1 in mode 2 and 0 in mode 1).
         """
-        r = [float(np.asarray(v).reshape(-1)[0]) for v in reference]
-        act = float(mode == 2) if activation is None else float(activation)
-        return self.templates[T.SUPERVISOR_STATUS].encode(
-            stamp_ns, np.array([float(mode), setpoint, sigma, sigma_dot, *r, act]))
+        return self._encoded(self.put_supervisor(self._own[T.SUPERVISOR_STATUS], mode,
+                                                 setpoint, sigma, sigma_dot, reference,
+                                                 activation), stamp_ns)
+
+    def put_controller(self, m: PlacedMessage, e: np.ndarray, e_dot: np.ndarray,
+                       sigma: float, sigma_dot: float) -> PlacedMessage:
+        """Write the controller's status into ``m`` (see :meth:`controller`)."""
+        position, velocity = m.views["position"], m.views["velocity"]
+        if e.shape != (position.size - 1,) or e_dot.shape != e.shape:
+            raise MessageError(f"{m.template.name}: task errors and rates of "
+                               f"{position.size - 1} values expected, got {e.shape} and "
+                               f"{e_dot.shape}")
+        position[:-1] = e                        # then the actuation index sigma
+        position[-1] = sigma
+        velocity[:-1] = e_dot
+        velocity[-1] = sigma_dot
+        return m
 
     def controller(self, stamp_ns: int, e: np.ndarray, e_dot: np.ndarray, sigma: float,
                    sigma_dot: float) -> bytes:
         """``sensor_msgs/JointState`` status: task errors (position), rates (velocity)."""
-        return self.templates[T.CONTROLLER_STATUS].encode(
-            stamp_ns, np.append(e, sigma), np.append(e_dot, sigma_dot))
+        return self._encoded(self.put_controller(self._own[T.CONTROLLER_STATUS], e, e_dot,
+                                                 sigma, sigma_dot), stamp_ns)
+
+    def put_allocation(self, m: PlacedMessage, residual: float, saturated: int, status: int,
+                       scale: float) -> PlacedMessage:
+        """Write the allocation's status into ``m`` (see :meth:`allocation`)."""
+        v = m.views["position"]                  # topics.ALLOCATION_NAMES
+        v[0] = residual
+        v[1] = float(saturated)
+        v[2] = float(status)
+        v[3] = scale
+        return m
 
     def allocation(self, stamp_ns: int, residual: float, saturated: int, status: int,
                    scale: float) -> bytes:
         """``sensor_msgs/JointState`` allocation status (``topics.ALLOCATION_NAMES``)."""
-        return self.templates[T.ALLOCATION_STATUS].encode(
-            stamp_ns, np.array([residual, float(saturated), float(status), scale]))
+        return self._encoded(self.put_allocation(self._own[T.ALLOCATION_STATUS], residual,
+                                                 saturated, status, scale), stamp_ns)
 
     def sim_status(self, stamp_ns: int, timeouts: int, rejected: int,
                    foreign_publishers: int = 0) -> bytes:
@@ -174,8 +263,10 @@ class RunMessages:
 
         Command timeouts, rejected commands, foreign publishers on control topics.
         """
-        return self.templates[T.SIM_STATUS].encode(stamp_ns, np.array(
-            [float(timeouts), float(rejected), float(foreign_publishers)]))
+        m = self._own[T.SIM_STATUS]
+        m.put("position", np.array([float(timeouts), float(rejected),
+                                    float(foreign_publishers)]))
+        return self._encoded(m, stamp_ns)
 
     # ------------------------------------------------------------------ decode
     def decode(self, topic: str, data: bytes | memoryview, check: bool = False

@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
@@ -10,6 +11,8 @@ from eely_msgs_py import BagError, RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import (
     BagWriter,
+    MemoryBag,
+    RecordBatch,
     mcap_file,
     read_messages,
     read_run_info,
@@ -187,3 +190,86 @@ def test_the_writers_fast_path_writes_rosbags_bytes(tmp_path):
                        (tmp_path / name / "bag" / "metadata.yaml").read_bytes())
     assert files["fast"] == files["public"]
     assert len(list(read_messages(tmp_path / "fast" / "bag"))) == 400 * 15 + 1   # 15 topics
+
+
+def _batch_steps(msgs, batch, rng, steps, single):
+    """Fill and write ``steps`` batches; the per-message bytes of each step for ``single``.
+
+    Between batches, ``single`` also receives a message of a topic outside the batch (as
+    the runner writes the simulator's status when its counts change)."""
+    for k in range(steps):
+        stamp = k * 2_000_000
+        x = rng.normal(size=29)
+        u, tau = rng.normal(size=15), rng.normal(size=8)
+        ref = rng.normal(size=(3, 6))
+        msgs.put_odometry(batch[T.ODOMETRY], x)
+        msgs.put_joints(batch[T.JOINTS], x, tau)
+        msgs.put_reference(batch[T.REFERENCE_HEAD], *ref)
+        msgs.put_actuators(batch[T.ACTUATORS], u)
+        msgs.put_allocation(batch[T.ALLOCATION_STATUS], 0.5, k % 3, 2, 1.0)
+        batch.write(stamp)
+        for topic, data in ((T.CLOCK, msgs.clock(stamp)), (T.ODOMETRY, msgs.odometry(stamp, x)),
+                            (T.JOINTS, msgs.joints(stamp, x, tau)),
+                            (T.REFERENCE_HEAD, msgs.reference(T.REFERENCE_HEAD, stamp, *ref)),
+                            (T.ACTUATORS, msgs.actuators(stamp, u)),
+                            (T.ALLOCATION_STATUS, msgs.allocation(stamp, 0.5, k % 3, 2, 1.0))):
+            single.write(topic, stamp, data)
+        if k % 7 == 3:
+            status = msgs.sim_status(stamp, k, 0)
+            batch.bag.write(T.SIM_STATUS, stamp, status)
+            single.write(T.SIM_STATUS, stamp, status)
+
+
+BATCHED = (T.CLOCK, T.ODOMETRY, T.JOINTS, T.REFERENCE_HEAD, T.ACTUATORS, T.ALLOCATION_STATUS)
+
+
+@pytest.mark.parametrize("flush_ns", [30_000_000, 10**15])
+def test_a_record_batch_writes_the_messages_write_writes(tmp_path, flush_ns):
+    """A step's messages laid out once as MCAP records (RecordBatch) and written at once
+    against each message built and written by itself: the same messages read back (bytes,
+    log times, order) through our reader, rosbags and mcap, the same message counts in
+    metadata.yaml and the MCAP statistics, with flushes (or 1 MiB chunks) between steps; and
+    a MemoryBag keeps the same."""
+    msgs = RunMessages(JOINTS, THRUSTERS, COMPONENTS)
+    with (BagWriter(tmp_path / "batch", flush_interval_ns=flush_ns) as batched,
+          BagWriter(tmp_path / "single", flush_interval_ns=flush_ns) as single):
+        batch = RecordBatch(batched, [(t, msgs.templates[t]) for t in BATCHED])
+        _batch_steps(msgs, batch, np.random.default_rng(9), 3000, single)
+    mem, mem_single = MemoryBag(), MemoryBag()
+    _batch_steps(msgs, RecordBatch(mem, [(t, msgs.templates[t]) for t in BATCHED]),
+                 np.random.default_rng(9), 300, mem_single)
+    assert list(mem.messages()) == list(mem_single.messages())
+    assert list(mem.messages()) == list(read_messages(tmp_path / "single"))[:len(mem)]
+
+    got = list(read_messages(tmp_path / "batch"))
+    assert got == list(read_messages(tmp_path / "single"))
+    assert len(got) == 3000 * 6 + 429
+    summaries = []
+    for name in ("batch", "single"):
+        with mcap_file(tmp_path / name).open("rb") as fh:
+            reader = make_reader(fh)
+            summary = reader.get_summary()
+            assert len(summary.chunk_indexes) > 5
+            summaries.append(summary.statistics.channel_message_counts)
+            assert [(c.topic, m.log_time, m.data) for _, c, m in reader.iter_messages()] == got
+        with AnyReader([tmp_path / name]) as reader:
+            assert [(c.topic, t, bytes(d)) for c, t, d in reader.messages()] == got
+    assert summaries[0] == summaries[1]
+    meta = [yaml.safe_load((tmp_path / n / "metadata.yaml").read_text())
+            ["rosbag2_bagfile_information"] for n in ("batch", "single")]
+    assert meta[0]["topics_with_message_count"] == meta[1]["topics_with_message_count"]
+    assert meta[0]["message_count"] == len(got)
+
+
+def test_a_record_batch_refuses_what_it_cannot_write(tmp_path):
+    msgs = RunMessages(JOINTS, THRUSTERS, COMPONENTS)
+    topics = {T.CLOCK: T.TOPIC_TYPES[T.CLOCK]}
+    with BagWriter(tmp_path / "bag", topics) as bag:
+        with pytest.raises(BagError, match="not a registered topic"):
+            RecordBatch(bag, [(T.JOINTS, msgs.templates[T.JOINTS])])
+        with pytest.raises(BagError, match="each topic once"):
+            RecordBatch(bag, [(T.CLOCK, msgs.templates[T.CLOCK])] * 2)
+        other = RecordBatch(MemoryBag(topics), [(T.CLOCK, msgs.templates[T.CLOCK])])
+        with pytest.raises(BagError, match="only to the bag it was made for"):
+            bag.write_batch(other, 0)
+    assert list(read_messages(tmp_path / "bag")) == []

@@ -150,3 +150,71 @@ def test_decode_rows_is_matches_and_decode_of_each_row(msgs):
                         assert np.array_equal(values[name][i], v, equal_nan=True)
         with pytest.raises(MessageError, match=topic):
             template.decode_rows(np.zeros((2, template.size + 9), dtype=np.uint8))
+
+
+def _generic(msgs, stamp, topic, x, rng):
+    """A message built by its template's generic encode, and the builder's same values."""
+    tpl = msgs.templates[topic]
+    if topic in (T.ODOMETRY, T.GROUND_TRUTH_ODOMETRY):
+        pose = np.concatenate([x[0:3], x[4:7], x[3:4]])           # wxyz -> xyzw
+        return (tpl.encode(stamp, pose, np.zeros(36), x[15:21], np.zeros(36)),
+                msgs.odometry(stamp, x, topic))
+    if topic == T.HEAD:
+        return (tpl.encode(stamp, np.concatenate([x[0:3], x[4:7], x[3:4]])),
+                msgs.head(stamp, x[0:3], x[3:7]))
+    if topic == T.SUPERVISOR_STATUS:
+        ref = (np.array([0.095]), -0.002, np.float64(0.0004))     # (1,) arrays or scalars
+        return (tpl.encode(stamp, [2.0, 0.1, 0.09, -0.01, 0.095, -0.002, 0.0004, 0.75]),
+                msgs.supervisor(stamp, 2, 0.1, 0.09, -0.01, ref, 0.75))
+    if topic == T.CONTROLLER_STATUS:
+        e, e_dot = rng.normal(size=(2, 7))
+        return (tpl.encode(stamp, np.append(e, 0.2), np.append(e_dot, 0.01)),
+                msgs.controller(stamp, e, e_dot, 0.2, 0.01))
+    if topic == T.ALLOCATION_STATUS:
+        return tpl.encode(stamp, [0.25, 2.0, 3.0, 0.5]), msgs.allocation(stamp, 0.25, 2, 3, 0.5)
+    raise AssertionError(topic)
+
+
+@pytest.mark.parametrize("topic", [T.ODOMETRY, T.GROUND_TRUTH_ODOMETRY, T.HEAD,
+                                   T.SUPERVISOR_STATUS, T.CONTROLLER_STATUS,
+                                   T.ALLOCATION_STATUS])
+def test_builders_write_what_the_generic_encode_writes(msgs, topic):
+    """The builders that place values themselves (the quaternion's order, the status
+    entries) against their template's slot-by-slot encode of the same values."""
+    rng = np.random.default_rng(6)
+    for stamp in (0, 2_000_000, 123_456_789_012):
+        generic, built = _generic(msgs, stamp, topic, _state(rng), rng)
+        assert built == generic
+
+
+def test_a_placed_message_is_the_encoded_one(msgs):
+    """A message laid into a larger buffer at an odd offset, written slot by slot in place,
+    holds the bytes encode builds from the same values; the bytes around it are untouched,
+    a slot never written keeps zeros, and bad values or a buffer too small are refused."""
+    rng = np.random.default_rng(7)
+    tpl = msgs.templates[T.JOINTS]
+    buf = bytearray(b"\xaa" * (tpl.size + 20))
+    m = tpl.place(buf, 13)
+    assert buf[:13] == b"\xaa" * 13 and buf[13 + tpl.size:] == b"\xaa" * 7
+    assert m.tobytes() == tpl.encode(0, np.zeros(8), np.zeros(8), np.zeros(8))
+    for stamp in (2_000_000, 5_000_000_001):
+        q, q_dot, tau = rng.normal(size=(3, 8))
+        m.put("position", q)
+        m.put("velocity", q_dot.reshape(2, 4))                    # any shape of that size
+        m.put("effort", list(tau))
+        m.stamp(stamp)
+        assert m.tobytes() == tpl.encode(stamp, q, q_dot, tau)
+    assert buf[:13] == b"\xaa" * 13 and buf[13 + tpl.size:] == b"\xaa" * 7
+    with pytest.raises(MessageError, match=r"/eely/state/joints\.effort: expected 8 values, "
+                                           r"got 7"):
+        m.put("effort", np.zeros(7))
+    with pytest.raises(MessageError, match="do not fit at 21 of a buffer"):
+        tpl.place(buf, 21)
+    with pytest.raises(MessageError, match="a state of 29 values expected"):
+        msgs.odometry(0, np.zeros(28))
+    with pytest.raises(MessageError, match="task errors and rates of 7 values"):
+        msgs.controller(0, np.zeros(6), np.zeros(6), 0.0, 0.0)
+    with pytest.raises(MessageError, match=r"\(3,\) position and a \(4,\) quaternion"):
+        msgs.head(0, np.zeros(3), np.zeros(3))
+    with pytest.raises(MessageError, match="reference is .value, rate, accel., got 2"):
+        msgs.supervisor(0, 2, 0.1, 0.1, 0.0, (0.1, 0.0), 1.0)
