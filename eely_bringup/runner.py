@@ -282,7 +282,7 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                 going_on = loop.timeout()
             if world and batch is not None and k % every == 0:   # delivered over step k
                 batch.bag.write(T.APPLIED_ACTUATORS, st,
-                          msg.actuators(st, plant.delivered, T.APPLIED_ACTUATORS))
+                                msg.actuators(st, plant.delivered, T.APPLIED_ACTUATORS))
             t5 = clock()
             shares["reference"] += t1 - t0
             shares["supervisor"] += t2 - t1b

@@ -25,7 +25,6 @@ import functools
 import heapq
 import json
 import struct
-import sys
 from array import array
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -91,14 +90,6 @@ _CHUNK_INDEX_HEAD = struct.Struct("<QQQQI")
 offsets' length in bytes."""
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
-_LITTLE_ENDIAN = sys.byteorder == "little"
-
-
-def _swapped(entries: array) -> bytes:
-    """Little-endian bytes of uint64 entries on a big-endian machine."""
-    little = array("Q", entries)
-    little.byteswap()
-    return little.tobytes()
 
 
 def _fast_path_fits(writer: Any) -> bool:
@@ -257,8 +248,8 @@ class BagWriter:
         """Write the open chunk, its message indexes, and keep its chunk index (MCAP spec).
 
         The records rosbags' ``close_chunk`` writes, byte for byte (a test compares), from
-        this writer's own message index: (log time, offset) pairs packed as they come,
-        where rosbags' writes each number by a Python call when the chunk closes.
+        this writer's own message index: (log time, offset) pairs kept as they come and
+        packed by one call, where rosbags writes each number by a Python call.
         """
         storage = self._storage
         chunk = storage.chunk
@@ -278,7 +269,7 @@ class BagWriter:
         offsets = []
         for cid, entries in self._index.items():
             offsets.append(_INDEX_OFFSET.pack(cid, out.tell()))
-            pairs = entries.tobytes() if _LITTLE_ENDIAN else _swapped(entries)
+            pairs = struct.pack(f"<{len(entries)}Q", *entries)     # little endian
             out.write(_RECORD_HEAD.pack(_MESSAGE_INDEX_OPCODE, _INDEX_HEAD.size + len(pairs)))
             out.write(_INDEX_HEAD.pack(cid, len(pairs)))
             out.write(pairs)

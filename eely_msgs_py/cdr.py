@@ -186,7 +186,7 @@ class CdrTemplate:
         """One message of this layout laid into ``buffer`` at ``start`` (default: its own).
 
         Its values are then written in place (:class:`PlacedMessage`): what
-        :meth:`encode` does, without building the bytes again. A run's recorder lays
+        :meth:`encode` does, without building the bytes again. The in-process runner lays
         every message of a step into one buffer this way and writes it at once.
         """
         if buffer is None:
