@@ -6,7 +6,8 @@ Prints, measured in one run on this machine:
   15; >= 10 before it) and with every topic recorded at every step (target >= 25; >= 5
   before);
 * the time share of plant, controller (model evaluation included), supervisor, reference
-  and recording, in microseconds per step;
+  and recording, in microseconds per step, and recording's cost over the rest of the
+  recorded run's step (one run's ratio: it survives the machine's drift);
 * the real-time factor of III with each law (PID, STA, GSTA; no bag, alternating runs of
   ``--world-duration`` s): the issue asks the same order for every law;
 * the resident memory during the recorded run at a quarter, half and the end of it (the
@@ -88,6 +89,10 @@ def main() -> None:
             f"{part} {rows[0][1].shares[part] / rows[0][1].steps * 1e6:.1f}"
             f"/{rows[1][1].shares[part] / rows[1][1].steps * 1e6:.1f}" for part in PARTS)
               + "   (no bag / bag)")
+        bagged = rows[1][1].shares
+        rest = sum(v for part, v in bagged.items() if part != "recording")
+        print(f"  recording / the rest of the recorded run's step: "
+              f"{bagged['recording'] / rest:.3f}   (the same run: robust to the machine's drift)")
         print("  resident memory while recording: " + ", ".join(
             f"t = {t:.0f} s: {m:.1f} MiB" for t, m in rss))
         size = sum(f.stat().st_size for f in tmp.rglob("*.mcap")) / 2 ** 20
