@@ -99,9 +99,9 @@ class RunMessages:
 
     # ------------------------------------------------------------------ encode
     # Each message kind has a ``put_*`` that writes its values into a laid-out message
-    # (:class:`~eely_msgs_py.cdr.PlacedMessage`: one of this object's own, or one of a
-    # recorder's batch, :class:`~eely_msgs_py.bag.RecordBatch`), and a builder that puts
-    # them into its own and returns the bytes: both give the same bytes for the same values.
+    # (:class:`~eely_msgs_py.cdr.PlacedMessage`: one of this object's own, or one of the
+    # in-process runner's batch, :class:`~eely_msgs_py.bag.RecordBatch`), and a builder that
+    # puts them into its own and returns the bytes: the same bytes for the same values.
     def _encoded(self, m: PlacedMessage, stamp_ns: int) -> bytes:
         m.stamp(stamp_ns)
         return m.tobytes()
