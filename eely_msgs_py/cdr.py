@@ -156,11 +156,7 @@ class CdrTemplate:
             if view is None:
                 TIME.pack_into(image, slot.offset, *stamp_to_time(value))  # type: ignore[arg-type]
                 continue
-            arr = value if type(value) is np.ndarray else np.asarray(value, dtype="<f8")
-            if arr.size != slot.size:
-                raise MessageError(f"{self.name}.{slot.name}: expected {slot.size} "
-                                   f"values, got {arr.size}")
-            view[:] = arr if arr.ndim == 1 else arr.reshape(-1)     # cast to float64 here
+            write_slot(view, value, self.name, slot.name)
         return bytes(image)
 
     def _image(self) -> tuple[bytearray, list[np.ndarray | None]]:
@@ -318,6 +314,14 @@ class CdrTemplate:
         return got
 
 
+def write_slot(view: np.ndarray, value: object, topic: str, name: str) -> None:
+    """Write a float slot's values (any shape of its size) into its view, or say which."""
+    arr = value if type(value) is np.ndarray else np.asarray(value, dtype="<f8")
+    if arr.size != view.size:
+        raise MessageError(f"{topic}.{name}: expected {view.size} values, got {arr.size}")
+    view[:] = arr if arr.ndim == 1 else arr.reshape(-1)     # cast to float64 here
+
+
 class PlacedMessage:
     """A message of one :class:`CdrTemplate`'s layout, laid into a buffer, written in place.
 
@@ -348,12 +352,7 @@ class PlacedMessage:
 
     def put(self, name: str, value: object) -> None:
         """Write float slot ``name`` (its size of values; any shape of that size)."""
-        view = self.views[name]
-        arr = value if type(value) is np.ndarray else np.asarray(value, dtype="<f8")
-        if arr.size != view.size:
-            raise MessageError(f"{self.template.name}.{name}: expected {view.size} values, "
-                               f"got {arr.size}")
-        view[:] = arr if arr.ndim == 1 else arr.reshape(-1)     # cast to float64 here
+        write_slot(self.views[name], value, self.template.name, name)
 
     def stamp(self, stamp_ns: int) -> None:
         """Write every time slot (the header stamp) from a stamp [ns]."""
