@@ -184,13 +184,16 @@ def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int
             "components": list(messages.components), **world_entry}
 
 
-def _step_batch(bag: BagWriter | MemoryBag, msg: RunMessages, sc: Scenario, world: bool,
-                supervised: bool) -> RecordBatch:
-    """The messages written at every recorded step, in the order the runner writes them."""
+def _step_batch(bag: BagWriter | MemoryBag, msg: RunMessages, references: list[str],
+                world: bool, supervised: bool) -> RecordBatch:
+    """The messages written at every recorded step, in the order the runner writes them.
+
+    ``references``: the recorded reference topics.
+    """
     topics = [T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD]
     if world:
         topics += [T.GROUND_TRUTH_ODOMETRY, T.GROUND_TRUTH_JOINTS]
-    topics += [topic for kind, topic in T.REFERENCE_TOPICS.items() if kind in sc.scheduled_kinds]
+    topics += references
     if supervised:
         topics.append(T.SUPERVISOR_STATUS)
     topics += [T.CONTROLLER_STATUS, T.ACTUATORS, T.ALLOCATION_STATUS]
@@ -220,7 +223,8 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     rejected = 0
     recorded_refs = [(kind, topic) for kind, topic in T.REFERENCE_TOPICS.items()
                      if kind in sc.scheduled_kinds]
-    batch = None if bag is None else _step_batch(bag, msg, sc, world, sup is not None)
+    batch = None if bag is None else _step_batch(
+        bag, msg, [topic for _, topic in recorded_refs], world, sup is not None)
     shares = dict.fromkeys(PARTS, 0.0)
     clock = time.perf_counter
     t_start = clock()
