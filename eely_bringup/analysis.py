@@ -722,11 +722,14 @@ def _json_default(v: object) -> object:
     raise TypeError(f"not JSON serializable: {type(v).__name__}")
 
 
-def compare_runs(run_dirs: Iterable[str | Path]) -> str:
-    """Side-by-side report of several runs, grouped by scenario (markdown)."""
+def compare_runs(run_dirs: Iterable[str | Path], plots: bool = True) -> str:
+    """Side-by-side report of several runs, grouped by scenario (markdown).
+
+    ``plots``: draw each run's figures again (False: its metrics and tables only).
+    """
     by_scenario: dict[str, list[dict[str, Any]]] = {}
     for d in run_dirs:
-        m = analyse_run(d)
+        m = analyse_run(d, plots=plots)
         by_scenario.setdefault(str(m["scenario"]), []).append(m)
     parts = []
     for sid, ms in by_scenario.items():

@@ -4,9 +4,9 @@
 - ``eely scenarios``: the shipped scenarios.
 - ``eely sim SCENARIO --controller {pid,sta,gsta} --out DIR``: an in-process run that writes
   the run directory of SPEC 10 (``--duration S``, ``--gains FILE``, ``--set KEY=VALUE``,
-  ``--record-every N``).
-- ``eely report DIR [DIR ...] [--out FILE]``: metrics, tables and plots again from the bags;
-  several runs side by side.
+  ``--record-every N``, ``--no-plots``).
+- ``eely report DIR [DIR ...] [--out FILE] [--no-plots]``: metrics, tables and plots again
+  from the bags; several runs side by side.
 - ``eely campaign ID|FILE --out DIR [--workers N | --scheduler ADDRESS] [--resume]
   [--set KEY=VALUE]``: a robustness campaign on Dask (``eely campaigns`` lists the shipped
   ones).
@@ -89,7 +89,8 @@ def _sim(args: argparse.Namespace) -> int:
         return 2
     try:
         result = run_to_directory(objs, out,
-                                  progress=_Progress(f"{scenario.id}/{args.controller}"))
+                                  progress=_Progress(f"{scenario.id}/{args.controller}"),
+                                  plots=args.plots)
     except RunError as exc:
         sys.stderr.write(f"eely: {exc}\n")
         return 3
@@ -113,7 +114,7 @@ def _launch(args: argparse.Namespace) -> int:
                          args.gains or "", args.domain_id, args.composed,
                          args.command_timeout, args.timeout_policy,
                          rt_priority=args.rt_priority, max_record_lag=args.max_record_lag,
-                         foreign_publishers=args.foreign_publishers)
+                         foreign_publishers=args.foreign_publishers, plots=args.plots)
     try:
         metrics = launch(opts)
     except RunError as exc:
@@ -153,7 +154,7 @@ def _report(args: argparse.Namespace) -> int:
 
     from eely_bringup.analysis import compare_runs
 
-    text = compare_runs(args.dirs)
+    text = compare_runs(args.dirs, plots=args.plots)
     if args.out:
         Path(args.out).write_text(text)
     sys.stdout.write(text)
@@ -289,6 +290,12 @@ def _positive_int(text: str) -> int:
     return v
 
 
+def _plots_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--no-plots", dest="plots", action="store_false",
+                        help="metrics and tables only: no figures or animation (about 8 s "
+                             "less a run; `eely report DIR` draws them later)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``eely``."""
     parser = argparse.ArgumentParser(prog="eely", description="Eely OSF suite")
@@ -307,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "gain (gains.gsta.head.k1=8); repeatable")
     p_sim.add_argument("--record-every", type=int, default=None,
                        help="record every N-th step (default 1)")
+    _plots_option(p_sim)
     p_launch = sub.add_parser("launch", help="run a scenario through the ROS 2 node graph")
     p_launch.add_argument("scenario", help="scenario id (I.I, I.II, II, III) or a YAML file")
     p_launch.add_argument("--controller", required=True, choices=("pid", "sta", "gsta"))
@@ -332,6 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_launch.add_argument("--foreign-publishers", choices=("warn", "stop"), default="warn",
                           help="a publisher on a control topic that is not the run's own: "
                                "log and count it (warn), or stop the run (stop)")
+    _plots_option(p_launch)
     p_play = sub.add_parser("replay", help="publish a recorded bag again")
     p_play.add_argument("dir", help="run or bag directory")
     p_play.add_argument("--rate", type=float, default=1.0, help="speed factor")
@@ -371,6 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     p_rep = sub.add_parser("report", help="metrics, tables and plots again from run bags")
     p_rep.add_argument("dirs", nargs="+", help="run directories")
     p_rep.add_argument("--out", default=None, help="also write the comparison to this file")
+    _plots_option(p_rep)
     return parser
 
 

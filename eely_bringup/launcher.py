@@ -98,6 +98,9 @@ class LaunchOptions:
     max_record_lag: float = 1.0
     """Simulated seconds the run may get ahead of what the recorder holds before the
     simulator waits for it (the queues hold 2 s, so nothing is lost)."""
+    plots: bool = True
+    """Draw the figures and the animation after the run (``plots/``); False writes the
+    metrics and the tables only."""
 
 
 def expected_matches(topics: list[str], set_based: bool) -> dict[str, dict[str, int]]:
@@ -310,7 +313,7 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
             status, reason = "incomplete", recorded.get("reason", "")   # it said why
         update_run_info(bag, {**info, "status": status, "reason": reason,
                               "wall_s": round(wall, 3)})
-        metrics = analyse_run(out)
+        metrics = analyse_run(out, plots=opts.plots)
     else:
         metrics = {"status": status, "reason": reason}
         (out / "metrics.json").write_text(json.dumps(

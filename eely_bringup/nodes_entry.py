@@ -8,6 +8,7 @@ process).
 
 from __future__ import annotations
 
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -15,25 +16,29 @@ from typing import Any
 NAMES = ("sim", "reference", "supervisor", "controller", "recorder", "viz", "composed")
 
 
+#: NAME -> (module, class) of each single-node process; a process imports only its own
+#: node's module (the simulator's world and the recorder pull in scipy, the others do not).
+NODES = {"sim": ("eely_sim_node.node", "SimNode"),
+         "reference": ("eely_reference.node", "ReferenceNode"),
+         "supervisor": ("eely_osf_controller.nodes", "SupervisorNode"),
+         "controller": ("eely_osf_controller.nodes", "ControllerNode"),
+         "recorder": ("eely_bringup.recorder", "RecorderNode"),
+         "viz": ("eely_bringup.viz_node", "VizNode")}
+
+
+def _node_class(name: str) -> Any:
+    module, cls = NODES[name]
+    return getattr(importlib.import_module(module), cls)
+
+
 def _factory(name: str, with_supervisor: bool = True) -> Callable[[], list[Any]]:
-    from eely_bringup.recorder import RecorderNode
-    from eely_bringup.viz_node import VizNode
-    from eely_osf_controller.nodes import ControllerNode, SupervisorNode
-    from eely_reference.node import ReferenceNode
-    from eely_sim_node.node import SimNode
-
-    table = {"sim": SimNode, "reference": ReferenceNode, "supervisor": SupervisorNode,
-             "controller": ControllerNode, "recorder": RecorderNode, "viz": VizNode}
     if name != "composed":
-        return lambda: [table[name]()]
-
-    def composed() -> list[Any]:
-        nodes = [RecorderNode(), ReferenceNode(), ControllerNode()]
-        if with_supervisor:
-            nodes.append(SupervisorNode())
-        nodes.append(SimNode())
-        return nodes
-    return composed
+        node = _node_class(name)
+        return lambda: [node()]
+    order = ["recorder", "reference", "controller", *(["supervisor"] if with_supervisor else []),
+             "sim"]
+    classes = [_node_class(n) for n in order]
+    return lambda: [cls() for cls in classes]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

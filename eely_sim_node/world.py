@@ -20,8 +20,6 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter
-from scipy.special import ndtr, ndtri
 
 from eely_model.integrators import STAGE_TIMES
 from eely_model.jit import kernel
@@ -66,6 +64,7 @@ def draw(dist: Distribution, gen: np.random.Generator, size: int) -> np.ndarray:
         return gen.uniform(dist.a, dist.b, size)
     if dist.kind == "normal":
         return dist.a + dist.b * gen.standard_normal(size)
+    from scipy.special import ndtr, ndtri  # imported when drawn: a node starts sooner
     lo = ndtr((dist.low - dist.a) / dist.b)
     hi = ndtr((dist.high - dist.a) / dist.b)
     x = dist.a + dist.b * ndtri(gen.uniform(lo, hi, size))
@@ -484,6 +483,7 @@ class Sensors:
         ne = self.n_e
         e = self.noise * n[:, ne:]
         if self.biased:
+            from scipy.signal import lfilter  # 1 s to import: only for a biased sensor
             drive = self.bias_c * n[:, :ne]
             bias = np.empty_like(drive)
             for a in np.unique(self.bias_a):

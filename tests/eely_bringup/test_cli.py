@@ -43,6 +43,40 @@ def test_eely_sim_writes_a_run_directory(tmp_path, capsys):
     assert "already exists" in capsys.readouterr().err
 
 
+def test_no_plots_writes_the_same_metrics_and_tables_without_the_figures(tmp_path, capsys):
+    """``--no-plots`` (sim and report): no ``plots/`` and no figures in ``report.md``; the
+    metrics and the tables are those of the run drawn with its figures."""
+    import json
+
+    def metrics(d):
+        m = json.loads((d / "metrics.json").read_text())
+        m.pop("wall_s")
+        return m
+
+    drawn, bare = tmp_path / "drawn", tmp_path / "bare"
+    for out, extra in ((drawn, []), (bare, ["--no-plots"])):
+        assert main(["sim", "I.II", "--controller", "pid", "--out", str(out), "--duration",
+                     "0.5", *extra]) == 0
+    capsys.readouterr()
+    assert (drawn / "plots" / "snake.gif").is_file() and not (bare / "plots").exists()
+    assert "## Figures" in (drawn / "report.md").read_text()
+    assert "## Figures" not in (bare / "report.md").read_text()
+    assert metrics(bare) == metrics(drawn)
+
+    def tables(d):                    # the report without its figures and wall time
+        text = (d / "report.md").read_text().split("\n## Figures")[0]
+        return re.sub(r"wall \d+\.\d s", "wall", text)
+
+    assert "| q8 [deg] |" in tables(bare) and tables(bare) == tables(drawn)
+    assert main(["report", str(bare), "--no-plots"]) == 0
+    assert not (bare / "plots").exists() and metrics(bare) == metrics(drawn)
+    assert "| q8 [deg] |" in capsys.readouterr().out
+    assert main(["report", str(bare)]) == 0                   # drawn later, from the bag
+    capsys.readouterr()
+    assert (bare / "plots" / "snake.gif").is_file()
+    assert "## Figures" in (bare / "report.md").read_text()
+
+
 def test_eely_sim_rejects_bad_overrides(tmp_path, capsys):
     assert main(["sim", "III", "--controller", "pid", "--out", str(tmp_path / "a"),
                  "--set", "tasks.1.kind=elbow"]) == 2
@@ -68,7 +102,7 @@ def test_eely_sim_in_an_imperfect_world(tmp_path, capsys):
     for name, seed in (("a", 3), ("b", 3), ("c", 4)):
         out = tmp_path / name
         assert main(["sim", "IV", "--controller", "gsta", "--out", str(out), "--duration", "1",
-                     "--set", f"world.seed={seed}",
+                     "--no-plots", "--set", f"world.seed={seed}",
                      "--set", "world.uncertainty.mass={dist: uniform, low: 0.99, high: 1.01}"]
                     ) == 0
         runs[name] = json.loads((out / "metrics.json").read_text())
@@ -88,7 +122,7 @@ def test_eely_sim_in_an_imperfect_world(tmp_path, capsys):
     assert all(counts[t] == 500 for t in T.WORLD_TOPICS)
     # the perfect world has none of them
     assert main(["sim", "III", "--controller", "gsta", "--out", str(tmp_path / "p"),
-                 "--duration", "0.1"]) == 0
+                 "--duration", "0.1", "--no-plots"]) == 0
     assert "world" not in json.loads((tmp_path / "p" / "metrics.json").read_text())
     capsys.readouterr()
     bad = tmp_path / "bad"
@@ -107,9 +141,11 @@ def test_eely_sim_and_report_compare_switch_and_smooth_dls_and_constrained(tmp_p
     runs = {"switch": [], "smooth": ["--set", "tasks.0.set_based.activation=smooth",
                                      "--set", "allocation.method=constrained"]}
     for name, extra in runs.items():
-        assert main(["sim", "III", *common, *extra, "--out", str(tmp_path / name)]) == 0
+        assert main(["sim", "III", *common, *extra, "--no-plots", "--out",
+                     str(tmp_path / name)]) == 0
     capsys.readouterr()
-    assert main(["report", str(tmp_path / "switch"), str(tmp_path / "smooth")]) == 0
+    assert main(["report", str(tmp_path / "switch"), str(tmp_path / "smooth"),
+                 "--no-plots"]) == 0
     out = capsys.readouterr().out
     rows = {m.group(1): m.group(0) for m in re.finditer(
         r"^\| gsta \| (switch|smooth) \| .*$", out, re.M)}

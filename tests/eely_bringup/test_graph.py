@@ -31,10 +31,10 @@ def _metrics(d):
 def _graph_and_sim(tmp_path, args, domain, *launch_options):
     """The same run as the node graph (``eely launch``) and in-process (``eely sim``):
     both must succeed; returns their stdout (graph, sim)."""
-    graph = eely(["launch", *args, *launch_options, "--command-timeout", "30", "--out",
-                  str(tmp_path / "graph")], domain)
+    graph = eely(["launch", *args, *launch_options, "--command-timeout", "30", "--no-plots",
+                  "--out", str(tmp_path / "graph")], domain)
     assert graph.returncode == 0, graph.stderr + graph.stdout
-    sim = eely(["sim", *args, "--out", str(tmp_path / "sim")], domain)
+    sim = eely(["sim", *args, "--no-plots", "--out", str(tmp_path / "sim")], domain)
     assert sim.returncode == 0, sim.stderr
     return graph.stdout, sim.stdout
 
@@ -141,7 +141,7 @@ def _launch_bg(tmp_path, domain, duration="60", *extra):
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "eely_bringup.cli", "launch", "III", "--controller", "sta",
-         "--duration", duration, "--out", str(out), *extra], env=ros_env(domain),
+         "--duration", duration, "--no-plots", "--out", str(out), *extra], env=ros_env(domain),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert wait_for_log(out / "logs" / "sim.log", "starting", 120), "the run did not start"
     return proc, out
@@ -215,7 +215,7 @@ def test_a_lagging_recorder_holds_the_simulator_and_loses_nothing(tmp_path):
     from eely_msgs_py.bag import read_run_info
     out = tmp_path / "run"
     run = eely(["launch", "I.I", "--controller", "pid", "--duration", "3",
-                "--max-record-lag", "0.01", "--out", str(out)], 63)
+                "--max-record-lag", "0.01", "--no-plots", "--out", str(out)], 63)
     assert run.returncode == 0, run.stderr + run.stdout
     assert "waiting for the recorder" in (out / "logs" / "sim.log").read_text()
     import yaml
@@ -267,12 +267,12 @@ def test_a_hostile_node_on_the_domain_costs_the_run_nothing(tmp_path):
     args = ["III", "--controller", "gsta", "--duration", "4"]
     try:
         graph = eely(["launch", *args, "--command-timeout", "30", "--domain-id", str(domain),
-                      "--out", str(tmp_path / "graph")], domain)
+                      "--no-plots", "--out", str(tmp_path / "graph")], domain)
     finally:
         injector.send_signal(signal.SIGINT)
         injector.communicate(timeout=60)
     assert graph.returncode == 0, graph.stderr + graph.stdout
-    sim = eely(["sim", *args, "--out", str(tmp_path / "sim")], domain)
+    sim = eely(["sim", *args, "--no-plots", "--out", str(tmp_path / "sim")], domain)
     assert sim.returncode == 0, sim.stderr
     a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
     assert sorted(a) == sorted(b) and len(a) == 2000

@@ -128,7 +128,8 @@ def test_controller_fed_by_a_replayed_bag_reproduces_the_recorded_commands(tmp_p
 
     run = tmp_path / "run"
     assert eely(["sim", "III", "--controller", "gsta", "--duration", "3", "--set",
-                 "tasks.0.set_based.sigma_min=0.284", "--out", str(run)], 71).returncode == 0
+                 "tasks.0.set_based.sigma_min=0.284", "--no-plots", "--out", str(run)],
+                71).returncode == 0
     recorded = commands(run)
     params = _params(tmp_path / "p.yaml", {"scenario": "III", "controller": "gsta",
                                            "overrides": json.dumps(
