@@ -355,6 +355,66 @@ def run_to_directory(objs: RunObjects, out: str | Path, steps: int | None = None
     return result
 
 
+WARM_PARTS = ("controller", "loop")
+"""The two shares of a run's kernels :func:`warm_kernels` compiles, one per process."""
+
+
+def warm_kernels(part: str) -> float:
+    """Load, or compile, one share of a run's kernels in this process; returns seconds.
+
+    numba compiles a kernel at its first call and caches it on disk
+    (:mod:`eely_model.jit`). A fresh install compiles every kernel of a run: about 2 min of
+    a core, nearly all of it four kernels (the controller's model evaluation, about 20 %;
+    the sliding-mode laws' fused step, 40 %; the supervisor's actuation index and gradient,
+    25 %; the plant's step, 10 %). Processes that start at once (a test fixture's two
+    workers) would each compile all of them. Called with ``"controller"`` in one process
+    and ``"loop"`` in the other, they share the work:
+
+    - ``"controller"``: the controller's model evaluation, then the sliding-mode step
+      (STA and GSTA share it), in scenario III;
+    - ``"loop"``: the plant's step and the head pose (perfect world and scenario IV's),
+      the actuation index, the reference filter and the supervisor's step, none of which
+      needs the controller's kernels.
+
+    Each process then loads from the cache what the other compiled (a kernel asked for
+    before the other has written it is compiled again: slower, never different).
+
+    Raises
+    ------
+    ValueError
+        if ``part`` is not one of :data:`WARM_PARTS`.
+    """
+    if part not in WARM_PARTS:
+        raise ValueError(f"part: must be one of {', '.join(WARM_PARTS)}, got {part!r}")
+    from eely_model.jit import check_kernel_cache
+    from eely_reference.filter import FilterOutput
+
+    t0 = time.perf_counter()
+    check_kernel_cache()
+    scenario = load_scenario("III")
+    model = load_model(current=ConstantCurrent())
+    x0 = initial_state(model, scenario)
+    lay = model.layout
+    if part == "controller":
+        ctrl = OSFController.from_scenario(scenario, "gsta", load_gains(), model)
+        sizes = {"head": 6, "joints": model.n_joints, "sigma": 1}
+        refs = {s.kind: FilterOutput(np.zeros(sizes[s.kind]), np.zeros(sizes[s.kind]),
+                                     np.zeros(sizes[s.kind])) for s in ctrl.tasks}
+        ctrl.step(0, x0, refs, None, ctrl.evaluate(x0))
+    else:
+        for sc in (scenario, load_scenario("IV")):
+            plant = Plant.from_scenario(sc)
+            plant.advance(np.zeros(plant.model.n_inputs))
+            plant.model.head_pose_of_state(plant.x)
+        sigma0 = model.index_and_gradient(x0[lay.q])[0]
+        ticker = ReferenceTicker.from_scenario(scenario,
+                                               ReferenceGenerator.from_scenario(scenario, sigma0))
+        ticker.tick(0)
+        sup = SupervisorLoop(SetBasedSupervisor.from_scenario(scenario, sigma0), model)
+        sup.step(x0[lay.q], x0[lay.q_dot])
+    return time.perf_counter() - t0
+
+
 def real_time_factor(result: RunResult, h: float) -> float:
     """Simulated seconds per wall second of a run."""
     return result.steps * h / result.wall_s if result.wall_s > 0 else math.inf

@@ -5,12 +5,10 @@ the controller's outputs are observed step by step (its own step, wrapped). The 
 done once, two at a time (one per core, in spawned processes, as the full runs).
 """
 
-import multiprocessing
-import os
-from concurrent.futures import ProcessPoolExecutor
-
 import numpy as np
 import pytest
+
+from tests.eely_bringup.workers import run_pool
 
 PITCH = [1, 3, 5, 7]                     # q2, q4, q6, q8
 SMOOTH = {"tasks.0.set_based.activation": "smooth"}
@@ -57,9 +55,7 @@ def _run(scenario_id, law, overrides):
 
 @pytest.fixture(scope="module")
 def runs():
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
-                             mp_context=ctx) as pool:
+    with run_pool() as pool:
         futures = {k: pool.submit(_run, *args) for k, args in RUNS.items()}
         return {k: f.result() for k, f in futures.items()}
 

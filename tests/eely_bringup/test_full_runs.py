@@ -24,9 +24,6 @@ absolute, or 1 %; the instant of sigma's minimum not compared; mode switches wit
 
 import json
 import math
-import multiprocessing
-import os
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -35,6 +32,7 @@ from eely_bringup.runner import build_run, run_to_directory
 from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
 from eely_osf_controller import load_gains
+from tests.eely_bringup.workers import run_pool
 
 pytestmark = pytest.mark.slow
 
@@ -55,9 +53,7 @@ def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("full")
     jobs = sorted(((s, law) for s in SCENARIOS for law in LAWS),
                   key=lambda j: -load_scenario(j[0]).duration)      # longest first
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1)),
-                             mp_context=ctx) as pool:
+    with run_pool() as pool:
         for f in [pool.submit(_run, root / f"{s}-{law}", s, law) for s, law in jobs]:
             f.result()
     return root

@@ -24,6 +24,39 @@ def _run(tmp_path, scenario, law, duration, name=None, gains=None, **over):
     return out, result, json.loads((out / "metrics.json").read_text())
 
 
+def _warmed(part):
+    """The top-level kernels that have a signature after ``warm_kernels(part)`` (compiled
+    or loaded from the cache) in this fresh process."""
+    from eely_bringup.runner import warm_kernels
+    from eely_model import evaluation, integrators
+    from eely_osf_controller import fused
+    from eely_reference import filter as reference_filter
+
+    warm_kernels(part)
+    kernels = {"evaluation": evaluation.evaluate_all_packed,
+               "index": evaluation.index_and_gradient_packed,
+               "plant": integrators.plant_step_packed,
+               "sliding_mode": fused.sliding_mode_step,
+               "reference": reference_filter.filter_output_and_step}
+    return {name for name, k in kernels.items() if k.signatures}
+
+
+def test_the_two_warm_up_shares_split_the_kernels_between_them():
+    """Each share touches only its own kernels (so two processes compile each once), and
+    together they cover the four that take nearly all of the compile."""
+    from eely_bringup.runner import warm_kernels
+
+    got = {}
+    for part in ("controller", "loop"):
+        with ProcessPoolExecutor(max_workers=1,
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            got[part] = pool.submit(_warmed, part).result()
+    assert got["controller"] == {"evaluation", "sliding_mode"}
+    assert got["loop"] == {"index", "plant", "reference"}
+    with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
+        warm_kernels("all")
+
+
 def _metrics_only(out, scenario, law, duration):
     check_kernel_cache()
     objs = build_run(load_scenario(scenario, {"duration": duration}), law, load_gains())
