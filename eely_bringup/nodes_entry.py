@@ -16,8 +16,8 @@ from typing import Any
 NAMES = ("sim", "reference", "supervisor", "controller", "recorder", "viz", "composed")
 
 
-#: NAME -> (module, class) of each single-node process; a process imports only its own
-#: node's module (the simulator's world and the recorder pull in scipy, the others do not).
+#: NAME -> (module, class) of each single-node process: a process imports its own node's
+#: modules only, so it starts sooner (about 1 s against 2.6 s of imports).
 NODES = {"sim": ("eely_sim_node.node", "SimNode"),
          "reference": ("eely_reference.node", "ReferenceNode"),
          "supervisor": ("eely_osf_controller.nodes", "SupervisorNode"),
