@@ -387,31 +387,23 @@ def warm_kernels(part: str) -> float:
     if part not in WARM_PARTS:
         raise ValueError(f"part: must be one of {', '.join(WARM_PARTS)}, got {part!r}")
     from eely_model.jit import check_kernel_cache
-    from eely_reference.filter import FilterOutput
 
     t0 = time.perf_counter()
     check_kernel_cache()
     scenario = load_scenario("III")
-    model = load_model(current=ConstantCurrent())
-    x0 = initial_state(model, scenario)
-    lay = model.layout
-    if part == "controller":
-        ctrl = OSFController.from_scenario(scenario, "gsta", load_gains(), model)
-        sizes = {"head": 6, "joints": model.n_joints, "sigma": 1}
-        refs = {s.kind: FilterOutput(np.zeros(sizes[s.kind]), np.zeros(sizes[s.kind]),
-                                     np.zeros(sizes[s.kind])) for s in ctrl.tasks}
-        ctrl.step(0, x0, refs, None, ctrl.evaluate(x0))
+    if part == "controller":             # build_run would compute the actuation index
+        ctrl = OSFController.from_scenario(scenario, "gsta", load_gains())
+        ctrl.warm_up(initial_state(ctrl.model, scenario))
     else:
-        for sc in (scenario, load_scenario("IV")):
-            plant = Plant.from_scenario(sc)
+        objs = build_run(scenario, "gsta", load_gains())    # the actuation index, at sigma0
+        for plant in (objs.plant, Plant.from_scenario(load_scenario("IV"))):
             plant.advance(np.zeros(plant.model.n_inputs))
             plant.model.head_pose_of_state(plant.x)
-        sigma0 = model.index_and_gradient(x0[lay.q])[0]
-        ticker = ReferenceTicker.from_scenario(scenario,
-                                               ReferenceGenerator.from_scenario(scenario, sigma0))
-        ticker.tick(0)
-        sup = SupervisorLoop(SetBasedSupervisor.from_scenario(scenario, sigma0), model)
-        sup.step(x0[lay.q], x0[lay.q_dot])
+        objs.ticker.tick(0)
+        assert objs.supervisor is not None               # III has a set-based task
+        lay = objs.controller.model.layout
+        x0 = initial_state(objs.controller.model, scenario)
+        objs.supervisor.step(x0[lay.q], x0[lay.q_dot])
     return time.perf_counter() - t0
 
 

@@ -166,6 +166,18 @@ class OSFController:
         self.law.reset()
         self._last_ns = None
 
+    def warm_up(self, x0: np.ndarray) -> None:
+        """One step at ``x0`` on zero references, then :meth:`reset`.
+
+        Loads, or compiles, every kernel of the controller: its model evaluation and its
+        law's step.
+        """
+        sizes = {"head": 6, "joints": self.n_q, "sigma": 1}
+        refs = {s.kind: FilterOutput(np.zeros(sizes[s.kind]), np.zeros(sizes[s.kind]),
+                                     np.zeros(sizes[s.kind])) for s in self.tasks}
+        self.step(0, x0, refs, None, self.evaluate(x0))
+        self.reset()
+
     def evaluate(self, x: np.ndarray, t: float = 0.0) -> ModelEvaluation:
         """The controller model's evaluation at ``x`` (shareable with the supervisor).
 

@@ -144,11 +144,7 @@ class ControllerNode(EelyNode):
 
     def warm_up(self, x0: np.ndarray) -> None:
         """One step on the initial state (loads every kernel), then a reset controller."""
-        sizes = {"head": 6, "joints": self.ctrl.n_q, "sigma": 1}
-        refs = {s.kind: FilterOutput(np.zeros(sizes[s.kind]), np.zeros(sizes[s.kind]),
-                                     np.zeros(sizes[s.kind])) for s in self.specs}
-        self.ctrl.step(0, x0, refs, None, self.ctrl.evaluate(x0))
-        self.ctrl.reset()
+        self.ctrl.warm_up(x0)
 
     # -- inputs
     def on_state(self, stamp: int, x: np.ndarray) -> None:
