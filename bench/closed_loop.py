@@ -151,7 +151,9 @@ def world_cost(duration: float, pairs: int) -> None:
         "stuck from t = 0": ("IV", {**EVERY_EFFECT, "world.actuators.faults": [
             thruster, {"joint": "joint5", "t": 0.0}]}),
     }
-    simulate(build_run(load_scenario("IV", EVERY_EFFECT, 1.0), "gsta", gains), None)
+    warm = {**EVERY_EFFECT, "world.actuators.faults": [   # every kernel loaded: the
+        {"thruster": "thruster4", "t": 0.2}, {"joint": "joint5", "t": 0.4}]}  # held step too
+    simulate(build_run(load_scenario("IV", warm, 1.0), "gsta", gains), None)
     per_step: dict[str, list[float]] = {k: [] for k in runs}
     parts: dict[str, list[dict[str, float]]] = {k: [] for k in runs}
     for _ in range(pairs):

@@ -82,3 +82,29 @@ def all_finite(a: np.ndarray) -> bool:
         if not np.isfinite(v):
             return False
     return True
+
+
+@kernel
+def all_within(a: np.ndarray, bound: np.ndarray) -> bool:
+    """Whether ``|a_i| <= bound_i`` for every entry of the 1-D ``a`` (False for NaN).
+
+    ``(np.abs(a) <= bound).all()`` in one compiled loop: the check of every step's command
+    and state, where numpy's three calls cost 3-9 us inside the closed loop. False when the
+    lengths differ.
+    """
+    if a.shape[0] != bound.shape[0]:
+        return False
+    for i in range(a.shape[0]):
+        if not abs(a[i]) <= bound[i]:
+            return False
+    return True
+
+
+@kernel
+def dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``a . b`` of two 1-D arrays: numba's ``np.dot``, the BLAS ``ddot`` numpy's calls.
+
+    The same bits as ``float(a @ b)`` (tests compare them); one compiled call where numpy's
+    costs 1-9 us inside the closed loop, its code cold after the kernels'.
+    """
+    return np.dot(a, b)

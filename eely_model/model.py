@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from math import isfinite
 from pathlib import Path
 
 import numpy as np
@@ -258,7 +259,7 @@ class EelyModel:
 
         The base quaternion is renormalised after the step (SPEC 1).
         """
-        if not (np.isfinite(h) and h > 0.0):
+        if not (_finite(h) and h > 0.0):
             raise StateError(f"h: step must be a finite number > 0 s, got {h!r}")
         if self._still_stages is not None:
             v_c, v_c_dot = self._still_stages
@@ -277,7 +278,7 @@ class EelyModel:
         ``v_c``, ``v_c_dot`` (3, 3): the current and its rate at the stage times
         ``t + (0, 1/2, 3/4) h`` (inertial frame [m/s], [m/s^2]).
         """
-        if not (np.isfinite(h) and h > 0.0):
+        if not (_finite(h) and h > 0.0):
             raise StateError(f"h: step must be a finite number > 0 s, got {h!r}")
         return plant_step_packed(*self._packed, self._state(x),
                                  self._vec(u, self.n_inputs, "u"), float(h),
@@ -292,7 +293,7 @@ class EelyModel:
         replaced by the brake's, those that make their accelerations zero at the step's
         start (held over the step).
         """
-        if not (np.isfinite(h) and h > 0.0):
+        if not (_finite(h) and h > 0.0):
             raise StateError(f"h: step must be a finite number > 0 s, got {h!r}")
         return held_plant_step_packed(*self._packed, self._state(x),
                                       self._vec(u, self.n_inputs, "u"), float(h),
@@ -439,3 +440,11 @@ def load_model(path: str | Path | None = None, current: CurrentFunction | None =
                ) -> EelyModel:
     """Load a parameter file (default: the shipped Eely file) and build the model."""
     return EelyModel(load_parameters(path), current=current)
+
+
+def _finite(h: float) -> bool:
+    """Whether the step ``h`` is finite (``math.isfinite``; numpy's ufunc for an array).
+
+    A scalar ufunc costs 1-2 us on every step, its code cold after the kernels'.
+    """
+    return isfinite(h) if isinstance(h, float | int) else bool(np.all(np.isfinite(h)))

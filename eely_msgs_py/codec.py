@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from eely_model.linalg import all_within
 from eely_msgs_py import topics as T
 from eely_msgs_py.errors import MessageError
 from eely_msgs_py.validation import (
@@ -155,6 +156,13 @@ def _command_bounds(n_t: int, n_q: int, limits: InputLimits) -> np.ndarray:
     return np.concatenate([np.full(n_t, limits.max_thrust), np.full(n_q, limits.max_torque)])
 
 
+@functools.lru_cache(maxsize=8)
+def _capped_command_bounds(n_t: int, n_q: int, limits: InputLimits) -> np.ndarray:
+    bound = np.minimum(_command_bounds(n_t, n_q, limits), UNBOUNDED)   # as within() bounds
+    bound.flags.writeable = False
+    return bound
+
+
 def command_accepted(msgs: RunMessages, u: np.ndarray, limits: InputLimits = DEFAULT_LIMITS
                      ) -> bool:
     """Whether the simulator accepts the command values ``u`` (finite, within ``limits``).
@@ -162,8 +170,9 @@ def command_accepted(msgs: RunMessages, u: np.ndarray, limits: InputLimits = DEF
     What :func:`decode_command` checks of the values; the in-process runner asks it so
     that it rejects what the simulator node rejects.
     """
-    return u.shape == (len(msgs.thruster_names) + len(msgs.joint_names),) and within(
-        u, _command_bounds(len(msgs.thruster_names), len(msgs.joint_names), limits))
+    n_t, n_q = len(msgs.thruster_names), len(msgs.joint_names)
+    return u.shape == (n_t + n_q,) and all_within(     # within(), in one compiled loop
+        np.ascontiguousarray(u, dtype=float), _capped_command_bounds(n_t, n_q, limits))
 
 
 def decode_command(msgs: RunMessages, data: bytes | memoryview,

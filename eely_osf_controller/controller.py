@@ -323,8 +323,6 @@ class OSFController:
         head = references.get("head")
         joints = references.get("joints")
         sig = references.get("sigma")
-        sigma_dot = float(ev.J_sigma @ zeta)
-        jsd = float(ev.J_sigma_dot @ zeta) if sig is not None else 0.0
         if all(flags):
             pattern, rows, splits, k_dis = 0, _NO_ROWS, _NO_ROWS, _EMPTY
         elif not any(flags):
@@ -336,14 +334,17 @@ class OSFController:
         jv, jr, ja = (joints.value, joints.rate, joints.accel) if joints is not None else _NO_REF
         sv, sr, sa = ((float(sig.value[0]), float(sig.rate[0]), float(sig.accel[0]))
                       if sig is not None else (0.0, 0.0, 0.0))
-        terms = (self._kinds, self.offsets, zeta, x[lay.q], x[lay.q_dot], ev.head_position,
-                 ev.head_rotation, ev.J_h, ev.J_h_dot, ev.sigma, ev.J_sigma, sigma_dot, jsd,
-                 hv, hr, ha, jv, jr, ja, sv, sr, sa)
+        model = (self._kinds, self.offsets, zeta, x[lay.q], x[lay.q_dot], ev.head_position,
+                 ev.head_rotation, ev.J_h, ev.J_h_dot, ev.sigma, ev.J_sigma)
+        refs = (hv, hr, ha, jv, jr, ja, sv, sr, sa)
         alloc = self.allocator
         allocation = (self.k_dis, ev.B, alloc.damping, alloc.threshold, alloc.lower,
                       alloc.upper, alloc.no_map(ev.B.shape[0]))
         if self.law_name == "pid":
-            e, e_dot, jac, h, minv, lam, own, aug = stacked_terms_and_model(*terms, ev.M)
+            sigma_dot = float(ev.J_sigma @ zeta)
+            jsd = float(ev.J_sigma_dot @ zeta) if sig is not None else 0.0
+            e, e_dot, jac, h, minv, lam, own, aug = stacked_terms_and_model(
+                *model, sigma_dot, jsd, *refs, ev.M)
             jmn = jac @ (minv @ (ev.c + ev.d + ev.g))                  # as on the general
             all_rows = self._pattern(self._all_on)[0]                  # path: numpy's BLAS
             force = self.law.force(LawInputs(all_rows, e, e_dot, h, lam, jmn, dt))
@@ -359,9 +360,10 @@ class OSFController:
             else:
                 gains = (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY)
                 s0, s1 = st["z"], _EMPTY
-            u, tau, e, e_dot, residual, n_sat, inside = sliding_mode_step(
-                *terms, LAW_CODES[self.law_name], gains[0], gains[1], gains[2], gains[3],
-                gains[4], s0, s1, dt, ev.M, pattern, rows, splits, k_dis, *allocation)
+            u, tau, e, e_dot, residual, n_sat, inside, sigma_dot = sliding_mode_step(
+                *model, ev.J_sigma_dot, sig is not None, *refs, LAW_CODES[self.law_name],
+                gains[0], gains[1], gains[2], gains[3], gains[4], s0, s1, dt, ev.M, pattern,
+                rows, splits, k_dis, *allocation)
         self._last_ns = stamp_ns
         result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
                                   1.0)

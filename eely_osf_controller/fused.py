@@ -138,7 +138,7 @@ def torque_and_allocation(jac: np.ndarray, offsets: np.ndarray, f: np.ndarray,
 def sliding_mode_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
                       q: np.ndarray, qd: np.ndarray, t_h: np.ndarray, r_h: np.ndarray,
                       j_h: np.ndarray, j_h_dot: np.ndarray, sigma: float,
-                      j_sigma: np.ndarray, js_zeta: float, jsd_zeta: float,
+                      j_sigma: np.ndarray, j_sigma_dot: np.ndarray, sigma_task: bool,
                       head_v: np.ndarray, head_r: np.ndarray, head_a: np.ndarray,
                       joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray,
                       sig_v: float, sig_r: float, sig_a: float,
@@ -149,15 +149,16 @@ def sliding_mode_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
                       b: np.ndarray, damping: float, threshold: float, lower: np.ndarray,
                       upper: np.ndarray, no_map: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int,
-                                 bool]:
-    """``(u, tau, e, e_dot, residual, saturated, inside)`` of one control step.
+                                 bool, float]:
+    """``(u, tau, e, e_dot, residual, saturated, inside, sigma_dot)`` of one control step.
 
     Parameters
     ----------
     kinds, offsets : (k,) task kind codes in priority order and (k + 1,) row offsets.
     zeta, q, qd : (n_z,), (n_q,), (n_q,) the measured state's parts.
-    t_h, r_h, j_h, j_h_dot, sigma, j_sigma : the controller model's evaluation.
-    js_zeta, jsd_zeta : ``J_sigma zeta`` and ``J_sigma_dot zeta`` (computed by the caller).
+    t_h, r_h, j_h, j_h_dot, sigma, j_sigma, j_sigma_dot : the controller model's evaluation.
+    sigma_task : whether the list has an equality sigma task, whose ``h`` needs
+        ``J_sigma_dot zeta`` (0 otherwise). ``sigma_dot = J_sigma zeta`` [5.14] is returned.
     head_v, head_r, head_a, joint_v, ..., sig_a : each task's filtered reference, rate
         and acceleration (empty or 0 for a kind not in the list).
     law, g0 ... g4, st0, st1 : law code, per-component gains (STA: alpha_m, eps1, omega1,
@@ -168,6 +169,9 @@ def sliding_mode_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
         ``k_dis_on``; ``k_dis_all`` the damping gains of every task.
     b, damping, threshold, lower, upper, no_map : the DLS allocation and its limits.
     """
+    # the same BLAS dot numpy's ``J @ zeta`` calls (the caller's before): the same bits
+    js_zeta = np.dot(j_sigma, zeta)
+    jsd_zeta = np.dot(j_sigma_dot, zeta) if sigma_task else 0.0
     e_all, e_dot_all, jac, h = stacked_terms(
         kinds, offsets, zeta, q, qd, t_h, r_h, j_h, j_h_dot, sigma, j_sigma, js_zeta,
         jsd_zeta, head_v, head_r, head_a, joint_v, joint_r, joint_a, sig_v, sig_r, sig_a)
@@ -183,4 +187,4 @@ def sliding_mode_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
     u, tau, residual, n_sat, inside = torque_and_allocation(
         jac, offsets, f, zeta, mass, pattern, none, none, rows_on,
         splits_on, k_dis_on, k_dis_all, b, damping, threshold, lower, upper, no_map)
-    return u, tau, e_all, e_dot_all, residual, n_sat, inside
+    return u, tau, e_all, e_dot_all, residual, n_sat, inside, js_zeta

@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from eely_model.linalg import dot
 from eely_model.scenario import ACTIVATIONS, Scenario
 from eely_osf_controller.errors import GainsError
 from eely_reference.filter import FilterOutput, ThirdOrderFilter
@@ -64,7 +65,7 @@ def index_rate(grad: np.ndarray, q_dot: np.ndarray) -> float:
     ``J_sigma``'s base part is zero, so the rate needs the joint state alone; every run path
     computes it with this one function, so that their decisions agree bit for bit.
     """
-    return float(np.dot(grad, q_dot))
+    return dot(np.ascontiguousarray(grad, dtype=float), np.ascontiguousarray(q_dot, dtype=float))
 
 
 def in_extended_tangent_cone(value: float, rate: float, lower: float, upper: float) -> bool:

@@ -91,7 +91,9 @@ class ReferenceTicker:
             self._recent[nxt] = refs
             nxt += self.h_ns
         self.next_ns = nxt
-        if len(self._recent) > KEEP_STEPS + self.lead + 1:   # drop what fell behind
-            for s in [s for s in self._recent if s < stamp_ns - KEEP_STEPS * self.h_ns]:
-                del self._recent[s]
+        recent = self._recent
+        if len(recent) > KEEP_STEPS + self.lead + 1:   # drop what fell behind: the stamps
+            oldest = stamp_ns - KEEP_STEPS * self.h_ns   # came in increasing order
+            while recent and (first := next(iter(recent))) < oldest:
+                del recent[first]
         return out

@@ -16,6 +16,7 @@ import functools
 import numpy as np
 
 from eely_model.layout import StateLayout
+from eely_model.linalg import all_within
 from eely_sim_node.plant import Plant, PlantSample
 
 SANE_LIMITS = {"position_m": 1e3, "velocity": 50.0, "joint_rate_rad_s": 50.0}
@@ -35,7 +36,7 @@ def diverged(x: np.ndarray, lay: StateLayout, limits: np.ndarray | None = None) 
     ``limits``: :func:`sane_limits` of ``lay`` if already at hand.
     """
     limits = sane_limits(lay) if limits is None else limits
-    if (np.abs(x) <= limits).all():            # fast path; False for NaN too
+    if all_within(np.ascontiguousarray(x, dtype=float), limits):  # fast path; False for NaN
         return None
     if not np.all(np.isfinite(x)):
         return "non-finite state"

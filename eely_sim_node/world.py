@@ -287,8 +287,15 @@ class WorldCurrent:
         m = self.model
         if m.depth_gradient != 0.0:
             f = max(0.0, 1.0 + m.depth_gradient * (depth - m.reference_depth))
-            return self._stage_v[i] * f, self._stage_dv[i] * f
+            return scaled_stages(self._stage_v, self._stage_dv, i, f)
         return self._stage_v[i], self._stage_dv[i]
+
+
+@kernel
+def scaled_stages(stage_v: np.ndarray, stage_dv: np.ndarray, i: int, f: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``(stage_v[i] f, stage_dv[i] f)``, each (3, 3): one call instead of two numpy's."""
+    return stage_v[i] * f, stage_dv[i] * f
 
 
 # --------------------------------------------------------------------------- actuators
@@ -533,23 +540,27 @@ class Sensors:
             raise ValueError(f"sensors: step {k} after step {self.k} (steps go in order "
                              f"from 0; reset() to start again)")
         self.k = k
-        e, dq = self.error(k)
-        y = sense(x, e, dq, self._p.start, self._rotated, self.shifted, self.history,
-                  k % self.depth, self._rows[k % BLOCK])
+        if k // BLOCK != self._block:
+            self._load(k // BLOCK)
+        y = sense(x, self._errors, self._rotations, k % BLOCK, self._p.start, self._rotated,
+                  self.shifted, self.history, k % self.depth, self._rows)
         self.last = y
         return y
 
 
 @kernel
-def sense(x: np.ndarray, e: np.ndarray, dq: np.ndarray, p0: int, rotate: bool, shifted: bool,
-          history: np.ndarray, slot: int, rows: np.ndarray) -> np.ndarray:
+def sense(x: np.ndarray, errors: np.ndarray, rotations: np.ndarray, i: int, p0: int,
+          rotate: bool, shifted: bool, history: np.ndarray, slot: int, rows: np.ndarray
+          ) -> np.ndarray:
     """:meth:`Sensors.measure`'s arithmetic: ``y = x + e`` and the attitude ``p (x) dq``.
 
-    Then, when ``shifted``, y is stored in ``history[slot]`` and each entry j is read back
-    from ``history[rows[j]]`` (sample and hold, latency).
+    ``e = errors[i]``, ``dq = rotations[i]`` (the step's row of the block). Then, when
+    ``shifted``, y is stored in ``history[slot]`` and each entry j is read back from
+    ``history[rows[i, j]]`` (sample and hold, latency).
     """
-    y = x + e                             # the quaternion entries of e are zero
+    y = x + errors[i]                     # the quaternion entries of e are zero
     if rotate:                            # p (x) exp(dtheta / 2): unit times unit
+        dq = rotations[i]
         w1, x1, y1, z1 = x[p0], x[p0 + 1], x[p0 + 2], x[p0 + 3]
         w2, x2, y2, z2 = dq[0], dq[1], dq[2], dq[3]
         y[p0] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
@@ -561,5 +572,5 @@ def sense(x: np.ndarray, e: np.ndarray, dq: np.ndarray, p0: int, rotate: bool, s
     history[slot] = y
     out = np.empty_like(y)
     for j in range(y.shape[0]):
-        out[j] = history[rows[j], j]
+        out[j] = history[rows[i, j], j]
     return out

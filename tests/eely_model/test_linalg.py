@@ -1,0 +1,59 @@
+"""The small compiled checks and products of eely_model.linalg against numpy's."""
+
+import numpy as np
+import pytest
+
+from eely_model.jit import check_kernel_cache
+from eely_model.linalg import all_finite, all_within, dot
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _fresh_kernels():
+    check_kernel_cache()
+
+
+@pytest.mark.parametrize("n", [1, 8, 14, 33, 100])
+def test_dot_gives_numpys_bits(n):
+    """The closed loop's rates (J_sigma zeta, the supervisor's sigma_dot) moved from numpy
+    into kernels: the same BLAS ddot, so the same bits, at the loop's sizes and beyond."""
+    rng = np.random.default_rng(n)
+    for _ in range(2000):
+        a = rng.standard_normal(n) * rng.uniform(1e-3, 1e3)
+        b = rng.standard_normal(n)
+        want = float(a @ b)
+        got = dot(a, b)
+        assert got == want or (np.isnan(got) and np.isnan(want))
+        assert float(np.dot(a, b)) == want
+    assert dot(np.zeros(n), -np.ones(n)) == float(np.zeros(n) @ -np.ones(n))
+
+
+def test_dot_refuses_arrays_of_different_lengths():
+    with pytest.raises(ValueError):
+        dot(np.ones(3), np.ones(4))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_all_within_is_numpys_comparison(seed):
+    rng = np.random.default_rng(seed)
+    bound = rng.uniform(0.5, 2.0, 40)
+    for _ in range(500):
+        a = rng.standard_normal(40) * rng.choice([0.1, 1.0, 3.0])
+        if rng.random() < 0.2:
+            a[rng.integers(40)] = rng.choice([np.nan, np.inf, -np.inf])
+        assert all_within(a, bound) == bool((np.abs(a) <= bound).all())
+
+
+def test_all_within_edges():
+    bound = np.array([1.0, np.inf, 2.0])
+    assert all_within(np.array([-1.0, 1e308, 2.0]), bound)          # bounds are inclusive
+    assert not all_within(np.array([np.nan, 0.0, 0.0]), bound)      # NaN is never within
+    assert all_within(np.array([0.0, np.inf, 0.0]), bound)          # |inf| <= inf, as numpy
+    assert not all_within(np.array([0.0, 0.0, -2.5]), bound)
+    assert not all_within(np.zeros(2), bound)                       # lengths differ
+    assert all_within(np.zeros(0), np.zeros(0))
+
+
+def test_all_finite():
+    assert all_finite(np.array([0.0, -1e308, 5.0]))
+    for bad in (np.nan, np.inf, -np.inf):
+        assert not all_finite(np.array([0.0, bad]))
