@@ -407,6 +407,23 @@ class EelyModel:
 
     # ------------------------------------------------------------------ validation
 
+    @property
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """The packed kernel model ``(floats, ints)`` the per-step kernels take.
+
+        (:func:`~eely_model.arrays.pack_kernel_model`), for a caller that calls
+        :func:`~eely_model.integrators.plant_step_packed` from its own kernel.
+        """
+        return self._packed
+
+    def checked_state(self, x: np.ndarray) -> np.ndarray:
+        """``x`` as a contiguous float (n_x,) array; :class:`StateError` if not finite."""
+        return self._state(x)
+
+    def checked_input(self, u: np.ndarray) -> np.ndarray:
+        """``u`` as a contiguous float (n_u,) array; :class:`StateError` if not finite."""
+        return self._vec(u, self.n_inputs, "u")
+
     def _current(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         if self._still is not None:          # a constant current: the same arrays every call
             return self._still

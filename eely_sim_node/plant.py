@@ -26,7 +26,14 @@ from eely_model import (
 from eely_model.layout import layout
 from eely_model.scenario import NS_PER_S, Scenario, initial_state, seconds, step_ns
 from eely_model.world import World
-from eely_sim_node.world import Actuators, Sensors, WorldCurrent, WorldDraw, draw_parameters
+from eely_sim_node.world import (
+    Actuators,
+    Sensors,
+    WorldCurrent,
+    WorldDraw,
+    draw_parameters,
+    world_plant_step,
+)
 
 
 class PlantSample(NamedTuple):
@@ -118,6 +125,7 @@ class Plant:
         self.world = world
         self._still = (np.tile(np.asarray(model.current(0.0)[0], dtype=float), (3, 1)),
                        np.zeros((3, 3)))
+        self._still_block = (self._still[0][None].copy(), self._still[1][None].copy(), 0, 1.0)
         self.reset()
 
     @classmethod
@@ -173,24 +181,37 @@ class Plant:
             return
         k = self.k
         lay = self.model.layout
-        delivered = w.actuators.apply(k, u)
+        act = w.actuators
+        stuck = act.stuck(k) if act.joint_faults else []
+        if not stuck:                        # the actuators, the water and the step: one call
+            model = self.model
+            x0 = model.checked_state(self.x)
+            if w.current is not None:
+                v, dv, i, f = w.current.stage_block(k, float(x0[2]))  # x[0:3] = t_b
+            else:
+                v, dv, i, f = self._still_block
+            floats, ints = model.packed
+            u_min, u_max, saturate, thrust, decay, rate_limit, max_change, scale = \
+                act.deliver_args(k)
+            self.x, self.delivered = world_plant_step(
+                floats, ints, x0, model.checked_input(u), self.h, v, dv, i, f, act.identity,
+                u_min, u_max, saturate, thrust, decay, rate_limit, max_change, scale)
+            self.k += 1
+            return
+        delivered = act.apply(k, u)          # the brake: the joint stays where it stopped
         if w.current is not None:
-            v_c, v_c_dot = w.current.stages(k, float(self.x[2]))   # x[0:3] = t_b
+            v_c, v_c_dot = w.current.stages(k, float(self.x[2]))
         else:
             v_c, v_c_dot = self._still
-        stuck = w.actuators.stuck(k) if w.actuators.joint_faults else []
-        if stuck:                            # the brake: the joint stays where it stopped
-            for j in stuck:
-                self._stuck.setdefault(j, float(self.x[lay.q][j]))
-            x, delivered = self.model.step_held(self.x, delivered, self.h, v_c, v_c_dot,
-                                                np.array(stuck))
-            q0 = lay.q.start
-            qd0 = lay.q_dot.start
-            for j in stuck:                  # no drift over the step
-                x[q0 + j] = self._stuck[j]
-                x[qd0 + j] = 0.0
-        else:
-            x = self.model.step_in_current(self.x, delivered, self.h, v_c, v_c_dot)
+        for j in stuck:
+            self._stuck.setdefault(j, float(self.x[lay.q][j]))
+        x, delivered = self.model.step_held(self.x, delivered, self.h, v_c, v_c_dot,
+                                            np.array(stuck))
+        q0 = lay.q.start
+        qd0 = lay.q_dot.start
+        for j in stuck:                      # no drift over the step
+            x[q0 + j] = self._stuck[j]
+            x[qd0 + j] = 0.0
         self.x = x
         self.delivered = delivered
         self.k += 1

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from eely_model.integrators import STAGE_TIMES
+from eely_model.integrators import STAGE_TIMES, plant_step_packed
 from eely_model.jit import kernel
 from eely_model.layout import StateLayout
 from eely_model.parameters import ActuatorLimits, HydroCoefficients, ModelParameters
@@ -200,21 +200,12 @@ class GaussMarkovSeries:
         self._blocks: list[np.ndarray] = []
 
     def _extend(self) -> None:
-        gm, a, c = self.gm, self.a, self.c
-        n = stream_normals(self.seed, self.stream, len(self._blocks), 1)[:, 0].tolist()
-        out = [0.0] * BLOCK
-        lo, hi, m = gm.low, gm.high, gm.mean
-        if self._blocks:
-            x = float(self._blocks[-1][-1])
-            start = 0
-        else:
-            x = min(max(m + gm.std * n[0], lo), hi)
-            out[0] = x
-            start = 1
-        for k in range(start, BLOCK):
-            x = min(max(m + a * (x - m) + c * n[k], lo), hi)
-            out[k] = x
-        self._blocks.append(np.array(out))
+        gm = self.gm
+        n = np.ascontiguousarray(stream_normals(self.seed, self.stream, len(self._blocks), 1)[:, 0])
+        first = not self._blocks
+        last = 0.0 if first else float(self._blocks[-1][-1])
+        self._blocks.append(gauss_markov_block(n, first, last, gm.mean, gm.std, self.a, self.c,
+                                               gm.low, gm.high))
 
     def block(self, b: int) -> np.ndarray:
         """Values (BLOCK,) of steps ``b * BLOCK ...``."""
@@ -230,6 +221,27 @@ class GaussMarkovSeries:
         """Values (steps,) of steps 0 ... steps - 1."""
         blocks = [self.block(b) for b in range((steps + BLOCK - 1) // BLOCK)]
         return np.concatenate(blocks)[:steps] if blocks else np.zeros(0)
+
+
+@kernel
+def gauss_markov_block(n: np.ndarray, first: bool, last: float, m: float, std: float, a: float,
+                       c: float, lo: float, hi: float) -> np.ndarray:
+    """One block of :class:`GaussMarkovSeries` from its normals ``n`` (BLOCK,).
+
+    ``first``: the series' first block, ``x[0] = clip(m + std n[0])``; else it goes on from
+    the previous block's ``last`` value. 20 us a block (the Python loop took 1.7 ms).
+    """
+    out = np.empty(n.shape[0])
+    start = 0
+    x = last
+    if first:
+        x = min(max(m + std * n[0], lo), hi)
+        out[0] = x
+        start = 1
+    for k in range(start, n.shape[0]):
+        x = min(max(m + a * (x - m) + c * n[k], lo), hi)
+        out[k] = x
+    return out
 
 
 class WorldCurrent:
@@ -274,6 +286,19 @@ class WorldCurrent:
         if k // BLOCK != self._block:
             self._load(k // BLOCK)
         return self._v[k % BLOCK]
+
+    def stage_block(self, k: int, depth: float) -> tuple[np.ndarray, np.ndarray, int, float]:
+        """``(v, dv, i, f)``: :meth:`stages` is ``(v[i] f, dv[i] f)``, each (3, 3).
+
+        ``v``, ``dv`` (BLOCK, 3, 3): the block's stage currents and rates unscaled; ``f``
+        the depth scaling at ``depth`` (1 without a profile: ``v[i] * 1.0`` is ``v[i]``).
+        """
+        if k // BLOCK != self._block:
+            self._load(k // BLOCK)
+        m = self.model
+        f = (max(0.0, 1.0 + m.depth_gradient * (depth - m.reference_depth))
+             if m.depth_gradient != 0.0 else 1.0)
+        return self._stage_v, self._stage_dv, k % BLOCK, f
 
     def stages(self, k: int, depth: float) -> tuple[np.ndarray, np.ndarray]:
         """Current (3, 3) and its rate (3, 3) at the stage times ``t_k + (0, 1/2, 3/4) h``.
@@ -374,11 +399,19 @@ class Actuators:
         """Delivered ``[forces (n_t); torques (n_q)]`` over step ``k`` for the command ``u``."""
         if self.identity:
             return u
+        return deliver(u, *self.deliver_args(k))
+
+    def deliver_args(self, k: int) -> tuple[np.ndarray, np.ndarray, bool, np.ndarray, float,
+                                              bool, float, np.ndarray]:
+        """:func:`deliver`'s arguments after ``u`` for step ``k``, the fault schedule advanced.
+
+        ``u_min, u_max, saturate, f, decay, rate_limit, max_change, scale``.
+        """
         if self._next_fault < len(self.thruster_faults):
             self.efficiency(k)
         m = self.model
-        return deliver(u, self.u_min, self.u_max, m.saturation, self.f, self.decay,
-                       m.rate_limit, self.max_change, self.scale)
+        return (self.u_min, self.u_max, m.saturation, self.f, self.decay, m.rate_limit,
+                self.max_change, self.scale)
 
 
 @kernel
@@ -403,6 +436,30 @@ def deliver(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray, saturate: bool,
         f[i] = f_new
         out[i] = scale[i] * f_new
     return out
+
+
+@kernel
+def world_plant_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarray,
+                     h: float, stage_v: np.ndarray, stage_dv: np.ndarray, i: int, f: float,
+                     identity: bool, u_min: np.ndarray, u_max: np.ndarray, saturate: bool,
+                     thrust: np.ndarray, decay: float, rate_limit: bool, max_change: float,
+                     scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(x_next, delivered)``: the actuators, the water and the plant's step in one call.
+
+    :meth:`Actuators.apply`, :meth:`WorldCurrent.stages` and the plant's step: the same
+    operations in the same order as those three calls.
+
+    ``identity``: ideal actuators (``delivered = u``); else :func:`deliver` with the
+    arguments of :meth:`Actuators.deliver_args` (``thrust`` its ``f``, updated in place).
+    ``stage_v``, ``stage_dv``, ``i``, ``f``: :meth:`WorldCurrent.stage_block`.
+    """
+    if identity:
+        delivered = u.copy()
+    else:
+        delivered = deliver(u, u_min, u_max, saturate, thrust, decay, rate_limit, max_change,
+                            scale)
+    v_c, v_c_dot = scaled_stages(stage_v, stage_dv, i, f)
+    return plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot), delivered
 
 
 def _fault_step(t: float, h_ns: int) -> int:

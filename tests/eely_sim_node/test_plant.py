@@ -28,3 +28,49 @@ def test_plant_rejects_bad_steps_and_states(model):
         Plant(model, x0, 1e-10)
     with pytest.raises(StateError, match="x0: expected 29 finite values"):
         Plant(model, np.full(29, np.nan), 0.002)
+
+
+@pytest.mark.parametrize("world", [
+    {},                                                  # scenario IV's world as it is
+    {"world.current.depth_gradient_per_m": 0.05, "world.actuators.rate_limit": True,
+     "world.actuators.faults": [{"thruster": "thruster4", "t": 0.1}]},
+    {"world.actuators.saturation": False, "world.actuators.lag": False},
+])
+def test_the_worlds_one_call_step_is_the_three_calls_bit_for_bit(world):
+    """Plant.advance in a world without a stuck joint: the actuators, the water and the
+    step in one kernel (world_plant_step) against Actuators.apply, WorldCurrent.stages and
+    EelyModel.step_in_current called one after the other, step by step."""
+    from eely_model.scenario import load_scenario
+
+    scenario = load_scenario("IV", world, 0.4)
+    plant = Plant.from_scenario(scenario)
+    twin = Plant.from_scenario(scenario)
+    w = twin.world
+    rng = np.random.default_rng(5)
+    n_t = plant.model.n_thrusters
+    faulted = False
+    for k in range(scenario.steps):
+        u = rng.uniform(-80.0, 80.0, plant.model.n_inputs)   # beyond the limits at times
+        plant.advance(u)
+        delivered = w.actuators.apply(k, u)
+        v_c, v_c_dot = w.current.stages(k, float(twin.x[2]))
+        twin.x = twin.model.step_in_current(twin.x, delivered, twin.h, v_c, v_c_dot)
+        twin.k += 1
+        assert np.array_equal(plant.x, twin.x), k
+        assert np.array_equal(plant.delivered, delivered), k
+        assert np.array_equal(plant.world.actuators.f, w.actuators.f), k   # the lag's state
+        faulted |= bool(np.any(plant.world.actuators.eta[:n_t] == 0.0))
+    assert faulted == bool(world.get("world.actuators.faults"))
+
+
+def test_the_worlds_one_call_step_refuses_a_bad_command():
+    from eely_model.scenario import load_scenario
+
+    plant = Plant.from_scenario(load_scenario("IV", {}, 0.1))
+    x = plant.x.copy()
+    n_u = plant.model.n_inputs
+    with pytest.raises(StateError, match="u: every entry must be finite"):
+        plant.advance(np.full(n_u, np.nan))
+    with pytest.raises(StateError, match=rf"u: expected shape \({n_u},\)"):
+        plant.advance(np.zeros(n_u + 1))
+    assert plant.k == 0 and np.array_equal(plant.x, x)       # nothing was stepped

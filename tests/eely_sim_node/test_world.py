@@ -139,6 +139,30 @@ def test_gauss_markov_is_a_function_of_seed_and_step_and_respects_bounds():
     assert GaussMarkovSeries(gm, H, seed=4, stream=1).at(k) != a.at(k)
 
 
+@pytest.mark.parametrize(("low", "high"), [(-math.inf, math.inf), (0.1, 0.5)])
+def test_gauss_markov_blocks_are_the_recurrence_step_by_step(low, high):
+    """The compiled blocks against the recurrence written out in Python floats, across
+    block boundaries: the same values bit for bit (the same operations in the same order)."""
+    from eely_sim_node.world import STREAM_CURRENT, stream_normals
+
+    gm = GaussMarkov(mean=0.3, std=0.2, time_constant=0.5, low=low, high=high)
+    series = GaussMarkovSeries(gm, H, seed=7, stream=STREAM_CURRENT)
+    got = series.series(3 * BLOCK)
+    a = math.exp(-H / gm.time_constant)
+    c = gm.std * math.sqrt(1.0 - a * a)
+    want = []
+    x = 0.0
+    for b in range(3):
+        n = stream_normals(7, STREAM_CURRENT, b, 1)[:, 0].tolist()
+        for k in range(BLOCK):
+            x = (min(max(gm.mean + gm.std * n[0], low), high) if b == k == 0 else
+                 min(max(gm.mean + a * (x - gm.mean) + c * n[k], low), high))
+            want.append(x)
+    assert got.tolist() == want
+    if math.isfinite(low):
+        assert got.min() == low and got.max() == high     # the bounds were met
+
+
 def test_current_is_linear_between_steps_and_points_where_it_should():
     world = load_scenario("IV", {"world.current.direction_deg": 30.0,
                                  "world.current.elevation_deg": 0.0}).world
