@@ -32,6 +32,7 @@ from eely_sim_node.world import (
     WorldCurrent,
     WorldDraw,
     draw_parameters,
+    world_held_step,
     world_plant_step,
 )
 
@@ -156,6 +157,8 @@ class Plant:
         self.x = self.x0.copy()
         self.delivered = np.zeros(self.model.n_inputs)
         self._stuck: dict[int, float] = {}
+        self._held_key: tuple[int, ...] = ()
+        self._held_arrays = (np.zeros(0, dtype=np.int64), np.zeros(0))
         if self.world is not None:
             self.world.actuators.reset()
             if self.world.sensors is not None:
@@ -180,41 +183,41 @@ class Plant:
             self.k += 1
             return
         k = self.k
-        lay = self.model.layout
         act = w.actuators
+        model = self.model
+        x0 = model.checked_state(self.x)
+        if w.current is not None:
+            v, dv, i, f = w.current.stage_block(k, float(x0[2]))      # x[0:3] = t_b
+        else:
+            v, dv, i, f = self._still_block
+        floats, ints = model.packed
+        u_min, u_max, saturate, thrust, decay, rate_limit, max_change, scale = \
+            act.deliver_args(k)
         stuck = act.stuck(k) if act.joint_faults else []
         if not stuck:                        # the actuators, the water and the step: one call
-            model = self.model
-            x0 = model.checked_state(self.x)
-            if w.current is not None:
-                v, dv, i, f = w.current.stage_block(k, float(x0[2]))  # x[0:3] = t_b
-            else:
-                v, dv, i, f = self._still_block
-            floats, ints = model.packed
-            u_min, u_max, saturate, thrust, decay, rate_limit, max_change, scale = \
-                act.deliver_args(k)
             self.x, self.delivered = world_plant_step(
                 floats, ints, x0, model.checked_input(u), self.h, v, dv, i, f, act.identity,
                 u_min, u_max, saturate, thrust, decay, rate_limit, max_change, scale)
-            self.k += 1
-            return
-        delivered = act.apply(k, u)          # the brake: the joint stays where it stopped
-        if w.current is not None:
-            v_c, v_c_dot = w.current.stages(k, float(self.x[2]))
-        else:
-            v_c, v_c_dot = self._still
-        for j in stuck:
-            self._stuck.setdefault(j, float(self.x[lay.q][j]))
-        x, delivered = self.model.step_held(self.x, delivered, self.h, v_c, v_c_dot,
-                                            np.array(stuck))
-        q0 = lay.q.start
-        qd0 = lay.q_dot.start
-        for j in stuck:                      # no drift over the step
-            x[q0 + j] = self._stuck[j]
-            x[qd0 + j] = 0.0
-        self.x = x
-        self.delivered = delivered
+        else:                                # the brake: the joint stays where it stopped
+            joints, q_held = self._held(stuck)
+            lay = model.layout
+            self.x, self.delivered = world_held_step(
+                floats, ints, x0, model.checked_input(u), self.h, v, dv, i, f, act.identity,
+                u_min, u_max, saturate, thrust, decay, rate_limit, max_change, scale, joints,
+                q_held, lay.q.start, lay.q_dot.start)
         self.k += 1
+
+    def _held(self, stuck: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """The stuck joints (int64) and the angles they stopped at [rad] (cached)."""
+        key = tuple(stuck)
+        if self._held_key != key:
+            q = self.model.layout.q
+            for j in stuck:                  # its angle at the step it stuck
+                self._stuck.setdefault(j, float(self.x[q][j]))
+            self._held_key = key
+            self._held_arrays = (np.array(stuck, dtype=np.int64),
+                                 np.array([self._stuck[j] for j in stuck]))
+        return self._held_arrays
 
 
 def world_description(scenario: Scenario, nominal: ModelParameters | None = None

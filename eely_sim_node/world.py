@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from eely_model.integrators import STAGE_TIMES, plant_step_packed
+from eely_model.integrators import STAGE_TIMES, held_plant_step_packed, plant_step_packed
 from eely_model.jit import kernel
 from eely_model.layout import StateLayout
 from eely_model.parameters import ActuatorLimits, HydroCoefficients, ModelParameters
@@ -460,6 +460,34 @@ def world_plant_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.
                             scale)
     v_c, v_c_dot = scaled_stages(stage_v, stage_dv, i, f)
     return plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot), delivered
+
+
+@kernel
+def world_held_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarray,
+                    h: float, stage_v: np.ndarray, stage_dv: np.ndarray, i: int, f: float,
+                    identity: bool, u_min: np.ndarray, u_max: np.ndarray, saturate: bool,
+                    thrust: np.ndarray, decay: float, rate_limit: bool, max_change: float,
+                    scale: np.ndarray, joints: np.ndarray, q_held: np.ndarray, q0: int,
+                    qd0: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`world_plant_step` with the stuck ``joints`` (0-based) held by their brakes.
+
+    ``(x_next, applied)``: the held step (:func:`~eely_model.integrators.held_plant_step`,
+    the brakes' torques in ``applied``), then each held joint put back at its angle
+    ``q_held`` with zero rate (no drift over the step); ``q0``, ``qd0`` where q and q_dot
+    start in x.
+    """
+    if identity:
+        delivered = u.copy()
+    else:
+        delivered = deliver(u, u_min, u_max, saturate, thrust, decay, rate_limit, max_change,
+                            scale)
+    v_c, v_c_dot = scaled_stages(stage_v, stage_dv, i, f)
+    x_next, applied = held_plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot,
+                                             joints)
+    for n in range(joints.shape[0]):
+        x_next[q0 + joints[n]] = q_held[n]
+        x_next[qd0 + joints[n]] = 0.0
+    return x_next, applied
 
 
 def _fault_step(t: float, h_ns: int) -> int:

@@ -35,32 +35,50 @@ def test_plant_rejects_bad_steps_and_states(model):
     {"world.current.depth_gradient_per_m": 0.05, "world.actuators.rate_limit": True,
      "world.actuators.faults": [{"thruster": "thruster4", "t": 0.1}]},
     {"world.actuators.saturation": False, "world.actuators.lag": False},
+    {"world.actuators.faults": [{"joint": "joint3", "t": 0.1}, {"joint": "joint6", "t": 0.2},
+                                {"thruster": "thruster2", "t": 0.15}]},
 ])
 def test_the_worlds_one_call_step_is_the_three_calls_bit_for_bit(world):
-    """Plant.advance in a world without a stuck joint: the actuators, the water and the
-    step in one kernel (world_plant_step) against Actuators.apply, WorldCurrent.stages and
-    EelyModel.step_in_current called one after the other, step by step."""
+    """Plant.advance in a world: the actuators, the water and the step in one kernel
+    (world_plant_step; world_held_step while a joint is stuck) against Actuators.apply,
+    WorldCurrent.stages and EelyModel.step_in_current (step_held, then the held joints put
+    back) called one after the other, step by step."""
     from eely_model.scenario import load_scenario
 
     scenario = load_scenario("IV", world, 0.4)
     plant = Plant.from_scenario(scenario)
     twin = Plant.from_scenario(scenario)
     w = twin.world
+    lay = twin.model.layout
     rng = np.random.default_rng(5)
     n_t = plant.model.n_thrusters
     faulted = False
+    held: dict[int, float] = {}
     for k in range(scenario.steps):
         u = rng.uniform(-80.0, 80.0, plant.model.n_inputs)   # beyond the limits at times
         plant.advance(u)
         delivered = w.actuators.apply(k, u)
         v_c, v_c_dot = w.current.stages(k, float(twin.x[2]))
-        twin.x = twin.model.step_in_current(twin.x, delivered, twin.h, v_c, v_c_dot)
+        stuck = w.actuators.stuck(k)
+        if stuck:
+            for j in stuck:
+                held.setdefault(j, float(twin.x[lay.q][j]))
+            x, delivered = twin.model.step_held(twin.x, delivered, twin.h, v_c, v_c_dot,
+                                                np.array(stuck))
+            for j in stuck:
+                x[lay.q.start + j] = held[j]
+                x[lay.q_dot.start + j] = 0.0
+            twin.x = x
+        else:
+            twin.x = twin.model.step_in_current(twin.x, delivered, twin.h, v_c, v_c_dot)
         twin.k += 1
         assert np.array_equal(plant.x, twin.x), k
         assert np.array_equal(plant.delivered, delivered), k
         assert np.array_equal(plant.world.actuators.f, w.actuators.f), k   # the lag's state
         faulted |= bool(np.any(plant.world.actuators.eta[:n_t] == 0.0))
-    assert faulted == bool(world.get("world.actuators.faults"))
+    faults = world.get("world.actuators.faults", [])
+    assert faulted == any("thruster" in f for f in faults)
+    assert sorted(held) == sorted(int(f["joint"][-1]) - 1 for f in faults if "joint" in f)
 
 
 def test_the_worlds_one_call_step_refuses_a_bad_command():
