@@ -439,6 +439,22 @@ def deliver(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray, saturate: bool,
 
 
 @kernel
+def _delivered_and_water(u: np.ndarray, stage_v: np.ndarray, stage_dv: np.ndarray, i: int,
+                         f: float, identity: bool, u_min: np.ndarray, u_max: np.ndarray,
+                         saturate: bool, thrust: np.ndarray, decay: float, rate_limit: bool,
+                         max_change: float, scale: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(delivered, v_c, v_c_dot)`` of a world step (:func:`world_plant_step`'s args)."""
+    if identity:
+        delivered = u.copy()
+    else:
+        delivered = deliver(u, u_min, u_max, saturate, thrust, decay, rate_limit, max_change,
+                            scale)
+    v_c, v_c_dot = scaled_stages(stage_v, stage_dv, i, f)
+    return delivered, v_c, v_c_dot
+
+
+@kernel
 def world_plant_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarray,
                      h: float, stage_v: np.ndarray, stage_dv: np.ndarray, i: int, f: float,
                      identity: bool, u_min: np.ndarray, u_max: np.ndarray, saturate: bool,
@@ -453,12 +469,9 @@ def world_plant_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.
     arguments of :meth:`Actuators.deliver_args` (``thrust`` its ``f``, updated in place).
     ``stage_v``, ``stage_dv``, ``i``, ``f``: :meth:`WorldCurrent.stage_block`.
     """
-    if identity:
-        delivered = u.copy()
-    else:
-        delivered = deliver(u, u_min, u_max, saturate, thrust, decay, rate_limit, max_change,
-                            scale)
-    v_c, v_c_dot = scaled_stages(stage_v, stage_dv, i, f)
+    delivered, v_c, v_c_dot = _delivered_and_water(
+        u, stage_v, stage_dv, i, f, identity, u_min, u_max, saturate, thrust, decay,
+        rate_limit, max_change, scale)
     return plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot), delivered
 
 
@@ -476,12 +489,9 @@ def world_held_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.n
     ``q_held`` with zero rate (no drift over the step); ``q0``, ``qd0`` where q and q_dot
     start in x.
     """
-    if identity:
-        delivered = u.copy()
-    else:
-        delivered = deliver(u, u_min, u_max, saturate, thrust, decay, rate_limit, max_change,
-                            scale)
-    v_c, v_c_dot = scaled_stages(stage_v, stage_dv, i, f)
+    delivered, v_c, v_c_dot = _delivered_and_water(
+        u, stage_v, stage_dv, i, f, identity, u_min, u_max, saturate, thrust, decay,
+        rate_limit, max_change, scale)
     x_next, applied = held_plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot,
                                              joints)
     for n in range(joints.shape[0]):
