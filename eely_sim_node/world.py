@@ -11,6 +11,8 @@ whatever the order in which they ask.
   instants, optionally scaled with depth.
 - :class:`Actuators`: saturation, exact first-order lag, rate limit, gains, faults.
 - :class:`Sensors`: ``y = x + b + n`` per channel, sample and hold, latency.
+- :func:`world_plant_step`, :func:`world_held_step`: the actuators, the water and the
+  plant's step (with the stuck joints held) in one compiled call, as the plant takes them.
 """
 
 from __future__ import annotations
