@@ -413,7 +413,7 @@ class EelyModel:
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
         """The packed kernel model ``(floats, ints)`` the per-step kernels take.
 
-        (:func:`~eely_model.arrays.pack_kernel_model`), for a caller that calls
+        Built by :func:`~eely_model.arrays.pack_kernel_model`; for a caller that calls
         :func:`~eely_model.integrators.plant_step_packed` from its own kernel.
         """
         return self._packed

@@ -124,9 +124,8 @@ class Plant:
         if self.x0.shape != (model.n_state,) or not np.all(np.isfinite(self.x0)):
             raise StateError(f"x0: expected {model.n_state} finite values")
         self.world = world
-        self._still = (np.tile(np.asarray(model.current(0.0)[0], dtype=float), (3, 1)),
-                       np.zeros((3, 3)))
-        self._still_block = (self._still[0][None].copy(), self._still[1][None].copy(), 0, 1.0)
+        still = np.tile(np.asarray(model.current(0.0)[0], dtype=float), (1, 3, 1))
+        self._still_block = (still, np.zeros((1, 3, 3)), 0, 1.0)   # without a world current
         self.reset()
 
     @classmethod

@@ -308,14 +308,10 @@ class WorldCurrent:
         Linear between ``v_c[k]`` and ``v_c[k+1]``, scaled at the base depth ``depth`` [m]
         (NED z) when the water has a profile.
         """
-        if k // BLOCK != self._block:
-            self._load(k // BLOCK)
-        i = k % BLOCK
-        m = self.model
-        if m.depth_gradient != 0.0:
-            f = max(0.0, 1.0 + m.depth_gradient * (depth - m.reference_depth))
-            return scaled_stages(self._stage_v, self._stage_dv, i, f)
-        return self._stage_v[i], self._stage_dv[i]
+        v, dv, i, f = self.stage_block(k, depth)
+        if self.model.depth_gradient != 0.0:
+            return scaled_stages(v, dv, i, f)
+        return v[i], dv[i]
 
 
 @kernel
@@ -618,13 +614,6 @@ class Sensors:
         else:                               # unused by the kernel: every entry is now
             self._rows = np.zeros((BLOCK, self.lay.n_x), dtype=np.int64)
         self._block = b
-
-    def error(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Additive error (n_x,) and attitude rotation (4,) of step ``k`` (in order)."""
-        if k // BLOCK != self._block:
-            self._load(k // BLOCK)
-        i = k % BLOCK
-        return self._errors[i], self._rotations[i]
 
     def measure(self, k: int, x: np.ndarray) -> np.ndarray:
         """The measured state (n_x,) given at step ``k`` for the true state ``x``.

@@ -81,6 +81,27 @@ def test_the_worlds_one_call_step_is_the_three_calls_bit_for_bit(world):
     assert sorted(held) == sorted(int(f["joint"][-1]) - 1 for f in faults if "joint" in f)
 
 
+def test_the_worlds_one_call_step_without_a_world_current_is_in_the_constant_one():
+    """A world without a current (the scenario's constant one, held at every stage): the
+    one-call step against Actuators.apply and step_in_current in that current."""
+    from eely_model.scenario import load_scenario
+
+    scenario = load_scenario("III", {"world": {"actuators": {"saturation": True, "lag": True}},
+                                     "current": [0.2, -0.1, 0.0]}, 0.1)
+    plant = Plant.from_scenario(scenario)
+    twin = Plant.from_scenario(scenario)
+    assert plant.world.current is None
+    v_c = np.tile(np.array([0.2, -0.1, 0.0]), (3, 1))
+    rng = np.random.default_rng(2)
+    for k in range(scenario.steps):
+        u = rng.uniform(-50.0, 50.0, plant.model.n_inputs)
+        plant.advance(u)
+        delivered = twin.world.actuators.apply(k, u)
+        twin.x = twin.model.step_in_current(twin.x, delivered, twin.h, v_c, np.zeros((3, 3)))
+        assert np.array_equal(plant.x, twin.x), k
+        assert np.array_equal(plant.delivered, delivered), k
+
+
 def test_the_worlds_one_call_step_refuses_a_bad_command():
     from eely_model.scenario import load_scenario
 
