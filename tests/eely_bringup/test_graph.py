@@ -178,8 +178,15 @@ def test_ctrl_c_stops_everything_with_the_bag_finalised(tmp_path):
     assert node_pid(str(out), "sim") is None and node_pid(str(out), "recorder") is None
 
 
-def test_killed_recorder_loses_at_most_a_second_after_recover(tmp_path):
-    proc, out = _launch_bg(tmp_path, 65)
+def test_killed_recorder_loses_at_most_its_flush_interval_after_recover(tmp_path):
+    """SIGKILL of the recorder, then ``eely bag recover``: the bag keeps everything the
+    recorder held except at most its last flush interval (0.5 s of log time). The simulator
+    runs at most ``max_record_lag`` ahead of what the recorder holds, so between the last
+    recovered message and where the simulator stopped there are at most
+    ``max_record_lag + flush interval`` (and a step) of simulated time."""
+    from eely_msgs_py.bag import FLUSH_INTERVAL_NS
+    lag = 0.25
+    proc, out = _launch_bg(tmp_path, 65, "60", "--max-record-lag", str(lag))
     wait_for_bag(out, 2_000_000)                           # more than a simulated second
     pid = node_pid(str(out), "recorder")
     assert pid is not None
@@ -201,7 +208,9 @@ def test_killed_recorder_loses_at_most_a_second_after_recover(tmp_path):
     sim_log = (out / "logs" / "sim.log").read_text()
     t_stop = float(re.search(r"stopped at t = ([0-9.]+) s", sim_log).group(1))
     assert t_stop > 1.0
-    assert t_stop - recovered_until <= 1.0, (t_stop, recovered_until)
+    h = float(re.search(r"steps of ([0-9.]+) ms", sim_log).group(1)) / 1e3   # the step [s]
+    bound = lag + FLUSH_INTERVAL_NS / 1e9 + 2 * h + 0.001    # the log's t is to 1 ms
+    assert t_stop - recovered_until <= bound, (t_stop, recovered_until, bound)
     from mcap.reader import make_reader
     with (out / "bag" / "bag.mcap").open("rb") as fh:
         assert make_reader(fh).get_summary().statistics.message_count > 0
