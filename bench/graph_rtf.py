@@ -7,7 +7,8 @@ Prints, measured in one run on this machine:
   where permitted; target >= 2, issue 15; >= 1.0 before it), as separate processes with
   normal scheduling (target >= 1.3), and composed in one process, next to the in-process
   runner's; for each graph run the scheduling obtained and whether its bag holds every
-  step of every topic;
+  step of every topic, and how often and how long the simulator waited for the recorder
+  (it never runs more than ``max_record_lag`` ahead of what the recorder holds);
 * per hop, the median and 99th percentile latency [us] from publication to reception:
   simulator -> controller (state), simulator -> supervisor (state), supervisor ->
   controller (mode), reference -> controller (reference), controller -> simulator
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import tempfile
 from collections import defaultdict
 from pathlib import Path
@@ -107,6 +109,9 @@ def main() -> None:
         _report(label, folder / "trace", h)
         print(f"    scheduling: {info.get('scheduling', '?')}; bag complete: "
               f"{_bag_complete(folder / 'run')}")
+        log = (folder / "run" / "logs" / ("composed.log" if composed else "sim.log")).read_text()
+        waits = re.search(r"waited for the recorder (.*) of wall time in all", log)
+        print(f"    the simulator waited for the recorder {waits.group(1) if waits else '?'}")
     os.environ.pop("EELY_TRACE_DIR", None)
     objs = build_run(load_scenario("III", {"duration": args.duration}), "gsta", load_gains())
     result = simulate(objs, None)

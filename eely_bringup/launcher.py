@@ -6,8 +6,10 @@ the reference generator, the supervisor (set-based scenarios) and the recorder. 
 process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the run's ``ROS_DOMAIN_ID``
 (fresh unless given). The parameters of every node go into ``DIR/params.yaml`` and each
 node's output into ``DIR/logs/<node>.log``. The loop's nodes run SCHED_FIFO where
-permitted (``LaunchOptions.rt_priority``, their ``rt_priority`` parameter), the recorder at
-a lower niceness; the run's info says which scheduling they got.
+permitted (``LaunchOptions.rt_priority``, their ``rt_priority`` parameter), the recorder one
+priority below them (at a lower niceness until it is ready); the run's info says which
+scheduling they got. Every process reads the Fast DDS profile :data:`DDS_PROFILE` unless
+the environment names one.
 
 The run ends when the simulator has done its steps, or when it diverged (status
 ``diverged``, the simulator's reason; the recorder ends at the last sane state). Ctrl-C
@@ -56,13 +58,43 @@ def fresh_domain_id() -> int:
     return 1 + os.getpid() % 100
 
 
+DDS_PROFILE = Path(__file__).resolve().parent / "config" / "fastdds.xml"
+"""The Fast DDS profile of a run's processes: reliable writers send a heartbeat every 20 ms
+instead of 3 s, so that a sample the recorder missed is repaired at once (the file says
+why)."""
+DDS_PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+"""Where Fast DDS looks for a profile file: one set by the user is left alone."""
+
+
+def dds_profile(environ: dict[str, str] | None = None) -> str:
+    """The Fast DDS profile file a run's processes read: the user's, or :data:`DDS_PROFILE`."""
+    env = os.environ if environ is None else environ
+    return next((env[v] for v in DDS_PROFILE_VARIABLES if env.get(v)), str(DDS_PROFILE))
+
+
 def ros_environment(domain_id: int) -> dict[str, str]:
-    """The environment of every process of a run: loopback discovery, the run's domain."""
+    """The environment of every process of a run.
+
+    Loopback discovery, the run's domain, the Fast DDS profile (:func:`dds_profile`).
+    """
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["PYTHONUNBUFFERED"] = "1"
+    if not any(env.get(v) for v in DDS_PROFILE_VARIABLES):
+        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(DDS_PROFILE)
     return env
+
+
+def recorder_rt_priority(rt_priority: int) -> int:
+    """The recorder's SCHED_FIFO priority when the loop's nodes run at ``rt_priority``.
+
+    One below theirs (at least 1), 0 (normal) when they run normally. A recorder at normal
+    priority is starved by four real-time processes on a 2-core machine: its queues
+    overflow, the lost samples wait for their repair, and the simulator waits for the
+    recorder (bench/graph_rtf.py prints how long). One below, the loop still preempts it.
+    """
+    return max(1, rt_priority - 1) if rt_priority > 0 else 0
 
 
 @dataclass
@@ -84,7 +116,9 @@ class LaunchOptions:
     startup_timeout: float = 60.0
     recorder_nice: int = 10
     """Niceness added to the recorder process: it is off the lockstep loop's critical path
-    and catches up while the loop waits (queues hold 2 s); 0 to leave it alone."""
+    and catches up while the loop waits (queues hold 2 s); 0 to leave it alone. With the loop
+    at SCHED_FIFO the recorder takes SCHED_FIFO one below once ready
+    (:func:`recorder_rt_priority`), where niceness no longer counts."""
     drain_timeout: float = 60.0
     """Wall seconds to let the recorder finish the last steps once the simulator is done."""
     rt_priority: int = 10
@@ -143,7 +177,8 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
             "wait_for_nodes": ",".join(wait_for)}},
         "eely_controller": {"ros__parameters": {"lockstep": True}},
         "eely_recorder": {"ros__parameters": {
-            "use_sim_time": False, "rt_priority": 0, "out": str((opts.out / "bag").resolve()),
+            "use_sim_time": False, "rt_priority": recorder_rt_priority(rt_priority),
+            "out": str((opts.out / "bag").resolve()),
             "topics": topics, "run_info": json.dumps(info), "complete_at": complete_at}},
     }
     for node, counts in (matches or {}).items():
@@ -216,7 +251,8 @@ def prepare(opts: LaunchOptions) -> RunPlan:
     info = describe_run(scenario, opts.controller, run_messages(scenario), scenario.steps, 1)
     info["graph"] = "composed" if opts.composed else "processes"
     rt_priority = opts.rt_priority if _rt_permitted(opts.rt_priority) else 0
-    info["scheduling"] = (f"SCHED_FIFO priority {rt_priority} (loop nodes)" if rt_priority
+    info["scheduling"] = (f"SCHED_FIFO priority {rt_priority} (loop nodes), "
+                          f"{recorder_rt_priority(rt_priority)} (recorder)" if rt_priority
                           else "normal" + (f" (SCHED_FIFO {opts.rt_priority} not permitted)"
                                            if opts.rt_priority else ""))
     topics = list(run_topics(scenario))

@@ -175,7 +175,10 @@ class SimNode(EelyNode):
         self.loop = LockstepPlant(self.plant, self.steps, self.p("timeout_policy"))
         self.started = False
         self.created_at = time.monotonic()
-        self.held_since = 0.0                 # when the current wait for the recorder began
+        self.held_since = 0.0                 # when the recorder last moved during a wait
+        self.hold_began = 0.0                 # when the current wait for the recorder began
+        self.holds = 0                        # waits for the recorder so far
+        self.held_s = 0.0                     # wall seconds spent in them
         self.ready_since: float | None = None
         self.published_at = 0.0
         self.timer = self.wall_timer(0.01, self.on_timer)
@@ -378,15 +381,21 @@ class SimNode(EelyNode):
         why = f"; {self.loop.reason}" if self.loop.reason else ""
         self.get_logger().info(f"finished after {self.plant.k} steps ({self.loop.timeouts} "
                                f"timeouts, {self.rejected} rejected){why}")
+        if self.max_lag_ns > 0:
+            self.get_logger().info(f"waited for the recorder {self.holds} times, "
+                                   f"{self.held_s:.2f} s of wall time in all")
 
     def publish_next(self) -> None:
         """Publish the state, unless the run is too far ahead of the recorder (then wait)."""
         ahead = self.plant.k * self.plant.h_ns - self.recorded_ns
         if self.max_lag_ns > 0 and ahead > self.max_lag_ns:
             if not self.held:
-                self.held_since = time.monotonic()
+                self.held_since = self.hold_began = time.monotonic()
+                self.holds += 1
             self.held = True
             return
+        if self.held:
+            self.held_s += time.monotonic() - self.hold_began
         self.held = False
         self.publish_state()
 

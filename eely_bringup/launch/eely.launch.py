@@ -3,8 +3,10 @@
 A thin description for a full ROS 2 install: it starts the same executables with the same
 parameter file as ``eely launch`` (both call :func:`eely_bringup.launcher.prepare`, which
 validates the options and writes ``OUT/scenario.yaml`` and ``OUT/params.yaml``), on
-loopback discovery. The recorder ends by itself once the bag holds every step; the launch
-then shuts down. ``eely report OUT`` writes ``metrics.json``, ``report.md`` and the plots.
+loopback discovery, with the same Fast DDS profile
+(:func:`eely_bringup.launcher.dds_profile`). The recorder ends by itself once the bag holds
+every step; the launch then shuts down. ``eely report OUT`` writes ``metrics.json``,
+``report.md`` and the plots.
 
 Arguments: ``scenario`` (shipped id or YAML path), ``controller`` (pid, sta, gsta), ``out``
 (run directory; its ``bag/`` must not exist), ``duration`` (s; 0: the scenario's),
@@ -61,10 +63,13 @@ def _nodes(context: LaunchContext) -> list[Any]:
 
 
 def generate_launch_description() -> LaunchDescription:
-    """Arguments, loopback discovery, then the nodes of :func:`_nodes`."""
+    """Arguments, loopback discovery and the Fast DDS profile, then the nodes."""
+    from eely_bringup.launcher import dds_profile
+
     return LaunchDescription([
         *(DeclareLaunchArgument(name, default_value=default, description=text)
           for name, (default, text) in ARGUMENTS.items()),
         SetEnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST"),
+        SetEnvironmentVariable("FASTDDS_DEFAULT_PROFILES_FILE", dds_profile()),
         OpaqueFunction(function=_nodes),
     ])

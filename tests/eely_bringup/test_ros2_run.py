@@ -155,7 +155,8 @@ def test_the_launch_file_is_installed_and_starts_what_eely_launch_starts(tmp_pat
     functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
     assert "generate_launch_description" in functions
     names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
-    assert {"prepare", "Node", "DeclareLaunchArgument", "LaunchConfiguration"} <= names
+    assert {"prepare", "Node", "DeclareLaunchArgument", "LaunchConfiguration",
+            "dds_profile"} <= names
     arguments = next(n for n in tree.body if isinstance(n, ast.Assign)
                      and getattr(n.targets[0], "id", "") == "ARGUMENTS")
     declared = set(ast.literal_eval(arguments.value))

@@ -1,0 +1,109 @@
+"""The launcher's environment and scheduling: the Fast DDS profile, the recorder's priority."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import pytest
+import yaml
+
+from eely_bringup.launcher import (
+    DDS_PROFILE,
+    DDS_PROFILE_VARIABLES,
+    LaunchOptions,
+    _rt_permitted,
+    dds_profile,
+    prepare,
+    recorder_rt_priority,
+    ros_environment,
+)
+
+NS = {"d": "http://www.eprosima.com"}
+
+# a real rclpy process: a node with a reliable publisher and subscription (what the
+# profile's data writer settings apply to)
+_NODE = """
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+rclpy.init()
+node = rclpy.create_node("eely_profile_check")
+qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+node.create_publisher(String, "/eely_profile_check", qos)
+node.create_subscription(String, "/eely_profile_check", lambda m: None, qos)
+print("created", flush=True)
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def _without_profile(monkeypatch):
+    for v in DDS_PROFILE_VARIABLES:
+        monkeypatch.delenv(v, raising=False)
+
+
+def test_the_runs_processes_read_the_shipped_profile_unless_the_user_names_one(monkeypatch):
+    _without_profile(monkeypatch)
+    env = ros_environment(42)
+    assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == str(DDS_PROFILE) == dds_profile()
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and env["ROS_DOMAIN_ID"] == "42"
+    for var in DDS_PROFILE_VARIABLES:                      # either name the user may set
+        _without_profile(monkeypatch)
+        monkeypatch.setenv(var, "/home/user/my_profile.xml")
+        env = ros_environment(42)
+        assert env[var] == "/home/user/my_profile.xml" == dds_profile()
+        other = next(v for v in DDS_PROFILE_VARIABLES if v != var)
+        assert other not in env
+
+
+def test_the_shipped_profile_sets_a_20_ms_heartbeat_as_the_default_writers():
+    assert DDS_PROFILE.is_file()
+    root = ET.parse(DDS_PROFILE).getroot()
+    writers = root.findall("d:profiles/d:data_writer", NS)
+    assert len(writers) == 1 and writers[0].get("is_default_profile") == "true"
+    period = writers[0].find("d:times/d:heartbeat_period", NS)
+    assert period is not None
+    seconds = int(period.findtext("d:sec", namespaces=NS)) + int(
+        period.findtext("d:nanosec", namespaces=NS)) * 1e-9
+    assert seconds == pytest.approx(0.020)
+
+
+def _node_with_profile(path, monkeypatch) -> subprocess.CompletedProcess[str]:
+    _without_profile(monkeypatch)
+    monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", str(path))
+    env = ros_environment(89)                              # keeps the user's (this) file
+    assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == str(path)
+    return subprocess.run([sys.executable, "-c", _NODE], env=env, capture_output=True,
+                          text=True, timeout=120, check=False)
+
+
+def test_fast_dds_reads_the_shipped_profile_without_an_error(tmp_path, monkeypatch):
+    """The variable is honoured by this rmw: a broken copy of the profile is reported by
+    Fast DDS's XML parser, the shipped one is taken silently."""
+    good = _node_with_profile(DDS_PROFILE, monkeypatch)
+    assert good.returncode == 0 and "created" in good.stdout, good.stderr
+    assert "XMLPARSER" not in good.stderr and "Error" not in good.stderr, good.stderr
+    broken = tmp_path / "broken.xml"
+    broken.write_text(DDS_PROFILE.read_text().replace("<sec>0</sec>", "<sec>zero</sec>"))
+    bad = _node_with_profile(broken, monkeypatch)
+    assert "XMLPARSER" in bad.stderr and "heartbeat_period" in bad.stderr, bad.stderr
+
+
+def test_the_recorder_runs_one_priority_below_the_loop():
+    assert recorder_rt_priority(10) == 9
+    assert recorder_rt_priority(99) == 98
+    assert recorder_rt_priority(1) == 1                    # no lower real-time priority
+    assert recorder_rt_priority(0) == 0                    # normal scheduling: normal too
+
+
+@pytest.mark.parametrize("asked", [0, 10])
+def test_the_parameter_file_gives_the_recorder_its_priority(tmp_path, asked):
+    plan = prepare(LaunchOptions("I.I", "pid", tmp_path / "run", {"duration": 1.0},
+                                 rt_priority=asked))
+    params = yaml.safe_load(plan.params_file.read_text())
+    loop = params["/**"]["ros__parameters"]["rt_priority"]
+    assert loop == (asked if _rt_permitted(asked) else 0)
+    assert params["eely_recorder"]["ros__parameters"]["rt_priority"] == \
+        recorder_rt_priority(loop)
