@@ -177,7 +177,8 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
             "wait_for_nodes": ",".join(wait_for)}},
         "eely_controller": {"ros__parameters": {"lockstep": True}},
         "eely_recorder": {"ros__parameters": {
-            "use_sim_time": False, "rt_priority": recorder_rt_priority(rt_priority),
+            "use_sim_time": False,                 # composed: the process's one priority
+            "rt_priority": rt_priority if opts.composed else recorder_rt_priority(rt_priority),
             "out": str((opts.out / "bag").resolve()),
             "topics": topics, "run_info": json.dumps(info), "complete_at": complete_at}},
     }
@@ -251,8 +252,9 @@ def prepare(opts: LaunchOptions) -> RunPlan:
     info = describe_run(scenario, opts.controller, run_messages(scenario), scenario.steps, 1)
     info["graph"] = "composed" if opts.composed else "processes"
     rt_priority = opts.rt_priority if _rt_permitted(opts.rt_priority) else 0
-    info["scheduling"] = (f"SCHED_FIFO priority {rt_priority} (loop nodes), "
-                          f"{recorder_rt_priority(rt_priority)} (recorder)" if rt_priority
+    who = ("(one process)" if opts.composed
+           else f"(loop nodes), {recorder_rt_priority(rt_priority)} (recorder)")
+    info["scheduling"] = (f"SCHED_FIFO priority {rt_priority} {who}" if rt_priority
                           else "normal" + (f" (SCHED_FIFO {opts.rt_priority} not permitted)"
                                            if opts.rt_priority else ""))
     topics = list(run_topics(scenario))

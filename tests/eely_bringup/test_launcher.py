@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -99,11 +100,19 @@ def test_the_recorder_runs_one_priority_below_the_loop():
 
 
 @pytest.mark.parametrize("asked", [0, 10])
-def test_the_parameter_file_gives_the_recorder_its_priority(tmp_path, asked):
+@pytest.mark.parametrize("composed", [False, True])
+def test_the_parameter_file_gives_the_recorder_its_priority(tmp_path, asked, composed):
+    """One below the loop as its own process; composed, the process has one priority."""
     plan = prepare(LaunchOptions("I.I", "pid", tmp_path / "run", {"duration": 1.0},
-                                 rt_priority=asked))
+                                 rt_priority=asked, composed=composed))
     params = yaml.safe_load(plan.params_file.read_text())
     loop = params["/**"]["ros__parameters"]["rt_priority"]
     assert loop == (asked if _rt_permitted(asked) else 0)
-    assert params["eely_recorder"]["ros__parameters"]["rt_priority"] == \
-        recorder_rt_priority(loop)
+    assert params["eely_recorder"]["ros__parameters"]["rt_priority"] == (
+        loop if composed else recorder_rt_priority(loop))
+    said = json.loads(params["eely_recorder"]["ros__parameters"]["run_info"])["scheduling"]
+    if not loop:
+        assert said.startswith("normal")
+    else:
+        assert said == ("SCHED_FIFO priority 10 (one process)" if composed
+                        else "SCHED_FIFO priority 10 (loop nodes), 9 (recorder)")
