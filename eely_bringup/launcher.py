@@ -6,10 +6,9 @@ the reference generator, the supervisor (set-based scenarios) and the recorder. 
 process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the run's ``ROS_DOMAIN_ID``
 (fresh unless given). The parameters of every node go into ``DIR/params.yaml`` and each
 node's output into ``DIR/logs/<node>.log``. The loop's nodes run SCHED_FIFO where
-permitted (``LaunchOptions.rt_priority``, their ``rt_priority`` parameter), the recorder one
-priority below them (at a lower niceness until it is ready); the run's info says which
-scheduling they got. Every process reads the Fast DDS profile :data:`DDS_PROFILE` unless
-the environment names one.
+permitted (``LaunchOptions.rt_priority``, their ``rt_priority`` parameter), the recorder at
+a lower niceness; the run's info says which scheduling they got. Every process reads the
+Fast DDS profile :data:`DDS_PROFILE` unless the environment names one.
 
 The run ends when the simulator has done its steps, or when it diverged (status
 ``diverged``, the simulator's reason; the recorder ends at the last sane state). Ctrl-C
@@ -86,17 +85,6 @@ def ros_environment(domain_id: int) -> dict[str, str]:
     return env
 
 
-def recorder_rt_priority(rt_priority: int) -> int:
-    """The recorder's SCHED_FIFO priority when the loop's nodes run at ``rt_priority``.
-
-    One below theirs (at least 1), 0 (normal) when they run normally. A recorder at normal
-    priority is starved by four real-time processes on a 2-core machine: its queues
-    overflow, the lost samples wait for their repair, and the simulator waits for the
-    recorder (bench/graph_rtf.py prints how long). One below, the loop still preempts it.
-    """
-    return max(1, rt_priority - 1) if rt_priority > 0 else 0
-
-
 @dataclass
 class LaunchOptions:
     """What ``eely launch`` was asked for."""
@@ -116,9 +104,10 @@ class LaunchOptions:
     startup_timeout: float = 60.0
     recorder_nice: int = 10
     """Niceness added to the recorder process: it is off the lockstep loop's critical path
-    and catches up while the loop waits (queues hold 2 s); 0 to leave it alone. With the loop
-    at SCHED_FIFO the recorder takes SCHED_FIFO one below once ready
-    (:func:`recorder_rt_priority`), where niceness no longer counts."""
+    and catches up while the loop waits (queues hold 2 s); 0 to leave it alone. It stays at
+    normal priority under a SCHED_FIFO loop: one priority below the loop, it took the CPU a
+    monitor beside the run needs (``viz_node`` lost up to 65 % of the states), for no gain
+    in the graph's speed (``bench/graph_rtf.py``)."""
     drain_timeout: float = 60.0
     """Wall seconds to let the recorder finish the last steps once the simulator is done."""
     rt_priority: int = 10
@@ -177,9 +166,7 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
             "wait_for_nodes": ",".join(wait_for)}},
         "eely_controller": {"ros__parameters": {"lockstep": True}},
         "eely_recorder": {"ros__parameters": {
-            "use_sim_time": False,                 # composed: the process's one priority
-            "rt_priority": rt_priority if opts.composed else recorder_rt_priority(rt_priority),
-            "out": str((opts.out / "bag").resolve()),
+            "use_sim_time": False, "rt_priority": 0, "out": str((opts.out / "bag").resolve()),
             "topics": topics, "run_info": json.dumps(info), "complete_at": complete_at}},
     }
     for node, counts in (matches or {}).items():
@@ -252,9 +239,7 @@ def prepare(opts: LaunchOptions) -> RunPlan:
     info = describe_run(scenario, opts.controller, run_messages(scenario), scenario.steps, 1)
     info["graph"] = "composed" if opts.composed else "processes"
     rt_priority = opts.rt_priority if _rt_permitted(opts.rt_priority) else 0
-    who = ("(one process)" if opts.composed
-           else f"(loop nodes), {recorder_rt_priority(rt_priority)} (recorder)")
-    info["scheduling"] = (f"SCHED_FIFO priority {rt_priority} {who}" if rt_priority
+    info["scheduling"] = (f"SCHED_FIFO priority {rt_priority} (loop nodes)" if rt_priority
                           else "normal" + (f" (SCHED_FIFO {opts.rt_priority} not permitted)"
                                            if opts.rt_priority else ""))
     topics = list(run_topics(scenario))

@@ -237,15 +237,13 @@ def test_a_lagging_recorder_holds_the_simulator_and_loses_nothing(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["command_timeouts"] == 0 and m["recorded_steps"] == 1500
     permitted = _rt_permitted(10)
-    expected = ("SCHED_FIFO priority 10 (loop nodes), 9 (recorder)" if permitted
+    expected = ("SCHED_FIFO priority 10 (loop nodes)" if permitted
                 else "normal (SCHED_FIFO 10 not permitted)")
     assert read_run_info(out / "bag")["scheduling"] == expected
     for node in ("sim", "controller", "reference"):          # I.I has no supervisor
         log = (out / "logs" / f"{node}.log").read_text()
         assert ("running SCHED_FIFO priority 10" in log) == permitted, node
-    log = (out / "logs" / "recorder.log").read_text()          # one below the loop
-    assert ("running SCHED_FIFO priority 9" in log) == permitted
-    assert "priority 10" not in log
+    assert "SCHED_FIFO" not in (out / "logs" / "recorder.log").read_text()
     assert re.search(r"waited for the recorder [1-9][0-9]* times, [0-9.]+ s of wall time",
                      (out / "logs" / "sim.log").read_text())
 

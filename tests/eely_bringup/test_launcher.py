@@ -17,7 +17,6 @@ from eely_bringup.launcher import (
     _rt_permitted,
     dds_profile,
     prepare,
-    recorder_rt_priority,
     ros_environment,
 )
 
@@ -92,27 +91,15 @@ def test_fast_dds_reads_the_shipped_profile_without_an_error(tmp_path, monkeypat
     assert "XMLPARSER" in bad.stderr and "heartbeat_period" in bad.stderr, bad.stderr
 
 
-def test_the_recorder_runs_one_priority_below_the_loop():
-    assert recorder_rt_priority(10) == 9
-    assert recorder_rt_priority(99) == 98
-    assert recorder_rt_priority(1) == 1                    # no lower real-time priority
-    assert recorder_rt_priority(0) == 0                    # normal scheduling: normal too
-
-
 @pytest.mark.parametrize("asked", [0, 10])
-@pytest.mark.parametrize("composed", [False, True])
-def test_the_parameter_file_gives_the_recorder_its_priority(tmp_path, asked, composed):
-    """One below the loop as its own process; composed, the process has one priority."""
+def test_the_recorder_stays_at_normal_priority_under_a_real_time_loop(tmp_path, asked):
+    """Below the loop at SCHED_FIFO it took the CPU a monitor beside the run needs."""
     plan = prepare(LaunchOptions("I.I", "pid", tmp_path / "run", {"duration": 1.0},
-                                 rt_priority=asked, composed=composed))
+                                 rt_priority=asked))
     params = yaml.safe_load(plan.params_file.read_text())
     loop = params["/**"]["ros__parameters"]["rt_priority"]
     assert loop == (asked if _rt_permitted(asked) else 0)
-    assert params["eely_recorder"]["ros__parameters"]["rt_priority"] == (
-        loop if composed else recorder_rt_priority(loop))
+    assert params["eely_recorder"]["ros__parameters"]["rt_priority"] == 0
     said = json.loads(params["eely_recorder"]["ros__parameters"]["run_info"])["scheduling"]
-    if not loop:
-        assert said.startswith("normal")
-    else:
-        assert said == ("SCHED_FIFO priority 10 (one process)" if composed
-                        else "SCHED_FIFO priority 10 (loop nodes), 9 (recorder)")
+    assert said == ("SCHED_FIFO priority 10 (loop nodes)" if loop else
+                    "normal" + (" (SCHED_FIFO 10 not permitted)" if asked else ""))
