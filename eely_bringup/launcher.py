@@ -28,6 +28,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -65,10 +66,14 @@ DDS_PROFILE_VARIABLES = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROF
 """Where Fast DDS looks for a profile file: one set by the user is left alone."""
 
 
-def dds_profile(environ: dict[str, str] | None = None) -> str:
+def _named_profile(env: Mapping[str, str]) -> str | None:
+    """The profile file the environment names (either variable), or None."""
+    return next((env[v] for v in DDS_PROFILE_VARIABLES if env.get(v)), None)
+
+
+def dds_profile() -> str:
     """The Fast DDS profile file a run's processes read: the user's, or :data:`DDS_PROFILE`."""
-    env = os.environ if environ is None else environ
-    return next((env[v] for v in DDS_PROFILE_VARIABLES if env.get(v)), str(DDS_PROFILE))
+    return _named_profile(os.environ) or str(DDS_PROFILE)
 
 
 def ros_environment(domain_id: int) -> dict[str, str]:
@@ -80,7 +85,7 @@ def ros_environment(domain_id: int) -> dict[str, str]:
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env["PYTHONUNBUFFERED"] = "1"
-    if not any(env.get(v) for v in DDS_PROFILE_VARIABLES):
+    if _named_profile(env) is None:
         env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(DDS_PROFILE)
     return env
 

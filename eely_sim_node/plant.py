@@ -190,20 +190,15 @@ class Plant:
         else:
             v, dv, i, f = self._still_block
         floats, ints = model.packed
-        u_min, u_max, saturate, thrust, decay, rate_limit, max_change, scale = \
-            act.deliver_args(k)
+        args = (floats, ints, x0, model.checked_input(u), self.h, v, dv, i, f, act.identity,
+                *act.deliver_args(k))
         stuck = act.stuck(k) if act.joint_faults else []
         if not stuck:                        # the actuators, the water and the step: one call
-            self.x, self.delivered = world_plant_step(
-                floats, ints, x0, model.checked_input(u), self.h, v, dv, i, f, act.identity,
-                u_min, u_max, saturate, thrust, decay, rate_limit, max_change, scale)
+            self.x, self.delivered = world_plant_step(*args)
         else:                                # the brake: the joint stays where it stopped
-            joints, q_held = self._held(stuck)
             lay = model.layout
-            self.x, self.delivered = world_held_step(
-                floats, ints, x0, model.checked_input(u), self.h, v, dv, i, f, act.identity,
-                u_min, u_max, saturate, thrust, decay, rate_limit, max_change, scale, joints,
-                q_held, lay.q.start, lay.q_dot.start)
+            self.x, self.delivered = world_held_step(*args, *self._held(stuck), lay.q.start,
+                                                     lay.q_dot.start)
         self.k += 1
 
     def _held(self, stuck: list[int]) -> tuple[np.ndarray, np.ndarray]:
