@@ -53,6 +53,10 @@ from eely_sim_node.plant import world_description
 
 PARTS = ("plant", "reference", "supervisor", "controller", "recording")
 
+REFERENCE_BATCH = 250
+"""Steps the in-process run's reference generator runs per call (0.5 s of a 2 ms step): the
+same references as one call per step, bit for bit (:class:`ReferenceTicker`'s batch)."""
+
 
 @dataclass
 class RunObjects:
@@ -118,8 +122,9 @@ def build_run(scenario: Scenario, law: str, gains: Gains,
                                     controller_model)
     generator = ReferenceGenerator.from_scenario(scenario, sigma0)
     messages = run_messages(scenario, plant.model.params)
-    return RunObjects(scenario, law, plant, ReferenceTicker.from_scenario(scenario, generator),
-                      supervisor, controller, messages, controller.tasks)
+    ticker = ReferenceTicker.from_scenario(scenario, generator, batch=REFERENCE_BATCH)
+    return RunObjects(scenario, law, plant, ticker, supervisor, controller, messages,
+                      controller.tasks)
 
 
 def sim_objects(scenario_ref: str | Path, law: str, overrides: Mapping[str, Any],

@@ -60,6 +60,30 @@ def filter_output_and_step(s: np.ndarray, r: np.ndarray, omega: np.ndarray, lam:
     return s[1].copy(), s[2].copy(), d[2].copy(), filter_step(s, r, omega, lam, delta, h)
 
 
+@kernel
+def filter_run(s: np.ndarray, r_seq: np.ndarray, omega: np.ndarray, lam: float, delta: float,
+               h: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`filter_output_and_step` for ``N`` steps in one call: ``(outputs, states)``.
+
+    ``r_seq`` (N, n) holds each step's set-point. ``outputs`` (N, 3, n) are
+    ``(eta_d, eta_d_dot, eta_dd_d)`` at each step's start; ``states`` (N + 1, 3, n) the
+    filter state before each step, then after the last. The same operations on the same
+    values as N calls of :func:`filter_output_and_step`, so equal to them bit for bit.
+    """
+    n_steps = r_seq.shape[0]
+    outputs = np.empty((n_steps, 3, s.shape[1]))
+    states = np.empty((n_steps + 1, 3, s.shape[1]))
+    states[0] = s
+    for k in range(n_steps):
+        cur = states[k]
+        d = filter_rhs(cur, cur[0], omega, lam, delta)
+        outputs[k, 0] = cur[1]
+        outputs[k, 1] = cur[2]
+        outputs[k, 2] = d[2]
+        states[k + 1] = filter_step(cur, r_seq[k], omega, lam, delta, h)
+    return outputs, states
+
+
 class FilterOutput(NamedTuple):
     """Filtered reference of one task at one instant.
 
@@ -125,6 +149,19 @@ class ThirdOrderFilter:
         value, rate, accel, self.state = filter_output_and_step(
             self.state, r, self.omega, self.lam, self.delta, float(h))
         return FilterOutput(value, rate, accel)
+
+    def run(self, setpoints: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`output_and_advance` for each row of ``setpoints`` (N, n), in one call.
+
+        Returns ``(outputs, states)`` of :func:`filter_run`: ``outputs[k]`` (3, n) the
+        ``eta_d``, ``eta_d_dot``, ``eta_dd_d`` of step k (bit for bit those of the k-th
+        call), ``states[k]`` the state before it; the filter is left at ``states[N]``.
+        """
+        r = np.ascontiguousarray(setpoints, dtype=float).reshape(-1, self.size)
+        outputs, states = filter_run(self.state, r, self.omega, self.lam, self.delta,
+                                     float(h))
+        self.state = states[-1].copy()
+        return outputs, states
 
     def advance(self, setpoint: np.ndarray, h: float) -> None:
         """Integrate over one step of ``h`` [s] toward ``setpoint`` (n,), held constant."""

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -77,6 +77,37 @@ class ReferenceGenerator:
         """Every filter back to its schedule's initial value, at rest."""
         for name, filt in self.filters.items():
             filt.reset(self.schedules[name].initial)
+
+    def run(self, times: Sequence[float]
+            ) -> tuple[list[dict[str, FilterOutput]], dict[str, np.ndarray]]:
+        """:meth:`step` at each of ``times`` in turn, in one kernel call per channel.
+
+        Returns the references of each time, bit for bit those of as many calls of
+        :meth:`step`, and per channel the filter states (N + 1, 3, n) before each step, then
+        after the last (:meth:`restore` goes back to any of them). The references' arrays
+        are views of one block per channel: read them, do not write them.
+        """
+        ts = np.array(times, dtype=float).reshape(-1)
+        outputs: dict[str, np.ndarray] = {}
+        states: dict[str, np.ndarray] = {}
+        for name, filt in self.filters.items():
+            outputs[name], states[name] = filt.run(self.schedules[name].at(ts), self.h)
+        names = list(outputs)
+        columns = [map(FilterOutput, out[:, 0], out[:, 1], out[:, 2])   # rows as views
+                   for out in outputs.values()]
+        if not columns:                                          # no scheduled task
+            return [{} for _ in range(ts.size)], states
+        refs = [dict(zip(names, row, strict=True)) for row in zip(*columns, strict=True)]
+        return refs, states
+
+    def restore(self, states: Mapping[str, np.ndarray]) -> None:
+        """Set every channel's filter state (3, n), e.g. one of :meth:`run`'s states."""
+        for name, filt in self.filters.items():
+            state = np.array(states[name], dtype=float)
+            if state.shape != (3, filt.size) or not np.all(np.isfinite(state)):
+                raise ReferenceError(f"states[{name}]", f"expected (3, {filt.size}) finite "
+                                     f"values, got shape {state.shape}")
+            filt.state = state
 
     def step(self, t: float) -> dict[str, FilterOutput]:
         """References at time ``t`` [s]; then advance every filter by ``h`` toward ``r(t)``."""

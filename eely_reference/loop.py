@@ -6,9 +6,19 @@ on every step. The references depend on time alone, so they may go out ``lead`` 
 ahead: tick k brings those of steps k + 1 .. k + lead not out yet (the first tick also its
 own), and the controller has them before it needs them. None is produced past the
 scenario's last step.
+
+With ``batch`` > 1 the generator runs ``batch`` steps ahead in one call per channel
+(:meth:`ReferenceGenerator.run`) and the ticker hands them out stamp by stamp: the same
+references, bit for bit, for a fraction of the calls (the in-process runner's choice). A
+tick that skips stamps finds the generator where it would have been without the batch: the
+filters are put back to their states before the first unused reference.
 """
 
 from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
 
 from eely_model.scenario import Scenario, seconds
 from eely_reference.errors import ReferenceError
@@ -17,6 +27,8 @@ from eely_reference.generator import ReferenceGenerator
 
 MAX_LEAD = 1000
 """Largest lead [steps]."""
+MAX_BATCH = 4096
+"""Largest batch [steps]."""
 KEEP_STEPS = 4
 """References produced are held this many steps behind the last tick, to answer repeats."""
 
@@ -30,12 +42,17 @@ class ReferenceTicker:
     h_ns : step [ns].
     steps : number of steps of the run (references for stamps ``0 .. (steps - 1) h``).
     lead : steps ahead, in [0, :data:`MAX_LEAD`].
+    batch : steps the generator runs per call, in [1, :data:`MAX_BATCH`] (module docstring).
     """
 
     def __init__(self, generator: ReferenceGenerator, h_ns: int, steps: int,
-                 lead: int = 0) -> None:
+                 lead: int = 0, batch: int = 1) -> None:
         if not isinstance(lead, int) or isinstance(lead, bool) or not 0 <= lead <= MAX_LEAD:
             raise ReferenceError("lead", f"must be an integer in [0, {MAX_LEAD}], got {lead!r}")
+        if (not isinstance(batch, int) or isinstance(batch, bool)
+                or not 1 <= batch <= MAX_BATCH):
+            raise ReferenceError("batch", f"must be an integer in [1, {MAX_BATCH}], got "
+                                 f"{batch!r}")
         if h_ns <= 0 or steps < 1:
             raise ReferenceError("steps", f"need h > 0 and at least one step, got h = {h_ns} "
                                  f"ns, {steps} steps")
@@ -43,6 +60,11 @@ class ReferenceTicker:
         self.h_ns = int(h_ns)
         self.end_ns = int(steps) * self.h_ns
         self.lead = lead
+        self.batch = batch
+        self._ahead: deque[tuple[int, dict[str, FilterOutput], int]] = deque()
+        """Produced, not handed out yet: ``(stamp, references, k)``, with ``_states[.][k]``
+        the filter states before the reference."""
+        self._states: dict[str, np.ndarray] = {}
         self.next_ns: int | None = None
         """The next stamp to produce (None before the first tick)."""
         self.last_tick: int | None = None
@@ -50,9 +72,9 @@ class ReferenceTicker:
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, generator: ReferenceGenerator,
-                      lead: int = 0) -> ReferenceTicker:
+                      lead: int = 0, batch: int = 1) -> ReferenceTicker:
         """The ticker of a scenario's step and duration."""
-        return cls(generator, scenario.step_ns, scenario.steps, lead)
+        return cls(generator, scenario.step_ns, scenario.steps, lead, batch)
 
     def reset(self) -> None:
         """Back to the start (the generator too)."""
@@ -60,6 +82,7 @@ class ReferenceTicker:
         self.next_ns = None
         self.last_tick = None
         self._recent.clear()
+        self._ahead.clear()
 
     def tick(self, stamp_ns: int) -> list[tuple[int, dict[str, FilterOutput]]]:
         """References brought by the tick stamped ``stamp_ns``: ``[(stamp, refs), ...]``.
@@ -86,7 +109,7 @@ class ReferenceTicker:
             nxt = stamp_ns
         out = []
         while nxt <= upto:
-            refs = self.generator.step(seconds(nxt))
+            refs = self._produce(nxt)
             out.append((nxt, refs))
             self._recent[nxt] = refs
             nxt += self.h_ns
@@ -97,3 +120,19 @@ class ReferenceTicker:
             while recent and (first := next(iter(recent))) < oldest:
                 del recent[first]
         return out
+
+    def _produce(self, stamp_ns: int) -> dict[str, FilterOutput]:
+        """The references of ``stamp_ns``, the generator advanced past them."""
+        if self.batch == 1:
+            return self.generator.step(seconds(stamp_ns))
+        ahead = self._ahead
+        if ahead and ahead[0][0] != stamp_ns:      # stamps skipped: back to before them
+            k = ahead[0][2]
+            self.generator.restore({name: st[k] for name, st in self._states.items()})
+            ahead.clear()
+        if not ahead:
+            last = min(stamp_ns + (self.batch - 1) * self.h_ns, self.end_ns - self.h_ns)
+            stamps = range(stamp_ns, max(last, stamp_ns) + 1, self.h_ns)
+            refs, self._states = self.generator.run([seconds(s) for s in stamps])
+            ahead.extend(zip(stamps, refs, range(len(refs)), strict=True))
+        return ahead.popleft()[1]

@@ -43,6 +43,8 @@ class SetpointSchedule:
             values.append(v.copy())
         self.times = tuple(times)      # for bisect: 0.1 us a lookup, np.searchsorted 1.6 us
         self.values = values
+        self._table = np.vstack([self.initial, *values])    # row k: r after k switches
+        self._times = np.array(times, dtype=float)
 
     @property
     def size(self) -> int:
@@ -53,3 +55,8 @@ class SetpointSchedule:
         """``r(t)`` (n,) at time ``t`` [s]."""
         k = bisect.bisect_right(self.times, t)        # = np.searchsorted(times, t, "right")
         return self.initial if k == 0 else self.values[k - 1]
+
+    def at(self, times: np.ndarray) -> np.ndarray:
+        """``r(t)`` at each of ``times`` [s], (N, n): row k equal to ``self(times[k])``."""
+        k = np.searchsorted(self._times, np.asarray(times, dtype=float), side="right")
+        return self._table[k]

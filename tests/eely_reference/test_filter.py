@@ -63,6 +63,41 @@ def test_output_and_advance_in_one_call_equal_output_then_advance():
     assert np.ptp(one.state[2]) > 0.0                 # the filter moved
 
 
+def test_run_of_many_steps_equals_as_many_single_calls():
+    """:meth:`ThirdOrderFilter.run` (the batched ticker's call): every output and state bit
+    for bit those of the step-by-step calls, across set-point switches."""
+    rng = np.random.default_rng(11)
+    omega = np.array([0.15, 0.4, 0.75, 1.0])
+    batch = ThirdOrderFilter(omega, np.array([0.1, -0.2, 0.3, 0.0]))
+    single = ThirdOrderFilter(omega, np.array([0.1, -0.2, 0.3, 0.0]))
+    setpoints = np.repeat(rng.normal(size=(6, 4)), 250, axis=0)      # (1500, 4)
+    for chunk in (setpoints[:1], setpoints[1:700], setpoints[700:]):
+        start = batch.state.copy()
+        outputs, states = batch.run(chunk, 0.002)
+        assert outputs.shape == (len(chunk), 3, 4) and states.shape == (len(chunk) + 1, 3, 4)
+        assert np.array_equal(states[0], start)
+        for k, r in enumerate(chunk):
+            assert np.array_equal(states[k], single.state)
+            want = single.output_and_advance(r, 0.002)
+            for row, w in zip(outputs[k], want, strict=True):
+                assert np.array_equal(row, w)
+        assert np.array_equal(batch.state, single.state)
+        assert np.array_equal(states[-1], single.state)
+    assert np.ptp(single.state[2]) > 0.0                # the filter moved
+
+
+def test_schedule_at_many_times_equals_the_single_lookups():
+    sched = SetpointSchedule([0.0, 1.0], [(0.0, [1.0, 2.0]), (10.0, [3.0, 4.0]),
+                                          (20.0, [5.0, 6.0])])
+    late = SetpointSchedule([7.0], [(5.0, [8.0])])
+    times = np.array([0.0, 1e-9, 4.999, 5.0, 9.999, 10.0, 19.0, 20.0, 1e9])
+    for s in (sched, late):
+        got = s.at(times)
+        assert got.shape == (times.size, s.size)
+        for t, row in zip(times, got, strict=True):
+            assert np.array_equal(row, s(float(t)))
+
+
 def test_filter_starts_at_rest_and_settles():
     f = ThirdOrderFilter(np.array([0.5, 0.5]), np.array([1.0, -1.0]))
     out = f.output()
@@ -118,3 +153,22 @@ def test_generator_outputs_then_advances():
     assert np.all(second["joints"].accel > 0.0)
     gen.reset()
     np.testing.assert_array_equal(gen.step(0.0)["joints"].value, np.zeros(8))
+
+
+def test_generator_run_restore_and_no_channel():
+    """:meth:`ReferenceGenerator.run` then :meth:`restore` to its state before a step: the
+    step again gives the same references; a generator without channels runs to empty
+    references; a state of the wrong shape is named."""
+    gen = ReferenceGenerator({"joints": SetpointSchedule(np.zeros(8), [(0.0, np.ones(8))])},
+                             ReferenceParameters(), 0.002)
+    refs, states = gen.run([0.0, 0.002, 0.004])
+    assert states["joints"].shape == (4, 3, 8)
+    gen.restore({"joints": states["joints"][1]})
+    again = gen.step(0.002)["joints"]
+    for a, b in zip(again, refs[1]["joints"], strict=True):
+        assert np.array_equal(a, b)
+    assert np.array_equal(gen.filters["joints"].state, states["joints"][2])
+    with pytest.raises(ReferenceError, match=r"states\[joints\]: expected \(3, 8\)"):
+        gen.restore({"joints": np.zeros((3, 7))})
+    empty = ReferenceGenerator({}, ReferenceParameters(), 0.002)
+    assert empty.run([0.0, 0.002]) == ([{}, {}], {})

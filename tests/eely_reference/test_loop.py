@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from eely_model.scenario import load_scenario
-from eely_reference import ReferenceError, ReferenceGenerator
+from eely_reference import (
+    ReferenceError,
+    ReferenceGenerator,
+    ReferenceParameters,
+    SetpointSchedule,
+)
 from eely_reference.loop import ReferenceTicker
 
 
@@ -41,6 +46,39 @@ def test_lead_does_not_change_the_references():
             assert ref.accel.tobytes() == got_b[s][kind].accel.tobytes()
 
 
+def _equal_refs(a, b):
+    assert a.keys() == b.keys()
+    for kind in a:
+        for x, y in zip(a[kind], b[kind], strict=True):
+            assert x.tobytes() == y.tobytes()
+
+
+@pytest.mark.parametrize("batch", [2, 37, 4096])
+def test_a_batch_gives_the_same_references_bit_for_bit(batch):
+    """The in-process runner's batched generator: every tick brings what the step-by-step
+    ticker brings, through lead, repeated ticks, ticks that skip stamps (the filters are put
+    back) and the end of the run; then a reset starts both again."""
+    ticks = [0, 1, 2, 2, 3, 10, 11, 12, 12, 13, 60, 61, 62, 180, 181, 249, 250, 251]
+    def generator():
+        return ReferenceGenerator(
+            {"head": SetpointSchedule(np.zeros(6), [(0.0, np.arange(6.0)), (0.3, -np.ones(6))]),
+             "joints": SetpointSchedule(np.zeros(8), [(0.1, np.full(8, 0.5))])},
+            ReferenceParameters(), 0.002)
+
+    for lead in (0, 3):
+        single = ReferenceTicker(generator(), 2_000_000, 250, lead)
+        batched = ReferenceTicker(generator(), 2_000_000, 250, lead, batch)
+        for _ in range(2):
+            for k in ticks:
+                got = batched.tick(k * single.h_ns)
+                want = single.tick(k * single.h_ns)
+                assert [s for s, _ in got] == [s for s, _ in want]
+                for (_, a), (_, b) in zip(got, want, strict=True):
+                    _equal_refs(a, b)
+            single.reset()
+            batched.reset()
+
+
 def test_reset_starts_again_and_bad_lead_is_named():
     ticker = _ticker(lead=2)
     first = ticker.tick(0)
@@ -51,6 +89,9 @@ def test_reset_starts_again_and_bad_lead_is_named():
     for bad in (-1, 1001, 1.5, True):
         with pytest.raises(ReferenceError, match=r"lead: must be an integer in \[0, 1000\]"):
             _ticker(lead=bad)  # type: ignore[arg-type]
+    for bad in (0, 4097, 2.0, True):
+        with pytest.raises(ReferenceError, match=r"batch: must be an integer in \[1, 4096\]"):
+            ReferenceTicker(ticker.generator, ticker.h_ns, 5, 0, bad)  # type: ignore[arg-type]
 
 
 def test_a_repeated_tick_brings_the_same_references_again():
