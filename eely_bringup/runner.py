@@ -45,7 +45,7 @@ from eely_osf_controller import (
     task_specs,
 )
 from eely_osf_controller.loop import InputSync, SupervisorLoop, active_mask
-from eely_reference import ReferenceGenerator
+from eely_reference import FilterOutput, ReferenceGenerator
 from eely_reference.loop import ReferenceTicker
 from eely_sim_node import Plant
 from eely_sim_node.lockstep import LockstepPlant
@@ -231,6 +231,9 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     batch = None if bag is None else _step_batch(
         bag, msg, [topic for _, topic in recorded_refs], world, sup is not None)
     shares = dict.fromkeys(PARTS, 0.0)
+    # the switched supervisor and a sliding-mode law: evaluation, supervisor and control
+    # step in one call (bit for bit the three; the supervisor's time is then the controller's)
+    fused = sup if sup is not None and ctrl.fuses_with(sup.supervisor) else None
     clock = time.perf_counter
     t_start = clock()
     result = RunResult(0, 0.0, shares)
@@ -240,25 +243,40 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
             t0 = clock()
             s = loop.sample()
             st = s.stamp_ns
-            for stamp, refs in ticker.tick(st):
-                for kind, ref in refs.items():
-                    sync.add_reference(kind, stamp, ref)
-            t1 = clock()
-            ev = ctrl.evaluate(s.x, s.t)        # one evaluation, shared with the supervisor
-            sync.add_state(st, s.x, ev)
-            t1b = clock()
-            so = None
-            if sup is not None:
-                so = sup.step(s.x[lay.q], s.x[lay.q_dot], (ev.sigma, ev.J_sigma[6:]))
-                sync.add_supervisor(st, so.mode, so.reference, so.activation)
-            t2 = clock()
-            inp = sync.take(st)
-            if inp is None:                    # pragma: no cover - every input was added
-                raise RunError(f"the controller's inputs of t = {s.t:.3f} s are incomplete")
-            out = ctrl.step(st, inp.x, inp.references, active_mask(objs.task_specs, inp.mode),
-                            inp.evaluation, t=s.t,
-                            activation=inp.activation if ctrl.smooth else None)
-            t3 = clock()
+            if fused is not None:
+                now = None
+                for stamp, refs in ticker.tick(st):
+                    if stamp == st:
+                        now = refs
+                if now is None:                # pragma: no cover - lead 0: the tick's own
+                    raise RunError(f"no reference for t = {s.t:.3f} s")
+                t1 = t1b = t2 = clock()
+                out, so = ctrl.supervised_step(st, s.x, now, fused.supervisor, fused.first,
+                                               t=s.t)
+                fused.first = False
+                references = now
+                t3 = clock()
+            else:
+                for stamp, refs in ticker.tick(st):
+                    for kind, ref in refs.items():
+                        sync.add_reference(kind, stamp, ref)
+                t1 = clock()
+                ev = ctrl.evaluate(s.x, s.t)        # one evaluation, shared with the supervisor
+                sync.add_state(st, s.x, ev)
+                t1b = clock()
+                so = None
+                if sup is not None:
+                    so = sup.step(s.x[lay.q], s.x[lay.q_dot], (ev.sigma, ev.J_sigma[6:]))
+                    sync.add_supervisor(st, so.mode, so.reference, so.activation)
+                t2 = clock()
+                inp = sync.take(st)
+                if inp is None:                    # pragma: no cover - every input was added
+                    raise RunError(f"the controller's inputs of t = {s.t:.3f} s are incomplete")
+                out = ctrl.step(st, inp.x, inp.references,
+                                active_mask(objs.task_specs, inp.mode), inp.evaluation, t=s.t,
+                                activation=inp.activation if ctrl.smooth else None)
+                references = inp.references
+                t3 = clock()
             if batch is not None and k % every == 0:
                 p_h, q_h = model.head_pose_of_state(s.truth)
                 msg.put_odometry(batch[T.ODOMETRY], s.x)
@@ -268,7 +286,7 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                     msg.put_odometry(batch[T.GROUND_TRUTH_ODOMETRY], s.truth)
                     msg.put_joints(batch[T.GROUND_TRUTH_JOINTS], s.truth, plant.delivered[n_t:])
                 for kind, topic in recorded_refs:
-                    r = inp.references[kind]
+                    r = references[kind]
                     msg.put_reference(batch[topic], r.value, r.rate, r.accel)
                 if so is not None:                 # the set-based reference is in the status
                     msg.put_supervisor(batch[T.SUPERVISOR_STATUS], so.mode, so.setpoint,
@@ -376,7 +394,8 @@ def warm_kernels(part: str) -> float:
     and ``"loop"`` in the other, they share the work:
 
     - ``"controller"``: the controller's model evaluation, then the sliding-mode step
-      (STA and GSTA share it), in scenario III;
+      (STA and GSTA share it), then the in-process runner's supervised step that calls
+      both (about 40 s more of a core), in scenario III;
     - ``"loop"``: the plant's step and the head pose (perfect world and scenario IV's),
       the actuation index, the reference filter and the supervisor's step, none of which
       needs the controller's kernels.
@@ -398,7 +417,12 @@ def warm_kernels(part: str) -> float:
     scenario = load_scenario("III")
     if part == "controller":             # build_run would compute the actuation index
         ctrl = OSFController.from_scenario(scenario, "gsta", load_gains())
-        ctrl.warm_up(initial_state(ctrl.model, scenario))
+        x0 = initial_state(ctrl.model, scenario)
+        ctrl.warm_up(x0)
+        sup = SetBasedSupervisor.from_scenario(scenario, 0.5)     # a throwaway one
+        head = FilterOutput(np.zeros(6), np.zeros(6), np.zeros(6))
+        ctrl.supervised_step(0, x0, {"head": head}, sup, True)   # the in-process step
+        ctrl.reset()
     else:
         objs = build_run(scenario, "gsta", load_gains())    # the actuation index, at sigma0
         for plant in (objs.plant, Plant.from_scenario(load_scenario("IV"))):

@@ -426,6 +426,14 @@ class EelyModel:
         """``u`` as a contiguous float (n_u,) array; :class:`StateError` if not finite."""
         return self._vec(u, self.n_inputs, "u")
 
+    def current_arrays(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The current ``(v_c, v_c_dot)`` at ``t`` [s] as (3,) float arrays [m/s, m/s^2].
+
+        What :meth:`evaluate` hands its kernel (for a constant current, the same arrays on
+        every call): for a caller that calls the evaluation from its own kernel.
+        """
+        return self._current(t)
+
     def _current(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         if self._still is not None:          # a constant current: the same arrays every call
             return self._still

@@ -29,6 +29,7 @@ from eely_osf_controller.fused import (
     LAW_CODES,
     sliding_mode_step,
     stacked_terms_and_model,
+    supervised_sliding_step,
     torque_and_allocation,
 )
 from eely_osf_controller.gains import Gains
@@ -38,6 +39,12 @@ from eely_osf_controller.operational_space import (
     compose_torque_parts,
     operational_space,
     sum_parts,
+)
+from eely_osf_controller.supervisor import (
+    MODE_ACTIVE,
+    MODE_FREE,
+    SetBasedSupervisor,
+    SupervisorOutput,
 )
 from eely_osf_controller.tasks import (
     TaskSpec,
@@ -245,13 +252,7 @@ class OSFController:
             torque and projector are blended with A and ``active`` is not used for it;
             None: the switch (``active`` decides).
         """
-        if self._last_ns is None:
-            dt = self.period
-        else:
-            if stamp_ns <= self._last_ns:
-                raise ControllerError(f"stamp: must increase strictly, got {stamp_ns} ns "
-                                      f"after {self._last_ns} ns")
-            dt = seconds(stamp_ns - self._last_ns)
+        dt = self._dt(stamp_ns)
         time_s = seconds(stamp_ns) if t is None else t
         ev = evaluation if evaluation is not None else self.evaluate(x, time_s)
         flags = tuple(map(bool, active)) if active is not None else self._all_on
@@ -306,6 +307,88 @@ class OSFController:
         res = alloc.allocate(ev.B, tau, parts if alloc.needs_parts else None, force_map)
         self._last_ns = stamp_ns
         return ControlOutput(res.u, tau, e_all, e_dot_all, flags, ev.sigma, sigma_dot, res)
+
+    def _dt(self, stamp_ns: int) -> float:
+        """``dt`` [s] of a step stamped ``stamp_ns`` (the period on the first)."""
+        if self._last_ns is None:
+            return self.period
+        if stamp_ns <= self._last_ns:
+            raise ControllerError(f"stamp: must increase strictly, got {stamp_ns} ns "
+                                  f"after {self._last_ns} ns")
+        return seconds(stamp_ns - self._last_ns)
+
+    def fuses_with(self, supervisor: SetBasedSupervisor) -> bool:
+        """Whether :meth:`supervised_step` can drive this controller with ``supervisor``.
+
+        The sliding-mode laws on the compiled path (:attr:`fused`), the set-based task
+        switched (not blended) by a supervisor that switches.
+        """
+        return (self.fused and self.law_name in LAW_CODES and not self.smooth
+                and not supervisor.smooth and self._set_based is not None)
+
+    def supervised_step(self, stamp_ns: int, x: np.ndarray,
+                        references: Mapping[str, FilterOutput],
+                        supervisor: SetBasedSupervisor, restart: bool,
+                        t: float | None = None) -> tuple[ControlOutput, SupervisorOutput]:
+        """The supervisor's step, then :meth:`step`, at the state ``x``, in one call.
+
+        Equal bit for bit to :meth:`evaluate`, :meth:`SupervisorLoop.step
+        <eely_osf_controller.loop.SupervisorLoop.step>` (``restart``: its first step, the
+        filter started at this sigma) and :meth:`step` with the supervisor's mode and
+        reference, in that order, as the in-process runner called them and the nodes do
+        (:func:`.fused.supervised_sliding_step`); ``supervisor`` is advanced as its own
+        step advances it. Only where :meth:`fuses_with` holds.
+
+        Parameters
+        ----------
+        references : the scheduled tasks' references (the sigma reference comes from the
+            supervisor). Other parameters as :meth:`step`'s.
+        """
+        if not self.fuses_with(supervisor):
+            raise ControllerError("supervised_step: needs a sliding-mode law on the compiled "
+                                  "path and a switched set-based task")
+        dt = self._dt(stamp_ns)
+        model = self.model
+        xs = model.checked_state(x)
+        v_c, v_c_dot = model.current_arrays(seconds(stamp_ns) if t is None else t)
+        for task in self.tasks:
+            if task.kind not in references and not task.set_based:
+                raise ControllerError(f"references: no reference for the {task.kind} task")
+        head = references.get("head")
+        joints = references.get("joints")
+        hv, hr, ha = (head.value, head.rate, head.accel) if head is not None else _NO_REF
+        jv, jr, ja = (joints.value, joints.rate, joints.accel) if joints is not None else _NO_REF
+        off = tuple(not t.set_based for t in self.tasks)
+        pattern_off, rows, splits, k_dis = ((1, _NO_ROWS, _NO_ROWS, _EMPTY) if not any(off)
+                                            else (2, *self._pattern(off)))
+        st = self.law.state
+        g = self.law.gains
+        if self.law_name == "sta":
+            gains = (g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"])
+            s0, s1 = st["alpha"], st["v"]
+        else:
+            gains = (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY)
+            s0, s1 = st["z"], _EMPTY
+        filt = supervisor.filter
+        alloc = self.allocator
+        floats, ints = model.packed
+        (u, tau, e, e_dot, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
+         sigma_rate, ref) = supervised_sliding_step(
+            floats, ints, xs, v_c, v_c_dot, bool(restart), filt.state, filt.omega, filt.lam,
+            filt.delta, supervisor.h, supervisor.sigma_min, supervisor.sigma_max,
+            self._kinds, self.offsets, hv, hr, ha, jv, jr, ja, LAW_CODES[self.law_name],
+            gains[0], gains[1], gains[2], gains[3], gains[4], s0, s1, dt, pattern_off, rows,
+            splits, k_dis, self.k_dis, alloc.damping, alloc.threshold, alloc.lower,
+            alloc.upper, alloc.no_map(model.n_zeta))
+        self._last_ns = stamp_ns
+        supervisor.mode = MODE_FREE if free else MODE_ACTIVE
+        flags = off if free else self._all_on
+        result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
+                                  1.0)
+        reference = FilterOutput(ref[0:1], ref[1:2], ref[2:3])
+        return (ControlOutput(u, tau, e, e_dot, flags, sigma, sigma_dot, result),
+                SupervisorOutput(supervisor.mode, setpoint, reference, sigma, sigma_rate,
+                                 0.0 if free else 1.0))
 
     def _fused_step(self, stamp_ns: int, x: np.ndarray, references: Mapping[str, FilterOutput],
                     flags: tuple[bool, ...], ev: ModelEvaluation, dt: float) -> ControlOutput:

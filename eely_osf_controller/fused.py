@@ -11,6 +11,12 @@ the step's general path, so their results are the general path's bit for bit (te
 compare them step by step); the general path stays for the smooth activation and the
 adaptive and constrained allocations.
 
+:func:`supervised_sliding_step` is the in-process runner's whole controller side of a
+step in one call: the controller model's evaluation, the set-based supervisor's switch and
+reference filter, then :func:`sliding_mode_step`, the same kernels on the same values as the
+three calls the nodes make (:meth:`OSFController.supervised_step
+<eely_osf_controller.controller.OSFController.supervised_step>`).
+
 Task kinds are coded :data:`KIND_CODES`; laws :data:`LAW_CODES`.
 """
 
@@ -18,7 +24,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from eely_model.arrays import unpack_kernel_model
+from eely_model.evaluation import evaluate_all
 from eely_model.jit import kernel
+from eely_model.layout import POSE_SIZE, TWIST_SIZE
+from eely_model.linalg import dot
 from eely_osf_controller.allocation import allocation_report, unconstrained
 from eely_osf_controller.laws import gsta_force, sta_force
 from eely_osf_controller.operational_space import (
@@ -27,6 +37,7 @@ from eely_osf_controller.operational_space import (
     sum_parts,
 )
 from eely_osf_controller.tasks import head_task_terms
+from eely_reference.filter import filter_output_and_step
 from eely_reference.orientation import orientation_reference
 
 KIND_CODES = {"head": 0, "joints": 1, "sigma": 2}
@@ -188,3 +199,80 @@ def sliding_mode_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
         jac, offsets, f, zeta, mass, pattern, none, none, rows_on,
         splits_on, k_dis_on, k_dis_all, b, damping, threshold, lower, upper, no_map)
     return u, tau, e_all, e_dot_all, residual, n_sat, inside, js_zeta
+
+
+@kernel
+def supervised_sliding_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
+                            v_c: np.ndarray, v_c_dot: np.ndarray, restart: bool,
+                            sup_state: np.ndarray, sup_omega: np.ndarray, sup_lam: float,
+                            sup_delta: float, sup_h: float, sigma_min: float,
+                            sigma_max: float, kinds: np.ndarray, offsets: np.ndarray,
+                            head_v: np.ndarray, head_r: np.ndarray, head_a: np.ndarray,
+                            joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray,
+                            law: int, g0: np.ndarray, g1: np.ndarray, g2: np.ndarray,
+                            g3: np.ndarray, g4: np.ndarray, st0: np.ndarray, st1: np.ndarray,
+                            dt: float, pattern_off: int, rows_off: np.ndarray,
+                            splits_off: np.ndarray, k_dis_off: np.ndarray,
+                            k_dis_all: np.ndarray, damping: float, threshold: float,
+                            lower: np.ndarray, upper: np.ndarray, no_map: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float,
+                                       int, bool, float, float, bool, float, float,
+                                       np.ndarray]:
+    """One step of the controller side with a switched set-based task, in one call.
+
+    ``(u, tau, e, e_dot, residual, saturated, inside, sigma_dot, sigma, free, setpoint,
+    sigma_rate, reference)``: :func:`sliding_mode_step`'s results, then the supervisor's
+    (``free``: the extended tangent cone holds, mode 1; ``sigma_rate = (d sigma/dq) q_dot``
+    [5.14]; ``reference`` (3,) the sigma reference's value, rate and acceleration).
+
+    Parameters
+    ----------
+    floats, ints : the controller model, packed. x : (n_x,) measured state.
+    v_c, v_c_dot : (3,) the controller model's current and its rate [m/s, m/s^2].
+    restart : the supervisor's first step: its filter starts at rest at this sigma.
+    sup_state : (3, 1) the sigma filter's state, advanced in place; ``sup_omega``,
+        ``sup_lam``, ``sup_delta``, ``sup_h`` its constants and step.
+    sigma_min, sigma_max : the feasible set's bounds.
+    pattern_off, rows_off, splits_off, k_dis_off : the active pattern while the set-based
+        task is off (mode 1; in mode 2 every task is on).
+    The other parameters as :func:`sliding_mode_step`'s (the sigma task's ``h`` always
+    takes ``J_sigma_dot zeta``, as there).
+    """
+    n_q = ints[0] - 1
+    m, _, _, _, b, sigma, j_sigma, j_sigma_dot, j_h, j_h_dot, t_h, r_h = evaluate_all(
+        unpack_kernel_model(floats, ints), x, v_c, v_c_dot, False)
+    z0 = POSE_SIZE + n_q
+    q = x[POSE_SIZE:z0]
+    zeta = x[z0:]
+    qd = x[z0 + TWIST_SIZE:]
+    # the supervisor: SupervisorLoop.step, then SetBasedSupervisor.step with the switch
+    if restart:                              # the filter starts at the first measured sigma
+        sup_state[:, :] = 0.0
+        sup_state[0, 0] = sigma
+        sup_state[1, 0] = sigma
+    sigma_rate = dot(j_sigma[6:], qd)                                      # [5.14]
+    if sigma_min < sigma < sigma_max:        # the extended tangent cone (SPEC 6)
+        free = True
+    elif sigma <= sigma_min:
+        free = sigma_rate >= 0.0
+    else:
+        free = sigma_rate <= 0.0
+    edge = sigma_min if sigma <= sigma_min else sigma_max
+    setpoint = sigma if free else edge
+    r = np.empty(1)
+    r[0] = setpoint
+    value, rate, accel, advanced = filter_output_and_step(sup_state, r, sup_omega, sup_lam,
+                                                          sup_delta, sup_h)
+    sup_state[:, :] = advanced
+    pattern = pattern_off if free else 0
+    u, tau, e_all, e_dot_all, residual, n_sat, inside, sigma_dot = sliding_mode_step(
+        kinds, offsets, zeta, q, qd, t_h, r_h, j_h, j_h_dot, sigma, j_sigma, j_sigma_dot,
+        True, head_v, head_r, head_a, joint_v, joint_r, joint_a, value[0], rate[0], accel[0],
+        law, g0, g1, g2, g3, g4, st0, st1, dt, m, pattern, rows_off, splits_off, k_dis_off,
+        k_dis_all, b, damping, threshold, lower, upper, no_map)
+    reference = np.empty(3)
+    reference[0] = value[0]
+    reference[1] = rate[0]
+    reference[2] = accel[0]
+    return (u, tau, e_all, e_dot_all, residual, n_sat, inside, sigma_dot, sigma, free,
+            setpoint, sigma_rate, reference)

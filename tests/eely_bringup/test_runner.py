@@ -37,13 +37,15 @@ def _warmed(part):
                "index": evaluation.index_and_gradient_packed,
                "plant": integrators.plant_step_packed,
                "sliding_mode": fused.sliding_mode_step,
-               "reference": reference_filter.filter_output_and_step}
+               "supervised": fused.supervised_sliding_step,
+               "reference": reference_filter.filter_run}
     return {name for name, k in kernels.items() if k.signatures}
 
 
 def test_the_two_warm_up_shares_split_the_kernels_between_them():
     """Each share touches only its own kernels (so two processes compile each once), and
-    together they cover the four that take nearly all of the compile."""
+    together they cover the six that take nearly all of the compile (the supervisor's
+    filter step, a small one, is compiled in both: the supervised step calls it)."""
     from eely_bringup.runner import warm_kernels
 
     got = {}
@@ -51,7 +53,7 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
         with ProcessPoolExecutor(max_workers=1,
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             got[part] = pool.submit(_warmed, part).result()
-    assert got["controller"] == {"evaluation", "sliding_mode"}
+    assert got["controller"] == {"evaluation", "sliding_mode", "supervised"}
     assert got["loop"] == {"index", "plant", "reference"}
     with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
         warm_kernels("all")

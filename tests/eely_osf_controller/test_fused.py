@@ -7,6 +7,8 @@ from eely_bringup.runner import build_run, simulate
 from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
 from eely_osf_controller import load_gains
+from eely_osf_controller.errors import ControllerError
+from eely_osf_controller.supervisor import SetBasedSupervisor
 
 SWITCHING = {"tasks.0.set_based.sigma_min": 0.27}
 """III with a bound it meets at t = 12.5 s: the set-based task enters and leaves."""
@@ -27,7 +29,15 @@ def _outputs(scenario, law, fused, duration, **over):
         outs.append(out)
         return out
 
+    supervised = objs.controller.supervised_step
+
+    def recorded_supervised(*args, **kwargs):
+        out = supervised(*args, **kwargs)
+        outs.append(out[0])
+        return out
+
     objs.controller.step = recorded
+    objs.controller.supervised_step = recorded_supervised
     result = simulate(objs, None)
     assert result.status == "completed"
     return outs, objs
@@ -70,3 +80,74 @@ def test_the_fused_step_is_the_general_one_bit_for_bit(scenario, law, duration, 
 def test_the_general_path_serves_what_the_fused_step_does_not(law, over):
     objs = build_run(load_scenario("III", {"duration": 0.1, **over}), law, load_gains())
     assert not objs.controller.fused
+
+
+def _supervised_run(law, fuse, duration=14.0, **over):
+    """III run in-process with the supervised step (``fuse``) or the three calls."""
+    check_kernel_cache()
+    objs = build_run(load_scenario("III", {"duration": duration, **SWITCHING, **over}), law,
+                     load_gains())
+    ctrl, loop = objs.controller, objs.supervisor
+    assert ctrl.fuses_with(loop.supervisor) == (law != "pid" and not over)
+    if not fuse:
+        ctrl.fuses_with = lambda supervisor: False            # the runner's other path
+    outs, decisions = [], []
+    step, sup_step, supervised = ctrl.step, loop.step, ctrl.supervised_step
+
+    def recorded_step(*args, **kwargs):
+        outs.append(step(*args, **kwargs))
+        return outs[-1]
+
+    def recorded_sup(*args, **kwargs):
+        decisions.append(sup_step(*args, **kwargs))
+        return decisions[-1]
+
+    def recorded_supervised(*args, **kwargs):
+        out, decision = supervised(*args, **kwargs)
+        outs.append(out)
+        decisions.append(decision)
+        return out, decision
+
+    ctrl.step, loop.step, ctrl.supervised_step = recorded_step, recorded_sup, \
+        recorded_supervised
+    assert simulate(objs, None).status == "completed"
+    return outs, decisions, objs
+
+
+@pytest.mark.parametrize("law", ["gsta", "sta"])
+def test_the_supervised_step_is_the_three_calls_bit_for_bit(law):
+    """The in-process runner's one call (evaluation, supervisor, control step) against the
+    evaluation, the supervisor loop and the control step called in turn, as the nodes do:
+    every output and decision, and the states left behind, bit for bit, through both modes
+    and the filter's restart at the first sigma."""
+    fused_out, fused_dec, a = _supervised_run(law, True)
+    plain_out, plain_dec, b = _supervised_run(law, False)
+    _same(fused_out, plain_out)
+    assert len(fused_dec) == len(plain_dec) == len(fused_out)
+    for k, (x, y) in enumerate(zip(fused_dec, plain_dec, strict=True)):
+        assert (x.mode, x.setpoint, x.sigma, x.sigma_dot, x.activation) == \
+            (y.mode, y.setpoint, y.sigma, y.sigma_dot, y.activation), k
+        for got, want in zip(x.reference, y.reference, strict=True):
+            assert got.shape == want.shape == (1,) and np.array_equal(got, want), k
+    assert {d.mode for d in fused_dec} == {1, 2}               # both modes were met
+    assert a.plant.x.tobytes() == b.plant.x.tobytes()
+    assert a.supervisor.supervisor.filter.state.tobytes() == \
+        b.supervisor.supervisor.filter.state.tobytes()
+    assert a.supervisor.supervisor.mode == b.supervisor.supervisor.mode
+    for name, value in a.controller.law.state.items():
+        assert value.tobytes() == b.controller.law.state[name].tobytes()
+
+
+def test_the_supervised_step_serves_only_a_switched_sliding_mode_run():
+    """PID (numpy between its calls) and the smooth activation keep the three calls; asked
+    anyway, the supervised step says why it cannot."""
+    for law, over in (("pid", {}), ("gsta", {"tasks.0.set_based.activation": "smooth"})):
+        objs = build_run(load_scenario("III", {"duration": 0.1, **over}), law, load_gains())
+        sup = objs.supervisor.supervisor
+        assert not objs.controller.fuses_with(sup)
+        with pytest.raises(ControllerError, match="supervised_step: needs a sliding-mode law"):
+            objs.controller.supervised_step(0, objs.plant.x, {}, sup, True)
+    objs = build_run(load_scenario("III", {"duration": 0.1}), "gsta", load_gains())
+    smooth = SetBasedSupervisor(0.1, 0.3, 0.002, activation="smooth")
+    assert objs.controller.fuses_with(objs.supervisor.supervisor)
+    assert not objs.controller.fuses_with(smooth)
