@@ -212,7 +212,11 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
 
     The loop objects are those the nodes drive: the lockstep plant (step gating,
     divergence), the reference ticker, the supervisor loop and the controller's input
-    pairing, in the graph's order.
+    pairing, in the graph's order. Two calls are fused, bit for bit the separate ones:
+    the ticker's generator runs :data:`REFERENCE_BATCH` steps per call, and with a
+    sliding-mode law and the switched supervisor the evaluation, the supervisor's step and
+    the control step are one call (:meth:`OSFController.supervised_step`; its time is
+    the controller's share, the supervisor's reads 0).
     """
     sc = objs.scenario
     n = sc.steps if steps is None else int(steps)
