@@ -5,7 +5,8 @@ Prints, measured in one run on this machine:
 * the real-time factor (simulated s per wall s) without writing a bag (target >= 40, issue
   15; >= 10 before it) and with every topic recorded at every step (target >= 25; >= 5
   before);
-* the time share of plant, controller (model evaluation included), supervisor, reference
+* the time share of plant, controller (model evaluation included), supervisor (0 when the
+  runner fuses its step into the controller's call: STA and GSTA with the switch), reference
   and recording, in microseconds per step, and recording's cost over the rest of the
   recorded run's step (one run's ratio: it survives the machine's drift);
 * the real-time factor of III with each law (PID, STA, GSTA; no bag, alternating runs of

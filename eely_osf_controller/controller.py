@@ -361,14 +361,7 @@ class OSFController:
         off = tuple(not t.set_based for t in self.tasks)
         pattern_off, rows, splits, k_dis = ((1, _NO_ROWS, _NO_ROWS, _EMPTY) if not any(off)
                                             else (2, *self._pattern(off)))
-        st = self.law.state
-        g = self.law.gains
-        if self.law_name == "sta":
-            gains = (g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"])
-            s0, s1 = st["alpha"], st["v"]
-        else:
-            gains = (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY)
-            s0, s1 = st["z"], _EMPTY
+        gains, s0, s1 = self._sliding_arguments()
         filt = supervisor.filter
         alloc = self.allocator
         floats, ints = model.packed
@@ -389,6 +382,19 @@ class OSFController:
         return (ControlOutput(u, tau, e, e_dot, flags, sigma, sigma_dot, result),
                 SupervisorOutput(supervisor.mode, setpoint, reference, sigma, sigma_rate,
                                  0.0 if free else 1.0))
+
+    def _sliding_arguments(self) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
+        """The sliding-mode law's gains ``g0 .. g4`` and states ``st0``, ``st1``.
+
+        As the compiled steps take them: STA alpha_m, eps1, omega1, lambda1, gamma1 and
+        alpha, v; GSTA k1, k2, beta and z.
+        """
+        st = self.law.state
+        g = self.law.gains
+        if self.law_name == "sta":
+            return ((g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"]),
+                    st["alpha"], st["v"])
+        return (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY), st["z"], _EMPTY
 
     def _fused_step(self, stamp_ns: int, x: np.ndarray, references: Mapping[str, FilterOutput],
                     flags: tuple[bool, ...], ev: ModelEvaluation, dt: float) -> ControlOutput:
@@ -435,14 +441,7 @@ class OSFController:
                 jac, self.offsets, force, zeta, ev.M, pattern, own, aug, rows, splits, k_dis,
                 *allocation)
         else:
-            st = self.law.state
-            g = self.law.gains
-            if self.law_name == "sta":
-                gains = (g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"])
-                s0, s1 = st["alpha"], st["v"]
-            else:
-                gains = (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY)
-                s0, s1 = st["z"], _EMPTY
+            gains, s0, s1 = self._sliding_arguments()
             u, tau, e, e_dot, residual, n_sat, inside, sigma_dot = sliding_mode_step(
                 *model, ev.J_sigma_dot, sig is not None, *refs, LAW_CODES[self.law_name],
                 gains[0], gains[1], gains[2], gains[3], gains[4], s0, s1, dt, ev.M, pattern,
