@@ -1,7 +1,8 @@
 """Closed-loop checks of issue 11: allocation options and the smooth activation, in-process.
 
 Each run drives the same pure objects as the node graph (``build_run`` + ``simulate``);
-the controller's outputs are observed step by step (its own step, wrapped). The runs are
+the controller's outputs are observed step by step (its own step, or the in-process
+supervised step that calls the evaluation, supervisor and step in one, wrapped). The runs are
 done once, two at a time (one per core, in spawned processes, as the full runs).
 """
 
@@ -44,8 +45,17 @@ def _run(scenario_id, law, overrides):
                     out.sigma))
         return out
 
+    supervised = ctrl.supervised_step
+
+    def observed_supervised(*args, **kw):         # the switch with a sliding-mode law
+        out, decision = supervised(*args, **kw)
+        rec.append((args[1][ctrl._layout.q].copy(), out.u.copy(), None, out.sigma))
+        return out, decision
+
     ctrl.step = observed
+    ctrl.supervised_step = observed_supervised
     result = simulate(objs, None)
+    assert len(rec) == result.steps                  # every step was observed
     q = np.array([r[0] for r in rec])
     u = np.array([r[1] for r in rec])
     act = np.array([np.nan if r[2] is None else r[2] for r in rec])
