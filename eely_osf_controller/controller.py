@@ -141,6 +141,8 @@ class OSFController:
         self._j_q = joint_jacobian(n_q)
         self._layout = model.layout
         self._all_on = (True,) * len(self.tasks)
+        self._set_based_off = tuple(not t.set_based for t in self.tasks)
+        """The active flags while the supervisor holds the set-based task off (mode 1)."""
         self._kinds = np.array([KIND_CODES[t.kind] for t in self.tasks], dtype=np.int64)
         self.fused = (law in LAW_CODES or law == "pid") and self.allocator.method == "dls" \
             and not self.allocator.adaptive
@@ -351,16 +353,9 @@ class OSFController:
         model = self.model
         xs = model.checked_state(x)
         v_c, v_c_dot = model.current_arrays(seconds(stamp_ns) if t is None else t)
-        for task in self.tasks:
-            if task.kind not in references and not task.set_based:
-                raise ControllerError(f"references: no reference for the {task.kind} task")
-        head = references.get("head")
-        joints = references.get("joints")
-        hv, hr, ha = (head.value, head.rate, head.accel) if head is not None else _NO_REF
-        jv, jr, ja = (joints.value, joints.rate, joints.accel) if joints is not None else _NO_REF
-        off = tuple(not t.set_based for t in self.tasks)
-        pattern_off, rows, splits, k_dis = ((1, _NO_ROWS, _NO_ROWS, _EMPTY) if not any(off)
-                                            else (2, *self._pattern(off)))
+        hv, hr, ha, jv, jr, ja = self._scheduled_references(references, supervised=True)
+        off = self._set_based_off
+        pattern_off, rows, splits, k_dis = self._switched_pattern(off)
         gains, s0, s1 = self._sliding_arguments()
         filt = supervisor.filter
         alloc = self.allocator
@@ -382,6 +377,36 @@ class OSFController:
         return (ControlOutput(u, tau, e, e_dot, flags, sigma, sigma_dot, result),
                 SupervisorOutput(supervisor.mode, setpoint, reference, sigma, sigma_rate,
                                  0.0 if free else 1.0))
+
+    def _scheduled_references(self, references: Mapping[str, FilterOutput], supervised: bool
+                              ) -> tuple[np.ndarray, ...]:
+        """The head's and joints' reference arrays as the compiled steps take them.
+
+        ``(head value, rate, accel, joints value, rate, accel)``, empty for a kind not in
+        the list, after checking that every task has its reference. ``supervised``: the
+        set-based task's reference comes from the supervisor, not from ``references``.
+        """
+        for task in self.tasks:
+            if task.kind not in references and not (supervised and task.set_based):
+                raise ControllerError(f"references: no reference for the {task.kind} task")
+        head = references.get("head")
+        joints = references.get("joints")
+        hv, hr, ha = (head.value, head.rate, head.accel) if head is not None else _NO_REF
+        jv, jr, ja = (joints.value, joints.rate, joints.accel) if joints is not None else _NO_REF
+        return hv, hr, ha, jv, jr, ja
+
+    def _switched_pattern(self, flags: tuple[bool, ...]
+                          ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """``(pattern, rows, splits, k_dis)`` of the compiled steps for the active ``flags``.
+
+        0 every task active, 1 none, 2 those of :meth:`_pattern` (the arrays are empty
+        for 0 and 1).
+        """
+        if all(flags):
+            return 0, _NO_ROWS, _NO_ROWS, _EMPTY
+        if not any(flags):
+            return 1, _NO_ROWS, _NO_ROWS, _EMPTY
+        return (2, *self._pattern(flags))
 
     def _sliding_arguments(self) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
         """The sliding-mode law's gains ``g0 .. g4`` and states ``st0``, ``st1``.
@@ -406,21 +431,9 @@ class OSFController:
         """
         lay = self._layout
         zeta = x[lay.zeta]
-        for task in self.tasks:
-            if task.kind not in references:
-                raise ControllerError(f"references: no reference for the {task.kind} task")
-        head = references.get("head")
-        joints = references.get("joints")
+        hv, hr, ha, jv, jr, ja = self._scheduled_references(references, supervised=False)
         sig = references.get("sigma")
-        if all(flags):
-            pattern, rows, splits, k_dis = 0, _NO_ROWS, _NO_ROWS, _EMPTY
-        elif not any(flags):
-            pattern, rows, splits, k_dis = 1, _NO_ROWS, _NO_ROWS, _EMPTY
-        else:
-            pattern = 2
-            rows, splits, k_dis = self._pattern(flags)
-        hv, hr, ha = (head.value, head.rate, head.accel) if head is not None else _NO_REF
-        jv, jr, ja = (joints.value, joints.rate, joints.accel) if joints is not None else _NO_REF
+        pattern, rows, splits, k_dis = self._switched_pattern(flags)
         sv, sr, sa = ((float(sig.value[0]), float(sig.rate[0]), float(sig.accel[0]))
                       if sig is not None else (0.0, 0.0, 0.0))
         model = (self._kinds, self.offsets, zeta, x[lay.q], x[lay.q_dot], ev.head_position,
