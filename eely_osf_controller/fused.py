@@ -36,6 +36,7 @@ from eely_osf_controller.operational_space import (
     operational_space,
     sum_parts,
 )
+from eely_osf_controller.supervisor import switch_decision
 from eely_osf_controller.tasks import head_task_terms
 from eely_reference.filter import filter_output_and_step
 from eely_reference.orientation import orientation_reference
@@ -251,13 +252,7 @@ def supervised_sliding_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
         sup_state[0, 0] = sigma
         sup_state[1, 0] = sigma
     sigma_rate = dot(j_sigma[6:], qd)                                      # [5.14]
-    if sigma_min < sigma < sigma_max:        # the extended tangent cone (SPEC 6)
-        free = True
-    elif sigma <= sigma_min:
-        free = sigma_rate >= 0.0
-    else:
-        free = sigma_rate <= 0.0
-    edge = sigma_min if sigma <= sigma_min else sigma_max
+    free, edge = switch_decision(sigma, sigma_rate, sigma_min, sigma_max)    # SPEC 6
     setpoint = sigma if free else edge
     r = np.empty(1)
     r[0] = setpoint

@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from eely_model.jit import kernel
 from eely_model.linalg import dot
 from eely_model.scenario import ACTIVATIONS, Scenario
 from eely_osf_controller.errors import GainsError
@@ -68,6 +69,7 @@ def index_rate(grad: np.ndarray, q_dot: np.ndarray) -> float:
     return dot(np.ascontiguousarray(grad, dtype=float), np.ascontiguousarray(q_dot, dtype=float))
 
 
+@kernel
 def in_extended_tangent_cone(value: float, rate: float, lower: float, upper: float) -> bool:
     """Whether ``(value, rate)`` lies in the extended tangent cone of ``[lower, upper]``.
 
@@ -80,6 +82,20 @@ def in_extended_tangent_cone(value: float, rate: float, lower: float, upper: flo
     if value <= lower:
         return rate >= 0.0
     return rate <= 0.0
+
+
+@kernel
+def switch_decision(value: float, rate: float, lower: float, upper: float
+                    ) -> tuple[bool, float]:
+    """``(free, edge)`` of the switch (SPEC 6).
+
+    ``free`` while :func:`in_extended_tangent_cone` holds; ``edge`` the bound the
+    set-point goes to when not (``lower`` at or below it, else ``upper``). One function
+    for the supervisor's step and the in-process runner's fused step
+    (:func:`eely_osf_controller.fused.supervised_sliding_step`).
+    """
+    free = in_extended_tangent_cone(value, rate, lower, upper)
+    return free, (lower if value <= lower else upper)
 
 
 class SupervisorOutput(NamedTuple):
@@ -172,9 +188,8 @@ class SetBasedSupervisor:
             lower_side = sigma - self.sigma_min <= self.sigma_max - sigma
             edge = (self.sigma_min + self.band if lower_side else self.sigma_max - self.band)
         else:
-            free = in_extended_tangent_cone(sigma, sigma_dot, self.sigma_min, self.sigma_max)
+            free, edge = switch_decision(sigma, sigma_dot, self.sigma_min, self.sigma_max)
             act = 0.0 if free else 1.0
-            edge = self.sigma_min if sigma <= self.sigma_min else self.sigma_max
         self.mode = MODE_FREE if free else MODE_ACTIVE
         setpoint = float(sigma) if free else edge
         ref = self.filter.output_and_advance(np.array([setpoint]), self.h)
