@@ -387,7 +387,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``eely`` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
-    check_kernel_cache()
+    if check_kernel_cache() and args.command == "sim":   # no cache yet: the first step waits
+        sys.stderr.write("eely: compiling the numerical kernels (the first run after an "
+                         "install or a change of them: a few minutes of a core; later runs "
+                         "load them in about a second)\n")
     try:
         if args.command == "model":
             sys.stdout.write(_model_report(args.params) + "\n")

@@ -43,6 +43,18 @@ def test_eely_sim_writes_a_run_directory(tmp_path, capsys):
     assert "already exists" in capsys.readouterr().err
 
 
+def test_eely_sim_says_when_it_compiles_the_kernels(tmp_path, capsys, monkeypatch):
+    """After an install (the kernel caches just dropped) the first step waits for the
+    compile: ``eely sim`` says so first; with the caches in place it says nothing."""
+    import eely_bringup.cli as cli
+
+    for fresh in (True, False):
+        monkeypatch.setattr(cli, "check_kernel_cache", lambda fresh=fresh: fresh)
+        assert main(["sim", "I.I", "--controller", "gsta", "--out", str(tmp_path / str(fresh)),
+                     "--duration", "0.1", "--no-plots"]) == 0
+        assert ("compiling the numerical kernels" in capsys.readouterr().err) is fresh
+
+
 def test_no_plots_writes_the_same_metrics_and_tables_without_the_figures(tmp_path, capsys):
     """``--no-plots`` (sim and report): no ``plots/`` and no figures in ``report.md``; the
     metrics and the tables are those of the run drawn with its figures."""
