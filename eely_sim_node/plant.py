@@ -28,12 +28,12 @@ from eely_model.scenario import NS_PER_S, Scenario, initial_state, seconds, step
 from eely_model.world import World
 from eely_sim_node.world import (
     Actuators,
+    SenseArgs,
     Sensors,
     WorldCurrent,
     WorldDraw,
     draw_parameters,
-    world_held_step,
-    world_plant_step,
+    world_step,
 )
 
 
@@ -126,6 +126,10 @@ class Plant:
         self.world = world
         still = np.tile(np.asarray(model.current(0.0)[0], dtype=float), (1, 3, 1))
         self._still_block = (still, np.zeros((1, 3, 3)), 0, 1.0)   # without a world current
+        n_x = model.n_state
+        # world_step's sensor arguments when the world has no sensors (sensing[0] = 0)
+        self._unsensed: SenseArgs = (np.zeros((1, n_x)), np.zeros((1, 4)), 0, 0, np.zeros((1, n_x)),
+                          np.zeros((1, n_x), dtype=np.int64), np.zeros(4, dtype=np.int64))
         self.reset()
 
     @classmethod
@@ -158,6 +162,7 @@ class Plant:
         self._stuck: dict[int, float] = {}
         self._held_key: tuple[int, ...] = ()
         self._held_arrays = (np.zeros(0, dtype=np.int64), np.zeros(0))
+        self._held_now = self._held_arrays           # what world_step holds: none yet
         if self.world is not None:
             self.world.actuators.reset()
             if self.world.sensors is not None:
@@ -184,21 +189,42 @@ class Plant:
         k = self.k
         act = w.actuators
         model = self.model
-        x0 = model.checked_state(self.x)
+        u = np.ascontiguousarray(u, dtype=float)
+        if u.shape != (model.n_inputs,):
+            model.checked_input(u)                            # raises, naming the shape
+        x0 = self.x
         if w.current is not None:
             v, dv, i, f = w.current.stage_block(k, float(x0[2]))      # x[0:3] = t_b
         else:
             v, dv, i, f = self._still_block
+        if act.due(k):                       # a thruster fails or a joint's brake holds
+            stuck = act.advance_faults(k)
+            if stuck:
+                self._held_now = self._held(stuck)
+        sensors = w.sensors
+        sensed: SenseArgs
+        if sensors is None:
+            sensed = self._unsensed
+        else:
+            if sensors.k != k:               # step k not read yet (no sample() before)
+                sensors.measure(k, x0)
+            sensed = sensors.step_args(k + 1)
+        lay = model.layout
         floats, ints = model.packed
-        args = (floats, ints, x0, model.checked_input(u), self.h, v, dv, i, f, act.identity,
-                *act.deliver_args(k))
-        stuck = act.stuck(k) if act.joint_faults else []
-        if not stuck:                        # the actuators, the water and the step: one call
-            self.x, self.delivered = world_plant_step(*args)
-        else:                                # the brake: the joint stays where it stopped
-            lay = model.layout
-            self.x, self.delivered = world_held_step(*args, *self._held(stuck), lay.q.start,
-                                                     lay.q_dot.start)
+        # the checks, the actuators, the water, the step and the sensors: one call
+        joints, q_held = self._held_now
+        errors, rotations, row, slot, history, rows, sensing = sensed
+        status, x, delivered, y = world_step(
+            floats, ints, x0, u, self.h, v, dv, i, f, act.table, act.setting, act.f, joints,
+            q_held, lay.q.start, lay.q_dot.start, errors, rotations, row, slot, history, rows,
+            sensing)
+        if status == 1:                      # nothing was stepped: say what is wrong
+            model.checked_state(x0)
+        if status == 2:
+            model.checked_input(u)
+        self.x, self.delivered = x, delivered
+        if sensors is not None:
+            sensors.given(k + 1, y)
         self.k += 1
 
     def _held(self, stuck: list[int]) -> tuple[np.ndarray, np.ndarray]:

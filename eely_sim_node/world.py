@@ -11,8 +11,9 @@ whatever the order in which they ask.
   instants, optionally scaled with depth.
 - :class:`Actuators`: saturation, exact first-order lag, rate limit, gains, faults.
 - :class:`Sensors`: ``y = x + b + n`` per channel, sample and hold, latency.
-- :func:`world_plant_step`, :func:`world_held_step`: the actuators, the water and the
-  plant's step (with the stuck joints held) in one compiled call, as the plant takes them.
+- :func:`world_step`: the checks of the state and the command, the actuators, the water,
+  the plant's step (with the stuck joints held) and the sensors' reading of the new state
+  in one compiled call, as the plant takes them.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import numpy as np
 from eely_model.integrators import STAGE_TIMES, held_plant_step_packed, plant_step_packed
 from eely_model.jit import kernel
 from eely_model.layout import StateLayout
+from eely_model.linalg import all_finite
 from eely_model.parameters import ActuatorLimits, HydroCoefficients, ModelParameters
 from eely_model.world import (
     SENSOR_CHANNELS,
@@ -38,6 +40,9 @@ from eely_model.world import (
 )
 
 STAGE_FRACTIONS = np.array(STAGE_TIMES)
+
+SenseArgs = tuple[np.ndarray, np.ndarray, int, int, np.ndarray, np.ndarray, np.ndarray]
+"""What :func:`world_step` reads the sensors with: :meth:`Sensors.step_args`."""
 """Stage instants of the plant's integrator as fractions of the step."""
 BLOCK = 4096
 """Steps per block of random numbers: block b of stream s is drawn from (seed, s, b) alone."""
@@ -367,6 +372,11 @@ class Actuators:
                              for f in m.faults if f.kind == "joint"]
         self.identity = (not m.saturation and not m.lag and not m.rate_limit
                          and not m.faults and bool(np.all(self.gain == 1.0)))
+        # deliver's flags and scalars packed for world_step (one array argument, not five)
+        self.setting = np.array([self.decay, self.max_change, float(m.saturation),
+                                 float(m.rate_limit), float(self.identity)])
+        self.fault_steps = sorted({step for step, *_ in self.thruster_faults}
+                                  | {step for step, _ in self.joint_faults})
         self.reset()
 
     def reset(self) -> None:
@@ -375,6 +385,10 @@ class Actuators:
         self.eta = np.ones(self.n_t)
         self.scale = self.gain.copy()
         self._next_fault = 0
+        # [u_min; u_max; scale (ones on the joints)], (3, n_u): deliver's arrays packed
+        self.table = np.stack([self.u_min, self.u_max,
+                               np.concatenate([self.scale, np.ones(self.n_q)])])
+        self.next_fault_step = self.fault_steps[0] if self.fault_steps else -1
 
     def efficiency(self, k: int) -> np.ndarray:
         """``eta`` (n_t,) in force over step ``k`` (advances the fault schedule)."""
@@ -387,7 +401,22 @@ class Actuators:
             changed = True
         if changed:
             self.scale = self.gain * self.eta
+            self.table[2, :self.n_t] = self.scale
         return self.eta
+
+    def due(self, k: int) -> bool:
+        """Whether a fault is due by step ``k`` that :meth:`advance_faults` has not applied.
+
+        A thruster's efficiency or a joint's brake.
+        """
+        return 0 <= self.next_fault_step <= k
+
+    def advance_faults(self, k: int) -> list[int]:
+        """Apply every fault due by step ``k``; the joints stuck over step ``k``."""
+        self.efficiency(k)
+        later = [step for step in self.fault_steps if step > k]
+        self.next_fault_step = later[0] if later else -1
+        return self.stuck(k)
 
     def stuck(self, k: int) -> list[int]:
         """Indices of the joints stuck over step ``k``."""
@@ -434,68 +463,6 @@ def deliver(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray, saturate: bool,
         f[i] = f_new
         out[i] = scale[i] * f_new
     return out
-
-
-@kernel
-def _delivered_and_water(u: np.ndarray, stage_v: np.ndarray, stage_dv: np.ndarray, i: int,
-                         f: float, identity: bool, u_min: np.ndarray, u_max: np.ndarray,
-                         saturate: bool, thrust: np.ndarray, decay: float, rate_limit: bool,
-                         max_change: float, scale: np.ndarray
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(delivered, v_c, v_c_dot)`` of a world step (:func:`world_plant_step`'s args)."""
-    if identity:
-        delivered = u.copy()
-    else:
-        delivered = deliver(u, u_min, u_max, saturate, thrust, decay, rate_limit, max_change,
-                            scale)
-    v_c, v_c_dot = scaled_stages(stage_v, stage_dv, i, f)
-    return delivered, v_c, v_c_dot
-
-
-@kernel
-def world_plant_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarray,
-                     h: float, stage_v: np.ndarray, stage_dv: np.ndarray, i: int, f: float,
-                     identity: bool, u_min: np.ndarray, u_max: np.ndarray, saturate: bool,
-                     thrust: np.ndarray, decay: float, rate_limit: bool, max_change: float,
-                     scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(x_next, delivered)``: the actuators, the water and the plant's step in one call.
-
-    :meth:`Actuators.apply`, :meth:`WorldCurrent.stages` and the plant's step: the same
-    operations in the same order as those three calls.
-
-    ``identity``: ideal actuators (``delivered = u``); else :func:`deliver` with the
-    arguments of :meth:`Actuators.deliver_args` (``thrust`` its ``f``, updated in place).
-    ``stage_v``, ``stage_dv``, ``i``, ``f``: :meth:`WorldCurrent.stage_block`.
-    """
-    delivered, v_c, v_c_dot = _delivered_and_water(
-        u, stage_v, stage_dv, i, f, identity, u_min, u_max, saturate, thrust, decay,
-        rate_limit, max_change, scale)
-    return plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot), delivered
-
-
-@kernel
-def world_held_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarray,
-                    h: float, stage_v: np.ndarray, stage_dv: np.ndarray, i: int, f: float,
-                    identity: bool, u_min: np.ndarray, u_max: np.ndarray, saturate: bool,
-                    thrust: np.ndarray, decay: float, rate_limit: bool, max_change: float,
-                    scale: np.ndarray, joints: np.ndarray, q_held: np.ndarray, q0: int,
-                    qd0: int) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`world_plant_step` with the stuck ``joints`` (0-based) held by their brakes.
-
-    ``(x_next, applied)``: the held step (:func:`~eely_model.integrators.held_plant_step`,
-    the brakes' torques in ``applied``), then each held joint put back at its angle
-    ``q_held`` with zero rate (no drift over the step); ``q0``, ``qd0`` where q and q_dot
-    start in x.
-    """
-    delivered, v_c, v_c_dot = _delivered_and_water(
-        u, stage_v, stage_dv, i, f, identity, u_min, u_max, saturate, thrust, decay,
-        rate_limit, max_change, scale)
-    x_next, applied = held_plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot,
-                                             joints)
-    for n in range(joints.shape[0]):
-        x_next[q0 + joints[n]] = q_held[n]
-        x_next[qd0 + joints[n]] = 0.0
-    return x_next, applied
 
 
 def _fault_step(t: float, h_ns: int) -> int:
@@ -557,7 +524,8 @@ class Sensors:
         self.latency = latency
         self.depth = int((latency + period).max())   # oldest sample still given: k - L - P + 1
         self.shifted = bool(np.any(period > 1) or np.any(latency > 0))
-        self._p = slice(lay.p_b.start, lay.p_b.stop)
+        # sense's int arguments: [sensors on, p0, rotate (set per block), shifted]
+        self._sensing = np.array([1, lay.p_b.start, 0, int(self.shifted)], dtype=np.int64)
         self.reset()
 
     def reset(self) -> None:
@@ -606,7 +574,7 @@ class Sensors:
         half = 0.5 * angle
         scale = np.divide(np.sin(half), angle, out=np.full_like(angle, 0.5), where=angle > 0)
         self._rotations = np.concatenate([np.cos(half)[:, None], dth * scale[:, None]], axis=1)
-        self._rotated = bool(np.any(angle > 0))
+        self._sensing[2] = int(np.any(angle > 0))
         if self.shifted:                    # the step each entry's given value was taken at
             ks = np.arange(b * BLOCK, (b + 1) * BLOCK)[:, None] - self.latency[None, :]
             taken = self.period[None, :] * (np.maximum(ks, 0) // self.period[None, :])
@@ -622,16 +590,31 @@ class Sensors:
         """
         if k == self.k:
             return self.last.copy()
+        errors, rotations, row, slot, history, rows, sensing = self.step_args(k)
+        y = sense(x, errors, rotations, row, int(sensing[1]), bool(sensing[2]),
+                  bool(sensing[3]), history, slot, rows)
+        self.given(k, y)
+        return y
+
+    def step_args(self, k: int) -> SenseArgs:
+        """:func:`sense`'s arguments after ``x`` for step ``k``, the next one (in order).
+
+        ``(errors, rotations, row, slot, history, rows, sensing)``; ``sensing`` is
+        ``[1, p0, rotate, shifted]`` (int64), as :func:`world_step` takes them. The step
+        counts as measured once :meth:`given` has its reading.
+        """
         if k != self.k + 1:
             raise ValueError(f"sensors: step {k} after step {self.k} (steps go in order "
                              f"from 0; reset() to start again)")
-        self.k = k
         if k // BLOCK != self._block:
             self._load(k // BLOCK)
-        y = sense(x, self._errors, self._rotations, k % BLOCK, self._p.start, self._rotated,
-                  self.shifted, self.history, k % self.depth, self._rows)
+        return (self._errors, self._rotations, k % BLOCK, k % self.depth, self.history,
+                self._rows, self._sensing)
+
+    def given(self, k: int, y: np.ndarray) -> None:
+        """Step ``k``'s reading ``y`` (n_x,), computed from :meth:`step_args`'s arguments."""
+        self.k = k
         self.last = y
-        return y
 
 
 @kernel
@@ -660,3 +643,54 @@ def sense(x: np.ndarray, errors: np.ndarray, rotations: np.ndarray, i: int, p0: 
     for j in range(y.shape[0]):
         out[j] = history[rows[i, j], j]
     return out
+
+
+@kernel
+def world_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarray, h: float,
+               stage_v: np.ndarray, stage_dv: np.ndarray, i: int, f: float,
+               table: np.ndarray, setting: np.ndarray, thrust: np.ndarray,
+               joints: np.ndarray, q_held: np.ndarray, q0: int, qd0: int,
+               errors: np.ndarray, rotations: np.ndarray, row: int, slot: int,
+               history: np.ndarray, rows: np.ndarray, sensing: np.ndarray
+               ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """``(status, x_next, applied, y_next)``: a step of the plant in its world, one call.
+
+    The same operations in the same order as these calls one after the other:
+    the checks of ``x`` and ``u`` (status 1: ``x`` not finite, 2: ``u`` not finite;
+    then nothing is computed and ``thrust`` is untouched), :meth:`Actuators.apply`,
+    :meth:`WorldCurrent.stages`, the plant's step (:func:`plant_step_packed`, or with
+    ``joints`` stuck :func:`held_plant_step_packed` and each held joint put back at its
+    angle ``q_held`` with zero rate; ``q0``, ``qd0`` where q and q_dot start in x), then
+    :meth:`Sensors.measure` of the new state.
+
+    ``stage_v``, ``stage_dv``, ``i``, ``f``: :meth:`WorldCurrent.stage_block`.
+    ``table``, ``setting``, ``thrust``: :attr:`Actuators.table`, :attr:`Actuators.setting`
+    and the thrusters' state ``f`` (updated in place). ``errors`` ... ``sensing``:
+    :meth:`Sensors.step_args` of the next step (``sensing[0] == 0``: no sensors, then
+    ``y_next`` is ``x_next``). ``applied``: what the actuators delivered, the brakes'
+    torques on the stuck joints.
+    """
+    if not all_finite(x):
+        return 1, x, u, x
+    if not all_finite(u):
+        return 2, x, u, x
+    if setting[4] > 0.0:                   # ideal actuators
+        delivered = u.copy()
+    else:
+        delivered = deliver(u, table[0], table[1], setting[2] > 0.0, thrust, setting[0],
+                            setting[3] > 0.0, setting[1], table[2])
+    v_c, v_c_dot = scaled_stages(stage_v, stage_dv, i, f)
+    if joints.shape[0] == 0:
+        x_next = plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot)
+        applied = delivered
+    else:                                  # the brake: the joint stays where it stopped
+        x_next, applied = held_plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot,
+                                                 joints)
+        for n in range(joints.shape[0]):
+            x_next[q0 + joints[n]] = q_held[n]
+            x_next[qd0 + joints[n]] = 0.0
+    if sensing[0] == 0:
+        return 0, x_next, applied, x_next
+    y = sense(x_next, errors, rotations, row, sensing[1], sensing[2] != 0, sensing[3] != 0,
+              history, slot, rows)
+    return 0, x_next, applied, y

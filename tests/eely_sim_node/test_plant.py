@@ -40,7 +40,7 @@ def test_plant_rejects_bad_steps_and_states(model):
 ])
 def test_the_worlds_one_call_step_is_the_three_calls_bit_for_bit(world):
     """Plant.advance in a world: the actuators, the water and the step in one kernel
-    (world_plant_step; world_held_step while a joint is stuck) against Actuators.apply,
+    (world_step, which holds the stuck joints too) against Actuators.apply,
     WorldCurrent.stages and EelyModel.step_in_current (step_held, then the held joints put
     back) called one after the other, step by step."""
     from eely_model.scenario import load_scenario
@@ -79,6 +79,37 @@ def test_the_worlds_one_call_step_is_the_three_calls_bit_for_bit(world):
     faults = world.get("world.actuators.faults", [])
     assert faulted == any("thruster" in f for f in faults)
     assert sorted(held) == sorted(int(f["joint"][-1]) - 1 for f in faults if "joint" in f)
+
+
+@pytest.mark.parametrize("sample_first", [True, False])
+def test_the_worlds_one_call_step_reads_the_sensors_as_measure_does(sample_first):
+    """world_step reads the sensors of the new state in the same call: Plant.sample's
+    measured state against Sensors.measure of the true state in a separate Sensors, step
+    by step across a block of draws (BLOCK steps) and with every sensor effect on (noise,
+    bias, attitude rotation, hold, latency); also when advance comes without sample()."""
+    from eely_model.scenario import load_scenario
+    from eely_sim_node.world import BLOCK, Sensors
+
+    over = {"world.sensors.joint_rate_deg_s": {"noise_std": 0.1, "bias_std": 0.05,
+                                               "rate_hz": 250.0, "latency_steps": 2}}
+    scenario = load_scenario("IV", over, 0.002 * (BLOCK + 50))
+    plant = Plant.from_scenario(scenario)
+    w = scenario.world
+    own = Sensors(w.sensors, plant.model.layout, plant.h, w.seed)
+    assert own.shifted and plant.world.sensors.biased
+    rng = np.random.default_rng(3)
+    u = rng.uniform(-5.0, 5.0, plant.model.n_inputs)
+    changed = 0
+    for k in range(scenario.steps):
+        y = own.measure(k, plant.x)
+        if sample_first or k == scenario.steps - 1:
+            s = plant.sample()
+            assert s.step == k and np.array_equal(s.truth, plant.x)
+            assert np.array_equal(s.x, y), k
+            changed += int(not np.array_equal(s.x, s.truth))
+        plant.advance(u)
+    assert changed >= (scenario.steps - 1 if sample_first else 1)    # the sensors did read
+    assert plant.world.sensors.k == scenario.steps          # read with the last step
 
 
 def test_the_worlds_one_call_step_without_a_world_current_is_in_the_constant_one():
