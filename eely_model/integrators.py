@@ -24,6 +24,7 @@ from eely_model.arrays import KernelModel, unpack_kernel_model
 from eely_model.dynamics import held_state_derivative, state_derivative
 from eely_model.jit import kernel
 from eely_model.layout import POSE_SIZE, POSITION_SIZE
+from eely_model.linalg import all_finite, all_within
 
 STAGE_TIMES = (0.0, 0.5, 0.75)
 """Stage times as fractions of h (where a time-varying input is sampled)."""
@@ -85,6 +86,24 @@ def plant_step_packed(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np
                       h: float, v_c: np.ndarray, v_c_dot: np.ndarray) -> np.ndarray:
     """:func:`plant_step` of a packed model (:func:`~eely_model.arrays.pack_kernel_model`)."""
     return plant_step(unpack_kernel_model(floats, ints), x, u, h, v_c, v_c_dot)
+
+
+@kernel
+def checked_plant_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarray,
+                       h: float, v_c: np.ndarray, v_c_dot: np.ndarray, bounds: np.ndarray
+                       ) -> tuple[int, np.ndarray, bool]:
+    """:func:`plant_step_packed` with its checks in the same call: ``(status, x_next, within)``.
+
+    ``status`` 1: ``x`` is not finite, 2: ``u`` is not finite (then nothing is computed and
+    ``x_next`` is ``x``); ``within``: whether ``|x_next_i| <= bounds_i`` for every entry
+    (:func:`~eely_model.linalg.all_within`; False for a non-finite one).
+    """
+    if not all_finite(x):
+        return 1, x, False
+    if not all_finite(u):
+        return 2, x, False
+    x_next = plant_step_packed(floats, ints, x, u, h, v_c, v_c_dot)
+    return 0, x_next, all_within(x_next, bounds)
 
 
 @kernel

@@ -38,7 +38,12 @@ from eely_model.dynamics import (
 )
 from eely_model.errors import StateError
 from eely_model.evaluation import evaluate_all_packed, index_and_gradient_packed
-from eely_model.integrators import STAGE_TIMES, held_plant_step_packed, plant_step_packed
+from eely_model.integrators import (
+    STAGE_TIMES,
+    checked_plant_step,
+    held_plant_step_packed,
+    plant_step_packed,
+)
 from eely_model.kinematics import (
     chain_placements,
     head_pose_of_state,
@@ -263,15 +268,48 @@ class EelyModel:
         """
         if not (_finite(h) and h > 0.0):
             raise StateError(f"h: step must be a finite number > 0 s, got {h!r}")
-        if self._still_stages is not None:
-            v_c, v_c_dot = self._still_stages
-        else:
-            v_c = np.empty((3, 3))
-            v_c_dot = np.empty((3, 3))
-            for k, frac in enumerate(STAGE_TIMES):
-                v_c[k], v_c_dot[k] = self._current(t + frac * h)
+        v_c, v_c_dot = self.stage_currents(t, h)
         return plant_step_packed(*self._packed, self._state(x),
                                  self._vec(u, self.n_inputs, "u"), float(h), v_c, v_c_dot)
+
+    def step_within(self, t: float, x: np.ndarray, u: np.ndarray, h: float,
+                    bounds: np.ndarray) -> tuple[np.ndarray, bool]:
+        """:meth:`step`, and whether the new state is within ``bounds``, in one call.
+
+        ``(x_next, within)``: ``within`` is whether ``|x_next_i| <= bounds_i`` for every
+        entry (False for a non-finite one); ``bounds`` (n_x,) float. The checks of ``x``
+        and ``u`` are those of :meth:`step` (:class:`StateError`), made in the same
+        compiled call (:func:`~eely_model.integrators.checked_plant_step`).
+        """
+        if not (_finite(h) and h > 0.0):
+            raise StateError(f"h: step must be a finite number > 0 s, got {h!r}")
+        v_c, v_c_dot = self.stage_currents(t, h)
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float)
+        if x.shape != (self.n_state,) or u.shape != (self.n_inputs,):
+            self._state(x)                          # raises, naming the shape
+            self._vec(u, self.n_inputs, "u")
+        status, x_next, within = checked_plant_step(*self._packed, x, u, float(h), v_c,
+                                                    v_c_dot, bounds)
+        if status == 1:                              # nothing was stepped: say what is wrong
+            self._state(x)
+        if status == 2:
+            self._vec(u, self.n_inputs, "u")
+        return x_next, within
+
+    def stage_currents(self, t: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """The current and its rate (3, 3) at the stage times ``t + (0, 1/2, 3/4) h``.
+
+        Inertial frame [m/s], [m/s^2]: what :meth:`step` integrates in. For a constant
+        current, the same arrays on every call.
+        """
+        if self._still_stages is not None:
+            return self._still_stages
+        v_c = np.empty((3, 3))
+        v_c_dot = np.empty((3, 3))
+        for k, frac in enumerate(STAGE_TIMES):
+            v_c[k], v_c_dot[k] = self._current(t + frac * h)
+        return v_c, v_c_dot
 
     def step_in_current(self, x: np.ndarray, u: np.ndarray, h: float, v_c: np.ndarray,
                         v_c_dot: np.ndarray) -> np.ndarray:

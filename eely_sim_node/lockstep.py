@@ -95,6 +95,7 @@ class LockstepPlant:
         self._status_sent: tuple[int, int, int] | None = None
         self._layout = plant.model.layout
         self._limits = sane_limits(self._layout)
+        plant.bounds = self._limits           # the step checks its state against them
 
     @property
     def awaited_ns(self) -> int:
@@ -136,7 +137,8 @@ class LockstepPlant:
         plant = self.plant
         plant.advance(u)
         self.applied = u
-        why = diverged(plant.x, self._layout, self._limits)
+        why = (None if plant.within and plant.bounds is self._limits    # checked in the step
+               else diverged(plant.x, self._layout, self._limits))
         if why is not None:
             self.reason = f"{why} at t = {plant.k * plant.h:.3f} s"
         self.finished = why is not None or plant.k >= self.steps

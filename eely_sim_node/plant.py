@@ -109,6 +109,11 @@ class Plant:
     Attributes
     ----------
     delivered : (n_u,) what the actuators delivered over the last step [N, N m].
+    bounds : (n_x,) read-only; each step checks its new state against them in the same
+        compiled call (default: none, inf; :class:`~eely_sim_node.lockstep.LockstepPlant`
+        sets its sane limits).
+    within : whether ``|x_i| <= bounds_i`` for every entry of the state after the last
+        step (False for a non-finite entry; True before the first step).
     """
 
     def __init__(self, model: EelyModel, x0: np.ndarray, h: float,
@@ -127,6 +132,9 @@ class Plant:
         still = np.tile(np.asarray(model.current(0.0)[0], dtype=float), (1, 3, 1))
         self._still_block = (still, np.zeros((1, 3, 3)), 0, 1.0)   # without a world current
         n_x = model.n_state
+        unbounded = np.full(n_x, np.inf)
+        unbounded.flags.writeable = False                # the sane limits' array type
+        self.bounds = unbounded
         # world_step's sensor arguments when the world has no sensors (sensing[0] = 0)
         self._unsensed: SenseArgs = (np.zeros((1, n_x)), np.zeros((1, 4)), 0, 0, np.zeros((1, n_x)),
                           np.zeros((1, n_x), dtype=np.int64), np.zeros(4, dtype=np.int64))
@@ -159,6 +167,8 @@ class Plant:
         self.k = 0
         self.x = self.x0.copy()
         self.delivered = np.zeros(self.model.n_inputs)
+        self.within = True
+        self._reading: np.ndarray | None = None     # the sensors' reading not handed out yet
         self._stuck: dict[int, float] = {}
         self._held_key: tuple[int, ...] = ()
         self._held_arrays = (np.zeros(0, dtype=np.int64), np.zeros(0))
@@ -173,7 +183,9 @@ class Plant:
         stamp = self.k * self.h_ns
         truth = self.x.copy()
         x = truth
-        if self.world is not None and self.world.sensors is not None:
+        if self._reading is not None:        # the reading world_step made with the step
+            x, self._reading = self._reading, None
+        elif self.world is not None and self.world.sensors is not None:
             x = self.world.sensors.measure(self.k, truth)     # a new array each call
         return PlantSample(self.k, stamp, seconds(stamp), x, truth)
 
@@ -182,7 +194,7 @@ class Plant:
         w = self.world
         if w is None:
             t = seconds(self.k * self.h_ns)
-            self.x = self.model.step(t, self.x, u, self.h)
+            self.x, self.within = self.model.step_within(t, self.x, u, self.h, self.bounds)
             self.delivered = u
             self.k += 1
             return
@@ -214,17 +226,18 @@ class Plant:
         # the checks, the actuators, the water, the step and the sensors: one call
         joints, q_held = self._held_now
         errors, rotations, row, slot, history, rows, sensing = sensed
-        status, x, delivered, y = world_step(
+        status, x, delivered, y, within = world_step(
             floats, ints, x0, u, self.h, v, dv, i, f, act.table, act.setting, act.f, joints,
             q_held, lay.q.start, lay.q_dot.start, errors, rotations, row, slot, history, rows,
-            sensing)
+            sensing, self.bounds)
         if status == 1:                      # nothing was stepped: say what is wrong
             model.checked_state(x0)
         if status == 2:
             model.checked_input(u)
-        self.x, self.delivered = x, delivered
+        self.x, self.delivered, self.within = x, delivered, within
         if sensors is not None:
             sensors.given(k + 1, y)
+            self._reading = y
         self.k += 1
 
     def _held(self, stuck: list[int]) -> tuple[np.ndarray, np.ndarray]:

@@ -27,7 +27,7 @@ import numpy as np
 from eely_model.integrators import STAGE_TIMES, held_plant_step_packed, plant_step_packed
 from eely_model.jit import kernel
 from eely_model.layout import StateLayout
-from eely_model.linalg import all_finite
+from eely_model.linalg import all_finite, all_within
 from eely_model.parameters import ActuatorLimits, HydroCoefficients, ModelParameters
 from eely_model.world import (
     SENSOR_CHANNELS,
@@ -651,9 +651,9 @@ def world_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarra
                table: np.ndarray, setting: np.ndarray, thrust: np.ndarray,
                joints: np.ndarray, q_held: np.ndarray, q0: int, qd0: int,
                errors: np.ndarray, rotations: np.ndarray, row: int, slot: int,
-               history: np.ndarray, rows: np.ndarray, sensing: np.ndarray
-               ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    """``(status, x_next, applied, y_next)``: a step of the plant in its world, one call.
+               history: np.ndarray, rows: np.ndarray, sensing: np.ndarray,
+               bounds: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """``(status, x_next, applied, y_next, within)``: a step of the plant in its world.
 
     The same operations in the same order as these calls one after the other:
     the checks of ``x`` and ``u`` (status 1: ``x`` not finite, 2: ``u`` not finite;
@@ -661,7 +661,8 @@ def world_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarra
     :meth:`WorldCurrent.stages`, the plant's step (:func:`plant_step_packed`, or with
     ``joints`` stuck :func:`held_plant_step_packed` and each held joint put back at its
     angle ``q_held`` with zero rate; ``q0``, ``qd0`` where q and q_dot start in x), then
-    :meth:`Sensors.measure` of the new state.
+    :meth:`Sensors.measure` of the new state, and whether that state is within ``bounds``
+    (``|x_next_i| <= bounds_i`` for every entry, False for a non-finite one).
 
     ``stage_v``, ``stage_dv``, ``i``, ``f``: :meth:`WorldCurrent.stage_block`.
     ``table``, ``setting``, ``thrust``: :attr:`Actuators.table`, :attr:`Actuators.setting`
@@ -671,9 +672,9 @@ def world_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarra
     torques on the stuck joints.
     """
     if not all_finite(x):
-        return 1, x, u, x
+        return 1, x, u, x, False
     if not all_finite(u):
-        return 2, x, u, x
+        return 2, x, u, x, False
     if setting[4] > 0.0:                   # ideal actuators
         delivered = u.copy()
     else:
@@ -689,8 +690,9 @@ def world_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarra
         for n in range(joints.shape[0]):
             x_next[q0 + joints[n]] = q_held[n]
             x_next[qd0 + joints[n]] = 0.0
+    within = all_within(x_next, bounds)
     if sensing[0] == 0:
-        return 0, x_next, applied, x_next
+        return 0, x_next, applied, x_next, within
     y = sense(x_next, errors, rotations, row, sensing[1], sensing[2] != 0, sensing[3] != 0,
               history, slot, rows)
-    return 0, x_next, applied, y
+    return 0, x_next, applied, y, within

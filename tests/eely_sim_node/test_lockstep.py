@@ -72,3 +72,27 @@ def test_divergence_ends_the_run_with_the_reason(scenario):
     loop = LockstepPlant(plant, 100)
     assert not loop.command(0, np.full(15, 1e9))         # an absurd command: it diverges
     assert loop.finished and "at t = 0.002 s" in loop.reason
+
+
+@pytest.mark.parametrize("sid", ["I.I", "IV"])
+def test_the_step_checks_its_state_against_the_sane_limits(sid):
+    """LockstepPlant hands the plant its sane limits: the plant's step (perfect world and
+    world_step) says whether the new state is within them, and the loop's verdict is
+    diverged()'s on every step, here up to a divergence."""
+    from eely_sim_node.lockstep import sane_limits
+
+    plant = Plant.from_scenario(load_scenario(sid, duration=2.0))
+    lay = plant.model.layout
+    assert plant.within and np.all(np.isinf(plant.bounds))      # unbounded on its own
+    loop = LockstepPlant(plant, 1000)
+    assert plant.bounds is sane_limits(lay)
+    u = np.zeros(plant.model.n_inputs)
+    u[plant.model.n_thrusters:] = 200.0   # every joint pushed (IV: at its torque limit)
+    steps = 0
+    while loop.command(plant.stamp_ns, u):
+        steps += 1
+        assert plant.within and diverged(plant.x, lay) is None
+    assert loop.finished and loop.reason
+    assert not plant.within and diverged(plant.x, lay) is not None
+    assert loop.reason.startswith(diverged(plant.x, lay))
+    assert "joint rate beyond 50 rad/s" in loop.reason and steps < 999     # before the end
