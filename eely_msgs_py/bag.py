@@ -33,6 +33,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
 
+import numpy as np
 import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
@@ -49,7 +50,8 @@ from rosbags.rosbag2.metadata import (
 )
 from rosbags.typesys import Stores, get_typestore
 
-from eely_msgs_py.cdr import TIME, CdrTemplate, PlacedMessage, stamp_to_time
+from eely_model.jit import kernel
+from eely_msgs_py.cdr import CdrTemplate, PlacedMessage, stamp_to_time
 from eely_msgs_py.errors import BagError
 from eely_msgs_py.topics import TOPIC_QOS, TOPIC_TYPES, QosSpec
 
@@ -163,6 +165,10 @@ class BagWriter:
         self._storage: Any = self._writer.storage if _fast_path_fits(self._writer) else None
         self._index: dict[int, array[int]] = {}
         """The open chunk's message index: channel id -> (log time, offset) pairs."""
+        self._pending: RecordBatch | None = None
+        self._pending_at: array[int] = array("Q")
+        """(log time, offset) of each write of the pending batch not yet in the index."""
+        self._pending_channels: frozenset[int] = frozenset()
         self.info: dict[str, Any] = {}
         self.closed = False
         self.flush_interval_ns = int(flush_interval_ns)
@@ -190,6 +196,8 @@ class BagWriter:
         if self._storage is None:
             self._writer.write(conn, stamp_ns, data)
         else:
+            if conn.id in self._pending_channels:    # its index entries stay in write order
+                self._settle()
             self._append(stamp_ns, ((conn.id, 0),),
                          _MESSAGE_RECORD.pack(_MESSAGE_OPCODE, _MESSAGE_HEAD.size + len(data),
                                               conn.id, 0, stamp_ns, stamp_ns), data)
@@ -208,8 +216,53 @@ class BagWriter:
             for topic, m in batch.messages.items():
                 self._writer.write(self._connections[topic], stamp_ns, m.tobytes())
         else:
-            self._append(stamp_ns, batch.records, batch.buffer)
+            if batch is not self._pending:
+                self._settle()
+                self._pending = batch
+                self._pending_channels = frozenset(cid for cid, _ in batch.records)
+            at = self._pending_at
+            if not at:                             # the chunk's index keeps channels in
+                for cid, _ in batch.records:       # the order they first come
+                    self._index.setdefault(cid, array("Q"))
+            bio = self._storage.chunk.bio
+            at.append(stamp_ns)
+            at.append(bio.tell())
+            bio.write(batch.buffer)
+            if bio.tell() > _ROSBAGS_CHUNK_BYTES:
+                self._close_chunk()
         self._flush_due(stamp_ns)
+
+    def _settle(self) -> None:
+        """Put the pending batch's writes into the counts, times and the chunk's index.
+
+        What :meth:`_append` keeps of each record, for every write of the batch at once:
+        the batch's records lie at fixed offsets from where each write began.
+        """
+        at = self._pending_at
+        batch = self._pending
+        if not at or batch is None:
+            return
+        pairs = np.frombuffer(at, dtype=np.uint64).reshape(-1, 2)
+        stamps = pairs[:, 0]
+        n = pairs.shape[0]
+        lo, hi = int(stamps.min()), int(stamps.max())
+        storage = self._storage
+        storage.message_start_time = min(lo, storage.message_start_time)
+        storage.message_end_time = max(hi, storage.message_end_time)
+        chunk = storage.chunk
+        chunk.message_start_time = min(lo, chunk.message_start_time)
+        chunk.message_end_time = max(hi, chunk.message_end_time)
+        writer = self._writer
+        writer.min_timestamp = min(lo, writer.min_timestamp)
+        writer.max_timestamp = max(hi, writer.max_timestamp)
+        stats, counts = storage.channel_stats, writer.counts
+        entries = pairs.copy()
+        for cid, offset in batch.records:
+            stats[cid] += n
+            counts[cid] += n
+            entries[:, 1] = pairs[:, 1] + np.uint64(offset)
+            self._index[cid].frombytes(entries.astype("<u8").tobytes())
+        self._pending_at = array("Q")
 
     def _append(self, stamp_ns: int, records: Iterable[tuple[int, int]],
                 *parts: bytes | bytearray | memoryview) -> None:
@@ -251,6 +304,7 @@ class BagWriter:
         this writer's own message index: (log time, offset) pairs kept as they come and
         packed by one call, where rosbags writes each number by a Python call.
         """
+        self._settle()
         storage = self._storage
         chunk = storage.chunk
         data = chunk.bio.getvalue()
@@ -330,6 +384,8 @@ class BagWriter:
         self.closed = True
         if self.info:
             self._writer.set_custom_data(RUN_INFO, json.dumps(self.info))
+        if self._storage is not None:
+            self._settle()
         if self._storage is not None and self._storage.chunk.bio.tell():
             self._close_chunk()                   # rosbags then finds no open chunk
         self._writer.close()
@@ -437,23 +493,42 @@ class RecordBatch:
             pos += _MESSAGE_RECORD.size + template.size
         self.records = tuple(records)
         """(channel id, offset in :attr:`buffer`) of each record."""
-        self._stamps = tuple(offset for m in self.messages.values() for offset in m.times)
-        self._record_times = tuple(offset + _RECORD_TIMES_AT for _, offset in records)
+        self._bytes = np.frombuffer(self.buffer, dtype=np.uint8)     # the buffer, writable
+        self._stamps = np.array([offset for m in self.messages.values() for offset in m.times],
+                                dtype=np.int64)
+        self._record_times = np.array([offset + _RECORD_TIMES_AT for _, offset in records],
+                                      dtype=np.int64)
 
     def __getitem__(self, topic: str) -> PlacedMessage:
         return self.messages[topic]
 
     def write(self, stamp_ns: int) -> None:
         """Stamp every message (header and record times) and write the batch to its bag."""
-        buffer = self.buffer
+        if not 0 <= stamp_ns < 2**63:
+            raise BagError(f"stamp_ns: must be in [0, 2^63) ns, got {stamp_ns}")
         sec, nsec = stamp_to_time(stamp_ns)
-        pack = TIME.pack_into
-        for offset in self._stamps:
-            pack(buffer, offset, sec, nsec)
-        pack = _RECORD_TIMES.pack_into
-        for offset in self._record_times:
-            pack(buffer, offset, stamp_ns, stamp_ns)
+        stamp_batch(self._bytes, self._stamps, self._record_times, sec, nsec, stamp_ns)
         self.bag.write_batch(self, stamp_ns)
+
+
+@kernel
+def stamp_batch(buffer: np.ndarray, stamps: np.ndarray, record_times: np.ndarray, sec: int,
+                nsec: int, stamp_ns: int) -> None:
+    """Write a time into a batch's bytes ``buffer`` (uint8) at every offset, in one call.
+
+    At ``stamps``: a ``builtin_interfaces/Time`` (int32 ``sec``, uint32 ``nsec``, little
+    endian: :data:`~eely_msgs_py.cdr.TIME`); at ``record_times``: a Message record's log
+    and publish time, ``stamp_ns`` twice as uint64 (:data:`_RECORD_TIMES`).
+    """
+    for o in stamps:
+        for i in range(4):
+            buffer[o + i] = (sec >> (8 * i)) & 0xFF
+            buffer[o + 4 + i] = (nsec >> (8 * i)) & 0xFF
+    for o in record_times:
+        for i in range(8):
+            b = (stamp_ns >> (8 * i)) & 0xFF
+            buffer[o + i] = b
+            buffer[o + 8 + i] = b
 
 
 def _write_run_info(bag: Path, info: Mapping[str, object]) -> None:

@@ -205,7 +205,10 @@ class RunMessages:
         v[2] = sigma
         v[3] = sigma_dot
         for i, r in enumerate(reference):
-            v[4 + i] = r if type(r) is float else float(np.asarray(r).reshape(-1)[0])
+            if type(r) is np.ndarray and r.shape == (1,):     # the filter's (1,) arrays
+                v[4 + i] = r[0]
+            else:
+                v[4 + i] = r if type(r) is float else float(np.asarray(r).reshape(-1)[0])
         v[7] = float(mode == 2) if activation is None else float(activation)
         return m
 

@@ -243,6 +243,8 @@ def test_a_record_batch_writes_the_messages_write_writes(tmp_path, flush_ns):
 
     got = list(read_messages(tmp_path / "batch"))
     assert got == list(read_messages(tmp_path / "single"))
+    for name in ("batch", "single"):
+        _check_message_indexes(mcap_file(tmp_path / name))
     assert len(got) == 3000 * 6 + 429
     summaries = []
     for name in ("batch", "single"):
@@ -259,6 +261,47 @@ def test_a_record_batch_writes_the_messages_write_writes(tmp_path, flush_ns):
             ["rosbag2_bagfile_information"] for n in ("batch", "single")]
     assert meta[0]["topics_with_message_count"] == meta[1]["topics_with_message_count"]
     assert meta[0]["message_count"] == len(got)
+
+
+def _check_message_indexes(path):
+    """Each chunk's MessageIndex records (MCAP spec), read against the chunk's own records:
+    one per channel in the chunk, in the order the channels first come in it, each listing
+    (log time, offset) of every Message record of its channel in write order."""
+    import struct
+
+    from mcap.records import Chunk, MessageIndex
+    from mcap.stream_reader import StreamReader
+
+    try:
+        from compression import zstd
+    except ImportError:
+        from backports import zstd
+    chunks = 0
+    with path.open("rb") as fh:
+        records = list(StreamReader(fh, emit_chunks=True).records)
+    for i, r in enumerate(records):
+        if not isinstance(r, Chunk):
+            continue
+        data = zstd.decompress(r.data)
+        assert len(data) == r.uncompressed_size
+        seen: dict[int, list[tuple[int, int]]] = {}
+        pos = 0
+        while pos < len(data):                  # opcode, length, then the record's content
+            opcode, length = struct.unpack_from("<BQ", data, pos)
+            if opcode == 0x05:                  # Message: channel id, sequence, log time
+                cid, _, log_time = struct.unpack_from("<HIQ", data, pos + 9)
+                seen.setdefault(cid, []).append((log_time, pos))
+            pos += 9 + length
+        indexes = []
+        for r2 in records[i + 1:]:
+            if not isinstance(r2, MessageIndex):
+                break
+            indexes.append(r2)
+        assert [m.channel_id for m in indexes] == list(seen)
+        for m in indexes:
+            assert m.records == seen[m.channel_id]
+        chunks += 1
+    assert chunks > 5
 
 
 def test_a_record_batch_refuses_what_it_cannot_write(tmp_path):
