@@ -31,11 +31,13 @@ def _warmed(part):
     from eely_model import evaluation, integrators
     from eely_osf_controller import fused
     from eely_reference import filter as reference_filter
+    from eely_sim_node import world
 
     warm_kernels(part)
     kernels = {"evaluation": evaluation.evaluate_all_packed,
                "index": evaluation.index_and_gradient_packed,
-               "plant": integrators.plant_step_packed,
+               "plant": integrators.checked_plant_step,
+               "world": world.world_step,
                "sliding_mode": fused.sliding_mode_step,
                "supervised": fused.supervised_sliding_step,
                "reference": reference_filter.filter_run}
@@ -44,7 +46,7 @@ def _warmed(part):
 
 def test_the_two_warm_up_shares_split_the_kernels_between_them():
     """Each share touches only its own kernels (so two processes compile each once), and
-    together they cover the six that take nearly all of the compile (the supervisor's
+    together they cover the seven that take nearly all of the compile (the supervisor's
     filter step, a small one, is compiled in both: the supervised step calls it)."""
     from eely_bringup.runner import warm_kernels
 
@@ -54,7 +56,7 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             got[part] = pool.submit(_warmed, part).result()
     assert got["controller"] == {"evaluation", "sliding_mode", "supervised"}
-    assert got["loop"] == {"index", "plant", "reference"}
+    assert got["loop"] == {"index", "plant", "reference", "world"}
     with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
         warm_kernels("all")
 
