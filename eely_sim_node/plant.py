@@ -132,6 +132,7 @@ class Plant:
         still = np.tile(np.asarray(model.current(0.0)[0], dtype=float), (1, 3, 1))
         self._still_block = (still, np.zeros((1, 3, 3)), 0, 1.0)   # without a world current
         n_x = model.n_state
+        self._n_x, self._n_xu = n_x, n_x + model.n_inputs
         unbounded = np.full(n_x, np.inf)
         unbounded.flags.writeable = False                # the sane limits' array type
         self.bounds = unbounded
@@ -226,7 +227,7 @@ class Plant:
         # the checks, the actuators, the water, the step and the sensors: one call
         joints, q_held = self._held_now
         errors, rotations, row, slot, history, rows, sensing = sensed
-        status, x, delivered, y, within = world_step(
+        status, out, within = world_step(
             floats, ints, x0, u, self.h, v, dv, i, f, act.table, act.setting, act.f, joints,
             q_held, lay.q.start, lay.q_dot.start, errors, rotations, row, slot, history, rows,
             sensing, self.bounds)
@@ -234,8 +235,10 @@ class Plant:
             model.checked_state(x0)
         if status == 2:
             model.checked_input(u)
-        self.x, self.delivered, self.within = x, delivered, within
+        n_x, n_xu = self._n_x, self._n_xu    # out = [x_next; applied; y_next]
+        self.x, self.delivered, self.within = out[:n_x], out[n_x:n_xu], within
         if sensors is not None:
+            y = out[n_xu:]
             sensors.given(k + 1, y)
             self._reading = y
         self.k += 1

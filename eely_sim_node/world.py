@@ -40,12 +40,11 @@ from eely_model.world import (
 )
 
 STAGE_FRACTIONS = np.array(STAGE_TIMES)
-
-SenseArgs = tuple[np.ndarray, np.ndarray, int, int, np.ndarray, np.ndarray, np.ndarray]
-"""What :func:`world_step` reads the sensors with: :meth:`Sensors.step_args`."""
 """Stage instants of the plant's integrator as fractions of the step."""
 BLOCK = 4096
 """Steps per block of random numbers: block b of stream s is drawn from (seed, s, b) alone."""
+SenseArgs = tuple[np.ndarray, np.ndarray, int, int, np.ndarray, np.ndarray, np.ndarray]
+"""What :func:`world_step` reads the sensors with: :meth:`Sensors.step_args`."""
 STREAM_PARAMETERS = 0
 STREAM_CURRENT = 1                 # + 0, 1, 2: speed, direction, elevation
 STREAM_SENSORS = 8
@@ -542,8 +541,8 @@ class Sensors:
         """Errors of every step of block ``b`` (blocks in order), vectorised.
 
         The bias runs ``b[k] = a b[k-1] + c n1[k]`` from ``b[0] = s n1[0]`` (stationary),
-        column by column (:func:`scipy.signal.lfilter`, one call per time constant); the
-        attitude errors become the rotations ``exp(dtheta / 2)``.
+        every column in one call (:func:`first_order_filter`); the attitude errors become
+        the rotations ``exp(dtheta / 2)``.
         """
         if b != self._block + 1:
             raise ValueError(f"sensors: block {b} after block {self._block} (in order)")
@@ -551,20 +550,13 @@ class Sensors:
         ne = self.n_e
         e = self.noise * n[:, ne:]
         if self.biased:
-            from scipy.signal import lfilter  # 1 s to import: only for a biased sensor
             drive = self.bias_c * n[:, :ne]
-            bias = np.empty_like(drive)
-            for a in np.unique(self.bias_a):
-                cols = np.flatnonzero(self.bias_a == a)
-                if b == 0:                       # b[0] = s n[0], then the recurrence
-                    start = self.bias_std[cols] * n[0, cols]
-                    x = drive[:, cols].copy()
-                    x[0] = start
-                    bias[:, cols] = lfilter([1.0], [1.0, -a], x, axis=0,
-                                            zi=np.zeros((1, cols.size)))[0]
-                else:
-                    bias[:, cols] = lfilter([1.0], [1.0, -a], drive[:, cols], axis=0,
-                                            zi=(a * self._bias_end[cols])[None, :])[0]
+            if b == 0:                           # b[0] = s n[0], then the recurrence
+                drive[0] = self.bias_std * n[0, :ne]
+                z0 = np.zeros(ne)
+            else:
+                z0 = self.bias_a * self._bias_end
+            bias = first_order_filter(drive, self.bias_a, z0)
             self._bias_end = bias[-1].copy()
             e = e + bias
         n_x = self.lay.n_x
@@ -618,6 +610,29 @@ class Sensors:
 
 
 @kernel
+def first_order_filter(drive: np.ndarray, a: np.ndarray, z0: np.ndarray) -> np.ndarray:
+    """``y[k] = a y[k-1] + d[k]`` down each column of ``drive`` (steps, n), in one call.
+
+    Column j runs with its own ``a[j]``, ``y[0] = z0[j] + d[0]``. The arithmetic, sign of
+    zero included, is that of :func:`scipy.signal.lfilter` with ``b = [1]``,
+    ``a = [1, -a_j]`` and ``zi = z0_j`` (its transposed direct form: ``y = z + 1 d``,
+    ``z = 0 d - (-a) y``; a test compares them byte for byte), without its import and a
+    call per time constant.
+    """
+    steps, n = drive.shape
+    out = np.empty((steps, n))
+    for j in range(n):
+        neg = -a[j]
+        z = z0[j]
+        for k in range(steps):
+            d = drive[k, j]
+            y = z + 1.0 * d
+            out[k, j] = y
+            z = d * 0.0 - y * neg
+    return out
+
+
+@kernel
 def sense(x: np.ndarray, errors: np.ndarray, rotations: np.ndarray, i: int, p0: int,
           rotate: bool, shifted: bool, history: np.ndarray, slot: int, rows: np.ndarray
           ) -> np.ndarray:
@@ -652,8 +667,8 @@ def world_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarra
                joints: np.ndarray, q_held: np.ndarray, q0: int, qd0: int,
                errors: np.ndarray, rotations: np.ndarray, row: int, slot: int,
                history: np.ndarray, rows: np.ndarray, sensing: np.ndarray,
-               bounds: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, bool]:
-    """``(status, x_next, applied, y_next, within)``: a step of the plant in its world.
+               bounds: np.ndarray) -> tuple[int, np.ndarray, bool]:
+    """``(status, [x_next; applied; y_next], within)``: a step of the plant in its world.
 
     The same operations in the same order as these calls one after the other:
     the checks of ``x`` and ``u`` (status 1: ``x`` not finite, 2: ``u`` not finite;
@@ -669,12 +684,13 @@ def world_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarra
     and the thrusters' state ``f`` (updated in place). ``errors`` ... ``sensing``:
     :meth:`Sensors.step_args` of the next step (``sensing[0] == 0``: no sensors, then
     ``y_next`` is ``x_next``). ``applied``: what the actuators delivered, the brakes'
-    torques on the stuck joints.
+    torques on the stuck joints. The three come in one new array (n_x + n_u + n_x): one
+    array returned costs numba a third of three.
     """
     if not all_finite(x):
-        return 1, x, u, x, False
+        return 1, x, False
     if not all_finite(u):
-        return 2, x, u, x, False
+        return 2, x, False
     if setting[4] > 0.0:                   # ideal actuators
         delivered = u.copy()
     else:
@@ -691,8 +707,14 @@ def world_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarra
             x_next[q0 + joints[n]] = q_held[n]
             x_next[qd0 + joints[n]] = 0.0
     within = all_within(x_next, bounds)
+    n_x = x_next.shape[0]
+    n_u = applied.shape[0]
+    out = np.empty(2 * n_x + n_u)
+    out[:n_x] = x_next
+    out[n_x:n_x + n_u] = applied
     if sensing[0] == 0:
-        return 0, x_next, applied, x_next, within
-    y = sense(x_next, errors, rotations, row, sensing[1], sensing[2] != 0, sensing[3] != 0,
-              history, slot, rows)
-    return 0, x_next, applied, y, within
+        out[n_x + n_u:] = x_next
+    else:
+        out[n_x + n_u:] = sense(x_next, errors, rotations, row, sensing[1], sensing[2] != 0,
+                                sensing[3] != 0, history, slot, rows)
+    return 0, out, within

@@ -402,3 +402,23 @@ def test_parameter_file_actuator_limits_are_validated(tmp_path):
     bad.write_text(yaml.safe_dump(data))
     with pytest.raises(ParameterError, match=r"actuator_limits.time_constant_s"):
         load_parameters(bad)
+
+
+def test_the_bias_filter_is_scipys_lfilter_byte_for_byte():
+    """first_order_filter (the sensors' bias recurrence, every column in one call) against
+    scipy.signal.lfilter with b = [1], a = [1, -a_j], zi = z0_j, column by column: the same
+    bytes, signs of zero included (columns of zeros and of -0.0, a = 1, a in (0, 1))."""
+    from scipy.signal import lfilter
+
+    from eely_sim_node.world import first_order_filter
+
+    rng = np.random.default_rng(11)
+    drive = rng.normal(size=(500, 7)) * np.array([1.0, 1e-3, 0.0, 1.0, 0.0, 1.0, 5.0])
+    drive[:, 4] = -0.0
+    a = np.array([0.999, 0.5, 1.0, 1.0, 1.0, np.exp(-0.002 / 0.3), 0.0])
+    for z0 in (np.zeros(7), rng.normal(size=7) * a):
+        got = first_order_filter(drive, a, z0)
+        for j in range(7):
+            want = lfilter([1.0], [1.0, -a[j]], drive[:, j:j + 1], axis=0,
+                           zi=z0[j:j + 1][None, :])[0][:, 0]
+            assert got[:, j].tobytes() == want.tobytes(), j
