@@ -410,20 +410,35 @@ class MemoryBag:
         self.topics = frozenset(topics or TOPIC_TYPES)
         self.info: dict[str, Any] = {}
         self.closed = False
-        self._items: list[tuple[str, int, bytes]] = []
+        self._items: list[tuple[int, int, Any]] = []
+        """(log time, layout, what) in write order: layout -1 and (topic, bytes) for a
+        message written alone, else the index in :attr:`_layouts` and the batch's bytes."""
+        self._layouts: list[tuple[tuple[str, int, int], ...]] = []
+        """Per batch: (topic, start, size) of each message in its buffer, in write order."""
+        self._layout_of: dict[RecordBatch, int] = {}     # held: a batch keeps its place
+        self._count = 0
 
     def write(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
         """Keep one serialized message (a copy: encoders reuse their buffers)."""
         if topic not in self.topics:
             raise BagError(f"{topic}: not a registered topic of this bag")
-        self._items.append((topic, stamp_ns, bytes(data)))
+        self._items.append((stamp_ns, -1, (topic, bytes(data))))
+        self._count += 1
 
     def write_batch(self, batch: RecordBatch, stamp_ns: int) -> None:
-        """Keep every message of ``batch`` (made for this bag), logged at ``stamp_ns``."""
+        """Keep every message of ``batch`` (made for this bag), logged at ``stamp_ns``.
+
+        One copy of the batch's buffer; :meth:`messages` cuts the messages out of it.
+        """
         if batch.bag is not self:
             raise BagError("a record batch is written only to the bag it was made for")
-        for topic, m in batch.messages.items():
-            self._items.append((topic, stamp_ns, m.tobytes()))
+        layout = self._layout_of.get(batch)
+        if layout is None:
+            layout = self._layout_of[batch] = len(self._layouts)
+            self._layouts.append(tuple((topic, m.start, m.template.size)
+                                       for topic, m in batch.messages.items()))
+        self._items.append((stamp_ns, layout, bytes(batch.buffer)))
+        self._count += len(self._layouts[layout])
 
     def channel_id(self, topic: str) -> int:
         """A registered topic's place in the bag's topics (what a channel id is to MCAP)."""
@@ -441,14 +456,21 @@ class MemoryBag:
 
     def messages(self, topics: set[str] | None = None) -> Iterator[tuple[str, int, bytes]]:
         """``(topic, log_time_ns, data)`` in log-time order (ties in write order, as MCAP)."""
-        order = sorted(range(len(self._items)), key=lambda i: self._items[i][1])
+        items = self._items
+        order = sorted(range(len(items)), key=lambda i: items[i][0])
+        layouts = self._layouts
         for i in order:
-            item = self._items[i]
-            if topics is None or item[0] in topics:
-                yield item
+            stamp, layout, what = items[i]
+            if layout < 0:
+                if topics is None or what[0] in topics:
+                    yield what[0], stamp, what[1]
+                continue
+            for topic, start, size in layouts[layout]:
+                if topics is None or topic in topics:
+                    yield topic, stamp, what[start:start + size]
 
     def __len__(self) -> int:
-        return len(self._items)
+        return self._count
 
 
 _RECORD_TIMES = struct.Struct("<QQ")

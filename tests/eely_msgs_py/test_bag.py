@@ -239,6 +239,10 @@ def test_a_record_batch_writes_the_messages_write_writes(tmp_path, flush_ns):
     _batch_steps(msgs, RecordBatch(mem, [(t, msgs.templates[t]) for t in BATCHED]),
                  np.random.default_rng(9), 300, mem_single)
     assert list(mem.messages()) == list(mem_single.messages())
+    assert len(mem) == len(mem_single) == 300 * 6 + 43        # a batch's messages counted
+    some = {T.ODOMETRY, T.SIM_STATUS}                          # cut out of the batch's bytes
+    assert list(mem.messages(some)) == list(mem_single.messages(some))
+    assert all(type(data) is bytes for _, _, data in mem.messages())
     assert list(mem.messages()) == list(read_messages(tmp_path / "single"))[:len(mem)]
 
     got = list(read_messages(tmp_path / "batch"))
