@@ -137,8 +137,9 @@ class Plant:
         unbounded.flags.writeable = False                # the sane limits' array type
         self.bounds = unbounded
         # world_step's sensor arguments when the world has no sensors (sensing[0] = 0)
-        self._unsensed: SenseArgs = (np.zeros((1, n_x)), np.zeros((1, 4)), 0, 0, np.zeros((1, n_x)),
-                          np.zeros((1, n_x), dtype=np.int64), np.zeros(4, dtype=np.int64))
+        self._unsensed: SenseArgs = (
+            np.zeros((1, n_x)), np.zeros((1, 4)), 0, 0, np.zeros((1, n_x)),
+            np.zeros((1, n_x), dtype=np.int64), np.zeros(4, dtype=np.int64))
         self.reset()
 
     @classmethod
