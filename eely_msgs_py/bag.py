@@ -245,7 +245,18 @@ class BagWriter:
         pairs = np.frombuffer(at, dtype=np.uint64).reshape(-1, 2)
         stamps = pairs[:, 0]
         n = pairs.shape[0]
-        lo, hi = int(stamps.min()), int(stamps.max())
+        self._span(int(stamps.min()), int(stamps.max()))
+        stats, counts = self._storage.channel_stats, self._writer.counts
+        entries = pairs.copy()
+        for cid, offset in batch.records:
+            stats[cid] += n
+            counts[cid] += n
+            entries[:, 1] = pairs[:, 1] + np.uint64(offset)
+            self._index[cid].frombytes(entries.astype("<u8").tobytes())
+        self._pending_at = array("Q")
+
+    def _span(self, lo: int, hi: int) -> None:
+        """Widen the storage's, the open chunk's and the writer's log-time spans [ns]."""
         storage = self._storage
         storage.message_start_time = min(lo, storage.message_start_time)
         storage.message_end_time = max(hi, storage.message_end_time)
@@ -255,14 +266,6 @@ class BagWriter:
         writer = self._writer
         writer.min_timestamp = min(lo, writer.min_timestamp)
         writer.max_timestamp = max(hi, writer.max_timestamp)
-        stats, counts = storage.channel_stats, writer.counts
-        entries = pairs.copy()
-        for cid, offset in batch.records:
-            stats[cid] += n
-            counts[cid] += n
-            entries[:, 1] = pairs[:, 1] + np.uint64(offset)
-            self._index[cid].frombytes(entries.astype("<u8").tobytes())
-        self._pending_at = array("Q")
 
     def _append(self, stamp_ns: int, records: Iterable[tuple[int, int]],
                 *parts: bytes | bytearray | memoryview) -> None:
@@ -272,18 +275,11 @@ class BagWriter:
         the records' bytes. The storage's and writer's counts and times, and the chunk's
         message index, are kept as rosbags keeps them: the same bytes.
         """
+        self._span(stamp_ns, stamp_ns)
         storage = self._storage
-        storage.message_start_time = min(stamp_ns, storage.message_start_time)
-        storage.message_end_time = max(stamp_ns, storage.message_end_time)
-        chunk = storage.chunk
-        chunk.message_start_time = min(stamp_ns, chunk.message_start_time)
-        chunk.message_end_time = max(stamp_ns, chunk.message_end_time)
-        writer = self._writer
-        writer.min_timestamp = min(stamp_ns, writer.min_timestamp)
-        writer.max_timestamp = max(stamp_ns, writer.max_timestamp)
-        bio = chunk.bio
+        bio = storage.chunk.bio
         base = bio.tell()
-        stats, counts, index = storage.channel_stats, writer.counts, self._index
+        stats, counts, index = storage.channel_stats, self._writer.counts, self._index
         for cid, offset in records:
             stats[cid] += 1
             counts[cid] += 1
