@@ -252,7 +252,7 @@ class BagWriter:
             stats[cid] += n
             counts[cid] += n
             entries[:, 1] = pairs[:, 1] + np.uint64(offset)
-            self._index[cid].frombytes(entries.astype("<u8").tobytes())
+            self._index[cid].frombytes(entries.tobytes())      # native uint64, as "Q"
         self._pending_at = array("Q")
 
     def _span(self, lo: int, hi: int) -> None:
@@ -380,10 +380,8 @@ class BagWriter:
         self.closed = True
         if self.info:
             self._writer.set_custom_data(RUN_INFO, json.dumps(self.info))
-        if self._storage is not None:
-            self._settle()
         if self._storage is not None and self._storage.chunk.bio.tell():
-            self._close_chunk()                   # rosbags then finds no open chunk
+            self._close_chunk()      # settles the pending batch; rosbags finds no open chunk
         self._writer.close()
 
     def __enter__(self) -> BagWriter:

@@ -205,10 +205,12 @@ class RunMessages:
         v[2] = sigma
         v[3] = sigma_dot
         for i, r in enumerate(reference):
-            if type(r) is np.ndarray and r.shape == (1,):     # the filter's (1,) arrays
+            if type(r) is float:
+                v[4 + i] = r
+            elif type(r) is np.ndarray and r.shape == (1,):   # the filter's (1,) arrays
                 v[4 + i] = r[0]
             else:
-                v[4 + i] = r if type(r) is float else float(np.asarray(r).reshape(-1)[0])
+                v[4 + i] = float(np.asarray(r).reshape(-1)[0])
         v[7] = float(mode == 2) if activation is None else float(activation)
         return m
 

@@ -172,9 +172,8 @@ class Plant:
         self.within = True
         self._reading: np.ndarray | None = None     # the sensors' reading not handed out yet
         self._stuck: dict[int, float] = {}
-        self._held_key: tuple[int, ...] = ()
-        self._held_arrays = (np.zeros(0, dtype=np.int64), np.zeros(0))
-        self._held_now = self._held_arrays           # what world_step holds: none yet
+        # what world_step holds: none yet (set when the fault schedule moves)
+        self._held_now = (np.zeros(0, dtype=np.int64), np.zeros(0))
         if self.world is not None:
             self.world.actuators.reset()
             if self.world.sensors is not None:
@@ -245,16 +244,14 @@ class Plant:
         self.k += 1
 
     def _held(self, stuck: list[int]) -> tuple[np.ndarray, np.ndarray]:
-        """The stuck joints (int64) and the angles they stopped at [rad] (cached)."""
-        key = tuple(stuck)
-        if self._held_key != key:
-            q = self.model.layout.q
-            for j in stuck:                  # its angle at the step it stuck
-                self._stuck.setdefault(j, float(self.x[q][j]))
-            self._held_key = key
-            self._held_arrays = (np.array(stuck, dtype=np.int64),
-                                 np.array([self._stuck[j] for j in stuck]))
-        return self._held_arrays
+        """The stuck joints (int64) and the angles they stopped at [rad].
+
+        Called when the fault schedule moves; a joint newly stuck keeps its angle now.
+        """
+        q = self.model.layout.q
+        for j in stuck:
+            self._stuck.setdefault(j, float(self.x[q][j]))
+        return (np.array(stuck, dtype=np.int64), np.array([self._stuck[j] for j in stuck]))
 
 
 def world_description(scenario: Scenario, nominal: ModelParameters | None = None

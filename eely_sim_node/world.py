@@ -371,7 +371,8 @@ class Actuators:
                              for f in m.faults if f.kind == "joint"]
         self.identity = (not m.saturation and not m.lag and not m.rate_limit
                          and not m.faults and bool(np.all(self.gain == 1.0)))
-        # deliver's flags and scalars packed for world_step (one array argument, not five)
+        # deliver's scalars and flags packed for world_step (with table: two array
+        # arguments where there were eight)
         self.setting = np.array([self.decay, self.max_change, float(m.saturation),
                                  float(m.rate_limit), float(self.identity)])
         self.fault_steps = sorted({step for step, *_ in self.thruster_faults}
