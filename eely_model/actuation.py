@@ -66,14 +66,15 @@ def actuation_derivatives(km: KernelModel, jac: np.ndarray, second: bool = True
 
     The joint-torque columns of B are constant, so their derivatives are zero and are not
     stored here (:meth:`EelyModel.actuation_derivatives` pads them back). With
-    ``second=False`` the second derivatives are left at zero (not computed).
+    ``second=False`` the second derivatives are not computed: ``d2B`` is returned empty,
+    (n_q, n_q, 0, n_t), which :func:`actuation_index_terms` accepts without directions.
     """
     n = km.lengths.shape[0]
     n_q = n - 1
     n_z = 6 + n_q
     n_t = km.thruster_link.shape[0]
     db = np.zeros((n_q, n_z, n_t))
-    d2b = np.zeros((n_q, n_q, n_z, n_t))
+    d2b = np.zeros((n_q, n_q, n_z, n_t) if second else (n_q, n_q, 0, n_t))
     f = np.empty((max(n_q, 1), 6))
     g2 = np.empty(6)
     for k in range(n_t):
@@ -212,6 +213,17 @@ def actuation_index_terms_cholesky(b: np.ndarray, db: np.ndarray, d2b: np.ndarra
         sigma *= low[k, k] * low[k, k]
     r = np.ascontiguousarray(b[:, :n_t])
     q_mat = cholesky_solve_factored(low, r)
+    s_dirs = directions.shape[1]
+    if s_dirs == 0:                  # the gradient needs only tr K_i = sum_a sum_e Q_ea P_i,ea
+        tr_k = np.zeros(n_q)
+        for i in range(n_q):
+            db_i = db[i]
+            for a in range(n_t):
+                k_aa = 0.0                    # K_i[a, a], summed over e in the order below
+                for e in range(n_z):
+                    k_aa += q_mat[e, a] * db_i[e, a]
+                tr_k[i] += k_aa
+        return sigma, 2.0 * sigma * tr_k, np.zeros((n_q, 0))
     # row by row, the sums over e in order (contiguous inner loops)
     s_mat = np.zeros((n_t, n_t))                          # R^T Q
     for e in range(n_z):
@@ -232,7 +244,6 @@ def actuation_index_terms_cholesky(b: np.ndarray, db: np.ndarray, d2b: np.ndarra
         for a in range(n_t):
             tr_k[i] += k_i[a, a]
     grad = 2.0 * sigma * tr_k
-    s_dirs = directions.shape[1]
     hv = np.zeros((n_q, s_dirs))
     p_v = np.empty((n_z, n_t))
     k_v = np.empty((n_t, n_t))

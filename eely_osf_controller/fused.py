@@ -33,6 +33,7 @@ from eely_osf_controller.allocation import allocation_report, unconstrained
 from eely_osf_controller.laws import gsta_force, sta_force
 from eely_osf_controller.operational_space import (
     compose_torque_parts,
+    needed_torque_parts,
     operational_space,
     sum_parts,
 )
@@ -123,23 +124,21 @@ def torque_and_allocation(jac: np.ndarray, offsets: np.ndarray, f: np.ndarray,
                           ) -> tuple[np.ndarray, np.ndarray, float, int, bool]:
     """``(u, tau, residual, saturated, inside)`` from the stacked task forces ``f`` [3.18].
 
-    ``pattern``: 0 every task active (``own_all``, ``aug_all`` its projectors, computed
-    here when empty), 1 none, 2 those of ``rows_on``, ``splits_on``, ``k_dis_on``.
+    ``pattern``: 0 every task active (``own_all``, ``aug_all`` its projectors; when empty,
+    only those the torque uses are computed here, :func:`needed_torque_parts`), 1 none,
+    2 those of ``rows_on``, ``splits_on``, ``k_dis_on``.
     The other parameters as :func:`sliding_mode_step`'s.
     """
     n_z = zeta.shape[0]
-    if pattern == 0 and own_all.shape[0] == 0:
-        _, _, own, aug = operational_space(mass, jac, offsets)
-        parts = compose_torque_parts(jac, offsets, f, own, aug, k_dis_all, zeta)
+    if pattern == 0 and own_all.shape[0] == 0:       # only the projectors the parts use
+        parts = needed_torque_parts(mass, jac, offsets, f, k_dis_all, zeta)
     elif pattern == 0:
         parts = compose_torque_parts(jac, offsets, f, own_all, aug_all, k_dis_all, zeta)
     elif pattern == 1:
         parts = np.zeros((1, n_z))
     else:
         jac_on = np.ascontiguousarray(jac[rows_on])
-        _, _, own_on, aug_on = operational_space(mass, jac_on, splits_on)
-        parts = compose_torque_parts(jac_on, splits_on, f[rows_on], own_on, aug_on,
-                                     k_dis_on, zeta)
+        parts = needed_torque_parts(mass, jac_on, splits_on, f[rows_on], k_dis_on, zeta)
     tau = sum_parts(parts)
     u = unconstrained(b, tau, damping, threshold, False, no_map)
     residual, n_sat, inside = allocation_report(b, u, tau, lower, upper)

@@ -125,6 +125,41 @@ def compose_torque_parts(jac: np.ndarray, splits: np.ndarray, force: np.ndarray,
 
 
 @kernel
+def needed_torque_parts(mass: np.ndarray, jac: np.ndarray, splits: np.ndarray,
+                        force: np.ndarray, k_dis: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+    """:func:`compose_torque_parts` of :func:`operational_space`'s projectors, bit for bit.
+
+    Only the projectors the parts use are computed: task i's own ``N_i`` where
+    ``K_dis,i != 0`` and the augmented ``N_{<i}`` of every task but the first (so the
+    last task's augmented projector is never formed, and one undamped task needs no
+    ``M^-1`` at all). Each is formed by the same calls on the same values as there.
+    Arguments as :func:`compose_torque_parts`'s, with ``mass`` (n_z, n_z) M.
+    """
+    n = jac.shape[1]
+    k = splits.shape[0] - 1
+    needs = k > 1
+    for i in range(k):
+        needs = needs or k_dis[i] != 0.0
+    minv = np.empty((0, 0))
+    if needs:
+        low, _ = cholesky(mass)
+        minv = cholesky_solve_factored(low, np.eye(n))
+    parts = np.zeros((k, n))
+    for i in range(k):
+        a, b = splits[i], splits[i + 1]
+        tau_i = jac[a:b].T @ force[a:b]
+        if k_dis[i] != 0.0:
+            _, own_i = task_projector(minv, jac[a:b])                     # N_i [3.17]
+            tau_i -= k_dis[i] * (own_i @ zeta)
+        if i == 0:
+            parts[i] = tau_i
+        else:
+            _, aug_prev = task_projector(minv, jac[0:a])                 # N_{<i} [3.21]
+            parts[i] = aug_prev @ tau_i
+    return parts
+
+
+@kernel
 def sum_parts(parts: np.ndarray) -> np.ndarray:
     """``tau = sum_i parts[i]``, added in priority order."""
     tau = np.zeros(parts.shape[1])

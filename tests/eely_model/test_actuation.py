@@ -209,3 +209,30 @@ def test_index_and_gradient_equals_the_fused_evaluation_bit_for_bit(model):
         assert sigma == ev.sigma
         np.testing.assert_array_equal(grad, ev.J_sigma[6:])
         np.testing.assert_array_equal(ev.J_sigma[:6], np.zeros(6))   # [5.14]: q alone
+
+
+def test_the_gradient_without_directions_is_the_one_with_them_bit_for_bit(model):
+    """Without joint-space directions the inverse form sums only tr K_i (and no second
+    derivatives are formed): its sigma and gradient are those of the full form, bit for bit,
+    at well-conditioned and near-singular shapes alike."""
+    from eely_model.actuation import (
+        actuation_derivatives,
+        actuation_index_terms,
+        actuation_matrix_from_jacobians,
+    )
+
+    rng = np.random.default_rng(47)
+    shapes = [rng.uniform(-1.2, 1.2, 8) for _ in range(20)] + [I_SHAPE, U_SHAPE]
+    for q in shapes:
+        jac = model.link_jacobians(q)
+        b = actuation_matrix_from_jacobians(model.kernel, jac)
+        db, d2b = actuation_derivatives(model.kernel, jac, True)
+        db_1, d2b_1 = actuation_derivatives(model.kernel, jac, False)
+        np.testing.assert_array_equal(db_1, db)
+        assert d2b_1.shape == (8, 8, 0, d2b.shape[3])
+        v = np.ascontiguousarray(rng.normal(size=(8, 1)))
+        s_full, g_full, h_full = actuation_index_terms(b, db, d2b, v)
+        s_0, g_0, h_0 = actuation_index_terms(b, db_1, d2b_1, np.zeros((8, 0)))
+        assert s_0 == s_full
+        np.testing.assert_array_equal(g_0, g_full)
+        assert h_0.shape == (8, 0) and h_full.shape == (8, 1)

@@ -86,3 +86,30 @@ def test_khatib_damping_term():
     tau = compose_torques(jac, splits, np.array([0.5]), own, aug, np.array([4.0]), zeta)
     np.testing.assert_allclose(tau, [0.5, -8.0, -12.0])
     assert lam[0, 0] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("splits, k_dis", [
+    ([0, 6], [0.0]), ([0, 6], [2.0]), ([0, 1, 7], [0.0, 0.0]), ([0, 1, 7], [0.0, 3.0]),
+    ([0, 8, 14], [1.5, 0.0]), ([0, 1, 7, 11], [0.0, 0.0, 0.0]), ([0, 1, 7, 11], [1.0, 2.0, 3.0]),
+])
+def test_needed_torque_parts_are_the_composed_parts_bit_for_bit(model, splits, k_dis):
+    """The parts from only the projectors they use equal those composed from every task's
+    own and augmented projectors, bit for bit (one undamped task: no M^-1 at all)."""
+    from eely_osf_controller.operational_space import compose_torque_parts, needed_torque_parts
+
+    rng = np.random.default_rng(len(splits) * 10 + int(sum(k_dis)))
+    sp = np.array(splits, dtype=np.int64)
+    kd = np.array(k_dis)
+    for _ in range(5):
+        mass = _mass(model, rng)
+        jac = np.ascontiguousarray(rng.normal(size=(sp[-1], 14)))
+        f = rng.normal(size=sp[-1]) * 10
+        zeta = rng.normal(size=14)
+        _, _, own, aug = operational_space(mass, jac, sp)
+        expected = compose_torque_parts(jac, sp, f, own, aug, kd, zeta)
+        np.testing.assert_array_equal(needed_torque_parts(mass, jac, sp, f, kd, zeta), expected)
+    # a mass matrix that is not positive definite is not factored for one undamped task
+    if len(splits) == 2 and k_dis[0] == 0.0:
+        bad = -np.eye(14)
+        parts = needed_torque_parts(bad, jac, sp, f, kd, zeta)
+        np.testing.assert_array_equal(parts[0], jac.T @ f)
