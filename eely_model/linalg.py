@@ -37,20 +37,33 @@ def cholesky(a: np.ndarray) -> tuple[np.ndarray, float]:
 
 @kernel
 def cholesky_solve_factored(low: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve ``L L^T X = rhs`` for X (n, m) given the factor L."""
+    """Solve ``L L^T X = rhs`` for X (n, m) given the factor L.
+
+    Row by row over every column at once (contiguous inner loops); each entry sees the
+    operations of a column-by-column substitution in the same order, so the same bits.
+    """
     n, m = rhs.shape
     x = rhs.copy()
-    for c in range(m):
-        for i in range(n):
-            s = x[i, c]
-            for k in range(i):
-                s -= low[i, k] * x[k, c]
-            x[i, c] = s / low[i, i]
-        for i in range(n - 1, -1, -1):
-            s = x[i, c]
-            for k in range(i + 1, n):
-                s -= low[k, i] * x[k, c]
-            x[i, c] = s / low[i, i]
+    for i in range(n):                                   # L Y = rhs
+        row = x[i]
+        for k in range(i):
+            l_ik = low[i, k]
+            prev = x[k]
+            for c in range(m):
+                row[c] -= l_ik * prev[c]
+        d = low[i, i]
+        for c in range(m):
+            row[c] /= d
+    for i in range(n - 1, -1, -1):                       # L^T X = Y
+        row = x[i]
+        for k in range(i + 1, n):
+            l_ki = low[k, i]
+            nxt = x[k]
+            for c in range(m):
+                row[c] -= l_ki * nxt[c]
+        d = low[i, i]
+        for c in range(m):
+            row[c] /= d
     return x
 
 

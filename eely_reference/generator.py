@@ -93,12 +93,15 @@ class ReferenceGenerator:
         for name, filt in self.filters.items():
             outputs[name], states[name] = filt.run(self.schedules[name].at(ts), self.h)
         names = list(outputs)
-        columns = [map(FilterOutput, out[:, 0], out[:, 1], out[:, 2])   # rows as views
+        make = FilterOutput._make                                # rows as views
+        columns = [map(make, zip(out[:, 0], out[:, 1], out[:, 2], strict=True))
                    for out in outputs.values()]
         if not columns:                                          # no scheduled task
             return [{} for _ in range(ts.size)], states
-        refs = [dict(zip(names, row, strict=True)) for row in zip(*columns, strict=True)]
-        return refs, states
+        if len(names) == 1:                                      # one dict per time, cheaply
+            name = names[0]
+            return [{name: ref} for ref in columns[0]], states
+        return [dict(zip(names, row, strict=True)) for row in zip(*columns, strict=True)], states
 
     def restore(self, states: Mapping[str, np.ndarray]) -> None:
         """Set every channel's filter state (3, n), e.g. one of :meth:`run`'s states."""

@@ -57,3 +57,41 @@ def test_all_finite():
     assert all_finite(np.array([0.0, -1e308, 5.0]))
     for bad in (np.nan, np.inf, -np.inf):
         assert not all_finite(np.array([0.0, bad]))
+
+
+def _substitution_by_columns(low, rhs):
+    """Forward then back substitution, one column at a time, in plain Python floats."""
+    n, m = rhs.shape
+    x = [[float(rhs[i, c]) for c in range(m)] for i in range(n)]
+    for c in range(m):
+        for i in range(n):
+            s = x[i][c]
+            for k in range(i):
+                s -= float(low[i, k]) * x[k][c]
+            x[i][c] = s / float(low[i, i])
+        for i in range(n - 1, -1, -1):
+            s = x[i][c]
+            for k in range(i + 1, n):
+                s -= float(low[k, i]) * x[k][c]
+            x[i][c] = s / float(low[i, i])
+    return np.array(x)
+
+
+@pytest.mark.parametrize("n, m", [(1, 1), (6, 1), (14, 7), (14, 14), (9, 3)])
+def test_the_row_wise_cholesky_solve_is_the_column_wise_one_bit_for_bit(n, m):
+    """``cholesky_solve_factored`` substitutes row by row over every column at once: each
+    entry sees the column-by-column operations in their order (the same bits), and solves
+    ``A X = B`` (numpy's solve, to round-off)."""
+    from eely_model.linalg import cholesky, cholesky_solve_factored
+
+    rng = np.random.default_rng(10 * n + m)
+    for _ in range(20):
+        a = rng.standard_normal((n, n))
+        spd = a @ a.T + n * np.eye(n) * rng.uniform(1e-3, 10)
+        low, ratio = cholesky(spd)
+        assert ratio > 0.0
+        rhs = rng.standard_normal((n, m)) * rng.uniform(1e-3, 1e3)
+        got = cholesky_solve_factored(low, rhs)
+        np.testing.assert_array_equal(got, _substitution_by_columns(low, rhs))
+        np.testing.assert_allclose(got, np.linalg.solve(spd, rhs), rtol=1e-8,
+                                   atol=1e-10 * np.abs(got).max())

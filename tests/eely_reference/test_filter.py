@@ -3,6 +3,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from eely_reference import (
+    FilterOutput,
     ReferenceError,
     ReferenceGenerator,
     ReferenceParameters,
@@ -172,3 +173,20 @@ def test_generator_run_restore_and_no_channel():
         gen.restore({"joints": np.zeros((3, 7))})
     empty = ReferenceGenerator({}, ReferenceParameters(), 0.002)
     assert empty.run([0.0, 0.002]) == ([{}, {}], {})
+
+
+def test_generator_run_of_two_channels_is_its_steps_bit_for_bit():
+    """Two channels in one run: every time's references are the steps', channel by channel."""
+    schedules = {"joints": SetpointSchedule(np.zeros(8), [(0.0, np.ones(8)), (0.01, -np.ones(8))]),
+                 "sigma": SetpointSchedule(np.array([0.3]), [(0.004, np.array([0.7]))])}
+    gen = ReferenceGenerator(schedules, ReferenceParameters(), 0.002)
+    times = [0.002 * i for i in range(12)]
+    refs, _ = gen.run(times)
+    gen.reset()
+    for t, ref in zip(times, refs, strict=True):
+        step = gen.step(t)
+        assert list(ref) == ["joints", "sigma"] == list(step)
+        for name in step:
+            assert isinstance(ref[name], FilterOutput)
+            for a, b in zip(ref[name], step[name], strict=True):
+                assert np.array_equal(a, b)
