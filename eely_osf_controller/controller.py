@@ -60,6 +60,7 @@ from eely_reference.orientation import orientation_reference
 _EMPTY = np.zeros(0)
 _NO_ROWS = np.zeros(0, dtype=np.int64)
 _NO_REF = (_EMPTY, _EMPTY, _EMPTY)
+_NO_PROJECTORS = np.zeros((0, 0, 0))       # torque_and_allocation forms what it needs
 
 
 class ControlOutput(NamedTuple):
@@ -425,9 +426,10 @@ class OSFController:
                     flags: tuple[bool, ...], ev: ModelEvaluation, dt: float) -> ControlOutput:
         """:meth:`step`'s switched path in compiled calls (:mod:`.fused`).
 
-        STA and GSTA: one call (:func:`.fused.sliding_mode_step`). PID: the task terms and
-        the operational-space quantities in one call, the law's model terms and force in
-        numpy as on the general path, the torque and the allocation in another call.
+        STA and GSTA: one call (:func:`.fused.sliding_mode_step`). PID: the task terms,
+        ``M^-1`` and the task inertias in one call, the law's model terms and force in
+        numpy as on the general path, the torque (with only the projectors it uses) and the
+        allocation in another call.
         """
         lay = self._layout
         zeta = x[lay.zeta]
@@ -445,14 +447,14 @@ class OSFController:
         if self.law_name == "pid":
             sigma_dot = float(ev.J_sigma @ zeta)
             jsd = float(ev.J_sigma_dot @ zeta) if sig is not None else 0.0
-            e, e_dot, jac, h, minv, lam, own, aug = stacked_terms_and_model(
+            e, e_dot, jac, h, minv, lam = stacked_terms_and_model(
                 *model, sigma_dot, jsd, *refs, ev.M)
             jmn = jac @ (minv @ (ev.c + ev.d + ev.g))                  # as on the general
             all_rows = self._pattern(self._all_on)[0]                  # path: numpy's BLAS
             force = self.law.force(LawInputs(all_rows, e, e_dot, h, lam, jmn, dt))
             u, tau, residual, n_sat, inside = torque_and_allocation(
-                jac, self.offsets, force, zeta, ev.M, pattern, own, aug, rows, splits, k_dis,
-                *allocation)
+                jac, self.offsets, force, zeta, ev.M, pattern, _NO_PROJECTORS, _NO_PROJECTORS,
+                rows, splits, k_dis, *allocation)
         else:
             gains, s0, s1 = self._sliding_arguments()
             u, tau, e, e_dot, residual, n_sat, inside, sigma_dot = sliding_mode_step(

@@ -6,10 +6,13 @@ make nearly every step of a run: the STA or GSTA law, the set-based task switche
 blended), the DLS allocation with fixed damping. The PID's step in those cases is two calls,
 :func:`stacked_terms_and_model` and :func:`torque_and_allocation`, with its model terms and
 law in numpy between them (numba's BLAS and numpy's differ in the last bits of small
-matrix-vector products). Both call the same kernels in the same order on the same values as
-the step's general path, so their results are the general path's bit for bit (tests
-compare them step by step); the general path stays for the smooth activation and the
-adaptive and constrained allocations.
+matrix-vector products). Both form every value they use by the same operations in the
+same order on the same values as the step's general path, so their results are the
+general path's bit for bit (tests compare them step by step), but they form only what the
+step uses: the projectors of the active tasks' torque (:func:`needed_torque_parts`; for
+one undamped task none, nor ``M^-1``), and for the PID the task inertias without the
+projectors (:func:`task_inertias`). The general path stays for the smooth activation and
+the adaptive and constrained allocations.
 
 :func:`supervised_sliding_step` is the in-process runner's whole controller side of a
 step in one call: the controller model's evaluation, the set-based supervisor's switch and
@@ -34,8 +37,8 @@ from eely_osf_controller.laws import gsta_force, sta_force
 from eely_osf_controller.operational_space import (
     compose_torque_parts,
     needed_torque_parts,
-    operational_space,
     sum_parts,
+    task_inertias,
 )
 from eely_osf_controller.supervisor import switch_decision
 from eely_osf_controller.tasks import head_task_terms
@@ -101,17 +104,18 @@ def stacked_terms_and_model(kinds: np.ndarray, offsets: np.ndarray, zeta: np.nda
                             joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray,
                             sig_v: float, sig_r: float, sig_a: float, mass: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                       np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`stacked_terms`, then the operational-space quantities of every task.
+                                       np.ndarray, np.ndarray]:
+    """:func:`stacked_terms`, then ``M^-1`` and every task's ``M_x``.
 
-    ``(e, e_dot, J, h, M^-1, M_x, own, aug)``: what the PID's model terms [8.1] need and
-    the torque of every task active uses (:func:`operational_space`).
+    ``(e, e_dot, J, h, M^-1, M_x)``: what the PID's model terms [8.1] need
+    (:func:`task_inertias`; the projectors are left to :func:`torque_and_allocation`,
+    which forms only those the torque uses).
     """
     e_all, e_dot_all, jac, h = stacked_terms(
         kinds, offsets, zeta, q, qd, t_h, r_h, j_h, j_h_dot, sigma, j_sigma, js_zeta,
         jsd_zeta, head_v, head_r, head_a, joint_v, joint_r, joint_a, sig_v, sig_r, sig_a)
-    minv, lam, own, aug = operational_space(mass, jac, offsets)
-    return e_all, e_dot_all, jac, h, minv, lam, own, aug
+    minv, lam = task_inertias(mass, jac, offsets)
+    return e_all, e_dot_all, jac, h, minv, lam
 
 
 @kernel

@@ -96,6 +96,27 @@ def operational_space(mass: np.ndarray, jac: np.ndarray, splits: np.ndarray
 
 
 @kernel
+def task_inertias(mass: np.ndarray, jac: np.ndarray, splits: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``(M^-1, M_x)`` of :func:`operational_space`, bit for bit, without its projectors.
+
+    ``M_x`` (m, m) is block diagonal, each task's ``(J_x M^-1 J_x^T)^-1`` [3.13] formed by
+    the same calls on the same values as :func:`task_projector`'s.
+    """
+    n = mass.shape[0]
+    k = splits.shape[0] - 1
+    m = jac.shape[0]
+    low, _ = cholesky(mass)
+    minv = cholesky_solve_factored(low, np.eye(n))
+    lam = np.zeros((m, m))
+    for i in range(k):
+        a, b = splits[i], splits[i + 1]
+        jac_i = jac[a:b]
+        lam[a:b, a:b] = spd_inverse((jac_i @ minv) @ jac_i.T)               # [3.13]
+    return minv, lam
+
+
+@kernel
 def compose_torque_parts(jac: np.ndarray, splits: np.ndarray, force: np.ndarray,
                          own: np.ndarray, aug: np.ndarray, k_dis: np.ndarray,
                          zeta: np.ndarray) -> np.ndarray:

@@ -113,3 +113,24 @@ def test_needed_torque_parts_are_the_composed_parts_bit_for_bit(model, splits, k
         bad = -np.eye(14)
         parts = needed_torque_parts(bad, jac, sp, f, kd, zeta)
         np.testing.assert_array_equal(parts[0], jac.T @ f)
+
+
+@pytest.mark.parametrize("splits", [[0, 6], [0, 1, 7], [0, 8, 14], [0, 1, 7, 11]])
+def test_task_inertias_are_the_operational_space_ones_bit_for_bit(model, splits):
+    """``M^-1`` and the block-diagonal ``M_x`` without the projectors: those of
+    :func:`operational_space`, bit for bit (including a rank-deficient block's
+    pseudo-inverse)."""
+    from eely_osf_controller.operational_space import task_inertias
+
+    rng = np.random.default_rng(sum(splits))
+    sp = np.array(splits, dtype=np.int64)
+    for trial in range(6):
+        mass = _mass(model, rng)
+        jac = rng.normal(size=(sp[-1], 14))
+        if trial == 5:                               # a task whose rows are dependent
+            jac[sp[-2]] = jac[sp[-1] - 1] if sp[-1] - sp[-2] > 1 else jac[sp[-2]]
+        jac = np.ascontiguousarray(jac)
+        minv, lam, _, _ = operational_space(mass, jac, sp)
+        minv_2, lam_2 = task_inertias(mass, jac, sp)
+        np.testing.assert_array_equal(minv_2, minv)
+        np.testing.assert_array_equal(lam_2, lam)
