@@ -41,6 +41,8 @@ def cholesky_solve_factored(low: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
     Row by row over every column at once (contiguous inner loops); each entry sees the
     operations of a column-by-column substitution in the same order, so the same bits.
+    The two substitutions' loops are written out: through a helper per row they ran 3x
+    slower (row views, no inlining).
     """
     n, m = rhs.shape
     x = rhs.copy()

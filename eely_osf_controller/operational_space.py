@@ -47,6 +47,13 @@ def spd_inverse(a: np.ndarray) -> np.ndarray:
 
 
 @kernel
+def mass_inverse(mass: np.ndarray) -> np.ndarray:
+    """``M^-1`` (n_z, n_z) of an SPD mass matrix, by its Cholesky factor."""
+    low, _ = cholesky(mass)
+    return cholesky_solve_factored(low, np.eye(mass.shape[0]))
+
+
+@kernel
 def task_projector(minv: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(M_x (m, m), N_x (n_z, n_z))`` of one (possibly augmented) task Jacobian."""
     n = minv.shape[0]
@@ -78,8 +85,7 @@ def operational_space(mass: np.ndarray, jac: np.ndarray, splits: np.ndarray
     n = mass.shape[0]
     k = splits.shape[0] - 1
     m = jac.shape[0]
-    low, _ = cholesky(mass)
-    minv = cholesky_solve_factored(low, np.eye(n))
+    minv = mass_inverse(mass)
     lam = np.zeros((m, m))
     own = np.empty((k, n, n))
     aug = np.empty((k, n, n))
@@ -103,11 +109,9 @@ def task_inertias(mass: np.ndarray, jac: np.ndarray, splits: np.ndarray
     ``M_x`` (m, m) is block diagonal, each task's ``(J_x M^-1 J_x^T)^-1`` [3.13] formed by
     the same calls on the same values as :func:`task_projector`'s.
     """
-    n = mass.shape[0]
     k = splits.shape[0] - 1
     m = jac.shape[0]
-    low, _ = cholesky(mass)
-    minv = cholesky_solve_factored(low, np.eye(n))
+    minv = mass_inverse(mass)
     lam = np.zeros((m, m))
     for i in range(k):
         a, b = splits[i], splits[i + 1]
@@ -161,10 +165,7 @@ def needed_torque_parts(mass: np.ndarray, jac: np.ndarray, splits: np.ndarray,
     needs = k > 1
     for i in range(k):
         needs = needs or k_dis[i] != 0.0
-    minv = np.empty((0, 0))
-    if needs:
-        low, _ = cholesky(mass)
-        minv = cholesky_solve_factored(low, np.eye(n))
+    minv = mass_inverse(mass) if needs else np.empty((0, 0))
     parts = np.zeros((k, n))
     for i in range(k):
         a, b = splits[i], splits[i + 1]
