@@ -22,7 +22,8 @@ Prints, measured in one run on this machine:
   is also measured on its own.
 
 Run: ``python bench/closed_loop.py [--duration S] [--world-duration S] [--pairs N]``
-(default: the full 250 s; 30 s world runs, 3 pairs).
+(default: the full 250 s; 10 s world runs, 9 pairs: the world ratio is the median of the
+pairs' ratios, each world run against the perfect run just before it).
 """
 
 from __future__ import annotations
@@ -50,9 +51,9 @@ def main() -> None:
     check_kernel_cache()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=None, help="simulated seconds")
-    parser.add_argument("--world-duration", type=float, default=30.0,
+    parser.add_argument("--world-duration", type=float, default=10.0,
                         help="simulated seconds of each world comparison run")
-    parser.add_argument("--pairs", type=int, default=3, help="alternating world/perfect pairs")
+    parser.add_argument("--pairs", type=int, default=9, help="alternating world/perfect pairs")
     args = parser.parse_args()
     over = {} if args.duration is None else {"duration": args.duration}
     scenario = load_scenario("III", over)
@@ -170,9 +171,14 @@ def world_cost(duration: float, pairs: int) -> None:
         shares = "  ".join(f"{p} {statistics.median(s[p] for s in parts[label]):.1f}"
                            for p in PARTS if p != "recording")
         print(f"  {label:18s} {med[label]:7.1f} us/step  ({shares})")
-    ratio = med["world"] / med["perfect"]
-    print(f"  every effect on / perfect world: {ratio:.3f}   (target <= 1.15; the thruster "
-          f"fails at {duration / 4:g} s, the joint sticks at {duration / 2:g} s)")
+    # each set's world run against the perfect run just before it: a burst of the machine's
+    # noise moves a pair, not the median of the pairs
+    pair = sorted(w / p for w, p in zip(per_step["world"], per_step["perfect"], strict=True))
+    ratio = statistics.median(pair)
+    print(f"  every effect on / perfect world: {ratio:.3f} (median of {pairs} pairs, "
+          f"{pair[0]:.3f}-{pair[-1]:.3f}; of the medians "
+          f"{med['world'] / med['perfect']:.3f})   (target <= 1.15; the thruster fails at "
+          f"{duration / 4:g} s, the joint sticks at {duration / 2:g} s)")
     plant = {k: statistics.median(s["plant"] for s in v) for k, v in parts.items()}
     extra = plant["stuck from t = 0"] - plant["no stuck joint"]
     print(f"  a stuck joint costs the plant {extra:.1f} us/step while it is stuck (its brake "
