@@ -304,7 +304,12 @@ def test_a_hostile_node_on_the_domain_costs_the_run_nothing(tmp_path):
 
 def test_a_late_subscriber_gets_the_robot_description(tmp_path):
     """The simulator latches the URDF on /robot_description (transient local): a viewer
-    that joins when the run is already under way still receives it, once."""
+    that joins when the run is already under way still receives it, once.
+
+    The run is long enough to outlive the wait and is stopped as soon as the description
+    came: a 20 s run (about 12 s of wall time left when the probe joins) probably ended
+    before a probe slowed by the suite's load had matched the publisher (twice in four
+    fresh-clone runs of the suite)."""
     import threading
     import time
 
@@ -315,7 +320,7 @@ def test_a_late_subscriber_gets_the_robot_description(tmp_path):
     from eely_msgs_py.ros import qos_profile
     from tests.eely_bringup.test_nodes import _Probe
 
-    proc, out = _launch_bg(tmp_path, 69, "20", "--domain-id", "69")   # the probe's domain
+    proc, out = _launch_bg(tmp_path, 69, "120", "--domain-id", "69")   # the probe's domain
     try:
         wait_for_bag(out, 300_000)                         # the run is under way
         probe = _Probe(69)
