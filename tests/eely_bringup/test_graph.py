@@ -308,7 +308,7 @@ def test_a_late_subscriber_gets_the_robot_description(tmp_path):
 
     The run is long enough to outlive the wait and is stopped as soon as the description
     came: a 20 s run (about 12 s of wall time left when the probe joins) probably ended
-    before a probe slowed by the suite's load had matched the publisher (twice in four
+    before a probe slowed by the suite's load had matched the publisher (twice in five
     fresh-clone runs of the suite)."""
     import threading
     import time
