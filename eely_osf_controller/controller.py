@@ -60,7 +60,6 @@ from eely_reference.orientation import orientation_reference
 _EMPTY = np.zeros(0)
 _NO_ROWS = np.zeros(0, dtype=np.int64)
 _NO_REF = (_EMPTY, _EMPTY, _EMPTY)
-_NO_PROJECTORS = np.zeros((0, 0, 0))       # torque_and_allocation forms what it needs
 
 
 class ControlOutput(NamedTuple):
@@ -453,8 +452,7 @@ class OSFController:
             all_rows = self._pattern(self._all_on)[0]                  # path: numpy's BLAS
             force = self.law.force(LawInputs(all_rows, e, e_dot, h, lam, jmn, dt))
             u, tau, residual, n_sat, inside = torque_and_allocation(
-                jac, self.offsets, force, zeta, ev.M, pattern, _NO_PROJECTORS, _NO_PROJECTORS,
-                rows, splits, k_dis, *allocation)
+                jac, self.offsets, force, zeta, ev.M, pattern, rows, splits, k_dis, *allocation)
         else:
             gains, s0, s1 = self._sliding_arguments()
             u, tau, e, e_dot, residual, n_sat, inside, sigma_dot = sliding_mode_step(

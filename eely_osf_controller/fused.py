@@ -35,7 +35,6 @@ from eely_model.linalg import dot
 from eely_osf_controller.allocation import allocation_report, unconstrained
 from eely_osf_controller.laws import gsta_force, sta_force
 from eely_osf_controller.operational_space import (
-    compose_torque_parts,
     needed_torque_parts,
     sum_parts,
     task_inertias,
@@ -121,23 +120,20 @@ def stacked_terms_and_model(kinds: np.ndarray, offsets: np.ndarray, zeta: np.nda
 @kernel
 def torque_and_allocation(jac: np.ndarray, offsets: np.ndarray, f: np.ndarray,
                           zeta: np.ndarray, mass: np.ndarray, pattern: int,
-                          own_all: np.ndarray, aug_all: np.ndarray, rows_on: np.ndarray,
-                          splits_on: np.ndarray, k_dis_on: np.ndarray, k_dis_all: np.ndarray,
+                          rows_on: np.ndarray, splits_on: np.ndarray, k_dis_on: np.ndarray,
+                          k_dis_all: np.ndarray,
                           b: np.ndarray, damping: float, threshold: float,
                           lower: np.ndarray, upper: np.ndarray, no_map: np.ndarray
                           ) -> tuple[np.ndarray, np.ndarray, float, int, bool]:
     """``(u, tau, residual, saturated, inside)`` from the stacked task forces ``f`` [3.18].
 
-    ``pattern``: 0 every task active (``own_all``, ``aug_all`` its projectors; when empty,
-    only those the torque uses are computed here, :func:`needed_torque_parts`), 1 none,
-    2 those of ``rows_on``, ``splits_on``, ``k_dis_on``.
-    The other parameters as :func:`sliding_mode_step`'s.
+    ``pattern``: 0 every task active, 1 none, 2 those of ``rows_on``, ``splits_on``,
+    ``k_dis_on``; only the projectors the torque uses are formed
+    (:func:`needed_torque_parts`). The other parameters as :func:`sliding_mode_step`'s.
     """
     n_z = zeta.shape[0]
-    if pattern == 0 and own_all.shape[0] == 0:       # only the projectors the parts use
+    if pattern == 0:
         parts = needed_torque_parts(mass, jac, offsets, f, k_dis_all, zeta)
-    elif pattern == 0:
-        parts = compose_torque_parts(jac, offsets, f, own_all, aug_all, k_dis_all, zeta)
     elif pattern == 1:
         parts = np.zeros((1, n_z))
     else:
@@ -198,10 +194,9 @@ def sliding_mode_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
     else:
         f, z_next = gsta_force(s, st0.copy(), g0, g1, g2, dt)
         st0[:] = z_next
-    none = np.empty((0, zeta.shape[0], zeta.shape[0]))       # computed there if needed
     u, tau, residual, n_sat, inside = torque_and_allocation(
-        jac, offsets, f, zeta, mass, pattern, none, none, rows_on,
-        splits_on, k_dis_on, k_dis_all, b, damping, threshold, lower, upper, no_map)
+        jac, offsets, f, zeta, mass, pattern, rows_on, splits_on, k_dis_on, k_dis_all, b,
+        damping, threshold, lower, upper, no_map)
     return u, tau, e_all, e_dot_all, residual, n_sat, inside, js_zeta
 
 

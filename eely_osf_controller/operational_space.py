@@ -54,11 +54,17 @@ def mass_inverse(mass: np.ndarray) -> np.ndarray:
 
 
 @kernel
+def task_inertia(minv: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(J M^-1 (m, n_z), M_x (m, m))`` of one (possibly augmented) task Jacobian."""
+    jm = jac @ minv                       # J M^-1
+    return jm, spd_inverse(jm @ jac.T)    # M_x                              [3.13]
+
+
+@kernel
 def task_projector(minv: np.ndarray, jac: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(M_x (m, m), N_x (n_z, n_z))`` of one (possibly augmented) task Jacobian."""
     n = minv.shape[0]
-    jm = jac @ minv                       # J M^-1
-    lam = spd_inverse(jm @ jac.T)         # M_x                              [3.13]
+    jm, lam = task_inertia(minv, jac)
     jbar = jm.T @ lam                     # J_bar = M^-1 J^T M_x             [3.15]
     proj = np.eye(n) - jac.T @ jbar.T     # N = I - J^T J_bar^T             [3.17]
     return lam, proj
@@ -106,8 +112,8 @@ def task_inertias(mass: np.ndarray, jac: np.ndarray, splits: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
     """``(M^-1, M_x)`` of :func:`operational_space`, bit for bit, without its projectors.
 
-    ``M_x`` (m, m) is block diagonal, each task's ``(J_x M^-1 J_x^T)^-1`` [3.13] formed by
-    the same calls on the same values as :func:`task_projector`'s.
+    ``M_x`` (m, m) is block diagonal, each task's ``(J_x M^-1 J_x^T)^-1`` [3.13] from
+    :func:`task_inertia`, as :func:`task_projector` forms it.
     """
     k = splits.shape[0] - 1
     m = jac.shape[0]
@@ -115,8 +121,8 @@ def task_inertias(mass: np.ndarray, jac: np.ndarray, splits: np.ndarray
     lam = np.zeros((m, m))
     for i in range(k):
         a, b = splits[i], splits[i + 1]
-        jac_i = jac[a:b]
-        lam[a:b, a:b] = spd_inverse((jac_i @ minv) @ jac_i.T)               # [3.13]
+        _, lam_i = task_inertia(minv, jac[a:b])
+        lam[a:b, a:b] = lam_i
     return minv, lam
 
 
