@@ -60,6 +60,8 @@ from eely_reference.orientation import orientation_reference
 _EMPTY = np.zeros(0)
 _NO_ROWS = np.zeros(0, dtype=np.int64)
 _NO_REF = (_EMPTY, _EMPTY, _EMPTY)
+_SLIDING_STATES = {"sta": ("alpha", "v"), "gsta": ("z",)}
+"""The sliding-mode laws' states as their compiled steps take them (``st0``, ``st1``)."""
 
 
 class ControlOutput(NamedTuple):
@@ -84,6 +86,26 @@ class ControlOutput(NamedTuple):
     sigma: float
     sigma_dot: float
     allocation: AllocationResult
+
+
+class _SupervisedPlan(NamedTuple):
+    """:meth:`OSFController.supervised_step`'s kernel arguments fixed for a controller.
+
+    ``needed``: the kinds whose reference the caller hands (every task but the set-based
+    one); ``states``: the law's state names (``st0``, ``st1``); ``law``: its code and
+    gains ``g0 .. g4``; ``rest``: the pattern while the set-based task is off, ``k_dis``
+    and the allocation's arguments; ``off``: the active flags then.
+    """
+
+    needed: tuple[str, ...]
+    states: tuple[str, ...]
+    packed: tuple[np.ndarray, np.ndarray]
+    kinds: np.ndarray
+    offsets: np.ndarray
+    law: tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    rest: tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, np.ndarray,
+                np.ndarray, np.ndarray]
+    off: tuple[bool, ...]
 
 
 class OSFController:
@@ -137,6 +159,7 @@ class OSFController:
         law_cls = LAW_CLASSES[law]
         self.law: ControlLaw = law_cls(stacked)
         self._patterns: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._supervised_plan: _SupervisedPlan | None = None
         self._last_ns: int | None = None
         self._j_q = joint_jacobian(n_q)
         self._layout = model.layout
@@ -351,32 +374,64 @@ class OSFController:
                                   "path and a switched set-based task")
         dt = self._dt(stamp_ns)
         model = self.model
-        xs = model.checked_state(x)
+        xs = np.ascontiguousarray(x, dtype=float)
+        if xs.shape != (model.n_state,):
+            model.checked_state(xs)                      # raises, naming the shape
         v_c, v_c_dot = model.current_arrays(seconds(stamp_ns) if t is None else t)
-        hv, hr, ha, jv, jr, ja = self._scheduled_references(references, supervised=True)
-        off = self._set_based_off
-        pattern_off, rows, splits, k_dis = self._switched_pattern(off)
-        gains, s0, s1 = self._sliding_arguments()
+        plan = self._supervised_plan
+        if plan is None:
+            plan = self._supervised_plan = self._make_supervised_plan()
+        for kind in plan.needed:
+            if kind not in references:
+                raise ControllerError(f"references: no reference for the {kind} task")
+        head = references.get("head")
+        joints = references.get("joints")
+        hv, hr, ha = _NO_REF if head is None else head       # (value, rate, accel)
+        jv, jr, ja = _NO_REF if joints is None else joints
+        state = self.law.state                   # a new dict after each reset()
+        s0 = state[plan.states[0]]
+        s1 = state[plan.states[1]] if len(plan.states) > 1 else _EMPTY
         filt = supervisor.filter
-        alloc = self.allocator
-        floats, ints = model.packed
-        (u, tau, e, e_dot, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
+        floats, ints = plan.packed
+        code, g0, g1, g2, g3, g4 = plan.law
+        pattern, rows, splits, k_dis, k_all, damping, threshold, lower, upper, no_map = plan.rest
+        (finite, u, tau, e, e_dot, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
          sigma_rate, ref) = supervised_sliding_step(
             floats, ints, xs, v_c, v_c_dot, bool(restart), filt.state, filt.omega, filt.lam,
-            filt.delta, supervisor.h, supervisor.sigma_min, supervisor.sigma_max,
-            self._kinds, self.offsets, hv, hr, ha, jv, jr, ja, LAW_CODES[self.law_name],
-            gains[0], gains[1], gains[2], gains[3], gains[4], s0, s1, dt, pattern_off, rows,
-            splits, k_dis, self.k_dis, alloc.damping, alloc.threshold, alloc.lower,
-            alloc.upper, alloc.no_map(model.n_zeta))
+            filt.delta, supervisor.h, supervisor.sigma_min, supervisor.sigma_max, plan.kinds,
+            plan.offsets, hv, hr, ha, jv, jr, ja, code, g0, g1, g2, g3, g4, s0, s1, dt, pattern,
+            rows, splits, k_dis, k_all, damping, threshold, lower, upper, no_map)
+        if not finite:                           # nothing was computed: say what is wrong
+            model.checked_state(xs)
         self._last_ns = stamp_ns
         supervisor.mode = MODE_FREE if free else MODE_ACTIVE
-        flags = off if free else self._all_on
         result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
                                   1.0)
         reference = FilterOutput(ref[0:1], ref[1:2], ref[2:3])
-        return (ControlOutput(u, tau, e, e_dot, flags, sigma, sigma_dot, result),
+        return (ControlOutput(u, tau, e, e_dot, plan.off if free else self._all_on, sigma,
+                              sigma_dot, result),
                 SupervisorOutput(supervisor.mode, setpoint, reference, sigma, sigma_rate,
                                  0.0 if free else 1.0))
+
+    def _make_supervised_plan(self) -> _SupervisedPlan:
+        """What :meth:`supervised_step` hands its kernel that is fixed for the controller.
+
+        Made on the first call and kept: the tasks, the law and its gains, the allocator and
+        the model do not change after construction (the law's state does, and is read on
+        every call).
+        """
+        off = self._set_based_off
+        pattern_off, rows, splits, k_dis = self._switched_pattern(off)
+        (g0, g1, g2, g3, g4), _, _ = self._sliding_arguments()
+        alloc = self.allocator
+        return _SupervisedPlan(
+            needed=tuple(t.kind for t in self.tasks if not t.set_based),
+            states=_SLIDING_STATES[self.law_name],
+            packed=self.model.packed, kinds=self._kinds, offsets=self.offsets,
+            law=(LAW_CODES[self.law_name], g0, g1, g2, g3, g4),
+            rest=(pattern_off, rows, splits, k_dis, self.k_dis, alloc.damping,
+                  alloc.threshold, alloc.lower, alloc.upper, alloc.no_map(self.model.n_zeta)),
+            off=off)
 
     def _scheduled_references(self, references: Mapping[str, FilterOutput], supervised: bool
                               ) -> tuple[np.ndarray, ...]:
@@ -418,8 +473,9 @@ class OSFController:
         g = self.law.gains
         if self.law_name == "sta":
             return ((g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"]),
-                    st["alpha"], st["v"])
-        return (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY), st["z"], _EMPTY
+                    st[_SLIDING_STATES["sta"][0]], st[_SLIDING_STATES["sta"][1]])
+        return ((g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY), st[_SLIDING_STATES["gsta"][0]],
+                _EMPTY)
 
     def _fused_step(self, stamp_ns: int, x: np.ndarray, references: Mapping[str, FilterOutput],
                     flags: tuple[bool, ...], ev: ModelEvaluation, dt: float) -> ControlOutput:

@@ -31,7 +31,7 @@ from eely_model.arrays import unpack_kernel_model
 from eely_model.evaluation import evaluate_all
 from eely_model.jit import kernel
 from eely_model.layout import POSE_SIZE, TWIST_SIZE
-from eely_model.linalg import dot
+from eely_model.linalg import all_finite, dot
 from eely_osf_controller.allocation import allocation_report, unconstrained
 from eely_osf_controller.laws import gsta_force, sta_force
 from eely_osf_controller.operational_space import (
@@ -214,15 +214,17 @@ def supervised_sliding_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
                             splits_off: np.ndarray, k_dis_off: np.ndarray,
                             k_dis_all: np.ndarray, damping: float, threshold: float,
                             lower: np.ndarray, upper: np.ndarray, no_map: np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float,
-                                       int, bool, float, float, bool, float, float,
+                            ) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                       float, int, bool, float, float, bool, float, float,
                                        np.ndarray]:
     """One step of the controller side with a switched set-based task, in one call.
 
-    ``(u, tau, e, e_dot, residual, saturated, inside, sigma_dot, sigma, free, setpoint,
-    sigma_rate, reference)``: :func:`sliding_mode_step`'s results, then the supervisor's
-    (``free``: the extended tangent cone holds, mode 1; ``sigma_rate = (d sigma/dq) q_dot``
-    [5.14]; ``reference`` (3,) the sigma reference's value, rate and acceleration).
+    ``(finite, u, tau, e, e_dot, residual, saturated, inside, sigma_dot, sigma, free,
+    setpoint, sigma_rate, reference)``: whether every entry of ``x`` is finite (if not,
+    nothing is computed or advanced and the arrays are empty), :func:`sliding_mode_step`'s
+    results, then the supervisor's (``free``: the extended tangent cone holds, mode 1;
+    ``sigma_rate = (d sigma/dq) q_dot`` [5.14]; ``reference`` (3,) the sigma reference's
+    value, rate and acceleration).
 
     Parameters
     ----------
@@ -237,6 +239,10 @@ def supervised_sliding_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
     The other parameters as :func:`sliding_mode_step`'s (the sigma task's ``h`` always
     takes ``J_sigma_dot zeta``, as there).
     """
+    if not all_finite(x):                    # before any state is advanced
+        none = np.empty(0)
+        return (False, none, none, none, none, 0.0, 0, False, 0.0, 0.0, False, 0.0, 0.0,
+                none)
     n_q = ints[0] - 1
     m, _, _, _, b, sigma, j_sigma, j_sigma_dot, j_h, j_h_dot, t_h, r_h = evaluate_all(
         unpack_kernel_model(floats, ints), x, v_c, v_c_dot, False)
@@ -267,5 +273,5 @@ def supervised_sliding_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
     reference[0] = value[0]
     reference[1] = rate[0]
     reference[2] = accel[0]
-    return (u, tau, e_all, e_dot_all, residual, n_sat, inside, sigma_dot, sigma, free,
+    return (True, u, tau, e_all, e_dot_all, residual, n_sat, inside, sigma_dot, sigma, free,
             setpoint, sigma_rate, reference)

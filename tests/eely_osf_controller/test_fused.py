@@ -7,6 +7,7 @@ from eely_bringup.runner import build_run, simulate
 from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
 from eely_osf_controller import load_gains
+from eely_model.errors import StateError
 from eely_osf_controller.errors import ControllerError
 from eely_osf_controller.supervisor import SetBasedSupervisor
 
@@ -151,3 +152,56 @@ def test_the_supervised_step_serves_only_a_switched_sliding_mode_run():
     smooth = SetBasedSupervisor(0.1, 0.3, 0.002, activation="smooth")
     assert objs.controller.fuses_with(objs.supervisor.supervisor)
     assert not objs.controller.fuses_with(smooth)
+
+
+def _supervised_objects(law="gsta"):
+    check_kernel_cache()
+    objs = build_run(load_scenario("III", {"duration": 0.1}), law, load_gains())
+    refs = dict(objs.ticker.tick(0))[0]
+    return objs, refs
+
+
+def test_the_supervised_step_refuses_a_bad_state_or_missing_reference_and_loses_nothing():
+    """A non-finite entry (found in the compiled call, before anything advances), a wrong
+    shape and a missing reference each raise naming what is wrong; the law's and the
+    filter's states, the mode and the last stamp are left as they were."""
+    objs, refs = _supervised_objects()
+    ctrl, sup = objs.controller, objs.supervisor.supervisor
+    x = objs.plant.x.copy()
+    ctrl.supervised_step(0, x, refs, sup, True)
+    before = ({k: v.copy() for k, v in ctrl.law.state.items()}, sup.filter.state.copy(),
+              sup.mode, ctrl._last_ns)
+    bad = x.copy()
+    bad[7] = np.nan
+    with pytest.raises(StateError, match="x: every entry must be finite"):
+        ctrl.supervised_step(2_000_000, bad, refs, sup, False)
+    with pytest.raises(StateError, match=r"x: expected shape \(29,\)"):
+        ctrl.supervised_step(2_000_000, x[:-1], refs, sup, False)
+    with pytest.raises(ControllerError, match="no reference for the head task"):
+        ctrl.supervised_step(2_000_000, x, {}, sup, False)
+    after = (ctrl.law.state, sup.filter.state, sup.mode, ctrl._last_ns)
+    for name, value in before[0].items():
+        assert value.tobytes() == after[0][name].tobytes()
+    assert before[1].tobytes() == after[1].tobytes() and before[2:] == after[2:]
+    out, _ = ctrl.supervised_step(2_000_000, x, refs, sup, False)   # and it goes on
+    assert np.all(np.isfinite(out.u))
+
+
+def test_the_supervised_step_reads_the_law_state_a_reset_made():
+    """What the controller keeps between calls (its fixed kernel arguments) holds no state:
+    after reset() the steps repeat the first run's outputs bit for bit."""
+    objs, refs = _supervised_objects()
+    ctrl, sup = objs.controller, objs.supervisor.supervisor
+    x = objs.plant.x.copy()
+
+    def run():
+        sup.filter.state[:] = 0.0
+        return [ctrl.supervised_step(k * 2_000_000, x, refs, sup, k == 0)[0]
+                for k in range(5)]
+
+    first = run()
+    assert any(np.any(v != 0.0) for v in ctrl.law.state.values())
+    ctrl.reset()
+    again = run()
+    for a, b in zip(first, again, strict=True):
+        assert a.u.tobytes() == b.u.tobytes() and a.e.tobytes() == b.e.tobytes()
