@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from eely_bringup.runner import build_run, simulate
+from eely_model.errors import StateError
 from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
 from eely_osf_controller import load_gains
-from eely_model.errors import StateError
 from eely_osf_controller.errors import ControllerError
 from eely_osf_controller.supervisor import SetBasedSupervisor
 
