@@ -91,13 +91,11 @@ class ControlOutput(NamedTuple):
 class _SupervisedPlan(NamedTuple):
     """:meth:`OSFController.supervised_step`'s kernel arguments fixed for a controller.
 
-    ``needed``: the kinds whose reference the caller hands (every task but the set-based
-    one); ``states``: the law's state names (``st0``, ``st1``); ``law``: its code and
+    ``states``: the law's state names (``st0``, ``st1``); ``law``: its code and
     gains ``g0 .. g4``; ``rest``: the pattern while the set-based task is off, ``k_dis``
     and the allocation's arguments; ``off``: the active flags then.
     """
 
-    needed: tuple[str, ...]
     states: tuple[str, ...]
     packed: tuple[np.ndarray, np.ndarray]
     kinds: np.ndarray
@@ -160,6 +158,10 @@ class OSFController:
         self.law: ControlLaw = law_cls(stacked)
         self._patterns: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._supervised_plan: _SupervisedPlan | None = None
+        self._switched: dict[tuple[bool, ...], tuple[int, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._needed = {False: tuple(t.kind for t in self.tasks),
+                        True: tuple(t.kind for t in self.tasks if not t.set_based)}
+        """The kinds whose reference the caller hands (supervised: all but the set-based)."""
         self._last_ns: int | None = None
         self._j_q = joint_jacobian(n_q)
         self._layout = model.layout
@@ -381,13 +383,7 @@ class OSFController:
         plan = self._supervised_plan
         if plan is None:
             plan = self._supervised_plan = self._make_supervised_plan()
-        for kind in plan.needed:
-            if kind not in references:
-                raise ControllerError(f"references: no reference for the {kind} task")
-        head = references.get("head")
-        joints = references.get("joints")
-        hv, hr, ha = _NO_REF if head is None else head       # (value, rate, accel)
-        jv, jr, ja = _NO_REF if joints is None else joints
+        hv, hr, ha, jv, jr, ja = self._scheduled_references(references, supervised=True)
         state = self.law.state                   # a new dict after each reset()
         s0 = state[plan.states[0]]
         s1 = state[plan.states[1]] if len(plan.states) > 1 else _EMPTY
@@ -425,7 +421,6 @@ class OSFController:
         (g0, g1, g2, g3, g4), _, _ = self._sliding_arguments()
         alloc = self.allocator
         return _SupervisedPlan(
-            needed=tuple(t.kind for t in self.tasks if not t.set_based),
             states=_SLIDING_STATES[self.law_name],
             packed=self.model.packed, kinds=self._kinds, offsets=self.offsets,
             law=(LAW_CODES[self.law_name], g0, g1, g2, g3, g4),
@@ -441,13 +436,13 @@ class OSFController:
         the list, after checking that every task has its reference. ``supervised``: the
         set-based task's reference comes from the supervisor, not from ``references``.
         """
-        for task in self.tasks:
-            if task.kind not in references and not (supervised and task.set_based):
-                raise ControllerError(f"references: no reference for the {task.kind} task")
+        for kind in self._needed[supervised]:
+            if kind not in references:
+                raise ControllerError(f"references: no reference for the {kind} task")
         head = references.get("head")
         joints = references.get("joints")
-        hv, hr, ha = (head.value, head.rate, head.accel) if head is not None else _NO_REF
-        jv, jr, ja = (joints.value, joints.rate, joints.accel) if joints is not None else _NO_REF
+        hv, hr, ha = _NO_REF if head is None else head          # (value, rate, accel)
+        jv, jr, ja = _NO_REF if joints is None else joints
         return hv, hr, ha, jv, jr, ja
 
     def _switched_pattern(self, flags: tuple[bool, ...]
@@ -457,11 +452,16 @@ class OSFController:
         0 every task active, 1 none, 2 those of :meth:`_pattern` (the arrays are empty
         for 0 and 1).
         """
-        if all(flags):
-            return 0, _NO_ROWS, _NO_ROWS, _EMPTY
-        if not any(flags):
-            return 1, _NO_ROWS, _NO_ROWS, _EMPTY
-        return (2, *self._pattern(flags))
+        got = self._switched.get(flags)
+        if got is None:
+            if all(flags):
+                got = (0, _NO_ROWS, _NO_ROWS, _EMPTY)
+            elif not any(flags):
+                got = (1, _NO_ROWS, _NO_ROWS, _EMPTY)
+            else:
+                got = (2, *self._pattern(flags))
+            self._switched[flags] = got
+        return got
 
     def _sliding_arguments(self) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
         """The sliding-mode law's gains ``g0 .. g4`` and states ``st0``, ``st1``.
