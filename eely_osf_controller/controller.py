@@ -93,7 +93,8 @@ class _SupervisedPlan(NamedTuple):
 
     ``states``: the law's state names (``st0``, ``st1``); ``law``: its code and
     gains ``g0 .. g4``; ``rest``: the pattern while the set-based task is off, ``k_dis``
-    and the allocation's arguments; ``off``: the active flags then.
+    and the allocation's arguments; ``off``: the active flags then; ``cuts``: the parts
+    of the kernel's one array (:func:`_cuts`).
     """
 
     states: tuple[str, ...]
@@ -104,6 +105,17 @@ class _SupervisedPlan(NamedTuple):
     rest: tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, np.ndarray,
                 np.ndarray, np.ndarray]
     off: tuple[bool, ...]
+    cuts: tuple[slice, ...]
+
+
+def _cuts(n_u: int, n_z: int, n_e: int) -> tuple[slice, ...]:
+    """The slices of :func:`.fused.supervised_sliding_step`'s one array.
+
+    ``u``, ``tau``, ``e``, ``e_dot``, then the sigma reference's value, rate and
+    acceleration (each (1,), as :class:`~eely_reference.filter.FilterOutput` holds them).
+    """
+    ends = np.cumsum([n_u, n_z, n_e, n_e, 1, 1, 1]).tolist()
+    return tuple(slice(a, b) for a, b in zip([0, *ends[:-1]], ends, strict=True))
 
 
 class OSFController:
@@ -391,8 +403,8 @@ class OSFController:
         floats, ints = plan.packed
         code, g0, g1, g2, g3, g4 = plan.law
         pattern, rows, splits, k_dis, k_all, damping, threshold, lower, upper, no_map = plan.rest
-        (finite, u, tau, e, e_dot, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
-         sigma_rate, ref) = supervised_sliding_step(
+        (finite, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
+         sigma_rate) = supervised_sliding_step(
             floats, ints, xs, v_c, v_c_dot, bool(restart), filt.state, filt.omega, filt.lam,
             filt.delta, supervisor.h, supervisor.sigma_min, supervisor.sigma_max, plan.kinds,
             plan.offsets, hv, hr, ha, jv, jr, ja, code, g0, g1, g2, g3, g4, s0, s1, dt, pattern,
@@ -401,9 +413,13 @@ class OSFController:
             model.checked_state(xs)
         self._last_ns = stamp_ns
         supervisor.mode = MODE_FREE if free else MODE_ACTIVE
+        c_u, c_tau, c_e, c_e_dot, c_ref, c_rate, c_accel = plan.cuts     # out's parts
+        u = out[c_u]
+        e, e_dot = out[c_e], out[c_e_dot]
         result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
                                   1.0)
-        reference = FilterOutput(ref[0:1], ref[1:2], ref[2:3])
+        reference = FilterOutput(out[c_ref], out[c_rate], out[c_accel])
+        tau = out[c_tau]
         return (ControlOutput(u, tau, e, e_dot, plan.off if free else self._all_on, sigma,
                               sigma_dot, result),
                 SupervisorOutput(supervisor.mode, setpoint, reference, sigma, sigma_rate,
@@ -426,7 +442,8 @@ class OSFController:
             law=(LAW_CODES[self.law_name], g0, g1, g2, g3, g4),
             rest=(pattern_off, rows, splits, k_dis, self.k_dis, alloc.damping,
                   alloc.threshold, alloc.lower, alloc.upper, alloc.no_map(self.model.n_zeta)),
-            off=off)
+            off=off, cuts=_cuts(self.model.n_inputs, self.model.n_zeta,
+                                int(self.offsets[-1])))
 
     def _scheduled_references(self, references: Mapping[str, FilterOutput], supervised: bool
                               ) -> tuple[np.ndarray, ...]:

@@ -214,17 +214,17 @@ def supervised_sliding_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
                             splits_off: np.ndarray, k_dis_off: np.ndarray,
                             k_dis_all: np.ndarray, damping: float, threshold: float,
                             lower: np.ndarray, upper: np.ndarray, no_map: np.ndarray
-                            ) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                       float, int, bool, float, float, bool, float, float,
-                                       np.ndarray]:
+                            ) -> tuple[bool, np.ndarray, float, int, bool, float, float,
+                                       bool, float, float]:
     """One step of the controller side with a switched set-based task, in one call.
 
-    ``(finite, u, tau, e, e_dot, residual, saturated, inside, sigma_dot, sigma, free,
-    setpoint, sigma_rate, reference)``: whether every entry of ``x`` is finite (if not,
-    nothing is computed or advanced and the arrays are empty), :func:`sliding_mode_step`'s
+    ``(finite, [u; tau; e; e_dot; reference], residual, saturated, inside, sigma_dot,
+    sigma, free, setpoint, sigma_rate)``: whether every entry of ``x`` is finite (if not,
+    nothing is computed or advanced and the array is empty), :func:`sliding_mode_step`'s
     results, then the supervisor's (``free``: the extended tangent cone holds, mode 1;
     ``sigma_rate = (d sigma/dq) q_dot`` [5.14]; ``reference`` (3,) the sigma reference's
-    value, rate and acceleration).
+    value, rate and acceleration). The five arrays come in one new array
+    (n_u + n_z + 2 m + 3): numba boxes each array it returns with a call back into Python.
 
     Parameters
     ----------
@@ -240,9 +240,7 @@ def supervised_sliding_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
     takes ``J_sigma_dot zeta``, as there).
     """
     if not all_finite(x):                    # before any state is advanced
-        none = np.empty(0)
-        return (False, none, none, none, none, 0.0, 0, False, 0.0, 0.0, False, 0.0, 0.0,
-                none)
+        return False, np.empty(0), 0.0, 0, False, 0.0, 0.0, False, 0.0, 0.0
     n_q = ints[0] - 1
     m, _, _, _, b, sigma, j_sigma, j_sigma_dot, j_h, j_h_dot, t_h, r_h = evaluate_all(
         unpack_kernel_model(floats, ints), x, v_c, v_c_dot, False)
@@ -269,9 +267,16 @@ def supervised_sliding_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
         True, head_v, head_r, head_a, joint_v, joint_r, joint_a, value[0], rate[0], accel[0],
         law, g0, g1, g2, g3, g4, st0, st1, dt, m, pattern, rows_off, splits_off, k_dis_off,
         k_dis_all, b, damping, threshold, lower, upper, no_map)
-    reference = np.empty(3)
-    reference[0] = value[0]
-    reference[1] = rate[0]
-    reference[2] = accel[0]
-    return (True, u, tau, e_all, e_dot_all, residual, n_sat, inside, sigma_dot, sigma, free,
-            setpoint, sigma_rate, reference)
+    n_u = u.shape[0]
+    n_z = tau.shape[0]
+    n_e = e_all.shape[0]
+    out = np.empty(n_u + n_z + 2 * n_e + 3)
+    out[:n_u] = u
+    out[n_u:n_u + n_z] = tau
+    out[n_u + n_z:n_u + n_z + n_e] = e_all
+    out[n_u + n_z + n_e:n_u + n_z + 2 * n_e] = e_dot_all
+    out[-3] = value[0]                       # the sigma reference
+    out[-2] = rate[0]
+    out[-1] = accel[0]
+    return (True, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
+            sigma_rate)
