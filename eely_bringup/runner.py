@@ -36,6 +36,7 @@ from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import BagWriter, MemoryBag, RecordBatch
 from eely_msgs_py.codec import command_accepted
+from eely_msgs_py.messages import StepMessages
 from eely_osf_controller import (
     Gains,
     OSFController,
@@ -234,15 +235,9 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                      if kind in sc.scheduled_kinds]
     batch = None if bag is None else _step_batch(
         bag, msg, [topic for _, topic in recorded_refs], world, sup is not None)
-    if batch is not None:                        # each message's place in the batch, once
-        placed = batch.messages
-        m_odometry, m_joints, m_head = placed[T.ODOMETRY], placed[T.JOINTS], placed[T.HEAD]
-        m_truth = ((placed[T.GROUND_TRUTH_ODOMETRY], placed[T.GROUND_TRUTH_JOINTS]) if world
-                   else None)
-        m_references = [(kind, placed[topic]) for kind, topic in recorded_refs]
-        m_supervisor = placed.get(T.SUPERVISOR_STATUS)
-        m_controller, m_actuators = placed[T.CONTROLLER_STATUS], placed[T.ACTUATORS]
-        m_allocation = placed[T.ALLOCATION_STATUS]
+    # the batch's messages of a step, written by one compiled call
+    record = None if batch is None else StepMessages(msg, batch.messages, model.kernel.axes,
+                                                     model.kernel.lengths)
     shares = dict.fromkeys(PARTS, 0.0)
     # the switched supervisor and a sliding-mode law: evaluation, supervisor and control
     # step in one call (bit for bit the three; the supervisor's time is then the controller's)
@@ -290,25 +285,16 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                                 activation=inp.activation if ctrl.smooth else None)
                 references = inp.references
                 t3 = clock()
-            if batch is not None and k % every == 0:
-                p_h, q_h = model.head_pose_of_state(s.truth)
-                msg.put_odometry(m_odometry, s.x)
-                msg.put_joints(m_joints, s.x, loop.applied[n_t:])
-                msg.put_head(m_head, p_h, q_h)
-                if m_truth is not None:
-                    msg.put_odometry(m_truth[0], s.truth)
-                    msg.put_joints(m_truth[1], s.truth, plant.delivered[n_t:])
-                for kind, m in m_references:
-                    r = references[kind]
-                    msg.put_reference(m, r.value, r.rate, r.accel)
-                # the set-based reference is in the supervisor's status
-                if so is not None and m_supervisor is not None:
-                    msg.put_supervisor(m_supervisor, so.mode, so.setpoint, so.sigma,
-                                       so.sigma_dot, so.reference, so.activation)
-                msg.put_controller(m_controller, out.e, out.e_dot, out.sigma, out.sigma_dot)
-                msg.put_actuators(m_actuators, out.u)
+            if batch is not None and record is not None and k % every == 0:
+                effort = loop.applied[n_t:]
                 a = out.allocation
-                msg.put_allocation(m_allocation, a.residual, a.saturated, a.status, a.scale)
+                # the set-based reference is in the supervisor's status
+                record.put(s.x, s.truth, effort, plant.delivered[n_t:] if world else effort,
+                           references, None if so is None else (
+                               so.mode, so.setpoint, so.sigma, so.sigma_dot, so.reference,
+                               so.activation),
+                           out.e, out.e_dot, out.sigma, out.sigma_dot, out.u,
+                           (a.residual, a.saturated, a.status, a.scale))
                 batch.write(st)
                 counts = loop.status_due(rejected)  # published when the counts change
                 if counts is not None:
