@@ -14,7 +14,8 @@ BASE = [T.ODOMETRY, T.JOINTS, T.HEAD, T.CONTROLLER_STATUS, T.ACTUATORS, T.ALLOCA
 TRUTH = [T.GROUND_TRUTH_ODOMETRY, T.GROUND_TRUTH_JOINTS]
 
 
-def _values(rng, m=len(COMPONENTS)):
+def _values(rng):
+    m = len(COMPONENTS)
     x = rng.normal(size=29)
     x[3:7] /= np.linalg.norm(x[3:7])
     truth = x + 0.01 * rng.normal(size=29)
