@@ -35,7 +35,7 @@ from eely_model.scenario import Scenario, initial_state, load_scenario, split_ov
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import BagWriter, MemoryBag, RecordBatch
-from eely_msgs_py.codec import command_accepted
+from eely_msgs_py.codec import command_check
 from eely_msgs_py.messages import StepMessages
 from eely_osf_controller import (
     Gains,
@@ -243,6 +243,9 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     # step in one call (bit for bit the three; the supervisor's time is then the controller's)
     fused = sup if sup is not None and ctrl.fuses_with(sup.supervisor) else None
     clock = time.perf_counter
+    accepted = command_check(msg)
+    # each part's time, summed in locals (a dict entry per part and step costs more)
+    t_ref = t_sup = t_ctrl = t_rec = t_plant = 0.0
     t_start = clock()
     result = RunResult(0, 0.0, shares)
     every_progress = max(1, n // 200)
@@ -300,7 +303,7 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                 if counts is not None:
                     batch.bag.write(T.SIM_STATUS, st, msg.sim_status(st, *counts))
             t4 = clock()
-            if command_accepted(msg, out.u):
+            if accepted(out.u):
                 going_on = loop.command(st, out.u)
             else:                              # as the simulator node: rejected, the policy
                 rejected += 1
@@ -309,11 +312,11 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                 batch.bag.write(T.APPLIED_ACTUATORS, st,
                                 msg.actuators(st, plant.delivered, T.APPLIED_ACTUATORS))
             t5 = clock()
-            shares["reference"] += t1 - t0
-            shares["supervisor"] += t2 - t1b
-            shares["controller"] += t3 - t2 + t1b - t1
-            shares["recording"] += t4 - t3
-            shares["plant"] += t5 - t4
+            t_ref += t1 - t0
+            t_sup += t2 - t1b
+            t_ctrl += t3 - t2 + t1b - t1
+            t_rec += t4 - t3
+            t_plant += t5 - t4
             result.steps = k + 1
             if loop.reason:
                 result.status, result.reason = "diverged", loop.reason
@@ -326,6 +329,8 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
         result.status, result.reason = "interrupted", "interrupted by the user (Ctrl-C)"
     except (EelyModelError, FloatingPointError, np.linalg.LinAlgError) as exc:
         result.status, result.reason = "diverged", f"{exc} at t = {plant.k * plant.h:.3f} s"
+    shares.update(reference=t_ref, supervisor=t_sup, controller=t_ctrl, recording=t_rec,
+                  plant=t_plant)
     if bag is not None and result.steps > 0:     # the end, as the simulator node marks it
         counts = loop.status_due(rejected, final=True)
         bag.write(T.SIM_STATUS, plant.stamp_ns,

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -168,11 +168,27 @@ def command_accepted(msgs: RunMessages, u: np.ndarray, limits: InputLimits = DEF
     """Whether the simulator accepts the command values ``u`` (finite, within ``limits``).
 
     What :func:`decode_command` checks of the values; the in-process runner asks it so
-    that it rejects what the simulator node rejects.
+    that it rejects what the simulator node rejects (:func:`command_check`, made once).
+    """
+    return command_check(msgs, limits)(u)
+
+
+def command_check(msgs: RunMessages, limits: InputLimits = DEFAULT_LIMITS
+                  ) -> Callable[[np.ndarray], bool]:
+    """:func:`command_accepted` of ``msgs`` and ``limits`` as one function of ``u``.
+
+    The bounds are looked up once, where each :func:`command_accepted` call hashes the
+    limits again.
     """
     n_t, n_q = len(msgs.thruster_names), len(msgs.joint_names)
-    return u.shape == (n_t + n_q,) and all_within(     # within(), in one compiled loop
-        np.ascontiguousarray(u, dtype=float), _capped_command_bounds(n_t, n_q, limits))
+    shape = (n_t + n_q,)
+    bounds = _capped_command_bounds(n_t, n_q, limits)
+
+    def accepted(u: np.ndarray) -> bool:
+        return u.shape == shape and all_within(        # within(), in one compiled loop
+            np.ascontiguousarray(u, dtype=float), bounds)
+
+    return accepted
 
 
 def decode_command(msgs: RunMessages, data: bytes | memoryview,
