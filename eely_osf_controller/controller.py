@@ -60,8 +60,6 @@ from eely_reference.orientation import orientation_reference
 _EMPTY = np.zeros(0)
 _NO_ROWS = np.zeros(0, dtype=np.int64)
 _NO_REF = (_EMPTY, _EMPTY, _EMPTY)
-_SLIDING_STATES = {"sta": ("alpha", "v"), "gsta": ("z",)}
-"""The sliding-mode laws' states as their compiled steps take them (``st0``, ``st1``)."""
 
 
 class ControlOutput(NamedTuple):
@@ -91,13 +89,12 @@ class ControlOutput(NamedTuple):
 class _SupervisedPlan(NamedTuple):
     """:meth:`OSFController.supervised_step`'s kernel arguments fixed for a controller.
 
-    ``states``: the law's state names (``st0``, ``st1``); ``law``: its code and
-    gains ``g0 .. g4``; ``rest``: the pattern while the set-based task is off, ``k_dis``
-    and the allocation's arguments; ``off``: the active flags then; ``cuts``: the parts
-    of the kernel's one array (:func:`_cuts`).
+    ``law``: the law's code and gains ``g0 .. g4``; ``rest``: the pattern while the
+    set-based task is off, ``k_dis`` and the allocation's arguments; ``off``: the active
+    flags then; ``cuts``: the parts of the kernel's one array (:func:`_cuts`). The law's
+    state is not kept: :meth:`OSFController._sliding_states` reads it on every call.
     """
 
-    states: tuple[str, ...]
     packed: tuple[np.ndarray, np.ndarray]
     kinds: np.ndarray
     offsets: np.ndarray
@@ -396,9 +393,7 @@ class OSFController:
         if plan is None:
             plan = self._supervised_plan = self._make_supervised_plan()
         hv, hr, ha, jv, jr, ja = self._scheduled_references(references, supervised=True)
-        state = self.law.state                   # a new dict after each reset()
-        s0 = state[plan.states[0]]
-        s1 = state[plan.states[1]] if len(plan.states) > 1 else _EMPTY
+        s0, s1 = self._sliding_states()          # read every call: reset() replaces them
         filt = supervisor.filter
         floats, ints = plan.packed
         code, g0, g1, g2, g3, g4 = plan.law
@@ -437,7 +432,6 @@ class OSFController:
         (g0, g1, g2, g3, g4), _, _ = self._sliding_arguments()
         alloc = self.allocator
         return _SupervisedPlan(
-            states=_SLIDING_STATES[self.law_name],
             packed=self.model.packed, kinds=self._kinds, offsets=self.offsets,
             law=(LAW_CODES[self.law_name], g0, g1, g2, g3, g4),
             rest=(pattern_off, rows, splits, k_dis, self.k_dis, alloc.damping,
@@ -486,13 +480,22 @@ class OSFController:
         As the compiled steps take them: STA alpha_m, eps1, omega1, lambda1, gamma1 and
         alpha, v; GSTA k1, k2, beta and z.
         """
-        st = self.law.state
         g = self.law.gains
         if self.law_name == "sta":
-            return ((g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"]),
-                    st[_SLIDING_STATES["sta"][0]], st[_SLIDING_STATES["sta"][1]])
-        return ((g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY), st[_SLIDING_STATES["gsta"][0]],
-                _EMPTY)
+            gains = (g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"])
+        else:
+            gains = (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY)
+        return (gains, *self._sliding_states())
+
+    def _sliding_states(self) -> tuple[np.ndarray, np.ndarray]:
+        """The sliding-mode law's states ``st0``, ``st1``: STA alpha, v; GSTA z (and empty).
+
+        Read from the law on every call: :meth:`reset` gives it new arrays.
+        """
+        st = self.law.state
+        if self.law_name == "sta":
+            return st["alpha"], st["v"]
+        return st["z"], _EMPTY
 
     def _fused_step(self, stamp_ns: int, x: np.ndarray, references: Mapping[str, FilterOutput],
                     flags: tuple[bool, ...], ev: ModelEvaluation, dt: float) -> ControlOutput:
