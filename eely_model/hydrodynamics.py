@@ -164,8 +164,10 @@ def add_link_damping(i: int, nu_r: np.ndarray, damping_linear: np.ndarray,
     d_l = damping_linear[i]
     for a in range(6):
         s = 0.0
-        for b in range(6):
-            s += d_l[a, b] * nu_r[b]
+        for b in range(6):                   # zero entries skipped: the same bits
+            d_ab = d_l[a, b]                 # (:func:`~eely_model.dynamics.mat6_vec_pair`)
+            if d_ab != 0.0:
+                s += d_ab * nu_r[b]
         out[a] += s
     u, v, w, p, q, r = nu_r[0], nu_r[1], nu_r[2], nu_r[3], nu_r[4], nu_r[5]
     out[0] += drag_surge[i] * abs(u) * u

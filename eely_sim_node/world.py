@@ -57,9 +57,19 @@ def rng(seed: int, stream: int, block: int = 0) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream, block)))
 
 
-def stream_normals(seed: int, stream: int, block: int, width: int) -> np.ndarray:
-    """Standard normals (BLOCK, width) of steps ``block * BLOCK ...`` of a stream."""
-    return rng(seed, stream, block).standard_normal((BLOCK, width))
+def stream_normals(seed: int, stream: int, block: int, width: int,
+                   out: np.ndarray | None = None) -> np.ndarray:
+    """Standard normals (BLOCK, width) of steps ``block * BLOCK ...`` of a stream.
+
+    ``out``: a C-contiguous (BLOCK, width) float64 array to fill and return (the same
+    numbers: the generator fills its output in order).
+    """
+    if out is None:
+        return rng(seed, stream, block).standard_normal((BLOCK, width))
+    if out.shape != (BLOCK, width) or out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise ValueError(f"out: expected a C-contiguous float64 ({BLOCK}, {width}) array, "
+                         f"got {out.dtype} {out.shape}")
+    return rng(seed, stream, block).standard_normal(out=out)
 
 
 def draw(dist: Distribution, gen: np.random.Generator, size: int) -> np.ndarray:
@@ -531,7 +541,12 @@ class Sensors:
     def reset(self) -> None:
         """Back to step 0: the bias restarts from its first draw, the history is empty."""
         self._block = -1
-        self._errors = np.zeros((BLOCK, self.lay.n_x))
+        n_x = self.lay.n_x
+        # a block's buffers, filled in place by every block (:meth:`_load`)
+        self._normals = np.zeros((BLOCK, 2 * self.n_e))
+        self._e = np.zeros((BLOCK, self.n_e))
+        self._errors = np.zeros((BLOCK, n_x))
+        self._rows = np.zeros((BLOCK, n_x), dtype=np.int64)
         self._rotations = np.zeros((BLOCK, 4))
         self._bias_end = np.zeros(self.n_e)
         self.k = -1
@@ -539,41 +554,30 @@ class Sensors:
         self.last = np.zeros(self.lay.n_x)
 
     def _load(self, b: int) -> None:
-        """Errors of every step of block ``b`` (blocks in order), vectorised.
+        """Errors of every step of block ``b`` (blocks in order), in the block's buffers.
 
         The bias runs ``b[k] = a b[k-1] + c n1[k]`` from ``b[0] = s n1[0]`` (stationary),
-        every column in one call (:func:`first_order_filter`); the attitude errors become
-        the rotations ``exp(dtheta / 2)``.
+        with the white noise in one compiled pass (:func:`sensor_errors`, the arithmetic
+        of :func:`first_order_filter`); the attitude errors become the rotations
+        ``exp(dtheta / 2)``, and each entry's given value the row of the step it was
+        taken at (:func:`taken_rows`). Nothing of a block's size is allocated but the
+        rotations: a block costs its normals and little more.
         """
         if b != self._block + 1:
             raise ValueError(f"sensors: block {b} after block {self._block} (in order)")
-        n = stream_normals(self.seed, STREAM_SENSORS, b, 2 * self.n_e)
-        ne = self.n_e
-        e = self.noise * n[:, ne:]
-        if self.biased:
-            drive = self.bias_c * n[:, :ne]
-            if b == 0:                           # b[0] = s n[0], then the recurrence
-                drive[0] = self.bias_std * n[0, :ne]
-                z0 = np.zeros(ne)
-            else:
-                z0 = self.bias_a * self._bias_end
-            bias = first_order_filter(drive, self.bias_a, z0)
-            self._bias_end = bias[-1].copy()
-            e = e + bias
-        n_x = self.lay.n_x
-        self._errors = np.ascontiguousarray(e[:, :n_x])
-        dth = e[:, n_x:]
+        n = stream_normals(self.seed, STREAM_SENSORS, b, 2 * self.n_e, out=self._normals)
+        e = self._e
+        sensor_errors(n, self.noise, self.bias_c, self.bias_std, self.bias_a, self._bias_end,
+                      b == 0, self.biased, e, self._errors)
+        dth = e[:, self.lay.n_x:]
         angle = np.sqrt(np.einsum("ij,ij->i", dth, dth))
         half = 0.5 * angle
         scale = np.divide(np.sin(half), angle, out=np.full_like(angle, 0.5), where=angle > 0)
         self._rotations = np.concatenate([np.cos(half)[:, None], dth * scale[:, None]], axis=1)
         self._sensing[2] = int(np.any(angle > 0))
         if self.shifted:                    # the step each entry's given value was taken at
-            ks = np.arange(b * BLOCK, (b + 1) * BLOCK)[:, None] - self.latency[None, :]
-            taken = self.period[None, :] * (np.maximum(ks, 0) // self.period[None, :])
-            self._rows = np.ascontiguousarray(taken % self.depth)
-        else:                               # unused by the kernel: every entry is now
-            self._rows = np.zeros((BLOCK, self.lay.n_x), dtype=np.int64)
+            taken_rows(b * BLOCK, self.period, self.latency, self.depth, self._rows)
+        # else unused by the kernel (every entry is now): the zeros of reset()
         self._block = b
 
     def measure(self, k: int, x: np.ndarray) -> np.ndarray:
@@ -631,6 +635,59 @@ def first_order_filter(drive: np.ndarray, a: np.ndarray, z0: np.ndarray) -> np.n
             out[k, j] = y
             z = d * 0.0 - y * neg
     return out
+
+
+@kernel
+def sensor_errors(n: np.ndarray, noise: np.ndarray, bias_c: np.ndarray, bias_std: np.ndarray,
+                  bias_a: np.ndarray, bias_end: np.ndarray, first: bool, biased: bool,
+                  e: np.ndarray, errors: np.ndarray) -> None:
+    """A block's errors ``e = noise n2 + bias`` (steps, n_e) and their state part, in place.
+
+    ``n`` (steps, 2 n_e): the block's normals, ``[n1 | n2]``. The bias of channel j runs
+    ``bias[k] = a_j bias[k-1] + d[k]``, ``d[k] = c_j n1[k, j]`` (``d[0] = s_j n1[0, j]``
+    from 0 in the ``first`` block, else from ``a_j bias_end_j``), with
+    :func:`first_order_filter`'s operations; ``bias_end`` (n_e,) becomes the block's last
+    bias. Entry by entry the operations of numpy's ``noise * n2 + bias`` on whole arrays,
+    so the same bits. ``errors`` (steps, n_x) receives ``e[:, :n_x]``.
+    """
+    steps = n.shape[0]
+    n_e = noise.shape[0]
+    n_x = errors.shape[1]
+    z = np.empty(n_e)
+    neg = np.empty(n_e)
+    for j in range(n_e):
+        neg[j] = -bias_a[j]
+        z[j] = 0.0 if first else bias_a[j] * bias_end[j]
+    for k in range(steps):
+        for j in range(n_e):
+            w = noise[j] * n[k, n_e + j]
+            if biased:
+                d = (bias_std[j] if first and k == 0 else bias_c[j]) * n[k, j]
+                y = z[j] + 1.0 * d
+                z[j] = d * 0.0 - y * neg[j]
+                w = w + y
+                if k == steps - 1:
+                    bias_end[j] = y
+            e[k, j] = w
+        for j in range(n_x):
+            errors[k, j] = e[k, j]
+
+
+@kernel
+def taken_rows(k0: int, period: np.ndarray, latency: np.ndarray, depth: int,
+               rows: np.ndarray) -> None:
+    """``rows[r, j]``: the history row holding entry j's value given at step ``k0 + r``.
+
+    Sample and hold every ``period_j`` steps, ``latency_j`` steps late (the first sample
+    before that): taken at ``P_j floor(max(k - L_j, 0) / P_j)``, kept in row
+    ``taken mod depth``. Integers: exact.
+    """
+    for r in range(rows.shape[0]):
+        for j in range(rows.shape[1]):
+            ks = k0 + r - latency[j]
+            if ks < 0:
+                ks = 0
+            rows[r, j] = (period[j] * (ks // period[j])) % depth
 
 
 @kernel

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eely_model import EelyModel, load_parameters
+from eely_model import EelyModel, load_model, load_parameters
 from tests.conftest import U_SHAPE, random_state, simulate
 
 
@@ -264,3 +264,45 @@ def test_parametric_model_with_three_links(tmp_path):
     # masses rounded to 1e-5 kg: not quite neutral, so the balance includes U
     energy = np.array([model.kinetic_energy(x) + model.potential_energy(x) for x in traj[::100]])
     assert np.abs(energy - energy[0]).max() <= 1e-6 * model.kinetic_energy(x0)
+
+
+def _dense_sum(row: np.ndarray, x: np.ndarray) -> float:
+    """``sum_c row_c x_c`` from +0 in order, one rounding per operation (not ``sum()``,
+    which compensates from Python 3.12)."""
+    s = 0.0
+    for c in range(row.shape[0]):
+        s = s + float(row[c]) * float(x[c])
+    return s
+
+
+def test_sparse_six_by_six_products_are_the_dense_sums_bit_for_bit():
+    """mat6_vec_pair and the linear damping skip a matrix's zero entries: against the dense
+    sums in plain Python (IEEE doubles, the same order), byte for byte, for the links'
+    inertias, added masses and damping, with zeros, -0.0 and tiny values in the vectors."""
+    from eely_model.dynamics import mat6_vec_pair
+    from eely_model.hydrodynamics import add_link_damping
+
+    km = load_model().kernel
+    rng = np.random.default_rng(5)
+    zeros = np.zeros_like(km.drag_surge)
+    for trial in range(200):
+        x = rng.normal(size=6) * 10.0 ** rng.integers(-300, 3, size=6)
+        y = rng.normal(size=6)
+        x[rng.integers(0, 6)] = 0.0
+        y[rng.integers(0, 6)] = -0.0
+        for mats in (km.mass, km.mass_added, km.damping_linear):
+            i = trial % mats.shape[0]
+            m = mats[i]
+            mx, my = np.empty(6), np.empty(6)
+            mat6_vec_pair(m, x, y, mx, my)
+            want_x = [_dense_sum(m[r], x) for r in range(6)]
+            want_y = [_dense_sum(m[r], y) for r in range(6)]
+            assert mx.tobytes() == np.array(want_x).tobytes()
+            assert my.tobytes() == np.array(want_y).tobytes()
+        out = np.zeros(6)          # the damping's linear part alone: drag terms all zero
+        add_link_damping(trial % 9, x, km.damping_linear, zeros, zeros, np.zeros(9),
+                         km.quad_x, km.quad_w, out)
+        d = km.damping_linear[trial % 9]
+        want = [0.0 + _dense_sum(d[a], x) for a in range(6)]
+        assert out.tobytes() == np.array(want).tobytes()
+    assert np.count_nonzero(km.mass[0]) < 36 and np.count_nonzero(km.mass_added[0]) < 36

@@ -422,3 +422,62 @@ def test_the_bias_filter_is_scipys_lfilter_byte_for_byte():
             want = lfilter([1.0], [1.0, -a[j]], drive[:, j:j + 1], axis=0,
                            zi=z0[j:j + 1][None, :])[0][:, 0]
             assert got[:, j].tobytes() == want.tobytes(), j
+
+
+def _block_by_whole_arrays(s, b, bias_end):
+    """A sensor block's errors, rows and last bias as numpy's whole-array operations give
+    them (the formulation before the block's compiled pass): the reference it must equal."""
+    from eely_sim_node.world import BLOCK, STREAM_SENSORS, first_order_filter, stream_normals
+
+    n = stream_normals(s.seed, STREAM_SENSORS, b, 2 * s.n_e)
+    ne = s.n_e
+    e = s.noise * n[:, ne:]
+    if s.biased:
+        drive = s.bias_c * n[:, :ne]
+        if b == 0:
+            drive[0] = s.bias_std * n[0, :ne]
+        z0 = np.zeros(ne) if b == 0 else s.bias_a * bias_end
+        bias = first_order_filter(drive, s.bias_a, z0)
+        bias_end = bias[-1].copy()
+        e = e + bias
+    ks = np.arange(b * BLOCK, (b + 1) * BLOCK)[:, None] - s.latency[None, :]
+    rows = (s.period[None, :] * (np.maximum(ks, 0) // s.period[None, :])) % s.depth
+    return np.ascontiguousarray(e[:, :s.lay.n_x]), rows, bias_end
+
+
+@pytest.mark.parametrize(("sensors", "biased", "shifted"), [
+    (None, True, True),                                       # IV's: biased, delayed, held
+    ({"joint_angle_deg": {"noise_std": 0.01, "rate_hz": 100.0},
+      "attitude_deg": {"noise_std": 0.05}}, False, True),     # no bias, held
+    ({"joint_angle_deg": {"noise_std": 0.01}}, False, False), # noise only, every step
+])
+def test_sensor_blocks_are_the_whole_array_formulation_byte_for_byte(sensors, biased, shifted):
+    """Sensors._load's compiled pass (errors and bias in one loop, the rows of sample and
+    hold) gives the bytes of numpy's whole-array formulation, block after block, the bias
+    carried across blocks; its buffers are filled in place."""
+    over = {} if sensors is None else {"world.sensors": sensors}
+    plant = Plant.from_scenario(load_scenario("IV", over, 1.0))
+    s = plant.world.sensors
+    buffers = (s._errors, s._rows)
+    bias_end = np.zeros(s.n_e)
+    for b in range(3):
+        s._load(b)
+        errors, rows, bias_end = _block_by_whole_arrays(s, b, bias_end)
+        assert s._errors.tobytes() == errors.tobytes(), b
+        if s.shifted:
+            assert np.array_equal(s._rows, rows), b
+        assert s._bias_end.tobytes() == bias_end.tobytes(), b
+        assert s._errors is buffers[0] and s._rows is buffers[1]
+    assert (s.biased, s.shifted) == (biased, shifted)
+
+
+def test_stream_normals_fill_a_buffer_with_the_same_numbers():
+    from eely_sim_node.world import BLOCK, stream_normals
+
+    out = np.full((BLOCK, 5), np.nan)
+    got = stream_normals(3, 8, 2, 5, out=out)
+    assert got is out and out.tobytes() == stream_normals(3, 8, 2, 5).tobytes()
+    with pytest.raises(ValueError, match=r"out: expected a C-contiguous float64"):
+        stream_normals(3, 8, 2, 5, out=np.zeros((BLOCK, 4)))
+    with pytest.raises(ValueError, match=r"out: expected"):
+        stream_normals(3, 8, 2, 5, out=np.zeros((5, BLOCK)).T)
