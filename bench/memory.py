@@ -14,8 +14,9 @@ Targets (issue 15): memory flat while simulating; peak of ``eely sim`` and of
 numba's cache is filled: compiling the kernels in a process costs it a few hundred MiB
 that it keeps (a fresh install's first run).
 
-Run: ``python bench/memory.py [--duration S] [--graph] [--every S] [--out DIR]`` (the
-in-process hour takes 10-20 min of wall time here; the graph's hour more than an hour).
+Run: ``python bench/memory.py [--duration S] [--scenario ID] [--graph] [--every S]
+[--out DIR]`` (the in-process hour takes 10-20 min of wall time here; the graph's hour more
+than an hour).
 """
 
 from __future__ import annotations
@@ -145,6 +146,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=3600.0, help="simulated seconds")
     parser.add_argument("--graph", action="store_true", help="also the node graph")
+    parser.add_argument("--scenario", default="III",
+                        help="scenario id (IV: the imperfect world, whose water and sensors "
+                             "draw blocks of random numbers as they go)")
     parser.add_argument("--every", type=float, default=60.0, help="print every S wall s")
     parser.add_argument("--sample", type=float, default=1.0, help="sample every S wall s")
     parser.add_argument("--out", type=Path, default=None, help="keep the runs here")
@@ -153,14 +157,16 @@ def main() -> None:
     root = args.out or Path(tempfile.mkdtemp(prefix="eely-memory-"))
     root.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    common = ["III", "--controller", "gsta", "--duration", str(args.duration)]
+    common = [args.scenario, "--controller", "gsta", "--duration", str(args.duration)]
     try:
-        warm = root / "warm-up"                   # numba's cache filled first: compiling a
-        subprocess.run([eely, "sim", "III", "--controller", "gsta", "--duration", "1",  # kernel
-                        "--out", str(warm)], check=True, env=env,     # costs hundreds of MiB
-                       stdout=subprocess.DEVNULL)                    # that are never returned
+        # numba's cache filled first: compiling a kernel costs hundreds of MiB that are
+        # never returned
+        warm = root / "warm-up"
+        subprocess.run([eely, "sim", args.scenario, "--controller", "gsta", "--duration", "1",
+                        "--out", str(warm)], check=True, env=env, stdout=subprocess.DEVNULL)
         shutil.rmtree(warm)
-        print(f"eely sim, {args.duration:.0f} s of III with GSTA, every topic recorded:")
+        print(f"eely sim, {args.duration:.0f} s of {args.scenario} with GSTA, every topic "
+              f"recorded:")
         run = root / "sim"
         summary(watch([eely, "sim", *common, "--out", str(run)], run / "bag", args.every,
                       args.sample, env))

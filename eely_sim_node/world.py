@@ -204,8 +204,16 @@ class GaussMarkovSeries:
 
     ``x[0] = clip(m + s n[0])``, ``x[k+1] = clip(m + e^(-h/T) (x[k] - m) + s sqrt(1 -
     e^(-2h/T)) n[k+1])`` with ``n`` the normals of ``(seed, stream)``; blocks are computed
-    once, in order, when first asked for.
+    in order when first asked for.
+
+    Memory stays flat over a run of any length: the series keeps the last value of every
+    block computed (8 bytes a block, where each block goes on from its predecessor's) and
+    the :data:`KEPT_BLOCKS` blocks asked for last. An older block asked for again is
+    computed again from its predecessor's last value: the same values, bit for bit.
     """
+
+    KEPT_BLOCKS = 2
+    """Blocks kept whole (the water's stages need a block and the next one's first value)."""
 
     def __init__(self, gm: GaussMarkov, h: float, seed: int, stream: int) -> None:
         self.gm = gm
@@ -213,21 +221,34 @@ class GaussMarkovSeries:
         self.stream = stream
         self.a = math.exp(-h / gm.time_constant)
         self.c = gm.std * math.sqrt(1.0 - self.a * self.a)
-        self._blocks: list[np.ndarray] = []
+        self._ends: list[float] = []                  # the last value of blocks 0, 1, ...
+        self._kept: dict[int, np.ndarray] = {}        # the blocks asked for last, in order
 
-    def _extend(self) -> None:
+    def _compute(self, b: int) -> np.ndarray:
+        """Block ``b`` from its normals and block ``b - 1``'s last value (known)."""
         gm = self.gm
-        n = np.ascontiguousarray(stream_normals(self.seed, self.stream, len(self._blocks), 1)[:, 0])
-        first = not self._blocks
-        last = 0.0 if first else float(self._blocks[-1][-1])
-        self._blocks.append(gauss_markov_block(n, first, last, gm.mean, gm.std, self.a, self.c,
-                                               gm.low, gm.high))
+        n = np.ascontiguousarray(stream_normals(self.seed, self.stream, b, 1)[:, 0])
+        first = b == 0
+        last = 0.0 if first else self._ends[b - 1]
+        values = gauss_markov_block(n, first, last, gm.mean, gm.std, self.a, self.c, gm.low,
+                                    gm.high)
+        if b == len(self._ends):
+            self._ends.append(float(values[-1]))
+        return values
 
     def block(self, b: int) -> np.ndarray:
-        """Values (BLOCK,) of steps ``b * BLOCK ...``."""
-        while len(self._blocks) <= b:
-            self._extend()
-        return self._blocks[b]
+        """Values (BLOCK,) of steps ``b * BLOCK ...`` (read-only)."""
+        kept = self._kept.get(b)
+        if kept is not None:
+            return kept
+        while len(self._ends) < b:                    # the blocks before, for their ends
+            self._compute(len(self._ends))
+        values = self._compute(b)
+        values.flags.writeable = False
+        self._kept[b] = values
+        while len(self._kept) > self.KEPT_BLOCKS:     # the one asked for first goes
+            del self._kept[next(iter(self._kept))]
+        return values
 
     def at(self, k: int) -> float:
         """The value at step ``k``."""

@@ -139,6 +139,22 @@ def test_gauss_markov_is_a_function_of_seed_and_step_and_respects_bounds():
     assert GaussMarkovSeries(gm, H, seed=4, stream=1).at(k) != a.at(k)
 
 
+def test_gauss_markov_keeps_two_blocks_and_recomputes_older_ones_bit_for_bit():
+    """Memory stays flat: after 40 blocks in order the series holds two blocks whole and
+    40 last values; an old block asked for again is the same bytes as the first time, and
+    the series goes on where it was."""
+    gm = GaussMarkov(mean=0.3, std=0.2, time_constant=0.5, low=0.1, high=0.5)
+    a = GaussMarkovSeries(gm, H, seed=3, stream=2)
+    first = [a.block(b).tobytes() for b in range(40)]
+    assert len(a._kept) == GaussMarkovSeries.KEPT_BLOCKS == 2 and len(a._ends) == 40
+    for b in (3, 0, 39, 17):
+        assert a.block(b).tobytes() == first[b], b
+    assert len(a._kept) == 2
+    assert a.block(40).tobytes() == GaussMarkovSeries(gm, H, seed=3, stream=2).block(40).tobytes()
+    with pytest.raises(ValueError, match="read-only"):
+        a.block(40)[0] = 1.0
+
+
 @pytest.mark.parametrize(("low", "high"), [(-math.inf, math.inf), (0.1, 0.5)])
 def test_gauss_markov_blocks_are_the_recurrence_step_by_step(low, high):
     """The compiled blocks against the recurrence written out in Python floats, across
