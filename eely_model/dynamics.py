@@ -25,7 +25,7 @@ import numpy as np
 
 from eely_model.arrays import KernelModel, unpack_kernel_model
 from eely_model.hydrodynamics import add_link_damping
-from eely_model.jit import kernel
+from eely_model.jit import inline_kernel, kernel
 from eely_model.kinematics import (
     chain_placements,
     link_jacobians,
@@ -37,17 +37,18 @@ from eely_model.lie import mat3_t_vec, quat_rate, quat_to_rot
 from eely_model.linalg import cholesky, cholesky_solve, cholesky_solve_factored
 
 
-@kernel
-def add_projected(jac_i: np.ndarray, n_cols: int, wrench: np.ndarray, out: np.ndarray) -> None:
-    """``out[:n_cols] += J_i[:, :n_cols]^T wrench``."""
+@inline_kernel
+def add_projected(jac: np.ndarray, i: int, n_cols: int, wrench: np.ndarray,
+                  out: np.ndarray) -> None:
+    """``out[:n_cols] += J_i[:, :n_cols]^T wrench`` (``J_i = jac[i]``, read on indices)."""
     for c in range(n_cols):
         s = 0.0
         for a in range(6):
-            s += jac_i[a, c] * wrench[a]
+            s += jac[i, a, c] * wrench[a]
         out[c] += s
 
 
-@kernel
+@inline_kernel
 def mat6_vec_pair(m: np.ndarray, x: np.ndarray, y: np.ndarray, mx: np.ndarray,
                   my: np.ndarray) -> None:
     """``mx = m x`` and ``my = m y`` for a (6, 6) ``m``, in one pass, without allocating.
@@ -69,7 +70,7 @@ def mat6_vec_pair(m: np.ndarray, x: np.ndarray, y: np.ndarray, mx: np.ndarray,
         my[r] = sy
 
 
-@kernel
+@inline_kernel
 def current_wrench(m_a: np.ndarray, r_rel_i: np.ndarray, nu_i: np.ndarray, v_cb: np.ndarray,
                    v_cb_dot: np.ndarray, nu_r: np.ndarray, h_r: np.ndarray, h_i: np.ndarray,
                    wrench: np.ndarray) -> None:
@@ -98,7 +99,7 @@ def current_wrench(m_a: np.ndarray, r_rel_i: np.ndarray, nu_i: np.ndarray, v_cb:
     add_momentum_cross(h_i, nu_i, 1.0, wrench)
 
 
-@kernel
+@inline_kernel
 def add_momentum_cross(h: np.ndarray, nu: np.ndarray, sign: float, out: np.ndarray) -> None:
     """``out += sign W(h) nu`` with ``W(h) = [[0, S(h_v)], [S(h_v), S(h_w)]]`` [2.10], in place.
 
@@ -147,7 +148,7 @@ def mass_matrix_from_jacobians(km: KernelModel, jac: np.ndarray) -> np.ndarray:
     return m_out
 
 
-@kernel
+@inline_kernel
 def rotate_block(r: np.ndarray, blk: np.ndarray, r0: int, c0: int, tmp: np.ndarray,
                  out: np.ndarray) -> None:
     """``out = R B R^T`` for the (3, 3) block ``B = blk[r0:r0+3, c0:c0+3]``; ``tmp`` scratch."""
@@ -160,7 +161,7 @@ def rotate_block(r: np.ndarray, blk: np.ndarray, r0: int, c0: int, tmp: np.ndarr
             out[a, b] = r[a, 0] * tmp[0, b] + r[a, 1] * tmp[1, b] + r[a, 2] * tmp[2, b]
 
 
-@kernel
+@inline_kernel
 def add_transformed_inertia(inertia: np.ndarray, r: np.ndarray, p: np.ndarray,
                             scratch: np.ndarray, out: np.ndarray) -> None:
     """``out += X^T I X`` for ``X = Ad^-1(T)``, ``T = (R, p)``: an inertia moved to frame A.
@@ -300,12 +301,12 @@ def dynamics_terms(km: KernelModel, r_rel: np.ndarray, r_joint: np.ndarray, jac:
         add_momentum_cross(h, nu_i, -1.0, wrench)
         if has_current:
             current_wrench(km.mass_added[i], r_i, nu_i, v_cb, v_cb_dot, nu_r, h, h_i, wrench)
-        add_projected(jac[i], n_cols, wrench, c_out)
+        add_projected(jac, i, n_cols, wrench, c_out)
         # damping with the relative twist
         wrench[:] = 0.0
         add_link_damping(i, nu_r, km.damping_linear, km.drag_surge, km.drag_roll,
                          km.drag_cross, km.quad_x, km.quad_w, wrench)
-        add_projected(jac[i], n_cols, wrench, d_out)
+        add_projected(jac, i, n_cols, wrench, d_out)
         # restoring wrench, gravity along inertial +z (NED): e = R_i^T e_z = r_i^T R_b^T e_z
         e0, e1, e2 = mat3_t_vec(r_i, rot_b[2, 0], rot_b[2, 1], rot_b[2, 2])
         w_i = km.weight[i]
@@ -318,7 +319,7 @@ def dynamics_terms(km: KernelModel, r_rel: np.ndarray, r_joint: np.ndarray, jac:
         wrench[3] = -(w_i * (g1 * e2 - g2 * e1) - b_i * (c1 * e2 - c2 * e1))
         wrench[4] = -(w_i * (g2 * e0 - g0 * e2) - b_i * (c2 * e0 - c0 * e2))
         wrench[5] = -(w_i * (g0 * e1 - g1 * e0) - b_i * (c0 * e1 - c1 * e0))
-        add_projected(jac[i], n_cols, wrench, g_out)
+        add_projected(jac, i, n_cols, wrench, g_out)
     return m_out, c_out, d_out, g_out
 
 
@@ -329,9 +330,12 @@ def generalized_force(km: KernelModel, jac: np.ndarray, u: np.ndarray) -> np.nda
     n_q = n - 1
     n_t = km.thruster_link.shape[0]
     tau = np.zeros(6 + n_q)
+    wrench = np.empty(6)
     for k in range(n_t):
         i = km.thruster_link[k]
-        add_projected(jac[i], 6 + i, km.thruster_wrench[k] * u[k], tau)
+        for a in range(6):                   # w_k u_k, then projected (the same products)
+            wrench[a] = km.thruster_wrench[k, a] * u[k]
+        add_projected(jac, i, 6 + i, wrench, tau)
     for j in range(n_q):
         tau[6 + j] += u[n_t + j]
     return tau

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eely_model.jit import kernel
+from eely_model.jit import inline_kernel, kernel
 from eely_model.lie import skew
 from eely_model.parameters import Link, ModelParameters
 
@@ -156,7 +156,7 @@ def link_damping(i: int, nu_r: np.ndarray, damping_linear: np.ndarray, drag_surg
     return out
 
 
-@kernel
+@inline_kernel
 def add_link_damping(i: int, nu_r: np.ndarray, damping_linear: np.ndarray,
                      drag_surge: np.ndarray, drag_roll: np.ndarray, drag_cross: np.ndarray,
                      quad_x: np.ndarray, quad_w: np.ndarray, out: np.ndarray) -> None:

@@ -31,7 +31,8 @@ _STAMP = "eely_kernels.stamp"
 def kernel_sources(root: Path | None = None) -> list[Path]:
     """Every module of the suite's packages that defines kernels (``root``: their folder)."""
     root = Path(__file__).resolve().parent.parent if root is None else root
-    return [src for src in sorted(root.glob("eely_*/*.py")) if b"@kernel" in src.read_bytes()]
+    return [src for src in sorted(root.glob("eely_*/*.py"))
+            if any(mark in src.read_bytes() for mark in (b"@kernel", b"@inline_kernel"))]
 
 
 def check_kernel_cache(root: Path | None = None) -> bool:
@@ -73,4 +74,15 @@ def check_kernel_cache(root: Path | None = None) -> bool:
 def kernel(func: F) -> F:
     """Compile ``func`` as a cached, nopython numba kernel."""
     compiled: F = numba.njit(cache=True, nogil=True)(func)  # type: ignore[assignment]
+    return compiled
+
+
+def inline_kernel(func: F) -> F:
+    """:func:`kernel` for a small helper of a hot loop, inlined into its callers by numba.
+
+    LLVM leaves a call to another kernel out of line; where the helper runs once per
+    column of a loop the calls cost more than its arithmetic (the link Jacobians' column
+    transport: 0.56 us a call against 0.35 inlined). The same operations, the same bits.
+    """
+    compiled: F = numba.njit(cache=True, nogil=True, inline="always")(func)  # type: ignore[assignment]
     return compiled

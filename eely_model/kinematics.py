@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from eely_model.jit import kernel
+from eely_model.jit import inline_kernel, kernel
 from eely_model.layout import POSE_SIZE, POSITION_SIZE, TWIST_SIZE
 from eely_model.lie import (
     adjoint_inverse_apply,
@@ -87,15 +87,40 @@ def link_jacobians(r_joint: np.ndarray, axes: np.ndarray, lengths: np.ndarray) -
     jac = np.zeros((n, 6, n_z))
     for k in range(6):
         jac[0, k, k] = 1.0
-    offset = np.zeros(3)
-    col = np.empty(6)
     for j in range(n - 1):
-        offset[0] = lengths[j]
-        for c in range(6 + j):
-            adjoint_inverse_apply(r_joint[j], offset, jac[j, :, c], col)
-            jac[j + 1, :, c] = col
-        jac[j + 1, 3:, 6 + j] = axes[j]
+        _transport_columns(r_joint, j, lengths[j], jac)
+        jac[j + 1, 3, 6 + j] = axes[j, 0]
+        jac[j + 1, 4, 6 + j] = axes[j, 1]
+        jac[j + 1, 5, 6 + j] = axes[j, 2]
     return jac
+
+
+@inline_kernel
+def _transport_columns(r_joint: np.ndarray, j: int, length: float, a: np.ndarray) -> None:
+    """``a[j + 1, :, c] = Ad^-1(A_j) a[j, :, c]`` for ``c < 6 + j``, ``A_j = (R_j, [l_j, 0, 0])``.
+
+    :func:`~eely_model.lie.adjoint_inverse_apply`'s operations in its order (the offset's
+    zero entries multiplied as there), on indices: a view per column, as before, cost more
+    than its arithmetic. The same bits.
+    """
+    p0 = length
+    p1 = 0.0
+    p2 = 0.0
+    r00, r01, r02 = r_joint[j, 0, 0], r_joint[j, 0, 1], r_joint[j, 0, 2]
+    r10, r11, r12 = r_joint[j, 1, 0], r_joint[j, 1, 1], r_joint[j, 1, 2]
+    r20, r21, r22 = r_joint[j, 2, 0], r_joint[j, 2, 1], r_joint[j, 2, 2]
+    for c in range(6 + j):
+        x0, x1, x2 = a[j, 0, c], a[j, 1, c], a[j, 2, c]
+        x3, x4, x5 = a[j, 3, c], a[j, 4, c], a[j, 5, c]
+        vx = x0 - (p1 * x5 - p2 * x4)
+        vy = x1 - (p2 * x3 - p0 * x5)
+        vz = x2 - (p0 * x4 - p1 * x3)
+        a[j + 1, 0, c] = r00 * vx + r10 * vy + r20 * vz
+        a[j + 1, 1, c] = r01 * vx + r11 * vy + r21 * vz
+        a[j + 1, 2, c] = r02 * vx + r12 * vy + r22 * vz
+        a[j + 1, 3, c] = r00 * x3 + r10 * x4 + r20 * x5
+        a[j + 1, 4, c] = r01 * x3 + r11 * x4 + r21 * x5
+        a[j + 1, 5, c] = r02 * x3 + r12 * x4 + r22 * x5
 
 
 @kernel
@@ -105,21 +130,19 @@ def link_jacobian_rates(r_joint: np.ndarray, axes: np.ndarray, lengths: np.ndarr
     n = lengths.shape[0]
     n_z = 5 + n
     jd = np.zeros((n, 6, n_z))
-    offset = np.zeros(3)
-    col = np.empty(6)
     for j in range(n - 1):
-        offset[0] = lengths[j]
+        _transport_columns(r_joint, j, lengths[j], jd)
         ax0, ax1, ax2 = axes[j, 0] * qd[j], axes[j, 1] * qd[j], axes[j, 2] * qd[j]
         for c in range(6 + j):
-            adjoint_inverse_apply(r_joint[j], offset, jd[j, :, c], col)
-            y = jac[j + 1, :, c]
+            y0, y1, y2 = jac[j + 1, 0, c], jac[j + 1, 1, c], jac[j + 1, 2, c]
+            y3, y4, y5 = jac[j + 1, 3, c], jac[j + 1, 4, c], jac[j + 1, 5, c]
             # - q_dot_j ad_{xi_j} y with xi_j = [0; a_j]: [-(a x y_v); -(a x y_w)] q_dot_j
-            jd[j + 1, 0, c] = col[0] - (ax1 * y[2] - ax2 * y[1])
-            jd[j + 1, 1, c] = col[1] - (ax2 * y[0] - ax0 * y[2])
-            jd[j + 1, 2, c] = col[2] - (ax0 * y[1] - ax1 * y[0])
-            jd[j + 1, 3, c] = col[3] - (ax1 * y[5] - ax2 * y[4])
-            jd[j + 1, 4, c] = col[4] - (ax2 * y[3] - ax0 * y[5])
-            jd[j + 1, 5, c] = col[5] - (ax0 * y[4] - ax1 * y[3])
+            jd[j + 1, 0, c] -= ax1 * y2 - ax2 * y1
+            jd[j + 1, 1, c] -= ax2 * y0 - ax0 * y2
+            jd[j + 1, 2, c] -= ax0 * y1 - ax1 * y0
+            jd[j + 1, 3, c] -= ax1 * y5 - ax2 * y4
+            jd[j + 1, 4, c] -= ax2 * y3 - ax0 * y5
+            jd[j + 1, 5, c] -= ax0 * y4 - ax1 * y3
     return jd
 
 

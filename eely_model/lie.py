@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from eely_model.jit import kernel
+from eely_model.jit import inline_kernel, kernel
 
 
 @kernel
@@ -48,7 +48,7 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-@kernel
+@inline_kernel
 def rotation_about_into(axis: np.ndarray, angle: float, r: np.ndarray) -> None:
     """Rotation matrix (3, 3) of ``angle`` [rad] about the unit ``axis`` (Rodrigues), into ``r``."""
     c = np.cos(angle)
@@ -66,7 +66,7 @@ def rotation_about_into(axis: np.ndarray, angle: float, r: np.ndarray) -> None:
     r[2, 2] = c + z * z * t
 
 
-@kernel
+@inline_kernel
 def mat3_mul_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
     """``out = a @ b`` for (3, 3) matrices, without BLAS or allocation (``out`` distinct)."""
     for r in range(3):
@@ -75,7 +75,7 @@ def mat3_mul_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
             out[r, c] = a0 * b[0, c] + a1 * b[1, c] + a2 * b[2, c]
 
 
-@kernel
+@inline_kernel
 def mat3_t_vec(a: np.ndarray, x0: float, x1: float, x2: float) -> tuple[float, float, float]:
     """``a^T x`` for a (3, 3) matrix and the 3-vector ``(x0, x1, x2)``, as three floats."""
     return (a[0, 0] * x0 + a[1, 0] * x1 + a[2, 0] * x2,
@@ -83,7 +83,7 @@ def mat3_t_vec(a: np.ndarray, x0: float, x1: float, x2: float) -> tuple[float, f
             a[0, 2] * x0 + a[1, 2] * x1 + a[2, 2] * x2)
 
 
-@kernel
+@inline_kernel
 def adjoint_inverse_apply(r: np.ndarray, p: np.ndarray, x: np.ndarray,
                           out: np.ndarray) -> None:
     """``out = Ad_T^-1 x`` for the placement ``T = (r, p)`` and a twist ``x`` (6,)."""
