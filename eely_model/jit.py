@@ -31,8 +31,12 @@ _STAMP = "eely_kernels.stamp"
 def kernel_sources(root: Path | None = None) -> list[Path]:
     """Every module of the suite's packages that defines kernels (``root``: their folder)."""
     root = Path(__file__).resolve().parent.parent if root is None else root
-    return [src for src in sorted(root.glob("eely_*/*.py"))
-            if any(mark in src.read_bytes() for mark in (b"@kernel", b"@inline_kernel"))]
+    sources = []
+    for src in sorted(root.glob("eely_*/*.py")):
+        text = src.read_bytes()                  # read once: both marks are looked for
+        if b"@kernel" in text or b"@inline_kernel" in text:
+            sources.append(src)
+    return sources
 
 
 def check_kernel_cache(root: Path | None = None) -> bool:

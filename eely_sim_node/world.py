@@ -578,11 +578,10 @@ class Sensors:
         """Errors of every step of block ``b`` (blocks in order), in the block's buffers.
 
         The bias runs ``b[k] = a b[k-1] + c n1[k]`` from ``b[0] = s n1[0]`` (stationary),
-        with the white noise in one compiled pass (:func:`sensor_errors`, the arithmetic
-        of :func:`first_order_filter`); the attitude errors become the rotations
-        ``exp(dtheta / 2)``, and each entry's given value the row of the step it was
-        taken at (:func:`taken_rows`). Nothing of a block's size is allocated but the
-        rotations: a block costs its normals and little more.
+        with the white noise in one compiled pass (:func:`sensor_errors`); the attitude
+        errors become the rotations ``exp(dtheta / 2)``, and each entry's given value the
+        row of the step it was taken at (:func:`taken_rows`). Nothing of a block's size is
+        allocated but the rotations: a block costs its normals and little more.
         """
         if b != self._block + 1:
             raise ValueError(f"sensors: block {b} after block {self._block} (in order)")
@@ -636,29 +635,6 @@ class Sensors:
 
 
 @kernel
-def first_order_filter(drive: np.ndarray, a: np.ndarray, z0: np.ndarray) -> np.ndarray:
-    """``y[k] = a y[k-1] + d[k]`` down each column of ``drive`` (steps, n), in one call.
-
-    Column j runs with its own ``a[j]``, ``y[0] = z0[j] + d[0]``. The arithmetic, sign of
-    zero included, is that of :func:`scipy.signal.lfilter` with ``b = [1]``,
-    ``a = [1, -a_j]`` and ``zi = z0_j`` (its transposed direct form: ``y = z + 1 d``,
-    ``z = 0 d - (-a) y``; a test compares them byte for byte), without its import and a
-    call per time constant.
-    """
-    steps, n = drive.shape
-    out = np.empty((steps, n))
-    for j in range(n):
-        neg = -a[j]
-        z = z0[j]
-        for k in range(steps):
-            d = drive[k, j]
-            y = z + 1.0 * d
-            out[k, j] = y
-            z = d * 0.0 - y * neg
-    return out
-
-
-@kernel
 def sensor_errors(n: np.ndarray, noise: np.ndarray, bias_c: np.ndarray, bias_std: np.ndarray,
                   bias_a: np.ndarray, bias_end: np.ndarray, first: bool, biased: bool,
                   e: np.ndarray, errors: np.ndarray) -> None:
@@ -666,10 +642,12 @@ def sensor_errors(n: np.ndarray, noise: np.ndarray, bias_c: np.ndarray, bias_std
 
     ``n`` (steps, 2 n_e): the block's normals, ``[n1 | n2]``. The bias of channel j runs
     ``bias[k] = a_j bias[k-1] + d[k]``, ``d[k] = c_j n1[k, j]`` (``d[0] = s_j n1[0, j]``
-    from 0 in the ``first`` block, else from ``a_j bias_end_j``), with
-    :func:`first_order_filter`'s operations; ``bias_end`` (n_e,) becomes the block's last
-    bias. Entry by entry the operations of numpy's ``noise * n2 + bias`` on whole arrays,
-    so the same bits. ``errors`` (steps, n_x) receives ``e[:, :n_x]``.
+    from 0 in the ``first`` block, else from ``a_j bias_end_j``); ``bias_end`` (n_e,)
+    becomes the block's last bias. The recurrence's arithmetic, sign of zero included, is
+    that of :func:`scipy.signal.lfilter` with ``b = [1]``, ``a = [1, -a_j]`` and
+    ``zi = z0_j`` (its transposed direct form: ``y = z + 1 d``, ``z = 0 d - (-a) y``), and
+    entry by entry the noise is added as numpy's ``noise * n2 + bias`` adds it: a test
+    compares them byte for byte. ``errors`` (steps, n_x) receives ``e[:, :n_x]``.
     """
     steps = n.shape[0]
     n_e = noise.shape[0]

@@ -420,30 +420,54 @@ def test_parameter_file_actuator_limits_are_validated(tmp_path):
         load_parameters(bad)
 
 
-def test_the_bias_filter_is_scipys_lfilter_byte_for_byte():
-    """first_order_filter (the sensors' bias recurrence, every column in one call) against
-    scipy.signal.lfilter with b = [1], a = [1, -a_j], zi = z0_j, column by column: the same
-    bytes, signs of zero included (columns of zeros and of -0.0, a = 1, a in (0, 1))."""
+def _lfilter_columns(drive, a, z0):
+    """``y[k] = a_j y[k-1] + d[k]`` down each column by scipy.signal.lfilter (b = [1],
+    a = [1, -a_j], zi = z0_j): the reference of the sensors' bias recurrence."""
     from scipy.signal import lfilter
 
-    from eely_sim_node.world import first_order_filter
+    out = np.empty_like(drive)
+    for j in range(drive.shape[1]):
+        out[:, j] = lfilter([1.0], [1.0, -a[j]], drive[:, j:j + 1], axis=0,
+                            zi=z0[j:j + 1][None, :])[0][:, 0]
+    return out
+
+
+def test_the_sensors_bias_is_scipys_lfilter_byte_for_byte():
+    """sensor_errors' bias recurrence against scipy.signal.lfilter column by column, the
+    white noise added as numpy adds it: the same bytes, signs of zero included (columns of
+    zeros and of -0.0, a = 1, a = 0, a in (0, 1)), in a first block (b[0] = s n1[0] from 0)
+    and a later one (from a b_end)."""
+    from eely_sim_node.world import sensor_errors
 
     rng = np.random.default_rng(11)
-    drive = rng.normal(size=(500, 7)) * np.array([1.0, 1e-3, 0.0, 1.0, 0.0, 1.0, 5.0])
-    drive[:, 4] = -0.0
+    n1 = rng.normal(size=(500, 7))
+    n1[:, 4] = -0.0
+    n = np.concatenate([n1, rng.normal(size=(500, 7))], axis=1)
+    c = np.array([1.0, 1e-3, 0.0, 1.0, 1.0, 1.0, 5.0])
+    std = np.array([2.0, 1e-3, 0.0, 0.5, 1.0, 3.0, 5.0])
     a = np.array([0.999, 0.5, 1.0, 1.0, 1.0, np.exp(-0.002 / 0.3), 0.0])
-    for z0 in (np.zeros(7), rng.normal(size=7) * a):
-        got = first_order_filter(drive, a, z0)
+    noise = np.array([0.1, 0.0, 1.0, 0.0, 0.0, 2.0, 0.3])
+    for first in (True, False):
+        bias_end = rng.normal(size=7)
+        drive = c * n1
+        if first:
+            drive[0] = std * n1[0]
+        z0 = np.zeros(7) if first else a * bias_end
+        bias = _lfilter_columns(drive, a, z0)
+        want = noise * n[:, 7:] + bias
+        e, errors = np.empty((500, 7)), np.empty((500, 5))
+        got_end = bias_end.copy()
+        sensor_errors(n, noise, c, std, a, got_end, first, True, e, errors)
         for j in range(7):
-            want = lfilter([1.0], [1.0, -a[j]], drive[:, j:j + 1], axis=0,
-                           zi=z0[j:j + 1][None, :])[0][:, 0]
-            assert got[:, j].tobytes() == want.tobytes(), j
+            assert e[:, j].tobytes() == want[:, j].tobytes(), (first, j)
+        assert errors.tobytes() == np.ascontiguousarray(want[:, :5]).tobytes()
+        assert got_end.tobytes() == bias[-1].tobytes()
 
 
 def _block_by_whole_arrays(s, b, bias_end):
     """A sensor block's errors, rows and last bias as numpy's whole-array operations give
     them (the formulation before the block's compiled pass): the reference it must equal."""
-    from eely_sim_node.world import BLOCK, STREAM_SENSORS, first_order_filter, stream_normals
+    from eely_sim_node.world import BLOCK, STREAM_SENSORS, stream_normals
 
     n = stream_normals(s.seed, STREAM_SENSORS, b, 2 * s.n_e)
     ne = s.n_e
@@ -453,7 +477,7 @@ def _block_by_whole_arrays(s, b, bias_end):
         if b == 0:
             drive[0] = s.bias_std * n[0, :ne]
         z0 = np.zeros(ne) if b == 0 else s.bias_a * bias_end
-        bias = first_order_filter(drive, s.bias_a, z0)
+        bias = _lfilter_columns(drive, s.bias_a, z0)
         bias_end = bias[-1].copy()
         e = e + bias
     ks = np.arange(b * BLOCK, (b + 1) * BLOCK)[:, None] - s.latency[None, :]
