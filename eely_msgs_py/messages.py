@@ -449,6 +449,18 @@ def _odometry_into(pose: np.ndarray, twist: np.ndarray, x: np.ndarray, n_q: int)
 
 
 @kernel
+def _joints_into(position: np.ndarray, velocity: np.ndarray, effort_out: np.ndarray,
+                 x: np.ndarray, effort: np.ndarray, n_q: int) -> None:
+    """:meth:`RunMessages.put_joints`' writes: q and q_dot of ``x``, the joint torques."""
+    q0 = POSE_SIZE
+    qd0 = POSE_SIZE + n_q + TWIST_SIZE
+    for i in range(n_q):
+        position[i] = x[q0 + i]
+        velocity[i] = x[qd0 + i]
+        effort_out[i] = effort[i]
+
+
+@kernel
 def put_step(odo_pose: np.ndarray, odo_twist: np.ndarray, j_pos: np.ndarray,
              j_vel: np.ndarray, j_eff: np.ndarray, head_pose: np.ndarray, x: np.ndarray,
              effort: np.ndarray, axes: np.ndarray, lengths: np.ndarray, t_pose: np.ndarray,
@@ -484,12 +496,7 @@ def put_step(odo_pose: np.ndarray, odo_twist: np.ndarray, j_pos: np.ndarray,
     if not all_finite(truth):
         return 2
     _odometry_into(odo_pose, odo_twist, x, n_q)
-    q0 = POSE_SIZE
-    qd0 = POSE_SIZE + n_q + TWIST_SIZE
-    for i in range(n_q):
-        j_pos[i] = x[q0 + i]
-        j_vel[i] = x[qd0 + i]
-        j_eff[i] = effort[i]
+    _joints_into(j_pos, j_vel, j_eff, x, effort, n_q)
     p_h, q_h = head_pose_of_state(truth, axes, lengths)
     for i in range(3):
         head_pose[i] = p_h[i]
@@ -499,10 +506,7 @@ def put_step(odo_pose: np.ndarray, odo_twist: np.ndarray, j_pos: np.ndarray,
     head_pose[6] = q_h[0]
     if t_pose.shape[0] != 0:
         _odometry_into(t_pose, t_twist, truth, n_q)
-        for i in range(n_q):
-            t_pos[i] = truth[q0 + i]
-            t_vel[i] = truth[qd0 + i]
-            t_eff[i] = true_effort[i]
+        _joints_into(t_pos, t_vel, t_eff, truth, true_effort, n_q)
     _fill(hr_pos, head_v)
     _fill(hr_vel, head_r)
     _fill(hr_acc, head_a)
