@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from eely_bringup.blocks import StepBlocks
 from eely_bringup.errors import RunError
 from eely_model import (
     ConstantCurrent,
@@ -31,13 +32,21 @@ from eely_model import (
     load_model,
     load_parameters,
 )
-from eely_model.scenario import Scenario, initial_state, load_scenario, split_overrides
+from eely_model.scenario import (
+    Scenario,
+    initial_state,
+    load_scenario,
+    seconds,
+    split_overrides,
+)
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import BagWriter, MemoryBag, RecordBatch
-from eely_msgs_py.codec import command_check
+from eely_msgs_py.codec import command_bounds, command_check
 from eely_msgs_py.messages import StepMessages
 from eely_osf_controller import (
+    MODE_ACTIVE,
+    MODE_FREE,
     Gains,
     OSFController,
     SetBasedSupervisor,
@@ -45,6 +54,7 @@ from eely_osf_controller import (
     load_gains,
     task_specs,
 )
+from eely_osf_controller.allocation import STATUS_EXCEEDS, STATUS_INSIDE
 from eely_osf_controller.loop import InputSync, SupervisorLoop, active_mask
 from eely_reference import FilterOutput, ReferenceGenerator
 from eely_reference.loop import ReferenceTicker
@@ -52,7 +62,12 @@ from eely_sim_node import Plant
 from eely_sim_node.lockstep import LockstepPlant
 from eely_sim_node.plant import world_description
 
-PARTS = ("plant", "reference", "supervisor", "controller", "recording")
+PARTS = ("plant", "reference", "supervisor", "controller", "recording", "blocks")
+"""A run's time shares (:attr:`RunResult.shares`); ``blocks``: the controller and the plant
+together in compiled blocks of steps (:mod:`eely_bringup.blocks`)."""
+
+BLOCK_STEPS = 256
+"""Steps of the in-process runner's compiled blocks (:func:`simulate`)."""
 
 REFERENCE_BATCH = 250
 """Steps the in-process run's reference generator runs per call (0.5 s of a 2 ms step): the
@@ -206,9 +221,50 @@ def _step_batch(bag: BagWriter | MemoryBag, msg: RunMessages, references: list[s
     return RecordBatch(bag, [(topic, msg.templates[topic]) for topic in topics])
 
 
+def _record_block(blocks: StepBlocks, batch: RecordBatch, record: StepMessages,
+                  msg: RunMessages, loop: LockstepPlant, rejected: int,
+                  references: Mapping[str, np.ndarray], first: int, k0: int, done: int,
+                  every: int) -> None:
+    """Record the steps ``k0 .. k0 + done - 1`` a block committed, as the per-step loop.
+
+    The same values into the same messages in the same order: a step's command, state
+    and status from its row of :attr:`StepBlocks.rows`, its references from the block's
+    (row ``first + i``), the effort applied over the step before it.
+    """
+    rows = blocks.rows
+    c = blocks.cut
+    n_t = len(msg.thruster_names)
+    h_ns = loop.plant.h_ns
+    stamp0 = loop.plant.stamp_ns - done * h_ns
+    for i in range(done):
+        k = k0 + i
+        if k % every:
+            continue
+        row = rows[i]
+        effort = (rows[i - 1, c[0]:c[1]] if i > 0 else blocks.applied_before)[n_t:]
+        x = row[:c[0]]
+        u = row[c[0]:c[1]]
+        r = row[c[4]:c[5]]
+        j = c[5]
+        free = row[j + 5] != 0.0
+        record.put(x, x, effort, effort,
+                   {kind: refs[first + i] for kind, refs in references.items()},
+                   (MODE_FREE if free else MODE_ACTIVE, float(row[j + 6]), float(row[j + 4]),
+                    float(row[j + 7]), (r[0:1], r[1:2], r[2:3]), 0.0 if free else 1.0),
+                   row[c[2]:c[3]], row[c[3]:c[4]], float(row[j + 4]), float(row[j + 3]), u,
+                   (float(row[j]), int(row[j + 1]),
+                    STATUS_INSIDE if row[j + 2] != 0.0 else STATUS_EXCEEDS, 1.0))
+        st = stamp0 + i * h_ns
+        batch.write(st)
+        counts = loop.status_due(rejected)      # published when the counts change
+        if counts is not None:
+            batch.bag.write(T.SIM_STATUS, st, msg.sim_status(st, *counts))
+
+
 def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | None = None,
              record_every: int | None = None,
-             progress: Callable[[int, int], None] | None = None) -> RunResult:
+             progress: Callable[[int, int], None] | None = None,
+             block_steps: int = BLOCK_STEPS) -> RunResult:
     """Run the loop for ``steps`` (default: the scenario's) and record into ``bag``.
 
     The loop objects are those the nodes drive: the lockstep plant (step gating,
@@ -219,6 +275,9 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     the control step are one call (:meth:`OSFController.supervised_step`; its time is
     the controller's share, the supervisor's reads 0).
     """
+    if not isinstance(block_steps, int) or isinstance(block_steps, bool) or block_steps < 0:
+        raise RunError(f"block_steps: must be an integer >= 0 (0 or 1: no blocks), got "
+                       f"{block_steps!r}")
     sc = objs.scenario
     n = sc.steps if steps is None else int(steps)
     every = sc.record_every if record_every is None else int(record_every)
@@ -244,21 +303,65 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     fused = sup if sup is not None and ctrl.fuses_with(sup.supervisor) else None
     clock = time.perf_counter
     accepted = command_check(msg)
+    blocks = None
+    if (fused is not None and block_steps > 1 and ticker.lead == 0
+            and StepBlocks.applies(loop, ctrl, fused.supervisor)):
+        blocks = StepBlocks(loop, ctrl, fused.supervisor, command_bounds(msg), block_steps)
+    dt_block = seconds(plant.h_ns)           # the controller's dt between consecutive stamps
+    pending: Mapping[str, np.ndarray] = {}   # references ticked as a block, not used yet
+    pending_ns = pending_end = 0             # their first stamp and the one after the last
     # each part's time, summed in locals (a dict entry per part and step costs more)
-    t_ref = t_sup = t_ctrl = t_rec = t_plant = 0.0
+    t_ref = t_sup = t_ctrl = t_rec = t_plant = t_block = 0.0
     t_start = clock()
     result = RunResult(0, 0.0, shares)
     every_progress = max(1, n // 200)
+    k = 0
+    ticked_ns = plant.stamp_ns                   # the ticks before this stamp came
     try:
-        for k in range(n):
+        while k < n:
+            if blocks is not None and fused is not None and not fused.first:
+                t0 = clock()
+                st = plant.stamp_ns
+                if st >= pending_end:        # the next block's references, ticked at once
+                    count = min(blocks.steps, n - k)
+                    pending = ticker.tick_block(st, count)
+                    pending_ns, pending_end = st, st + count * plant.h_ns
+                first = (st - pending_ns) // plant.h_ns
+                count = min(blocks.steps, (pending_end - st) // plant.h_ns)
+                t1 = clock()
+                done = blocks.run(count, pending, first, dt_block)
+                t2 = clock()
+                if batch is not None and record is not None:
+                    _record_block(blocks, batch, record, msg, loop, rejected, pending, first,
+                                  k, done, every)
+                t3 = clock()
+                t_ref += t1 - t0
+                t_block += t2 - t1
+                t_rec += t3 - t2
+                if done:
+                    if progress is not None and (k + done >= n or (
+                            (k + done - 1) // every_progress > (k - 1) // every_progress)):
+                        progress(k + done, n)
+                    k += done
+                    result.steps = k
+                    ticked_ns = plant.stamp_ns
+                if done == count:
+                    continue
+            # one step on the per-step path (every step without blocks; with them the
+            # first and any a block stopped at)
             t0 = clock()
             s = loop.sample()
             st = s.stamp_ns
             if fused is not None:
                 now = None
-                for stamp, refs in ticker.tick(st):
-                    if stamp == st:
-                        now = refs
+                if pending_ns <= st < pending_end:           # ticked with a block
+                    j = (st - pending_ns) // plant.h_ns
+                    now = {kind: FilterOutput(r[j, 0], r[j, 1], r[j, 2])
+                           for kind, r in pending.items()}
+                else:
+                    for stamp, refs in ticker.tick(st):
+                        if stamp == st:
+                            now = refs
                 if now is None:                # pragma: no cover - lead 0: the tick's own
                     raise RunError(f"no reference for t = {s.t:.3f} s")
                 t1 = t1b = t2 = clock()
@@ -318,6 +421,7 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
             t_rec += t4 - t3
             t_plant += t5 - t4
             result.steps = k + 1
+            ticked_ns = plant.stamp_ns
             if loop.reason:
                 result.status, result.reason = "diverged", loop.reason
                 break
@@ -325,12 +429,16 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                 progress(k + 1, n)
             if not going_on:
                 break
+            k += 1
     except KeyboardInterrupt:
         result.status, result.reason = "interrupted", "interrupted by the user (Ctrl-C)"
     except (EelyModelError, FloatingPointError, np.linalg.LinAlgError) as exc:
         result.status, result.reason = "diverged", f"{exc} at t = {plant.k * plant.h:.3f} s"
+        ticked_ns = plant.stamp_ns + plant.h_ns  # the failed step's tick came
+    if pending_ns <= ticked_ns < pending_end:    # the run ended inside a block's ticks
+        ticker.rewind(ticked_ns)
     shares.update(reference=t_ref, supervisor=t_sup, controller=t_ctrl, recording=t_rec,
-                  plant=t_plant)
+                  plant=t_plant, blocks=t_block)
     if bag is not None and result.steps > 0:     # the end, as the simulator node marks it
         counts = loop.status_due(rejected, final=True)
         bag.write(T.SIM_STATUS, plant.stamp_ns,
@@ -398,7 +506,8 @@ def warm_kernels(part: str) -> float:
 
     - ``"controller"``: the controller's model evaluation, then the sliding-mode step
       (STA and GSTA share it), then the in-process runner's supervised step that calls
-      both (about 40 s more of a core), in scenario III;
+      both (about 40 s more of a core) and its blocks of steps (:mod:`.blocks`, about
+      25 s more), in scenario III;
     - ``"loop"``: the plant's step and the head pose (perfect world and scenario IV's),
       the actuation index, the reference filter and the supervisor's step, none of which
       needs the controller's kernels.
@@ -425,6 +534,9 @@ def warm_kernels(part: str) -> float:
         sup = SetBasedSupervisor.from_scenario(scenario, 0.5)     # a throwaway one
         head = FilterOutput(np.zeros(6), np.zeros(6), np.zeros(6))
         ctrl.supervised_step(0, x0, {"head": head}, sup, True)   # the in-process step
+        stepped = LockstepPlant(Plant.from_scenario(scenario), 2)   # and its blocks
+        blocks = StepBlocks(stepped, ctrl, sup, command_bounds(run_messages(scenario)), 1)
+        blocks.run(1, {"head": np.zeros((1, 3, 6))}, 0, scenario.step)
         ctrl.reset()
     else:
         objs = build_run(scenario, "gsta", load_gains())    # the actuation index, at sigma0

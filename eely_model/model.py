@@ -448,6 +448,15 @@ class EelyModel:
     # ------------------------------------------------------------------ validation
 
     @property
+    def constant_current(self) -> bool:
+        """Whether the current is constant.
+
+        Then :meth:`current_arrays` and :meth:`stage_currents` give the same arrays at
+        every time.
+        """
+        return self._still_stages is not None
+
+    @property
     def packed(self) -> tuple[np.ndarray, np.ndarray]:
         """The packed kernel model ``(floats, ints)`` the per-step kernels take.
 

@@ -163,6 +163,15 @@ def _capped_command_bounds(n_t: int, n_q: int, limits: InputLimits) -> np.ndarra
     return bound
 
 
+def command_bounds(msgs: RunMessages, limits: InputLimits = DEFAULT_LIMITS) -> np.ndarray:
+    """The bounds (n_u,) read-only that :func:`command_check` holds ``|u_i|`` to.
+
+    For a caller that checks the commands in its own kernel
+    (:func:`~eely_model.linalg.all_within` of ``u`` and these, as :func:`command_check`).
+    """
+    return _capped_command_bounds(len(msgs.thruster_names), len(msgs.joint_names), limits)
+
+
 def command_accepted(msgs: RunMessages, u: np.ndarray, limits: InputLimits = DEFAULT_LIMITS
                      ) -> bool:
     """Whether the simulator accepts the command values ``u`` (finite, within ``limits``).
@@ -180,9 +189,8 @@ def command_check(msgs: RunMessages, limits: InputLimits = DEFAULT_LIMITS
     The bounds are looked up once, where each :func:`command_accepted` call hashes the
     limits again.
     """
-    n_t, n_q = len(msgs.thruster_names), len(msgs.joint_names)
-    shape = (n_t + n_q,)
-    bounds = _capped_command_bounds(n_t, n_q, limits)
+    shape = (len(msgs.thruster_names) + len(msgs.joint_names),)
+    bounds = command_bounds(msgs, limits)
 
     def accepted(u: np.ndarray) -> bool:
         return u.shape == shape and all_within(        # within(), in one compiled loop

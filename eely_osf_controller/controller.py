@@ -10,7 +10,7 @@ step, or reuses an evaluation given to it.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -419,6 +419,43 @@ class OSFController:
                               sigma_dot, result),
                 SupervisorOutput(supervisor.mode, setpoint, reference, sigma, sigma_rate,
                                  0.0 if free else 1.0))
+
+    def supervised_arguments(self, supervisor: SetBasedSupervisor
+                             ) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+        """What :meth:`supervised_step` hands its kernel besides the step's own values.
+
+        ``(before, after)``: :func:`.fused.supervised_sliding_step`'s arguments from
+        ``floats`` to ``offsets`` without ``x`` and ``restart``, and from ``law`` to
+        ``no_map`` without ``dt``, the same objects :meth:`supervised_step` passes (the
+        law's and the supervisor's states are advanced in place). For a caller that calls
+        that kernel from its own (the in-process runner's blocks of steps), which then
+        reports the steps with :meth:`supervised_done`. Only where :meth:`fuses_with`
+        holds and the controller model's current is constant.
+        """
+        if not self.fuses_with(supervisor) or not self.model.constant_current:
+            raise ControllerError("supervised_arguments: needs a sliding-mode law on the "
+                                  "compiled path, a switched set-based task and a constant "
+                                  "current in the controller's model")
+        plan = self._supervised_plan
+        if plan is None:
+            plan = self._supervised_plan = self._make_supervised_plan()
+        v_c, v_c_dot = self.model.current_arrays(0.0)
+        filt = supervisor.filter
+        s0, s1 = self._sliding_states()
+        return ((*plan.packed, v_c, v_c_dot, filt.state, filt.omega, filt.lam, filt.delta,
+                 supervisor.h, supervisor.sigma_min, supervisor.sigma_max, plan.kinds,
+                 plan.offsets),
+                (*plan.law[:6], s0, s1, *plan.rest))
+
+    def supervised_done(self, stamp_ns: int, supervisor: SetBasedSupervisor,
+                        free: bool) -> None:
+        """After the kernel of :meth:`supervised_arguments` ran up to the step ``stamp_ns``.
+
+        The controller and ``supervisor`` are left as :meth:`supervised_step` of that step
+        leaves them (``free``: its switch decision).
+        """
+        self._last_ns = stamp_ns
+        supervisor.mode = MODE_FREE if free else MODE_ACTIVE
 
     def _make_supervised_plan(self) -> _SupervisedPlan:
         """What :meth:`supervised_step` hands its kernel that is fixed for the controller.

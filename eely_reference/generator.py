@@ -87,21 +87,32 @@ class ReferenceGenerator:
         after the last (:meth:`restore` goes back to any of them). The references' arrays
         are views of one block per channel: read them, do not write them.
         """
-        ts = np.array(times, dtype=float).reshape(-1)
-        outputs: dict[str, np.ndarray] = {}
-        states: dict[str, np.ndarray] = {}
-        for name, filt in self.filters.items():
-            outputs[name], states[name] = filt.run(self.schedules[name].at(ts), self.h)
+        outputs, states = self.run_arrays(times)
+        ts_size = int(np.size(times))
         names = list(outputs)
         make = FilterOutput._make                                # rows as views
         columns = [map(make, zip(out[:, 0], out[:, 1], out[:, 2], strict=True))
                    for out in outputs.values()]
         if not columns:                                          # no scheduled task
-            return [{} for _ in range(ts.size)], states
+            return [{} for _ in range(ts_size)], states
         if len(names) == 1:                                      # one dict per time, cheaply
             name = names[0]
             return [{name: ref} for ref in columns[0]], states
         return [dict(zip(names, row, strict=True)) for row in zip(*columns, strict=True)], states
+
+    def run_arrays(self, times: Sequence[float]
+                   ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """:meth:`run` as arrays: per channel outputs (N, 3, n) and states (N + 1, 3, n).
+
+        ``outputs[name][k]`` is the ``(value, rate, accel)`` of the k-th time, bit for bit
+        :meth:`run`'s references (one kernel call per channel, no object per time).
+        """
+        ts = np.array(times, dtype=float).reshape(-1)
+        outputs: dict[str, np.ndarray] = {}
+        states: dict[str, np.ndarray] = {}
+        for name, filt in self.filters.items():
+            outputs[name], states[name] = filt.run(self.schedules[name].at(ts), self.h)
+        return outputs, states
 
     def restore(self, states: Mapping[str, np.ndarray]) -> None:
         """Set every channel's filter state (3, n), e.g. one of :meth:`run`'s states."""

@@ -69,6 +69,11 @@ class ReferenceTicker:
         """The next stamp to produce (None before the first tick)."""
         self.last_tick: int | None = None
         self._recent: dict[int, dict[str, FilterOutput]] = {}
+        self._block: tuple[int, int, dict[str, np.ndarray], dict[str, np.ndarray],
+                           tuple[int | None, int | None,
+                                 dict[int, dict[str, FilterOutput]]]] | None = None
+        """The last :meth:`tick_block`: first stamp, count, outputs, states, and the last
+        tick, the next stamp and what was held for repeats before it (for :meth:`rewind`)."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, generator: ReferenceGenerator,
@@ -83,6 +88,7 @@ class ReferenceTicker:
         self.last_tick = None
         self._recent.clear()
         self._ahead.clear()
+        self._block = None
 
     def tick(self, stamp_ns: int) -> list[tuple[int, dict[str, FilterOutput]]]:
         """References brought by the tick stamped ``stamp_ns``: ``[(stamp, refs), ...]``.
@@ -120,6 +126,92 @@ class ReferenceTicker:
             while recent and (first := next(iter(recent))) < oldest:
                 del recent[first]
         return out
+
+    def tick_block(self, stamp_ns: int, count: int) -> dict[str, np.ndarray]:
+        """The references of ``count`` ticks, stamped ``stamp_ns`` and the next ones, at once.
+
+        Per channel an array (count, 3, n): row k is the ``(value, rate, accel)`` the tick
+        of ``stamp_ns + k h`` would bring, bit for bit, and the ticker is left as those
+        ticks leave it (the generator advanced past the last, the last ones held for
+        repeats). One kernel call per channel and no object per stamp: the in-process
+        runner's compiled blocks. Only without lead (each tick brings its own stamp) and
+        for stamps after the last tick, within the run.
+
+        Raises
+        ------
+        ReferenceError
+            ``lead`` not 0, ``stamp_ns`` not after the last tick, or ``count`` not in
+            [1, the stamps left].
+        """
+        if self.lead != 0:
+            raise ReferenceError("lead", f"tick_block needs lead 0, got {self.lead}")
+        if self.last_tick is not None and stamp_ns <= self.last_tick:
+            raise ReferenceError("stamp_ns", f"must be after the last tick {self.last_tick} "
+                                 f"ns, got {stamp_ns} ns")
+        left = (self.end_ns - stamp_ns) // self.h_ns
+        if not isinstance(count, int) or isinstance(count, bool) or not 1 <= count <= left:
+            raise ReferenceError("count", f"must be an integer in [1, {left}] (the stamps "
+                                 f"left from {stamp_ns} ns), got {count!r}")
+        ahead = self._ahead
+        if ahead:                                  # back to before the first unused one
+            k = ahead[0][2]
+            self.generator.restore({name: st[k] for name, st in self._states.items()})
+            ahead.clear()
+        last = stamp_ns + (count - 1) * self.h_ns
+        stamps = range(stamp_ns, last + 1, self.h_ns)
+        outputs, states = self.generator.run_arrays([seconds(s) for s in stamps])
+        self._block = (stamp_ns, count, outputs, states,
+                       (self.last_tick, self.next_ns, dict(self._recent)))
+        self._held_after(stamp_ns, outputs, last)
+        return outputs
+
+    def rewind(self, stamp_ns: int) -> None:
+        """Undo the ticks of the last :meth:`tick_block` from ``stamp_ns`` on.
+
+        The ticker is left as the block's ticks before ``stamp_ns`` leave it (the
+        generator back to its state before the reference of ``stamp_ns``): for a run
+        that ends inside a block. ``stamp_ns`` past the block's last changes nothing.
+
+        Raises
+        ------
+        ReferenceError
+            no block was ticked, or ``stamp_ns`` is not one of its stamps or the one after.
+        """
+        if self._block is None:
+            raise ReferenceError("stamp_ns", "rewind: no block of ticks to undo")
+        start, count, outputs, states, before = self._block
+        last_tick, next_ns, recent = before
+        j, off = divmod(stamp_ns - start, self.h_ns)
+        if off or not 0 <= j <= count:
+            raise ReferenceError("stamp_ns", f"rewind: must be a stamp of the last block, "
+                                 f"{start} to {start + count * self.h_ns} ns in steps of "
+                                 f"{self.h_ns}, got {stamp_ns} ns")
+        if j == count:
+            return
+        self.generator.restore({name: st[j] for name, st in states.items()})
+        self._block = (start, j, outputs, states, before)
+        self._recent = dict(recent)
+        if j == 0:                                 # none of the block's ticks happened
+            self.last_tick, self.next_ns = last_tick, next_ns
+            return
+        self._held_after(start, outputs, start + (j - 1) * self.h_ns)
+
+    def _held_after(self, start: int, outputs: dict[str, np.ndarray], last: int) -> None:
+        """The bookkeeping of a block's ticks (``outputs`` from ``start``) up to ``last``.
+
+        The last tick, the next stamp, and the references held for repeats, as as many
+        ticks leave them: those of the last :data:`KEEP_STEPS` steps and of ``last``.
+        """
+        self.last_tick = last
+        self.next_ns = last + self.h_ns
+        recent = self._recent
+        oldest = last - KEEP_STEPS * self.h_ns
+        for s in [s for s in recent if s < oldest]:
+            del recent[s]
+        for s in range(max(start, oldest), last + 1, self.h_ns):
+            j = (s - start) // self.h_ns
+            recent[s] = {name: FilterOutput(out[j, 0], out[j, 1], out[j, 2])
+                         for name, out in outputs.items()}
 
     def _produce(self, stamp_ns: int) -> dict[str, FilterOutput]:
         """The references of ``stamp_ns``, the generator advanced past them."""

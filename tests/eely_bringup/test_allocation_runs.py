@@ -54,7 +54,7 @@ def _run(scenario_id, law, overrides):
 
     ctrl.step = observed
     ctrl.supervised_step = observed_supervised
-    result = simulate(objs, None)
+    result = simulate(objs, None, block_steps=1)     # the per-step path: every step seen
     assert len(rec) == result.steps                  # every step was observed
     q = np.array([r[0] for r in rec])
     u = np.array([r[1] for r in rec])

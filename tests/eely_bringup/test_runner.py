@@ -27,6 +27,7 @@ def _run(tmp_path, scenario, law, duration, name=None, gains=None, **over):
 def _warmed(part):
     """The top-level kernels that have a signature after ``warm_kernels(part)`` (compiled
     or loaded from the cache) in this fresh process."""
+    from eely_bringup import blocks
     from eely_bringup.runner import warm_kernels
     from eely_model import evaluation, integrators
     from eely_osf_controller import fused
@@ -40,14 +41,17 @@ def _warmed(part):
                "world": world.world_step,
                "sliding_mode": fused.sliding_mode_step,
                "supervised": fused.supervised_sliding_step,
-               "reference": reference_filter.filter_run}
+               "reference": reference_filter.filter_run,
+               "blocks": blocks.supervised_block}
     return {name for name, k in kernels.items() if k.signatures}
 
 
 def test_the_two_warm_up_shares_split_the_kernels_between_them():
     """Each share touches only its own kernels (so two processes compile each once), and
-    together they cover the seven that take nearly all of the compile (the supervisor's
-    filter step, a small one, is compiled in both: the supervised step calls it)."""
+    together they cover the eight that take nearly all of the compile. The supervisor's
+    filter step, a small one, is compiled in both: the supervised step calls it. The
+    controller's share ends with the runner's blocks, which call the plant's step: by then
+    the other share has compiled it, and it is loaded from the cache."""
     from eely_bringup.runner import warm_kernels
 
     got = {}
@@ -55,7 +59,7 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
         with ProcessPoolExecutor(max_workers=1,
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             got[part] = pool.submit(_warmed, part).result()
-    assert got["controller"] == {"evaluation", "sliding_mode", "supervised"}
+    assert got["controller"] == {"evaluation", "sliding_mode", "supervised", "blocks", "plant"}
     assert got["loop"] == {"index", "plant", "reference", "world"}
     with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
         warm_kernels("all")

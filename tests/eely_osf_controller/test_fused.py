@@ -39,7 +39,7 @@ def _outputs(scenario, law, fused, duration, **over):
 
     objs.controller.step = recorded
     objs.controller.supervised_step = recorded_supervised
-    result = simulate(objs, None)
+    result = simulate(objs, None, block_steps=1)      # the per-step path: every call seen
     assert result.status == "completed"
     return outs, objs
 
@@ -111,7 +111,7 @@ def _supervised_run(law, fuse, duration=14.0, **over):
 
     ctrl.step, loop.step, ctrl.supervised_step = recorded_step, recorded_sup, \
         recorded_supervised
-    assert simulate(objs, None).status == "completed"
+    assert simulate(objs, None, block_steps=1).status == "completed"   # every call seen
     return outs, decisions, objs
 
 

@@ -113,3 +113,88 @@ def test_a_repeated_tick_brings_the_same_references_again():
         ref.update(want)
         assert got[(k + 1) * h]["head"].accel.tobytes() == want[(k + 1) * h]["head"].accel.tobytes()
     assert hostile.tick(0) == []                           # a stale tick later: nothing
+
+
+def _two_channel_generator():
+    return ReferenceGenerator(
+        {"head": SetpointSchedule(np.zeros(6), [(0.0, np.arange(6.0)), (0.3, -np.ones(6))]),
+         "joints": SetpointSchedule(np.zeros(8), [(0.1, np.full(8, 0.5))])},
+        ReferenceParameters(), 0.002)
+
+
+def _ticker_state(t, filters=True):
+    """What a ticker holds; ``filters``: with its generator's (a batch runs it ahead)."""
+    return (t.last_tick, t.next_ns, sorted(t._recent),
+            {name: f.state.tobytes() for name, f in t.generator.filters.items()}
+            if filters else None)
+
+
+@pytest.mark.parametrize("batch", [1, 37])
+def test_a_block_of_ticks_is_the_ticks_bit_for_bit(batch):
+    """``tick_block`` against as many ticks, on the grid, after per-stamp ticks (with a
+    batch ahead: the filters are put back), after a gap, up to the last stamp: the same
+    references, and the ticker left the same (the next ticks and repeats answer alike)."""
+    h = 2_000_000
+    single = ReferenceTicker(_two_channel_generator(), h, 250, 0, batch)
+    blocked = ReferenceTicker(_two_channel_generator(), h, 250, 0, batch)
+    plan = [("tick", 0), ("block", 1, 5), ("tick", 6), ("tick", 7), ("block", 8, 100),
+            ("tick", 108), ("block", 120, 2), ("block", 122, 3), ("block", 125, 125)]
+    for step in plan:
+        if step[0] == "tick":
+            _equal_refs(dict(blocked.tick(step[1] * h))[step[1] * h],
+                        dict(single.tick(step[1] * h))[step[1] * h])
+        else:
+            _, first, count = step
+            got = blocked.tick_block(first * h, count)
+            for j in range(count):
+                want = dict(single.tick((first + j) * h))[(first + j) * h]
+                assert got.keys() == want.keys()
+                for kind, rows in got.items():
+                    assert rows.shape == (count, 3, want[kind].value.size)
+                    for a, b in zip(rows[j], want[kind], strict=True):
+                        assert a.tobytes() == b.tobytes()
+        assert _ticker_state(blocked, batch == 1) == _ticker_state(single, batch == 1), step
+    for k in (249, 247, 246):                          # repeats of the last ticks
+        assert [s for s, _ in blocked.tick(k * h)] == [s for s, _ in single.tick(k * h)]
+
+
+def test_a_rewound_block_leaves_the_ticker_as_its_first_ticks():
+    """A run that ends inside a block: ``rewind`` undoes the block's ticks from a stamp on,
+    and the ticker is as after the ticks before it: its state, its repeats, its next ticks."""
+    h = 2_000_000
+    for done in (0, 1, 3, 40, 64):
+        single = ReferenceTicker(_two_channel_generator(), h, 250, 0)
+        blocked = ReferenceTicker(_two_channel_generator(), h, 250, 0, 37)
+        for k in range(10):
+            single.tick(k * h)
+            blocked.tick(k * h)
+        blocked.tick_block(10 * h, 64)
+        blocked.rewind((10 + done) * h)
+        for k in range(10, 10 + done):
+            single.tick(k * h)
+        assert _ticker_state(blocked) == _ticker_state(single), done
+        for k in (10 + done - 2, 10 + done, 10 + done + 1):       # a repeat, then on
+            got, want = blocked.tick(k * h), single.tick(k * h)
+            assert [s for s, _ in got] == [s for s, _ in want]
+            for (_, a), (_, b) in zip(got, want, strict=True):
+                _equal_refs(a, b)
+
+
+def test_blocks_of_ticks_refuse_what_ticks_would_not_bring():
+    h = 2_000_000
+    ticker = ReferenceTicker(_two_channel_generator(), h, 250, 0)
+    with pytest.raises(ReferenceError, match="rewind: no block of ticks to undo"):
+        ticker.rewind(0)
+    with pytest.raises(ReferenceError, match="lead: tick_block needs lead 0, got 2"):
+        ReferenceTicker(_two_channel_generator(), h, 250, 2).tick_block(0, 3)
+    for bad in (0, 251, 2.0, True):
+        with pytest.raises(ReferenceError, match=r"count: must be an integer in \[1, 250\]"):
+            ticker.tick_block(0, bad)  # type: ignore[arg-type]
+    ticker.tick_block(0, 10)
+    with pytest.raises(ReferenceError, match="stamp_ns: must be after the last tick"):
+        ticker.tick_block(9 * h, 2)
+    for bad in (11 * h, 3 * h + 1, -h):
+        with pytest.raises(ReferenceError, match="stamp_ns: rewind: must be a stamp of the"):
+            ticker.rewind(bad)
+    ticker.rewind(10 * h)                                  # the block's end: nothing undone
+    assert ticker.last_tick == 9 * h

@@ -1,0 +1,152 @@
+"""The runner's compiled blocks of steps (eely_bringup.blocks) are the per-step loop bit
+for bit: every message of every topic, the states left behind, and the steps a block
+cannot take (a rejected command, a divergence), which the per-step path takes."""
+
+import functools
+import hashlib
+
+import numpy as np
+import pytest
+
+import eely_bringup.runner as runner
+from eely_bringup.blocks import StepBlocks
+from eely_bringup.errors import RunError
+from eely_bringup.runner import build_run, run_topics, simulate
+from eely_model.jit import check_kernel_cache
+from eely_model.scenario import load_scenario
+from eely_msgs_py import topics as T
+from eely_msgs_py.bag import MemoryBag
+from eely_msgs_py.validation import InputLimits
+from eely_osf_controller import load_gains
+from eely_sim_node import lockstep
+
+SWITCHING = {"tasks.0.set_based.sigma_min": 0.27}
+"""III with a bound it meets at t = 12.5 s: the set-based task enters and leaves."""
+
+
+def _run(law, block_steps, duration, record_every=1, **over):
+    """A run of III recorded into memory: its messages and what it left behind."""
+    check_kernel_cache()
+    sc = load_scenario("III", {"duration": duration, **over})
+    objs = build_run(sc, law, load_gains())
+    bag = MemoryBag(run_topics(sc))
+    progress, frees = [], []
+    done = objs.controller.supervised_done
+
+    def seen(stamp_ns, supervisor, free):           # the blocks' switch decisions
+        frees.append(free)
+        done(stamp_ns, supervisor, free)
+
+    objs.controller.supervised_done = seen
+    result = simulate(objs, bag, record_every=record_every, block_steps=block_steps,
+                      progress=lambda k, n: progress.append((k, n)))
+    sup = objs.supervisor.supervisor
+    left = {"x": objs.plant.x.copy(), "k": objs.plant.k,
+            "delivered": np.array(objs.plant.delivered),
+            "law": {k: np.array(v) for k, v in objs.controller.law.state.items()},
+            "filter": sup.filter.state.copy(), "mode": sup.mode,
+            "last_ns": objs.controller._last_ns,
+            "ticker": (objs.ticker.last_tick, objs.ticker.next_ns, sorted(objs.ticker._recent))}
+    left["frees"] = set(frees)
+    return list(bag.messages()), result, left, progress
+
+
+def _same(a, b):
+    (msgs_a, res_a, left_a, prog_a), (msgs_b, res_b, left_b, prog_b) = a, b
+    assert len(msgs_a) == len(msgs_b)
+    for i, (x, y) in enumerate(zip(msgs_a, msgs_b, strict=True)):
+        assert (x[0], x[1]) == (y[0], y[1]), i
+        assert bytes(x[2]) == bytes(y[2]), (i, x[0], x[1])
+    assert (res_a.steps, res_a.status, res_a.reason, res_a.t_end) == \
+        (res_b.steps, res_b.status, res_b.reason, res_b.t_end)
+    for key in ("x", "delivered", "filter"):
+        assert np.array_equal(left_a[key], left_b[key]), key
+    for key in left_a["law"]:
+        assert np.array_equal(left_a["law"][key], left_b["law"][key]), key
+    for key in ("k", "mode", "last_ns", "ticker"):
+        assert left_a[key] == left_b[key], key
+    if res_a.status == "completed":             # the progress shown ends at the last step
+        assert prog_a[-1] == prog_b[-1] == (res_a.steps, res_a.steps)
+
+
+@pytest.mark.parametrize(("law", "block_steps", "record_every"), [
+    ("gsta", 256, 1), ("sta", 256, 1), ("gsta", 37, 3)])
+def test_blocks_are_the_per_step_loop_byte_for_byte(law, block_steps, record_every):
+    """III through both modes of the switched task (14 s): the same bytes on every topic
+    in the same order, the same states left in the plant, the law, the supervisor and the
+    ticker. Blocks of 37 steps end inside the reference batches and the recording's
+    rhythm."""
+    per_step = _run(law, 1, 14.0, record_every, **SWITCHING)
+    blocked = _run(law, block_steps, 14.0, record_every, **SWITCHING)
+    _same(blocked, per_step)
+    assert blocked[1].shares["blocks"] > 0.0 and per_step[1].shares["blocks"] == 0.0
+    # the blocks took every step but the first: the per-step parts ran once
+    assert blocked[1].shares["controller"] < 0.01 * blocked[1].shares["blocks"]
+    assert blocked[2]["frees"] == {True, False}      # blocks ended in both modes
+
+
+def _limited(monkeypatch, **limits):
+    """The simulator's command limits made tighter, for the in-process runner's check and
+    its blocks' alike."""
+    lim = InputLimits(**limits)
+    monkeypatch.setattr(runner, "command_check",
+                        functools.partial(runner.command_check, limits=lim))
+    monkeypatch.setattr(runner, "command_bounds",
+                        functools.partial(runner.command_bounds, limits=lim))
+
+
+def test_a_rejected_command_stops_the_block_and_the_step_path_takes_it(monkeypatch):
+    """Thrusts beyond 0.05 N rejected (the hold policy then applies the last valid
+    command): the steps with a rejected command are taken on the per-step path, the
+    blocks resume after them, and the run is the per-step one byte for byte."""
+    _limited(monkeypatch, max_thrust=0.05)
+    per_step = _run("gsta", 1, 3.0)
+    blocked = _run("gsta", 256, 3.0)
+    _same(blocked, per_step)
+    statuses = [d for topic, _, d in blocked[0] if topic == T.SIM_STATUS]
+    assert len(statuses) > 2                       # the counts changed: commands rejected
+    assert blocked[1].shares["controller"] > 0.0 and blocked[1].shares["blocks"] > 0.0
+
+
+def test_a_divergence_stops_the_block_and_the_step_path_ends_the_run(monkeypatch):
+    """A base speed of 0.02 counted as a divergence: the block stops before the step that
+    crosses it, the per-step path takes that step and ends the run with the reason, as
+    the per-step loop does."""
+    monkeypatch.setitem(lockstep.SANE_LIMITS, "velocity", 0.02)
+    monkeypatch.setattr(lockstep, "sane_limits", lockstep.sane_limits.__wrapped__)
+    per_step = _run("gsta", 1, 20.0)
+    blocked = _run("gsta", 256, 20.0)
+    _same(blocked, per_step)
+    assert blocked[1].status == "diverged"
+    assert blocked[1].reason.startswith("base velocity beyond 0.02 at t = ")
+    assert 1 < blocked[1].steps < load_scenario("III", {"duration": 20.0}).steps
+
+
+def test_blocks_apply_to_the_switched_sliding_mode_runs_of_a_perfect_world():
+    check_kernel_cache()
+    gains = load_gains()
+    for scenario, law, applies in (("III", "gsta", True), ("III", "sta", True),
+                                   ("III", "pid", False), ("IV", "gsta", False),
+                                   ("II", "gsta", False)):
+        objs = build_run(load_scenario(scenario, {"duration": 0.1}), law, gains)
+        sup = objs.supervisor
+        got = sup is not None and StepBlocks.applies(
+            lockstep.LockstepPlant(objs.plant, 2), objs.controller, sup.supervisor)
+        assert got == applies, (scenario, law)
+    objs = build_run(load_scenario("IV", {"duration": 0.1}), "gsta", gains)
+    with pytest.raises(RunError, match="blocks: need a perfect world"):
+        StepBlocks(lockstep.LockstepPlant(objs.plant, 2), objs.controller,
+                   objs.supervisor.supervisor, np.ones(18), 4)
+
+
+def test_a_run_without_blocks_is_the_same_run():
+    """``block_steps`` 0 or 1: the per-step loop, the same bytes; a bad value is refused."""
+    digests = set()
+    for steps in (0, 1, 256):
+        msgs = _run("sta", steps, 1.0)[0]
+        digests.add(hashlib.sha256(b"".join(bytes(m[2]) for m in msgs)).hexdigest())
+    assert len(digests) == 1
+    objs = build_run(load_scenario("III", {"duration": 0.1}), "sta", load_gains())
+    for bad in (-1, 2.5, True):
+        with pytest.raises(RunError, match="block_steps: must be an integer >= 0"):
+            simulate(objs, None, block_steps=bad)
