@@ -30,6 +30,7 @@ from eely_model.linalg import all_within
 from eely_osf_controller import OSFController, SetBasedSupervisor
 from eely_osf_controller.fused import supervised_sliding_step
 from eely_sim_node.lockstep import LockstepPlant
+from eely_sim_node.world import world_step
 
 ROW_SCALARS = 8
 """Scalars after ``x`` and the controller's array in a row of :func:`supervised_block`:
@@ -37,14 +38,33 @@ residual, saturated, inside, sigma_dot, sigma, free, setpoint, sigma_rate."""
 
 
 @inline_kernel
-def _put_back(i: int, x: np.ndarray, st0: np.ndarray, st1: np.ndarray,
-              sup_state: np.ndarray, s0: np.ndarray, s1: np.ndarray, ss: np.ndarray
-              ) -> tuple[int, np.ndarray]:
-    """The states back as before step i; :func:`supervised_block`'s result then."""
+def _put_back(st0: np.ndarray, st1: np.ndarray, sup_state: np.ndarray, s0: np.ndarray,
+              s1: np.ndarray, ss: np.ndarray) -> None:
+    """The law's and the supervisor's states back as they were before the step."""
     st0[:] = s0
     st1[:] = s1
     sup_state[:, :] = ss
-    return i, x
+
+
+@inline_kernel
+def _fill_row(row: np.ndarray, x: np.ndarray, out: np.ndarray, residual: float, n_sat: int,
+              inside: bool, sigma_dot: float, sigma: float, free: bool, setpoint: float,
+              sigma_rate: float) -> int:
+    """A committed step's row: ``x``, the controller's array, the scalars; their end."""
+    n_x = x.shape[0]
+    n_c = out.shape[0]
+    row[:n_x] = x
+    row[n_x:n_x + n_c] = out
+    j = n_x + n_c
+    row[j] = residual
+    row[j + 1] = n_sat
+    row[j + 2] = 1.0 if inside else 0.0
+    row[j + 3] = sigma_dot
+    row[j + 4] = sigma
+    row[j + 5] = 1.0 if free else 0.0
+    row[j + 6] = setpoint
+    row[j + 7] = sigma_rate
+    return j + ROW_SCALARS
 
 
 @kernel
@@ -87,7 +107,6 @@ def supervised_block(count: int, floats: np.ndarray, ints: np.ndarray, x: np.nda
         [x], the controller's array [u; tau; e; e_dot; sigma reference (3)], then
         residual, saturated, inside, sigma_dot, sigma, free, setpoint, sigma_rate.
     """
-    n_x = x.shape[0]
     s0 = st0.copy()                          # the states before the step, to put back
     s1 = st1.copy()
     ss = sup_state.copy()
@@ -103,29 +122,127 @@ def supervised_block(count: int, floats: np.ndarray, ints: np.ndarray, x: np.nda
             pattern_off, rows_off, splits_off, k_dis_off, k_dis_all, damping, threshold,
             lower, upper, no_map)
         if not finite:                       # the per-step path takes this step
-            return _put_back(i, x, st0, st1, sup_state, s0, s1, ss)
+            _put_back(st0, st1, sup_state, s0, s1, ss)
+            return i, x
         u = out[:command_bounds.shape[0]].copy()
         if not all_within(u, command_bounds):
-            return _put_back(i, x, st0, st1, sup_state, s0, s1, ss)
+            _put_back(st0, st1, sup_state, s0, s1, ss)
+            return i, x
         status, x_next, within = checked_plant_step(plant_floats, plant_ints, x, u, h,
                                                     stage_v, stage_dv, bounds)
         if status != 0 or not within:
-            return _put_back(i, x, st0, st1, sup_state, s0, s1, ss)
-        row = rows[i]
-        n_c = out.shape[0]
-        row[:n_x] = x
-        row[n_x:n_x + n_c] = out
-        j = n_x + n_c
-        row[j] = residual
-        row[j + 1] = n_sat
-        row[j + 2] = 1.0 if inside else 0.0
-        row[j + 3] = sigma_dot
-        row[j + 4] = sigma
-        row[j + 5] = 1.0 if free else 0.0
-        row[j + 6] = setpoint
-        row[j + 7] = sigma_rate
+            _put_back(st0, st1, sup_state, s0, s1, ss)
+            return i, x
+        _fill_row(rows[i], x, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
+                  sigma_rate)
         x = x_next
     return count, x
+
+
+@kernel
+def supervised_world_block(count: int, floats: np.ndarray, ints: np.ndarray, y: np.ndarray,
+                           v_c: np.ndarray, v_c_dot: np.ndarray, sup_state: np.ndarray,
+                           sup_omega: np.ndarray, sup_lam: float, sup_delta: float,
+                           sup_h: float, sigma_min: float, sigma_max: float,
+                           kinds: np.ndarray, offsets: np.ndarray, head: np.ndarray,
+                           joints: np.ndarray, law: int, g0: np.ndarray, g1: np.ndarray,
+                           g2: np.ndarray, g3: np.ndarray, g4: np.ndarray, st0: np.ndarray,
+                           st1: np.ndarray, dt: float, pattern_off: int,
+                           rows_off: np.ndarray, splits_off: np.ndarray,
+                           k_dis_off: np.ndarray, k_dis_all: np.ndarray, damping: float,
+                           threshold: float, lower: np.ndarray, upper: np.ndarray,
+                           no_map: np.ndarray, x: np.ndarray, plant_floats: np.ndarray,
+                           plant_ints: np.ndarray, h: float, stage_v: np.ndarray,
+                           stage_dv: np.ndarray, i0: int, flowing: bool, gradient: float,
+                           reference_depth: float, f_still: float, table: np.ndarray,
+                           setting: np.ndarray, thrust: np.ndarray, stuck: np.ndarray,
+                           q_held: np.ndarray, q0: int, qd0: int, errors: np.ndarray,
+                           rotations: np.ndarray, row0: int, slot0: int, sensed: bool,
+                           history: np.ndarray, taken: np.ndarray, sensing: np.ndarray,
+                           bounds: np.ndarray, command_bounds: np.ndarray, rows: np.ndarray
+                           ) -> tuple[int, np.ndarray, np.ndarray]:
+    """:func:`supervised_block` in the plant's world: ``(done, x, y)`` after the steps.
+
+    The controller sees the measured state ``y`` (step 0's: the sensors' reading of the
+    true state ``x``); the plant's step is :func:`~eely_sim_node.world.world_step`, as
+    :meth:`Plant.advance <eely_sim_node.plant.Plant.advance>` calls it at step ``k0 + i``.
+    The caller keeps the block inside one block of the water and of the sensors and
+    before the next fault, so these arguments are fixed but for the step's indices:
+
+    - the water: ``stage_v``, ``stage_dv`` the block's stages, ``i0 + i`` the step's row
+      when ``flowing`` (else row ``i0`` and the factor ``f_still``), the depth factor
+      ``max(0, 1 + gradient (z - reference_depth))`` at the true depth z (1 without a
+      gradient), as :meth:`WorldCurrent.stage_block <eely_sim_node.world.WorldCurrent.
+      stage_block>` forms it;
+    - the sensors: the next step's row ``row0 + i`` and history slot ``(slot0 + i) mod
+      depth`` when ``sensed`` (else row and slot 0, the unsensed arguments).
+
+    ``table``, ``setting``, ``thrust`` the actuators (``thrust`` advanced in place),
+    ``stuck``, ``q_held``, ``q0``, ``qd0`` the brakes, ``errors`` ... ``sensing`` the
+    sensors' (``history`` advanced in place): :func:`~eely_sim_node.world.world_step`'s.
+    A step is committed as in :func:`supervised_block`; one that is not leaves ``thrust``
+    and ``history`` as before it too. ``rows`` (>= count, 2 n_x + n_c + ROW_SCALARS +
+    n_u): row i is :func:`supervised_block`'s row with the measured state, then the true
+    state of step i and what the actuators delivered over it. ``x``, ``y``: the true
+    state after the last step done and its reading.
+    """
+    n_x = x.shape[0]
+    n_u = command_bounds.shape[0]
+    depth = history.shape[0]
+    s0 = st0.copy()                          # the states before the step, to put back
+    s1 = st1.copy()
+    ss = sup_state.copy()
+    sf = thrust.copy()
+    sh = history.copy()
+    for i in range(count):
+        s0[:] = st0
+        s1[:] = st1
+        ss[:, :] = sup_state
+        sf[:] = thrust
+        sh[:, :] = history
+        (finite, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
+         sigma_rate) = supervised_sliding_step(
+            floats, ints, y, v_c, v_c_dot, False, sup_state, sup_omega, sup_lam, sup_delta,
+            sup_h, sigma_min, sigma_max, kinds, offsets, head[i, 0], head[i, 1], head[i, 2],
+            joints[i, 0], joints[i, 1], joints[i, 2], law, g0, g1, g2, g3, g4, st0, st1, dt,
+            pattern_off, rows_off, splits_off, k_dis_off, k_dis_all, damping, threshold,
+            lower, upper, no_map)
+        if not finite:                       # the per-step path takes this step
+            _put_back(st0, st1, sup_state, s0, s1, ss)
+            return i, x, y
+        u = out[:n_u].copy()
+        if not all_within(u, command_bounds):
+            _put_back(st0, st1, sup_state, s0, s1, ss)
+            return i, x, y
+        if flowing:
+            z = x[2]
+            f = 1.0
+            if gradient != 0.0:
+                f = 1.0 + gradient * (z - reference_depth)
+                f = f if f > 0.0 else 0.0    # max(0.0, f), the same value
+            c = i0 + i
+        else:
+            f = f_still
+            c = i0
+        row = row0 + i if sensed else 0
+        slot = (slot0 + i) % depth if sensed else 0
+        status, stepped, within = world_step(
+            plant_floats, plant_ints, x, u, h, stage_v, stage_dv, c, f, table, setting, thrust,
+            stuck, q_held, q0, qd0, errors, rotations, row, slot, history, taken, sensing,
+            bounds)
+        if status != 0 or not within:
+            thrust[:] = sf
+            history[:, :] = sh
+            _put_back(st0, st1, sup_state, s0, s1, ss)
+            return i, x, y
+        line = rows[i]
+        j = _fill_row(line, y, out, residual, n_sat, inside, sigma_dot, sigma, free,
+                      setpoint, sigma_rate)
+        line[j:j + n_x] = x
+        line[j + n_x:j + n_x + n_u] = stepped[n_x:n_x + n_u]
+        x = stepped[:n_x].copy()
+        y = stepped[n_x + n_u:].copy()
+    return count, x, y
 
 
 class StepBlocks:
@@ -143,22 +260,29 @@ class StepBlocks:
                  supervisor: SetBasedSupervisor, command_bounds: np.ndarray,
                  steps: int) -> None:
         if not self.applies(plant, controller, supervisor):
-            raise RunError("blocks: need a perfect world with a constant current, a sliding-"
-                           "mode law on the compiled path and a switched set-based task")
+            raise RunError("blocks: need a constant current in the plant's and the "
+                           "controller's models, a sliding-mode law on the compiled path "
+                           "and a switched set-based task")
         self.loop = plant
         self.controller = controller
         self.supervisor = supervisor
         self.command_bounds = command_bounds
         self.steps = int(steps)
+        self.world = plant.plant.world is not None
         model = plant.plant.model
-        self.n_x = model.n_state
-        self.n_u = model.n_inputs
-        n_c = self.n_u + model.n_zeta + 2 * int(controller.offsets[-1]) + 3
-        self.rows = np.empty((self.steps, self.n_x + n_c + ROW_SCALARS))
-        """Row i: step i of the last block (:func:`supervised_block`'s ``rows``)."""
-        self.cut = np.cumsum([self.n_x, self.n_u, model.n_zeta, int(controller.offsets[-1]),
-                              int(controller.offsets[-1]), 3, ROW_SCALARS]).tolist()
-        """Where the row's parts end: x, u, tau, e, e_dot, the sigma reference, scalars."""
+        n_x, n_u, n_e = model.n_state, model.n_inputs, int(controller.offsets[-1])
+        parts = [n_x, n_u, model.n_zeta, n_e, n_e, 3, ROW_SCALARS]
+        if self.world:
+            parts += [n_x, n_u]
+        self.cut = np.cumsum(parts).tolist()
+        """Where a row's parts end: the (measured) state, u, tau, e, e_dot, the sigma
+        reference, the scalars; in a world the true state and the delivery."""
+        self.rows = np.empty((self.steps, self.cut[-1]))
+        """Row i: step i of the last block (the kernels' ``rows``)."""
+        self.applied_before = plant.applied
+        """The command applied over the step before the last block's first."""
+        self.delivered_before = plant.plant.delivered
+        """What the actuators delivered over that step."""
         self._none = np.zeros((self.steps, 3, 0))     # the references of a kind not listed
 
     @staticmethod
@@ -166,11 +290,12 @@ class StepBlocks:
                 supervisor: SetBasedSupervisor) -> bool:
         """Whether blocks can run this loop.
 
-        A perfect world with a constant current, and the controller's
+        A constant current in the plant's model (in a world the water is the world's) and
+        the controller's
         :meth:`~eely_osf_controller.controller.OSFController.supervised_arguments`.
         """
-        return (plant.plant.world is None and plant.plant.model.constant_current
-                and controller.model.constant_current and controller.fuses_with(supervisor))
+        return (plant.plant.model.constant_current and controller.model.constant_current
+                and controller.fuses_with(supervisor))
 
     def run(self, count: int, references: Mapping[str, np.ndarray], first: int,
             dt: float) -> int:
@@ -178,29 +303,43 @@ class StepBlocks:
 
         ``references``: kind -> (>= first + count, 3, n), the steps' rows from ``first``.
         The plant, the lockstep loop, the controller and the supervisor are left as the
-        per-step loop leaves them after those steps; :attr:`rows` holds them.
+        per-step loop leaves them after those steps; :attr:`rows` holds them. In a world
+        the block also ends where the plant needs its own step (:meth:`Plant.
+        block_arguments <eely_sim_node.plant.Plant.block_arguments>`).
         """
         loop, ctrl, sup = self.loop, self.controller, self.supervisor
         plant = loop.plant
         model = plant.model
         before, after = ctrl.supervised_arguments(sup)
         self.applied_before = loop.applied
-        """The command applied over the step before the block's first."""
+        self.delivered_before = plant.delivered
         head = references.get("head")
         joints = references.get("joints")
-        v, dv = model.stage_currents(0.0, plant.h)
-        args = (count, *before[:2], plant.x, *before[2:],
-                self._none if head is None else head[first:],
-                self._none if joints is None else joints[first:],
-                *after[:8], dt, *after[8:], *model.packed, plant.h, v, dv, plant.bounds,
-                self.command_bounds, self.rows)
-        done, x = supervised_block(*args)
+        refs = (self._none if head is None else head[first:],
+                self._none if joints is None else joints[first:])
+        c = self.cut
+        if self.world:
+            count, y, world = plant.block_arguments(count)
+            if count == 0:
+                return 0
+            args = (count, *before[:2], y, *before[2:], *refs, *after[:8], dt, *after[8:],
+                    plant.x, *world, self.command_bounds, self.rows)
+            done, x, y = supervised_world_block(*args)
+            if done:
+                plant.blocked(done, x, y, self.rows[done - 1, c[7]:c[8]].copy())
+        else:
+            v, dv = model.stage_currents(0.0, plant.h)
+            args = (count, *before[:2], plant.x, *before[2:], *refs, *after[:8], dt,
+                    *after[8:], *model.packed, plant.h, v, dv, plant.bounds,
+                    self.command_bounds, self.rows)
+            done, x = supervised_block(*args)
+            if done:                                               # Plant.advance
+                plant.x, plant.within = x, True
+                plant.delivered = self.rows[done - 1, c[0]:c[1]].copy()
+                plant.k += done
         if done:
             row = self.rows[done - 1]
-            c = self.cut
             u = row[c[0]:c[1]].copy()
-            plant.x, plant.within, plant.delivered = x, True, u     # Plant.advance
-            plant.k += done
             loop.applied = loop.last_valid = u                      # LockstepPlant.command
             loop.finished = plant.k >= loop.steps
             ctrl.supervised_done(plant.stamp_ns - plant.h_ns, sup, bool(row[c[5] + 5]))

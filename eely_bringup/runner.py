@@ -229,10 +229,12 @@ def _record_block(blocks: StepBlocks, batch: RecordBatch, record: StepMessages,
 
     The same values into the same messages in the same order: a step's command, state
     and status from its row of :attr:`StepBlocks.rows`, its references from the block's
-    (row ``first + i``), the effort applied over the step before it.
+    (row ``first + i``), the effort commanded (and in a world delivered) over the step
+    before it; in a world, after the step's messages, what was delivered over it.
     """
     rows = blocks.rows
     c = blocks.cut
+    world = blocks.world
     n_t = len(msg.thruster_names)
     h_ns = loop.plant.h_ns
     stamp0 = loop.plant.stamp_ns - done * h_ns
@@ -241,24 +243,32 @@ def _record_block(blocks: StepBlocks, batch: RecordBatch, record: StepMessages,
         if k % every:
             continue
         row = rows[i]
-        effort = (rows[i - 1, c[0]:c[1]] if i > 0 else blocks.applied_before)[n_t:]
+        if i > 0:
+            effort = rows[i - 1, c[0]:c[1]][n_t:]
+            true_effort = rows[i - 1, c[7]:c[8]][n_t:] if world else effort
+        else:
+            effort = blocks.applied_before[n_t:]
+            true_effort = blocks.delivered_before[n_t:] if world else effort
         x = row[:c[0]]
-        u = row[c[0]:c[1]]
         r = row[c[4]:c[5]]
         j = c[5]
         free = row[j + 5] != 0.0
-        record.put(x, x, effort, effort,
+        record.put(x, row[c[6]:c[7]] if world else x, effort, true_effort,
                    {kind: refs[first + i] for kind, refs in references.items()},
                    (MODE_FREE if free else MODE_ACTIVE, float(row[j + 6]), float(row[j + 4]),
                     float(row[j + 7]), (r[0:1], r[1:2], r[2:3]), 0.0 if free else 1.0),
-                   row[c[2]:c[3]], row[c[3]:c[4]], float(row[j + 4]), float(row[j + 3]), u,
-                   (float(row[j]), int(row[j + 1]),
-                    STATUS_INSIDE if row[j + 2] != 0.0 else STATUS_EXCEEDS, 1.0))
+                   row[c[2]:c[3]], row[c[3]:c[4]], float(row[j + 4]), float(row[j + 3]),
+                   row[c[0]:c[1]], (float(row[j]), int(row[j + 1]),
+                                    STATUS_INSIDE if row[j + 2] != 0.0 else STATUS_EXCEEDS,
+                                    1.0))
         st = stamp0 + i * h_ns
         batch.write(st)
         counts = loop.status_due(rejected)      # published when the counts change
         if counts is not None:
             batch.bag.write(T.SIM_STATUS, st, msg.sim_status(st, *counts))
+        if world:                               # delivered over the step
+            batch.bag.write(T.APPLIED_ACTUATORS, st,
+                            msg.actuators(st, row[c[7]:c[8]], T.APPLIED_ACTUATORS))
 
 
 def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | None = None,
@@ -506,8 +516,8 @@ def warm_kernels(part: str) -> float:
 
     - ``"controller"``: the controller's model evaluation, then the sliding-mode step
       (STA and GSTA share it), then the in-process runner's supervised step that calls
-      both (about 40 s more of a core) and its blocks of steps (:mod:`.blocks`, about
-      25 s more), in scenario III;
+      both (about 40 s more of a core) and its blocks of steps (:mod:`.blocks`, in the
+      perfect world and in scenario IV's, about 25 s more each), in scenario III;
     - ``"loop"``: the plant's step and the head pose (perfect world and scenario IV's),
       the actuation index, the reference filter and the supervisor's step, none of which
       needs the controller's kernels.
@@ -534,9 +544,13 @@ def warm_kernels(part: str) -> float:
         sup = SetBasedSupervisor.from_scenario(scenario, 0.5)     # a throwaway one
         head = FilterOutput(np.zeros(6), np.zeros(6), np.zeros(6))
         ctrl.supervised_step(0, x0, {"head": head}, sup, True)   # the in-process step
-        stepped = LockstepPlant(Plant.from_scenario(scenario), 2)   # and its blocks
-        blocks = StepBlocks(stepped, ctrl, sup, command_bounds(run_messages(scenario)), 1)
-        blocks.run(1, {"head": np.zeros((1, 3, 6))}, 0, scenario.step)
+        bounds = command_bounds(run_messages(scenario))
+        for world in (None, load_scenario("IV")):                # and its blocks
+            stepped = LockstepPlant(Plant.from_scenario(world or scenario), 3)
+            stepped.command(0, np.zeros(bounds.size))            # a world's first reading
+            blocks = StepBlocks(stepped, ctrl, sup, bounds, 1)
+            if blocks.run(1, {"head": np.zeros((1, 3, 6))}, 0, scenario.step) != 1:
+                raise RunError("warm_kernels: a block of steps did not run")  # pragma: no cover
         ctrl.reset()
     else:
         objs = build_run(scenario, "gsta", load_gains())    # the actuation index, at sigma0

@@ -27,6 +27,7 @@ from eely_model.layout import layout
 from eely_model.scenario import NS_PER_S, Scenario, initial_state, seconds, step_ns
 from eely_model.world import World
 from eely_sim_node.world import (
+    BLOCK,
     Actuators,
     SenseArgs,
     Sensors,
@@ -242,6 +243,71 @@ class Plant:
             sensors.given(k + 1, y)
             self._reading = y
         self.k += 1
+
+    def block_arguments(self, count: int) -> tuple[int, np.ndarray, tuple[Any, ...]]:
+        """For a caller that makes up to ``count`` world steps from step k in its own kernel.
+
+        ``(steps, y, args)``: how many of them it may make without :meth:`advance` (0: step
+        k needs it, for a fault due, a block of the water or the sensors to load, or a
+        reading not made yet), the measured state of step k (what :meth:`sample` gives),
+        and the arguments of :func:`eely_bringup.blocks.supervised_world_block` from
+        ``plant_floats`` to ``bounds``: those :meth:`advance` hands
+        :func:`~eely_sim_node.world.world_step` at step k, with the rows of the water and
+        the sensors that step on (:meth:`WorldCurrent.stage_block`,
+        :meth:`Sensors.step_args`). The caller reports the steps made with
+        :meth:`blocked`. Only in a world.
+        """
+        w = self.world
+        if w is None:
+            raise StateError("block_arguments: the plant has no world (its step needs none)")
+        k = self.k
+        act = w.actuators
+        steps = count
+        if act.next_fault_step >= 0:
+            steps = min(steps, act.next_fault_step - k)
+        if w.current is not None:
+            v, dv, i, _ = w.current.stage_block(k, 0.0)
+            steps = min(steps, BLOCK - i)                # this block of the water only
+            m = w.current.model
+            water = (v, dv, i, True, m.depth_gradient, m.reference_depth, 1.0)
+        else:
+            v, dv, i, f = self._still_block
+            water = (v, dv, i, False, 0.0, 0.0, f)
+        sensors = w.sensors
+        y = self.x
+        if sensors is None:
+            errors, rotations, row, slot, history, rows, sensing = self._unsensed
+        else:
+            if sensors.k != k or self._reading is None:
+                steps = 0                                # the first reading: advance
+                errors, rotations, row, slot, history, rows, sensing = self._unsensed
+            else:
+                y = self._reading
+                steps = min(steps, BLOCK - (k + 1) % BLOCK)    # this block of the sensors
+                errors, rotations, row, slot, history, rows, sensing = \
+                    sensors.step_args(k + 1)
+        floats, ints = self.model.packed
+        joints, q_held = self._held_now
+        lay = self.model.layout
+        return (max(steps, 0), y,
+                (floats, ints, self.h, *water, act.table, act.setting, act.f, joints, q_held,
+                 lay.q.start, lay.q_dot.start, errors, rotations, row, slot,
+                 sensors is not None, history, rows, sensing, self.bounds))
+
+    def blocked(self, steps: int, x: np.ndarray, y: np.ndarray, delivered: np.ndarray
+                ) -> None:
+        """After ``steps`` world steps made from :meth:`block_arguments`'s.
+
+        ``x`` the true state after them, ``y`` its reading, ``delivered`` what the
+        actuators delivered over the last: the plant is left as as many :meth:`advance`
+        calls leave it (the actuators' and the sensors' states were advanced in place).
+        """
+        self.x, self.delivered, self.within = x, delivered, True
+        self.k += steps
+        sensors = self.world.sensors if self.world is not None else None
+        if sensors is not None:
+            sensors.given(self.k, y)
+            self._reading = y
 
     def _held(self, stuck: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """The stuck joints (int64) and the angles they stopped at [rad].

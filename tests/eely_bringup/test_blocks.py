@@ -1,6 +1,7 @@
 """The runner's compiled blocks of steps (eely_bringup.blocks) are the per-step loop bit
-for bit: every message of every topic, the states left behind, and the steps a block
-cannot take (a rejected command, a divergence), which the per-step path takes."""
+for bit, in the perfect world and in the imperfect one: every message of every topic, the
+states left behind, and the steps a block cannot take (a rejected command, a divergence,
+a fault, a new block of the water or the sensors), which the per-step path takes."""
 
 import functools
 import hashlib
@@ -24,10 +25,10 @@ SWITCHING = {"tasks.0.set_based.sigma_min": 0.27}
 """III with a bound it meets at t = 12.5 s: the set-based task enters and leaves."""
 
 
-def _run(law, block_steps, duration, record_every=1, **over):
-    """A run of III recorded into memory: its messages and what it left behind."""
+def _run(law, block_steps, duration, record_every=1, scenario="III", **over):
+    """A run recorded into memory: its messages and what it left behind."""
     check_kernel_cache()
-    sc = load_scenario("III", {"duration": duration, **over})
+    sc = load_scenario(scenario, {"duration": duration, **over})
     objs = build_run(sc, law, load_gains())
     bag = MemoryBag(run_topics(sc))
     progress, frees = [], []
@@ -47,6 +48,12 @@ def _run(law, block_steps, duration, record_every=1, **over):
             "filter": sup.filter.state.copy(), "mode": sup.mode,
             "last_ns": objs.controller._last_ns,
             "ticker": (objs.ticker.last_tick, objs.ticker.next_ns, sorted(objs.ticker._recent))}
+    world = objs.plant.world
+    if world is not None:                   # the actuators' and the sensors' states
+        left["thrust"] = world.actuators.f.copy()
+        if world.sensors is not None:
+            left["history"] = world.sensors.history.copy()
+            left["reading"] = (world.sensors.k, world.sensors.last.tobytes())
     left["frees"] = set(frees)
     return list(bag.messages()), result, left, progress
 
@@ -59,8 +66,9 @@ def _same(a, b):
         assert bytes(x[2]) == bytes(y[2]), (i, x[0], x[1])
     assert (res_a.steps, res_a.status, res_a.reason, res_a.t_end) == \
         (res_b.steps, res_b.status, res_b.reason, res_b.t_end)
-    for key in ("x", "delivered", "filter"):
-        assert np.array_equal(left_a[key], left_b[key]), key
+    for key in ("x", "delivered", "filter", "thrust", "history"):
+        assert np.array_equal(left_a.get(key, 0), left_b.get(key, 0)), key
+    assert left_a.get("reading") == left_b.get("reading")
     for key in left_a["law"]:
         assert np.array_equal(left_a["law"][key], left_b["law"][key]), key
     for key in ("k", "mode", "last_ns", "ticker"):
@@ -83,6 +91,33 @@ def test_blocks_are_the_per_step_loop_byte_for_byte(law, block_steps, record_eve
     # the blocks took every step but the first: the per-step parts ran once
     assert blocked[1].shares["controller"] < 0.01 * blocked[1].shares["blocks"]
     assert blocked[2]["frees"] == {True, False}      # blocks ended in both modes
+
+
+EVERY_EFFECT = {
+    "world.actuators.rate_limit": True,
+    "world.current.depth_gradient_per_m": 0.05,
+    "world.sensors.joint_rate_deg_s": {"noise_std": 0.1, "bias_std": 0.05, "rate_hz": 250.0,
+                                       "latency_steps": 2},
+    "world.actuators.faults": [{"thruster": "thruster4", "t": 1.0},
+                               {"joint": "joint5", "t": 2.0}]}
+"""IV with every effect on, a thruster failing at 1 s and a joint stuck from 2 s."""
+
+
+@pytest.mark.parametrize(("law", "record_every", "over"), [
+    ("gsta", 1, EVERY_EFFECT), ("sta", 3, EVERY_EFFECT), ("gsta", 1, {}),
+    ("gsta", 1, {"world": {"seed": 2, "current": {"speed": 0.3},
+                           "actuators": {"saturation": True, "lag": True}}})])
+def test_blocks_in_a_world_are_the_per_step_loop_byte_for_byte(law, record_every, over):
+    """IV for 9 s, past the first block of the water and the sensors (4096 steps) and the
+    faults: the same bytes on every topic (the ground truth and the delivery too), the
+    same states left in the plant, its actuators and sensors, the law and the supervisor;
+    a world without sensors (the last) as well."""
+    per_step = _run(law, 1, 9.0, record_every, "IV", **over)
+    blocked = _run(law, 256, 9.0, record_every, "IV", **over)
+    _same(blocked, per_step)
+    assert blocked[1].shares["blocks"] > 0.0
+    # the per-step path took the first step, the faults' and the blocks' edges only
+    assert blocked[1].shares["controller"] < 0.05 * blocked[1].shares["blocks"]
 
 
 def _limited(monkeypatch, **limits):
@@ -122,19 +157,19 @@ def test_a_divergence_stops_the_block_and_the_step_path_ends_the_run(monkeypatch
     assert 1 < blocked[1].steps < load_scenario("III", {"duration": 20.0}).steps
 
 
-def test_blocks_apply_to_the_switched_sliding_mode_runs_of_a_perfect_world():
+def test_blocks_apply_to_the_switched_sliding_mode_runs():
     check_kernel_cache()
     gains = load_gains()
     for scenario, law, applies in (("III", "gsta", True), ("III", "sta", True),
-                                   ("III", "pid", False), ("IV", "gsta", False),
-                                   ("II", "gsta", False)):
+                                   ("III", "pid", False), ("IV", "gsta", True),
+                                   ("IV", "pid", False), ("II", "gsta", False)):
         objs = build_run(load_scenario(scenario, {"duration": 0.1}), law, gains)
         sup = objs.supervisor
         got = sup is not None and StepBlocks.applies(
             lockstep.LockstepPlant(objs.plant, 2), objs.controller, sup.supervisor)
         assert got == applies, (scenario, law)
-    objs = build_run(load_scenario("IV", {"duration": 0.1}), "gsta", gains)
-    with pytest.raises(RunError, match="blocks: need a perfect world"):
+    objs = build_run(load_scenario("III", {"duration": 0.1}), "pid", gains)
+    with pytest.raises(RunError, match="blocks: need a constant current"):
         StepBlocks(lockstep.LockstepPlant(objs.plant, 2), objs.controller,
                    objs.supervisor.supervisor, np.ones(18), 4)
 

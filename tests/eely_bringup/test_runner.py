@@ -42,7 +42,8 @@ def _warmed(part):
                "sliding_mode": fused.sliding_mode_step,
                "supervised": fused.supervised_sliding_step,
                "reference": reference_filter.filter_run,
-               "blocks": blocks.supervised_block}
+               "blocks": blocks.supervised_block,
+               "world_blocks": blocks.supervised_world_block}
     return {name for name, k in kernels.items() if k.signatures}
 
 
@@ -50,8 +51,9 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
     """Each share touches only its own kernels (so two processes compile each once), and
     together they cover the eight that take nearly all of the compile. The supervisor's
     filter step, a small one, is compiled in both: the supervised step calls it. The
-    controller's share ends with the runner's blocks, which call the plant's step: by then
-    the other share has compiled it, and it is loaded from the cache."""
+    controller's share ends with the runner's blocks, which call the plant's steps (the
+    perfect world's and the world's): by then the other share has compiled them, and they
+    are loaded from the cache."""
     from eely_bringup.runner import warm_kernels
 
     got = {}
@@ -59,7 +61,8 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
         with ProcessPoolExecutor(max_workers=1,
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             got[part] = pool.submit(_warmed, part).result()
-    assert got["controller"] == {"evaluation", "sliding_mode", "supervised", "blocks", "plant"}
+    assert got["controller"] == {"evaluation", "sliding_mode", "supervised", "blocks",
+                                 "world_blocks", "plant", "world"}
     assert got["loop"] == {"index", "plant", "reference", "world"}
     with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
         warm_kernels("all")
