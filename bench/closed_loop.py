@@ -5,10 +5,14 @@ Prints, measured in one run on this machine:
 * the real-time factor (simulated s per wall s) without writing a bag (target >= 40, issue
   15; >= 10 before it) and with every topic recorded at every step (target >= 25; >= 5
   before);
+* the same runs on the per-step path (``simulate(..., block_steps=1)``): the runner's
+  compiled blocks of steps (:mod:`eely_bringup.blocks`) against one step at a time, the
+  ratio of the same invocation's runs;
 * the time share of plant, controller (model evaluation included), supervisor (0 when the
-  runner fuses its step into the controller's call: STA and GSTA with the switch), reference
-  and recording, in microseconds per step, and recording's cost over the rest of the
-  recorded run's step (one run's ratio: it survives the machine's drift);
+  runner fuses its step into the controller's call: STA and GSTA with the switch),
+  reference, recording and the blocks (controller and plant together, in compiled blocks
+  of steps), in microseconds per step, and recording's cost over the rest of the recorded
+  run's step (one run's ratio: it survives the machine's drift);
 * the real-time factor of III with each law (PID, STA, GSTA; no bag, alternating runs of
   ``--world-duration`` s): the issue asks the same order for every law;
 * the resident memory during the recorded run at a quarter, half and the end of it (the
@@ -33,10 +37,17 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from eely_bringup.runner import PARTS, build_run, real_time_factor, simulate
+from eely_bringup.runner import (
+    BLOCK_STEPS,
+    PARTS,
+    build_run,
+    real_time_factor,
+    run_topics,
+    simulate,
+)
 from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
-from eely_msgs_py.bag import BagWriter
+from eely_msgs_py.bag import BagWriter, MemoryBag
 from eely_osf_controller import load_gains
 
 
@@ -58,25 +69,27 @@ def main() -> None:
     over = {} if args.duration is None else {"duration": args.duration}
     scenario = load_scenario("III", over)
     gains = load_gains()
-    warm = build_run(load_scenario("III", {"duration": 2.0}), "gsta", gains)
-    simulate(warm, None)                                   # load every kernel once
+    for steps in (BLOCK_STEPS, 1):                         # load every kernel once
+        warm = build_run(load_scenario("III", {"duration": 2.0}), "gsta", gains)
+        simulate(warm, MemoryBag(run_topics(warm.scenario)), block_steps=steps)
     tmp = Path(tempfile.mkdtemp(prefix="eely-bench-"))
+    runs = (("no bag", False, BLOCK_STEPS), ("no bag, per step", False, 1),
+            ("bag, every step", True, BLOCK_STEPS), ("bag, per step", True, 1))
     try:
         rows = []
         rss: list[tuple[float, float]] = []
-        for label, record in (("no bag", False), ("bag, every step", True)):
+        for label, record, steps in runs:
             objs = build_run(scenario, "gsta", gains)
-            bag = BagWriter(tmp / label.replace(" ", "_").replace(",", "")) if record else None
+            name = label.replace(" ", "_").replace(",", "")
+            bag = BagWriter(tmp / name) if record else None
+            marks = [0.1, 0.25, 0.5, 0.75, 1.0] if label == "bag, every step" else []
 
-            marks = [0.1, 0.25, 0.5, 0.75, 1.0]
-
-            def progress(done: int, total: int, record: bool = record,
-                         marks: list[float] = marks) -> None:
-                if record and marks and done >= marks[0] * total:
+            def progress(done: int, total: int, marks: list[float] = marks) -> None:
+                if marks and done >= marks[0] * total:
                     marks.pop(0)
                     rss.append((done * scenario.step, _rss_mib()))
 
-            result = simulate(objs, bag, progress=progress)
+            result = simulate(objs, bag, progress=progress, block_steps=steps)
             if bag is not None:
                 bag.close()
             rows.append((label, result))
@@ -84,20 +97,25 @@ def main() -> None:
         print(f"scenario III, GSTA, {scenario.duration:g} s simulated ({scenario.steps} steps)")
         for label, r in rows:
             rtf = real_time_factor(r, h)
-            target = 25.0 if "bag" in label and label != "no bag" else 40.0
-            print(f"  {label:18s} real-time factor {rtf:6.2f}   (target >= {target:g}), "
-                  f"{r.wall_s / r.steps * 1e6:6.1f} us/step")
-        print("  time per step [us]: " + "  ".join(
-            f"{part} {rows[0][1].shares[part] / rows[0][1].steps * 1e6:.1f}"
-            f"/{rows[1][1].shares[part] / rows[1][1].steps * 1e6:.1f}" for part in PARTS)
-              + "   (no bag / bag)")
-        bagged = rows[1][1].shares
+            target = ("" if "per step" in label else
+                      f"   (target >= {25.0 if 'bag' in label and label != 'no bag' else 40.0:g})")
+            print(f"  {label:18s} real-time factor {rtf:6.2f}, {r.wall_s / r.steps * 1e6:6.1f} "
+                  f"us/step{target}")
+        res = dict(rows)
+        print(f"  blocks / per-step path, the same run's step: no bag "
+              f"{res['no bag'].wall_s / res['no bag, per step'].wall_s:.3f}, bag "
+              f"{res['bag, every step'].wall_s / res['bag, per step'].wall_s:.3f}")
+        print("  time per step [us] (" + " / ".join(label for label, _ in rows) + "):")
+        for part in PARTS:
+            print(f"    {part:11s} " + " / ".join(
+                f"{r.shares[part] / r.steps * 1e6:5.1f}" for _, r in rows))
+        bagged = res["bag, every step"].shares
         rest = sum(v for part, v in bagged.items() if part != "recording")
         print(f"  recording / the rest of the recorded run's step: "
               f"{bagged['recording'] / rest:.3f}   (the same run: robust to the machine's drift)")
         print("  resident memory while recording: " + ", ".join(
             f"t = {t:.0f} s: {m:.1f} MiB" for t, m in rss))
-        size = sum(f.stat().st_size for f in tmp.rglob("*.mcap")) / 2 ** 20
+        size = sum(f.stat().st_size for f in tmp.glob("bag_every_step/*.mcap")) / 2 ** 20
         print(f"  bag size {size:.1f} MiB")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -120,10 +138,11 @@ def laws(duration: float, pairs: int) -> None:
         for law in names:
             r = simulate(build_run(scenario, law, gains), None)
             rtf[law].append(real_time_factor(r, scenario.step))
-            ctrl[law].append(r.shares["controller"] / r.steps * 1e6)
+            ctrl[law].append((r.shares["controller"] + r.shares["blocks"]) / r.steps * 1e6)
     print(f"each law, III, {duration:g} s runs, {pairs} alternating sets, no bag (median): "
-          + ", ".join(f"{law.upper()} {statistics.median(rtf[law]):.2f} (controller "
-                      f"{statistics.median(ctrl[law]):.0f} us/step)" for law in names))
+          + ", ".join(f"{law.upper()} {statistics.median(rtf[law]):.2f} (controller, and the "
+                      f"plant in blocks, {statistics.median(ctrl[law]):.0f} us/step)"
+                      for law in names))
 
 
 EVERY_EFFECT = {
@@ -179,10 +198,11 @@ def world_cost(duration: float, pairs: int) -> None:
           f"{pair[0]:.3f}-{pair[-1]:.3f}; of the medians "
           f"{med['world'] / med['perfect']:.3f})   (target <= 1.15; the thruster fails at "
           f"{duration / 4:g} s, the joint sticks at {duration / 2:g} s)")
-    plant = {k: statistics.median(s["plant"] for s in v) for k, v in parts.items()}
-    extra = plant["stuck from t = 0"] - plant["no stuck joint"]
-    print(f"  a stuck joint costs the plant {extra:.1f} us/step while it is stuck (its brake "
-          f"torque, from the first stage's dynamics)")
+    step = {k: statistics.median(s["plant"] + s["blocks"] + s["controller"] for s in v)
+            for k, v in parts.items()}
+    extra = step["stuck from t = 0"] - step["no stuck joint"]
+    print(f"  a stuck joint costs the plant and controller {extra:.1f} us/step while it is "
+          f"stuck (its brake torque, from the first stage's dynamics)")
 
 if __name__ == "__main__":
     main()

@@ -284,6 +284,14 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     sliding-mode law and the switched supervisor the evaluation, the supervisor's step and
     the control step are one call (:meth:`OSFController.supervised_step`; its time is
     the controller's share, the supervisor's reads 0).
+
+    Where :meth:`StepBlocks.applies <eely_bringup.blocks.StepBlocks.applies>` (those runs,
+    in any world), up to ``block_steps`` steps are made in one compiled call
+    (:mod:`eely_bringup.blocks`; their time is the ``blocks`` share), bit for bit the
+    per-step loop's: the same messages in the same order, the loop objects left as those
+    steps leave them. A step a block does not take (the first, a rejected command, a
+    divergence, a fault, a new block of the water or the sensors) is taken one at a time.
+    ``block_steps`` 0 or 1: every step one at a time.
     """
     if not isinstance(block_steps, int) or isinstance(block_steps, bool) or block_steps < 0:
         raise RunError(f"block_steps: must be an integer >= 0 (0 or 1: no blocks), got "
