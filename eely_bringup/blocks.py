@@ -2,24 +2,28 @@
 
 A step of the in-process loop calls three compiled kernels (the reference filter, the
 controller's :func:`~eely_osf_controller.fused.supervised_sliding_step`, the plant's
-:func:`~eely_model.integrators.checked_plant_step`) with Python between them: the loop
-objects' bookkeeping, the calls' dispatch, the results' objects. In a perfect world that
-Python, and the caches it leaves cold for the kernels, cost about as much as the kernels.
-:func:`supervised_block` makes the same two kernel calls for up to a block of steps in one
-call, on the same values in the same order, so its steps are those of the per-step loop
-bit for bit; the runner then leaves the loop objects as those steps would have
-(:func:`eely_bringup.runner.simulate`).
+:func:`~eely_model.integrators.checked_plant_step` or, in a world,
+:func:`~eely_sim_node.world.world_step`) with Python between them: the loop objects'
+bookkeeping, the calls' dispatch, the results' objects. That Python, and the caches it
+leaves cold for the kernels, cost about as much as the kernels (issue 15).
+:func:`supervised_block` and :func:`supervised_world_block` make the same kernel calls for
+up to a block of steps in one call, on the same values in the same order, so their steps
+are those of the per-step loop bit for bit; :class:`StepBlocks` then leaves the loop
+objects as those steps would have (:func:`eely_bringup.runner.simulate` drives it).
 
 A step is committed only when it is an ordinary one: a finite state, a command the
 simulator accepts, a plant step within the loop's bounds. At any other step the block
-puts the law's and the supervisor's states back as they were before it and stops, and the
-runner takes that step on the per-step path, which says what happened (an error, a
-rejected command, a divergence) as it always did.
+puts the law's, the supervisor's (and in a world the actuators' and the sensors') states
+back as they were before it and stops, and the runner takes that step on the per-step
+path, which says what happened (an error, a rejected command, a divergence) as it always
+did. In a world a block also ends where the plant needs its own step: a fault due, a new
+block of the water or of the sensors.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -33,24 +37,61 @@ from eely_sim_node.lockstep import LockstepPlant
 from eely_sim_node.world import world_step
 
 ROW_SCALARS = 8
-"""Scalars after ``x`` and the controller's array in a row of :func:`supervised_block`:
+"""Scalars after the state and the controller's array in a row of the blocks' ``rows``:
 residual, saturated, inside, sigma_dot, sigma, free, setpoint, sigma_rate."""
 
 
 @inline_kernel
-def _put_back(st0: np.ndarray, st1: np.ndarray, sup_state: np.ndarray, s0: np.ndarray,
-              s1: np.ndarray, ss: np.ndarray) -> None:
-    """The law's and the supervisor's states back as they were before the step."""
-    st0[:] = s0
-    st1[:] = s1
-    sup_state[:, :] = ss
+def _saved(control: tuple[Any, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Buffers for the law's states ``st0``, ``st1`` and the supervisor's filter state."""
+    return control[19].copy(), control[20].copy(), control[4].copy()
 
 
 @inline_kernel
-def _fill_row(row: np.ndarray, x: np.ndarray, out: np.ndarray, residual: float, n_sat: int,
-              inside: bool, sigma_dot: float, sigma: float, free: bool, setpoint: float,
-              sigma_rate: float) -> int:
-    """A committed step's row: ``x``, the controller's array, the scalars; their end."""
+def _control(control: tuple[Any, ...], x: np.ndarray, head: np.ndarray,
+             joints: np.ndarray, i: int, command_bounds: np.ndarray,
+             saved: tuple[np.ndarray, np.ndarray, np.ndarray]
+             ) -> tuple[bool, np.ndarray, tuple[Any, ...]]:
+    """Step i's control at the (measured) state ``x``: ``(ok, u, results)``.
+
+    The law's and the supervisor's states are kept in ``saved``, then
+    :func:`~eely_osf_controller.fused.supervised_sliding_step` runs with ``control`` (its
+    arguments but ``x``, ``restart`` and the references, in its order) and step i's
+    references, then the simulator's check of ``u``. ``ok``: ``x`` was finite and the
+    command passes; if not, the states are put back. ``results``: the kernel's.
+    """
+    (floats, ints, v_c, v_c_dot, sup_state, sup_omega, sup_lam, sup_delta, sup_h, sigma_min,
+     sigma_max, kinds, offsets, law, g0, g1, g2, g3, g4, st0, st1, dt, pattern_off, rows_off,
+     splits_off, k_dis_off, k_dis_all, damping, threshold, lower, upper, no_map) = control
+    s0, s1, ss = saved
+    s0[:] = st0
+    s1[:] = st1
+    ss[:, :] = sup_state
+    res = supervised_sliding_step(
+        floats, ints, x, v_c, v_c_dot, False, sup_state, sup_omega, sup_lam, sup_delta, sup_h,
+        sigma_min, sigma_max, kinds, offsets, head[i, 0], head[i, 1], head[i, 2], joints[i, 0],
+        joints[i, 1], joints[i, 2], law, g0, g1, g2, g3, g4, st0, st1, dt, pattern_off,
+        rows_off, splits_off, k_dis_off, k_dis_all, damping, threshold, lower, upper, no_map)
+    u = res[1][:command_bounds.shape[0]].copy()
+    ok = res[0] and all_within(u, command_bounds)      # an empty u (x not finite) fails
+    if not ok:
+        _put_back(control, saved)
+    return ok, u, res
+
+
+@inline_kernel
+def _put_back(control: tuple[Any, ...],
+              saved: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    """The law's and the supervisor's states back as :func:`_control` kept them."""
+    control[19][:] = saved[0]
+    control[20][:] = saved[1]
+    control[4][:, :] = saved[2]
+
+
+@inline_kernel
+def _fill_row(row: np.ndarray, x: np.ndarray, res: tuple[Any, ...]) -> int:
+    """A committed step's row: ``x``, the controller's array and scalars; their end."""
+    (_, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint, sigma_rate) = res
     n_x = x.shape[0]
     n_c = out.shape[0]
     row[:n_x] = x
@@ -68,20 +109,11 @@ def _fill_row(row: np.ndarray, x: np.ndarray, out: np.ndarray, residual: float, 
 
 
 @kernel
-def supervised_block(count: int, floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
-                     v_c: np.ndarray, v_c_dot: np.ndarray, sup_state: np.ndarray,
-                     sup_omega: np.ndarray, sup_lam: float, sup_delta: float, sup_h: float,
-                     sigma_min: float, sigma_max: float, kinds: np.ndarray,
-                     offsets: np.ndarray, head: np.ndarray, joints: np.ndarray, law: int,
-                     g0: np.ndarray, g1: np.ndarray, g2: np.ndarray, g3: np.ndarray,
-                     g4: np.ndarray, st0: np.ndarray, st1: np.ndarray, dt: float,
-                     pattern_off: int, rows_off: np.ndarray, splits_off: np.ndarray,
-                     k_dis_off: np.ndarray, k_dis_all: np.ndarray, damping: float,
-                     threshold: float, lower: np.ndarray, upper: np.ndarray,
-                     no_map: np.ndarray, plant_floats: np.ndarray, plant_ints: np.ndarray,
-                     h: float, stage_v: np.ndarray, stage_dv: np.ndarray,
-                     bounds: np.ndarray, command_bounds: np.ndarray, rows: np.ndarray
-                     ) -> tuple[int, np.ndarray]:
+def supervised_block(count: int, control: tuple[Any, ...],
+                     x: np.ndarray, head: np.ndarray, joints: np.ndarray,
+                     plant_floats: np.ndarray, plant_ints: np.ndarray, h: float,
+                     stage_v: np.ndarray, stage_dv: np.ndarray, bounds: np.ndarray,
+                     command_bounds: np.ndarray, rows: np.ndarray) -> tuple[int, np.ndarray]:
     """Up to ``count`` closed-loop steps from the state ``x``: ``(done, x after them)``.
 
     Step i is :func:`~eely_osf_controller.fused.supervised_sliding_step` at ``x`` with
@@ -96,9 +128,11 @@ def supervised_block(count: int, floats: np.ndarray, ints: np.ndarray, x: np.nda
     Parameters
     ----------
     count : steps asked, at most ``rows.shape[0]``.
-    floats ... offsets, law ... no_map : the controller's arguments, as
-        :meth:`~eely_osf_controller.controller.OSFController.supervised_arguments` gives
-        them (``dt`` [s]: the control step, the stamps' difference).
+    control : the controller's arguments of
+        :func:`~eely_osf_controller.fused.supervised_sliding_step` but ``x``, ``restart``
+        and the references, in its order (32): what
+        :meth:`~eely_osf_controller.controller.OSFController.supervised_arguments` gives,
+        with ``dt`` [s], the control step.
     head, joints : (>= count, 3, n) the references of the steps.
     plant_floats, plant_ints : the plant model, packed. h : step [s].
     stage_v, stage_dv : (3, 3) the current at the stages (constant).
@@ -107,59 +141,33 @@ def supervised_block(count: int, floats: np.ndarray, ints: np.ndarray, x: np.nda
         [x], the controller's array [u; tau; e; e_dot; sigma reference (3)], then
         residual, saturated, inside, sigma_dot, sigma, free, setpoint, sigma_rate.
     """
-    s0 = st0.copy()                          # the states before the step, to put back
-    s1 = st1.copy()
-    ss = sup_state.copy()
+    saved = _saved(control)                  # the states before a step, to put back
     for i in range(count):
-        s0[:] = st0
-        s1[:] = st1
-        ss[:, :] = sup_state
-        (finite, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
-         sigma_rate) = supervised_sliding_step(
-            floats, ints, x, v_c, v_c_dot, False, sup_state, sup_omega, sup_lam, sup_delta,
-            sup_h, sigma_min, sigma_max, kinds, offsets, head[i, 0], head[i, 1], head[i, 2],
-            joints[i, 0], joints[i, 1], joints[i, 2], law, g0, g1, g2, g3, g4, st0, st1, dt,
-            pattern_off, rows_off, splits_off, k_dis_off, k_dis_all, damping, threshold,
-            lower, upper, no_map)
-        if not finite:                       # the per-step path takes this step
-            _put_back(st0, st1, sup_state, s0, s1, ss)
-            return i, x
-        u = out[:command_bounds.shape[0]].copy()
-        if not all_within(u, command_bounds):
-            _put_back(st0, st1, sup_state, s0, s1, ss)
+        ok, u, res = _control(control, x, head, joints, i, command_bounds, saved)
+        if not ok:                           # the per-step path takes this step
             return i, x
         status, x_next, within = checked_plant_step(plant_floats, plant_ints, x, u, h,
                                                     stage_v, stage_dv, bounds)
         if status != 0 or not within:
-            _put_back(st0, st1, sup_state, s0, s1, ss)
+            _put_back(control, saved)
             return i, x
-        _fill_row(rows[i], x, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
-                  sigma_rate)
+        _fill_row(rows[i], x, res)
         x = x_next
     return count, x
 
 
 @kernel
-def supervised_world_block(count: int, floats: np.ndarray, ints: np.ndarray, y: np.ndarray,
-                           v_c: np.ndarray, v_c_dot: np.ndarray, sup_state: np.ndarray,
-                           sup_omega: np.ndarray, sup_lam: float, sup_delta: float,
-                           sup_h: float, sigma_min: float, sigma_max: float,
-                           kinds: np.ndarray, offsets: np.ndarray, head: np.ndarray,
-                           joints: np.ndarray, law: int, g0: np.ndarray, g1: np.ndarray,
-                           g2: np.ndarray, g3: np.ndarray, g4: np.ndarray, st0: np.ndarray,
-                           st1: np.ndarray, dt: float, pattern_off: int,
-                           rows_off: np.ndarray, splits_off: np.ndarray,
-                           k_dis_off: np.ndarray, k_dis_all: np.ndarray, damping: float,
-                           threshold: float, lower: np.ndarray, upper: np.ndarray,
-                           no_map: np.ndarray, x: np.ndarray, plant_floats: np.ndarray,
-                           plant_ints: np.ndarray, h: float, stage_v: np.ndarray,
-                           stage_dv: np.ndarray, i0: int, flowing: bool, gradient: float,
-                           reference_depth: float, f_still: float, table: np.ndarray,
-                           setting: np.ndarray, thrust: np.ndarray, stuck: np.ndarray,
-                           q_held: np.ndarray, q0: int, qd0: int, errors: np.ndarray,
-                           rotations: np.ndarray, row0: int, slot0: int, sensed: bool,
-                           history: np.ndarray, taken: np.ndarray, sensing: np.ndarray,
-                           bounds: np.ndarray, command_bounds: np.ndarray, rows: np.ndarray
+def supervised_world_block(count: int, control: tuple[Any, ...],
+                           y: np.ndarray, head: np.ndarray, joints: np.ndarray,
+                           x: np.ndarray, plant_floats: np.ndarray, plant_ints: np.ndarray,
+                           h: float, stage_v: np.ndarray, stage_dv: np.ndarray, i0: int,
+                           flowing: bool, gradient: float, reference_depth: float,
+                           f_still: float, table: np.ndarray, setting: np.ndarray,
+                           thrust: np.ndarray, stuck: np.ndarray, q_held: np.ndarray,
+                           q0: int, qd0: int, errors: np.ndarray, rotations: np.ndarray,
+                           row0: int, slot0: int, sensed: bool, history: np.ndarray,
+                           taken: np.ndarray, sensing: np.ndarray, bounds: np.ndarray,
+                           command_bounds: np.ndarray, rows: np.ndarray
                            ) -> tuple[int, np.ndarray, np.ndarray]:
     """:func:`supervised_block` in the plant's world: ``(done, x, y)`` after the steps.
 
@@ -189,36 +197,19 @@ def supervised_world_block(count: int, floats: np.ndarray, ints: np.ndarray, y: 
     n_x = x.shape[0]
     n_u = command_bounds.shape[0]
     depth = history.shape[0]
-    s0 = st0.copy()                          # the states before the step, to put back
-    s1 = st1.copy()
-    ss = sup_state.copy()
+    saved = _saved(control)                  # the states before a step, to put back
     sf = thrust.copy()
     sh = history.copy()
     for i in range(count):
-        s0[:] = st0
-        s1[:] = st1
-        ss[:, :] = sup_state
         sf[:] = thrust
         sh[:, :] = history
-        (finite, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
-         sigma_rate) = supervised_sliding_step(
-            floats, ints, y, v_c, v_c_dot, False, sup_state, sup_omega, sup_lam, sup_delta,
-            sup_h, sigma_min, sigma_max, kinds, offsets, head[i, 0], head[i, 1], head[i, 2],
-            joints[i, 0], joints[i, 1], joints[i, 2], law, g0, g1, g2, g3, g4, st0, st1, dt,
-            pattern_off, rows_off, splits_off, k_dis_off, k_dis_all, damping, threshold,
-            lower, upper, no_map)
-        if not finite:                       # the per-step path takes this step
-            _put_back(st0, st1, sup_state, s0, s1, ss)
-            return i, x, y
-        u = out[:n_u].copy()
-        if not all_within(u, command_bounds):
-            _put_back(st0, st1, sup_state, s0, s1, ss)
+        ok, u, res = _control(control, y, head, joints, i, command_bounds, saved)
+        if not ok:                           # the per-step path takes this step
             return i, x, y
         if flowing:
-            z = x[2]
             f = 1.0
             if gradient != 0.0:
-                f = 1.0 + gradient * (z - reference_depth)
+                f = 1.0 + gradient * (x[2] - reference_depth)
                 f = f if f > 0.0 else 0.0    # max(0.0, f), the same value
             c = i0 + i
         else:
@@ -233,11 +224,10 @@ def supervised_world_block(count: int, floats: np.ndarray, ints: np.ndarray, y: 
         if status != 0 or not within:
             thrust[:] = sf
             history[:, :] = sh
-            _put_back(st0, st1, sup_state, s0, s1, ss)
+            _put_back(control, saved)
             return i, x, y
         line = rows[i]
-        j = _fill_row(line, y, out, residual, n_sat, inside, sigma_dot, sigma, free,
-                      setpoint, sigma_rate)
+        j = _fill_row(line, y, res)
         line[j:j + n_x] = x
         line[j + n_x:j + n_x + n_u] = stepped[n_x:n_x + n_u]
         x = stepped[:n_x].copy()
@@ -317,22 +307,22 @@ class StepBlocks:
         joints = references.get("joints")
         refs = (self._none if head is None else head[first:],
                 self._none if joints is None else joints[first:])
+        control = (*before, *after[:8], dt, *after[8:])
         c = self.cut
         if self.world:
             count, y, world = plant.block_arguments(count)
             if count == 0:
                 return 0
-            args = (count, *before[:2], y, *before[2:], *refs, *after[:8], dt, *after[8:],
-                    plant.x, *world, self.command_bounds, self.rows)
+            args = (count, control, y, *refs, plant.x, *world, self.command_bounds,
+                    self.rows)
             done, x, y = supervised_world_block(*args)
             if done:
                 plant.blocked(done, x, y, self.rows[done - 1, c[7]:c[8]].copy())
         else:
             v, dv = model.stage_currents(0.0, plant.h)
-            args = (count, *before[:2], plant.x, *before[2:], *refs, *after[:8], dt,
-                    *after[8:], *model.packed, plant.h, v, dv, plant.bounds,
-                    self.command_bounds, self.rows)
-            done, x = supervised_block(*args)
+            done, x = supervised_block(count, control, plant.x, *refs, *model.packed,
+                                       plant.h, v, dv, plant.bounds, self.command_bounds,
+                                       self.rows)
             if done:                                               # Plant.advance
                 plant.x, plant.within = x, True
                 plant.delivered = self.rows[done - 1, c[0]:c[1]].copy()
