@@ -144,3 +144,30 @@ def test_the_worlds_one_call_step_refuses_a_bad_command():
     with pytest.raises(StateError, match=rf"u: expected shape \({n_u},\)"):
         plant.advance(np.zeros(n_u + 1))
     assert plant.k == 0 and np.array_equal(plant.x, x)       # nothing was stepped
+
+
+def test_block_arguments_end_where_the_plant_needs_its_own_step(model):
+    """What a block of world steps may take from step k: nothing before the first reading
+    or at a fault due, up to the next fault, up to the end of the water's and the sensors'
+    blocks; and none at all without a world."""
+    from eely_model.scenario import load_scenario
+    from eely_sim_node.world import BLOCK
+
+    x0 = model.make_state(np.zeros(3), IDENTITY, U_SHAPE)
+    with pytest.raises(StateError, match="block_arguments: the plant has no world"):
+        Plant(model, x0, 0.002).block_arguments(10)
+    plant = Plant.from_scenario(load_scenario(
+        "IV", {"world.actuators.faults": [{"thruster": "thruster4", "t": 0.02}]}, 20.0))
+    n_u = plant.model.n_inputs
+    assert plant.block_arguments(100)[0] == 0            # no reading of step 0 yet
+    plant.advance(np.zeros(n_u))
+    steps, y, args = plant.block_arguments(100)
+    assert steps == 9                                    # the fault is due at step 10
+    assert y is plant._reading and args[-1] is plant.bounds
+    for _ in range(10):                                  # the fault applied at step 10
+        plant.advance(np.zeros(n_u))
+    assert plant.block_arguments(5000)[0] == BLOCK - 1 - plant.k  # the sensors' block ends
+    plant.k = BLOCK                                      # (as at the next blocks' start)
+    plant.world.sensors.k = BLOCK
+    # the water's block holds steps k .. k + 4095; the sensors' rows are the next step's
+    assert plant.block_arguments(5000)[0] == BLOCK - 1
