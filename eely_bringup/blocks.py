@@ -28,11 +28,14 @@ from typing import Any
 import numpy as np
 
 from eely_bringup.errors import RunError
+from eely_model.arrays import unpack_kernel_model
+from eely_model.evaluation import evaluate_all
 from eely_model.integrators import checked_plant_step
 from eely_model.jit import inline_kernel, kernel
-from eely_model.linalg import all_within
+from eely_model.layout import POSE_SIZE, TWIST_SIZE
+from eely_model.linalg import all_finite, all_within
 from eely_osf_controller import OSFController, SetBasedSupervisor
-from eely_osf_controller.fused import supervised_sliding_step
+from eely_osf_controller.fused import LAW_CODES, sliding_mode_step, supervised_sliding_step
 from eely_sim_node.lockstep import LockstepPlant
 from eely_sim_node.world import world_step
 
@@ -157,6 +160,74 @@ def supervised_block(count: int, control: tuple[Any, ...],
 
 
 @kernel
+def sliding_block(count: int, control: tuple[Any, ...], x: np.ndarray, head: np.ndarray,
+                  joints: np.ndarray, sig: np.ndarray, plant_floats: np.ndarray,
+                  plant_ints: np.ndarray, h: float, stage_v: np.ndarray,
+                  stage_dv: np.ndarray, bounds: np.ndarray, command_bounds: np.ndarray,
+                  rows: np.ndarray) -> tuple[int, np.ndarray]:
+    """:func:`supervised_block` for a task list without a set-based task.
+
+    Step i is the controller model's evaluation at ``x`` (``rates=False``, as
+    :meth:`OSFController.evaluate <eely_osf_controller.controller.OSFController.evaluate>`
+    for a sliding-mode law), then :func:`~eely_osf_controller.fused.sliding_mode_step`
+    with every task on, the references ``head[i]``, ``joints[i]`` and ``sig[i]`` (an
+    equality sigma task's, (3, 1); (3, 0) without one), then the command's check and the
+    plant's step. ``control``: what
+    :meth:`~eely_osf_controller.controller.OSFController.sliding_arguments` gives, then
+    ``dt`` [s]. A step is committed as in :func:`supervised_block` (a state that is not
+    finite stops the block before anything is advanced); ``rows`` as there, with the sigma
+    reference and the supervisor's fields (free, setpoint, sigma_rate) 0.
+    """
+    (floats, ints, v_c, v_c_dot, kinds, offsets, sigma_task, law, g0, g1, g2, g3, g4, st0,
+     st1, pattern, rows_on, splits_on, k_dis_on, k_dis_all, damping, threshold, lower, upper,
+     no_map, dt) = control
+    km = unpack_kernel_model(floats, ints)
+    z0 = POSE_SIZE + ints[0] - 1
+    n_x = x.shape[0]
+    s0 = st0.copy()                          # the law's states before a step, to put back
+    s1 = st1.copy()
+    for i in range(count):
+        if not all_finite(x):                # the per-step path says what is wrong
+            return i, x
+        s0[:] = st0
+        s1[:] = st1
+        m, _, _, _, b, sigma, j_sigma, j_sigma_dot, j_h, j_h_dot, t_h, r_h = evaluate_all(
+            km, x, v_c, v_c_dot, False)
+        sv, sr, sa = (sig[i, 0, 0], sig[i, 1, 0], sig[i, 2, 0]) if sigma_task else (
+            0.0, 0.0, 0.0)
+        u, tau, e, e_dot, residual, n_sat, inside, sigma_dot = sliding_mode_step(
+            kinds, offsets, x[z0:], x[POSE_SIZE:z0], x[z0 + TWIST_SIZE:], t_h, r_h, j_h,
+            j_h_dot, sigma, j_sigma, j_sigma_dot, sigma_task, head[i, 0], head[i, 1],
+            head[i, 2], joints[i, 0], joints[i, 1], joints[i, 2], sv, sr, sa, law, g0, g1, g2,
+            g3, g4, st0, st1, dt, m, pattern, rows_on, splits_on, k_dis_on, k_dis_all, b,
+            damping, threshold, lower, upper, no_map)
+        ok = all_within(u, command_bounds)
+        if ok:
+            status, x_next, within = checked_plant_step(plant_floats, plant_ints, x, u, h,
+                                                        stage_v, stage_dv, bounds)
+            ok = status == 0 and within
+        if not ok:
+            st0[:] = s0
+            st1[:] = s1
+            return i, x
+        row = rows[i]
+        row[:n_x] = x
+        j = n_x
+        for part in (u, tau, e, e_dot):
+            row[j:j + part.shape[0]] = part
+            j += part.shape[0]
+        row[j:j + 3] = 0.0                   # no sigma reference from a supervisor
+        row[j + 3] = residual
+        row[j + 4] = n_sat
+        row[j + 5] = 1.0 if inside else 0.0
+        row[j + 6] = sigma_dot
+        row[j + 7] = sigma
+        row[j + 8:j + 3 + ROW_SCALARS] = 0.0
+        x = x_next
+    return count, x
+
+
+@kernel
 def supervised_world_block(count: int, control: tuple[Any, ...],
                            y: np.ndarray, head: np.ndarray, joints: np.ndarray,
                            x: np.ndarray, plant_floats: np.ndarray, plant_ints: np.ndarray,
@@ -236,23 +307,24 @@ def supervised_world_block(count: int, control: tuple[Any, ...],
 
 
 class StepBlocks:
-    """A run's blocks of steps (module docstring): the kernel's arguments and its rows.
+    """A run's blocks of steps (module docstring): the kernels' arguments and their rows.
 
     Parameters
     ----------
-    plant, controller, supervisor : the run's lockstep plant, controller and set-based
-        supervisor (:meth:`applies` must hold).
+    plant, controller : the run's lockstep plant and controller.
+    supervisor : its set-based supervisor; None for a task list without a set-based task
+        (:meth:`applies` must hold).
     command_bounds : (n_u,) what the simulator accepts of ``|u_i|``.
     steps : the largest block [steps].
     """
 
     def __init__(self, plant: LockstepPlant, controller: OSFController,
-                 supervisor: SetBasedSupervisor, command_bounds: np.ndarray,
+                 supervisor: SetBasedSupervisor | None, command_bounds: np.ndarray,
                  steps: int) -> None:
         if not self.applies(plant, controller, supervisor):
             raise RunError("blocks: need a constant current in the plant's and the "
                            "controller's models, a sliding-mode law on the compiled path "
-                           "and a switched set-based task")
+                           "and a switched set-based task (without one, a perfect world)")
         self.loop = plant
         self.controller = controller
         self.supervisor = supervisor
@@ -277,15 +349,22 @@ class StepBlocks:
 
     @staticmethod
     def applies(plant: LockstepPlant, controller: OSFController,
-                supervisor: SetBasedSupervisor) -> bool:
+                supervisor: SetBasedSupervisor | None) -> bool:
         """Whether blocks can run this loop.
 
-        A constant current in the plant's model (in a world the water is the world's) and
-        the controller's
-        :meth:`~eely_osf_controller.controller.OSFController.supervised_arguments`.
+        A constant current in both models (in a world the water is the world's) and the
+        controller's
+        :meth:`~eely_osf_controller.controller.OSFController.supervised_arguments` with
+        ``supervisor``; without one, a perfect world and
+        :meth:`~eely_osf_controller.controller.OSFController.sliding_arguments`.
         """
-        return (plant.plant.model.constant_current and controller.model.constant_current
-                and controller.fuses_with(supervisor))
+        if not (plant.plant.model.constant_current and controller.model.constant_current):
+            return False
+        if supervisor is not None:
+            return controller.fuses_with(supervisor)
+        return (plant.plant.world is None and controller.fused
+                and controller.law_name in LAW_CODES
+                and not any(t.set_based for t in controller.tasks))
 
     def run(self, count: int, references: Mapping[str, np.ndarray], first: int,
             dt: float) -> int:
@@ -300,15 +379,23 @@ class StepBlocks:
         loop, ctrl, sup = self.loop, self.controller, self.supervisor
         plant = loop.plant
         model = plant.model
-        before, after = ctrl.supervised_arguments(sup)
         self.applied_before = loop.applied
         self.delivered_before = plant.delivered
-        head = references.get("head")
-        joints = references.get("joints")
-        refs = (self._none if head is None else head[first:],
-                self._none if joints is None else joints[first:])
-        control = (*before, *after[:8], dt, *after[8:])
+        head, joints, sig = (self._none if references.get(kind) is None else
+                             references[kind][first:] for kind in ("head", "joints", "sigma"))
+        refs = (head, joints)
         c = self.cut
+        if sup is None:                                            # no set-based task
+            v, dv = model.stage_currents(0.0, plant.h)
+            done, x = sliding_block(count, (*ctrl.sliding_arguments(), dt), plant.x, head,
+                                    joints, sig, *model.packed, plant.h, v, dv,
+                                    plant.bounds, self.command_bounds, self.rows)
+            if done:
+                self._advanced(done, x)
+                ctrl.sliding_done(plant.stamp_ns - plant.h_ns)
+            return done
+        before, after = ctrl.supervised_arguments(sup)
+        control = (*before, *after[:8], dt, *after[8:])
         if self.world:
             count, y, world = plant.block_arguments(count)
             if count == 0:
@@ -318,19 +405,30 @@ class StepBlocks:
             done, x, y = supervised_world_block(*args)
             if done:
                 plant.blocked(done, x, y, self.rows[done - 1, c[7]:c[8]].copy())
+                self._commanded(done)
         else:
             v, dv = model.stage_currents(0.0, plant.h)
             done, x = supervised_block(count, control, plant.x, *refs, *model.packed,
                                        plant.h, v, dv, plant.bounds, self.command_bounds,
                                        self.rows)
-            if done:                                               # Plant.advance
-                plant.x, plant.within = x, True
-                plant.delivered = self.rows[done - 1, c[0]:c[1]].copy()
-                plant.k += done
+            if done:
+                self._advanced(done, x)
         if done:
-            row = self.rows[done - 1]
-            u = row[c[0]:c[1]].copy()
-            loop.applied = loop.last_valid = u                      # LockstepPlant.command
-            loop.finished = plant.k >= loop.steps
-            ctrl.supervised_done(plant.stamp_ns - plant.h_ns, sup, bool(row[c[5] + 5]))
+            ctrl.supervised_done(plant.stamp_ns - plant.h_ns, sup,
+                                 bool(self.rows[done - 1, c[5] + 5]))
         return done
+
+    def _advanced(self, done: int, x: np.ndarray) -> None:
+        """The perfect world's plant after ``done`` steps to ``x`` (:meth:`Plant.advance`)."""
+        plant = self.loop.plant
+        plant.x, plant.within = x, True
+        plant.delivered = self.rows[done - 1, self.cut[0]:self.cut[1]].copy()
+        plant.k += done
+        self._commanded(done)
+
+    def _commanded(self, done: int) -> None:
+        """The lockstep loop after ``done`` valid commands (:meth:`LockstepPlant.command`)."""
+        loop = self.loop
+        u = self.rows[done - 1, self.cut[0]:self.cut[1]].copy()
+        loop.applied = loop.last_valid = u
+        loop.finished = loop.plant.k >= loop.steps

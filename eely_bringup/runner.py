@@ -255,8 +255,9 @@ def _record_block(blocks: StepBlocks, batch: RecordBatch, record: StepMessages,
         free = row[j + 5] != 0.0
         record.put(x, row[c[6]:c[7]] if world else x, effort, true_effort,
                    {kind: refs[first + i] for kind, refs in references.items()},
-                   (MODE_FREE if free else MODE_ACTIVE, float(row[j + 6]), float(row[j + 4]),
-                    float(row[j + 7]), (r[0:1], r[1:2], r[2:3]), 0.0 if free else 1.0),
+                   None if blocks.supervisor is None else (
+                       MODE_FREE if free else MODE_ACTIVE, float(row[j + 6]), float(row[j + 4]),
+                       float(row[j + 7]), (r[0:1], r[1:2], r[2:3]), 0.0 if free else 1.0),
                    row[c[2]:c[3]], row[c[3]:c[4]], float(row[j + 4]), float(row[j + 3]),
                    row[c[0]:c[1]], (float(row[j]), int(row[j + 1]),
                                     STATUS_INSIDE if row[j + 2] != 0.0 else STATUS_EXCEEDS,
@@ -321,10 +322,11 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     fused = sup if sup is not None and ctrl.fuses_with(sup.supervisor) else None
     clock = time.perf_counter
     accepted = command_check(msg)
-    blocks = None
-    if (fused is not None and block_steps > 1 and ticker.lead == 0
-            and StepBlocks.applies(loop, ctrl, fused.supervisor)):
-        blocks = StepBlocks(loop, ctrl, fused.supervisor, command_bounds(msg), block_steps)
+    blocks = None                            # switched and fused, or no supervisor at all
+    block_sup = None if fused is None else fused.supervisor
+    if (block_steps > 1 and ticker.lead == 0 and (fused is not None or sup is None)
+            and StepBlocks.applies(loop, ctrl, block_sup)):
+        blocks = StepBlocks(loop, ctrl, block_sup, command_bounds(msg), block_steps)
     dt_block = seconds(plant.h_ns)           # the controller's dt between consecutive stamps
     pending: Mapping[str, np.ndarray] = {}   # references ticked as a block, not used yet
     pending_ns = pending_end = 0             # their first stamp and the one after the last
@@ -337,7 +339,7 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     ticked_ns = plant.stamp_ns                   # the ticks before this stamp came
     try:
         while k < n:
-            if blocks is not None and fused is not None and not fused.first:
+            if blocks is not None and k > 0 and (fused is None or not fused.first):
                 t0 = clock()
                 st = plant.stamp_ns
                 if st >= pending_end:        # the next block's references, ticked at once
@@ -389,9 +391,14 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                 references = now
                 t3 = clock()
             else:
-                for stamp, refs in ticker.tick(st):
-                    for kind, ref in refs.items():
-                        sync.add_reference(kind, stamp, ref)
+                if pending_ns <= st < pending_end:           # ticked with a block
+                    j = (st - pending_ns) // plant.h_ns
+                    for kind, r in pending.items():
+                        sync.add_reference(kind, st, FilterOutput(r[j, 0], r[j, 1], r[j, 2]))
+                else:
+                    for stamp, refs in ticker.tick(st):
+                        for kind, ref in refs.items():
+                            sync.add_reference(kind, stamp, ref)
                 t1 = clock()
                 ev = ctrl.evaluate(s.x, s.t)        # one evaluation, shared with the supervisor
                 sync.add_state(st, s.x, ev)
@@ -525,7 +532,8 @@ def warm_kernels(part: str) -> float:
     - ``"controller"``: the controller's model evaluation, then the sliding-mode step
       (STA and GSTA share it), then the in-process runner's supervised step that calls
       both (about 40 s more of a core) and its blocks of steps (:mod:`.blocks`, in the
-      perfect world and in scenario IV's, about 25 s more each), in scenario III;
+      perfect world and in scenario IV's, about 25 s more each), in scenario III, then the
+      blocks of a list without a set-based task (scenario I.I);
     - ``"loop"``: the plant's step and the head pose (perfect world and scenario IV's),
       the actuation index, the reference filter and the supervisor's step, none of which
       needs the controller's kernels.
@@ -560,6 +568,15 @@ def warm_kernels(part: str) -> float:
             if blocks.run(1, {"head": np.zeros((1, 3, 6))}, 0, scenario.step) != 1:
                 raise RunError("warm_kernels: a block of steps did not run")  # pragma: no cover
         ctrl.reset()
+        alone = load_scenario("I.I")             # and the blocks without a supervisor
+        ctrl = OSFController.from_scenario(alone, "gsta", load_gains())
+        stepped = LockstepPlant(Plant.from_scenario(alone), 2)
+        blocks = StepBlocks(stepped, ctrl, None, bounds, 1)
+        ctrl.step(0, stepped.plant.x, {"head": head, "sigma": FilterOutput(
+            np.zeros(1), np.zeros(1), np.zeros(1))})             # the controller's first step
+        if blocks.run(1, {"head": np.zeros((1, 3, 6)), "sigma": np.zeros((1, 3, 1))}, 0,
+                      alone.step) != 1:
+            raise RunError("warm_kernels: a block of steps did not run")  # pragma: no cover
     else:
         objs = build_run(scenario, "gsta", load_gains())    # the actuation index, at sigma0
         for plant in (objs.plant, Plant.from_scenario(load_scenario("IV"))):

@@ -447,6 +447,42 @@ class OSFController:
                  plan.offsets),
                 (*plan.law[:6], s0, s1, *plan.rest))
 
+    def sliding_arguments(self) -> tuple[Any, ...]:
+        """What :meth:`step` hands its kernel without a set-based task, but the step's own.
+
+        The arguments of :func:`.fused.sliding_mode_step` and of the evaluation before it:
+        ``(floats, ints, v_c, v_c_dot, kinds, offsets, sigma_task, law, g0 .. g4, st0, st1,
+        pattern, rows, splits, k_dis, k_dis_all, damping, threshold, lower, upper,
+        no_map)``: the controller model packed and its current, the tasks, whether an
+        equality sigma task takes the ``sigma`` reference, the law's code, gains and
+        states (advanced in place), every task on, the allocation; the same objects
+        :meth:`step` passes. For a caller that calls that kernel (after the model's
+        evaluation at ``x``, as :meth:`evaluate`) from its own: the in-process runner's
+        blocks of steps, which then report the last step's stamp with :meth:`sliding_done`.
+        Only for a sliding-mode law on the compiled path, no set-based task and a constant
+        current in the controller's model.
+        """
+        if (not self.fused or self.law_name not in LAW_CODES or self._set_based is not None
+                or not self.model.constant_current):
+            raise ControllerError("sliding_arguments: needs a sliding-mode law on the "
+                                  "compiled path, no set-based task and a constant current "
+                                  "in the controller's model")
+        pattern, rows, splits, k_dis = self._switched_pattern(self._all_on)
+        gains, s0, s1 = self._sliding_arguments()
+        alloc = self.allocator
+        n_z = self.model.n_zeta
+        return (*self.model.packed, *self.model.current_arrays(0.0), self._kinds,
+                self.offsets, "sigma" in self._needed[False], LAW_CODES[self.law_name],
+                *gains, s0, s1, pattern, rows, splits, k_dis, self.k_dis, alloc.damping,
+                alloc.threshold, alloc.lower, alloc.upper, alloc.no_map(n_z))
+
+    def sliding_done(self, stamp_ns: int) -> None:
+        """After the kernel of :meth:`sliding_arguments` ran up to the step ``stamp_ns``.
+
+        The controller is left as :meth:`step` of that step leaves it.
+        """
+        self._last_ns = stamp_ns
+
     def supervised_done(self, stamp_ns: int, supervisor: SetBasedSupervisor,
                         free: bool) -> None:
         """After the kernel of :meth:`supervised_arguments` ran up to the step ``stamp_ns``.

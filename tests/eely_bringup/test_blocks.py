@@ -39,13 +39,14 @@ def _run(law, block_steps, duration, record_every=1, scenario="III", **over):
         done(stamp_ns, supervisor, free)
 
     objs.controller.supervised_done = seen
+    sup = None if objs.supervisor is None else objs.supervisor.supervisor
     result = simulate(objs, bag, record_every=record_every, block_steps=block_steps,
                       progress=lambda k, n: progress.append((k, n)))
-    sup = objs.supervisor.supervisor
     left = {"x": objs.plant.x.copy(), "k": objs.plant.k,
             "delivered": np.array(objs.plant.delivered),
             "law": {k: np.array(v) for k, v in objs.controller.law.state.items()},
-            "filter": sup.filter.state.copy(), "mode": sup.mode,
+            "filter": None if sup is None else sup.filter.state.copy(),
+            "mode": None if sup is None else sup.mode,
             "last_ns": objs.controller._last_ns,
             "ticker": (objs.ticker.last_tick, objs.ticker.next_ns, sorted(objs.ticker._recent))}
     world = objs.plant.world
@@ -67,7 +68,8 @@ def _same(a, b):
     assert (res_a.steps, res_a.status, res_a.reason, res_a.t_end) == \
         (res_b.steps, res_b.status, res_b.reason, res_b.t_end)
     for key in ("x", "delivered", "filter", "thrust", "history"):
-        assert np.array_equal(left_a.get(key, 0), left_b.get(key, 0)), key
+        a, b = left_a.get(key), left_b.get(key)
+        assert (a is None and b is None) or np.array_equal(a, b), key
     assert left_a.get("reading") == left_b.get("reading")
     for key in left_a["law"]:
         assert np.array_equal(left_a["law"][key], left_b["law"][key]), key
@@ -120,6 +122,21 @@ def test_blocks_in_a_world_are_the_per_step_loop_byte_for_byte(law, record_every
     assert blocked[1].shares["controller"] < 0.05 * blocked[1].shares["blocks"]
 
 
+@pytest.mark.parametrize(("scenario", "law", "block_steps", "record_every"), [
+    ("I.I", "sta", 256, 1), ("I.I", "gsta", 37, 3), ("I.II", "gsta", 256, 1),
+    ("II", "sta", 256, 1)])
+def test_blocks_without_a_set_based_task_are_the_per_step_loop_byte_for_byte(
+        scenario, law, block_steps, record_every):
+    """The study's runs without a supervisor (I.I: an equality sigma task over the head,
+    its sigma reference from the generator; I.II and II: joints over the head), 6 s: the
+    same bytes on every topic, the same states left behind."""
+    per_step = _run(law, 1, 6.0, record_every, scenario)
+    blocked = _run(law, block_steps, 6.0, record_every, scenario)
+    _same(blocked, per_step)
+    assert blocked[1].shares["blocks"] > 0.0
+    assert blocked[1].shares["controller"] < 0.01 * blocked[1].shares["blocks"]
+
+
 def _limited(monkeypatch, **limits):
     """The simulator's command limits made tighter, for the in-process runner's check and
     its blocks' alike."""
@@ -160,14 +177,16 @@ def test_a_divergence_stops_the_block_and_the_step_path_ends_the_run(monkeypatch
 def test_blocks_apply_to_the_switched_sliding_mode_runs():
     check_kernel_cache()
     gains = load_gains()
-    for scenario, law, applies in (("III", "gsta", True), ("III", "sta", True),
-                                   ("III", "pid", False), ("IV", "gsta", True),
-                                   ("IV", "pid", False), ("II", "gsta", False)):
-        objs = build_run(load_scenario(scenario, {"duration": 0.1}), law, gains)
-        sup = objs.supervisor
-        got = sup is not None and StepBlocks.applies(
-            lockstep.LockstepPlant(objs.plant, 2), objs.controller, sup.supervisor)
-        assert got == applies, (scenario, law)
+    for scenario, law, over, applies in (
+            ("III", "gsta", {}, True), ("III", "sta", {}, True), ("III", "pid", {}, False),
+            ("IV", "gsta", {}, True), ("IV", "pid", {}, False), ("II", "gsta", {}, True),
+            ("I.I", "sta", {}, True), ("I.I", "pid", {}, False),
+            ("II", "gsta", {"allocation.damping": "adaptive"}, False),
+            ("II", "gsta", {"world": {"seed": 1}}, False)):    # no supervisor: no world
+        objs = build_run(load_scenario(scenario, {"duration": 0.1, **over}), law, gains)
+        sup = None if objs.supervisor is None else objs.supervisor.supervisor
+        got = StepBlocks.applies(lockstep.LockstepPlant(objs.plant, 2), objs.controller, sup)
+        assert got == applies, (scenario, law, over)
     objs = build_run(load_scenario("III", {"duration": 0.1}), "pid", gains)
     with pytest.raises(RunError, match="blocks: need a constant current"):
         StepBlocks(lockstep.LockstepPlant(objs.plant, 2), objs.controller,

@@ -43,7 +43,8 @@ def _warmed(part):
                "supervised": fused.supervised_sliding_step,
                "reference": reference_filter.filter_run,
                "blocks": blocks.supervised_block,
-               "world_blocks": blocks.supervised_world_block}
+               "world_blocks": blocks.supervised_world_block,
+               "sliding_blocks": blocks.sliding_block}
     return {name for name, k in kernels.items() if k.signatures}
 
 
@@ -62,7 +63,7 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             got[part] = pool.submit(_warmed, part).result()
     assert got["controller"] == {"evaluation", "sliding_mode", "supervised", "blocks",
-                                 "world_blocks", "plant", "world"}
+                                 "world_blocks", "sliding_blocks", "plant", "world"}
     assert got["loop"] == {"index", "plant", "reference", "world"}
     with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
         warm_kernels("all")
