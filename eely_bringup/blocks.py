@@ -37,7 +37,7 @@ from eely_model.linalg import all_finite, all_within
 from eely_osf_controller import OSFController, SetBasedSupervisor
 from eely_osf_controller.fused import LAW_CODES, sliding_mode_step, supervised_sliding_step
 from eely_sim_node.lockstep import LockstepPlant
-from eely_sim_node.world import world_step
+from eely_sim_node.world import depth_factor, world_step
 
 ROW_SCALARS = 8
 """Scalars after the state and the controller's array in a row of the blocks' ``rows``:
@@ -92,14 +92,10 @@ def _put_back(control: tuple[Any, ...],
 
 
 @inline_kernel
-def _fill_row(row: np.ndarray, x: np.ndarray, res: tuple[Any, ...]) -> int:
-    """A committed step's row: ``x``, the controller's array and scalars; their end."""
-    (_, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint, sigma_rate) = res
-    n_x = x.shape[0]
-    n_c = out.shape[0]
-    row[:n_x] = x
-    row[n_x:n_x + n_c] = out
-    j = n_x + n_c
+def _fill_scalars(row: np.ndarray, j: int, residual: float, n_sat: int, inside: bool,
+                  sigma_dot: float, sigma: float, free: bool, setpoint: float,
+                  sigma_rate: float) -> int:
+    """A row's :data:`ROW_SCALARS` scalars from ``row[j]`` on; their end."""
     row[j] = residual
     row[j + 1] = n_sat
     row[j + 2] = 1.0 if inside else 0.0
@@ -109,6 +105,18 @@ def _fill_row(row: np.ndarray, x: np.ndarray, res: tuple[Any, ...]) -> int:
     row[j + 6] = setpoint
     row[j + 7] = sigma_rate
     return j + ROW_SCALARS
+
+
+@inline_kernel
+def _fill_row(row: np.ndarray, x: np.ndarray, res: tuple[Any, ...]) -> int:
+    """A committed step's row: ``x``, the controller's array and scalars; their end."""
+    (_, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint, sigma_rate) = res
+    n_x = x.shape[0]
+    n_c = out.shape[0]
+    row[:n_x] = x
+    row[n_x:n_x + n_c] = out
+    return _fill_scalars(row, n_x + n_c, residual, n_sat, inside, sigma_dot, sigma, free,
+                         setpoint, sigma_rate)
 
 
 @kernel
@@ -217,12 +225,7 @@ def sliding_block(count: int, control: tuple[Any, ...], x: np.ndarray, head: np.
             row[j:j + part.shape[0]] = part
             j += part.shape[0]
         row[j:j + 3] = 0.0                   # no sigma reference from a supervisor
-        row[j + 3] = residual
-        row[j + 4] = n_sat
-        row[j + 5] = 1.0 if inside else 0.0
-        row[j + 6] = sigma_dot
-        row[j + 7] = sigma
-        row[j + 8:j + 3 + ROW_SCALARS] = 0.0
+        _fill_scalars(row, j + 3, residual, n_sat, inside, sigma_dot, sigma, False, 0.0, 0.0)
         x = x_next
     return count, x
 
@@ -250,9 +253,9 @@ def supervised_world_block(count: int, control: tuple[Any, ...],
 
     - the water: ``stage_v``, ``stage_dv`` the block's stages, ``i0 + i`` the step's row
       when ``flowing`` (else row ``i0`` and the factor ``f_still``), the depth factor
-      ``max(0, 1 + gradient (z - reference_depth))`` at the true depth z (1 without a
-      gradient), as :meth:`WorldCurrent.stage_block <eely_sim_node.world.WorldCurrent.
-      stage_block>` forms it;
+      :func:`~eely_sim_node.world.depth_factor` at the true depth z, as
+      :meth:`WorldCurrent.stage_block <eely_sim_node.world.WorldCurrent.stage_block>`
+      forms it;
     - the sensors: the next step's row ``row0 + i`` and history slot ``(slot0 + i) mod
       depth`` when ``sensed`` (else row and slot 0, the unsensed arguments).
 
@@ -278,10 +281,7 @@ def supervised_world_block(count: int, control: tuple[Any, ...],
         if not ok:                           # the per-step path takes this step
             return i, x, y
         if flowing:
-            f = 1.0
-            if gradient != 0.0:
-                f = 1.0 + gradient * (x[2] - reference_depth)
-                f = f if f > 0.0 else 0.0    # max(0.0, f), the same value
+            f = depth_factor(gradient, reference_depth, x[2])
             c = i0 + i
         else:
             f = f_still

@@ -57,7 +57,7 @@ from eely_osf_controller import (
 from eely_osf_controller.allocation import STATUS_EXCEEDS, STATUS_INSIDE
 from eely_osf_controller.loop import InputSync, SupervisorLoop, active_mask
 from eely_reference import FilterOutput, ReferenceGenerator
-from eely_reference.loop import ReferenceTicker
+from eely_reference.loop import ReferenceTicker, block_references
 from eely_sim_node import Plant
 from eely_sim_node.lockstep import LockstepPlant
 from eely_sim_node.plant import world_description
@@ -375,9 +375,7 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
             if fused is not None:
                 now = None
                 if pending_ns <= st < pending_end:           # ticked with a block
-                    j = (st - pending_ns) // plant.h_ns
-                    now = {kind: FilterOutput(r[j, 0], r[j, 1], r[j, 2])
-                           for kind, r in pending.items()}
+                    now = block_references(pending, (st - pending_ns) // plant.h_ns)
                 else:
                     for stamp, refs in ticker.tick(st):
                         if stamp == st:
@@ -392,9 +390,9 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                 t3 = clock()
             else:
                 if pending_ns <= st < pending_end:           # ticked with a block
-                    j = (st - pending_ns) // plant.h_ns
-                    for kind, r in pending.items():
-                        sync.add_reference(kind, st, FilterOutput(r[j, 0], r[j, 1], r[j, 2]))
+                    refs = block_references(pending, (st - pending_ns) // plant.h_ns)
+                    for kind, ref in refs.items():
+                        sync.add_reference(kind, st, ref)
                 else:
                     for stamp, refs in ticker.tick(st):
                         for kind, ref in refs.items():

@@ -17,6 +17,7 @@ filters are put back to their states before the first unused reference.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -31,6 +32,15 @@ MAX_BATCH = 4096
 """Largest batch [steps]."""
 KEEP_STEPS = 4
 """References produced are held this many steps behind the last tick, to answer repeats."""
+
+
+def block_references(outputs: Mapping[str, np.ndarray], j: int) -> dict[str, FilterOutput]:
+    """Row ``j`` of :meth:`ReferenceTicker.tick_block`'s references, as its tick brings it.
+
+    Channel -> :class:`~eely_reference.filter.FilterOutput` of views of the rows.
+    """
+    return {name: FilterOutput(out[j, 0], out[j, 1], out[j, 2])
+            for name, out in outputs.items()}
 
 
 class ReferenceTicker:
@@ -209,9 +219,7 @@ class ReferenceTicker:
         for s in [s for s in recent if s < oldest]:
             del recent[s]
         for s in range(max(start, oldest), last + 1, self.h_ns):
-            j = (s - start) // self.h_ns
-            recent[s] = {name: FilterOutput(out[j, 0], out[j, 1], out[j, 2])
-                         for name, out in outputs.items()}
+            recent[s] = block_references(outputs, (s - start) // self.h_ns)
 
     def _produce(self, stamp_ns: int) -> dict[str, FilterOutput]:
         """The references of ``stamp_ns``, the generator advanced past them."""

@@ -333,8 +333,7 @@ class WorldCurrent:
         if k // BLOCK != self._block:
             self._load(k // BLOCK)
         m = self.model
-        f = (max(0.0, 1.0 + m.depth_gradient * (depth - m.reference_depth))
-             if m.depth_gradient != 0.0 else 1.0)
+        f = depth_factor(m.depth_gradient, m.reference_depth, depth)
         return self._stage_v, self._stage_dv, k % BLOCK, f
 
     def stages(self, k: int, depth: float) -> tuple[np.ndarray, np.ndarray]:
@@ -347,6 +346,19 @@ class WorldCurrent:
         if self.model.depth_gradient != 0.0:
             return scaled_stages(v, dv, i, f)
         return v[i], dv[i]
+
+
+@kernel
+def depth_factor(gradient: float, reference_depth: float, z: float) -> float:
+    """The current's depth scaling ``max(0, 1 + g (z - z_ref))`` at the depth ``z`` [m].
+
+    1 without a gradient (``g = 0``). ``f if f > 0 else 0`` is Python's ``max(0.0, f)``
+    for every float, -0.0 and NaN included.
+    """
+    if gradient == 0.0:
+        return 1.0
+    f = 1.0 + gradient * (z - reference_depth)
+    return f if f > 0.0 else 0.0
 
 
 @kernel
