@@ -1,7 +1,7 @@
 """Blocks of closed-loop steps in one compiled call: the in-process runner's fast lane.
 
 A step of the in-process loop calls three compiled kernels (the reference filter, the
-controller's :func:`~eely_osf_controller.fused.supervised_sliding_step`, the plant's
+controller's :func:`~eely_osf_controller.fused.supervised_law_step`, the plant's
 :func:`~eely_model.integrators.checked_plant_step` or, in a world,
 :func:`~eely_sim_node.world.world_step`) with Python between them: the loop objects'
 bookkeeping, the calls' dispatch, the results' objects. That Python, and the caches it
@@ -35,7 +35,7 @@ from eely_model.jit import inline_kernel, kernel
 from eely_model.layout import POSE_SIZE, TWIST_SIZE
 from eely_model.linalg import all_finite, all_within
 from eely_osf_controller import OSFController, SetBasedSupervisor
-from eely_osf_controller.fused import LAW_CODES, sliding_mode_step, supervised_sliding_step
+from eely_osf_controller.fused import law_step, supervised_law_step
 from eely_sim_node.lockstep import LockstepPlant
 from eely_sim_node.world import depth_factor, world_step
 
@@ -58,7 +58,7 @@ def _control(control: tuple[Any, ...], x: np.ndarray, head: np.ndarray,
     """Step i's control at the (measured) state ``x``: ``(ok, u, results)``.
 
     The law's and the supervisor's states are kept in ``saved``, then
-    :func:`~eely_osf_controller.fused.supervised_sliding_step` runs with ``control`` (its
+    :func:`~eely_osf_controller.fused.supervised_law_step` runs with ``control`` (its
     arguments but ``x``, ``restart`` and the references, in its order) and step i's
     references, then the simulator's check of ``u``. ``ok``: ``x`` was finite and the
     command passes; if not, the states are put back. ``results``: the kernel's.
@@ -70,7 +70,7 @@ def _control(control: tuple[Any, ...], x: np.ndarray, head: np.ndarray,
     s0[:] = st0
     s1[:] = st1
     ss[:, :] = sup_state
-    res = supervised_sliding_step(
+    res = supervised_law_step(
         floats, ints, x, v_c, v_c_dot, False, sup_state, sup_omega, sup_lam, sup_delta, sup_h,
         sigma_min, sigma_max, kinds, offsets, head[i, 0], head[i, 1], head[i, 2], joints[i, 0],
         joints[i, 1], joints[i, 2], law, g0, g1, g2, g3, g4, st0, st1, dt, pattern_off,
@@ -127,7 +127,7 @@ def supervised_block(count: int, control: tuple[Any, ...],
                      command_bounds: np.ndarray, rows: np.ndarray) -> tuple[int, np.ndarray]:
     """Up to ``count`` closed-loop steps from the state ``x``: ``(done, x after them)``.
 
-    Step i is :func:`~eely_osf_controller.fused.supervised_sliding_step` at ``x`` with
+    Step i is :func:`~eely_osf_controller.fused.supervised_law_step` at ``x`` with
     the references ``head[i]``, ``joints[i]`` (each (3, n): value, rate, acceleration; n
     = 0 for a kind not in the list) and ``restart`` False, then the command check
     ``|u_j| <= command_bounds_j``, then
@@ -140,7 +140,7 @@ def supervised_block(count: int, control: tuple[Any, ...],
     ----------
     count : steps asked, at most ``rows.shape[0]``.
     control : the controller's arguments of
-        :func:`~eely_osf_controller.fused.supervised_sliding_step` but ``x``, ``restart``
+        :func:`~eely_osf_controller.fused.supervised_law_step` but ``x``, ``restart``
         and the references, in its order (32): what
         :meth:`~eely_osf_controller.controller.OSFController.supervised_arguments` gives,
         with ``dt`` [s], the control step.
@@ -168,20 +168,21 @@ def supervised_block(count: int, control: tuple[Any, ...],
 
 
 @kernel
-def sliding_block(count: int, control: tuple[Any, ...], x: np.ndarray, head: np.ndarray,
-                  joints: np.ndarray, sig: np.ndarray, plant_floats: np.ndarray,
-                  plant_ints: np.ndarray, h: float, stage_v: np.ndarray,
-                  stage_dv: np.ndarray, bounds: np.ndarray, command_bounds: np.ndarray,
-                  rows: np.ndarray) -> tuple[int, np.ndarray]:
+def unsupervised_block(count: int, control: tuple[Any, ...], x: np.ndarray, head: np.ndarray,
+                       joints: np.ndarray, sig: np.ndarray, plant_floats: np.ndarray,
+                       plant_ints: np.ndarray, h: float, stage_v: np.ndarray,
+                       stage_dv: np.ndarray, bounds: np.ndarray, command_bounds: np.ndarray,
+                       rows: np.ndarray) -> tuple[int, np.ndarray]:
     """:func:`supervised_block` for a task list without a set-based task.
 
-    Step i is the controller model's evaluation at ``x`` (``rates=False``, as
-    :meth:`OSFController.evaluate <eely_osf_controller.controller.OSFController.evaluate>`
-    for a sliding-mode law), then :func:`~eely_osf_controller.fused.sliding_mode_step`
+    Step i is the controller model's evaluation at ``x`` (with the rates and the bias
+    terms for the PID only, as :meth:`OSFController.evaluate
+    <eely_osf_controller.controller.OSFController.evaluate>`), then
+    :func:`~eely_osf_controller.fused.law_step`
     with every task on, the references ``head[i]``, ``joints[i]`` and ``sig[i]`` (an
     equality sigma task's, (3, 1); (3, 0) without one), then the command's check and the
     plant's step. ``control``: what
-    :meth:`~eely_osf_controller.controller.OSFController.sliding_arguments` gives, then
+    :meth:`~eely_osf_controller.controller.OSFController.unsupervised_arguments` gives, then
     ``dt`` [s]. A step is committed as in :func:`supervised_block` (a state that is not
     finite stops the block before anything is advanced); ``rows`` as there, with the sigma
     reference and the supervisor's fields (free, setpoint, sigma_rate) 0.
@@ -199,16 +200,16 @@ def sliding_block(count: int, control: tuple[Any, ...], x: np.ndarray, head: np.
             return i, x
         s0[:] = st0
         s1[:] = st1
-        m, _, _, _, b, sigma, j_sigma, j_sigma_dot, j_h, j_h_dot, t_h, r_h = evaluate_all(
-            km, x, v_c, v_c_dot, False)
+        m, c_zeta, d_zeta, g, b, sigma, j_sigma, j_sigma_dot, j_h, j_h_dot, t_h, r_h = \
+            evaluate_all(km, x, v_c, v_c_dot, law == 0)
         sv, sr, sa = (sig[i, 0, 0], sig[i, 1, 0], sig[i, 2, 0]) if sigma_task else (
             0.0, 0.0, 0.0)
-        u, tau, e, e_dot, residual, n_sat, inside, sigma_dot = sliding_mode_step(
+        u, tau, e, e_dot, residual, n_sat, inside, sigma_dot = law_step(
             kinds, offsets, x[z0:], x[POSE_SIZE:z0], x[z0 + TWIST_SIZE:], t_h, r_h, j_h,
             j_h_dot, sigma, j_sigma, j_sigma_dot, sigma_task, head[i, 0], head[i, 1],
             head[i, 2], joints[i, 0], joints[i, 1], joints[i, 2], sv, sr, sa, law, g0, g1, g2,
-            g3, g4, st0, st1, dt, m, pattern, rows_on, splits_on, k_dis_on, k_dis_all, b,
-            damping, threshold, lower, upper, no_map)
+            g3, g4, st0, st1, dt, m, c_zeta + d_zeta + g, pattern, rows_on, splits_on,
+            k_dis_on, k_dis_all, b, damping, threshold, lower, upper, no_map)
         ok = all_within(u, command_bounds)
         if ok:
             status, x_next, within = checked_plant_step(plant_floats, plant_ints, x, u, h,
@@ -323,8 +324,9 @@ class StepBlocks:
                  steps: int) -> None:
         if not self.applies(plant, controller, supervisor):
             raise RunError("blocks: need a constant current in the plant's and the "
-                           "controller's models, a sliding-mode law on the compiled path "
-                           "and a switched set-based task (without one, a perfect world)")
+                           "controller's models, the controller's compiled path (the "
+                           "fixed-damping DLS allocation) and a switched set-based task "
+                           "(without one, a perfect world)")
         self.loop = plant
         self.controller = controller
         self.supervisor = supervisor
@@ -356,14 +358,13 @@ class StepBlocks:
         controller's
         :meth:`~eely_osf_controller.controller.OSFController.supervised_arguments` with
         ``supervisor``; without one, a perfect world and
-        :meth:`~eely_osf_controller.controller.OSFController.sliding_arguments`.
+        :meth:`~eely_osf_controller.controller.OSFController.unsupervised_arguments`.
         """
         if not (plant.plant.model.constant_current and controller.model.constant_current):
             return False
         if supervisor is not None:
             return controller.fuses_with(supervisor)
         return (plant.plant.world is None and controller.fused
-                and controller.law_name in LAW_CODES
                 and not any(t.set_based for t in controller.tasks))
 
     def run(self, count: int, references: Mapping[str, np.ndarray], first: int,
@@ -387,12 +388,12 @@ class StepBlocks:
         c = self.cut
         if sup is None:                                            # no set-based task
             v, dv = model.stage_currents(0.0, plant.h)
-            done, x = sliding_block(count, (*ctrl.sliding_arguments(), dt), plant.x, head,
+            done, x = unsupervised_block(count, (*ctrl.unsupervised_arguments(), dt), plant.x, head,
                                     joints, sig, *model.packed, plant.h, v, dv,
                                     plant.bounds, self.command_bounds, self.rows)
             if done:
                 self._advanced(done, x)
-                ctrl.sliding_done(plant.stamp_ns - plant.h_ns)
+                ctrl.unsupervised_done(plant.stamp_ns - plant.h_ns)
             return done
         before, after = ctrl.supervised_arguments(sup)
         control = (*before, *after[:8], dt, *after[8:])
@@ -400,8 +401,8 @@ class StepBlocks:
             count, y, world = plant.block_arguments(count)
             if count == 0:
                 return 0
-            args = (count, control, y, *refs, plant.x, *world, self.command_bounds,
-                    self.rows)
+            args: tuple[Any, ...] = (count, control, y, *refs, plant.x, *world,
+                                     self.command_bounds, self.rows)
             done, x, y = supervised_world_block(*args)
             if done:
                 plant.blocked(done, x, y, self.rows[done - 1, c[7]:c[8]].copy())

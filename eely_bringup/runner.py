@@ -281,10 +281,11 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     The loop objects are those the nodes drive: the lockstep plant (step gating,
     divergence), the reference ticker, the supervisor loop and the controller's input
     pairing, in the graph's order. Two calls are fused, bit for bit the separate ones:
-    the ticker's generator runs :data:`REFERENCE_BATCH` steps per call, and with a
-    sliding-mode law and the switched supervisor the evaluation, the supervisor's step and
-    the control step are one call (:meth:`OSFController.supervised_step`; its time is
-    the controller's share, the supervisor's reads 0).
+    the ticker's generator runs :data:`REFERENCE_BATCH` steps per call, and on the
+    controller's compiled path with the switched supervisor the evaluation, the
+    supervisor's step and the control step are one call
+    (:meth:`OSFController.supervised_step`; its time is the controller's share, the
+    supervisor's reads 0).
 
     Where :meth:`StepBlocks.applies <eely_bringup.blocks.StepBlocks.applies>` (those runs,
     in any world), up to ``block_steps`` steps are made in one compiled call
@@ -317,7 +318,7 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     record = None if batch is None else StepMessages(msg, batch.messages, model.kernel.axes,
                                                      model.kernel.lengths)
     shares = dict.fromkeys(PARTS, 0.0)
-    # the switched supervisor and a sliding-mode law: evaluation, supervisor and control
+    # the switched supervisor and the compiled path: evaluation, supervisor and control
     # step in one call (bit for bit the three; the supervisor's time is then the controller's)
     fused = sup if sup is not None and ctrl.fuses_with(sup.supervisor) else None
     clock = time.perf_counter

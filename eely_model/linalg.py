@@ -123,3 +123,18 @@ def dot(a: np.ndarray, b: np.ndarray) -> float:
     costs 1-9 us inside the closed loop, its code cold after the kernels'.
     """
     return np.dot(a, b)
+
+
+@kernel
+def matvec(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``a @ v`` of a C-contiguous (m, n) ``a`` and an (n,) ``v``: the BLAS numpy's calls.
+
+    numba's ``np.dot`` calls ``dgemv`` as numpy's ``@`` does for m > 1; for one row numpy
+    calls ``ddot``, which is taken here too, so the bits are ``a @ v``'s for every shape
+    (tests compare them).
+    """
+    if a.shape[0] == 1:
+        out = np.empty(1)
+        out[0] = np.dot(a[0], v)
+        return out
+    return np.dot(a, v)

@@ -27,10 +27,8 @@ from eely_osf_controller.errors import ControllerError
 from eely_osf_controller.fused import (
     KIND_CODES,
     LAW_CODES,
-    sliding_mode_step,
-    stacked_terms_and_model,
-    supervised_sliding_step,
-    torque_and_allocation,
+    law_step,
+    supervised_law_step,
 )
 from eely_osf_controller.gains import Gains
 from eely_osf_controller.laws import LAW_CLASSES, LAWS, ControlLaw, LawInputs
@@ -92,7 +90,7 @@ class _SupervisedPlan(NamedTuple):
     ``law``: the law's code and gains ``g0 .. g4``; ``rest``: the pattern while the
     set-based task is off, ``k_dis`` and the allocation's arguments; ``off``: the active
     flags then; ``cuts``: the parts of the kernel's one array (:func:`_cuts`). The law's
-    state is not kept: :meth:`OSFController._sliding_states` reads it on every call.
+    state is not kept: :meth:`OSFController._law_states` reads it on every call.
     """
 
     packed: tuple[np.ndarray, np.ndarray]
@@ -106,7 +104,7 @@ class _SupervisedPlan(NamedTuple):
 
 
 def _cuts(n_u: int, n_z: int, n_e: int) -> tuple[slice, ...]:
-    """The slices of :func:`.fused.supervised_sliding_step`'s one array.
+    """The slices of :func:`.fused.supervised_law_step`'s one array.
 
     ``u``, ``tau``, ``e``, ``e_dot``, then the sigma reference's value, rate and
     acceleration (each (1,), as :class:`~eely_reference.filter.FilterOutput` holds them).
@@ -178,11 +176,11 @@ class OSFController:
         self._set_based_off = tuple(not t.set_based for t in self.tasks)
         """The active flags while the supervisor holds the set-based task off (mode 1)."""
         self._kinds = np.array([KIND_CODES[t.kind] for t in self.tasks], dtype=np.int64)
-        self.fused = (law in LAW_CODES or law == "pid") and self.allocator.method == "dls" \
+        self.fused = law in LAW_CODES and self.allocator.method == "dls" \
             and not self.allocator.adaptive
-        """Whether a switched step goes through compiled calls (:mod:`.fused`): every law
-        with the fixed-damping DLS allocation (STA, GSTA: one call; PID: two). Set it False
-        for the general path (the same results, bit for bit)."""
+        """Whether a switched step goes through one compiled call (:func:`.fused.law_step`):
+        every law with the fixed-damping DLS allocation. Set it False for the general path
+        (the same results, bit for bit)."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, law: str, gains: Gains,
@@ -356,10 +354,10 @@ class OSFController:
     def fuses_with(self, supervisor: SetBasedSupervisor) -> bool:
         """Whether :meth:`supervised_step` can drive this controller with ``supervisor``.
 
-        The sliding-mode laws on the compiled path (:attr:`fused`), the set-based task
-        switched (not blended) by a supervisor that switches.
+        Any law on the compiled path (:attr:`fused`), the set-based task switched (not
+        blended) by a supervisor that switches.
         """
-        return (self.fused and self.law_name in LAW_CODES and not self.smooth
+        return (self.fused and not self.smooth
                 and not supervisor.smooth and self._set_based is not None)
 
     def supervised_step(self, stamp_ns: int, x: np.ndarray,
@@ -372,7 +370,7 @@ class OSFController:
         <eely_osf_controller.loop.SupervisorLoop.step>` (``restart``: its first step, the
         filter started at this sigma) and :meth:`step` with the supervisor's mode and
         reference, in that order, as the in-process runner called them and the nodes do
-        (:func:`.fused.supervised_sliding_step`); ``supervisor`` is advanced as its own
+        (:func:`.fused.supervised_law_step`); ``supervisor`` is advanced as its own
         step advances it. Only where :meth:`fuses_with` holds.
 
         Parameters
@@ -381,8 +379,8 @@ class OSFController:
             supervisor). Other parameters as :meth:`step`'s.
         """
         if not self.fuses_with(supervisor):
-            raise ControllerError("supervised_step: needs a sliding-mode law on the compiled "
-                                  "path and a switched set-based task")
+            raise ControllerError("supervised_step: needs the compiled path (the fixed-damping "
+                                  "DLS allocation) and a switched set-based task")
         dt = self._dt(stamp_ns)
         model = self.model
         xs = np.ascontiguousarray(x, dtype=float)
@@ -393,13 +391,13 @@ class OSFController:
         if plan is None:
             plan = self._supervised_plan = self._make_supervised_plan()
         hv, hr, ha, jv, jr, ja = self._scheduled_references(references, supervised=True)
-        s0, s1 = self._sliding_states()          # read every call: reset() replaces them
+        s0, s1 = self._law_states()          # read every call: reset() replaces them
         filt = supervisor.filter
         floats, ints = plan.packed
         code, g0, g1, g2, g3, g4 = plan.law
         pattern, rows, splits, k_dis, k_all, damping, threshold, lower, upper, no_map = plan.rest
         (finite, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
-         sigma_rate) = supervised_sliding_step(
+         sigma_rate) = supervised_law_step(
             floats, ints, xs, v_c, v_c_dot, bool(restart), filt.state, filt.omega, filt.lam,
             filt.delta, supervisor.h, supervisor.sigma_min, supervisor.sigma_max, plan.kinds,
             plan.offsets, hv, hr, ha, jv, jr, ja, code, g0, g1, g2, g3, g4, s0, s1, dt, pattern,
@@ -424,7 +422,7 @@ class OSFController:
                              ) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
         """What :meth:`supervised_step` hands its kernel besides the step's own values.
 
-        ``(before, after)``: :func:`.fused.supervised_sliding_step`'s arguments from
+        ``(before, after)``: :func:`.fused.supervised_law_step`'s arguments from
         ``floats`` to ``offsets`` without ``x`` and ``restart``, and from ``law`` to
         ``no_map`` without ``dt``, the same objects :meth:`supervised_step` passes (the
         law's and the supervisor's states are advanced in place). For a caller that calls
@@ -433,24 +431,24 @@ class OSFController:
         holds and the controller model's current is constant.
         """
         if not self.fuses_with(supervisor) or not self.model.constant_current:
-            raise ControllerError("supervised_arguments: needs a sliding-mode law on the "
-                                  "compiled path, a switched set-based task and a constant "
-                                  "current in the controller's model")
+            raise ControllerError("supervised_arguments: needs the compiled path (the "
+                                  "fixed-damping DLS allocation), a switched set-based task "
+                                  "and a constant current in the controller's model")
         plan = self._supervised_plan
         if plan is None:
             plan = self._supervised_plan = self._make_supervised_plan()
         v_c, v_c_dot = self.model.current_arrays(0.0)
         filt = supervisor.filter
-        s0, s1 = self._sliding_states()
+        s0, s1 = self._law_states()
         return ((*plan.packed, v_c, v_c_dot, filt.state, filt.omega, filt.lam, filt.delta,
                  supervisor.h, supervisor.sigma_min, supervisor.sigma_max, plan.kinds,
                  plan.offsets),
                 (*plan.law[:6], s0, s1, *plan.rest))
 
-    def sliding_arguments(self) -> tuple[Any, ...]:
+    def unsupervised_arguments(self) -> tuple[Any, ...]:
         """What :meth:`step` hands its kernel without a set-based task, but the step's own.
 
-        The arguments of :func:`.fused.sliding_mode_step` and of the evaluation before it:
+        The arguments of :func:`.fused.law_step` and of the evaluation before it:
         ``(floats, ints, v_c, v_c_dot, kinds, offsets, sigma_task, law, g0 .. g4, st0, st1,
         pattern, rows, splits, k_dis, k_dis_all, damping, threshold, lower, upper,
         no_map)``: the controller model packed and its current, the tasks, whether an
@@ -458,17 +456,16 @@ class OSFController:
         states (advanced in place), every task on, the allocation; the same objects
         :meth:`step` passes. For a caller that calls that kernel (after the model's
         evaluation at ``x``, as :meth:`evaluate`) from its own: the in-process runner's
-        blocks of steps, which then report the last step's stamp with :meth:`sliding_done`.
-        Only for a sliding-mode law on the compiled path, no set-based task and a constant
-        current in the controller's model.
+        blocks of steps, which then report the last step's stamp with :meth:`unsupervised_done`.
+        Only on the compiled path (:attr:`fused`), without a set-based task and with a
+        constant current in the controller's model.
         """
-        if (not self.fused or self.law_name not in LAW_CODES or self._set_based is not None
-                or not self.model.constant_current):
-            raise ControllerError("sliding_arguments: needs a sliding-mode law on the "
-                                  "compiled path, no set-based task and a constant current "
-                                  "in the controller's model")
+        if not self.fused or self._set_based is not None or not self.model.constant_current:
+            raise ControllerError("unsupervised_arguments: needs the compiled path (the "
+                                  "fixed-damping DLS allocation), no set-based task and a "
+                                  "constant current in the controller's model")
         pattern, rows, splits, k_dis = self._switched_pattern(self._all_on)
-        gains, s0, s1 = self._sliding_arguments()
+        gains, s0, s1 = self._law_arguments()
         alloc = self.allocator
         n_z = self.model.n_zeta
         return (*self.model.packed, *self.model.current_arrays(0.0), self._kinds,
@@ -476,8 +473,8 @@ class OSFController:
                 *gains, s0, s1, pattern, rows, splits, k_dis, self.k_dis, alloc.damping,
                 alloc.threshold, alloc.lower, alloc.upper, alloc.no_map(n_z))
 
-    def sliding_done(self, stamp_ns: int) -> None:
-        """After the kernel of :meth:`sliding_arguments` ran up to the step ``stamp_ns``.
+    def unsupervised_done(self, stamp_ns: int) -> None:
+        """After the kernel of :meth:`unsupervised_arguments` ran up to the step ``stamp_ns``.
 
         The controller is left as :meth:`step` of that step leaves it.
         """
@@ -502,7 +499,7 @@ class OSFController:
         """
         off = self._set_based_off
         pattern_off, rows, splits, k_dis = self._switched_pattern(off)
-        (g0, g1, g2, g3, g4), _, _ = self._sliding_arguments()
+        (g0, g1, g2, g3, g4), _, _ = self._law_arguments()
         alloc = self.allocator
         return _SupervisedPlan(
             packed=self.model.packed, kinds=self._kinds, offsets=self.offsets,
@@ -547,37 +544,36 @@ class OSFController:
             self._switched[flags] = got
         return got
 
-    def _sliding_arguments(self) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
-        """The sliding-mode law's gains ``g0 .. g4`` and states ``st0``, ``st1``.
+    def _law_arguments(self) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
+        """The law's gains ``g0 .. g4`` and states ``st0``, ``st1``.
 
-        As the compiled steps take them: STA alpha_m, eps1, omega1, lambda1, gamma1 and
-        alpha, v; GSTA k1, k2, beta and z.
+        As the compiled steps take them: PID k_p, k_d, k_i and the integral; STA alpha_m,
+        eps1, omega1, lambda1, gamma1 and alpha, v; GSTA k1, k2, beta and z.
         """
         g = self.law.gains
-        if self.law_name == "sta":
+        if self.law_name == "pid":
+            gains = (g["kp"], g["kd"], g["ki"], _EMPTY, _EMPTY)
+        elif self.law_name == "sta":
             gains = (g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"])
         else:
             gains = (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY)
-        return (gains, *self._sliding_states())
+        return (gains, *self._law_states())
 
-    def _sliding_states(self) -> tuple[np.ndarray, np.ndarray]:
-        """The sliding-mode law's states ``st0``, ``st1``: STA alpha, v; GSTA z (and empty).
+    def _law_states(self) -> tuple[np.ndarray, np.ndarray]:
+        """The law's states ``st0``, ``st1``: PID integral; STA alpha, v; GSTA z (or empty).
 
         Read from the law on every call: :meth:`reset` gives it new arrays.
         """
         st = self.law.state
         if self.law_name == "sta":
             return st["alpha"], st["v"]
-        return st["z"], _EMPTY
+        return st["integral" if self.law_name == "pid" else "z"], _EMPTY
 
     def _fused_step(self, stamp_ns: int, x: np.ndarray, references: Mapping[str, FilterOutput],
                     flags: tuple[bool, ...], ev: ModelEvaluation, dt: float) -> ControlOutput:
-        """:meth:`step`'s switched path in compiled calls (:mod:`.fused`).
+        """:meth:`step`'s switched path in one compiled call (:func:`.fused.law_step`).
 
-        STA and GSTA: one call (:func:`.fused.sliding_mode_step`). PID: the task terms,
-        ``M^-1`` and the task inertias in one call, the law's model terms and force in
-        numpy as on the general path, the torque (with only the projectors it uses) and the
-        allocation in another call.
+        The PID's model terms are the evaluation's ``C zeta + D zeta + g``.
         """
         lay = self._layout
         zeta = x[lay.zeta]
@@ -592,22 +588,12 @@ class OSFController:
         alloc = self.allocator
         allocation = (self.k_dis, ev.B, alloc.damping, alloc.threshold, alloc.lower,
                       alloc.upper, alloc.no_map(ev.B.shape[0]))
-        if self.law_name == "pid":
-            sigma_dot = float(ev.J_sigma @ zeta)
-            jsd = float(ev.J_sigma_dot @ zeta) if sig is not None else 0.0
-            e, e_dot, jac, h, minv, lam = stacked_terms_and_model(
-                *model, sigma_dot, jsd, *refs, ev.M)
-            jmn = jac @ (minv @ (ev.c + ev.d + ev.g))                  # as on the general
-            all_rows = self._pattern(self._all_on)[0]                  # path: numpy's BLAS
-            force = self.law.force(LawInputs(all_rows, e, e_dot, h, lam, jmn, dt))
-            u, tau, residual, n_sat, inside = torque_and_allocation(
-                jac, self.offsets, force, zeta, ev.M, pattern, rows, splits, k_dis, *allocation)
-        else:
-            gains, s0, s1 = self._sliding_arguments()
-            u, tau, e, e_dot, residual, n_sat, inside, sigma_dot = sliding_mode_step(
-                *model, ev.J_sigma_dot, sig is not None, *refs, LAW_CODES[self.law_name],
-                gains[0], gains[1], gains[2], gains[3], gains[4], s0, s1, dt, ev.M, pattern,
-                rows, splits, k_dis, *allocation)
+        bias = ev.c + ev.d + ev.g if self.law.uses_model else _EMPTY
+        gains, s0, s1 = self._law_arguments()
+        u, tau, e, e_dot, residual, n_sat, inside, sigma_dot = law_step(
+            *model, ev.J_sigma_dot, sig is not None, *refs, LAW_CODES[self.law_name],
+            gains[0], gains[1], gains[2], gains[3], gains[4], s0, s1, dt, ev.M, bias, pattern,
+            rows, splits, k_dis, *allocation)
         self._last_ns = stamp_ns
         result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
                                   1.0)

@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from eely_model.jit import kernel
+from eely_model.linalg import matvec
 
 LAWS = ("pid", "sta", "gsta")
 
@@ -66,6 +67,26 @@ def gsta_force(s: np.ndarray, z: np.ndarray, k1: np.ndarray, k2: np.ndarray,
     """Generalized super-twisting [4.11]: ``f = -k1 phi1(s) + z``, ``z_dot = -k2 phi2(s)``."""
     phi1, phi2 = gsta_phi(s, beta)
     return -k1 * phi1 + z, z - dt * k2 * phi2
+
+
+@kernel
+def pid_force(e: np.ndarray, e_dot: np.ndarray, h: np.ndarray, lam: np.ndarray,
+              jmn: np.ndarray, integral: np.ndarray, kp: np.ndarray, kd: np.ndarray,
+              ki: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """PID with model compensation [8.1]: ``(f, integral_next)``, each (m,).
+
+    ``f = M_x (a - h + jmn)``, ``a = -(K_p e + K_d e_dot + K_i int e dt)``, the integral
+    advanced by ``dt e`` (explicit Euler): :meth:`PidLaw.force`'s operations in its order,
+    its products numpy's BLAS (:func:`~eely_model.linalg.matvec`), so its bits.
+    """
+    m = e.shape[0]
+    w = np.empty(m)
+    integral_next = np.empty(m)
+    for i in range(m):
+        a = -(kp[i] * e[i] + kd[i] * e_dot[i] + ki[i] * integral[i])
+        w[i] = a - h[i] + jmn[i]
+        integral_next[i] = integral[i] + dt * e[i]
+    return matvec(lam, w), integral_next                                     # [8.1]
 
 
 class LawInputs(NamedTuple):

@@ -92,7 +92,7 @@ def switch_decision(value: float, rate: float, lower: float, upper: float
     ``free`` while :func:`in_extended_tangent_cone` holds; ``edge`` the bound the
     set-point goes to when not (``lower`` at or below it, else ``upper``). One function
     for the supervisor's step and the in-process runner's fused step
-    (:func:`eely_osf_controller.fused.supervised_sliding_step`).
+    (:func:`eely_osf_controller.fused.supervised_law_step`).
     """
     free = in_extended_tangent_cone(value, rate, lower, upper)
     return free, (lower if value <= lower else upper)

@@ -23,6 +23,8 @@ from eely_sim_node import lockstep
 
 SWITCHING = {"tasks.0.set_based.sigma_min": 0.27}
 """III with a bound it meets at t = 12.5 s: the set-based task enters and leaves."""
+SWITCHING_PID = {"tasks.0.set_based.sigma_min": 0.3}
+"""The same for the PID, which keeps sigma higher: both modes within 14 s."""
 
 
 def _run(law, block_steps, duration, record_every=1, scenario="III", **over):
@@ -80,14 +82,15 @@ def _same(a, b):
 
 
 @pytest.mark.parametrize(("law", "block_steps", "record_every"), [
-    ("gsta", 256, 1), ("sta", 256, 1), ("gsta", 37, 3)])
+    ("gsta", 256, 1), ("sta", 256, 1), ("gsta", 37, 3), ("pid", 256, 1), ("pid", 37, 3)])
 def test_blocks_are_the_per_step_loop_byte_for_byte(law, block_steps, record_every):
     """III through both modes of the switched task (14 s): the same bytes on every topic
     in the same order, the same states left in the plant, the law, the supervisor and the
     ticker. Blocks of 37 steps end inside the reference batches and the recording's
     rhythm."""
-    per_step = _run(law, 1, 14.0, record_every, **SWITCHING)
-    blocked = _run(law, block_steps, 14.0, record_every, **SWITCHING)
+    switching = SWITCHING_PID if law == "pid" else SWITCHING
+    per_step = _run(law, 1, 14.0, record_every, **switching)
+    blocked = _run(law, block_steps, 14.0, record_every, **switching)
     _same(blocked, per_step)
     assert blocked[1].shares["blocks"] > 0.0 and per_step[1].shares["blocks"] == 0.0
     # the blocks took every step but the first: the per-step parts ran once
@@ -106,25 +109,32 @@ EVERY_EFFECT = {
 
 
 @pytest.mark.parametrize(("law", "record_every", "over"), [
-    ("gsta", 1, EVERY_EFFECT), ("sta", 3, EVERY_EFFECT), ("gsta", 1, {}),
+    ("gsta", 1, EVERY_EFFECT), ("sta", 3, EVERY_EFFECT), ("pid", 1, EVERY_EFFECT),
+    ("gsta", 1, {}),
     ("gsta", 1, {"world": {"seed": 2, "current": {"speed": 0.3},
                            "actuators": {"saturation": True, "lag": True}}})])
 def test_blocks_in_a_world_are_the_per_step_loop_byte_for_byte(law, record_every, over):
     """IV for 9 s, past the first block of the water and the sensors (4096 steps) and the
     faults: the same bytes on every topic (the ground truth and the delivery too), the
     same states left in the plant, its actuators and sensors, the law and the supervisor;
-    a world without sensors (the last) as well."""
+    a world without sensors (the last) as well. The PID diverges in this world (at
+    1.372 s, after the thruster's failure): the block stops before that step and the
+    per-step path ends the run with the same reason, as it does without blocks."""
     per_step = _run(law, 1, 9.0, record_every, "IV", **over)
     blocked = _run(law, 256, 9.0, record_every, "IV", **over)
     _same(blocked, per_step)
     assert blocked[1].shares["blocks"] > 0.0
-    # the per-step path took the first step, the faults' and the blocks' edges only
-    assert blocked[1].shares["controller"] < 0.05 * blocked[1].shares["blocks"]
+    if law == "pid":
+        assert blocked[1].status == "diverged" and 1.0 < blocked[1].t_end < 9.0
+        assert blocked[1].reason.startswith("joint rate beyond 50 rad/s at t = ")
+    else:          # the per-step path took the first step, the faults' and blocks' edges
+        assert blocked[1].status == "completed"
+        assert blocked[1].shares["controller"] < 0.05 * blocked[1].shares["blocks"]
 
 
 @pytest.mark.parametrize(("scenario", "law", "block_steps", "record_every"), [
     ("I.I", "sta", 256, 1), ("I.I", "gsta", 37, 3), ("I.II", "gsta", 256, 1),
-    ("II", "sta", 256, 1)])
+    ("II", "sta", 256, 1), ("I.I", "pid", 256, 1), ("II", "pid", 37, 3)])
 def test_blocks_without_a_set_based_task_are_the_per_step_loop_byte_for_byte(
         scenario, law, block_steps, record_every):
     """The study's runs without a supervisor (I.I: an equality sigma task over the head,
@@ -174,20 +184,23 @@ def test_a_divergence_stops_the_block_and_the_step_path_ends_the_run(monkeypatch
     assert 1 < blocked[1].steps < load_scenario("III", {"duration": 20.0}).steps
 
 
-def test_blocks_apply_to_the_switched_sliding_mode_runs():
+def test_blocks_apply_to_the_switched_runs_on_the_compiled_path():
     check_kernel_cache()
     gains = load_gains()
     for scenario, law, over, applies in (
-            ("III", "gsta", {}, True), ("III", "sta", {}, True), ("III", "pid", {}, False),
-            ("IV", "gsta", {}, True), ("IV", "pid", {}, False), ("II", "gsta", {}, True),
-            ("I.I", "sta", {}, True), ("I.I", "pid", {}, False),
+            ("III", "gsta", {}, True), ("III", "sta", {}, True), ("III", "pid", {}, True),
+            ("IV", "gsta", {}, True), ("IV", "pid", {}, True), ("II", "gsta", {}, True),
+            ("I.I", "sta", {}, True), ("I.I", "pid", {}, True),
+            ("III", "pid", {"allocation.damping": "adaptive"}, False),
+            ("III", "gsta", {"tasks.0.set_based.activation": "smooth"}, False),
             ("II", "gsta", {"allocation.damping": "adaptive"}, False),
             ("II", "gsta", {"world": {"seed": 1}}, False)):    # no supervisor: no world
         objs = build_run(load_scenario(scenario, {"duration": 0.1, **over}), law, gains)
         sup = None if objs.supervisor is None else objs.supervisor.supervisor
         got = StepBlocks.applies(lockstep.LockstepPlant(objs.plant, 2), objs.controller, sup)
         assert got == applies, (scenario, law, over)
-    objs = build_run(load_scenario("III", {"duration": 0.1}), "pid", gains)
+    objs = build_run(load_scenario("III", {"duration": 0.1, "allocation.damping": "adaptive"}),
+                     "pid", gains)
     with pytest.raises(RunError, match="blocks: need a constant current"):
         StepBlocks(lockstep.LockstepPlant(objs.plant, 2), objs.controller,
                    objs.supervisor.supervisor, np.ones(18), 4)

@@ -39,12 +39,12 @@ def _warmed(part):
                "index": evaluation.index_and_gradient_packed,
                "plant": integrators.checked_plant_step,
                "world": world.world_step,
-               "sliding_mode": fused.sliding_mode_step,
-               "supervised": fused.supervised_sliding_step,
+               "sliding_mode": fused.law_step,
+               "supervised": fused.supervised_law_step,
                "reference": reference_filter.filter_run,
                "blocks": blocks.supervised_block,
                "world_blocks": blocks.supervised_world_block,
-               "sliding_blocks": blocks.sliding_block}
+               "unsupervised_blocks": blocks.unsupervised_block}
     return {name for name, k in kernels.items() if k.signatures}
 
 
@@ -63,7 +63,7 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             got[part] = pool.submit(_warmed, part).result()
     assert got["controller"] == {"evaluation", "sliding_mode", "supervised", "blocks",
-                                 "world_blocks", "sliding_blocks", "plant", "world"}
+                                 "world_blocks", "unsupervised_blocks", "plant", "world"}
     assert got["loop"] == {"index", "plant", "reference", "world"}
     with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
         warm_kernels("all")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from eely_model.jit import check_kernel_cache
-from eely_model.linalg import all_finite, all_within, dot
+from eely_model.linalg import all_finite, all_within, dot, matvec
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -25,6 +25,21 @@ def test_dot_gives_numpys_bits(n):
         assert got == want or (np.isnan(got) and np.isnan(want))
         assert float(np.dot(a, b)) == want
     assert dot(np.zeros(n), -np.ones(n)) == float(np.zeros(n) @ -np.ones(n))
+
+
+@pytest.mark.parametrize("m", [1, 2, 6, 9, 15, 23])
+def test_matvec_gives_numpys_bits(m):
+    """The PID's model terms J (M^-1 (C zeta + D zeta + g)) and M_x (a - h + ...) [8.1]
+    moved from numpy into the compiled step: numpy's gemv (its ddot for one row), so the
+    same bits, at the controller's sizes (one task up to every task, n_z = 14) and beyond."""
+    rng = np.random.default_rng(m)
+    for n in (1, 8, 14, 15, 40):
+        for _ in range(300):
+            a = rng.standard_normal((m, n)) * rng.uniform(1e-3, 1e3)
+            v = rng.standard_normal(n)
+            got = matvec(a, v)
+            assert got.shape == (m,)
+            assert np.array_equal(got, a @ v)
 
 
 def test_dot_refuses_arrays_of_different_lengths():

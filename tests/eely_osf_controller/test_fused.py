@@ -60,7 +60,7 @@ def _same(a, b):
     ("III", "sta", 14.0, SWITCHING),
     ("II", "gsta", 3.0, {}),                 # joints > head
     ("IV", "sta", 3.0, {}),                  # a world: noisy, delayed sensors
-    ("III", "pid", 14.0, SWITCHING_PID),     # PID: its model terms in numpy between calls
+    ("III", "pid", 14.0, SWITCHING_PID),     # PID: its model terms, numpy's on the general path
     ("II", "pid", 3.0, {}),
 ])
 def test_the_fused_step_is_the_general_one_bit_for_bit(scenario, law, duration, over):
@@ -86,10 +86,11 @@ def test_the_general_path_serves_what_the_fused_step_does_not(law, over):
 def _supervised_run(law, fuse, duration=14.0, **over):
     """III run in-process with the supervised step (``fuse``) or the three calls."""
     check_kernel_cache()
-    objs = build_run(load_scenario("III", {"duration": duration, **SWITCHING, **over}), law,
+    switching = SWITCHING_PID if law == "pid" else SWITCHING
+    objs = build_run(load_scenario("III", {"duration": duration, **switching, **over}), law,
                      load_gains())
     ctrl, loop = objs.controller, objs.supervisor
-    assert ctrl.fuses_with(loop.supervisor) == (law != "pid" and not over)
+    assert ctrl.fuses_with(loop.supervisor) == (not over)
     if not fuse:
         ctrl.fuses_with = lambda supervisor: False            # the runner's other path
     outs, decisions = [], []
@@ -115,7 +116,7 @@ def _supervised_run(law, fuse, duration=14.0, **over):
     return outs, decisions, objs
 
 
-@pytest.mark.parametrize("law", ["gsta", "sta"])
+@pytest.mark.parametrize("law", ["gsta", "sta", "pid"])
 def test_the_supervised_step_is_the_three_calls_bit_for_bit(law):
     """The in-process runner's one call (evaluation, supervisor, control step) against the
     evaluation, the supervisor loop and the control step called in turn, as the nodes do:
@@ -139,14 +140,15 @@ def test_the_supervised_step_is_the_three_calls_bit_for_bit(law):
         assert value.tobytes() == b.controller.law.state[name].tobytes()
 
 
-def test_the_supervised_step_serves_only_a_switched_sliding_mode_run():
-    """PID (numpy between its calls) and the smooth activation keep the three calls; asked
-    anyway, the supervised step says why it cannot."""
-    for law, over in (("pid", {}), ("gsta", {"tasks.0.set_based.activation": "smooth"})):
+def test_the_supervised_step_serves_only_a_switched_run_on_the_compiled_path():
+    """The adaptive allocation (the general path) and the smooth activation keep the three
+    calls; asked anyway, the supervised step says why it cannot."""
+    for law, over in (("pid", {"allocation.damping": "adaptive"}),
+                      ("gsta", {"tasks.0.set_based.activation": "smooth"})):
         objs = build_run(load_scenario("III", {"duration": 0.1, **over}), law, load_gains())
         sup = objs.supervisor.supervisor
         assert not objs.controller.fuses_with(sup)
-        with pytest.raises(ControllerError, match="supervised_step: needs a sliding-mode law"):
+        with pytest.raises(ControllerError, match="supervised_step: needs the compiled path"):
             objs.controller.supervised_step(0, objs.plant.x, {}, sup, True)
     objs = build_run(load_scenario("III", {"duration": 0.1}), "gsta", load_gains())
     smooth = SetBasedSupervisor(0.1, 0.3, 0.002, activation="smooth")
