@@ -63,8 +63,9 @@ from eely_sim_node.lockstep import LockstepPlant
 from eely_sim_node.plant import world_description
 
 PARTS = ("plant", "reference", "supervisor", "controller", "recording", "blocks")
-"""A run's time shares (:attr:`RunResult.shares`); ``blocks``: the controller and the plant
-together in compiled blocks of steps (:mod:`eely_bringup.blocks`)."""
+"""A run's time shares (:attr:`RunResult.shares`); ``plant``: its steps and readings (the
+sensors' blocks of draws included), and the command's check; ``blocks``: the controller and
+the plant together in compiled blocks of steps (:mod:`eely_bringup.blocks`)."""
 
 BLOCK_STEPS = 256
 """Steps of the in-process runner's compiled blocks (:func:`simulate`)."""
@@ -371,7 +372,8 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
             # one step on the per-step path (every step without blocks; with them the
             # first and any a block stopped at)
             t0 = clock()
-            s = loop.sample()
+            s = loop.sample()            # the plant's reading (a block of the sensors' draws)
+            t0s = clock()
             st = s.stamp_ns
             if fused is not None:
                 now = None
@@ -439,11 +441,11 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
                 batch.bag.write(T.APPLIED_ACTUATORS, st,
                                 msg.actuators(st, plant.delivered, T.APPLIED_ACTUATORS))
             t5 = clock()
-            t_ref += t1 - t0
+            t_ref += t1 - t0s
             t_sup += t2 - t1b
             t_ctrl += t3 - t2 + t1b - t1
             t_rec += t4 - t3
-            t_plant += t5 - t4
+            t_plant += t5 - t4 + t0s - t0
             result.steps = k + 1
             ticked_ns = plant.stamp_ns
             if loop.reason:
