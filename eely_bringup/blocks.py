@@ -388,9 +388,9 @@ class StepBlocks:
         c = self.cut
         if sup is None:                                            # no set-based task
             v, dv = model.stage_currents(0.0, plant.h)
-            done, x = unsupervised_block(count, (*ctrl.unsupervised_arguments(), dt), plant.x, head,
-                                    joints, sig, *model.packed, plant.h, v, dv,
-                                    plant.bounds, self.command_bounds, self.rows)
+            done, x = unsupervised_block(count, (*ctrl.unsupervised_arguments(), dt), plant.x,
+                                         head, joints, sig, *model.packed, plant.h, v, dv,
+                                         plant.bounds, self.command_bounds, self.rows)
             if done:
                 self._advanced(done, x)
                 ctrl.unsupervised_done(plant.stamp_ns - plant.h_ns)

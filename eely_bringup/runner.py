@@ -525,16 +525,17 @@ def warm_kernels(part: str) -> float:
     numba compiles a kernel at its first call and caches it on disk
     (:mod:`eely_model.jit`). A fresh install compiles every kernel of a run: about 2 min of
     a core, nearly all of it four kernels (the controller's model evaluation, about 20 %;
-    the sliding-mode laws' fused step, 40 %; the supervisor's actuation index and gradient,
-    25 %; the plant's step, 10 %). Processes that start at once (a test fixture's two
-    workers) would each compile all of them. Called with ``"controller"`` in one process
-    and ``"loop"`` in the other, they share the work:
+    the laws' fused step, 40 %; the supervisor's actuation index and gradient, 25 %; the
+    plant's step, 10 %). Processes that start at once (a test fixture's two workers) would
+    each compile all of them. Called with ``"controller"`` in one process and ``"loop"`` in
+    the other, they share the work:
 
-    - ``"controller"``: the controller's model evaluation, then the sliding-mode step
-      (STA and GSTA share it), then the in-process runner's supervised step that calls
-      both (about 40 s more of a core) and its blocks of steps (:mod:`.blocks`, in the
-      perfect world and in scenario IV's, about 25 s more each), in scenario III, then the
-      blocks of a list without a set-based task (scenario I.I);
+    - ``"controller"``: the controller's model evaluation, then the law step (one kernel
+      for every law: the PID's runs load what this GSTA run compiled), then the
+      in-process runner's supervised step that calls both (about 40 s more of a core) and
+      its blocks of steps (:mod:`.blocks`, in the perfect world and in scenario IV's,
+      about 25 s more each), in scenario III, then the blocks of a list without a
+      set-based task (scenario I.I);
     - ``"loop"``: the plant's step and the head pose (perfect world and scenario IV's),
       the actuation index, the reference filter and the supervisor's step, none of which
       needs the controller's kernels.

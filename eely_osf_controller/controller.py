@@ -391,7 +391,7 @@ class OSFController:
         if plan is None:
             plan = self._supervised_plan = self._make_supervised_plan()
         hv, hr, ha, jv, jr, ja = self._scheduled_references(references, supervised=True)
-        s0, s1 = self._law_states()          # read every call: reset() replaces them
+        s0, s1 = self._law_states()              # read every call: reset() replaces them
         filt = supervisor.filter
         floats, ints = plan.packed
         code, g0, g1, g2, g3, g4 = plan.law
