@@ -122,21 +122,21 @@ def torque_and_allocation(jac: np.ndarray, offsets: np.ndarray, f: np.ndarray,
 
 @kernel
 def law_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
-                      q: np.ndarray, qd: np.ndarray, t_h: np.ndarray, r_h: np.ndarray,
-                      j_h: np.ndarray, j_h_dot: np.ndarray, sigma: float,
-                      j_sigma: np.ndarray, j_sigma_dot: np.ndarray, sigma_task: bool,
-                      head_v: np.ndarray, head_r: np.ndarray, head_a: np.ndarray,
-                      joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray,
-                      sig_v: float, sig_r: float, sig_a: float,
-                      law: int, g0: np.ndarray, g1: np.ndarray, g2: np.ndarray,
-                      g3: np.ndarray, g4: np.ndarray, st0: np.ndarray, st1: np.ndarray,
-                      dt: float, mass: np.ndarray, bias: np.ndarray, pattern: int,
-                      rows_on: np.ndarray, splits_on: np.ndarray, k_dis_on: np.ndarray,
-                      k_dis_all: np.ndarray,
-                      b: np.ndarray, damping: float, threshold: float, lower: np.ndarray,
-                      upper: np.ndarray, no_map: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int,
-                                 bool, float]:
+             q: np.ndarray, qd: np.ndarray, t_h: np.ndarray, r_h: np.ndarray,
+             j_h: np.ndarray, j_h_dot: np.ndarray, sigma: float,
+             j_sigma: np.ndarray, j_sigma_dot: np.ndarray, sigma_task: bool,
+             head_v: np.ndarray, head_r: np.ndarray, head_a: np.ndarray,
+             joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray,
+             sig_v: float, sig_r: float, sig_a: float,
+             law: int, g0: np.ndarray, g1: np.ndarray, g2: np.ndarray,
+             g3: np.ndarray, g4: np.ndarray, st0: np.ndarray, st1: np.ndarray,
+             dt: float, mass: np.ndarray, bias: np.ndarray, pattern: int,
+             rows_on: np.ndarray, splits_on: np.ndarray, k_dis_on: np.ndarray,
+             k_dis_all: np.ndarray,
+             b: np.ndarray, damping: float, threshold: float, lower: np.ndarray,
+             upper: np.ndarray, no_map: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int,
+                        bool, float]:
     """``(u, tau, e, e_dot, residual, saturated, inside, sigma_dot)`` of one control step.
 
     Parameters
@@ -185,20 +185,20 @@ def law_step(kinds: np.ndarray, offsets: np.ndarray, zeta: np.ndarray,
 
 @kernel
 def supervised_law_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray,
-                            v_c: np.ndarray, v_c_dot: np.ndarray, restart: bool,
-                            sup_state: np.ndarray, sup_omega: np.ndarray, sup_lam: float,
-                            sup_delta: float, sup_h: float, sigma_min: float,
-                            sigma_max: float, kinds: np.ndarray, offsets: np.ndarray,
-                            head_v: np.ndarray, head_r: np.ndarray, head_a: np.ndarray,
-                            joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray,
-                            law: int, g0: np.ndarray, g1: np.ndarray, g2: np.ndarray,
-                            g3: np.ndarray, g4: np.ndarray, st0: np.ndarray, st1: np.ndarray,
-                            dt: float, pattern_off: int, rows_off: np.ndarray,
-                            splits_off: np.ndarray, k_dis_off: np.ndarray,
-                            k_dis_all: np.ndarray, damping: float, threshold: float,
-                            lower: np.ndarray, upper: np.ndarray, no_map: np.ndarray
-                            ) -> tuple[bool, np.ndarray, float, int, bool, float, float,
-                                       bool, float, float]:
+                        v_c: np.ndarray, v_c_dot: np.ndarray, restart: bool,
+                        sup_state: np.ndarray, sup_omega: np.ndarray, sup_lam: float,
+                        sup_delta: float, sup_h: float, sigma_min: float,
+                        sigma_max: float, kinds: np.ndarray, offsets: np.ndarray,
+                        head_v: np.ndarray, head_r: np.ndarray, head_a: np.ndarray,
+                        joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray,
+                        law: int, g0: np.ndarray, g1: np.ndarray, g2: np.ndarray,
+                        g3: np.ndarray, g4: np.ndarray, st0: np.ndarray, st1: np.ndarray,
+                        dt: float, pattern_off: int, rows_off: np.ndarray,
+                        splits_off: np.ndarray, k_dis_off: np.ndarray,
+                        k_dis_all: np.ndarray, damping: float, threshold: float,
+                        lower: np.ndarray, upper: np.ndarray, no_map: np.ndarray
+                        ) -> tuple[bool, np.ndarray, float, int, bool, float, float,
+                                   bool, float, float]:
     """One step of the controller side with a switched set-based task, in one call.
 
     ``(finite, [u; tau; e; e_dot; reference], residual, saturated, inside, sigma_dot,
