@@ -274,10 +274,8 @@ def supervised_world_block(count: int, control: tuple[Any, ...],
     depth = history.shape[0]
     saved = _saved(control)                  # the states before a step, to put back
     sf = thrust.copy()
-    sh = history.copy()
+    sh = history[0].copy()                   # the one history row a step writes (sense)
     for i in range(count):
-        sf[:] = thrust
-        sh[:, :] = history
         ok, u, res = _control(control, y, head, joints, i, command_bounds, saved)
         if not ok:                           # the per-step path takes this step
             return i, x, y
@@ -289,13 +287,15 @@ def supervised_world_block(count: int, control: tuple[Any, ...],
             c = i0
         row = row0 + i if sensed else 0
         slot = (slot0 + i) % depth if sensed else 0
+        sf[:] = thrust
+        sh[:] = history[slot]
         status, stepped, within = world_step(
             plant_floats, plant_ints, x, u, h, stage_v, stage_dv, c, f, table, setting, thrust,
             stuck, q_held, q0, qd0, errors, rotations, row, slot, history, taken, sensing,
             bounds)
         if status != 0 or not within:
             thrust[:] = sf
-            history[:, :] = sh
+            history[slot] = sh
             _put_back(control, saved)
             return i, x, y
         line = rows[i]

@@ -64,7 +64,7 @@ from eely_sim_node.plant import world_description
 
 PARTS = ("plant", "reference", "supervisor", "controller", "recording", "blocks")
 """A run's time shares (:attr:`RunResult.shares`); ``plant``: its steps and readings (the
-sensors' blocks of draws included), and the command's check; ``blocks``: the controller and
+sensors' chunks of draws included), and the command's check; ``blocks``: the controller and
 the plant together in compiled blocks of steps (:mod:`eely_bringup.blocks`)."""
 
 BLOCK_STEPS = 256
@@ -372,7 +372,7 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
             # one step on the per-step path (every step without blocks; with them the
             # first and any a block stopped at)
             t0 = clock()
-            s = loop.sample()            # the plant's reading (a block of the sensors' draws)
+            s = loop.sample()            # the plant's reading (a chunk of the sensors' draws)
             t0s = clock()
             st = s.stamp_ns
             if fused is not None:

@@ -28,6 +28,7 @@ from eely_model.scenario import NS_PER_S, Scenario, initial_state, seconds, step
 from eely_model.world import World
 from eely_sim_node.world import (
     BLOCK,
+    SENSOR_CHUNK,
     Actuators,
     SenseArgs,
     Sensors,
@@ -283,7 +284,7 @@ class Plant:
                 errors, rotations, row, slot, history, rows, sensing = self._unsensed
             else:
                 y = self._reading
-                steps = min(steps, BLOCK - (k + 1) % BLOCK)    # this block of the sensors
+                steps = min(steps, SENSOR_CHUNK - (k + 1) % SENSOR_CHUNK)  # this chunk of them
                 errors, rotations, row, slot, history, rows, sensing = \
                     sensors.step_args(k + 1)
         floats, ints = self.model.packed

@@ -43,6 +43,10 @@ STAGE_FRACTIONS = np.array(STAGE_TIMES)
 """Stage instants of the plant's integrator as fractions of the step."""
 BLOCK = 4096
 """Steps per block of random numbers: block b of stream s is drawn from (seed, s, b) alone."""
+SENSOR_CHUNK = 1024
+"""Steps of the sensors' errors made at a time: a block's normals are drawn a quarter at a
+time, as the steps come (the same numbers: the generator fills its output in order), so a
+run draws at most a chunk it does not use, and no step waits for a whole block's."""
 SenseArgs = tuple[np.ndarray, np.ndarray, int, int, np.ndarray, np.ndarray, np.ndarray]
 """What :func:`world_step` reads the sensors with: :meth:`Sensors.step_args`."""
 STREAM_PARAMETERS = 0
@@ -573,34 +577,41 @@ class Sensors:
 
     def reset(self) -> None:
         """Back to step 0: the bias restarts from its first draw, the history is empty."""
-        self._block = -1
+        self._chunk = -1
+        self._gen: np.random.Generator | None = None     # the generator of the chunk's block
         n_x = self.lay.n_x
-        # a block's buffers, filled in place by every block (:meth:`_load`)
-        self._normals = np.zeros((BLOCK, 2 * self.n_e))
-        self._e = np.zeros((BLOCK, self.n_e))
-        self._errors = np.zeros((BLOCK, n_x))
-        self._rows = np.zeros((BLOCK, n_x), dtype=np.int64)
-        self._rotations = np.zeros((BLOCK, 4))
+        # a chunk's buffers, filled in place by every chunk (:meth:`_load`)
+        self._normals = np.zeros((SENSOR_CHUNK, 2 * self.n_e))
+        self._e = np.zeros((SENSOR_CHUNK, self.n_e))
+        self._errors = np.zeros((SENSOR_CHUNK, n_x))
+        self._rows = np.zeros((SENSOR_CHUNK, n_x), dtype=np.int64)
+        self._rotations = np.zeros((SENSOR_CHUNK, 4))
         self._bias_end = np.zeros(self.n_e)
         self.k = -1
         self.history = np.zeros((self.depth, self.lay.n_x))
         self.last = np.zeros(self.lay.n_x)
 
-    def _load(self, b: int) -> None:
-        """Errors of every step of block ``b`` (blocks in order), in the block's buffers.
+    def _load(self, c: int) -> None:
+        """Errors of every step of chunk ``c`` (:data:`SENSOR_CHUNK` steps, in order).
 
-        The bias runs ``b[k] = a b[k-1] + c n1[k]`` from ``b[0] = s n1[0]`` (stationary),
-        with the white noise in one compiled pass (:func:`sensor_errors`); the attitude
-        errors become the rotations ``exp(dtheta / 2)``, and each entry's given value the
-        row of the step it was taken at (:func:`taken_rows`). Nothing of a block's size is
-        allocated but the rotations: a block costs its normals and little more.
+        Chunk c holds steps ``c * SENSOR_CHUNK ...`` of block ``b = c * SENSOR_CHUNK //
+        BLOCK``: its rows of :func:`stream_normals` ``(seed, 8, b)``, drawn from the
+        block's generator after the chunks before them. The bias runs ``b[k] = a b[k-1] +
+        c n1[k]`` from ``b[0] = s n1[0]`` (stationary), with the white noise in one
+        compiled pass (:func:`sensor_errors`); the attitude errors become the rotations
+        ``exp(dtheta / 2)``, and each entry's given value the row of the step it was taken
+        at (:func:`taken_rows`). Nothing of a chunk's size is allocated but the
+        rotations: a chunk costs its normals and little more.
         """
-        if b != self._block + 1:
-            raise ValueError(f"sensors: block {b} after block {self._block} (in order)")
-        n = stream_normals(self.seed, STREAM_SENSORS, b, 2 * self.n_e, out=self._normals)
+        if c != self._chunk + 1:
+            raise ValueError(f"sensors: chunk {c} after chunk {self._chunk} (in order)")
+        b, part = divmod(c * SENSOR_CHUNK, BLOCK)
+        if part == 0 or self._gen is None:
+            self._gen = rng(self.seed, STREAM_SENSORS, b)
+        n = self._gen.standard_normal(out=self._normals)
         e = self._e
         sensor_errors(n, self.noise, self.bias_c, self.bias_std, self.bias_a, self._bias_end,
-                      b == 0, self.biased, e, self._errors)
+                      c == 0, self.biased, e, self._errors)
         dth = e[:, self.lay.n_x:]
         angle = np.sqrt(np.einsum("ij,ij->i", dth, dth))
         half = 0.5 * angle
@@ -608,9 +619,9 @@ class Sensors:
         self._rotations = np.concatenate([np.cos(half)[:, None], dth * scale[:, None]], axis=1)
         self._sensing[2] = int(np.any(angle > 0))
         if self.shifted:                    # the step each entry's given value was taken at
-            taken_rows(b * BLOCK, self.period, self.latency, self.depth, self._rows)
+            taken_rows(c * SENSOR_CHUNK, self.period, self.latency, self.depth, self._rows)
         # else unused by the kernel (every entry is now): the zeros of reset()
-        self._block = b
+        self._chunk = c
 
     def measure(self, k: int, x: np.ndarray) -> np.ndarray:
         """The measured state (n_x,) given at step ``k`` for the true state ``x``.
@@ -635,9 +646,9 @@ class Sensors:
         if k != self.k + 1:
             raise ValueError(f"sensors: step {k} after step {self.k} (steps go in order "
                              f"from 0; reset() to start again)")
-        if k // BLOCK != self._block:
-            self._load(k // BLOCK)
-        return (self._errors, self._rotations, k % BLOCK, k % self.depth, self.history,
+        if k // SENSOR_CHUNK != self._chunk:
+            self._load(k // SENSOR_CHUNK)
+        return (self._errors, self._rotations, k % SENSOR_CHUNK, k % self.depth, self.history,
                 self._rows, self._sensing)
 
     def given(self, k: int, y: np.ndarray) -> None:
@@ -691,14 +702,23 @@ def taken_rows(k0: int, period: np.ndarray, latency: np.ndarray, depth: int,
 
     Sample and hold every ``period_j`` steps, ``latency_j`` steps late (the first sample
     before that): taken at ``P_j floor(max(k - L_j, 0) / P_j)``, kept in row
-    ``taken mod depth``. Integers: exact.
+    ``taken mod depth`` (``depth >= P_j``). One division per entry and block, then the
+    sample steps on by ``P_j`` (and its row by ``P_j mod depth``) as k reaches the next
+    one. Integers: exact.
     """
-    for r in range(rows.shape[0]):
-        for j in range(rows.shape[1]):
-            ks = k0 + r - latency[j]
-            if ks < 0:
-                ks = 0
-            rows[r, j] = (period[j] * (ks // period[j])) % depth
+    for j in range(rows.shape[1]):
+        p = period[j]
+        ks = k0 - latency[j]                   # k - L_j at r = 0
+        taken = p * (max(ks, 0) // p)
+        following = taken + p                  # where k - L_j takes the next sample
+        row = taken % depth
+        for r in range(rows.shape[0]):
+            if ks + r >= following:
+                following += p
+                row += p
+                if row >= depth:
+                    row -= depth
+            rows[r, j] = row
 
 
 @kernel

@@ -148,10 +148,10 @@ def test_the_worlds_one_call_step_refuses_a_bad_command():
 
 def test_block_arguments_end_where_the_plant_needs_its_own_step(model):
     """What a block of world steps may take from step k: nothing before the first reading
-    or at a fault due, up to the next fault, up to the end of the water's and the sensors'
-    blocks; and none at all without a world."""
+    or at a fault due, up to the next fault, up to the end of the water's block and of the
+    sensors' chunk; and none at all without a world."""
     from eely_model.scenario import load_scenario
-    from eely_sim_node.world import BLOCK
+    from eely_sim_node.world import BLOCK, SENSOR_CHUNK
 
     x0 = model.make_state(np.zeros(3), IDENTITY, U_SHAPE)
     with pytest.raises(StateError, match="block_arguments: the plant has no world"):
@@ -166,8 +166,13 @@ def test_block_arguments_end_where_the_plant_needs_its_own_step(model):
     assert y is plant._reading and args[-1] is plant.bounds
     for _ in range(10):                                  # the fault applied at step 10
         plant.advance(np.zeros(n_u))
-    assert plant.block_arguments(5000)[0] == BLOCK - 1 - plant.k  # the sensors' block ends
-    plant.k = BLOCK                                      # (as at the next blocks' start)
-    plant.world.sensors.k = BLOCK
-    # the water's block holds steps k .. k + 4095; the sensors' rows are the next step's
-    assert plant.block_arguments(5000)[0] == BLOCK - 1
+    # the sensors' rows are the next step's: their chunk ends first
+    assert plant.block_arguments(5000)[0] == SENSOR_CHUNK - 1 - plant.k
+    sensors = plant.world.sensors
+    for c in range(1, BLOCK // SENSOR_CHUNK):            # their chunks to the water's end
+        sensors._load(c)
+    plant.k = sensors.k = BLOCK - 1                      # (as a block leaves them)
+    # the water's block holds steps 0 .. 4095: step k is its last
+    assert plant.block_arguments(5000)[0] == 1
+    plant.k = sensors.k = BLOCK                          # the next block of the water
+    assert plant.block_arguments(5000)[0] == SENSOR_CHUNK - 1

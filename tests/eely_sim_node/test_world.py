@@ -258,24 +258,29 @@ def test_a_dead_thruster_delivers_zero_from_its_fault_on():
         assert out[0] == 1.0 and out[6] == 7.0
 
 
-def test_a_stuck_joint_holds_its_angle_and_the_brake_torque_is_the_holding_one():
+@pytest.mark.parametrize("stuck", [(3,), (3, 6)])
+def test_a_stuck_joint_holds_its_angle_and_the_brake_torque_is_the_holding_one(stuck):
+    """One stuck joint (its brake torque a division) and two (a 2 x 2 solve)."""
     plant = _plant({"actuators": {"saturation": False, "lag": False,
-                                  "faults": [{"joint": "joint3", "t": 0.1}]}})
+                                  "faults": [{"joint": f"joint{j}", "t": 0.1} for j in stuck]}})
     model = plant.model
     lay = model.layout
+    held = [j - 1 for j in stuck]
     u = np.concatenate([np.zeros(7), 2.0 * np.ones(8)])
     for _ in range(50):
         plant.advance(u)
-    q_at_fault = plant.x[lay.q][2]
-    assert abs(plant.x[lay.q_dot][2]) > 1e-4                  # it was moving
+    q_at_fault = plant.x[lay.q][held]
+    assert np.all(np.abs(plant.x[lay.q_dot][held]) > 1e-4)     # they were moving
     for _ in range(200):
         x_before = plant.x.copy()
         plant.advance(u)
-        # the torque delivered to joint 3 makes its acceleration zero at the step's start
+        # the torques delivered to the held joints make their accelerations zero at the
+        # step's start
         acc = model.forward_dynamics(x_before, plant.delivered)
-        assert abs(acc[6 + 2]) < 1e-9
-        assert plant.delivered[7 + 2] != 2.0
-    assert plant.x[lay.q][2] == q_at_fault and plant.x[lay.q_dot][2] == 0.0
+        assert np.all(np.abs(acc[[6 + j for j in held]]) < 1e-9)
+        assert np.all(plant.delivered[[7 + j for j in held]] != 2.0)
+    assert np.array_equal(plant.x[lay.q][held], q_at_fault)
+    assert np.all(plant.x[lay.q_dot][held] == 0.0)
     assert abs(plant.x[lay.q][0] - plant.x0[lay.q][0]) > 1e-3   # the others move on
 
 
@@ -493,22 +498,52 @@ def _block_by_whole_arrays(s, b, bias_end):
 ])
 def test_sensor_blocks_are_the_whole_array_formulation_byte_for_byte(sensors, biased, shifted):
     """Sensors._load's compiled pass (errors and bias in one loop, the rows of sample and
-    hold) gives the bytes of numpy's whole-array formulation, block after block, the bias
-    carried across blocks; its buffers are filled in place."""
+    hold), chunk after chunk, gives the bytes of numpy's whole-array formulation of each
+    block, the bias carried across chunks and blocks; its buffers are filled in place."""
+    from eely_sim_node.world import SENSOR_CHUNK
+
     over = {} if sensors is None else {"world.sensors": sensors}
     plant = Plant.from_scenario(load_scenario("IV", over, 1.0))
     s = plant.world.sensors
     buffers = (s._errors, s._rows)
     bias_end = np.zeros(s.n_e)
+    per = BLOCK // SENSOR_CHUNK
+    assert per * SENSOR_CHUNK == BLOCK and per > 1
+    c = 0
     for b in range(3):
-        s._load(b)
         errors, rows, bias_end = _block_by_whole_arrays(s, b, bias_end)
-        assert s._errors.tobytes() == errors.tobytes(), b
-        if s.shifted:
-            assert np.array_equal(s._rows, rows), b
+        for part in range(per):
+            s._load(c)
+            cut = slice(part * SENSOR_CHUNK, (part + 1) * SENSOR_CHUNK)
+            assert s._errors.tobytes() == errors[cut].tobytes(), (b, part)
+            if s.shifted:
+                assert np.array_equal(s._rows, rows[cut]), (b, part)
+            assert s._errors is buffers[0] and s._rows is buffers[1]
+            c += 1
         assert s._bias_end.tobytes() == bias_end.tobytes(), b
-        assert s._errors is buffers[0] and s._rows is buffers[1]
     assert (s.biased, s.shifted) == (biased, shifted)
+    with pytest.raises(ValueError, match=r"sensors: chunk 2 after chunk 11 \(in order\)"):
+        s._load(2)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_taken_rows_steps_on_as_the_closed_form_gives(seed):
+    """taken_rows' running sample (one division per entry and chunk) against the closed
+    form ``P floor(max(k - L, 0) / P) mod depth`` for random periods and latencies, from
+    chunks that start before, at and long after every latency."""
+    from eely_sim_node.world import taken_rows
+
+    rng = np.random.default_rng(seed)
+    period = rng.integers(1, 60, size=29)
+    latency = rng.integers(0, 40, size=29)
+    period[:3], latency[:3] = 1, 0                   # channels given at every step
+    depth = int((period + latency).max())
+    for k0 in (0, 7, int(latency.max()), 1024, 10_007, 250 * 500 - 64):
+        got = np.full((300, 29), -1, dtype=np.int64)
+        taken_rows(k0, period, latency, depth, got)
+        ks = np.arange(k0, k0 + 300)[:, None] - latency[None, :]
+        want = (period[None, :] * (np.maximum(ks, 0) // period[None, :])) % depth
+        assert np.array_equal(got, want), k0
 
 
 def test_stream_normals_fill_a_buffer_with_the_same_numbers():
