@@ -702,9 +702,9 @@ def taken_rows(k0: int, period: np.ndarray, latency: np.ndarray, depth: int,
 
     Sample and hold every ``period_j`` steps, ``latency_j`` steps late (the first sample
     before that): taken at ``P_j floor(max(k - L_j, 0) / P_j)``, kept in row
-    ``taken mod depth`` (``depth >= P_j``). One division per entry and block, then the
-    sample steps on by ``P_j`` (and its row by ``P_j mod depth``) as k reaches the next
-    one. Integers: exact.
+    ``taken mod depth`` (``depth >= P_j``). One division per entry and call (a chunk of
+    the sensors), then the sample steps on by ``P_j`` (its row by ``P_j`` mod depth) as
+    ``k - L_j`` reaches the next one. Integers: exact.
     """
     for j in range(rows.shape[1]):
         p = period[j]
