@@ -115,11 +115,12 @@ EVERY_EFFECT = {
                            "actuators": {"saturation": True, "lag": True}}})])
 def test_blocks_in_a_world_are_the_per_step_loop_byte_for_byte(law, record_every, over):
     """IV for 9 s, past the first block of the water (4096 steps), chunks of the sensors
-    (1024 steps) and the faults: the same bytes on every topic (the ground truth and the delivery too), the
-    same states left in the plant, its actuators and sensors, the law and the supervisor;
-    a world without sensors (the last) as well. The PID diverges in this world (at
-    1.372 s, after the thruster's failure): the block stops before that step and the
-    per-step path ends the run with the same reason, as it does without blocks."""
+    (1024 steps) and the faults: the same bytes on every topic (the ground truth and the
+    delivery too), the same states left in the plant, its actuators and sensors, the law
+    and the supervisor; a world without sensors (the last) as well. The PID diverges in
+    this world (at 1.372 s, after the thruster's failure): the block stops before that
+    step and the per-step path ends the run with the same reason, as it does without
+    blocks."""
     per_step = _run(law, 1, 9.0, record_every, "IV", **over)
     blocked = _run(law, 256, 9.0, record_every, "IV", **over)
     _same(blocked, per_step)
