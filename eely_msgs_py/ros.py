@@ -448,6 +448,34 @@ def make_executor() -> Any:
     return EventsExecutor()
 
 
+def finished_check(nodes: Sequence[EelyNode]) -> Callable[[], bool]:
+    """Whether the process's nodes are finished: every node that ends the run, else any."""
+    enders = [n for n in nodes if n.ends_run]
+    if len(enders) == 1:
+        only = enders[0]
+        return lambda: only.finished
+    if enders:
+        return lambda: all(n.finished for n in enders)
+    return lambda: any(n.finished for n in nodes)
+
+
+def spin_until(executor: Any, finished: Callable[[], bool]) -> None:
+    """Spin one callback at a time until ``finished()`` or rclpy's shutdown.
+
+    Once the context is shut down (Ctrl-C, SIGTERM, ``rclpy.shutdown``) the executor's next
+    ``spin_once`` raises (rclpy wakes a waiting executor on shutdown), and this returns. It
+    does not ask ``rclpy.ok()`` before every callback: that costs about 3 us, a tenth of
+    the cost of a small message's callback through rclpy, and the recorder takes nine of
+    them a step. An exception while the context is still up is the callback's own, raised.
+    """
+    try:
+        while not finished():
+            executor.spin_once(timeout_sec=0.05)
+    except Exception:
+        if rclpy.ok():
+            raise
+
+
 def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | None = None,
               drain_s: float = 0.0) -> int:
     """Initialise rclpy, build the nodes, spin until they are finished or shutdown; exit code.
@@ -477,10 +505,7 @@ def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | N
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)
-        enders = [n for n in nodes if n.ends_run]
-        while rclpy.ok() and not (all(n.finished for n in enders) if enders
-                                  else any(n.finished for n in nodes)):
-            executor.spin_once(timeout_sec=0.05)
+        spin_until(executor, finished_check(nodes))
         end = time.monotonic() + drain_s
         while rclpy.ok() and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.02)
