@@ -175,6 +175,8 @@ def world_cost(duration: float, pairs: int) -> None:
     warm = {**EVERY_EFFECT, "world.actuators.faults": [   # every kernel loaded: the
         {"thruster": "thruster4", "t": 0.2}, {"joint": "joint5", "t": 0.4}]}  # held step too
     simulate(build_run(load_scenario("IV", warm, 1.0), "gsta", gains), None)
+    # and the perfect world's: the first pair's perfect run loaded them (that pair read 0.61)
+    simulate(build_run(load_scenario("III", {}, 1.0), "gsta", gains), None)
     per_step: dict[str, list[float]] = {k: [] for k in runs}
     parts: dict[str, list[dict[str, float]]] = {k: [] for k in runs}
     for _ in range(pairs):

@@ -556,3 +556,19 @@ def test_stream_normals_fill_a_buffer_with_the_same_numbers():
         stream_normals(3, 8, 2, 5, out=np.zeros((BLOCK, 4)))
     with pytest.raises(ValueError, match=r"out: expected"):
         stream_normals(3, 8, 2, 5, out=np.zeros((5, BLOCK)).T)
+
+
+@pytest.mark.parametrize("shape", [(1024, 64), (4096, 1), (7, 3, 5), (1,)])
+def test_standard_normals_are_numpys_draws_and_leave_the_same_state(shape):
+    from eely_sim_node.world import rng, standard_normals
+
+    for seed in range(6):
+        ours, numpys = rng(seed, 8, seed), rng(seed, 8, seed)
+        for _ in range(3):                             # chunk after chunk, in order
+            got = np.full(shape, np.nan)
+            want = np.empty(shape)
+            standard_normals(ours, got)
+            numpys.standard_normal(out=want)
+            assert got.tobytes() == want.tobytes(), (seed, shape)
+        assert ours.bit_generator.state == numpys.bit_generator.state
+        assert ours.standard_normal() == numpys.standard_normal()   # and numpy goes on alike
