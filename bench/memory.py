@@ -14,9 +14,10 @@ Targets (issue 15): memory flat while simulating; peak of ``eely sim`` and of
 numba's cache is filled: compiling the kernels in a process costs it a few hundred MiB
 that it keeps (a fresh install's first run).
 
-Run: ``python bench/memory.py [--duration S] [--scenario ID] [--graph] [--every S]
-[--out DIR]`` (the in-process hour takes 10-20 min of wall time here; the graph's hour more
-than an hour).
+Run: ``python bench/memory.py [--duration S] [--scenario ID] [--graph | --graph-only]
+[--rt-priority N] [--every S] [--out DIR]`` (the in-process hour takes 10-20 min of wall
+time here; the graph's hour more than an hour with normal scheduling, about half an hour
+with SCHED_FIFO).
 """
 
 from __future__ import annotations
@@ -146,6 +147,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=3600.0, help="simulated seconds")
     parser.add_argument("--graph", action="store_true", help="also the node graph")
+    parser.add_argument("--graph-only", action="store_true",
+                        help="the node graph alone (not eely sim and eely report)")
+    parser.add_argument("--rt-priority", type=int, default=0,
+                        help="the graph's loop nodes' SCHED_FIFO priority (0: normal "
+                             "scheduling, the default; as eely launch --rt-priority)")
     parser.add_argument("--scenario", default="III",
                         help="scenario id (IV: the imperfect world, whose water and sensors "
                              "draw blocks of random numbers as they go)")
@@ -165,19 +171,23 @@ def main() -> None:
         subprocess.run([eely, "sim", args.scenario, "--controller", "gsta", "--duration", "1",
                         "--out", str(warm)], check=True, env=env, stdout=subprocess.DEVNULL)
         shutil.rmtree(warm)
-        print(f"eely sim, {args.duration:.0f} s of {args.scenario} with GSTA, every topic "
-              f"recorded:")
-        run = root / "sim"
-        summary(watch([eely, "sim", *common, "--out", str(run)], run / "bag", args.every,
-                      args.sample, env))
-        print("eely report on that run (metrics, report, figures from the bag alone):")
-        report = watch([eely, "report", str(run)], run / "bag", args.every, args.sample, env)
-        summary(report)
-        if args.graph:
-            print(f"eely launch (node graph, normal scheduling), {args.duration:.0f} s:")
+        if not args.graph_only:
+            print(f"eely sim, {args.duration:.0f} s of {args.scenario} with GSTA, every topic "
+                  f"recorded:")
+            run = root / "sim"
+            summary(watch([eely, "sim", *common, "--out", str(run)], run / "bag", args.every,
+                          args.sample, env))
+            print("eely report on that run (metrics, report, figures from the bag alone):")
+            report = watch([eely, "report", str(run)], run / "bag", args.every, args.sample,
+                           env)
+            summary(report)
+        if args.graph or args.graph_only:
+            how = (f"SCHED_FIFO {args.rt_priority} where permitted" if args.rt_priority
+                   else "normal scheduling")
+            print(f"eely launch (node graph, {how}), {args.duration:.0f} s:")
             run = root / "graph"
-            summary(watch([eely, "launch", *common, "--out", str(run), "--rt-priority", "0"],
-                          run / "bag", args.every, args.sample,
+            summary(watch([eely, "launch", *common, "--out", str(run), "--rt-priority",
+                           str(args.rt_priority)], run / "bag", args.every, args.sample,
                           {**env, "ROS_DOMAIN_ID": str(90 + os.getpid() % 10)}))
         print("targets: flat while simulating; peaks of eely sim and eely report <= 512 MiB")
     finally:
