@@ -74,22 +74,20 @@ def test_spin_until_raises_a_callbacks_error_while_rclpy_is_up(ros):
     node.destroy_node()
 
 
+def _done_once_finished(check, node) -> None:
+    """``check()`` is false until ``node`` finishes, then true."""
+    assert not check()
+    node.finished = True
+    assert check()
+
+
 def test_finished_check_waits_for_every_node_that_ends_the_run():
     sim = SimpleNamespace(ends_run=True, finished=False)
     recorder = SimpleNamespace(ends_run=True, finished=False)
-    other = SimpleNamespace(ends_run=False, finished=True)
-    done = finished_check([sim, other])            # type: ignore[list-item]
-    assert not done()
-    sim.finished = True
-    assert done()
-    both = finished_check([sim, recorder, other])  # type: ignore[list-item]
-    assert not both()
-    recorder.finished = True
-    assert both()
+    other = SimpleNamespace(ends_run=False, finished=True)     # finished, but not an ender
+    _done_once_finished(finished_check([sim, other]), sim)
+    _done_once_finished(finished_check([sim, recorder, other]), recorder)
     # a process without a node that ends the run is done when any of its nodes is
     a = SimpleNamespace(ends_run=False, finished=False)
     b = SimpleNamespace(ends_run=False, finished=False)
-    anyone = finished_check([a, b])                # type: ignore[list-item]
-    assert not anyone()
-    b.finished = True
-    assert anyone()
+    _done_once_finished(finished_check([a, b]), b)
