@@ -61,19 +61,9 @@ def rng(seed: int, stream: int, block: int = 0) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(stream, block)))
 
 
-def stream_normals(seed: int, stream: int, block: int, width: int,
-                   out: np.ndarray | None = None) -> np.ndarray:
-    """Standard normals (BLOCK, width) of steps ``block * BLOCK ...`` of a stream.
-
-    ``out``: a C-contiguous (BLOCK, width) float64 array to fill and return (the same
-    numbers: the generator fills its output in order).
-    """
-    if out is None:
-        return rng(seed, stream, block).standard_normal((BLOCK, width))
-    if out.shape != (BLOCK, width) or out.dtype != np.float64 or not out.flags.c_contiguous:
-        raise ValueError(f"out: expected a C-contiguous float64 ({BLOCK}, {width}) array, "
-                         f"got {out.dtype} {out.shape}")
-    return rng(seed, stream, block).standard_normal(out=out)
+def stream_normals(seed: int, stream: int, block: int, width: int) -> np.ndarray:
+    """Standard normals (BLOCK, width) of steps ``block * BLOCK ...`` of a stream."""
+    return rng(seed, stream, block).standard_normal((BLOCK, width))
 
 
 @kernel

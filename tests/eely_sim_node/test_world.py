@@ -546,18 +546,6 @@ def test_taken_rows_steps_on_as_the_closed_form_gives(seed):
         assert np.array_equal(got, want), k0
 
 
-def test_stream_normals_fill_a_buffer_with_the_same_numbers():
-    from eely_sim_node.world import BLOCK, stream_normals
-
-    out = np.full((BLOCK, 5), np.nan)
-    got = stream_normals(3, 8, 2, 5, out=out)
-    assert got is out and out.tobytes() == stream_normals(3, 8, 2, 5).tobytes()
-    with pytest.raises(ValueError, match=r"out: expected a C-contiguous float64"):
-        stream_normals(3, 8, 2, 5, out=np.zeros((BLOCK, 4)))
-    with pytest.raises(ValueError, match=r"out: expected"):
-        stream_normals(3, 8, 2, 5, out=np.zeros((5, BLOCK)).T)
-
-
 @pytest.mark.parametrize("shape", [(1024, 64), (4096, 1), (7, 3, 5), (1,)])
 def test_standard_normals_are_numpys_draws_and_leave_the_same_state(shape):
     from eely_sim_node.world import rng, standard_normals
