@@ -50,8 +50,10 @@ from eely_bringup.overrides import format_override, parse_overrides, sim_command
 from eely_model.files import list_shipped, read_yaml_mapping, resolve_shipped
 from eely_model.scenario import resolve_scenario_path, scenario_data, set_path
 from eely_model.world import Distribution, distribution
+from eely_osf_controller import plugins
 
-LAWS = ("pid", "sta", "gsta")
+STUDY_LAWS = ("pid", "sta", "gsta")
+"""The controllers of a campaign that names none: the study's laws."""
 RECORD = ("metrics", "bag")
 TOP_KEYS = ("id", "title", "scenarios", "controllers", "variants", "draws", "seed", "set",
             "parameters", "grid", "record", "criteria")
@@ -300,7 +302,11 @@ def campaign_from_dict(data: Mapping[str, Any], source: str = "<dict>",
         except ScenarioError as exc:
             raise CampaignError(f"scenarios[{i}]", str(exc)) from exc
         scenarios.append(ref)
-    controllers = _str_list(data.get("controllers", list(LAWS)), "controllers", LAWS)
+    controllers = _str_list(data.get("controllers", list(STUDY_LAWS)), "controllers")
+    for i, law in enumerate(controllers):
+        why = plugins.check_law_name(law)
+        if why is not None:
+            raise CampaignError(f"controllers[{i}]", why)
     raw_variants = data.get("variants") or {"default": {}}
     if not isinstance(raw_variants, Mapping):
         raise CampaignError("variants", "must map variant names to overrides")

@@ -2,9 +2,11 @@
 
 - ``eely model [--params FILE]``: the vehicle model's calibration figures (SPEC 1).
 - ``eely scenarios``: the shipped scenarios.
-- ``eely sim SCENARIO --controller {pid,sta,gsta} --out DIR``: an in-process run that writes
-  the run directory of SPEC 10 (``--duration S``, ``--gains FILE``, ``--set KEY=VALUE``,
-  ``--record-every N``, ``--no-plots``).
+- ``eely sim SCENARIO --controller LAW --out DIR``: an in-process run that writes the run
+  directory of SPEC 10 (``--duration S``, ``--gains FILE``, ``--set KEY=VALUE``,
+  ``--record-every N``, ``--no-plots``); LAW is any installed law.
+- ``eely laws [--gains]``, ``eely tasks``: the installed control laws and task kinds (the
+  suite's own and the plugins', SPEC 14), with the distribution providing each.
 - ``eely report DIR [DIR ...] [--out FILE] [--no-plots]``: metrics, tables and plots again
   from the bags; several runs side by side.
 - ``eely campaign ID|FILE --out DIR [--workers N | --scheduler ADDRESS] [--resume]
@@ -125,6 +127,35 @@ def _launch(args: argparse.Namespace) -> int:
                      f"{metrics['steps']} steps, wall {metrics['wall_s']:.1f} s, "
                      f"{metrics['command_timeouts']} command timeouts; wrote {args.out}\n")
     sys.stdout.write((Path(args.out) / "report.md").read_text())
+    return 0
+
+
+def _plugins(group: str, gains: bool) -> int:
+    """``eely laws`` / ``eely tasks``: name, distribution and version, one line each."""
+    from eely_osf_controller import plugins
+
+    found = plugins.laws() if group == "laws" else plugins.tasks()
+    loaded = [p for p in found.values() if p.obj is not None]
+    width = max([len(p.name) for p in found.values()] + [4])
+    for p in loaded:
+        sys.stdout.write(f"{p.name:<{width}}  {p.distribution} {p.version}  "
+                         f"{p.description}\n")
+    for p in found.values():
+        if p.obj is None:
+            sys.stdout.write(f"{p.name:<{width}}  {p.distribution} {p.version}  failed to "
+                             f"load ({p.value}): {p.error}\n")
+    if gains and group == "laws":
+        import yaml
+
+        from eely_osf_controller.gains import default_gains_data
+
+        sys.stdout.write("\n# the default gains (a gains file's form; --gains FILE overrides "
+                         "them entry by entry)\n")
+        sys.stdout.write(yaml.safe_dump(default_gains_data(), sort_keys=False))
+    if not loaded:
+        sys.stderr.write(f"eely: error: no {group[:-1]} is installed (is the eely-osf "
+                         "distribution installed? pip install .)\n")
+        return 2
     return 0
 
 
@@ -303,9 +334,15 @@ def build_parser() -> argparse.ArgumentParser:
     p_model = sub.add_parser("model", help="print the vehicle model's calibration figures")
     p_model.add_argument("--params", default=None, help="parameter file (default: shipped)")
     sub.add_parser("scenarios", help="list the shipped scenarios")
+    p_laws = sub.add_parser("laws", help="list the installed control laws (plugins included)")
+    p_laws.add_argument("--gains", action="store_true",
+                        help="also print each law's default gains, as a gains file")
+    sub.add_parser("tasks", help="list the installed task kinds (plugins included)")
     p_sim = sub.add_parser("sim", help="run a scenario in-process and write a run directory")
     p_sim.add_argument("scenario", help="scenario id (I.I, I.II, II, III) or a YAML file")
-    p_sim.add_argument("--controller", required=True, choices=("pid", "sta", "gsta"))
+    p_sim.add_argument("--controller", required=True, metavar="LAW",
+                       help="an installed control law: pid, sta, gsta or a plugin's "
+                            "(eely laws)")
     p_sim.add_argument("--out", required=True, help="run directory to write")
     p_sim.add_argument("--duration", type=float, default=None, help="shorten the run [s]")
     p_sim.add_argument("--gains", default=None, help="gains YAML merged over the defaults")
@@ -317,7 +354,8 @@ def build_parser() -> argparse.ArgumentParser:
     _plots_option(p_sim)
     p_launch = sub.add_parser("launch", help="run a scenario through the ROS 2 node graph")
     p_launch.add_argument("scenario", help="scenario id (I.I, I.II, II, III) or a YAML file")
-    p_launch.add_argument("--controller", required=True, choices=("pid", "sta", "gsta"))
+    p_launch.add_argument("--controller", required=True, metavar="LAW",
+                          help="an installed control law (eely laws)")
     p_launch.add_argument("--out", required=True, help="run directory to write")
     p_launch.add_argument("--duration", type=float, default=None, help="shorten the run [s]")
     p_launch.add_argument("--gains", default=None, help="gains YAML merged over the defaults")
@@ -397,6 +435,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.command == "scenarios":
             return _scenarios()
+        if args.command in ("laws", "tasks"):
+            return _plugins(args.command, getattr(args, "gains", False))
         if args.command == "sim":
             return _sim(args)
         if args.command == "report":

@@ -46,7 +46,8 @@ from eely_model.scenario import (
 )
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import read_run_info, update_run_info
-from eely_osf_controller import LAWS, load_gains
+from eely_osf_controller import load_gains
+from eely_osf_controller.plugins import check_law_name
 from eely_sim_node.lockstep import DIVERGED_EXIT, FOREIGN_STOP_EXIT
 
 STOP_ORDER = ("sim", "reference", "supervisor", "controller", "recorder")
@@ -228,9 +229,9 @@ def prepare(opts: LaunchOptions) -> RunPlan:
     if not 0 <= opts.rt_priority <= 99:
         raise RunError(f"--rt-priority: must be in [0, 99] (0: normal scheduling), got "
                        f"{opts.rt_priority}")
-    if opts.controller not in LAWS:
-        raise RunError(f"--controller: must be one of {', '.join(LAWS)}, got "
-                       f"{opts.controller!r}")
+    why = check_law_name(opts.controller)
+    if why is not None:
+        raise RunError(f"--controller: {why}")
     sc_over, gains_over = split_overrides(opts.overrides)
     data, source = scenario_data(opts.scenario, sc_over)
     scenario = scenario_from_dict(data, str(source))

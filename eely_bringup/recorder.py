@@ -53,12 +53,11 @@ from eely_msgs_py.ros import (
     Param,
     message_class,
     non_negative,
-    one_of,
     qos_profile,
     qos_to_spec,
     run_nodes,
 )
-from eely_osf_controller import LAWS
+from eely_osf_controller.plugins import check_law_name
 
 
 def _topics(v: Any) -> str | None:
@@ -75,8 +74,8 @@ class RecorderNode(EelyNode):
         "out": Param("bag", "bag directory to write (must not exist)",
                      lambda v: None if v else "must be a directory path"),
         **SCENARIO_PARAMS,
-        "controller": Param("gsta", "the run's task law (for the run description)",
-                            one_of(*LAWS)),
+        "controller": Param("gsta", "the run's task law, an installed one (for the run "
+                            "description)", check_law_name),
         "topics": Param([""], "topics to record ([''] or []: those the scenario's run "
                         "publishes)", lambda v: None if list(v) in ([""], [])
                         else _topics(v)),

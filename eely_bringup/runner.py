@@ -36,26 +36,30 @@ from eely_model.scenario import (
     Scenario,
     initial_state,
     load_scenario,
-    seconds,
     split_overrides,
 )
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import BagWriter, MemoryBag, RecordBatch
 from eely_msgs_py.codec import command_bounds, command_check
-from eely_msgs_py.messages import StepMessages
+from eely_msgs_py.messages import (
+    StepMessages,
+    StepRows,
+    allocation_into,
+    step_rows,
+    supervisor_into,
+)
 from eely_osf_controller import (
-    MODE_ACTIVE,
-    MODE_FREE,
+    ControlOutput,
     Gains,
     OSFController,
     SetBasedSupervisor,
+    SupervisorOutput,
     TaskSpec,
     load_gains,
     task_specs,
 )
-from eely_osf_controller.allocation import STATUS_EXCEEDS, STATUS_INSIDE
-from eely_osf_controller.loop import InputSync, SupervisorLoop, active_mask
+from eely_osf_controller.loop import SupervisorLoop, active_mask
 from eely_reference import FilterOutput, ReferenceGenerator
 from eely_reference.loop import ReferenceTicker, block_references
 from eely_sim_node import Plant
@@ -132,7 +136,9 @@ def build_run(scenario: Scenario, law: str, gains: Gains,
         controller_model = load_model(current=ConstantCurrent())
     controller = OSFController.from_scenario(scenario, law, gains, controller_model)
     x0 = initial_state(controller_model, scenario)
-    sigma0 = controller_model.index_and_gradient(x0[controller_model.layout.q])[0]
+    # the controller model's evaluation gives sigma (the same bits as index_and_gradient,
+    # which the nodes use): its kernel is the one the controller steps with anyway
+    sigma0 = controller_model.evaluate(x0, rates=False).sigma
     supervisor = None
     if scenario.set_based_task is not None:
         supervisor = SupervisorLoop(SetBasedSupervisor.from_scenario(scenario, sigma0),
@@ -222,55 +228,188 @@ def _step_batch(bag: BagWriter | MemoryBag, msg: RunMessages, references: list[s
     return RecordBatch(bag, [(topic, msg.templates[topic]) for topic in topics])
 
 
-def _record_block(blocks: StepBlocks, batch: RecordBatch, record: StepMessages,
-                  msg: RunMessages, loop: LockstepPlant, rejected: int,
-                  references: Mapping[str, np.ndarray], first: int, k0: int, done: int,
-                  every: int) -> None:
-    """Record the steps ``k0 .. k0 + done - 1`` a block committed, as the per-step loop.
+class _Recorder:
+    """A run's recording: the rows of steps into the bag, every ``every``-th step.
 
-    The same values into the same messages in the same order: a step's command, state
-    and status from its row of :attr:`StepBlocks.rows`, its references from the block's
-    (row ``first + i``), the effort commanded (and in a world delivered) over the step
-    before it; in a world, after the step's messages, what was delivered over it.
+    A step's messages (:class:`~eely_msgs_py.messages.StepMessages`), then the simulator's
+    status when its counts change; in a world, after the step, what the actuators
+    delivered over it.
     """
-    rows = blocks.rows
-    c = blocks.cut
-    world = blocks.world
-    n_t = len(msg.thruster_names)
-    h_ns = loop.plant.h_ns
-    stamp0 = loop.plant.stamp_ns - done * h_ns
-    for i in range(done):
-        k = k0 + i
-        if k % every:
-            continue
-        row = rows[i]
-        if i > 0:
-            effort = rows[i - 1, c[0]:c[1]][n_t:]
-            true_effort = rows[i - 1, c[7]:c[8]][n_t:] if world else effort
-        else:
-            effort = blocks.applied_before[n_t:]
-            true_effort = blocks.delivered_before[n_t:] if world else effort
-        x = row[:c[0]]
-        r = row[c[4]:c[5]]
-        j = c[5]
-        free = row[j + 5] != 0.0
-        record.put(x, row[c[6]:c[7]] if world else x, effort, true_effort,
-                   {kind: refs[first + i] for kind, refs in references.items()},
-                   None if blocks.supervisor is None else (
-                       MODE_FREE if free else MODE_ACTIVE, float(row[j + 6]), float(row[j + 4]),
-                       float(row[j + 7]), (r[0:1], r[1:2], r[2:3]), 0.0 if free else 1.0),
-                   row[c[2]:c[3]], row[c[3]:c[4]], float(row[j + 4]), float(row[j + 3]),
-                   row[c[0]:c[1]], (float(row[j]), int(row[j + 1]),
-                                    STATUS_INSIDE if row[j + 2] != 0.0 else STATUS_EXCEEDS,
-                                    1.0))
-        st = stamp0 + i * h_ns
-        batch.write(st)
-        counts = loop.status_due(rejected)      # published when the counts change
+
+    def __init__(self, bag: BagWriter | MemoryBag, objs: RunObjects, rows: StepRows,
+                 loop: LockstepPlant, every: int) -> None:
+        sc, msg, model = objs.scenario, objs.messages, objs.plant.model
+        self.world = objs.plant.world is not None
+        refs = [topic for kind, topic in T.REFERENCE_TOPICS.items()
+                if kind in sc.scheduled_kinds]
+        self.batch = _step_batch(bag, msg, refs, self.world, objs.supervisor is not None)
+        self.messages = StepMessages(msg, self.batch.messages, model.kernel.axes,
+                                     model.kernel.lengths, rows)
+        self.bag, self.msg, self.rows, self.loop, self.every = bag, msg, rows, loop, every
+
+    def step(self, i: int, k: int, stamp_ns: int, rejected: int) -> None:
+        """Row ``i``'s messages, as step ``k`` stamped ``stamp_ns`` (if it is recorded)."""
+        if k % self.every:
+            return
+        self.messages.put(i)
+        self.batch.write(stamp_ns)
+        counts = self.loop.status_due(rejected)     # published when the counts change
         if counts is not None:
-            batch.bag.write(T.SIM_STATUS, st, msg.sim_status(st, *counts))
-        if world:                               # delivered over the step
-            batch.bag.write(T.APPLIED_ACTUATORS, st,
-                            msg.actuators(st, row[c[7]:c[8]], T.APPLIED_ACTUATORS))
+            self.bag.write(T.SIM_STATUS, stamp_ns, self.msg.sim_status(stamp_ns, *counts))
+
+    def delivered(self, i: int, k: int, stamp_ns: int) -> None:
+        """In a world: what the actuators delivered over step ``k`` (row ``i``)."""
+        if self.world and k % self.every == 0:
+            self.bag.write(T.APPLIED_ACTUATORS, stamp_ns,
+                           self.msg.actuators(stamp_ns, self.rows.delivered[i],
+                                              T.APPLIED_ACTUATORS))
+
+    def block(self, k0: int, stamp0: int, done: int, rejected: int) -> None:
+        """The rows of ``done`` steps from step ``k0`` stamped ``stamp0``."""
+        h_ns = self.loop.plant.h_ns
+        for i in range(done):
+            st = stamp0 + i * h_ns
+            self.step(i, k0 + i, st, rejected)
+            self.delivered(i, k0 + i, st)
+
+
+class _Loop:
+    """The in-process closed loop of :func:`simulate`: its objects, their steps, the times.
+
+    Parameters as :func:`simulate`'s; ``n`` steps, recorded every ``every``-th.
+    """
+
+    def __init__(self, objs: RunObjects, bag: BagWriter | MemoryBag | None, n: int,
+                 every: int, block_steps: int) -> None:
+        self.objs = objs
+        self.n = n
+        plant, ctrl, sup = objs.plant, objs.controller, objs.supervisor
+        self.loop = LockstepPlant(plant, n)
+        model = plant.model
+        self.n_t = model.n_thrusters
+        self.rows = step_rows(max(block_steps, 1), model.n_joints, self.n_t,
+                              int(ctrl.offsets[-1]))
+        self.recorder = None if bag is None else _Recorder(bag, objs, self.rows, self.loop,
+                                                           every)
+        self.accepted = command_check(objs.messages)
+        self.blocks = None
+        if block_steps > 1 and objs.ticker.lead == 0 and StepBlocks.applies(ctrl, sup):
+            self.blocks = StepBlocks(self.loop, ctrl, sup, command_bounds(objs.messages),
+                                     self.rows)
+        self.block_steps = max(block_steps, 1)
+        self.pending: Mapping[str, np.ndarray] = {}  # references ticked as a block
+        self.pending_ns = self.pending_end = 0      # their first stamp, the one after the last
+        self.rejected = 0
+        self.k = 0
+        self.ticked_ns = plant.stamp_ns            # the ticks before this stamp came
+        self.shares = dict.fromkeys(PARTS, 0.0)
+
+    def references(self, stamp_ns: int, count: int) -> int:
+        """Tick the references from ``stamp_ns`` on as a block if not yet; their row there.
+
+        ``count``: the steps wanted from there (at most a block's).
+        """
+        h_ns = self.objs.plant.h_ns
+        if not self.pending_ns <= stamp_ns < self.pending_end:
+            count = min(self.block_steps, count)
+            self.pending = self.objs.ticker.tick_block(stamp_ns, count)
+            self.pending_ns, self.pending_end = stamp_ns, stamp_ns + count * h_ns
+        return (stamp_ns - self.pending_ns) // h_ns
+
+    def block(self, clock: Callable[[], float]) -> int:
+        """Up to a block of steps in one compiled call (:mod:`.blocks`); how many."""
+        assert self.blocks is not None
+        plant = self.objs.plant
+        t0 = clock()
+        st = plant.stamp_ns
+        first = self.references(st, self.n - self.k)
+        count = min(self.blocks.steps, (self.pending_end - st) // plant.h_ns)
+        t1 = clock()
+        done = self.blocks.run(count, self.pending, first)
+        t2 = clock()
+        if self.recorder is not None:
+            self.recorder.block(self.k, st, done, self.rejected)
+        self.shares["reference"] += t1 - t0
+        self.shares["blocks"] += t2 - t1
+        self.shares["recording"] += clock() - t2
+        self.k += done
+        if done:
+            self.ticked_ns = plant.stamp_ns
+        return done
+
+    def single(self, clock: Callable[[], float]) -> bool:
+        """One step on the per-step path (the nodes' calls); whether the run goes on."""
+        objs, loop, rows = self.objs, self.loop, self.rows
+        ctrl, sup = objs.controller, objs.supervisor
+        t0 = clock()
+        s = loop.sample()            # the plant's reading (a chunk of the sensors' draws)
+        t1 = clock()
+        row = self.references(s.stamp_ns, self.n - self.k)
+        refs = block_references(self.pending, row)
+        t2 = clock()
+        ev = ctrl.evaluate(s.x, s.t)        # one evaluation, shared with the supervisor
+        t3 = clock()
+        so = None
+        if sup is not None:
+            lay = ctrl.model.layout
+            so = sup.step(s.x[lay.q], s.x[lay.q_dot], (ev.sigma, ev.J_sigma[6:]))
+            refs["sigma"] = so.reference     # the set-based reference is the supervisor's
+        t4 = clock()
+        out = ctrl.step(s.stamp_ns, s.x, refs, active_mask(objs.task_specs, None if so is None
+                                                           else so.mode), ev, t=s.t,
+                        activation=so.activation if so is not None and ctrl.smooth else None)
+        t5 = clock()
+        if self.recorder is not None:
+            _fill_row(rows, s.x, s.truth, loop.applied, objs.plant.delivered, refs, so, out,
+                      self.n_t)
+            self.recorder.step(0, self.k, s.stamp_ns, self.rejected)
+        t6 = clock()
+        if self.accepted(out.u):
+            going_on = loop.command(s.stamp_ns, out.u)
+        else:                              # as the simulator node: rejected, the policy
+            self.rejected += 1
+            going_on = loop.timeout()
+        t7 = clock()
+        if self.recorder is not None:
+            rows.delivered[0] = objs.plant.delivered
+            self.recorder.delivered(0, self.k, s.stamp_ns)
+        sh = self.shares
+        sh["plant"] += t1 - t0 + t7 - t6
+        sh["reference"] += t2 - t1
+        sh["supervisor"] += t4 - t3
+        sh["controller"] += t3 - t2 + t5 - t4
+        sh["recording"] += t6 - t5 + clock() - t7
+        self.k += 1
+        self.ticked_ns = objs.plant.stamp_ns
+        return going_on and not loop.reason
+
+
+def _fill_row(rows: StepRows, x: np.ndarray, truth: np.ndarray, applied: np.ndarray,
+              delivered: np.ndarray, refs: Mapping[str, FilterOutput],
+              so: SupervisorOutput | None, out: ControlOutput, n_t: int) -> None:
+    """Row 0 of ``rows``: what the per-step path recorded at its step."""
+    rows.x[0] = x
+    rows.truth[0] = truth
+    rows.effort[0] = applied[n_t:]
+    rows.true_effort[0] = delivered[n_t:]
+    for kind, dst in (("head", rows.head_ref), ("joints", rows.joint_ref),
+                      ("sigma", rows.sigma_ref)):
+        ref = refs.get(kind)
+        if ref is not None and dst.shape[2] == ref.value.shape[0]:
+            dst[0, 0], dst[0, 1], dst[0, 2] = ref.value, ref.rate, ref.accel
+    if so is not None:
+        value, rate, accel = (float(v[0]) for v in so.reference)
+        supervisor_into(rows.supervisor[0], float(so.mode), float(so.setpoint),
+                        float(so.sigma), float(so.sigma_dot), value, rate, accel,
+                        float(so.activation))
+    rows.e[0] = out.e
+    rows.e_dot[0] = out.e_dot
+    rows.sigma[0] = out.sigma
+    rows.sigma_dot[0] = out.sigma_dot
+    rows.u[0] = out.u
+    a = out.allocation
+    allocation_into(rows.allocation[0], float(a.residual), float(a.saturated),
+                    float(a.status), float(a.scale))
 
 
 def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | None = None,
@@ -280,21 +419,17 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     """Run the loop for ``steps`` (default: the scenario's) and record into ``bag``.
 
     The loop objects are those the nodes drive: the lockstep plant (step gating,
-    divergence), the reference ticker, the supervisor loop and the controller's input
-    pairing, in the graph's order. Two calls are fused, bit for bit the separate ones:
-    the ticker's generator runs :data:`REFERENCE_BATCH` steps per call, and on the
-    controller's compiled path with the switched supervisor the evaluation, the
-    supervisor's step and the control step are one call
-    (:meth:`OSFController.supervised_step`; its time is the controller's share, the
-    supervisor's reads 0).
+    divergence), the reference ticker, the supervisor loop and the controller, in the
+    graph's order; the ticker's generator runs a block of steps per call (the same
+    references as one call per step, bit for bit).
 
-    Where :meth:`StepBlocks.applies <eely_bringup.blocks.StepBlocks.applies>` (those runs,
-    in any world), up to ``block_steps`` steps are made in one compiled call
-    (:mod:`eely_bringup.blocks`; their time is the ``blocks`` share), bit for bit the
-    per-step loop's: the same messages in the same order, the loop objects left as those
-    steps leave them. A step a block does not take (the first, a rejected command, a
-    divergence, a fault, a new block of the water or the sensors) is taken one at a time.
-    ``block_steps`` 0 or 1: every step one at a time.
+    Where :meth:`StepBlocks.applies <eely_bringup.blocks.StepBlocks.applies>` (a built-in
+    law on built-in tasks with the switch, in any world), up to ``block_steps`` steps are
+    made in one compiled call (:mod:`eely_bringup.blocks`; their time is the ``blocks``
+    share): the same kernels on the same values as the per-step loop, so the same messages
+    in the same order, and the loop objects left as those steps leave them. A step a block
+    does not take (a rejected command, a divergence, an error) is taken on the per-step
+    path, which says what happened. ``block_steps`` 0 or 1: every step one at a time.
     """
     if not isinstance(block_steps, int) or isinstance(block_steps, bool) or block_steps < 0:
         raise RunError(f"block_steps: must be an integer >= 0 (0 or 1: no blocks), got "
@@ -302,173 +437,37 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
     sc = objs.scenario
     n = sc.steps if steps is None else int(steps)
     every = sc.record_every if record_every is None else int(record_every)
-    plant, ticker, sup, ctrl, msg = (objs.plant, objs.ticker, objs.supervisor,
-                                     objs.controller, objs.messages)
-    loop = LockstepPlant(plant, n)
-    sync = InputSync(sc.scheduled_kinds, sup is not None)
-    model = plant.model
-    lay = model.layout
-    n_t = model.n_thrusters
-    world = plant.world is not None
-    rejected = 0
-    recorded_refs = [(kind, topic) for kind, topic in T.REFERENCE_TOPICS.items()
-                     if kind in sc.scheduled_kinds]
-    batch = None if bag is None else _step_batch(
-        bag, msg, [topic for _, topic in recorded_refs], world, sup is not None)
-    # the batch's messages of a step, written by one compiled call
-    record = None if batch is None else StepMessages(msg, batch.messages, model.kernel.axes,
-                                                     model.kernel.lengths)
-    shares = dict.fromkeys(PARTS, 0.0)
-    # the switched supervisor and the compiled path: evaluation, supervisor and control
-    # step in one call (bit for bit the three; the supervisor's time is then the controller's)
-    fused = sup if sup is not None and ctrl.fuses_with(sup.supervisor) else None
+    run = _Loop(objs, bag, n, every, block_steps)
+    plant, loop = objs.plant, run.loop
     clock = time.perf_counter
-    accepted = command_check(msg)
-    blocks = None                            # switched and fused, or no supervisor at all
-    block_sup = None if fused is None else fused.supervisor
-    if (block_steps > 1 and ticker.lead == 0 and (fused is not None or sup is None)
-            and StepBlocks.applies(loop, ctrl, block_sup)):
-        blocks = StepBlocks(loop, ctrl, block_sup, command_bounds(msg), block_steps)
-    dt_block = seconds(plant.h_ns)           # the controller's dt between consecutive stamps
-    pending: Mapping[str, np.ndarray] = {}   # references ticked as a block, not used yet
-    pending_ns = pending_end = 0             # their first stamp and the one after the last
-    # each part's time, summed in locals (a dict entry per part and step costs more)
-    t_ref = t_sup = t_ctrl = t_rec = t_plant = t_block = 0.0
-    t_start = clock()
-    result = RunResult(0, 0.0, shares)
+    result = RunResult(0, 0.0, run.shares)
     every_progress = max(1, n // 200)
-    k = 0
-    ticked_ns = plant.stamp_ns                   # the ticks before this stamp came
+    t_start = clock()
     try:
-        while k < n:
-            if blocks is not None and k > 0 and (fused is None or not fused.first):
-                t0 = clock()
-                st = plant.stamp_ns
-                if st >= pending_end:        # the next block's references, ticked at once
-                    count = min(blocks.steps, n - k)
-                    pending = ticker.tick_block(st, count)
-                    pending_ns, pending_end = st, st + count * plant.h_ns
-                first = (st - pending_ns) // plant.h_ns
-                count = min(blocks.steps, (pending_end - st) // plant.h_ns)
-                t1 = clock()
-                done = blocks.run(count, pending, first, dt_block)
-                t2 = clock()
-                if batch is not None and record is not None:
-                    _record_block(blocks, batch, record, msg, loop, rejected, pending, first,
-                                  k, done, every)
-                t3 = clock()
-                t_ref += t1 - t0
-                t_block += t2 - t1
-                t_rec += t3 - t2
-                if done:
-                    if progress is not None and (k + done >= n or (
-                            (k + done - 1) // every_progress > (k - 1) // every_progress)):
-                        progress(k + done, n)
-                    k += done
-                    result.steps = k
-                    ticked_ns = plant.stamp_ns
-                if done == count:
-                    continue
-            # one step on the per-step path (every step without blocks; with them the
-            # first and any a block stopped at)
-            t0 = clock()
-            s = loop.sample()            # the plant's reading (a chunk of the sensors' draws)
-            t0s = clock()
-            st = s.stamp_ns
-            if fused is not None:
-                now = None
-                if pending_ns <= st < pending_end:           # ticked with a block
-                    now = block_references(pending, (st - pending_ns) // plant.h_ns)
-                else:
-                    for stamp, refs in ticker.tick(st):
-                        if stamp == st:
-                            now = refs
-                if now is None:                # pragma: no cover - lead 0: the tick's own
-                    raise RunError(f"no reference for t = {s.t:.3f} s")
-                t1 = t1b = t2 = clock()
-                out, so = ctrl.supervised_step(st, s.x, now, fused.supervisor, fused.first,
-                                               t=s.t)
-                fused.first = False
-                references = now
-                t3 = clock()
-            else:
-                if pending_ns <= st < pending_end:           # ticked with a block
-                    refs = block_references(pending, (st - pending_ns) // plant.h_ns)
-                    for kind, ref in refs.items():
-                        sync.add_reference(kind, st, ref)
-                else:
-                    for stamp, refs in ticker.tick(st):
-                        for kind, ref in refs.items():
-                            sync.add_reference(kind, stamp, ref)
-                t1 = clock()
-                ev = ctrl.evaluate(s.x, s.t)        # one evaluation, shared with the supervisor
-                sync.add_state(st, s.x, ev)
-                t1b = clock()
-                so = None
-                if sup is not None:
-                    so = sup.step(s.x[lay.q], s.x[lay.q_dot], (ev.sigma, ev.J_sigma[6:]))
-                    sync.add_supervisor(st, so.mode, so.reference, so.activation)
-                t2 = clock()
-                inp = sync.take(st)
-                if inp is None:                    # pragma: no cover - every input was added
-                    raise RunError(f"the controller's inputs of t = {s.t:.3f} s are incomplete")
-                out = ctrl.step(st, inp.x, inp.references,
-                                active_mask(objs.task_specs, inp.mode), inp.evaluation, t=s.t,
-                                activation=inp.activation if ctrl.smooth else None)
-                references = inp.references
-                t3 = clock()
-            if batch is not None and record is not None and k % every == 0:
-                effort = loop.applied[n_t:]
-                a = out.allocation
-                # the set-based reference is in the supervisor's status
-                record.put(s.x, s.truth, effort, plant.delivered[n_t:] if world else effort,
-                           references, None if so is None else (
-                               so.mode, so.setpoint, so.sigma, so.sigma_dot, so.reference,
-                               so.activation),
-                           out.e, out.e_dot, out.sigma, out.sigma_dot, out.u,
-                           (a.residual, a.saturated, a.status, a.scale))
-                batch.write(st)
-                counts = loop.status_due(rejected)  # published when the counts change
-                if counts is not None:
-                    batch.bag.write(T.SIM_STATUS, st, msg.sim_status(st, *counts))
-            t4 = clock()
-            if accepted(out.u):
-                going_on = loop.command(st, out.u)
-            else:                              # as the simulator node: rejected, the policy
-                rejected += 1
-                going_on = loop.timeout()
-            if world and batch is not None and k % every == 0:   # delivered over step k
-                batch.bag.write(T.APPLIED_ACTUATORS, st,
-                                msg.actuators(st, plant.delivered, T.APPLIED_ACTUATORS))
-            t5 = clock()
-            t_ref += t1 - t0s
-            t_sup += t2 - t1b
-            t_ctrl += t3 - t2 + t1b - t1
-            t_rec += t4 - t3
-            t_plant += t5 - t4 + t0s - t0
-            result.steps = k + 1
-            ticked_ns = plant.stamp_ns
+        while run.k < n:
+            k = run.k
+            done = run.block(clock) if run.blocks is not None else 0
+            going_on = (run.k < n and not loop.finished) if done else run.single(clock)
+            result.steps = run.k
+            if progress is not None and (run.k >= n or (run.k - 1) // every_progress
+                                         > (k - 1) // every_progress):
+                progress(run.k, n)
             if loop.reason:
                 result.status, result.reason = "diverged", loop.reason
                 break
-            if progress is not None and (k % every_progress == 0 or k == n - 1):
-                progress(k + 1, n)
             if not going_on:
                 break
-            k += 1
     except KeyboardInterrupt:
         result.status, result.reason = "interrupted", "interrupted by the user (Ctrl-C)"
     except (EelyModelError, FloatingPointError, np.linalg.LinAlgError) as exc:
         result.status, result.reason = "diverged", f"{exc} at t = {plant.k * plant.h:.3f} s"
-        ticked_ns = plant.stamp_ns + plant.h_ns  # the failed step's tick came
-    if pending_ns <= ticked_ns < pending_end:    # the run ended inside a block's ticks
-        ticker.rewind(ticked_ns)
-    shares.update(reference=t_ref, supervisor=t_sup, controller=t_ctrl, recording=t_rec,
-                  plant=t_plant, blocks=t_block)
+        run.ticked_ns = plant.stamp_ns + plant.h_ns  # the failed step's tick came
+    if run.pending_ns <= run.ticked_ns < run.pending_end:   # ended inside a block's ticks
+        objs.ticker.rewind(run.ticked_ns)
     if bag is not None and result.steps > 0:     # the end, as the simulator node marks it
-        counts = loop.status_due(rejected, final=True)
+        counts = loop.status_due(run.rejected, final=True)
         bag.write(T.SIM_STATUS, plant.stamp_ns,
-                  msg.sim_status(plant.stamp_ns, *counts or (0, 0, 0)))
+                  objs.messages.sim_status(plant.stamp_ns, *counts or (0, 0, 0)))
     result.wall_s = clock() - t_start
     result.t_end = plant.k * plant.h
     result.info = run_info(objs, result.steps, every)
@@ -523,22 +522,18 @@ def warm_kernels(part: str) -> float:
     """Load, or compile, one share of a run's kernels in this process; returns seconds.
 
     numba compiles a kernel at its first call and caches it on disk
-    (:mod:`eely_model.jit`). A fresh install compiles every kernel of a run: about 2 min of
-    a core, nearly all of it four kernels (the controller's model evaluation, about 20 %;
-    the laws' fused step, 40 %; the supervisor's actuation index and gradient, 25 %; the
-    plant's step, 10 %). Processes that start at once (a test fixture's two workers) would
-    each compile all of them. Called with ``"controller"`` in one process and ``"loop"`` in
-    the other, they share the work:
+    (:mod:`eely_model.jit`). A fresh install compiles every kernel of a run; processes
+    that start at once (a test fixture's two workers) would each compile all of them.
+    Called with ``"controller"`` in one process and ``"loop"`` in the other, they share
+    the work:
 
-    - ``"controller"``: the controller's model evaluation, then the law step (one kernel
-      for every law: the PID's runs load what this GSTA run compiled), then the
-      in-process runner's supervised step that calls both (about 40 s more of a core) and
-      its blocks of steps (:mod:`.blocks`, in the perfect world and in scenario IV's,
-      about 25 s more each), in scenario III, then the blocks of a list without a
-      set-based task (scenario I.I);
+    - ``"controller"``: the in-process runner's block of steps (:mod:`.blocks`: the
+      controller model's evaluation, the supervisor's switch, the control step and the
+      plant's step in one kernel; in the perfect world and in scenario IV's), then the
+      controller's own per-step kernels (its evaluation and its compiled step);
     - ``"loop"``: the plant's step and the head pose (perfect world and scenario IV's),
-      the actuation index, the reference filter and the supervisor's step, none of which
-      needs the controller's kernels.
+      the actuation index, the reference filter, the supervisor's step and the recording,
+      none of which needs the controller's kernels.
 
     Each process then loads from the cache what the other compiled (a kernel asked for
     before the other has written it is compiled again: slower, never different).
@@ -554,41 +549,32 @@ def warm_kernels(part: str) -> float:
 
     t0 = time.perf_counter()
     check_kernel_cache()
-    scenario = load_scenario("III")
-    if part == "controller":             # build_run would compute the actuation index
-        ctrl = OSFController.from_scenario(scenario, "gsta", load_gains())
-        x0 = initial_state(ctrl.model, scenario)
-        ctrl.warm_up(x0)
-        sup = SetBasedSupervisor.from_scenario(scenario, 0.5)     # a throwaway one
-        head = FilterOutput(np.zeros(6), np.zeros(6), np.zeros(6))
-        ctrl.supervised_step(0, x0, {"head": head}, sup, True)   # the in-process step
-        bounds = command_bounds(run_messages(scenario))
-        for world in (None, load_scenario("IV")):                # and its blocks
-            stepped = LockstepPlant(Plant.from_scenario(world or scenario), 3)
-            stepped.command(0, np.zeros(bounds.size))            # a world's first reading
-            blocks = StepBlocks(stepped, ctrl, sup, bounds, 1)
-            if blocks.run(1, {"head": np.zeros((1, 3, 6))}, 0, scenario.step) != 1:
+    short = {"duration": 0.004}
+    scenarios = (load_scenario("III", short), load_scenario("IV", short))
+    if part == "controller":             # the evaluation first: the block links it
+        for scenario in scenarios:
+            objs = build_run(scenario, "gsta", load_gains())
+            if simulate(objs, None, block_steps=2).status != "completed":
                 raise RunError("warm_kernels: a block of steps did not run")  # pragma: no cover
-        ctrl.reset()
-        alone = load_scenario("I.I")             # and the blocks without a supervisor
-        ctrl = OSFController.from_scenario(alone, "gsta", load_gains())
-        stepped = LockstepPlant(Plant.from_scenario(alone), 2)
-        blocks = StepBlocks(stepped, ctrl, None, bounds, 1)
-        ctrl.step(0, stepped.plant.x, {"head": head, "sigma": FilterOutput(
-            np.zeros(1), np.zeros(1), np.zeros(1))})             # the controller's first step
-        if blocks.run(1, {"head": np.zeros((1, 3, 6)), "sigma": np.zeros((1, 3, 1))}, 0,
-                      alone.step) != 1:
-            raise RunError("warm_kernels: a block of steps did not run")  # pragma: no cover
-    else:
-        objs = build_run(scenario, "gsta", load_gains())    # the actuation index, at sigma0
-        for plant in (objs.plant, Plant.from_scenario(load_scenario("IV"))):
+        objs.controller.warm_up(initial_state(objs.controller.model, scenarios[0]))
+    else:                                # no controller here: its model is not evaluated
+        for scenario in scenarios:
+            plant = Plant.from_scenario(scenario)
             plant.advance(np.zeros(plant.model.n_inputs))
             plant.model.head_pose_of_state(plant.x)
-        objs.ticker.tick(0)
-        assert objs.supervisor is not None               # III has a set-based task
-        lay = objs.controller.model.layout
-        x0 = initial_state(objs.controller.model, scenario)
-        objs.supervisor.step(x0[lay.q], x0[lay.q_dot])
+        model = load_model(current=ConstantCurrent())
+        lay = model.layout
+        loop = SupervisorLoop(SetBasedSupervisor.from_scenario(scenarios[0], 0.5), model)
+        loop.step(plant.x[lay.q], plant.x[lay.q_dot])
+        ReferenceTicker.from_scenario(scenarios[0], ReferenceGenerator.from_scenario(
+            scenarios[0]), batch=REFERENCE_BATCH).tick_block(0, 2)
+        msgs = run_messages(scenarios[0], model.params)
+        rows = step_rows(1, model.n_joints, model.n_thrusters, 7)
+        rows.truth[0] = plant.x
+        batch = _step_batch(MemoryBag(run_topics(scenarios[0])), msgs, [T.REFERENCE_HEAD],
+                            False, True)
+        StepMessages(msgs, batch.messages, model.kernel.axes, model.kernel.lengths,
+                     rows).put(0)
     return time.perf_counter() - t0
 
 

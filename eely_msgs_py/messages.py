@@ -11,8 +11,8 @@ messages; stamps are integer nanoseconds of simulated (or driver) time.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -120,12 +120,8 @@ class RunMessages:
         if x.shape != (lay.n_x,):
             raise MessageError(f"{m.template.name}: a state of {lay.n_x} values expected, got "
                                f"shape {x.shape}")
-        pose = m.views["pose"]
-        pose[:3] = x[lay.t_b]
-        quat = x[lay.p_b]                                  # wxyz -> xyzw
-        pose[3:6] = quat[1:]
-        pose[6] = quat[0]
-        m.views["twist"][:] = x[lay.nu_b]
+        odometry_into(m.views["pose"], m.views["twist"], np.ascontiguousarray(x, dtype=float),
+                      self.n_q)
         return m
 
     def odometry(self, stamp_ns: int, x: np.ndarray, topic: str = T.ODOMETRY) -> bytes:
@@ -155,14 +151,12 @@ class RunMessages:
     def put_head(self, m: PlacedMessage, position: np.ndarray,
                  quaternion: np.ndarray) -> PlacedMessage:
         """Write the head pose into ``m`` (see :meth:`head`)."""
-        pose = m.views["pose"]
         if position.shape != (3,) or quaternion.shape != (4,):
             raise MessageError(f"{m.template.name}.pose: a (3,) position and a (4,) "
                                f"quaternion expected, got {position.shape} and "
                                f"{quaternion.shape}")
-        pose[:3] = position
-        pose[3:6] = quaternion[1:]                         # wxyz -> xyzw
-        pose[6] = quaternion[0]
+        head_into(m.views["pose"], np.ascontiguousarray(position, dtype=float),
+                  np.ascontiguousarray(quaternion, dtype=float))
         return m
 
     def head(self, stamp_ns: int, position: np.ndarray, quaternion: np.ndarray) -> bytes:
@@ -203,19 +197,10 @@ class RunMessages:
         if len(reference) != 3:
             raise MessageError(f"{m.template.name}: the reference is (value, rate, accel), "
                                f"got {len(reference)} entries")
-        v = m.views["position"]                  # topics.SUPERVISOR_NAMES
-        v[0] = float(mode)
-        v[1] = setpoint
-        v[2] = sigma
-        v[3] = sigma_dot
-        for i, r in enumerate(reference):
-            if type(r) is float:
-                v[4 + i] = r
-            elif type(r) is np.ndarray and r.shape == (1,):   # the filter's (1,) arrays
-                v[4 + i] = r[0]
-            else:
-                v[4 + i] = float(np.asarray(r).reshape(-1)[0])
-        v[7] = float(mode == 2) if activation is None else float(activation)
+        value, rate, accel = (float(np.asarray(r).reshape(-1)[0]) for r in reference)
+        supervisor_into(m.views["position"], float(mode), float(setpoint), float(sigma),
+                        float(sigma_dot), value, rate, accel,
+                        float(mode == 2) if activation is None else float(activation))
         return m
 
     def supervisor(self, stamp_ns: int, mode: int, setpoint: float, sigma: float,
@@ -238,10 +223,9 @@ class RunMessages:
             raise MessageError(f"{m.template.name}: task errors and rates of "
                                f"{position.size - 1} values expected, got {e.shape} and "
                                f"{e_dot.shape}")
-        position[:-1] = e                        # then the actuation index sigma
-        position[-1] = sigma
-        velocity[:-1] = e_dot
-        velocity[-1] = sigma_dot
+        controller_into(position, velocity, np.ascontiguousarray(e, dtype=float),
+                        np.ascontiguousarray(e_dot, dtype=float), float(sigma),
+                        float(sigma_dot))
         return m
 
     def controller(self, stamp_ns: int, e: np.ndarray, e_dot: np.ndarray, sigma: float,
@@ -253,11 +237,8 @@ class RunMessages:
     def put_allocation(self, m: PlacedMessage, residual: float, saturated: int, status: int,
                        scale: float) -> PlacedMessage:
         """Write the allocation's status into ``m`` (see :meth:`allocation`)."""
-        v = m.views["position"]                  # topics.ALLOCATION_NAMES
-        v[0] = residual
-        v[1] = float(saturated)
-        v[2] = float(status)
-        v[3] = scale
+        allocation_into(m.views["position"], float(residual), float(saturated),
+                        float(status), float(scale))
         return m
 
     def allocation(self, stamp_ns: int, residual: float, saturated: int, status: int,
@@ -291,16 +272,100 @@ class RunMessages:
 _NONE = np.zeros(0)
 
 
-class StepMessages:
-    """The messages the in-process runner records at a step, written by one compiled call.
+class StepRows(NamedTuple):
+    """What a run records at each of up to n steps: row i is a step's values.
 
-    What :class:`RunMessages`' ``put_odometry``, ``put_joints``, ``put_head`` (the head pose
-    of the true state), the ground truth's ``put_odometry`` and ``put_joints``,
-    ``put_reference`` of the head and joints references, ``put_supervisor``,
-    ``put_controller``, ``put_actuators`` and ``put_allocation`` write, byte for byte, in
-    one call (:func:`put_step`) where they take about 30 us of Python a step. A reference
-    of another kind (sigma) is written by ``put_reference``. When a value's size does not
-    fit its message, the ``put_*`` are called to say which, as they would have.
+    Filled by the in-process runner (its blocks of steps, or one step at a time) and
+    written into the messages by :class:`StepMessages`.
+
+    Attributes
+    ----------
+    x : (n, n_x) the measured state (what the state topics carry).
+    truth : (n, n_x) the true state (the ground-truth topics; the head pose).
+    effort, true_effort : (n, n_q) the joint torques commanded and delivered over the step
+        before [N m].
+    head_ref, joint_ref, sigma_ref : (n, 3, 6), (n, 3, n_q), (n, 3, 1) the scheduled
+        references (value, rate, accel) of each channel.
+    supervisor : (n, 8) ``/eely/supervisor/status``'s entries (:data:`~eely_msgs_py.topics.
+        SUPERVISOR_NAMES`, :func:`supervisor_into`).
+    e, e_dot : (n, m) the task errors and rates; sigma, sigma_dot : (n,) the controller's
+        actuation index and its rate.
+    u : (n, n_u) the command. allocation : (n, 4) ``/eely/controller/allocation``'s
+        entries (:func:`allocation_into`).
+    delivered : (n, n_u) what the actuators delivered over the step.
+    """
+
+    x: np.ndarray
+    truth: np.ndarray
+    effort: np.ndarray
+    true_effort: np.ndarray
+    head_ref: np.ndarray
+    joint_ref: np.ndarray
+    sigma_ref: np.ndarray
+    supervisor: np.ndarray
+    e: np.ndarray
+    e_dot: np.ndarray
+    sigma: np.ndarray
+    sigma_dot: np.ndarray
+    u: np.ndarray
+    allocation: np.ndarray
+    delivered: np.ndarray
+
+
+def step_rows(n: int, n_q: int, n_t: int, m: int) -> StepRows:
+    """Zeroed :class:`StepRows` of ``n`` steps (n_q joints, n_t thrusters, m task rows)."""
+    lay = layout(n_q)
+    n_x, n_u = lay.n_x, n_t + n_q
+    return StepRows(np.zeros((n, n_x)), np.zeros((n, n_x)), np.zeros((n, n_q)),
+                    np.zeros((n, n_q)), np.zeros((n, 3, 6)), np.zeros((n, 3, n_q)),
+                    np.zeros((n, 3, 1)), np.zeros((n, len(T.SUPERVISOR_NAMES))),
+                    np.zeros((n, m)), np.zeros((n, m)), np.zeros(n), np.zeros(n),
+                    np.zeros((n, n_u)), np.zeros((n, len(T.ALLOCATION_NAMES))),
+                    np.zeros((n, n_u)))
+
+
+class MessageViews(NamedTuple):
+    """The float fields of a step's messages, where :func:`put_row` writes them.
+
+    Each an empty array for a message the run does not record. ``odometry_*``,
+    ``joints_*``, ``head_pose``: the state topics and the head; ``true_*``: the ground
+    truth; ``head_ref_*``, ``joint_ref_*``, ``sigma_ref_*``: the references' positions,
+    velocities and accelerations; ``supervisor``, ``controller_*``, ``actuators``,
+    ``allocation``: the statuses and the command.
+    """
+
+    odometry_pose: np.ndarray
+    odometry_twist: np.ndarray
+    joints_position: np.ndarray
+    joints_velocity: np.ndarray
+    joints_effort: np.ndarray
+    head_pose: np.ndarray
+    true_pose: np.ndarray
+    true_twist: np.ndarray
+    true_position: np.ndarray
+    true_velocity: np.ndarray
+    true_effort: np.ndarray
+    head_ref_value: np.ndarray
+    head_ref_rate: np.ndarray
+    head_ref_accel: np.ndarray
+    joint_ref_value: np.ndarray
+    joint_ref_rate: np.ndarray
+    joint_ref_accel: np.ndarray
+    sigma_ref_value: np.ndarray
+    sigma_ref_rate: np.ndarray
+    sigma_ref_accel: np.ndarray
+    supervisor: np.ndarray
+    controller_position: np.ndarray
+    controller_velocity: np.ndarray
+    actuators: np.ndarray
+    allocation: np.ndarray
+
+
+class StepMessages:
+    """Writes :class:`StepRows` rows into a run's laid-out messages, a step per call.
+
+    Each message gets what its :class:`RunMessages` ``put_*`` writes (the same per-message
+    kernels), for every message of a step in one compiled call (:func:`put_row`).
 
     Parameters
     ----------
@@ -310,10 +375,11 @@ class StepMessages:
         and allocation topics, and those of the ground truth, the references and the
         supervisor where the run records them.
     axes, lengths : the model's joint axes and link lengths (the head pose's kinematics).
+    rows : the rows it writes from; their sizes are checked against the messages here.
     """
 
     def __init__(self, msgs: RunMessages, messages: dict[str, PlacedMessage],
-                 axes: np.ndarray, lengths: np.ndarray) -> None:
+                 axes: np.ndarray, lengths: np.ndarray, rows: StepRows) -> None:
         self.msgs = msgs
         self.messages = messages
         self.axes = np.ascontiguousarray(axes, dtype=float)
@@ -323,121 +389,54 @@ class StepMessages:
             m = messages.get(topic)
             return _NONE if m is None else m.views[name]
 
-        self.truth = T.GROUND_TRUTH_ODOMETRY in messages
-        self.supervised = T.SUPERVISOR_STATUS in messages
-        self.other_references = [(kind, messages[topic]) for kind, topic
-                                 in T.REFERENCE_TOPICS.items()
-                                 if kind not in ("head", "joints") and topic in messages]
-        self._state = (view(T.ODOMETRY, "pose"), view(T.ODOMETRY, "twist"),
-                       view(T.JOINTS, "position"), view(T.JOINTS, "velocity"),
-                       view(T.JOINTS, "effort"), view(T.HEAD, "pose"))
-        self._truth = (view(T.GROUND_TRUTH_ODOMETRY, "pose"),
-                       view(T.GROUND_TRUTH_ODOMETRY, "twist"),
-                       view(T.GROUND_TRUTH_JOINTS, "position"),
-                       view(T.GROUND_TRUTH_JOINTS, "velocity"),
-                       view(T.GROUND_TRUTH_JOINTS, "effort"))
-        head, joints = T.REFERENCE_TOPICS["head"], T.REFERENCE_TOPICS["joints"]
-        self._references = (view(head, "positions"), view(head, "velocities"),
-                            view(head, "accelerations"), view(joints, "positions"),
-                            view(joints, "velocities"), view(joints, "accelerations"))
-        self._status = (view(T.SUPERVISOR_STATUS, "position"),
-                        view(T.CONTROLLER_STATUS, "position"),
-                        view(T.CONTROLLER_STATUS, "velocity"), view(T.ACTUATORS, "effort"),
-                        view(T.ALLOCATION_STATUS, "position"))
+        head, joints, sigma = (T.REFERENCE_TOPICS[k] for k in ("head", "joints", "sigma"))
+        views = MessageViews(
+            view(T.ODOMETRY, "pose"), view(T.ODOMETRY, "twist"), view(T.JOINTS, "position"),
+            view(T.JOINTS, "velocity"), view(T.JOINTS, "effort"), view(T.HEAD, "pose"),
+            view(T.GROUND_TRUTH_ODOMETRY, "pose"), view(T.GROUND_TRUTH_ODOMETRY, "twist"),
+            view(T.GROUND_TRUTH_JOINTS, "position"), view(T.GROUND_TRUTH_JOINTS, "velocity"),
+            view(T.GROUND_TRUTH_JOINTS, "effort"), view(head, "positions"),
+            view(head, "velocities"), view(head, "accelerations"), view(joints, "positions"),
+            view(joints, "velocities"), view(joints, "accelerations"),
+            view(sigma, "positions"), view(sigma, "velocities"), view(sigma, "accelerations"),
+            view(T.SUPERVISOR_STATUS, "position"), view(T.CONTROLLER_STATUS, "position"),
+            view(T.CONTROLLER_STATUS, "velocity"), view(T.ACTUATORS, "effort"),
+            view(T.ALLOCATION_STATUS, "position"))
+        n = rows.x.shape[0]
+        wanted = {"head_ref_value": rows.head_ref.shape[2],
+                  "joint_ref_value": rows.joint_ref.shape[2],
+                  "sigma_ref_value": rows.sigma_ref.shape[2],
+                  "controller_position": rows.e.shape[1] + 1, "actuators": rows.u.shape[1],
+                  "joints_position": rows.effort.shape[1]}
+        for name, size in wanted.items():
+            got = getattr(views, name)
+            if got.size not in (0, size):
+                raise MessageError(f"{name}: the run's rows hold {size} values a step, its "
+                                   f"message {got.size}")
+        self.views = views
+        self.rows = rows
+        self._args = (tuple(views), tuple(rows))
+        self.size = n
 
-    def put(self, x: np.ndarray, truth: np.ndarray, effort: np.ndarray,
-            true_effort: np.ndarray, references: Mapping[str, Sequence[np.ndarray]],
-            supervisor: tuple[int, float, float, float, Sequence[Any], float | None] | None,
-            e: np.ndarray, e_dot: np.ndarray, sigma: float, sigma_dot: float, u: np.ndarray,
-            allocation: tuple[float, int, int, float]) -> None:
-        """Write a step's values into the messages (the ``put_*`` arguments).
+    def put(self, i: int) -> None:
+        """Write row ``i`` of the rows into the messages.
 
-        Parameters
-        ----------
-        x, truth : (n_x,) measured and true state; the head pose is the true state's.
-        effort, true_effort : (n_q,) joint torques commanded and delivered [N m]
-            (``true_effort`` is written only with the ground truth).
-        references : kind -> ``(value, rate, accel)`` of each recorded reference.
-        supervisor : ``(mode, setpoint, sigma, sigma_dot, reference, activation)`` as
-            ``put_supervisor`` takes them (None without a supervisor).
-        e, e_dot, sigma, sigma_dot : the controller's status. u : the command.
-        allocation : ``(residual, saturated, status, scale)``.
+        Raises :class:`~eely_model.errors.StateError` if its true state is not finite.
         """
-        head = references.get("head", _NO_REFERENCE)
-        joints = references.get("joints", _NO_REFERENCE)
-        sup = (0, 0.0, 0.0, 0.0, _NO_REFERENCE, None) if supervisor is None else supervisor
-        mode, setpoint, s_sigma, s_sigma_dot, (r0, r1, r2), activation = sup
-        fits = (type(r0) is np.ndarray and type(r1) is np.ndarray and type(r2) is np.ndarray
-                and type(head[0]) is np.ndarray and type(joints[0]) is np.ndarray)
-        code = 1
-        if fits:
-            o_pose, o_twist, j_pos, j_vel, j_eff, h_pose = self._state
-            t_pose, t_twist, t_pos, t_vel, t_eff = self._truth
-            hr_pos, hr_vel, hr_acc, jr_pos, jr_vel, jr_acc = self._references
-            v_sup, c_pos, c_vel, v_act, v_alloc = self._status
-            head_v, head_r, head_a = head
-            joint_v, joint_r, joint_a = joints
-            code = put_step(
-                o_pose, o_twist, j_pos, j_vel, j_eff, h_pose, x, effort, self.axes,
-                self.lengths, t_pose, t_twist, t_pos, t_vel, t_eff, truth, true_effort, hr_pos,
-                hr_vel, hr_acc, jr_pos, jr_vel, jr_acc, head_v, head_r, head_a, joint_v,
-                joint_r, joint_a, v_sup, c_pos, c_vel, v_act, v_alloc, float(mode), setpoint,
-                s_sigma, s_sigma_dot, r0, r1, r2,
-                float(mode == 2) if activation is None else float(activation), e, e_dot,
-                sigma, sigma_dot, u, allocation[0], float(allocation[1]),
-                float(allocation[2]), allocation[3])
-        if code == 2:
-            raise StateError(f"x: every entry must be finite, got {truth}")
-        if code == 1:                    # a size that does not fit: the put_* say which
-            self._put_each(x, truth, effort, true_effort, references, supervisor, e, e_dot,
-                           sigma, sigma_dot, u, allocation)
-        for kind, m in self.other_references:
-            self.msgs.put_reference(m, *references[kind])
-
-    def _put_each(self, x: np.ndarray, truth: np.ndarray, effort: np.ndarray,
-                  true_effort: np.ndarray, references: Mapping[str, Sequence[np.ndarray]],
-                  supervisor: tuple[int, float, float, float, Sequence[Any], float | None] | None,
-                  e: np.ndarray, e_dot: np.ndarray, sigma: float, sigma_dot: float,
-                  u: np.ndarray, allocation: tuple[float, int, int, float]) -> None:
-        msgs, m = self.msgs, self.messages
-        msgs.put_odometry(m[T.ODOMETRY], x)
-        msgs.put_joints(m[T.JOINTS], x, effort)
-        p_h, q_h = head_pose_of_state(np.ascontiguousarray(truth, dtype=float), self.axes,
-                                      self.lengths)
-        msgs.put_head(m[T.HEAD], p_h, q_h)
-        if self.truth:
-            msgs.put_odometry(m[T.GROUND_TRUTH_ODOMETRY], truth)
-            msgs.put_joints(m[T.GROUND_TRUTH_JOINTS], truth, true_effort)
-        for kind in ("head", "joints"):
-            topic = T.REFERENCE_TOPICS[kind]
-            if topic in m:
-                msgs.put_reference(m[topic], *references[kind])
-        if supervisor is not None and self.supervised:
-            msgs.put_supervisor(m[T.SUPERVISOR_STATUS], *supervisor)
-        msgs.put_controller(m[T.CONTROLLER_STATUS], e, e_dot, sigma, sigma_dot)
-        msgs.put_actuators(m[T.ACTUATORS], u)
-        msgs.put_allocation(m[T.ALLOCATION_STATUS], *allocation)
-
-
-_NO_REFERENCE = (_NONE, _NONE, _NONE)
+        if not put_row(*self._args, i, self.axes, self.lengths):
+            raise StateError(f"x: every entry must be finite, got {self.rows.truth[i]}")
 
 
 @kernel
-def _fits(dst: np.ndarray, src: np.ndarray) -> bool:
-    """Whether ``src`` fills ``dst`` (an empty ``dst``: a message not recorded)."""
-    return dst.shape[0] == 0 or src.shape[0] == dst.shape[0]
-
-
-@kernel
-def _fill(dst: np.ndarray, src: np.ndarray) -> None:
-    """``dst[:] = src`` (sizes checked by :func:`_fits`; an empty ``dst``: nothing)."""
+def fill(dst: np.ndarray, src: np.ndarray) -> None:
+    """``dst[:] = src`` (an empty ``dst``: a message not recorded, nothing)."""
     for i in range(dst.shape[0]):
         dst[i] = src[i]
 
 
 @kernel
-def _odometry_into(pose: np.ndarray, twist: np.ndarray, x: np.ndarray, n_q: int) -> None:
-    """:meth:`RunMessages.put_odometry`'s writes (x's layout: t_b, p_b, q, nu_b, q_dot)."""
+def odometry_into(pose: np.ndarray, twist: np.ndarray, x: np.ndarray, n_q: int) -> None:
+    """The odometry of ``x`` (layout t_b, p_b, q, nu_b, q_dot): pose (7,), twist (6,)."""
     for i in range(POSITION_SIZE):
         pose[i] = x[i]
     pose[3] = x[4]                               # wxyz -> xyzw
@@ -449,9 +448,9 @@ def _odometry_into(pose: np.ndarray, twist: np.ndarray, x: np.ndarray, n_q: int)
 
 
 @kernel
-def _joints_into(position: np.ndarray, velocity: np.ndarray, effort_out: np.ndarray,
-                 x: np.ndarray, effort: np.ndarray, n_q: int) -> None:
-    """:meth:`RunMessages.put_joints`' writes: q and q_dot of ``x``, the joint torques."""
+def joints_into(position: np.ndarray, velocity: np.ndarray, effort_out: np.ndarray,
+                x: np.ndarray, effort: np.ndarray, n_q: int) -> None:
+    """A joint state: q and q_dot of ``x``, the joint torques ``effort``."""
     q0 = POSE_SIZE
     qd0 = POSE_SIZE + n_q + TWIST_SIZE
     for i in range(n_q):
@@ -461,76 +460,88 @@ def _joints_into(position: np.ndarray, velocity: np.ndarray, effort_out: np.ndar
 
 
 @kernel
-def put_step(odo_pose: np.ndarray, odo_twist: np.ndarray, j_pos: np.ndarray,
-             j_vel: np.ndarray, j_eff: np.ndarray, head_pose: np.ndarray, x: np.ndarray,
-             effort: np.ndarray, axes: np.ndarray, lengths: np.ndarray, t_pose: np.ndarray,
-             t_twist: np.ndarray, t_pos: np.ndarray, t_vel: np.ndarray, t_eff: np.ndarray,
-             truth: np.ndarray, true_effort: np.ndarray, hr_pos: np.ndarray,
-             hr_vel: np.ndarray, hr_acc: np.ndarray, jr_pos: np.ndarray, jr_vel: np.ndarray,
-             jr_acc: np.ndarray, head_v: np.ndarray, head_r: np.ndarray, head_a: np.ndarray,
-             joint_v: np.ndarray, joint_r: np.ndarray, joint_a: np.ndarray, sup: np.ndarray,
-             c_pos: np.ndarray, c_vel: np.ndarray, act: np.ndarray, alloc: np.ndarray,
-             mode: float, setpoint: float, s_sigma: float, s_sigma_dot: float,
-             r0: np.ndarray, r1: np.ndarray, r2: np.ndarray, activation: float,
-             e: np.ndarray, e_dot: np.ndarray, sigma: float, sigma_dot: float, u: np.ndarray,
-             residual: float, saturated: float, status: float, scale: float) -> int:
-    """:class:`StepMessages`' writes in one call: 0 written, else nothing is written.
-
-    1: a size that does not fit; 2: the true state is not finite. The destinations are
-    the messages' float views (an empty one: that message is not recorded); the values are
-    written as the ``put_*`` write them.
-    """
-    n_q = lengths.shape[0] - 1
-    n_x = POSE_SIZE + TWIST_SIZE + 2 * n_q
-    m = e.shape[0]
-    if (x.shape[0] != n_x or truth.shape[0] != n_x or effort.shape[0] != n_q
-            or (t_eff.shape[0] != 0 and true_effort.shape[0] != n_q)
-            or (c_pos.shape[0] != m + 1) or e_dot.shape[0] != m
-            or u.shape[0] != act.shape[0]
-            or (sup.shape[0] != 0 and (r0.shape[0] != 1 or r1.shape[0] != 1
-                                       or r2.shape[0] != 1))):
-        return 1
-    if not (_fits(hr_pos, head_v) and _fits(hr_vel, head_r) and _fits(hr_acc, head_a)
-            and _fits(jr_pos, joint_v) and _fits(jr_vel, joint_r) and _fits(jr_acc, joint_a)):
-        return 1
-    if not all_finite(truth):
-        return 2
-    _odometry_into(odo_pose, odo_twist, x, n_q)
-    _joints_into(j_pos, j_vel, j_eff, x, effort, n_q)
-    p_h, q_h = head_pose_of_state(truth, axes, lengths)
+def head_into(pose: np.ndarray, position: np.ndarray, quaternion: np.ndarray) -> None:
+    """A pose (7,): position, then the quaternion wxyz as xyzw."""
     for i in range(3):
-        head_pose[i] = p_h[i]
-    head_pose[3] = q_h[1]                        # wxyz -> xyzw
-    head_pose[4] = q_h[2]
-    head_pose[5] = q_h[3]
-    head_pose[6] = q_h[0]
-    if t_pose.shape[0] != 0:
-        _odometry_into(t_pose, t_twist, truth, n_q)
-        _joints_into(t_pos, t_vel, t_eff, truth, true_effort, n_q)
-    _fill(hr_pos, head_v)
-    _fill(hr_vel, head_r)
-    _fill(hr_acc, head_a)
-    _fill(jr_pos, joint_v)
-    _fill(jr_vel, joint_r)
-    _fill(jr_acc, joint_a)
-    if sup.shape[0] != 0:                        # topics.SUPERVISOR_NAMES
-        sup[0] = mode
-        sup[1] = setpoint
-        sup[2] = s_sigma
-        sup[3] = s_sigma_dot
-        sup[4] = r0[0]
-        sup[5] = r1[0]
-        sup[6] = r2[0]
-        sup[7] = activation
-    for i in range(m):                           # then the actuation index sigma
-        c_pos[i] = e[i]
-        c_vel[i] = e_dot[i]
-    c_pos[m] = sigma
-    c_vel[m] = sigma_dot
-    for i in range(u.shape[0]):
-        act[i] = u[i]
-    alloc[0] = residual                          # topics.ALLOCATION_NAMES
-    alloc[1] = saturated
-    alloc[2] = status
-    alloc[3] = scale
-    return 0
+        pose[i] = position[i]
+    pose[3] = quaternion[1]                      # wxyz -> xyzw
+    pose[4] = quaternion[2]
+    pose[5] = quaternion[3]
+    pose[6] = quaternion[0]
+
+
+@kernel
+def supervisor_into(status: np.ndarray, mode: float, setpoint: float, sigma: float,
+                    sigma_dot: float, value: float, rate: float, accel: float,
+                    activation: float) -> None:
+    """``/eely/supervisor/status``'s entries (8,): topics.SUPERVISOR_NAMES in order."""
+    status[0] = mode
+    status[1] = setpoint
+    status[2] = sigma
+    status[3] = sigma_dot
+    status[4] = value
+    status[5] = rate
+    status[6] = accel
+    status[7] = activation
+
+
+@kernel
+def controller_into(position: np.ndarray, velocity: np.ndarray, e: np.ndarray,
+                    e_dot: np.ndarray, sigma: float, sigma_dot: float) -> None:
+    """``/eely/controller/status``: the task errors (m,) then sigma, and their rates."""
+    m = e.shape[0]
+    for i in range(m):
+        position[i] = e[i]
+        velocity[i] = e_dot[i]
+    position[m] = sigma
+    velocity[m] = sigma_dot
+
+
+@kernel
+def allocation_into(status: np.ndarray, residual: float, saturated: float, code: float,
+                    scale: float) -> None:
+    """``/eely/controller/allocation``'s entries (4,): topics.ALLOCATION_NAMES in order."""
+    status[0] = residual
+    status[1] = saturated
+    status[2] = code
+    status[3] = scale
+
+
+@kernel
+def put_row(views: tuple[Any, ...], rows: tuple[Any, ...], i: int, axes: np.ndarray,
+            lengths: np.ndarray) -> bool:
+    """Write row ``i`` of a :class:`StepRows` into a :class:`MessageViews` (plain tuples).
+
+    Each message as its ``put_*`` writes it; the head pose is the true state's. False
+    (nothing written) if the true state is not finite.
+    """
+    v = MessageViews(*views)
+    r = StepRows(*rows)
+    n_q = lengths.shape[0] - 1
+    truth = r.truth[i]
+    if not all_finite(truth):
+        return False
+    x = r.x[i]
+    odometry_into(v.odometry_pose, v.odometry_twist, x, n_q)
+    joints_into(v.joints_position, v.joints_velocity, v.joints_effort, x, r.effort[i], n_q)
+    p_h, q_h = head_pose_of_state(truth, axes, lengths)
+    head_into(v.head_pose, p_h, q_h)
+    if v.true_pose.shape[0] != 0:
+        odometry_into(v.true_pose, v.true_twist, truth, n_q)
+        joints_into(v.true_position, v.true_velocity, v.true_effort, truth,
+                    r.true_effort[i], n_q)
+    fill(v.head_ref_value, r.head_ref[i, 0])
+    fill(v.head_ref_rate, r.head_ref[i, 1])
+    fill(v.head_ref_accel, r.head_ref[i, 2])
+    fill(v.joint_ref_value, r.joint_ref[i, 0])
+    fill(v.joint_ref_rate, r.joint_ref[i, 1])
+    fill(v.joint_ref_accel, r.joint_ref[i, 2])
+    fill(v.sigma_ref_value, r.sigma_ref[i, 0])
+    fill(v.sigma_ref_rate, r.sigma_ref[i, 1])
+    fill(v.sigma_ref_accel, r.sigma_ref[i, 2])
+    fill(v.supervisor, r.supervisor[i])
+    fill(v.actuators, r.u[i])
+    fill(v.allocation, r.allocation[i])
+    controller_into(v.controller_position, v.controller_velocity, r.e[i], r.e_dot[i],
+                    r.sigma[i], r.sigma_dot[i])
+    return True

@@ -1,7 +1,9 @@
-"""Operational-space task-priority control of the Eely (SPEC 2-4, 6): pure numpy.
+"""Operational-space task-priority control of the Eely (SPEC 2-4, 6, 14): pure numpy.
 
-Tasks (:mod:`.tasks`), operational-space matrices and projectors (:mod:`.operational_space`),
-PID / STA / GSTA laws with explicit state (:mod:`.laws`), gains (:mod:`.gains`), the
+Task kinds (:mod:`.tasks`), operational-space matrices and projectors
+(:mod:`.operational_space`), control laws with explicit state (:mod:`.laws`: the public
+:class:`ControlLaw` API and the study's PID, STA, GSTA), gains (:mod:`.gains`), plugins
+found through entry points (:mod:`.plugins`), the compiled step (:mod:`.step`), the
 controller (:class:`OSFController`) and the set-based supervisor
 (:class:`SetBasedSupervisor`). None of these import rclpy or message packages.
 """
@@ -9,8 +11,8 @@ controller (:class:`OSFController`) and the set-based supervisor
 from eely_model.scenario import seconds
 from eely_osf_controller.controller import ControlOutput, OSFController, task_specs
 from eely_osf_controller.errors import ControllerError, GainsError
-from eely_osf_controller.gains import Gains, default_gains_path, gains_from_dict, load_gains
-from eely_osf_controller.laws import LAWS
+from eely_osf_controller.gains import Gains, gains_from_dict, load_gains
+from eely_osf_controller.laws import ControlLaw, LawInputs
 from eely_osf_controller.supervisor import (
     MODE_ACTIVE,
     MODE_FREE,
@@ -18,23 +20,23 @@ from eely_osf_controller.supervisor import (
     SupervisorOutput,
     in_extended_tangent_cone,
 )
-from eely_osf_controller.tasks import TASK_KINDS, TaskSpec, TaskTerms
+from eely_osf_controller.tasks import TaskKind, TaskSpec, TaskTerms
 
 __all__ = [
-    "LAWS",
     "MODE_ACTIVE",
     "MODE_FREE",
-    "TASK_KINDS",
+    "ControlLaw",
     "ControlOutput",
     "ControllerError",
     "Gains",
     "GainsError",
+    "LawInputs",
     "OSFController",
     "SetBasedSupervisor",
     "SupervisorOutput",
+    "TaskKind",
     "TaskSpec",
     "TaskTerms",
-    "default_gains_path",
     "gains_from_dict",
     "in_extended_tangent_cone",
     "load_gains",

@@ -2,9 +2,21 @@
 
 ``OSFController.step`` takes the measured state, the filtered references and which tasks
 are active, and returns the actuator command ``u`` (7 thruster forces [N], then 8 joint
-torques [N m]) after damped least-squares allocation. It evaluates its own model (a
-separate instance from the plant's, so that parameter errors can be injected) once per
-step, or reuses an evaluation given to it.
+torques [N m]) after allocation. It evaluates its own model (a separate instance from the
+plant's, so that parameter errors can be injected) once per step, or reuses an evaluation
+given to it. The law is any installed one and the tasks any installed kinds
+(:mod:`eely_osf_controller.plugins`).
+
+A step goes one of three ways (:attr:`OSFController.path`), with the same results:
+
+- ``compiled``: a built-in law on built-in task kinds, switched, with the DLS allocation of
+  fixed damping: one call of :func:`~eely_osf_controller.step.control_step`;
+- ``staged``: another law on built-in task kinds (same conditions): the compiled step's
+  first and last stages around the law's own ``force``;
+- ``general``: anything else (a plugin task kind, the smooth activation, the adaptive and
+  constrained allocations): each task's :meth:`~eely_osf_controller.tasks.TaskKind.terms`,
+  the law's ``force`` and the operational-space kernels, in Python. It is also the oracle
+  the tests hold the compiled step against.
 """
 
 from __future__ import annotations
@@ -16,6 +28,7 @@ import numpy as np
 
 from eely_model import ConstantCurrent, EelyModel, ModelEvaluation, load_model
 from eely_model.scenario import AllocationOptions, Scenario, seconds
+from eely_osf_controller import plugins
 from eely_osf_controller.allocation import (
     STATUS_EXCEEDS,
     STATUS_INSIDE,
@@ -24,40 +37,49 @@ from eely_osf_controller.allocation import (
     consistent_force_map,
 )
 from eely_osf_controller.errors import ControllerError
-from eely_osf_controller.fused import (
-    KIND_CODES,
-    LAW_CODES,
-    law_step,
-    supervised_law_step,
-)
 from eely_osf_controller.gains import Gains
-from eely_osf_controller.laws import LAW_CLASSES, LAWS, ControlLaw, LawInputs
+from eely_osf_controller.laws import ControlLaw, GstaLaw, LawInputs, PidLaw, StaLaw
 from eely_osf_controller.operational_space import (
     blend_set_based,
     compose_torque_parts,
     operational_space,
     sum_parts,
 )
-from eely_osf_controller.supervisor import (
-    MODE_ACTIVE,
-    MODE_FREE,
-    SetBasedSupervisor,
-    SupervisorOutput,
+from eely_osf_controller.step import (
+    ALL,
+    GSTA,
+    HEAD,
+    JOINTS,
+    NONE,
+    PID,
+    SIGMA,
+    SOME,
+    STA,
+    ActivePattern,
+    ControlPlan,
+    StepReferences,
+    control_step,
+    model_terms,
+    task_stack,
+    torque_and_allocation,
 )
-from eely_osf_controller.tasks import (
-    TaskSpec,
-    TaskTerms,
-    head_task_terms,
-    joint_jacobian,
-    joint_task_terms,
-    sigma_task_terms,
-)
+from eely_osf_controller.tasks import HeadTask, JointsTask, SigmaTask, TaskKind, TaskSpec
 from eely_reference.filter import FilterOutput
-from eely_reference.orientation import orientation_reference
 
 _EMPTY = np.zeros(0)
 _NO_ROWS = np.zeros(0, dtype=np.int64)
-_NO_REF = (_EMPTY, _EMPTY, _EMPTY)
+
+BUILT_IN_KINDS: dict[type[TaskKind], int] = {HeadTask: HEAD, JointsTask: JOINTS,
+                                             SigmaTask: SIGMA}
+"""The task kinds the compiled step knows, by exact class, and their codes."""
+BUILT_IN_LAWS: dict[type[ControlLaw], tuple[int, tuple[str, ...]]] = {
+    PidLaw: (PID, ("kp", "kd", "ki")),
+    StaLaw: (STA, ("alpha_m", "eps1", "omega1", "lambda1", "gamma1")),
+    GstaLaw: (GSTA, ("k1", "k2", "beta")),
+}
+"""The laws the compiled step knows, by exact class: code and the gains' row order."""
+PATHS = ("compiled", "staged", "general")
+"""The ways a step can go (module docstring)."""
 
 
 class ControlOutput(NamedTuple):
@@ -84,60 +106,34 @@ class ControlOutput(NamedTuple):
     allocation: AllocationResult
 
 
-class _SupervisedPlan(NamedTuple):
-    """:meth:`OSFController.supervised_step`'s kernel arguments fixed for a controller.
-
-    ``law``: the law's code and gains ``g0 .. g4``; ``rest``: the pattern while the
-    set-based task is off, ``k_dis`` and the allocation's arguments; ``off``: the active
-    flags then; ``cuts``: the parts of the kernel's one array (:func:`_cuts`). The law's
-    state is not kept: :meth:`OSFController._law_states` reads it on every call.
-    """
-
-    packed: tuple[np.ndarray, np.ndarray]
-    kinds: np.ndarray
-    offsets: np.ndarray
-    law: tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
-    rest: tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float, np.ndarray,
-                np.ndarray, np.ndarray]
-    off: tuple[bool, ...]
-    cuts: tuple[slice, ...]
-
-
-def _cuts(n_u: int, n_z: int, n_e: int) -> tuple[slice, ...]:
-    """The slices of :func:`.fused.supervised_law_step`'s one array.
-
-    ``u``, ``tau``, ``e``, ``e_dot``, then the sigma reference's value, rate and
-    acceleration (each (1,), as :class:`~eely_reference.filter.FilterOutput` holds them).
-    """
-    ends = np.cumsum([n_u, n_z, n_e, n_e, 1, 1, 1]).tolist()
-    return tuple(slice(a, b) for a, b in zip([0, *ends[:-1]], ends, strict=True))
-
-
 class OSFController:
-    """Task-priority operational-space controller with a PID, STA or GSTA task law.
+    """Task-priority operational-space controller with any installed task law.
 
     Parameters
     ----------
     model : the controller's model of the vehicle.
     tasks : task specifications, highest priority first.
-    law : ``pid``, ``sta`` or ``gsta``.
+    law : the name of an installed law (``pid``, ``sta``, ``gsta`` or a plugin's).
     gains : validated gains (:func:`eely_osf_controller.gains.load_gains`).
     period : nominal control period [s], the ``dt`` of the first step.
     allocation_damping : lambda of the DLS allocation (default: the model's, 0.0071).
     allocation : the allocation's options (default: the study's DLS with fixed damping);
         the limits come from the model's parameters (``actuator_limits``).
+
+    Attributes
+    ----------
+    kinds : the task kinds' objects, in priority order.
+    plan : the compiled step's constants (None on the general path).
+    path : ``compiled``, ``staged`` or ``general`` (module docstring); a test may set
+        ``general`` to run the oracle.
     """
 
     def __init__(self, model: EelyModel, tasks: Sequence[TaskSpec], law: str, gains: Gains,
                  period: float, allocation_damping: float | None = None,
                  allocation: AllocationOptions | None = None) -> None:
-        if law not in LAWS:
-            raise ControllerError(f"controller: must be one of {', '.join(LAWS)}, got {law!r}")
+        law_cls: type[ControlLaw] = plugins.law_class(law)
         if not tasks:
             raise ControllerError("tasks: at least one task is needed")
-        kinds = [t.kind for t in tasks]
-        if len(set(kinds)) != len(kinds):
-            raise ControllerError(f"tasks: each kind may appear once, got {kinds}")
         if not (np.isfinite(period) and period > 0.0):
             raise ControllerError(f"period: must be in (0, inf) s, got {period}")
         self.model = model
@@ -146,6 +142,12 @@ class OSFController:
         self.period = float(period)
         n_q = model.n_joints
         self.n_q = n_q
+        self.kinds: tuple[TaskKind, ...] = tuple(
+            spec.task(n_q, f"tasks[{i}]") for i, spec in enumerate(self.tasks))
+        self.components: tuple[str, ...] = tuple(c for k in self.kinds for c in k.components)
+        if len(set(self.components)) != len(self.components):
+            raise ControllerError(f"tasks: every component must be unique, got "
+                                  f"{list(self.components)}")
         self.allocator = Allocator.from_parameters(
             AllocationOptions() if allocation is None else allocation, model.params,
             allocation_damping)
@@ -153,34 +155,27 @@ class OSFController:
         self.smooth = False
         """Whether the set-based task is activated smoothly (SPEC 13): then the callers pass
         the supervisor's activation to :meth:`step`."""
-        sizes = [t.size(n_q) for t in self.tasks]
+        sizes = [k.size for k in self.kinds]
         self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        self.components: tuple[str, ...] = tuple(c for t in self.tasks for c in t.components(n_q))
         per_task = [gains.for_task(law, t.kind, m) for t, m in zip(self.tasks, sizes,
                                                                    strict=True)]
-        stacked = {name: np.concatenate([g[name] for g in per_task]) for name in per_task[0]}
-        self.k_dis = np.array([g["k_dis"][0] if "k_dis" in g else 0.0 for g in per_task])
+        names = law_cls.gain_ranges
+        stacked = {name: np.concatenate([g[name] for g in per_task]) for name in names}
+        self.k_dis = (np.array([g["k_dis"][0] for g in per_task]) if "k_dis" in stacked
+                      else np.zeros(len(self.tasks)))
         stacked.pop("k_dis", None)
-        law_cls = LAW_CLASSES[law]
         self.law: ControlLaw = law_cls(stacked)
         self._patterns: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._supervised_plan: _SupervisedPlan | None = None
-        self._switched: dict[tuple[bool, ...], tuple[int, np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._needed = {False: tuple(t.kind for t in self.tasks),
-                        True: tuple(t.kind for t in self.tasks if not t.set_based)}
-        """The kinds whose reference the caller hands (supervised: all but the set-based)."""
+        self._active: dict[tuple[bool, ...], tuple[Any, ...]] = {}
+        self._needed = tuple(t.kind for t in self.tasks)
         self._last_ns: int | None = None
-        self._j_q = joint_jacobian(n_q)
         self._layout = model.layout
         self._all_on = (True,) * len(self.tasks)
-        self._set_based_off = tuple(not t.set_based for t in self.tasks)
-        """The active flags while the supervisor holds the set-based task off (mode 1)."""
-        self._kinds = np.array([KIND_CODES[t.kind] for t in self.tasks], dtype=np.int64)
-        self.fused = law in LAW_CODES and self.allocator.method == "dls" \
-            and not self.allocator.adaptive
-        """Whether a switched step goes through one compiled call (:func:`.fused.law_step`):
-        every law with the fixed-damping DLS allocation. Set it False for the general path
-        (the same results, bit for bit)."""
+        self.plan = self._make_plan()
+        self._plan_args: tuple[Any, ...] = () if self.plan is None else tuple(self.plan)
+        compiled_law = type(self.law) in BUILT_IN_LAWS
+        self.path = ("general" if self.plan is None else "compiled" if compiled_law
+                     else "staged")
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, law: str, gains: Gains,
@@ -202,33 +197,50 @@ class OSFController:
             ctrl.smooth = True
         return ctrl
 
+    def _make_plan(self) -> ControlPlan | None:
+        """The compiled stages' constants, if they apply (built-in task kinds, fixed DLS)."""
+        alloc = self.allocator
+        codes = [BUILT_IN_KINDS.get(type(k)) for k in self.kinds]
+        if alloc.method != "dls" or alloc.adaptive or any(c is None for c in codes):
+            return None
+        code, order = BUILT_IN_LAWS.get(type(self.law), (-1, ()))
+        gains = np.zeros((5, int(self.offsets[-1])))
+        for i, name in enumerate(order):
+            gains[i] = self.law.gains[name]
+        return ControlPlan(np.array(codes, dtype=np.int64), self.offsets, code, gains,
+                           self.k_dis, alloc.damping, alloc.threshold, alloc.lower,
+                           alloc.upper, alloc.no_map(self.model.n_zeta))
+
     def reset(self) -> None:
         """Zero the law's integrator states and forget the last stamp."""
         self.law.reset()
         self._last_ns = None
 
     def warm_up(self, x0: np.ndarray) -> None:
-        """One step at ``x0`` on zero references, then :meth:`reset`.
+        """:meth:`reset`, one step at ``x0`` on zero references, then :meth:`reset` again.
 
         Loads, or compiles, every kernel of the controller: its model evaluation and its
-        law's step.
+        step.
         """
-        sizes = {"head": 6, "joints": self.n_q, "sigma": 1}
-        refs = {s.kind: FilterOutput(np.zeros(sizes[s.kind]), np.zeros(sizes[s.kind]),
-                                     np.zeros(sizes[s.kind])) for s in self.tasks}
+        refs = {}
+        for task in self.tasks:
+            channel = plugins.task_class(task.kind).channel
+            size = {"head": 6, "joints": self.n_q, "sigma": 1}[channel]
+            refs[task.kind] = FilterOutput(np.zeros(size), np.zeros(size), np.zeros(size))
+        self.reset()
         self.step(0, x0, refs, None, self.evaluate(x0))
         self.reset()
 
     def evaluate(self, x: np.ndarray, t: float = 0.0) -> ModelEvaluation:
         """The controller model's evaluation at ``x`` (shareable with the supervisor).
 
-        Only the PID law needs the bias terms and Jacobian rates; for STA and GSTA they
-        are skipped (:meth:`EelyModel.evaluate` with ``rates=False``).
+        Only a law with ``uses_model`` needs the bias terms and Jacobian rates; for the
+        others they are skipped (:meth:`EelyModel.evaluate` with ``rates=False``).
         """
         return self.model.evaluate(x, t, rates=self.law.uses_model)
 
-    def _pattern(self, active: tuple[bool, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(rows, splits, k_dis) of a pattern of active tasks (cached)."""
+    def pattern(self, active: tuple[bool, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(rows, splits, k_dis)`` of the active tasks: their rows, offsets, damping."""
         got = self._patterns.get(active)
         if got is None:
             rows: list[int] = []
@@ -244,29 +256,21 @@ class OSFController:
             self._patterns[active] = got
         return got
 
-    def task_terms(self, x: np.ndarray, ev: ModelEvaluation,
-                   references: Mapping[str, FilterOutput]) -> list[TaskTerms]:
-        """Terms of every task in the priority list at state ``x``."""
-        lay = self._layout
-        q, zeta, qd = x[lay.q], x[lay.zeta], x[lay.q_dot]
-        out: list[TaskTerms] = []
-        for task in self.tasks:
-            ref = references.get(task.kind)
-            if ref is None:
-                raise ControllerError(f"references: no reference for the {task.kind} task")
-            if task.kind == "head":
-                p_d, w_d, w_dot_d = orientation_reference(ref.value[3:6], ref.rate[3:6],
-                                                          ref.accel[3:6])
-                out.append(TaskTerms(*head_task_terms(
-                    ev.head_position, ev.head_rotation, ev.J_h, ev.J_h_dot, zeta,
-                    ref.value[0:3], ref.rate[0:3], ref.accel[0:3], p_d, w_d, w_dot_d)))
-            elif task.kind == "joints":
-                out.append(joint_task_terms(q, qd, ref.value, ref.rate, ref.accel, self._j_q))
+    def active_pattern(self, active: tuple[bool, ...]) -> ActivePattern:
+        """The compiled step's :class:`~eely_osf_controller.step.ActivePattern` of ``active``."""
+        return ActivePattern(*self._active_args(active))
+
+    def _active_args(self, active: tuple[bool, ...]) -> tuple[Any, ...]:
+        got = self._active.get(active)
+        if got is None:
+            if all(active):
+                got = (ALL, _NO_ROWS, _NO_ROWS, _EMPTY)
+            elif not any(active):
+                got = (NONE, _NO_ROWS, _NO_ROWS, _EMPTY)
             else:
-                out.append(sigma_task_terms(ev.sigma, ev.J_sigma, ev.J_sigma_dot, zeta,
-                                            float(ref.value[0]), float(ref.rate[0]),
-                                            float(ref.accel[0])))
-        return out
+                got = (SOME, *self.pattern(active))
+            self._active[active] = got
+        return got
 
     def step(self, stamp_ns: int, x: np.ndarray, references: Mapping[str, FilterOutput],
              active: Sequence[bool] | None = None, evaluation: ModelEvaluation | None = None,
@@ -278,7 +282,8 @@ class OSFController:
         stamp_ns : the state's stamp [ns]; ``dt`` is the difference to the previous step's
             (the nominal period on the first step). Stamps must increase strictly.
         x : (n_x,) measured state.
-        references : task kind -> filtered reference (head: ``[x y z roll pitch yaw]``).
+        references : task kind -> filtered reference (head: ``[x y z roll pitch yaw]``);
+            a set-based task's is the supervisor's.
         active : per task, whether it is in the hierarchy (default: all).
         evaluation : the controller model's evaluation at ``x``, if already computed.
         t : time [s] for a time-varying current in the controller model (default: stamp).
@@ -300,24 +305,91 @@ class OSFController:
             if not 0.0 <= act <= 1.0:
                 raise ControllerError(f"activation: must be in [0, 1], got {act}")
             flags = (act > 0.0,) + flags[1:]
-        if act is None and self.fused:
-            return self._fused_step(stamp_ns, x, references, flags, ev, dt)
-        terms = self.task_terms(x, ev, references)
+        for kind in self._needed:
+            if kind not in references:
+                raise ControllerError(f"references: no reference for the {kind} task")
+        if act is None and self.path != "general":
+            out = self._stage_step(x, references, flags, ev, dt)
+        else:
+            out = self._general_step(x, references, flags, ev, dt, act)
+        self._last_ns = stamp_ns
+        return out
+
+    def stepped(self, stamp_ns: int) -> None:
+        """After steps made from :attr:`plan` outside :meth:`step` (a block of steps).
+
+        ``stamp_ns``: the last one's stamp, the next ``dt``'s start.
+        """
+        self._last_ns = stamp_ns
+
+    def step_references(self, references: Mapping[str, FilterOutput]) -> StepReferences:
+        """The compiled step's references: each channel's (value, rate, accel) or empty."""
+        head = references.get("head")
+        joints = references.get("joints")
+        sigma = references.get("sigma")
+        hv, hr, ha = (_EMPTY, _EMPTY, _EMPTY) if head is None else head
+        jv, jr, ja = (_EMPTY, _EMPTY, _EMPTY) if joints is None else joints
+        sv, sr, sa = (_EMPTY, _EMPTY, _EMPTY) if sigma is None else sigma
+        return StepReferences(hv, hr, ha, jv, jr, ja, sv, sr, sa)
+
+    def _stage_step(self, x: np.ndarray, references: Mapping[str, FilterOutput],
+                    flags: tuple[bool, ...], ev: ModelEvaluation, dt: float) -> ControlOutput:
+        """The compiled step, or its stages around a plugin law's ``force``."""
+        xs = self.model.checked_state(x)
+        refs = self.step_references(references)
+        active = self._active_args(flags)
+        if self.path == "compiled":
+            out, after = control_step(self._plan_args, active, self.law.states, tuple(ev), xs,
+                                      tuple(refs), dt)
+            self.law.states[:] = after
+            u, tau, e, e_dot, residual, n_sat, inside, sigma, sigma_dot = out
+        else:
+            plan = self.plan
+            assert plan is not None                        # the staged path has a plan
+            lay = self._layout
+            zeta = xs[lay.zeta]
+            e, e_dot, jac, h = task_stack(plan, ev, zeta, xs[lay.q], xs[lay.q_dot], refs)
+            lam, jmn = (model_terms(ev, jac, plan.offsets) if self.law.uses_model
+                        else (_EMPTY, _EMPTY))
+            rows = self.pattern(self._all_on)[0]
+            f = self._force(LawInputs(rows, e, e_dot, h, lam, jmn, dt))
+            u, tau, residual, n_sat, inside = torque_and_allocation(
+                plan, ActivePattern(*active), ev, jac, f, zeta)
+            sigma, sigma_dot = ev.sigma, float(ev.J_sigma @ zeta)
+        result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
+                                  1.0)
+        return ControlOutput(u, tau, e, e_dot, flags, sigma, sigma_dot, result)
+
+    def _force(self, inp: LawInputs) -> np.ndarray:
+        """The law's force on every row, checked: (m,) finite floats."""
+        f = np.ascontiguousarray(self.law.force(inp), dtype=float)
+        if f.shape != inp.e.shape:
+            raise ControllerError(f"controller: the {self.law_name} law's force must have "
+                                  f"shape {inp.e.shape}, got {f.shape}")
+        return f
+
+    def _general_step(self, x: np.ndarray, references: Mapping[str, FilterOutput],
+                      flags: tuple[bool, ...], ev: ModelEvaluation, dt: float,
+                      act: float | None) -> ControlOutput:
+        """A step in Python: every task's terms, the law, the operational-space kernels."""
+        x = self.model.checked_state(x)
+        terms = [kind.terms(x, ev, references[spec.kind])
+                 for spec, kind in zip(self.tasks, self.kinds, strict=True)]
         zeta = x[self._layout.zeta]
         e_all = np.concatenate([tt.e for tt in terms])
         e_dot_all = np.concatenate([tt.e_dot for tt in terms])
         sigma_dot = float(ev.J_sigma @ zeta)
         # The law runs on every task every step (integrators of a task switched off by the
         # supervisor keep tracking its reference); only the active tasks' forces are applied.
-        all_rows, all_splits, _ = self._pattern(self._all_on)
+        all_rows, all_splits, _ = self.pattern(self._all_on)
         jac = np.ascontiguousarray(np.concatenate([tt.J for tt in terms]))
         h = np.concatenate([tt.h for tt in terms])
-        if self.law.uses_model:                    # PID: M_x of every task for [8.1]
+        if self.law.uses_model:                    # M_x of every task for [8.1]
             minv, lam, own, aug = operational_space(ev.M, jac, all_splits)
             jmn = jac @ (minv @ (ev.c + ev.d + ev.g))
-        else:                                      # STA/GSTA: no model in f_x
+        else:                                      # a law without the model in f_x
             lam = jmn = _EMPTY
-        force = self.law.force(LawInputs(all_rows, e_all, e_dot_all, h, lam, jmn, dt))
+        force = self._force(LawInputs(all_rows, e_all, e_dot_all, h, lam, jmn, dt))
         if act is not None and act > 0.0:
             parts = self._blended(ev, jac, force, zeta, flags, act)
         elif all(flags):
@@ -327,7 +399,7 @@ class OSFController:
         elif not any(flags):
             parts = np.zeros((1, self.model.n_zeta))
         else:
-            rows, splits, k_dis = self._pattern(flags)
+            rows, splits, k_dis = self.pattern(flags)
             jac_on = np.ascontiguousarray(jac[rows])
             _, _, own_on, aug_on = operational_space(ev.M, jac_on, splits)
             parts = compose_torque_parts(jac_on, splits, force[rows], own_on, aug_on, k_dis,
@@ -339,7 +411,6 @@ class OSFController:
             force_map = consistent_force_map(ev.M, np.ascontiguousarray(
                 jac[self.offsets[0]:self.offsets[1]]))
         res = alloc.allocate(ev.B, tau, parts if alloc.needs_parts else None, force_map)
-        self._last_ns = stamp_ns
         return ControlOutput(res.u, tau, e_all, e_dot_all, flags, ev.sigma, sigma_dot, res)
 
     def _dt(self, stamp_ns: int) -> float:
@@ -350,254 +421,6 @@ class OSFController:
             raise ControllerError(f"stamp: must increase strictly, got {stamp_ns} ns "
                                   f"after {self._last_ns} ns")
         return seconds(stamp_ns - self._last_ns)
-
-    def fuses_with(self, supervisor: SetBasedSupervisor) -> bool:
-        """Whether :meth:`supervised_step` can drive this controller with ``supervisor``.
-
-        Any law on the compiled path (:attr:`fused`), the set-based task switched (not
-        blended) by a supervisor that switches.
-        """
-        return (self.fused and not self.smooth
-                and not supervisor.smooth and self._set_based is not None)
-
-    def supervised_step(self, stamp_ns: int, x: np.ndarray,
-                        references: Mapping[str, FilterOutput],
-                        supervisor: SetBasedSupervisor, restart: bool,
-                        t: float | None = None) -> tuple[ControlOutput, SupervisorOutput]:
-        """The supervisor's step, then :meth:`step`, at the state ``x``, in one call.
-
-        Equal bit for bit to :meth:`evaluate`, :meth:`SupervisorLoop.step
-        <eely_osf_controller.loop.SupervisorLoop.step>` (``restart``: its first step, the
-        filter started at this sigma) and :meth:`step` with the supervisor's mode and
-        reference, in that order, as the in-process runner called them and the nodes do
-        (:func:`.fused.supervised_law_step`); ``supervisor`` is advanced as its own
-        step advances it. Only where :meth:`fuses_with` holds.
-
-        Parameters
-        ----------
-        references : the scheduled tasks' references (the sigma reference comes from the
-            supervisor). Other parameters as :meth:`step`'s.
-        """
-        if not self.fuses_with(supervisor):
-            raise ControllerError("supervised_step: needs the compiled path (the fixed-damping "
-                                  "DLS allocation) and a switched set-based task")
-        dt = self._dt(stamp_ns)
-        model = self.model
-        xs = np.ascontiguousarray(x, dtype=float)
-        if xs.shape != (model.n_state,):
-            model.checked_state(xs)                      # raises, naming the shape
-        v_c, v_c_dot = model.current_arrays(seconds(stamp_ns) if t is None else t)
-        plan = self._supervised_plan
-        if plan is None:
-            plan = self._supervised_plan = self._make_supervised_plan()
-        hv, hr, ha, jv, jr, ja = self._scheduled_references(references, supervised=True)
-        s0, s1 = self._law_states()              # read every call: reset() replaces them
-        filt = supervisor.filter
-        floats, ints = plan.packed
-        code, g0, g1, g2, g3, g4 = plan.law
-        pattern, rows, splits, k_dis, k_all, damping, threshold, lower, upper, no_map = plan.rest
-        (finite, out, residual, n_sat, inside, sigma_dot, sigma, free, setpoint,
-         sigma_rate) = supervised_law_step(
-            floats, ints, xs, v_c, v_c_dot, bool(restart), filt.state, filt.omega, filt.lam,
-            filt.delta, supervisor.h, supervisor.sigma_min, supervisor.sigma_max, plan.kinds,
-            plan.offsets, hv, hr, ha, jv, jr, ja, code, g0, g1, g2, g3, g4, s0, s1, dt, pattern,
-            rows, splits, k_dis, k_all, damping, threshold, lower, upper, no_map)
-        if not finite:                           # nothing was computed: say what is wrong
-            model.checked_state(xs)
-        self._last_ns = stamp_ns
-        supervisor.mode = MODE_FREE if free else MODE_ACTIVE
-        c_u, c_tau, c_e, c_e_dot, c_ref, c_rate, c_accel = plan.cuts     # out's parts
-        u = out[c_u]
-        e, e_dot = out[c_e], out[c_e_dot]
-        result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
-                                  1.0)
-        reference = FilterOutput(out[c_ref], out[c_rate], out[c_accel])
-        tau = out[c_tau]
-        return (ControlOutput(u, tau, e, e_dot, plan.off if free else self._all_on, sigma,
-                              sigma_dot, result),
-                SupervisorOutput(supervisor.mode, setpoint, reference, sigma, sigma_rate,
-                                 0.0 if free else 1.0))
-
-    def supervised_arguments(self, supervisor: SetBasedSupervisor
-                             ) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
-        """What :meth:`supervised_step` hands its kernel besides the step's own values.
-
-        ``(before, after)``: :func:`.fused.supervised_law_step`'s arguments from
-        ``floats`` to ``offsets`` without ``x`` and ``restart``, and from ``law`` to
-        ``no_map`` without ``dt``, the same objects :meth:`supervised_step` passes (the
-        law's and the supervisor's states are advanced in place). For a caller that calls
-        that kernel from its own (the in-process runner's blocks of steps), which then
-        reports the steps with :meth:`supervised_done`. Only where :meth:`fuses_with`
-        holds and the controller model's current is constant.
-        """
-        if not self.fuses_with(supervisor) or not self.model.constant_current:
-            raise ControllerError("supervised_arguments: needs the compiled path (the "
-                                  "fixed-damping DLS allocation), a switched set-based task "
-                                  "and a constant current in the controller's model")
-        plan = self._supervised_plan
-        if plan is None:
-            plan = self._supervised_plan = self._make_supervised_plan()
-        v_c, v_c_dot = self.model.current_arrays(0.0)
-        filt = supervisor.filter
-        s0, s1 = self._law_states()
-        return ((*plan.packed, v_c, v_c_dot, filt.state, filt.omega, filt.lam, filt.delta,
-                 supervisor.h, supervisor.sigma_min, supervisor.sigma_max, plan.kinds,
-                 plan.offsets),
-                (*plan.law[:6], s0, s1, *plan.rest))
-
-    def unsupervised_arguments(self) -> tuple[Any, ...]:
-        """What :meth:`step` hands its kernel without a set-based task, but the step's own.
-
-        The arguments of :func:`.fused.law_step` and of the evaluation before it:
-        ``(floats, ints, v_c, v_c_dot, kinds, offsets, sigma_task, law, g0 .. g4, st0, st1,
-        pattern, rows, splits, k_dis, k_dis_all, damping, threshold, lower, upper,
-        no_map)``: the controller model packed and its current, the tasks, whether an
-        equality sigma task takes the ``sigma`` reference, the law's code, gains and
-        states (advanced in place), every task on, the allocation; the same objects
-        :meth:`step` passes. For a caller that calls that kernel (after the model's
-        evaluation at ``x``, as :meth:`evaluate`) from its own: the in-process runner's
-        blocks of steps, which then report the last step's stamp with :meth:`unsupervised_done`.
-        Only on the compiled path (:attr:`fused`), without a set-based task and with a
-        constant current in the controller's model.
-        """
-        if not self.fused or self._set_based is not None or not self.model.constant_current:
-            raise ControllerError("unsupervised_arguments: needs the compiled path (the "
-                                  "fixed-damping DLS allocation), no set-based task and a "
-                                  "constant current in the controller's model")
-        pattern, rows, splits, k_dis = self._switched_pattern(self._all_on)
-        gains, s0, s1 = self._law_arguments()
-        alloc = self.allocator
-        n_z = self.model.n_zeta
-        return (*self.model.packed, *self.model.current_arrays(0.0), self._kinds,
-                self.offsets, "sigma" in self._needed[False], LAW_CODES[self.law_name],
-                *gains, s0, s1, pattern, rows, splits, k_dis, self.k_dis, alloc.damping,
-                alloc.threshold, alloc.lower, alloc.upper, alloc.no_map(n_z))
-
-    def unsupervised_done(self, stamp_ns: int) -> None:
-        """After the kernel of :meth:`unsupervised_arguments` ran up to the step ``stamp_ns``.
-
-        The controller is left as :meth:`step` of that step leaves it.
-        """
-        self._last_ns = stamp_ns
-
-    def supervised_done(self, stamp_ns: int, supervisor: SetBasedSupervisor,
-                        free: bool) -> None:
-        """After the kernel of :meth:`supervised_arguments` ran up to the step ``stamp_ns``.
-
-        The controller and ``supervisor`` are left as :meth:`supervised_step` of that step
-        leaves them (``free``: its switch decision).
-        """
-        self._last_ns = stamp_ns
-        supervisor.mode = MODE_FREE if free else MODE_ACTIVE
-
-    def _make_supervised_plan(self) -> _SupervisedPlan:
-        """What :meth:`supervised_step` hands its kernel that is fixed for the controller.
-
-        Made on the first call and kept: the tasks, the law and its gains, the allocator and
-        the model do not change after construction (the law's state does, and is read on
-        every call).
-        """
-        off = self._set_based_off
-        pattern_off, rows, splits, k_dis = self._switched_pattern(off)
-        (g0, g1, g2, g3, g4), _, _ = self._law_arguments()
-        alloc = self.allocator
-        return _SupervisedPlan(
-            packed=self.model.packed, kinds=self._kinds, offsets=self.offsets,
-            law=(LAW_CODES[self.law_name], g0, g1, g2, g3, g4),
-            rest=(pattern_off, rows, splits, k_dis, self.k_dis, alloc.damping,
-                  alloc.threshold, alloc.lower, alloc.upper, alloc.no_map(self.model.n_zeta)),
-            off=off, cuts=_cuts(self.model.n_inputs, self.model.n_zeta,
-                                int(self.offsets[-1])))
-
-    def _scheduled_references(self, references: Mapping[str, FilterOutput], supervised: bool
-                              ) -> tuple[np.ndarray, ...]:
-        """The head's and joints' reference arrays as the compiled steps take them.
-
-        ``(head value, rate, accel, joints value, rate, accel)``, empty for a kind not in
-        the list, after checking that every task has its reference. ``supervised``: the
-        set-based task's reference comes from the supervisor, not from ``references``.
-        """
-        for kind in self._needed[supervised]:
-            if kind not in references:
-                raise ControllerError(f"references: no reference for the {kind} task")
-        head = references.get("head")
-        joints = references.get("joints")
-        hv, hr, ha = _NO_REF if head is None else head          # (value, rate, accel)
-        jv, jr, ja = _NO_REF if joints is None else joints
-        return hv, hr, ha, jv, jr, ja
-
-    def _switched_pattern(self, flags: tuple[bool, ...]
-                          ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-        """``(pattern, rows, splits, k_dis)`` of the compiled steps for the active ``flags``.
-
-        0 every task active, 1 none, 2 those of :meth:`_pattern` (the arrays are empty
-        for 0 and 1).
-        """
-        got = self._switched.get(flags)
-        if got is None:
-            if all(flags):
-                got = (0, _NO_ROWS, _NO_ROWS, _EMPTY)
-            elif not any(flags):
-                got = (1, _NO_ROWS, _NO_ROWS, _EMPTY)
-            else:
-                got = (2, *self._pattern(flags))
-            self._switched[flags] = got
-        return got
-
-    def _law_arguments(self) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
-        """The law's gains ``g0 .. g4`` and states ``st0``, ``st1``.
-
-        As the compiled steps take them: PID k_p, k_d, k_i and the integral; STA alpha_m,
-        eps1, omega1, lambda1, gamma1 and alpha, v; GSTA k1, k2, beta and z.
-        """
-        g = self.law.gains
-        if self.law_name == "pid":
-            gains = (g["kp"], g["kd"], g["ki"], _EMPTY, _EMPTY)
-        elif self.law_name == "sta":
-            gains = (g["alpha_m"], g["eps1"], g["omega1"], g["lambda1"], g["gamma1"])
-        else:
-            gains = (g["k1"], g["k2"], g["beta"], _EMPTY, _EMPTY)
-        return (gains, *self._law_states())
-
-    def _law_states(self) -> tuple[np.ndarray, np.ndarray]:
-        """The law's states ``st0``, ``st1``: PID integral; STA alpha, v; GSTA z (or empty).
-
-        Read from the law on every call: :meth:`reset` gives it new arrays.
-        """
-        st = self.law.state
-        if self.law_name == "sta":
-            return st["alpha"], st["v"]
-        return st["integral" if self.law_name == "pid" else "z"], _EMPTY
-
-    def _fused_step(self, stamp_ns: int, x: np.ndarray, references: Mapping[str, FilterOutput],
-                    flags: tuple[bool, ...], ev: ModelEvaluation, dt: float) -> ControlOutput:
-        """:meth:`step`'s switched path in one compiled call (:func:`.fused.law_step`).
-
-        The PID's model terms are the evaluation's ``C zeta + D zeta + g``.
-        """
-        lay = self._layout
-        zeta = x[lay.zeta]
-        hv, hr, ha, jv, jr, ja = self._scheduled_references(references, supervised=False)
-        sig = references.get("sigma")
-        pattern, rows, splits, k_dis = self._switched_pattern(flags)
-        sv, sr, sa = ((float(sig.value[0]), float(sig.rate[0]), float(sig.accel[0]))
-                      if sig is not None else (0.0, 0.0, 0.0))
-        model = (self._kinds, self.offsets, zeta, x[lay.q], x[lay.q_dot], ev.head_position,
-                 ev.head_rotation, ev.J_h, ev.J_h_dot, ev.sigma, ev.J_sigma)
-        refs = (hv, hr, ha, jv, jr, ja, sv, sr, sa)
-        alloc = self.allocator
-        allocation = (self.k_dis, ev.B, alloc.damping, alloc.threshold, alloc.lower,
-                      alloc.upper, alloc.no_map(ev.B.shape[0]))
-        bias = ev.c + ev.d + ev.g if self.law.uses_model else _EMPTY
-        gains, s0, s1 = self._law_arguments()
-        u, tau, e, e_dot, residual, n_sat, inside, sigma_dot = law_step(
-            *model, ev.J_sigma_dot, sig is not None, *refs, LAW_CODES[self.law_name],
-            gains[0], gains[1], gains[2], gains[3], gains[4], s0, s1, dt, ev.M, bias, pattern,
-            rows, splits, k_dis, *allocation)
-        self._last_ns = stamp_ns
-        result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
-                                  1.0)
-        return ControlOutput(u, tau, e, e_dot, flags, ev.sigma, sigma_dot, result)
 
     def _blended(self, ev: ModelEvaluation, jac: np.ndarray, force: np.ndarray,
                  zeta: np.ndarray, flags: tuple[bool, ...], activation: float) -> np.ndarray:
@@ -611,7 +434,7 @@ class OSFController:
             tau_s = tau_s - self.k_dis[0] * (proj_s @ zeta)
         rest = (False,) + flags[1:]
         if any(rest):
-            rows, splits, k_dis = self._pattern(rest)
+            rows, splits, k_dis = self.pattern(rest)
             jac_on = np.ascontiguousarray(jac[rows])
             _, _, own_on, aug_on = operational_space(ev.M, jac_on, splits)
             parts_e = compose_torque_parts(jac_on, splits, force[rows], own_on, aug_on, k_dis,

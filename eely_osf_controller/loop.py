@@ -77,6 +77,14 @@ class SupervisorLoop:
             self.first = False
         return self.supervisor.step(sigma, index_rate(grad, q_dot))
 
+    def stepped(self, free: bool) -> None:
+        """After switched steps made outside :meth:`step` (a block of steps).
+
+        ``free``: the last one's decision.
+        """
+        self.first = False
+        self.supervisor.stepped(free)
+
 
 class ControlInputs(NamedTuple):
     """Everything one control step needs, for one stamp.

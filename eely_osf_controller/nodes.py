@@ -46,8 +46,8 @@ from eely_msgs_py.ros import (
 from eely_msgs_py.validation import StampGuard
 from eely_osf_controller.controller import OSFController
 from eely_osf_controller.gains import load_gains
-from eely_osf_controller.laws import LAWS
 from eely_osf_controller.loop import InputSync, SupervisorLoop, active_mask
+from eely_osf_controller.plugins import check_law_name
 from eely_osf_controller.supervisor import SetBasedSupervisor
 from eely_reference.filter import FilterOutput
 
@@ -95,7 +95,8 @@ class ControllerNode(EelyNode):
 
     PARAMS = {
         **SCENARIO_PARAMS,
-        "controller": Param("gsta", "task law: pid, sta or gsta", one_of(*LAWS)),
+        "controller": Param("gsta", "task law: any installed one (eely laws lists them)",
+                            check_law_name),
         "gains_file": Param("", "gains YAML merged over the defaults ('' for none)"),
         "sim_clock": SIM_CLOCK,
         "lockstep": Param(True, "wait for every input of a stamp (simulation); false: answer "

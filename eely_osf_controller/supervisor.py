@@ -29,7 +29,7 @@ from eely_model.jit import kernel
 from eely_model.linalg import dot
 from eely_model.scenario import ACTIVATIONS, Scenario
 from eely_osf_controller.errors import GainsError
-from eely_reference.filter import FilterOutput, ThirdOrderFilter
+from eely_reference.filter import FilterOutput, ThirdOrderFilter, filter_output_and_step
 
 MODE_FREE = 1
 MODE_ACTIVE = 2
@@ -90,12 +90,50 @@ def switch_decision(value: float, rate: float, lower: float, upper: float
     """``(free, edge)`` of the switch (SPEC 6).
 
     ``free`` while :func:`in_extended_tangent_cone` holds; ``edge`` the bound the
-    set-point goes to when not (``lower`` at or below it, else ``upper``). One function
-    for the supervisor's step and the in-process runner's fused step
-    (:func:`eely_osf_controller.fused.supervised_law_step`).
+    set-point goes to when not (``lower`` at or below it, else ``upper``).
     """
     free = in_extended_tangent_cone(value, rate, lower, upper)
     return free, (lower if value <= lower else upper)
+
+
+class SwitchPlan(NamedTuple):
+    """What the switched supervisor's step takes that is fixed (:func:`switched_step`).
+
+    Attributes
+    ----------
+    lower, upper : the feasible set's bounds (``upper`` may be inf).
+    omega : (1,) the reference filter's natural frequency [rad/s].
+    lam, delta : its damping constants (SPEC 5). h : the control step [s].
+    """
+
+    lower: float
+    upper: float
+    omega: np.ndarray
+    lam: float
+    delta: float
+    h: float
+
+
+@kernel
+def switched_step(plan: SwitchPlan, state: np.ndarray, value: float, rate: float
+                  ) -> tuple[bool, float, np.ndarray, np.ndarray]:
+    """One step of the switched supervisor: ``(free, setpoint, reference, state after)``.
+
+    The switch (:func:`switch_decision`), then the reference filter's output at ``state``
+    (3, 1) and its step toward the set-point (the measured value while free, else the
+    violated bound). ``reference`` (3, 1): the filtered value, rate and acceleration.
+    """
+    free, edge = switch_decision(value, rate, plan.lower, plan.upper)        # SPEC 6
+    setpoint = value if free else edge
+    r = np.empty(1)
+    r[0] = setpoint
+    v, d, a, after = filter_output_and_step(state, r, plan.omega, plan.lam, plan.delta,
+                                            plan.h)
+    ref = np.empty((3, 1))
+    ref[0] = v
+    ref[1] = d
+    ref[2] = a
+    return free, setpoint, ref, after
 
 
 class SupervisorOutput(NamedTuple):
@@ -156,6 +194,9 @@ class SetBasedSupervisor:
         self.sigma0 = float(sigma0)
         self.filter = ThirdOrderFilter(np.array([omega]), np.array([sigma0]), lam, delta)
         self.mode = MODE_FREE
+        self.plan = SwitchPlan(self.sigma_min, self.sigma_max, self.filter.omega,
+                               self.filter.lam, self.filter.delta, self.h)
+        """The switch's constants (:func:`switched_step`)."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, sigma0: float) -> SetBasedSupervisor:
@@ -187,10 +228,17 @@ class SetBasedSupervisor:
             free = act == 0.0
             lower_side = sigma - self.sigma_min <= self.sigma_max - sigma
             edge = (self.sigma_min + self.band if lower_side else self.sigma_max - self.band)
-        else:
-            free, edge = switch_decision(sigma, sigma_dot, self.sigma_min, self.sigma_max)
-            act = 0.0 if free else 1.0
+            self.mode = MODE_FREE if free else MODE_ACTIVE
+            setpoint = float(sigma) if free else edge
+            ref = self.filter.output_and_advance(np.array([setpoint]), self.h)
+            return SupervisorOutput(self.mode, setpoint, ref, float(sigma), float(sigma_dot),
+                                    act)
+        free, setpoint, out, self.filter.state = switched_step(
+            self.plan, self.filter.state, float(sigma), float(sigma_dot))
+        self.stepped(free)
+        return SupervisorOutput(self.mode, setpoint, FilterOutput(out[0], out[1], out[2]),
+                                float(sigma), float(sigma_dot), 0.0 if free else 1.0)
+
+    def stepped(self, free: bool) -> None:
+        """The mode after a switched step that left the set-based task ``free`` (or not)."""
         self.mode = MODE_FREE if free else MODE_ACTIVE
-        setpoint = float(sigma) if free else edge
-        ref = self.filter.output_and_advance(np.array([setpoint]), self.h)
-        return SupervisorOutput(self.mode, setpoint, ref, float(sigma), float(sigma_dot), act)

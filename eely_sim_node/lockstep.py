@@ -133,6 +133,16 @@ class LockstepPlant:
         return self._advance(self.last_valid if self.policy == "hold"
                              else np.zeros_like(self.last_valid))
 
+    def commanded(self, u: np.ndarray) -> None:
+        """After valid commands applied without :meth:`command`; ``u`` the last.
+
+        The plant was stepped by its record (:meth:`Plant.record
+        <eely_sim_node.plant.Plant.record>`), every step within the sane limits; the loop
+        is left as :meth:`command` leaves it.
+        """
+        self.applied = self.last_valid = u
+        self.finished = self.plant.k >= self.steps
+
     def _advance(self, u: np.ndarray) -> bool:
         plant = self.plant
         plant.advance(u)

@@ -30,11 +30,15 @@ from eely_sim_node.world import (
     BLOCK,
     SENSOR_CHUNK,
     Actuators,
-    SenseArgs,
+    PlantRecord,
     Sensors,
     WorldCurrent,
     WorldDraw,
     draw_parameters,
+    ideal_actuators,
+    no_sensors,
+    plain,
+    still_water,
     world_step,
 )
 
@@ -131,17 +135,11 @@ class Plant:
         if self.x0.shape != (model.n_state,) or not np.all(np.isfinite(self.x0)):
             raise StateError(f"x0: expected {model.n_state} finite values")
         self.world = world
-        still = np.tile(np.asarray(model.current(0.0)[0], dtype=float), (1, 3, 1))
-        self._still_block = (still, np.zeros((1, 3, 3)), 0, 1.0)   # without a world current
         n_x = model.n_state
         self._n_x, self._n_xu = n_x, n_x + model.n_inputs
         unbounded = np.full(n_x, np.inf)
         unbounded.flags.writeable = False                # the sane limits' array type
         self.bounds = unbounded
-        # world_step's sensor arguments when the world has no sensors (sensing[0] = 0)
-        self._unsensed: SenseArgs = (
-            np.zeros((1, n_x)), np.zeros((1, 4)), 0, 0, np.zeros((1, n_x)),
-            np.zeros((1, n_x), dtype=np.int64), np.zeros(4, dtype=np.int64))
         self.reset()
 
     @classmethod
@@ -174,8 +172,9 @@ class Plant:
         self.within = True
         self._reading: np.ndarray | None = None     # the sensors' reading not handed out yet
         self._stuck: dict[int, float] = {}
-        # what world_step holds: none yet (set when the fault schedule moves)
-        self._held_now = (np.zeros(0, dtype=np.int64), np.zeros(0))
+        self._held_now = (np.zeros(0, dtype=np.int64), np.zeros(0))   # no brake holds yet
+        self._record: tuple[Any, ...] | None = None
+        self._record_span = (0, 0)                  # the steps [k0, k1) it serves
         if self.world is not None:
             self.world.actuators.reset()
             if self.world.sensors is not None:
@@ -186,129 +185,117 @@ class Plant:
         stamp = self.k * self.h_ns
         truth = self.x.copy()
         x = truth
-        if self._reading is not None:        # the reading world_step made with the step
+        if self._reading is not None:        # the reading the step made with it
             x, self._reading = self._reading, None
         elif self.world is not None and self.world.sensors is not None:
             x = self.world.sensors.measure(self.k, truth)     # a new array each call
         return PlantSample(self.k, stamp, seconds(stamp), x, truth)
 
+    def record(self) -> tuple[int, tuple[Any, ...], int]:
+        """``(steps, record, i0)``: the plant's step from step k on, and for how many steps.
+
+        ``record`` is the :class:`~eely_sim_node.world.PlantRecord` (as
+        :func:`~eely_sim_node.world.plain`'s tuple) :meth:`advance` steps with: step
+        ``k + i`` is :func:`~eely_sim_node.world.world_step` ``(record, i0 + i, x, u)`` for
+        ``i < steps``. It holds the model, the water's block, the actuators with the faults
+        due by step k, the sensors' chunk and the bounds; ``steps`` ends at the next fault,
+        the end of the water's block or of the sensors' chunk (at least 1). The thrusters'
+        state and the sensors' history are advanced in place; a caller that steps without
+        :meth:`advance` reports the steps with :meth:`stepped`.
+        """
+        self._prepare()
+        k0, k1 = self._record_span
+        assert self._record is not None                  # _prepare made it
+        return k1 - self.k, self._record, self.k - k0
+
+    def reading(self) -> np.ndarray:
+        """The measured state of step k: what :meth:`sample` gives as ``x``."""
+        sensors = self.world.sensors if self.world is not None else None
+        if self._reading is None and sensors is not None:
+            self._reading = sensors.measure(self.k, self.x.copy())
+        return self.x if self._reading is None else self._reading
+
+    def _prepare(self) -> None:
+        """Apply the faults due by step k and make the record of step k if it has none."""
+        k = self.k
+        w = self.world
+        if w is not None and w.actuators.due(k):   # a thruster fails or a joint's brake holds
+            stuck = w.actuators.advance_faults(k)
+            if stuck:
+                self._held_now = self._held(stuck)
+            self._record = None
+        k0, k1 = self._record_span
+        if self._record is not None and k0 <= k < k1:
+            return
+        model = self.model
+        end = k + 1
+        if w is None:
+            if model.constant_current:
+                water = still_water(model.current(0.0)[0])
+                end = k + BLOCK                          # any span: nothing loads
+            else:                                        # a current in time: per step
+                v, dv = model.stage_currents(seconds(k * self.h_ns), self.h)
+                water = still_water(np.zeros(3))._replace(stage_v=v[None], stage_dv=dv[None])
+            actuators = ideal_actuators(model.n_thrusters)
+            sensors = no_sensors()
+        else:
+            act = w.actuators
+            end = k + BLOCK
+            if act.next_fault_step >= 0:
+                end = min(end, act.next_fault_step)
+            if w.current is not None:
+                water = w.current.record(k)
+                end = min(end, k + BLOCK - water.row)
+            else:
+                water = still_water(model.current(0.0)[0])
+            actuators = act.record(*self._held_now)
+            if w.sensors is None:
+                sensors = no_sensors()
+            else:
+                if w.sensors.k != k:                    # step k not read yet (no sample())
+                    w.sensors.measure(k, self.x)
+                sensors = w.sensors.record(k + 1)
+                end = min(end, (k + 1) // SENSOR_CHUNK * SENSOR_CHUNK + SENSOR_CHUNK - 1)
+        floats, ints = model.packed
+        lay = model.layout
+        rec = PlantRecord(floats, ints, self.h, lay.q.start, lay.q_dot.start, self.bounds,
+                          water, actuators, sensors)
+        self._record = plain(rec)
+        self._record_span = (k, max(end, k + 1))
+
     def advance(self, u: np.ndarray) -> None:
         """Integrate from step k to k + 1 with the command ``u`` (n_u,) held."""
-        w = self.world
-        if w is None:
-            t = seconds(self.k * self.h_ns)
-            self.x, self.within = self.model.step_within(t, self.x, u, self.h, self.bounds)
-            self.delivered = u
-            self.k += 1
-            return
-        k = self.k
-        act = w.actuators
         model = self.model
         u = np.ascontiguousarray(u, dtype=float)
         if u.shape != (model.n_inputs,):
             model.checked_input(u)                            # raises, naming the shape
+        self._prepare()
         x0 = self.x
-        if w.current is not None:
-            v, dv, i, f = w.current.stage_block(k, float(x0[2]))      # x[0:3] = t_b
-        else:
-            v, dv, i, f = self._still_block
-        if act.due(k):                       # a thruster fails or a joint's brake holds
-            stuck = act.advance_faults(k)
-            if stuck:
-                self._held_now = self._held(stuck)
-        sensors = w.sensors
-        sensed: SenseArgs
-        if sensors is None:
-            sensed = self._unsensed
-        else:
-            if sensors.k != k:               # step k not read yet (no sample() before)
-                sensors.measure(k, x0)
-            sensed = sensors.step_args(k + 1)
-        lay = model.layout
-        floats, ints = model.packed
-        # the checks, the actuators, the water, the step and the sensors: one call
-        joints, q_held = self._held_now
-        errors, rotations, row, slot, history, rows, sensing = sensed
-        status, out, within = world_step(
-            floats, ints, x0, u, self.h, v, dv, i, f, act.table, act.setting, act.f, joints,
-            q_held, lay.q.start, lay.q_dot.start, errors, rotations, row, slot, history, rows,
-            sensing, self.bounds)
+        assert self._record is not None                  # _prepare made it
+        status, out, within = world_step(self._record, self.k - self._record_span[0], x0, u)
         if status == 1:                      # nothing was stepped: say what is wrong
             model.checked_state(x0)
         if status == 2:
             model.checked_input(u)
         n_x, n_xu = self._n_x, self._n_xu    # out = [x_next; applied; y_next]
-        self.x, self.delivered, self.within = out[:n_x], out[n_x:n_xu], within
-        if sensors is not None:
-            y = out[n_xu:]
-            sensors.given(k + 1, y)
-            self._reading = y
-        self.k += 1
+        self.stepped(1, out[:n_x], out[n_xu:], out[n_x:n_xu], within)
 
-    def block_arguments(self, count: int) -> tuple[int, np.ndarray, tuple[Any, ...]]:
-        """For a caller that makes up to ``count`` world steps from step k in its own kernel.
-
-        ``(steps, y, args)``: how many of them it may make without :meth:`advance` (0: step
-        k needs it, for a fault due, a block of the water or the sensors to load, or a
-        reading not made yet), the measured state of step k (what :meth:`sample` gives),
-        and the arguments of :func:`eely_bringup.blocks.supervised_world_block` from
-        ``plant_floats`` to ``bounds``: those :meth:`advance` hands
-        :func:`~eely_sim_node.world.world_step` at step k, with the rows of the water and
-        the sensors that step on (:meth:`WorldCurrent.stage_block`,
-        :meth:`Sensors.step_args`). The caller reports the steps made with
-        :meth:`blocked`. Only in a world.
-        """
-        w = self.world
-        if w is None:
-            raise StateError("block_arguments: the plant has no world (its step needs none)")
-        k = self.k
-        act = w.actuators
-        steps = count
-        if act.next_fault_step >= 0:
-            steps = min(steps, act.next_fault_step - k)
-        if w.current is not None:
-            v, dv, i, _ = w.current.stage_block(k, 0.0)
-            steps = min(steps, BLOCK - i)                # this block of the water only
-            m = w.current.model
-            water = (v, dv, i, True, m.depth_gradient, m.reference_depth, 1.0)
-        else:
-            v, dv, i, f = self._still_block
-            water = (v, dv, i, False, 0.0, 0.0, f)
-        sensors = w.sensors
-        y = self.x
-        if sensors is None:
-            errors, rotations, row, slot, history, rows, sensing = self._unsensed
-        else:
-            if sensors.k != k or self._reading is None:
-                steps = 0                                # the first reading: advance
-                errors, rotations, row, slot, history, rows, sensing = self._unsensed
-            else:
-                y = self._reading
-                steps = min(steps, SENSOR_CHUNK - (k + 1) % SENSOR_CHUNK)  # this chunk of them
-                errors, rotations, row, slot, history, rows, sensing = \
-                    sensors.step_args(k + 1)
-        floats, ints = self.model.packed
-        joints, q_held = self._held_now
-        lay = self.model.layout
-        return (max(steps, 0), y,
-                (floats, ints, self.h, *water, act.table, act.setting, act.f, joints, q_held,
-                 lay.q.start, lay.q_dot.start, errors, rotations, row, slot,
-                 sensors is not None, history, rows, sensing, self.bounds))
-
-    def blocked(self, steps: int, x: np.ndarray, y: np.ndarray, delivered: np.ndarray
-                ) -> None:
-        """After ``steps`` world steps made from :meth:`block_arguments`'s.
+    def stepped(self, steps: int, x: np.ndarray, y: np.ndarray, delivered: np.ndarray,
+                within: bool = True) -> None:
+        """After ``steps`` steps from step k (made by :meth:`advance` or from :meth:`record`).
 
         ``x`` the true state after them, ``y`` its reading, ``delivered`` what the
-        actuators delivered over the last: the plant is left as as many :meth:`advance`
-        calls leave it (the actuators' and the sensors' states were advanced in place).
+        actuators delivered over the last; ``within`` whether that state is within the
+        bounds. The plant is left as as many :meth:`advance` calls leave it.
         """
-        self.x, self.delivered, self.within = x, delivered, True
+        self.x, self.delivered, self.within = x, delivered, within
         self.k += steps
         sensors = self.world.sensors if self.world is not None else None
-        if sensors is not None:
+        if sensors is not None and within:
             sensors.given(self.k, y)
             self._reading = y
+        if not within:
+            self._record = None
 
     def _held(self, stuck: list[int]) -> tuple[np.ndarray, np.ndarray]:
         """The stuck joints (int64) and the angles they stopped at [rad].

@@ -13,19 +13,21 @@ whatever the order in which they ask.
 - :class:`Sensors`: ``y = x + b + n`` per channel, sample and hold, latency.
 - :func:`world_step`: the checks of the state and the command, the actuators, the water,
   the plant's step (with the stuck joints held) and the sensors' reading of the new state
-  in one compiled call, as the plant takes them.
+  in one compiled call, on a :class:`PlantRecord` (each object's record:
+  :meth:`WorldCurrent.record`, :meth:`Actuators.record`, :meth:`Sensors.record`), as the
+  plant takes them step by step and the in-process runner's blocks of steps in their loop.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from eely_model.integrators import STAGE_TIMES, held_plant_step_packed, plant_step_packed
-from eely_model.jit import kernel
+from eely_model.jit import inline_kernel, kernel
 from eely_model.layout import StateLayout
 from eely_model.linalg import all_finite, all_within
 from eely_model.parameters import ActuatorLimits, HydroCoefficients, ModelParameters
@@ -47,8 +49,6 @@ SENSOR_CHUNK = 1024
 """Steps of the sensors' errors made at a time: a block's normals are drawn a quarter at a
 time, as the steps come (the same numbers: the generator fills its output in order), so a
 run draws at most a chunk it does not use, and no step waits for a whole block's."""
-SenseArgs = tuple[np.ndarray, np.ndarray, int, int, np.ndarray, np.ndarray, np.ndarray]
-"""What :func:`world_step` reads the sensors with: :meth:`Sensors.step_args`."""
 STREAM_PARAMETERS = 0
 STREAM_CURRENT = 1                 # + 0, 1, 2: speed, direction, elevation
 STREAM_SENSORS = 8
@@ -72,8 +72,7 @@ def standard_normals(gen: np.random.Generator, out: np.ndarray) -> None:
 
     The same numbers as ``gen.standard_normal(out=out)``, and ``gen`` left in the same
     state: numba's generator is its port of numpy's ziggurat, on the same bit generator (a
-    test compares them byte for byte). It takes half numpy's time here: 0.39 ms against
-    0.81 ms for the sensors' chunk of 1024 x 64 normals.
+    test compares them number for number).
     """
     flat = out.reshape(-1)
     for k in range(flat.shape[0]):
@@ -344,6 +343,14 @@ class WorldCurrent:
         f = depth_factor(m.depth_gradient, m.reference_depth, depth)
         return self._stage_v, self._stage_dv, k % BLOCK, f
 
+    def record(self, k: int) -> WaterRecord:
+        """The water from step ``k`` to the end of its block (:data:`BLOCK` steps)."""
+        if k // BLOCK != self._block:
+            self._load(k // BLOCK)
+        m = self.model
+        return WaterRecord(self._stage_v, self._stage_dv, k % BLOCK, True, m.depth_gradient,
+                           m.reference_depth)
+
     def stages(self, k: int, depth: float) -> tuple[np.ndarray, np.ndarray]:
         """Current (3, 3) and its rate (3, 3) at the stage times ``t_k + (0, 1/2, 3/4) h``.
 
@@ -374,6 +381,33 @@ def scaled_stages(stage_v: np.ndarray, stage_dv: np.ndarray, i: int, f: float
                   ) -> tuple[np.ndarray, np.ndarray]:
     """``(stage_v[i] f, stage_dv[i] f)``, each (3, 3): one call instead of two numpy's."""
     return stage_v[i] * f, stage_dv[i] * f
+
+
+class WaterRecord(NamedTuple):
+    """The water over a plant record's steps (:func:`world_step`).
+
+    Attributes
+    ----------
+    stage_v, stage_dv : (rows, 3, 3) the current and its rate at each step's stage times,
+        unscaled [m/s, m/s^2] (inertial frame).
+    row : the row of the record's first step.
+    flowing : one row per step (a world current); else the one row of still water.
+    gradient, reference_depth : the depth profile ``max(0, 1 + g (z - z_ref))`` (g = 0:
+        none) [1/m, m].
+    """
+
+    stage_v: np.ndarray
+    stage_dv: np.ndarray
+    row: int
+    flowing: bool
+    gradient: float
+    reference_depth: float
+
+
+def still_water(v_c: np.ndarray) -> WaterRecord:
+    """The :class:`WaterRecord` of a constant current ``v_c`` (3,) [m/s]."""
+    v = np.tile(np.asarray(v_c, dtype=float), (1, 3, 1))
+    return WaterRecord(v, np.zeros((1, 3, 3)), 0, False, 0.0, 0.0)
 
 
 # --------------------------------------------------------------------------- actuators
@@ -422,10 +456,6 @@ class Actuators:
                              for f in m.faults if f.kind == "joint"]
         self.identity = (not m.saturation and not m.lag and not m.rate_limit
                          and not m.faults and bool(np.all(self.gain == 1.0)))
-        # deliver's scalars and flags packed for world_step (with table: two array
-        # arguments where there were eight)
-        self.setting = np.array([self.decay, self.max_change, float(m.saturation),
-                                 float(m.rate_limit), float(self.identity)])
         self.fault_steps = sorted({step for step, *_ in self.thruster_faults}
                                   | {step for step, _ in self.joint_faults})
         self.reset()
@@ -436,9 +466,6 @@ class Actuators:
         self.eta = np.ones(self.n_t)
         self.scale = self.gain.copy()
         self._next_fault = 0
-        # [u_min; u_max; scale (ones on the joints)], (3, n_u): deliver's arrays packed
-        self.table = np.stack([self.u_min, self.u_max,
-                               np.concatenate([self.scale, np.ones(self.n_q)])])
         self.next_fault_step = self.fault_steps[0] if self.fault_steps else -1
 
     def efficiency(self, k: int) -> np.ndarray:
@@ -452,7 +479,6 @@ class Actuators:
             changed = True
         if changed:
             self.scale = self.gain * self.eta
-            self.table[2, :self.n_t] = self.scale
         return self.eta
 
     def due(self, k: int) -> bool:
@@ -490,6 +516,53 @@ class Actuators:
         m = self.model
         return (self.u_min, self.u_max, m.saturation, self.f, self.decay, m.rate_limit,
                 self.max_change, self.scale)
+
+    def record(self, stuck: np.ndarray, q_held: np.ndarray) -> ActuatorRecord:
+        """The actuators as :func:`world_step` takes them, the faults applied so far.
+
+        ``stuck`` (int64) and ``q_held`` [rad]: the joints held by their brakes and the
+        angles they stopped at (the plant's). The thrusters' state :attr:`f` is advanced
+        in place by the steps.
+        """
+        m = self.model
+        return ActuatorRecord(self.identity, m.saturation, self.u_min, self.u_max,
+                              self.scale, self.f, self.decay, m.rate_limit, self.max_change,
+                              stuck, q_held)
+
+
+class ActuatorRecord(NamedTuple):
+    """The actuators over a plant record's steps (:func:`world_step`).
+
+    Attributes
+    ----------
+    ideal : the command is delivered as it is (no saturation, lag, rate limit or gain).
+    saturate : thrusters to [u_min, u_max], joints to +-tau_max.
+    u_min, u_max : (n_u,) the limits. scale : (n_t,) each thruster's gain times efficiency.
+    thrust : (n_t,) the thrusters' forces f [N] (the lag's state), advanced in place by
+        every step that stays within the plant's bounds.
+    decay : ``e^(-h/T_T)`` (0: no lag). rate_limit : whether ``|f_dot| <= r``;
+        max_change : ``r h`` [N].
+    stuck : (n_s,) int64 the joints held by their brakes; q_held : (n_s,) their angles.
+    """
+
+    ideal: bool
+    saturate: bool
+    u_min: np.ndarray
+    u_max: np.ndarray
+    scale: np.ndarray
+    thrust: np.ndarray
+    decay: float
+    rate_limit: bool
+    max_change: float
+    stuck: np.ndarray
+    q_held: np.ndarray
+
+
+def ideal_actuators(n_t: int) -> ActuatorRecord:
+    """The :class:`ActuatorRecord` of the perfect world (the command as it is)."""
+    none = np.zeros(0)
+    return ActuatorRecord(True, False, none, none, np.ones(n_t), np.zeros(n_t), 0.0, False,
+                          0.0, np.zeros(0, dtype=np.int64), none)
 
 
 @kernel
@@ -575,8 +648,6 @@ class Sensors:
         self.latency = latency
         self.depth = int((latency + period).max())   # oldest sample still given: k - L - P + 1
         self.shifted = bool(np.any(period > 1) or np.any(latency > 0))
-        # sense's int arguments: [sensors on, p0, rotate (set per block), shifted]
-        self._sensing = np.array([1, lay.p_b.start, 0, int(self.shifted)], dtype=np.int64)
         self.reset()
 
     def reset(self) -> None:
@@ -594,6 +665,7 @@ class Sensors:
         self.k = -1
         self.history = np.zeros((self.depth, self.lay.n_x))
         self.last = np.zeros(self.lay.n_x)
+        self._rotate = False
 
     def _load(self, c: int) -> None:
         """Errors of every step of chunk ``c`` (:data:`SENSOR_CHUNK` steps, in order).
@@ -622,7 +694,7 @@ class Sensors:
         half = 0.5 * angle
         scale = np.divide(np.sin(half), angle, out=np.full_like(angle, 0.5), where=angle > 0)
         self._rotations = np.concatenate([np.cos(half)[:, None], dth * scale[:, None]], axis=1)
-        self._sensing[2] = int(np.any(angle > 0))
+        self._rotate = bool(np.any(angle > 0))
         if self.shifted:                    # the step each entry's given value was taken at
             taken_rows(c * SENSOR_CHUNK, self.period, self.latency, self.depth, self._rows)
         # else unused by the kernel (every entry is now): the zeros of reset()
@@ -635,31 +707,64 @@ class Sensors:
         """
         if k == self.k:
             return self.last.copy()
-        errors, rotations, row, slot, history, rows, sensing = self.step_args(k)
-        y = sense(x, errors, rotations, row, int(sensing[1]), bool(sensing[2]),
-                  bool(sensing[3]), history, slot, rows)
+        r = self.record(k)
+        y = sense(x, r.errors, r.rotations, r.row, r.p0, r.rotate, r.shifted, r.history,
+                  r.slot, r.rows)
         self.given(k, y)
         return y
 
-    def step_args(self, k: int) -> SenseArgs:
-        """:func:`sense`'s arguments after ``x`` for step ``k``, the next one (in order).
+    def record(self, k: int) -> SensorRecord:
+        """The sensors from the reading of step ``k``, the next one (in order).
 
-        ``(errors, rotations, row, slot, history, rows, sensing)``; ``sensing`` is
-        ``[1, p0, rotate, shifted]`` (int64), as :func:`world_step` takes them. The step
-        counts as measured once :meth:`given` has its reading.
+        The record serves to the end of the step's chunk (:data:`SENSOR_CHUNK` steps). The
+        step counts as measured once :meth:`given` has its reading.
         """
         if k != self.k + 1:
             raise ValueError(f"sensors: step {k} after step {self.k} (steps go in order "
                              f"from 0; reset() to start again)")
         if k // SENSOR_CHUNK != self._chunk:
             self._load(k // SENSOR_CHUNK)
-        return (self._errors, self._rotations, k % SENSOR_CHUNK, k % self.depth, self.history,
-                self._rows, self._sensing)
+        return SensorRecord(True, self._errors, self._rotations, k % SENSOR_CHUNK,
+                            k % self.depth, self.history, self._rows, self.lay.p_b.start,
+                            self._rotate, self.shifted)
 
     def given(self, k: int, y: np.ndarray) -> None:
         """Step ``k``'s reading ``y`` (n_x,), computed from :meth:`step_args`'s arguments."""
         self.k = k
         self.last = y
+
+
+class SensorRecord(NamedTuple):
+    """The sensors over a plant record's steps (:func:`world_step`, :func:`sense`).
+
+    Attributes
+    ----------
+    on : whether the world has sensors (else the reading is the true state).
+    errors, rotations : (SENSOR_CHUNK, n_x) and (SENSOR_CHUNK, 4) the chunk's errors and
+        attitude rotations. row : the row of the record's first reading.
+    slot : the history slot of that reading. history : (depth, n_x) the readings kept for
+        sample and hold and latency, written in place. rows : (SENSOR_CHUNK, n_x) int64
+        each entry's history row per step (:func:`taken_rows`).
+    p0 : where the base quaternion starts in x. rotate : whether any attitude error is
+        nonzero. shifted : whether any channel holds or lags.
+    """
+
+    on: bool
+    errors: np.ndarray
+    rotations: np.ndarray
+    row: int
+    slot: int
+    history: np.ndarray
+    rows: np.ndarray
+    p0: int
+    rotate: bool
+    shifted: bool
+
+
+def no_sensors() -> SensorRecord:
+    """The :class:`SensorRecord` of a world without sensors."""
+    return SensorRecord(False, np.zeros((1, 1)), np.zeros((1, 4)), 0, 0, np.zeros((1, 1)),
+                        np.zeros((1, 1), dtype=np.int64), 0, False, False)
 
 
 @kernel
@@ -754,61 +859,108 @@ def sense(x: np.ndarray, errors: np.ndarray, rotations: np.ndarray, i: int, p0: 
     return out
 
 
+class PlantRecord(NamedTuple):
+    """What the plant's step takes from step k0 on: the model, the world, the bounds.
+
+    Made by :meth:`Plant.record <eely_sim_node.plant.Plant.record>`.
+
+    Attributes
+    ----------
+    floats, ints : the plant's model packed (:func:`~eely_model.arrays.pack_kernel_model`).
+    h : the step [s]. q0, qd0 : where q and q_dot start in x.
+    bounds : (n_x,) a step is within them if ``|x_next_i| <= bounds_i`` for every entry.
+    water, actuators, sensors : :class:`WaterRecord`, :class:`ActuatorRecord`,
+        :class:`SensorRecord`.
+    """
+
+    floats: np.ndarray
+    ints: np.ndarray
+    h: float
+    q0: int
+    qd0: int
+    bounds: np.ndarray
+    water: WaterRecord
+    actuators: ActuatorRecord
+    sensors: SensorRecord
+
+
+def plain(record: tuple[Any, ...]) -> tuple[Any, ...]:
+    """A record as plain nested tuples: what the kernels' entry points take.
+
+    numba types a plain tuple in C, a named one in Python (about a microsecond more per
+    call); the kernels name it again on entry (:func:`named_plant`).
+    """
+    return tuple(plain(v) if isinstance(v, tuple) else v for v in record)
+
+
+@inline_kernel
+def named_plant(rec: tuple[Any, ...]) -> PlantRecord:
+    """:func:`plain`'s tuple of a :class:`PlantRecord`, named again."""
+    r = PlantRecord(*rec)
+    return PlantRecord(r.floats, r.ints, r.h, r.q0, r.qd0, r.bounds, WaterRecord(*r.water),
+                       ActuatorRecord(*r.actuators), SensorRecord(*r.sensors))
+
+
 @kernel
-def world_step(floats: np.ndarray, ints: np.ndarray, x: np.ndarray, u: np.ndarray, h: float,
-               stage_v: np.ndarray, stage_dv: np.ndarray, i: int, f: float,
-               table: np.ndarray, setting: np.ndarray, thrust: np.ndarray,
-               joints: np.ndarray, q_held: np.ndarray, q0: int, qd0: int,
-               errors: np.ndarray, rotations: np.ndarray, row: int, slot: int,
-               history: np.ndarray, rows: np.ndarray, sensing: np.ndarray,
-               bounds: np.ndarray) -> tuple[int, np.ndarray, bool]:
-    """``(status, [x_next; applied; y_next], within)``: a step of the plant in its world.
+def plant_step(rec: PlantRecord, i: int, x: np.ndarray, u: np.ndarray
+               ) -> tuple[int, np.ndarray, bool]:
+    """``(status, [x_next; applied; y_next], within)``: step ``k0 + i`` of the plant record.
 
-    The same operations in the same order as these calls one after the other:
-    the checks of ``x`` and ``u`` (status 1: ``x`` not finite, 2: ``u`` not finite;
-    then nothing is computed and ``thrust`` is untouched), :meth:`Actuators.apply`,
-    :meth:`WorldCurrent.stages`, the plant's step (:func:`plant_step_packed`, or with
-    ``joints`` stuck :func:`held_plant_step_packed` and each held joint put back at its
-    angle ``q_held`` with zero rate; ``q0``, ``qd0`` where q and q_dot start in x), then
-    :meth:`Sensors.measure` of the new state, and whether that state is within ``bounds``
-    (``|x_next_i| <= bounds_i`` for every entry, False for a non-finite one).
-
-    ``stage_v``, ``stage_dv``, ``i``, ``f``: :meth:`WorldCurrent.stage_block`.
-    ``table``, ``setting``, ``thrust``: :attr:`Actuators.table`, :attr:`Actuators.setting`
-    and the thrusters' state ``f`` (updated in place). ``errors`` ... ``sensing``:
-    :meth:`Sensors.step_args` of the next step (``sensing[0] == 0``: no sensors, then
-    ``y_next`` is ``x_next``). ``applied``: what the actuators delivered, the brakes'
-    torques on the stuck joints. The three come in one new array (n_x + n_u + n_x): one
-    array returned costs numba a third of three.
+    The checks of ``x`` and ``u`` (status 1: ``x`` not finite, 2: ``u`` not finite; then
+    nothing is computed or advanced), the actuators (:func:`deliver`, or the command as it
+    is), the water of the step's row scaled at the base depth (:func:`depth_factor`,
+    :func:`scaled_stages`), the plant's step (:func:`plant_step_packed`, or with joints
+    stuck :func:`held_plant_step_packed` and each held joint put back at its angle with zero
+    rate), whether the new state is within ``rec.bounds``, and the sensors' reading of it
+    (:func:`sense`; the true state without sensors). ``applied``: what the actuators
+    delivered, the brakes' torques on the stuck joints. The thrusters' state and the
+    sensors' history are advanced only by a step within the bounds (one that is not ends
+    the run). The three come in one new array (n_x + n_u + n_x).
     """
     if not all_finite(x):
         return 1, x, False
     if not all_finite(u):
         return 2, x, False
-    if setting[4] > 0.0:                   # ideal actuators
+    act = rec.actuators
+    thrust = act.thrust.copy()
+    if act.ideal:
         delivered = u.copy()
     else:
-        delivered = deliver(u, table[0], table[1], setting[2] > 0.0, thrust, setting[0],
-                            setting[3] > 0.0, setting[1], table[2])
-    v_c, v_c_dot = scaled_stages(stage_v, stage_dv, i, f)
-    if joints.shape[0] == 0:
-        x_next = plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot)
+        delivered = deliver(u, act.u_min, act.u_max, act.saturate, thrust, act.decay,
+                            act.rate_limit, act.max_change, act.scale)
+    w = rec.water
+    row = w.row + i if w.flowing else w.row
+    v_c, v_c_dot = scaled_stages(w.stage_v, w.stage_dv, row,
+                                 depth_factor(w.gradient, w.reference_depth, x[2]))
+    if act.stuck.shape[0] == 0:
+        x_next = plant_step_packed(rec.floats, rec.ints, x, delivered, rec.h, v_c, v_c_dot)
         applied = delivered
     else:                                  # the brake: the joint stays where it stopped
-        x_next, applied = held_plant_step_packed(floats, ints, x, delivered, h, v_c, v_c_dot,
-                                                 joints)
-        for n in range(joints.shape[0]):
-            x_next[q0 + joints[n]] = q_held[n]
-            x_next[qd0 + joints[n]] = 0.0
-    within = all_within(x_next, bounds)
+        x_next, applied = held_plant_step_packed(rec.floats, rec.ints, x, delivered, rec.h,
+                                                 v_c, v_c_dot, act.stuck)
+        for n in range(act.stuck.shape[0]):
+            x_next[rec.q0 + act.stuck[n]] = act.q_held[n]
+            x_next[rec.qd0 + act.stuck[n]] = 0.0
+    within = all_within(x_next, rec.bounds)
     n_x = x_next.shape[0]
     n_u = applied.shape[0]
     out = np.empty(2 * n_x + n_u)
     out[:n_x] = x_next
     out[n_x:n_x + n_u] = applied
-    if sensing[0] == 0:
+    sen = rec.sensors
+    if not within or not sen.on:
         out[n_x + n_u:] = x_next
     else:
-        out[n_x + n_u:] = sense(x_next, errors, rotations, row, sensing[1], sensing[2] != 0,
-                                sensing[3] != 0, history, slot, rows)
+        out[n_x + n_u:] = sense(x_next, sen.errors, sen.rotations, sen.row + i, sen.p0,
+                                sen.rotate, sen.shifted, sen.history,
+                                (sen.slot + i) % sen.history.shape[0], sen.rows)
+    if within:
+        act.thrust[:] = thrust
     return 0, out, within
+
+
+@kernel
+def world_step(rec: tuple[Any, ...], i: int, x: np.ndarray, u: np.ndarray
+               ) -> tuple[int, np.ndarray, bool]:
+    """:func:`plant_step` for a :class:`PlantRecord` given as :func:`plain`'s tuple."""
+    return plant_step(named_plant(rec), i, x, u)

@@ -45,15 +45,7 @@ def _run(scenario_id, law, overrides):
                     out.sigma))
         return out
 
-    supervised = ctrl.supervised_step
-
-    def observed_supervised(*args, **kw):         # the switch with a sliding-mode law
-        out, decision = supervised(*args, **kw)
-        rec.append((args[1][ctrl._layout.q].copy(), out.u.copy(), None, out.sigma))
-        return out, decision
-
     ctrl.step = observed
-    ctrl.supervised_step = observed_supervised
     result = simulate(objs, None, block_steps=1)     # the per-step path: every step seen
     assert len(rec) == result.steps                  # every step was observed
     q = np.array([r[0] for r in rec])

@@ -1,7 +1,8 @@
 """The runner's compiled blocks of steps (eely_bringup.blocks) are the per-step loop bit
 for bit, in the perfect world and in the imperfect one: every message of every topic, the
-states left behind, and the steps a block cannot take (a rejected command, a divergence,
-a fault, a new block of the water or the sensors), which the per-step path takes."""
+states left behind, the blocks' edges (a fault, a new block of the water or the sensors)
+and the steps a block cannot take (a rejected command, a divergence), which the per-step
+path takes."""
 
 import functools
 import hashlib
@@ -17,6 +18,7 @@ from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import MemoryBag
+from eely_msgs_py.messages import step_rows
 from eely_msgs_py.validation import InputLimits
 from eely_osf_controller import load_gains
 from eely_sim_node import lockstep
@@ -34,14 +36,15 @@ def _run(law, block_steps, duration, record_every=1, scenario="III", **over):
     objs = build_run(sc, law, load_gains())
     bag = MemoryBag(run_topics(sc))
     progress, frees = [], []
-    done = objs.controller.supervised_done
-
-    def seen(stamp_ns, supervisor, free):           # the blocks' switch decisions
-        frees.append(free)
-        done(stamp_ns, supervisor, free)
-
-    objs.controller.supervised_done = seen
     sup = None if objs.supervisor is None else objs.supervisor.supervisor
+    if objs.supervisor is not None:
+        done = objs.supervisor.stepped
+
+        def seen(free):                              # the blocks' switch decisions
+            frees.append(free)
+            done(free)
+
+        objs.supervisor.stepped = seen
     result = simulate(objs, bag, record_every=record_every, block_steps=block_steps,
                       progress=lambda k, n: progress.append((k, n)))
     left = {"x": objs.plant.x.copy(), "k": objs.plant.k,
@@ -93,8 +96,8 @@ def test_blocks_are_the_per_step_loop_byte_for_byte(law, block_steps, record_eve
     blocked = _run(law, block_steps, 14.0, record_every, **switching)
     _same(blocked, per_step)
     assert blocked[1].shares["blocks"] > 0.0 and per_step[1].shares["blocks"] == 0.0
-    # the blocks took every step but the first: the per-step parts ran once
-    assert blocked[1].shares["controller"] < 0.01 * blocked[1].shares["blocks"]
+    # the blocks took every step, the first included: the per-step parts never ran
+    assert blocked[1].shares["controller"] == 0.0
     assert blocked[2]["frees"] == {True, False}      # blocks ended in both modes
 
 
@@ -128,9 +131,9 @@ def test_blocks_in_a_world_are_the_per_step_loop_byte_for_byte(law, record_every
     if law == "pid":
         assert blocked[1].status == "diverged" and 1.0 < blocked[1].t_end < 9.0
         assert blocked[1].reason.startswith("joint rate beyond 50 rad/s at t = ")
-    else:          # the per-step path took the first step, the faults' and blocks' edges
+    else:          # the faults and the blocks' edges end a block; the next takes the step
         assert blocked[1].status == "completed"
-        assert blocked[1].shares["controller"] < 0.05 * blocked[1].shares["blocks"]
+        assert blocked[1].shares["controller"] == 0.0
 
 
 @pytest.mark.parametrize(("scenario", "law", "block_steps", "record_every"), [
@@ -145,7 +148,7 @@ def test_blocks_without_a_set_based_task_are_the_per_step_loop_byte_for_byte(
     blocked = _run(law, block_steps, 6.0, record_every, scenario)
     _same(blocked, per_step)
     assert blocked[1].shares["blocks"] > 0.0
-    assert blocked[1].shares["controller"] < 0.01 * blocked[1].shares["blocks"]
+    assert blocked[1].shares["controller"] == 0.0
 
 
 def _limited(monkeypatch, **limits):
@@ -192,19 +195,18 @@ def test_blocks_apply_to_the_switched_runs_on_the_compiled_path():
             ("III", "gsta", {}, True), ("III", "sta", {}, True), ("III", "pid", {}, True),
             ("IV", "gsta", {}, True), ("IV", "pid", {}, True), ("II", "gsta", {}, True),
             ("I.I", "sta", {}, True), ("I.I", "pid", {}, True),
+            ("II", "gsta", {"world": {"seed": 1}}, True),       # a world, no supervisor
             ("III", "pid", {"allocation.damping": "adaptive"}, False),
             ("III", "gsta", {"tasks.0.set_based.activation": "smooth"}, False),
-            ("II", "gsta", {"allocation.damping": "adaptive"}, False),
-            ("II", "gsta", {"world": {"seed": 1}}, False)):    # no supervisor: no world
+            ("II", "gsta", {"allocation.damping": "adaptive"}, False)):
         objs = build_run(load_scenario(scenario, {"duration": 0.1, **over}), law, gains)
-        sup = None if objs.supervisor is None else objs.supervisor.supervisor
-        got = StepBlocks.applies(lockstep.LockstepPlant(objs.plant, 2), objs.controller, sup)
+        got = StepBlocks.applies(objs.controller, objs.supervisor)
         assert got == applies, (scenario, law, over)
     objs = build_run(load_scenario("III", {"duration": 0.1, "allocation.damping": "adaptive"}),
                      "pid", gains)
-    with pytest.raises(RunError, match="blocks: need a constant current"):
-        StepBlocks(lockstep.LockstepPlant(objs.plant, 2), objs.controller,
-                   objs.supervisor.supervisor, np.ones(18), 4)
+    with pytest.raises(RunError, match="blocks: need the controller's compiled step"):
+        StepBlocks(lockstep.LockstepPlant(objs.plant, 2), objs.controller, objs.supervisor,
+                   np.ones(18), step_rows(4, 8, 7, 7))
 
 
 def test_a_run_without_blocks_is_the_same_run():

@@ -146,7 +146,8 @@ def test_the_command_line_names_the_fault_and_writes_nothing(tmp_path, capsys):
     bad = write(tmp_path, dict(BASE, controllers=["pid", "lqr"]))
     out = tmp_path / "out"
     assert main(["campaign", str(bad), "--out", str(out)]) == 2
-    assert "eely: error: controllers[1]: must be one of pid, sta, gsta, got 'lqr'" in \
+    assert ("eely: error: controllers[1]: must be an installed control law (gsta, pid, sta), "
+            "got 'lqr'") in \
         capsys.readouterr().err
     assert main(["campaign", "IV-robustness", "--out", str(out), "--set",
                  "parameters.world.current.speed.mean.high=7.0"]) == 2

@@ -29,32 +29,33 @@ def _warmed(part):
     or loaded from the cache) in this fresh process."""
     from eely_bringup import blocks
     from eely_bringup.runner import warm_kernels
-    from eely_model import evaluation, integrators
-    from eely_osf_controller import fused
+    from eely_model import evaluation
+    from eely_msgs_py import messages
+    from eely_osf_controller import step, supervisor
     from eely_reference import filter as reference_filter
     from eely_sim_node import world
 
     warm_kernels(part)
     kernels = {"evaluation": evaluation.evaluate_all_packed,
                "index": evaluation.index_and_gradient_packed,
-               "plant": integrators.checked_plant_step,
                "world": world.world_step,
-               "sliding_mode": fused.law_step,
-               "supervised": fused.supervised_law_step,
+               "plant": world.plant_step,
+               "control": step.control_step,
+               "supervisor": supervisor.switched_step,
                "reference": reference_filter.filter_run,
-               "blocks": blocks.supervised_block,
-               "world_blocks": blocks.supervised_world_block,
-               "unsupervised_blocks": blocks.unsupervised_block}
+               "blocks": blocks.closed_loop_block,
+               "recording": messages.put_row}
     return {name for name, k in kernels.items() if k.signatures}
 
 
 def test_the_two_warm_up_shares_split_the_kernels_between_them():
     """Each share touches only its own kernels (so two processes compile each once), and
-    together they cover the eight that take nearly all of the compile. The supervisor's
-    filter step, a small one, is compiled in both: the supervised step calls it. The
-    controller's share ends with the runner's blocks, which call the plant's steps (the
-    perfect world's and the world's): by then the other share has compiled them, and they
-    are loaded from the cache."""
+    together they cover the ones that take nearly all of the compile. The reference
+    filter, a small one, is in both: the controller's share runs blocks, which take their
+    references from it. (The block calls the plant's step and the supervisor's switch,
+    which the loop share compiles too; the controller's share compiles the model's
+    evaluation first, by which time the other has cached them. A kernel loaded from the
+    cache comes whole, its callees inside: they show no signature of their own here.)"""
     from eely_bringup.runner import warm_kernels
 
     got = {}
@@ -62,9 +63,8 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
         with ProcessPoolExecutor(max_workers=1,
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             got[part] = pool.submit(_warmed, part).result()
-    assert got["controller"] == {"evaluation", "sliding_mode", "supervised", "blocks",
-                                 "world_blocks", "unsupervised_blocks", "plant", "world"}
-    assert got["loop"] == {"index", "plant", "reference", "world"}
+    assert got["controller"] == {"evaluation", "blocks", "control", "reference"}
+    assert got["loop"] == {"world", "index", "supervisor", "reference", "recording"}
     with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
         warm_kernels("all")
 

@@ -1,4 +1,5 @@
-"""StepMessages (one compiled call) writes the bytes the put_* write one message at a time."""
+"""StepMessages (one compiled call per step) writes the bytes the put_* write one message at
+a time."""
 
 import numpy as np
 import pytest
@@ -7,7 +8,7 @@ from eely_model import load_model
 from eely_model.errors import StateError
 from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.messages import StepMessages
+from eely_msgs_py.messages import StepMessages, allocation_into, step_rows, supervisor_into
 from tests.eely_msgs_py.test_cdr import COMPONENTS, JOINTS, THRUSTERS
 
 BASE = [T.ODOMETRY, T.JOINTS, T.HEAD, T.CONTROLLER_STATUS, T.ACTUATORS, T.ALLOCATION_STATUS]
@@ -49,6 +50,23 @@ def _one_by_one(msgs, model, placed, v):
     msgs.put_allocation(placed[T.ALLOCATION_STATUS], *v["allocation"])
 
 
+def _into_row(rows, i, v):
+    """A step's values into row i of the rows, as the runner fills them."""
+    rows.x[i], rows.truth[i] = v["x"], v["truth"]
+    rows.effort[i], rows.true_effort[i] = v["effort"], v["true_effort"]
+    for kind, dst in (("head", rows.head_ref), ("joints", rows.joint_ref),
+                      ("sigma", rows.sigma_ref)):
+        dst[i] = np.array(v["references"][kind])
+    mode, setpoint, sigma, sigma_dot, ref, activation = v["supervisor"]
+    supervisor_into(rows.supervisor[i], float(mode), setpoint, sigma, sigma_dot,
+                    float(ref[0][0]), float(ref[1][0]), float(ref[2][0]),
+                    float(mode == 2) if activation is None else activation)
+    rows.e[i], rows.e_dot[i] = v["e"], v["e_dot"]
+    rows.sigma[i], rows.sigma_dot[i] = v["sigma"], v["sigma_dot"]
+    rows.u[i] = v["u"]
+    allocation_into(rows.allocation[i], *map(float, v["allocation"]))
+
+
 @pytest.mark.parametrize("topics", [
     BASE + [T.REFERENCE_HEAD, T.SUPERVISOR_STATUS],            # III
     BASE + TRUTH + [T.REFERENCE_HEAD, T.SUPERVISOR_STATUS],    # IV: the ground truth too
@@ -60,42 +78,42 @@ def test_step_messages_write_the_bytes_of_each_put(topics):
     msgs = RunMessages(JOINTS, THRUSTERS, COMPONENTS)
     fast = {t: msgs.templates[t].place() for t in topics}
     slow = {t: msgs.templates[t].place() for t in topics}
-    step = StepMessages(msgs, fast, model.kernel.axes, model.kernel.lengths)
+    rows = step_rows(4, 8, 7, len(COMPONENTS))
+    step = StepMessages(msgs, fast, model.kernel.axes, model.kernel.lengths, rows)
     rng = np.random.default_rng(11)
     for k in range(20):
         v = _values(rng)
         if k == 3:
             v["supervisor"] = (*v["supervisor"][:5], 0.4)          # a smooth activation
-        step.put(**v)
+        _into_row(rows, k % 4, v)
+        step.put(k % 4)
         _one_by_one(msgs, model, slow, v)
         for t in topics:
             assert fast[t].tobytes() == slow[t].tobytes(), (k, t)
 
 
 def test_step_messages_say_which_value_does_not_fit():
-    """A size that does not fit a message raises its put_*'s error naming the field; a true
-    state that is not finite, the state's error."""
+    """Rows whose sizes do not fit the run's messages are refused when the writer is made,
+    naming the message; a true state that is not finite, with the state's error (nothing
+    written)."""
     model = load_model()
     msgs = RunMessages(JOINTS, THRUSTERS, COMPONENTS)
     topics = BASE + [T.REFERENCE_HEAD, T.SUPERVISOR_STATUS]
-    step = StepMessages(msgs, {t: msgs.templates[t].place() for t in topics},
-                        model.kernel.axes, model.kernel.lengths)
+    placed = {t: msgs.templates[t].place() for t in topics}
+    for rows, match in ((step_rows(2, 8, 7, 5), "controller_position: the run's rows hold 6"),
+                        (step_rows(2, 8, 6, 7), "actuators: the run's rows hold 14"),
+                        (step_rows(2, 7, 8, 7), "joint")):
+        with pytest.raises((MessageError, ValueError), match=match):
+            StepMessages(msgs, placed, model.kernel.axes, model.kernel.lengths, rows)
+    rows = step_rows(2, 8, 7, len(COMPONENTS))
+    step = StepMessages(msgs, placed, model.kernel.axes, model.kernel.lengths, rows)
     rng = np.random.default_rng(3)
-    cases = [
-        ("e", rng.normal(size=5), "task errors and rates of 7 values expected"),
-        ("x", rng.normal(size=28), "a state of 29 values expected"),
-        ("u", rng.normal(size=14), r"effort: expected 15 values, got 14"),
-        ("effort", rng.normal(size=7), r"effort: expected 8 values, got 7"),
-        ("references", {"head": tuple(rng.normal(size=(3, 5)))},
-         r"positions: expected 6 values, got 5"),
-    ]
-    for name, value, match in cases:
-        v = _values(rng)
-        v[name] = value
-        with pytest.raises(MessageError, match=match):
-            step.put(**v)
     v = _values(rng)
     v["truth"][9] = np.inf
+    _into_row(rows, 0, v)
+    before = {t: placed[t].tobytes() for t in topics}
     with pytest.raises(StateError, match="x: every entry must be finite"):
-        step.put(**v)
-    step.put(**_values(rng))                                   # and it goes on
+        step.put(0)
+    assert {t: placed[t].tobytes() for t in topics} == before
+    _into_row(rows, 1, _values(rng))
+    step.put(1)                                                # and it goes on

@@ -61,7 +61,7 @@ def test_controller_validates_inputs(model):
     gains = load_gains()
     with pytest.raises(ControllerError, match="controller"):
         OSFController(model, [TaskSpec("head")], "lqr", gains, 0.002)
-    with pytest.raises(ControllerError, match="once"):
+    with pytest.raises(ControllerError, match="every component must be unique"):
         OSFController(model, [TaskSpec("head"), TaskSpec("head")], "pid", gains, 0.002)
     ctrl = OSFController(model, [TaskSpec("joints")], "gsta", gains, 0.002)
     x = model.make_state(np.zeros(3), IDENTITY, U_SHAPE)

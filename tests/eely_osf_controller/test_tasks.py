@@ -2,12 +2,12 @@ import numpy as np
 
 from eely_model.integrators import bogacki_shampine_step
 from eely_osf_controller.tasks import (
+    JointsTask,
+    SigmaTask,
     head_task_terms,
     joint_jacobian,
-    joint_task_terms,
-    sigma_task_terms,
 )
-from eely_reference import orientation_reference
+from eely_reference import FilterOutput, orientation_reference
 from tests.conftest import random_state
 
 
@@ -67,14 +67,17 @@ def test_head_task_error_is_zero_on_the_reference(model):
 
 def test_joint_and_sigma_tasks(model):
     rng = np.random.default_rng(9)
-    q, qd, qr, qrd, qrdd = rng.normal(size=(5, 8))
-    tt = joint_task_terms(q, qd, qr, qrd, qrdd)
-    np.testing.assert_allclose(tt.e, q - qr)
-    np.testing.assert_allclose(tt.J, joint_jacobian(8))
-    np.testing.assert_allclose(tt.h, -qrdd)
     x = random_state(model, rng)
     ev = model.evaluate(x)
-    st = sigma_task_terms(ev.sigma, ev.J_sigma, ev.J_sigma_dot, x[15:], 0.1, 0.01, 0.002)
+    qr, qrd, qrdd = rng.normal(size=(3, 8))
+    tt = JointsTask(8).terms(x, ev, FilterOutput(qr, qrd, qrdd))
+    np.testing.assert_array_equal(tt.e, x[7:15] - qr)
+    np.testing.assert_array_equal(tt.e_dot, x[21:] - qrd)
+    np.testing.assert_array_equal(tt.J, joint_jacobian(8))
+    np.testing.assert_array_equal(tt.h, -qrdd)
+    st = SigmaTask(8).terms(x, ev, FilterOutput(np.array([0.1]), np.array([0.01]),
+                                                np.array([0.002])))
     assert st.J.shape == (1, 14)
     assert st.e[0] == ev.sigma - 0.1
     assert st.e_dot[0] == float(ev.J_sigma @ x[15:]) - 0.01
+    assert st.h[0] == float(ev.J_sigma_dot @ x[15:]) - 0.002

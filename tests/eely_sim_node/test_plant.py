@@ -146,33 +146,41 @@ def test_the_worlds_one_call_step_refuses_a_bad_command():
     assert plant.k == 0 and np.array_equal(plant.x, x)       # nothing was stepped
 
 
-def test_block_arguments_end_where_the_plant_needs_its_own_step(model):
-    """What a block of world steps may take from step k: nothing before the first reading
-    or at a fault due, up to the next fault, up to the end of the water's block and of the
-    sensors' chunk; and none at all without a world."""
+def test_the_record_ends_where_the_plant_needs_python_again(model):
+    """How many steps the plant's record serves from step k: up to the next fault, the end
+    of the water's block and of the sensors' chunk; at a fault due the record is made
+    anew with it; in the perfect world it is never the end of anything."""
     from eely_model.scenario import load_scenario
-    from eely_sim_node.world import BLOCK, SENSOR_CHUNK
+    from eely_sim_node.world import BLOCK, SENSOR_CHUNK, PlantRecord
 
     x0 = model.make_state(np.zeros(3), IDENTITY, U_SHAPE)
-    with pytest.raises(StateError, match="block_arguments: the plant has no world"):
-        Plant(model, x0, 0.002).block_arguments(10)
+    perfect = Plant(model, x0, 0.002)
+    steps, record, i0 = perfect.record()
+    assert steps == BLOCK and i0 == 0
+    assert not PlantRecord(*record).sensors[0] and PlantRecord(*record).actuators[0]
+    perfect.advance(np.zeros(model.n_inputs))
+    assert perfect.record()[0] == BLOCK - 1 and perfect.record()[2] == 1
     plant = Plant.from_scenario(load_scenario(
         "IV", {"world.actuators.faults": [{"thruster": "thruster4", "t": 0.02}]}, 20.0))
     n_u = plant.model.n_inputs
-    assert plant.block_arguments(100)[0] == 0            # no reading of step 0 yet
+    steps, record, i0 = plant.record()                   # the first reading made for it
+    assert steps == 10 and i0 == 0 and plant.world.sensors.k == 0
+    assert PlantRecord(*record).bounds is plant.bounds
     plant.advance(np.zeros(n_u))
-    steps, y, args = plant.block_arguments(100)
-    assert steps == 9                                    # the fault is due at step 10
-    assert y is plant._reading and args[-1] is plant.bounds
+    assert plant.record()[0] == 9                        # the fault is due at step 10
     for _ in range(10):                                  # the fault applied at step 10
         plant.advance(np.zeros(n_u))
+    steps, record, i0 = plant.record()
+    assert i0 == 1 and not PlantRecord(*record).actuators[0]
     # the sensors' rows are the next step's: their chunk ends first
-    assert plant.block_arguments(5000)[0] == SENSOR_CHUNK - 1 - plant.k
+    assert steps == SENSOR_CHUNK - 1 - plant.k
     sensors = plant.world.sensors
     for c in range(1, BLOCK // SENSOR_CHUNK):            # their chunks to the water's end
         sensors._load(c)
     plant.k = sensors.k = BLOCK - 1                      # (as a block leaves them)
+    plant._record = None
     # the water's block holds steps 0 .. 4095: step k is its last
-    assert plant.block_arguments(5000)[0] == 1
+    assert plant.record()[0] == 1
     plant.k = sensors.k = BLOCK                          # the next block of the water
-    assert plant.block_arguments(5000)[0] == SENSOR_CHUNK - 1
+    plant._record = None
+    assert plant.record()[0] == SENSOR_CHUNK - 1
