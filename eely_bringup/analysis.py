@@ -27,6 +27,7 @@ from eely_bringup.run_data import (
     messages_of_run,
     recorded_steps_planned,
     run_description,
+    set_based_names,
 )
 from eely_model.lie import quat_to_rpy
 from eely_msgs_py import topics as T
@@ -194,6 +195,7 @@ class MetricsAccumulator:
         self._measured_min: float | None = None
         self._has_measured = False
         self._mode: list[np.ndarray] = []
+        self._set_based: dict[str, list[np.ndarray]] = {}      # name -> (n, 2) mode, value
         self._du: list[np.ndarray] = []
         self._last_u: np.ndarray | None = None
         self._ame: dict[str, dict[str, float | None]] = {"transition": {}, "settled": {}}
@@ -234,8 +236,14 @@ class MetricsAccumulator:
             if measured.size:
                 self._measured_min = _smaller(self._measured_min, float(np.min(measured)))
         if run.has(T.SUPERVISOR_STATUS):        # 1 or 2 (the decoder checks): float32 exact
-            self._mode.append(run.series[T.SUPERVISOR_STATUS]["position"][:, 0].astype(
-                np.float32))
+            status = run.series[T.SUPERVISOR_STATUS]["position"]
+            for slot, name in enumerate(set_based_names(self.info)):
+                at = slot * T.STATUS_SIZE
+                if name == "sigma":
+                    self._mode.append(status[:, at].astype(np.float32))
+                else:                           # mode and measured value of another task
+                    self._set_based.setdefault(name, []).append(
+                        status[:, at:at + 3:2].astype(np.float64))
         u = run.series[T.ACTUATORS]["effort"]
         if u.shape[0]:
             ext = u if self._last_u is None else np.vstack([self._last_u[None], u])
@@ -365,10 +373,32 @@ class MetricsAccumulator:
             "allocation": self._allocation(),
             "allocation_options": info.get("allocation"),
         }
+        if self._set_based:
+            out["set_based"] = self._set_based_metrics()
         if "world" in info:
             out["world"] = info["world"]
             out["survived"] = survived(str(status), self._ame["settled"])
             out["actuation"] = self._actuation()
+        return out
+
+    def _set_based_metrics(self) -> dict[str, dict[str, Any]]:
+        """Each set-based task but the actuation index: its mode and measured coordinate.
+
+        ``mode2_fraction``, ``mode_switches`` as for sigma; ``min``, ``max`` of the
+        measured value (the task's units: rad for an angle) and its bounds.
+        """
+        bounds = {e["name"]: e for e in self.info.get("set_based") or ()}
+        out = {}
+        for name, parts in self._set_based.items():
+            rows = np.concatenate(parts) if parts else np.zeros((0, 2))
+            mode, value = rows[:, 0], rows[:, 1]
+            e = bounds.get(name, {})
+            out[name] = {"kind": e.get("kind"), "lower": e.get("lower"),
+                         "upper": e.get("upper"),
+                         "min": float(value.min()) if value.size else None,
+                         "max": float(value.max()) if value.size else None,
+                         "mode2_fraction": float(np.mean(mode == 2.0)) if mode.size else None,
+                         "mode_switches": int(np.count_nonzero(np.diff(mode) != 0.0))}
         return out
 
     def _last_status(self, i: int) -> int | None:
@@ -572,12 +602,15 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
     if run.has(T.REFERENCE_SIGMA):
         ax.plot(t, run.series[T.REFERENCE_SIGMA]["positions"][::stride, 0], lw=0.8, ls=":",
                 label="sigma_d")
-    elif run.has(T.SUPERVISOR_STATUS):              # set-based: the supervisor's reference
-        i_ref = T.SUPERVISOR_NAMES.index("sigma_d")
+    names = set_based_names(run.info)
+    at = names.index("sigma") * T.STATUS_SIZE if "sigma" in names else None
+    has_status = run.has(T.SUPERVISOR_STATUS) and at is not None
+    if not run.has(T.REFERENCE_SIGMA) and has_status and at is not None:   # set-based: the
+        i_ref = at + T.SUPERVISOR_NAMES.index("sigma_d")                  # supervisor's
         ax.plot(t, run.series[T.SUPERVISOR_STATUS]["position"][::stride, i_ref], lw=0.8,
                 ls=":", label="sigma_d")
-    if run.has(T.SUPERVISOR_STATUS):
-        mode = run.series[T.SUPERVISOR_STATUS]["position"][:, 0]
+    if has_status and at is not None:
+        mode = run.series[T.SUPERVISOR_STATUS]["position"][:, at]
         ax2 = ax.twinx()
         ax2.plot(run.t, mode, color="0.6", lw=0.4, label="mode")
         ax2.set_ylim(0.5, 2.5)

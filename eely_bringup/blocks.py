@@ -250,11 +250,10 @@ class StepBlocks:
         """
         if controller.path != "compiled" or not controller.model.constant_current:
             return False
-        has_set_based = any(t.set_based for t in controller.tasks)
         if supervisor is None:
-            return not has_set_based
-        return (has_set_based and not supervisor.supervisor.smooth
-                and not controller.smooth)
+            return not controller.set_based
+        return (controller.set_based == supervisor.names == ("sigma",)
+                and not supervisor.supervisor.smooth and not controller.smooth)
 
     def run(self, count: int, references: Mapping[str, np.ndarray], first: int) -> int:
         """Up to ``count`` steps from the plant's state; how many were committed.

@@ -219,7 +219,7 @@ def messages_of_run(bag: Path | MemoryBag, info: dict[str, Any],
     but not returned decoded (``None``). ``seen`` receives, per topic, the stamps of the
     run's messages. Reads the bag once, streaming.
     """
-    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
+    msgs = run_codecs(info)
     h_ns = step_ns(info)
     seen = {} if seen is None else seen
     legacy = _legacy_templates()
@@ -236,6 +236,21 @@ def messages_of_run(bag: Path | MemoryBag, info: dict[str, Any],
         stamp, vals = got
         stamps.add(stamp)
         yield topic, stamp, None if topic in decode_skip else vals
+
+
+def set_based_names(info: dict[str, Any]) -> tuple[str, ...]:
+    """The run's set-based tasks' names, as its supervisor status holds them.
+
+    The run description lists them when a plugin's task is among them; a run without
+    that list (the study's, and bags from before plugins) holds the actuation index's.
+    """
+    return tuple(e["name"] for e in info.get("set_based") or ()) or ("sigma",)
+
+
+def run_codecs(info: dict[str, Any]) -> RunMessages:
+    """The codecs of the run described by ``info`` (its names, components, set-based tasks)."""
+    return RunMessages(info["joint_names"], info["thruster_names"], info["components"],
+                       set_based_names(info))
 
 
 def _source(bag: Path | MemoryBag, topics: set[str] | None
@@ -280,7 +295,7 @@ def batches_of_run(bag: Path | MemoryBag, info: dict[str, Any],
     status from before its last entry, a quaternion norm at a bound) is checked alone, as
     :func:`messages_of_run` does. Reads the bag once, streaming.
     """
-    msgs = RunMessages(info["joint_names"], info["thruster_names"], info["components"])
+    msgs = run_codecs(info)
     h_ns = step_ns(info)
     seen = {} if seen is None else seen
     legacy = _legacy_templates()

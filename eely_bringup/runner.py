@@ -53,7 +53,6 @@ from eely_osf_controller import (
     ControlOutput,
     Gains,
     OSFController,
-    SetBasedSupervisor,
     SupervisorOutput,
     TaskSpec,
     load_gains,
@@ -108,18 +107,25 @@ def run_topics(scenario: Scenario) -> dict[str, str]:
     """
     kinds = set(scenario.scheduled_kinds)
     return {topic: msgtype for topic, msgtype in T.TOPIC_TYPES.items()
-            if not (topic == T.SUPERVISOR_STATUS and scenario.set_based_task is None)
+            if not (topic == T.SUPERVISOR_STATUS and not scenario.set_based_tasks)
             and not (topic in T.WORLD_TOPICS and scenario.world is None)
             and not any(topic == ref and kind not in kinds
                         for kind, ref in T.REFERENCE_TOPICS.items())}
 
 
 def run_messages(scenario: Scenario, params: ModelParameters | None = None) -> RunMessages:
-    """The codecs of a scenario's run (names from the parameters, the task components)."""
+    """The codecs of a scenario's run (names from the parameters, the task components).
+
+    The supervisor's status holds the set-based tasks' entries (the actuation index's
+    alone for a run without one: the layout of the study's runs).
+    """
     params = load_parameters() if params is None else params
     n_q = len(params.joints)
+    specs = task_specs(scenario)
+    set_based = [spec.reference_key(n_q) for spec in specs if spec.set_based]
     return RunMessages([j.name for j in params.joints], [t.name for t in params.thrusters],
-                       [c for spec in task_specs(scenario) for c in spec.components(n_q)])
+                       [c for spec in specs for c in spec.components(n_q)],
+                       set_based or ("sigma",))
 
 
 def build_run(scenario: Scenario, law: str, gains: Gains,
@@ -140,9 +146,8 @@ def build_run(scenario: Scenario, law: str, gains: Gains,
     # which the nodes use): its kernel is the one the controller steps with anyway
     sigma0 = controller_model.evaluate(x0, rates=False).sigma
     supervisor = None
-    if scenario.set_based_task is not None:
-        supervisor = SupervisorLoop(SetBasedSupervisor.from_scenario(scenario, sigma0),
-                                    controller_model)
+    if scenario.set_based_tasks:
+        supervisor = SupervisorLoop.from_scenario(scenario, controller_model, sigma0)
     generator = ReferenceGenerator.from_scenario(scenario, sigma0)
     messages = run_messages(scenario, plant.model.params)
     ticker = ReferenceTicker.from_scenario(scenario, generator, batch=REFERENCE_BATCH)
@@ -194,7 +199,12 @@ def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int
     sup = scenario.set_based_task
     if scenario.world is not None and world is None:
         world = world_description(scenario)
-    world_entry = {} if world is None else {"world": world}
+    world_entry: dict[str, Any] = {} if world is None else {"world": world}
+    if any(t.kind != "sigma" for t in scenario.set_based_tasks):    # a plugin's set-based
+        world_entry["set_based"] = [                                 # tasks, and their bounds
+            {"name": name, "kind": t.kind, "lower": _finite(t.lower),
+             "upper": _finite(t.upper)}
+            for name, t in zip(messages.set_based, scenario.set_based_tasks, strict=True)]
     alloc = scenario.allocation
     return {"scenario": scenario.id, "title": scenario.title, "controller": law,
             "duration_s": scenario.duration, "step_s": scenario.step, "steps": steps,
@@ -210,6 +220,11 @@ def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int
             "joint_names": list(messages.joint_names),
             "thruster_names": list(messages.thruster_names),
             "components": list(messages.components), **world_entry}
+
+
+def _finite(v: float) -> float | None:
+    """``v``, or None for an infinite bound (JSON has no inf)."""
+    return v if math.isfinite(v) else None
 
 
 def _step_batch(bag: BagWriter | MemoryBag, msg: RunMessages, references: list[str],
@@ -288,7 +303,7 @@ class _Loop:
         model = plant.model
         self.n_t = model.n_thrusters
         self.rows = step_rows(max(block_steps, 1), model.n_joints, self.n_t,
-                              int(ctrl.offsets[-1]))
+                              int(ctrl.offsets[-1]), len(objs.messages.set_based))
         self.recorder = None if bag is None else _Recorder(bag, objs, self.rows, self.loop,
                                                            every)
         self.accepted = command_check(objs.messages)
@@ -307,11 +322,12 @@ class _Loop:
     def references(self, stamp_ns: int, count: int) -> int:
         """Tick the references from ``stamp_ns`` on as a block if not yet; their row there.
 
-        ``count``: the steps wanted from there (at most a block's).
+        ``count``: the steps wanted from there; a block's or :data:`REFERENCE_BATCH` of them
+        are ticked at once (the same references as a tick per step).
         """
         h_ns = self.objs.plant.h_ns
         if not self.pending_ns <= stamp_ns < self.pending_end:
-            count = min(self.block_steps, count)
+            count = min(max(self.block_steps, REFERENCE_BATCH), count)
             self.pending = self.objs.ticker.tick_block(stamp_ns, count)
             self.pending_ns, self.pending_end = stamp_ns, stamp_ns + count * h_ns
         return (stamp_ns - self.pending_ns) // h_ns
@@ -349,15 +365,15 @@ class _Loop:
         t2 = clock()
         ev = ctrl.evaluate(s.x, s.t)        # one evaluation, shared with the supervisor
         t3 = clock()
-        so = None
+        so: tuple[SupervisorOutput, ...] = ()
         if sup is not None:
-            lay = ctrl.model.layout
-            so = sup.step(s.x[lay.q], s.x[lay.q_dot], (ev.sigma, ev.J_sigma[6:]))
-            refs["sigma"] = so.reference     # the set-based reference is the supervisor's
+            so = sup.step(s.x, ev)
+            for name, o in zip(sup.names, so, strict=True):
+                refs[name] = o.reference     # a set-based reference is the supervisor's
         t4 = clock()
-        out = ctrl.step(s.stamp_ns, s.x, refs, active_mask(objs.task_specs, None if so is None
-                                                           else so.mode), ev, t=s.t,
-                        activation=so.activation if so is not None and ctrl.smooth else None)
+        out = ctrl.step(s.stamp_ns, s.x, refs, active_mask(objs.task_specs, [o.mode for o in so]
+                                                           if so else None), ev, t=s.t,
+                        activation=so[0].activation if so and ctrl.smooth else None)
         t5 = clock()
         if self.recorder is not None:
             _fill_row(rows, s.x, s.truth, loop.applied, objs.plant.delivered, refs, so, out,
@@ -386,7 +402,7 @@ class _Loop:
 
 def _fill_row(rows: StepRows, x: np.ndarray, truth: np.ndarray, applied: np.ndarray,
               delivered: np.ndarray, refs: Mapping[str, FilterOutput],
-              so: SupervisorOutput | None, out: ControlOutput, n_t: int) -> None:
+              so: tuple[SupervisorOutput, ...], out: ControlOutput, n_t: int) -> None:
     """Row 0 of ``rows``: what the per-step path recorded at its step."""
     rows.x[0] = x
     rows.truth[0] = truth
@@ -397,11 +413,12 @@ def _fill_row(rows: StepRows, x: np.ndarray, truth: np.ndarray, applied: np.ndar
         ref = refs.get(kind)
         if ref is not None and dst.shape[2] == ref.value.shape[0]:
             dst[0, 0], dst[0, 1], dst[0, 2] = ref.value, ref.rate, ref.accel
-    if so is not None:
-        value, rate, accel = (float(v[0]) for v in so.reference)
-        supervisor_into(rows.supervisor[0], float(so.mode), float(so.setpoint),
-                        float(so.sigma), float(so.sigma_dot), value, rate, accel,
-                        float(so.activation))
+    for slot, o in enumerate(so):
+        value, rate, accel = (float(v[0]) for v in o.reference)
+        at = slot * T.STATUS_SIZE
+        supervisor_into(rows.supervisor[0, at:at + T.STATUS_SIZE], float(o.mode),
+                        float(o.setpoint), float(o.sigma), float(o.sigma_dot), value, rate,
+                        accel, float(o.activation))
     rows.e[0] = out.e
     rows.e_dot[0] = out.e_dot
     rows.sigma[0] = out.sigma
@@ -563,9 +580,7 @@ def warm_kernels(part: str) -> float:
             plant.advance(np.zeros(plant.model.n_inputs))
             plant.model.head_pose_of_state(plant.x)
         model = load_model(current=ConstantCurrent())
-        lay = model.layout
-        loop = SupervisorLoop(SetBasedSupervisor.from_scenario(scenarios[0], 0.5), model)
-        loop.step(plant.x[lay.q], plant.x[lay.q_dot])
+        SupervisorLoop.from_scenario(scenarios[0], model).step(plant.x)
         ReferenceTicker.from_scenario(scenarios[0], ReferenceGenerator.from_scenario(
             scenarios[0]), batch=REFERENCE_BATCH).tick_block(0, 2)
         msgs = run_messages(scenarios[0], model.params)

@@ -26,10 +26,11 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from eely_bringup.runner import run_messages
 from eely_bringup.viz import MARKERS, MarkerMaker, VizState
 from eely_model import load_model
 from eely_model.jit import check_kernel_cache
-from eely_msgs_py import MessageError, RunMessages
+from eely_msgs_py import MessageError
 from eely_msgs_py import topics as T
 from eely_msgs_py.cdr import header_stamp_ns
 from eely_msgs_py.codec import (
@@ -70,7 +71,9 @@ class VizNode(EelyNode):
         self.maker = MarkerMaker(model, None if sb is None else sb.sigma_min)
         self.maker.markers(VizState(0, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
                                     np.zeros(model.n_joints)))       # loads the kernels
-        self.msgs = RunMessages(model.joint_names, model.thruster_names)
+        self.msgs = run_messages(scenario, model.params)
+        self.sigma_slot = (self.msgs.set_based.index("sigma") if "sigma" in self.msgs.set_based
+                           else 0)
         self.layout = model.layout
         self.every = int(self.p("every"))
         self.step_ns = scenario.step_ns
@@ -139,7 +142,7 @@ class VizNode(EelyNode):
 
     def _supervisor(self, data: bytes) -> tuple[int, Any]:
         got = decode_supervisor(self.msgs, data)
-        return got.stamp_ns, got.mode
+        return got.stamp_ns, got.tasks[self.sigma_slot].mode
 
     def on_input(self, kind: str, decode: Callable[[bytes], tuple[int, Any]],
                  data: bytes) -> None:

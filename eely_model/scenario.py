@@ -5,10 +5,17 @@ from the same validated :class:`Scenario` (``Plant.from_scenario``,
 ``ReferenceGenerator.from_scenario``, ``OSFController.from_scenario``, ...).
 
 A scenario gives the initial shape and head pose (the base pose is derived), the task
-priority list with each task's set-point schedule (or the set-based bounds of the
-actuation index), the duration and step, an optional constant ocean current and optional
-reference-filter constants. Units in the file: metres, degrees, seconds; inside, radians.
-Unknown keys and out-of-range values raise :class:`ScenarioError` naming the field.
+priority list with each task's set-point schedule (or its set-based bounds), the duration
+and step, an optional constant ocean current and optional reference-filter constants.
+Units in the file: metres, degrees, seconds; inside, radians. Unknown keys and
+out-of-range values raise :class:`ScenarioError` naming the field.
+
+A task's ``kind`` is the suite's (``head``, ``joints``, ``sigma``) or any installed task
+kind's (SPEC 14: the entry-point group ``eely.tasks``, checked here by name; its
+``options`` are the kind's to check, where the controller builds it). A plugin task is
+either set-based (``set_based: {lower, upper}``, or ``lower_deg``/``upper_deg`` for an
+angle) or scheduled on a reference channel (``reference: head|joints|sigma`` and that
+channel's ``setpoints``).
 
 The shipped scenarios (``I.I``, ``I.II``, ``II``, ``III``) live in
 ``eely_model/scenarios/``; any other file can be passed by path. Overrides are flat dotted
@@ -50,9 +57,16 @@ SHAPES = {"U": (30.0, 0.0, 30.0, 0.0, 30.0, 0.0, 30.0, 0.0), "I": (0.0,) * 8}
 _TOP_KEYS = {"id", "title", "duration", "step", "initial", "tasks", "current", "reference",
              "record_every", "world", "allocation"}
 _INITIAL_KEYS = {"shape", "q_deg", "head_position", "head_rpy_deg"}
-_TASK_KEYS = {"kind", "setpoints", "set_based"}
+_TASK_KEYS = {"kind", "setpoints", "set_based", "options", "reference"}
 _SETPOINT_KEYS = {"t", "value", "shape"}
 _SET_BASED_KEYS = {"sigma_min", "sigma_max", "activation", "band", "release_rate"}
+_BOUND_KEYS = {"lower", "upper", "lower_deg", "upper_deg"}
+BUILT_IN_KINDS = ("head", "joints", "sigma")
+"""The suite's own task kinds; any other must be installed (entry-point group ``eely.tasks``)."""
+CHANNELS = ("head", "joints", "sigma")
+"""Reference channels (SPEC 5): what a scheduled task's set-points are, and are filtered as."""
+TASK_GROUP = "eely.tasks"
+"""The entry-point group of the task kinds (SPEC 14)."""
 _ALLOCATION_KEYS = {"method", "damping", "lambda", "threshold", "failed"}
 ALLOCATION_METHODS = ("dls", "constrained")
 """Allocation methods: the study's damped least squares (SPEC 1), or within the actuator
@@ -126,25 +140,41 @@ class ScenarioTask:
 
     Attributes
     ----------
-    kind : ``head``, ``joints`` or ``sigma``.
+    kind : ``head``, ``joints``, ``sigma`` or an installed task kind.
     setpoints : ``(t [s], value)`` switches; values in m / rad / unitless.
-    set_based : switched by the set-based supervisor (sigma only).
-    sigma_min, sigma_max : bounds of the set-based task.
-    activation : ``switch`` (the study) or ``smooth`` (SPEC 13).
+    set_based : switched by the set-based supervisor.
+    lower, upper : bounds of the set-based task's coordinate (sigma: ``sigma_min`` and
+        ``sigma_max``), in its own units (rad for an angle); -inf / inf for none.
+    activation : ``switch`` (the study) or ``smooth`` (SPEC 13; the sigma task only).
     band : Delta [-], the width of the smooth activation's band above sigma_min.
     release_rate : rho [1/s]; if positive, the smooth activation is also multiplied by a
         bell in sigma_dot (1 for sigma_dot <= 0, 0 for sigma_dot >= rho), so that the task
         lets go while sigma rises; 0: no bell.
+    options : the kind's options, as (name, value) pairs in the file's order.
+    channel : the reference channel of a scheduled task (its kind for a built-in one);
+        '' for a set-based task (its reference is the supervisor's).
     """
 
     kind: str
     setpoints: tuple[tuple[float, tuple[float, ...]], ...] = ()
     set_based: bool = False
-    sigma_min: float = 0.0
-    sigma_max: float = math.inf
+    lower: float = 0.0
+    upper: float = math.inf
     activation: str = "switch"
     band: float = 0.05
     release_rate: float = 0.0
+    options: tuple[tuple[str, Any], ...] = ()
+    channel: str = ""
+
+    @property
+    def sigma_min(self) -> float:
+        """The lower bound (the actuation index's sigma_min)."""
+        return self.lower
+
+    @property
+    def sigma_max(self) -> float:
+        """The upper bound (the actuation index's sigma_max)."""
+        return self.upper
 
 
 @dataclass(frozen=True)
@@ -208,18 +238,26 @@ class Scenario:
         return (self.steps - 1) * self.step_ns
 
     def task(self, kind: str) -> ScenarioTask | None:
-        """The task of a kind, if the scenario has one."""
+        """The (first) task of a kind, if the scenario has one."""
         return next((t for t in self.tasks if t.kind == kind), None)
 
     @property
+    def set_based_tasks(self) -> tuple[ScenarioTask, ...]:
+        """The set-based tasks, in priority order: with any, the run has a supervisor."""
+        return tuple(t for t in self.tasks if t.set_based)
+
+    @property
     def set_based_task(self) -> ScenarioTask | None:
-        """The set-based (sigma) task, if any: the run then has a supervisor."""
-        return next((t for t in self.tasks if t.set_based), None)
+        """The set-based actuation-index (sigma) task, if any."""
+        return next((t for t in self.tasks if t.set_based and t.kind == "sigma"), None)
 
     @property
     def scheduled_kinds(self) -> tuple[str, ...]:
-        """Kinds of the tasks with a set-point schedule (those the reference node serves)."""
-        return tuple(t.kind for t in self.tasks if not t.set_based)
+        """The reference channels of the scheduled tasks (those the reference node serves).
+
+        A built-in task's channel is its kind; a plugin task's, its ``reference``.
+        """
+        return tuple(t.channel for t in self.tasks if not t.set_based)
 
 
 def step_ns(h: float) -> int:
@@ -393,11 +431,16 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         raise ScenarioError("tasks", "must be a non-empty list, highest priority first")
     tasks = []
     kinds: set[str] = set()
+    channels: set[str] = set()
     for i, raw in enumerate(tasks_raw):
         task = _task(_mapping(raw, f"tasks[{i}]"), f"tasks[{i}]", duration)
-        if task.kind in kinds:
+        if task.kind in BUILT_IN_KINDS and task.kind in kinds:
             raise ScenarioError(f"tasks[{i}].kind", f"{task.kind!r} appears twice")
+        if task.channel and task.channel in channels:
+            raise ScenarioError(f"tasks[{i}].reference", f"the {task.channel} channel's "
+                                "set-points are given by one task; another one takes it")
         kinds.add(task.kind)
+        channels.add(task.channel)
         tasks.append(task)
     reference = ReferenceParameters.from_dict(_mapping(data.get("reference", {}), "reference"))
     current = _vector(data.get("current", [0.0, 0.0, 0.0]), 3, "current", 5.0)
@@ -458,14 +501,34 @@ def _actuator_names() -> tuple[tuple[str, ...], tuple[str, ...]]:
     return (tuple(t.name for t in params.thrusters), tuple(j.name for j in params.joints))
 
 
+@functools.cache
+def installed_task_kinds() -> tuple[str, ...]:
+    """The names of the installed task kinds (entry points of ``eely.tasks``), sorted.
+
+    Read from the distributions' metadata once per process, without importing them
+    (:func:`eely_osf_controller.plugins.refresh` reads them again).
+    """
+    from importlib import metadata
+
+    return tuple(sorted({ep.name for ep in metadata.entry_points(group=TASK_GROUP)}
+                        | set(BUILT_IN_KINDS)))
+
+
 def _task(raw: Mapping[str, Any], field: str, duration: float) -> ScenarioTask:
     _unknown(raw, _TASK_KEYS, field)
     kind = raw.get("kind")
-    if kind not in ("head", "joints", "sigma"):
-        raise ScenarioError(f"{field}.kind", f"must be head, joints or sigma, got {kind!r}")
+    if not isinstance(kind, str) or kind not in installed_task_kinds():
+        raise ScenarioError(f"{field}.kind", f"must be an installed task kind "
+                            f"({', '.join(installed_task_kinds())}), got {kind!r}")
+    if kind not in BUILT_IN_KINDS:
+        return _plugin_task(raw, field, kind)
+    for key in ("options", "reference"):
+        if key in raw:
+            raise ScenarioError(f"{field}.{key}", f"the {kind} task takes no {key}")
     if "set_based" in raw:
         if kind != "sigma":
-            raise ScenarioError(f"{field}.set_based", "only the sigma task can be set-based")
+            raise ScenarioError(f"{field}.set_based", f"the {kind} task cannot be set-based "
+                                "(a set-based task is scalar: sigma, or a plugin's)")
         if "setpoints" in raw:
             raise ScenarioError(f"{field}.setpoints",
                                 "a set-based task takes bounds, not set-points")
@@ -492,6 +555,48 @@ def _task(raw: Mapping[str, Any], field: str, duration: float) -> ScenarioTask:
             raise ScenarioError(f"{field}.set_based.band", f"must leave sigma_min + band "
                                 f"below sigma_max = {hi:g}, got {band:g}")
         return ScenarioTask(kind, (), True, lo, hi, activation, band, rate)
+    return ScenarioTask(kind, _setpoints(raw, field, kind), channel=kind)
+
+
+def _plugin_task(raw: Mapping[str, Any], field: str, kind: str) -> ScenarioTask:
+    """A plugin kind's task: its options kept for the kind, set-based or on a channel."""
+    options = _mapping(raw.get("options", {}), f"{field}.options")
+    pairs = tuple((str(k), v) for k, v in options.items())
+    if "set_based" in raw:
+        for key in ("setpoints", "reference"):
+            if key in raw:
+                raise ScenarioError(f"{field}.{key}", "a set-based task takes bounds, not a "
+                                    "reference")
+        sb = _mapping(raw["set_based"], f"{field}.set_based")
+        _unknown(sb, _BOUND_KEYS, f"{field}.set_based")
+        bounds = []
+        for side, none in (("lower", -math.inf), ("upper", math.inf)):
+            if side in sb and f"{side}_deg" in sb:
+                raise ScenarioError(f"{field}.set_based.{side}",
+                                    f"give {side} or {side}_deg, not both")
+            if f"{side}_deg" in sb:
+                bounds.append(math.radians(_number(sb[f"{side}_deg"],
+                                                   f"{field}.set_based.{side}_deg",
+                                                   -1e6, 1e6)))
+            else:
+                bounds.append(_number(sb[side], f"{field}.set_based.{side}", -1e6, 1e6)
+                              if side in sb else none)
+        lo, hi = bounds
+        if not lo < hi or (math.isinf(lo) and math.isinf(hi)):
+            raise ScenarioError(f"{field}.set_based", f"needs a bound, and lower below upper: "
+                                f"got [{lo:g}, {hi:g}]")
+        return ScenarioTask(kind, (), True, lo, hi, options=pairs)
+    channel = raw.get("reference")
+    if channel not in CHANNELS:
+        raise ScenarioError(f"{field}.reference", f"a scheduled {kind} task names the "
+                            f"reference channel of its set-points: one of "
+                            f"{', '.join(CHANNELS)}, got {channel!r}")
+    return ScenarioTask(kind, _setpoints(raw, field, channel), options=pairs, channel=channel)
+
+
+def _setpoints(raw: Mapping[str, Any], field: str, kind: str
+               ) -> tuple[tuple[float, tuple[float, ...]], ...]:
+    """A channel's set-point switches ``(t, value)`` (file units: m, deg; inside: rad)."""
     points = raw.get("setpoints", [])
     if not isinstance(points, list):
         raise ScenarioError(f"{field}.setpoints", "must be a list of {t, value} entries")
@@ -523,7 +628,7 @@ def _task(raw: Mapping[str, Any], field: str, duration: float) -> ScenarioTask:
                 _number(v[i], f"{f}.value[{i}]", -180.0, 180.0)
             value = (*v[0:3], *(math.radians(a) for a in v[3:6]))
         out.append((t, value))
-    return ScenarioTask(kind, tuple(out))
+    return tuple(out)
 
 
 def initial_state(model: EelyModel, scenario: Scenario) -> np.ndarray:

@@ -79,16 +79,35 @@ class ReferenceSample(NamedTuple):
     accel: np.ndarray
 
 
+class TaskStatus(NamedTuple):
+    """One set-based task's entries of ``/eely/supervisor/status``.
+
+    Attributes
+    ----------
+    mode : 1 (set-based task inactive) or 2 (active).
+    setpoint, value, rate : filter set-point, measured value and rate of the task's
+        coordinate (sigma [-] and [1/s] for the actuation index).
+    reference : the filtered reference ``(value, rate, accel)``, each a (1,) array.
+    activation : A in [0, 1] (a status without it, from before it existed: the switch's).
+    """
+
+    mode: int
+    setpoint: float
+    value: float
+    rate: float
+    reference: tuple[np.ndarray, np.ndarray, np.ndarray]
+    activation: float
+
+
 class SupervisorStatus(NamedTuple):
-    """A decoded ``/eely/supervisor/status`` (entries as in ``topics.SUPERVISOR_NAMES``).
+    """A decoded ``/eely/supervisor/status`` (``topics.supervisor_names``).
 
     Attributes
     ----------
     stamp_ns : stamp of the state it answers [ns].
-    mode : 1 (set-based task inactive) or 2 (active).
-    setpoint, sigma, sigma_dot : filter set-point [-], measured sigma [-] and rate [1/s].
-    reference : the filtered reference ``(value, rate, accel)``, each a (1,) array.
-    activation : A in [0, 1] (a status without it, from before it existed: the switch's).
+    mode, setpoint, sigma, sigma_dot, reference, activation : the first set-based task's
+        entries (:class:`TaskStatus`; the actuation index's in the study's scenarios).
+    tasks : every set-based task's, in priority order (the first included).
     """
 
     stamp_ns: int
@@ -98,6 +117,7 @@ class SupervisorStatus(NamedTuple):
     sigma_dot: float
     reference: tuple[np.ndarray, np.ndarray, np.ndarray]
     activation: float = 1.0
+    tasks: tuple[TaskStatus, ...] = ()
 
 
 @functools.lru_cache(maxsize=1)
@@ -382,7 +402,7 @@ def decode_supervisor(msgs: RunMessages, data: bytes | memoryview,
     ``decoded``: as for :func:`decode_command`.
     """
     topic = T.SUPERVISOR_STATUS
-    names: tuple[str, ...] = T.SUPERVISOR_NAMES
+    names: tuple[str, ...] = msgs.supervisor_names
     d = decoded if decoded is not None else _fast(msgs, topic, data)
     if d is not None:
         stamp, values = int(d["stamp"]), np.asarray(d["position"])
@@ -390,19 +410,27 @@ def decode_supervisor(msgs: RunMessages, data: bytes | memoryview,
         try:
             stamp, (values,) = _named_arrays(data, topic, names, ("position",))
         except MessageError:                  # a status from before ``activation``
+            if names != T.SUPERVISOR_NAMES:
+                raise
             names = T.LEGACY_SUPERVISOR_NAMES
             stamp, (values,) = _named_arrays(data, topic, names, ("position",))
     values = checked_array(values, len(names), topic, "position", names)
-    mode = values[0]
-    if mode not in (1.0, 2.0):
-        raise MessageError(f"{topic}.position[0] (mode): must be 1 or 2, got {mode:g}")
-    act = float(mode == 2.0) if len(names) == 7 else float(values[7])
-    if not 0.0 <= act <= 1.0 or (act > 0.0) != (mode == 2.0):
-        raise MessageError(f"{topic}.position[7] (activation): must be in [0, 1], above 0 "
-                           f"exactly in mode 2, got {act:g} in mode {mode:g}")
-    return SupervisorStatus(stamp, int(mode), float(values[1]), float(values[2]),
-                            float(values[3]),
-                            (values[4:5].copy(), values[5:6].copy(), values[6:7].copy()), act)
+    tasks = []
+    for at in range(0, len(names), T.STATUS_SIZE):
+        v = values[at:at + T.STATUS_SIZE]
+        mode = v[0]
+        if mode not in (1.0, 2.0):
+            raise MessageError(f"{topic}.position[{at}] ({names[at]}): must be 1 or 2, got "
+                               f"{mode:g}")
+        act = float(mode == 2.0) if len(v) == 7 else float(v[7])
+        if not 0.0 <= act <= 1.0 or (act > 0.0) != (mode == 2.0):
+            raise MessageError(f"{topic}.position[{at + 7}] (activation): must be in [0, 1], "
+                               f"above 0 exactly in mode 2, got {act:g} in mode {mode:g}")
+        tasks.append(TaskStatus(int(mode), float(v[1]), float(v[2]), float(v[3]),
+                                (v[4:5].copy(), v[5:6].copy(), v[6:7].copy()), act))
+    first = tasks[0]
+    return SupervisorStatus(stamp, first.mode, first.setpoint, first.value, first.rate,
+                            first.reference, first.activation, tuple(tasks))
 
 
 class StateAssembler:
@@ -508,10 +536,14 @@ def reference_rows(positions: np.ndarray, velocities: np.ndarray,
 
 
 def supervisor_rows(position: np.ndarray) -> np.ndarray:
-    """Which rows of (n, 8) ``position`` :func:`decode_supervisor` accepts (the run's layout).
+    """Which rows of (n, 8 k) ``position`` :func:`decode_supervisor` accepts (the run's).
 
-    Finite, mode 1 or 2, activation in [0, 1] and above 0 exactly in mode 2.
+    Finite, and for each of the k set-based tasks: mode 1 or 2, activation in [0, 1] and
+    above 0 exactly in mode 2.
     """
-    mode, act = position[:, 0], position[:, 7]
-    return (_rows_within(position) & ((mode == 1.0) | (mode == 2.0))
-            & (act >= 0.0) & (act <= 1.0) & ((act > 0.0) == (mode == 2.0)))
+    ok = _rows_within(position)
+    for at in range(0, position.shape[1], T.STATUS_SIZE):
+        mode, act = position[:, at], position[:, at + 7]
+        ok &= (((mode == 1.0) | (mode == 2.0)) & (act >= 0.0) & (act <= 1.0)
+               & ((act > 0.0) == (mode == 2.0)))
+    return ok

@@ -58,13 +58,18 @@ class RunMessages:
     joint_names : e.g. ``joint1``..``joint8``.
     thruster_names : e.g. ``thruster1``..``thruster7``.
     components : controller task components (``x y z ex ey ez``, ``q1``.., ``sigma``).
+    set_based : the set-based tasks' components, in priority order (the supervisor's
+        status, :func:`~eely_msgs_py.topics.supervisor_names`).
     """
 
     def __init__(self, joint_names: Sequence[str], thruster_names: Sequence[str],
-                 components: Sequence[str] = ()) -> None:
+                 components: Sequence[str] = (), set_based: Sequence[str] = ("sigma",)
+                 ) -> None:
         self.joint_names = tuple(joint_names)
         self.thruster_names = tuple(thruster_names)
         self.components = tuple(components)
+        self.set_based = tuple(set_based)
+        self.supervisor_names = T.supervisor_names(self.set_based)
         n_q = len(self.joint_names)
         self.n_q = n_q
         n_u = len(self.thruster_names) + n_q
@@ -84,8 +89,8 @@ class RunMessages:
                                           T.WORLD_FRAME),
             T.REFERENCE_JOINTS: _trajectory(T.REFERENCE_JOINTS, self.joint_names),
             T.REFERENCE_SIGMA: _trajectory(T.REFERENCE_SIGMA, ("sigma",)),
-            T.SUPERVISOR_STATUS: _joint_state(T.SUPERVISOR_STATUS, T.SUPERVISOR_NAMES,
-                                              len(T.SUPERVISOR_NAMES), 0, 0),
+            T.SUPERVISOR_STATUS: _joint_state(T.SUPERVISOR_STATUS, self.supervisor_names,
+                                              len(self.supervisor_names), 0, 0),
             T.CONTROLLER_STATUS: _joint_state(
                 T.CONTROLLER_STATUS, (*self.components, T.ACTUATION_INDEX_NAME),
                 len(self.components) + 1, len(self.components) + 1, 0),
@@ -192,28 +197,43 @@ class RunMessages:
 
     def put_supervisor(self, m: PlacedMessage, mode: int, setpoint: float, sigma: float,
                        sigma_dot: float, reference: Sequence[Any],
-                       activation: float | None = None) -> PlacedMessage:
-        """Write the supervisor's status into ``m`` (see :meth:`supervisor`)."""
+                       activation: float | None = None, slot: int = 0) -> PlacedMessage:
+        """Write set-based task ``slot``'s status into ``m`` (see :meth:`supervisor`)."""
         if len(reference) != 3:
             raise MessageError(f"{m.template.name}: the reference is (value, rate, accel), "
                                f"got {len(reference)} entries")
+        if not 0 <= slot < len(self.set_based):
+            raise MessageError(f"{m.template.name}: set-based task {slot} of "
+                               f"{len(self.set_based)}")
         value, rate, accel = (float(np.asarray(r).reshape(-1)[0]) for r in reference)
-        supervisor_into(m.views["position"], float(mode), float(setpoint), float(sigma),
-                        float(sigma_dot), value, rate, accel,
+        at = slot * T.STATUS_SIZE
+        supervisor_into(m.views["position"][at:at + T.STATUS_SIZE], float(mode),
+                        float(setpoint), float(sigma), float(sigma_dot), value, rate, accel,
                         float(mode == 2) if activation is None else float(activation))
         return m
 
     def supervisor(self, stamp_ns: int, mode: int, setpoint: float, sigma: float,
                    sigma_dot: float, reference: Sequence[Any],
                    activation: float | None = None) -> bytes:
-        """``sensor_msgs/JointState`` status (``topics.SUPERVISOR_NAMES``).
+        """``sensor_msgs/JointState`` status of one set-based task (:meth:`statuses`)."""
+        return self.statuses(stamp_ns, [(mode, setpoint, sigma, sigma_dot, reference,
+                                         activation)])
 
-        ``reference`` is the filtered ``(value, rate, accel)``, scalars or (1,) arrays;
-        ``activation`` A in [0, 1] (default: the switch's, 1 in mode 2 and 0 in mode 1).
+    def statuses(self, stamp_ns: int, tasks: Sequence[Sequence[Any]]) -> bytes:
+        """``sensor_msgs/JointState`` status of every set-based task (``supervisor_names``).
+
+        ``tasks``: per set-based task ``(mode, setpoint, value, rate, reference,
+        activation)``: mode 1 or 2, the filter's set-point, the measured value and rate,
+        the filtered ``(value, rate, accel)`` (scalars or (1,) arrays), and the activation
+        A in [0, 1] (None: the switch's, 1 in mode 2 and 0 in mode 1).
         """
-        return self._encoded(self.put_supervisor(self._own[T.SUPERVISOR_STATUS], mode,
-                                                 setpoint, sigma, sigma_dot, reference,
-                                                 activation), stamp_ns)
+        if len(tasks) != len(self.set_based):
+            raise MessageError(f"{T.SUPERVISOR_STATUS}: {len(self.set_based)} set-based "
+                               f"tasks' statuses expected, got {len(tasks)}")
+        m = self._own[T.SUPERVISOR_STATUS]
+        for slot, (mode, setpoint, value, rate, reference, activation) in enumerate(tasks):
+            self.put_supervisor(m, mode, setpoint, value, rate, reference, activation, slot)
+        return self._encoded(m, stamp_ns)
 
     def put_controller(self, m: PlacedMessage, e: np.ndarray, e_dot: np.ndarray,
                        sigma: float, sigma_dot: float) -> PlacedMessage:
@@ -286,8 +306,8 @@ class StepRows(NamedTuple):
         before [N m].
     head_ref, joint_ref, sigma_ref : (n, 3, 6), (n, 3, n_q), (n, 3, 1) the scheduled
         references (value, rate, accel) of each channel.
-    supervisor : (n, 8) ``/eely/supervisor/status``'s entries (:data:`~eely_msgs_py.topics.
-        SUPERVISOR_NAMES`, :func:`supervisor_into`).
+    supervisor : (n, 8 k) ``/eely/supervisor/status``'s entries of the k set-based tasks
+        (:func:`~eely_msgs_py.topics.supervisor_names`, :func:`supervisor_into`).
     e, e_dot : (n, m) the task errors and rates; sigma, sigma_dot : (n,) the controller's
         actuation index and its rate.
     u : (n, n_u) the command. allocation : (n, 4) ``/eely/controller/allocation``'s
@@ -312,13 +332,16 @@ class StepRows(NamedTuple):
     delivered: np.ndarray
 
 
-def step_rows(n: int, n_q: int, n_t: int, m: int) -> StepRows:
-    """Zeroed :class:`StepRows` of ``n`` steps (n_q joints, n_t thrusters, m task rows)."""
+def step_rows(n: int, n_q: int, n_t: int, m: int, set_based: int = 1) -> StepRows:
+    """Zeroed :class:`StepRows` of ``n`` steps.
+
+    ``n_q`` joints, ``n_t`` thrusters, ``m`` task rows and ``set_based`` set-based tasks.
+    """
     lay = layout(n_q)
     n_x, n_u = lay.n_x, n_t + n_q
     return StepRows(np.zeros((n, n_x)), np.zeros((n, n_x)), np.zeros((n, n_q)),
                     np.zeros((n, n_q)), np.zeros((n, 3, 6)), np.zeros((n, 3, n_q)),
-                    np.zeros((n, 3, 1)), np.zeros((n, len(T.SUPERVISOR_NAMES))),
+                    np.zeros((n, 3, 1)), np.zeros((n, T.STATUS_SIZE * set_based)),
                     np.zeros((n, m)), np.zeros((n, m)), np.zeros(n), np.zeros(n),
                     np.zeros((n, n_u)), np.zeros((n, len(T.ALLOCATION_NAMES))),
                     np.zeros((n, n_u)))
@@ -403,7 +426,8 @@ class StepMessages:
             view(T.CONTROLLER_STATUS, "velocity"), view(T.ACTUATORS, "effort"),
             view(T.ALLOCATION_STATUS, "position"))
         n = rows.x.shape[0]
-        wanted = {"head_ref_value": rows.head_ref.shape[2],
+        wanted = {"supervisor": rows.supervisor.shape[1],
+                  "head_ref_value": rows.head_ref.shape[2],
                   "joint_ref_value": rows.joint_ref.shape[2],
                   "sigma_ref_value": rows.sigma_ref.shape[2],
                   "controller_position": rows.e.shape[1] + 1, "actuators": rows.u.shape[1],
@@ -474,7 +498,7 @@ def head_into(pose: np.ndarray, position: np.ndarray, quaternion: np.ndarray) ->
 def supervisor_into(status: np.ndarray, mode: float, setpoint: float, sigma: float,
                     sigma_dot: float, value: float, rate: float, accel: float,
                     activation: float) -> None:
-    """``/eely/supervisor/status``'s entries (8,): topics.SUPERVISOR_NAMES in order."""
+    """One set-based task's status entries (8,): topics.SUPERVISOR_NAMES in order."""
     status[0] = mode
     status[1] = setpoint
     status[2] = sigma

@@ -80,6 +80,26 @@ switch: 0 in mode 1, 1 in mode 2; smooth: SPEC 13). The status is the supervisor
 output, so that the controller waits for one message per step, not two."""
 LEGACY_SUPERVISOR_NAMES = SUPERVISOR_NAMES[:7]
 """``/eely/supervisor/status`` entries before ``activation`` existed (a switch's status)."""
+SET_BASED_NAMES = ("mode", "setpoint", "value", "rate", "reference", "reference_rate",
+                   "reference_accel", "activation")
+"""The entries of any other set-based task in ``/eely/supervisor/status``, each name
+prefixed with the task's component and a slash (``q3_limit/mode``): the same eight as
+:data:`SUPERVISOR_NAMES` in the same order, for the task's own coordinate."""
+STATUS_SIZE = len(SUPERVISOR_NAMES)
+"""Entries of ``/eely/supervisor/status`` per set-based task."""
+
+
+def supervisor_names(set_based: tuple[str, ...] = ("sigma",)) -> tuple[str, ...]:
+    """``/eely/supervisor/status``'s entries for the set-based tasks ``set_based``.
+
+    In priority order, :data:`STATUS_SIZE` per task: the actuation index's (``sigma``) are
+    :data:`SUPERVISOR_NAMES`, another task's :data:`SET_BASED_NAMES` prefixed with its name.
+    """
+    out: list[str] = []
+    for name in set_based:
+        out += (SUPERVISOR_NAMES if name == "sigma"
+                else [f"{name}/{entry}" for entry in SET_BASED_NAMES])
+    return tuple(out)
 ALLOCATION_NAMES = ("residual", "saturated", "status", "scale")
 """Entries of ``/eely/controller/allocation`` (``position`` field), one message per step:
 ``||B u - tau||`` (N and N m), the number of actuators at or beyond a limit, the status code

@@ -59,9 +59,8 @@ from eely_osf_controller.step import (
     ControlPlan,
     StepReferences,
     control_step,
-    model_terms,
-    task_stack,
-    torque_and_allocation,
+    staged_terms,
+    staged_torque,
 )
 from eely_osf_controller.tasks import HeadTask, JointsTask, SigmaTask, TaskKind, TaskSpec
 from eely_reference.filter import FilterOutput
@@ -148,6 +147,16 @@ class OSFController:
         if len(set(self.components)) != len(self.components):
             raise ControllerError(f"tasks: every component must be unique, got "
                                   f"{list(self.components)}")
+        for i, (spec, kind) in enumerate(zip(self.tasks, self.kinds, strict=True)):
+            if spec.set_based and kind.size != 1:
+                raise ControllerError(f"tasks[{i}].set_based: a set-based task is scalar, the "
+                                      f"{spec.kind} task has {kind.size} components")
+        self.reference_keys = tuple(spec.reference_key(n_q) for spec in self.tasks)
+        """Where each task's reference is in :meth:`step`'s ``references``: a scheduled
+        task's channel, a set-based task's component (the supervisor's reference)."""
+        self.set_based = tuple(key for spec, key in zip(self.tasks, self.reference_keys,
+                                                        strict=True) if spec.set_based)
+        """The set-based tasks' names (components), in priority order."""
         self.allocator = Allocator.from_parameters(
             AllocationOptions() if allocation is None else allocation, model.params,
             allocation_damping)
@@ -167,12 +176,12 @@ class OSFController:
         self.law: ControlLaw = law_cls(stacked)
         self._patterns: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._active: dict[tuple[bool, ...], tuple[Any, ...]] = {}
-        self._needed = tuple(t.kind for t in self.tasks)
         self._last_ns: int | None = None
         self._layout = model.layout
         self._all_on = (True,) * len(self.tasks)
         self.plan = self._make_plan()
         self._plan_args: tuple[Any, ...] = () if self.plan is None else tuple(self.plan)
+        self._all_rows = self.pattern(self._all_on)[0]
         compiled_law = type(self.law) in BUILT_IN_LAWS
         self.path = ("general" if self.plan is None else "compiled" if compiled_law
                      else "staged")
@@ -223,10 +232,9 @@ class OSFController:
         step.
         """
         refs = {}
-        for task in self.tasks:
-            channel = plugins.task_class(task.kind).channel
-            size = {"head": 6, "joints": self.n_q, "sigma": 1}[channel]
-            refs[task.kind] = FilterOutput(np.zeros(size), np.zeros(size), np.zeros(size))
+        for task, key in zip(self.tasks, self.reference_keys, strict=True):
+            size = 1 if task.set_based else {"head": 6, "joints": self.n_q, "sigma": 1}[key]
+            refs[key] = FilterOutput(np.zeros(size), np.zeros(size), np.zeros(size))
         self.reset()
         self.step(0, x0, refs, None, self.evaluate(x0))
         self.reset()
@@ -282,8 +290,9 @@ class OSFController:
         stamp_ns : the state's stamp [ns]; ``dt`` is the difference to the previous step's
             (the nominal period on the first step). Stamps must increase strictly.
         x : (n_x,) measured state.
-        references : task kind -> filtered reference (head: ``[x y z roll pitch yaw]``);
-            a set-based task's is the supervisor's.
+        references : :attr:`reference_keys` -> filtered reference: a scheduled task's
+            channel's (head: ``[x y z roll pitch yaw]``), a set-based task's the
+            supervisor's (its component's name).
         active : per task, whether it is in the hierarchy (default: all).
         evaluation : the controller model's evaluation at ``x``, if already computed.
         t : time [s] for a time-varying current in the controller model (default: stamp).
@@ -305,9 +314,10 @@ class OSFController:
             if not 0.0 <= act <= 1.0:
                 raise ControllerError(f"activation: must be in [0, 1], got {act}")
             flags = (act > 0.0,) + flags[1:]
-        for kind in self._needed:
-            if kind not in references:
-                raise ControllerError(f"references: no reference for the {kind} task")
+        for spec, key in zip(self.tasks, self.reference_keys, strict=True):
+            if key not in references:
+                raise ControllerError(f"references: no reference for the {spec.kind} task "
+                                      f"({key})")
         if act is None and self.path != "general":
             out = self._stage_step(x, references, flags, ev, dt)
         else:
@@ -344,18 +354,13 @@ class OSFController:
             self.law.states[:] = after
             u, tau, e, e_dot, residual, n_sat, inside, sigma, sigma_dot = out
         else:
-            plan = self.plan
-            assert plan is not None                        # the staged path has a plan
-            lay = self._layout
-            zeta = xs[lay.zeta]
-            e, e_dot, jac, h = task_stack(plan, ev, zeta, xs[lay.q], xs[lay.q_dot], refs)
-            lam, jmn = (model_terms(ev, jac, plan.offsets) if self.law.uses_model
-                        else (_EMPTY, _EMPTY))
-            rows = self.pattern(self._all_on)[0]
-            f = self._force(LawInputs(rows, e, e_dot, h, lam, jmn, dt))
-            u, tau, residual, n_sat, inside = torque_and_allocation(
-                plan, ActivePattern(*active), ev, jac, f, zeta)
-            sigma, sigma_dot = ev.sigma, float(ev.J_sigma @ zeta)
+            ev_args = tuple(ev)
+            e, e_dot, jac, h, lam, jmn = staged_terms(self._plan_args, ev_args, xs,
+                                                      tuple(refs), self.law.uses_model)
+            f = self._force(LawInputs(self._all_rows, e, e_dot, h, lam, jmn, dt))
+            u, tau, residual, n_sat, inside, sigma_dot = staged_torque(
+                self._plan_args, active, ev_args, jac, f, xs)
+            sigma = ev.sigma
         result = AllocationResult(u, residual, n_sat, STATUS_INSIDE if inside else STATUS_EXCEEDS,
                                   1.0)
         return ControlOutput(u, tau, e, e_dot, flags, sigma, sigma_dot, result)
@@ -373,8 +378,10 @@ class OSFController:
                       act: float | None) -> ControlOutput:
         """A step in Python: every task's terms, the law, the operational-space kernels."""
         x = self.model.checked_state(x)
-        terms = [kind.terms(x, ev, references[spec.kind])
-                 for spec, kind in zip(self.tasks, self.kinds, strict=True)]
+        terms = [kind.terms(x, ev, references[key] if spec.set_based
+                            else kind.reference(references[key]))
+                 for spec, kind, key in zip(self.tasks, self.kinds, self.reference_keys,
+                                            strict=True)]
         zeta = x[self._layout.zeta]
         e_all = np.concatenate([tt.e for tt in terms])
         e_dot_all = np.concatenate([tt.e_dot for tt in terms])
@@ -446,4 +453,4 @@ class OSFController:
 
 def task_specs(scenario: Scenario) -> tuple[TaskSpec, ...]:
     """The controller's task list of a scenario, highest priority first."""
-    return tuple(TaskSpec(t.kind, t.set_based) for t in scenario.tasks)
+    return tuple(TaskSpec(t.kind, t.set_based, t.options, t.channel) for t in scenario.tasks)

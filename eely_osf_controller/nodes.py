@@ -33,7 +33,7 @@ from eely_model.jit import check_kernel_cache
 from eely_model.scenario import initial_state, seconds
 from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.codec import StateAssembler, decode_joints, decode_reference, decode_supervisor
+from eely_msgs_py.codec import StateAssembler, decode_reference, decode_supervisor
 from eely_msgs_py.ros import (
     SCENARIO_PARAMS,
     EelyNode,
@@ -43,12 +43,10 @@ from eely_msgs_py.ros import (
     qos_profile,
     run_nodes,
 )
-from eely_msgs_py.validation import StampGuard
 from eely_osf_controller.controller import OSFController
 from eely_osf_controller.gains import load_gains
 from eely_osf_controller.loop import InputSync, SupervisorLoop, active_mask
 from eely_osf_controller.plugins import check_law_name
-from eely_osf_controller.supervisor import SetBasedSupervisor
 from eely_reference.filter import FilterOutput
 
 SIM_CLOCK = Param("state", "with use_sim_time, what drives the node's clock: the stamps of "
@@ -111,12 +109,14 @@ class ControllerNode(EelyNode):
         gains = load_gains(self.p("gains_file") or None, gains_over)
         self.ctrl = OSFController.from_scenario(scenario, self.p("controller"), gains)
         model = self.ctrl.model
-        self.msgs = RunMessages(model.joint_names, model.thruster_names, self.ctrl.components)
+        set_based = self.ctrl.set_based
+        self.msgs = RunMessages(model.joint_names, model.thruster_names, self.ctrl.components,
+                                set_based or ("sigma",))
         self.specs = self.ctrl.tasks
         self.n_u = model.n_inputs
         self.warm_up(initial_state(model, scenario))
-        supervised = scenario.set_based_task is not None
-        self.sync = InputSync(scenario.scheduled_kinds, supervised, bool(self.p("lockstep")))
+        supervised = bool(set_based)
+        self.sync = InputSync(scenario.scheduled_kinds, set_based, bool(self.p("lockstep")))
         self.pairer = StatePairer(self, self.msgs, self.on_state, self.p("sim_clock") == "state"
                                   and self.take_over_sim_time())
         sub_qos = qos_profile(T.LOOP_SUB_QOS)
@@ -178,14 +178,15 @@ class ControllerNode(EelyNode):
         self.try_compute(ref.stamp_ns)
 
     def on_supervisor(self, data: bytes) -> None:
-        """The supervisor's mode and sigma reference for a stamp (serialized)."""
+        """Each set-based task's mode and reference for a stamp (serialized)."""
         try:
             got = decode_supervisor(self.msgs, data)
         except MessageError as exc:
             self.reject(str(exc))
             return
         self.trace("sup_recv", got.stamp_ns)
-        self.sync.add_supervisor(got.stamp_ns, got.mode, FilterOutput(*got.reference),
+        self.sync.add_supervisor(got.stamp_ns, [t.mode for t in got.tasks],
+                                 [FilterOutput(*t.reference) for t in got.tasks],
                                  got.activation)
         self.try_compute(got.stamp_ns)
 
@@ -224,7 +225,7 @@ class ControllerNode(EelyNode):
 
 
 class SupervisorNode(EelyNode):
-    """Set-based actuation-index supervisor node (module docstring)."""
+    """Set-based supervisor node of every set-based task (module docstring)."""
 
     PARAMS = {**SCENARIO_PARAMS, "sim_clock": SIM_CLOCK}
 
@@ -232,38 +233,27 @@ class SupervisorNode(EelyNode):
         super().__init__("eely_supervisor")
         scenario, _ = self.load_scenario()
         model = load_model()
-        q0 = initial_state(model, scenario)[model.layout.q]
-        sigma0 = model.index_and_gradient(q0)[0]     # loads the kernels too
-        self.loop = SupervisorLoop(SetBasedSupervisor.from_scenario(scenario, sigma0), model)
-        self.msgs = RunMessages(model.joint_names, model.thruster_names)
-        self.drive_clock = self.p("sim_clock") == "state" and self.take_over_sim_time()
-        self.guard = StampGuard(T.JOINTS)
-        joints = self.create_subscription(JointState, T.JOINTS, self.on_joints,
-                                          qos_profile(T.LOOP_SUB_QOS), raw=True)
+        x0 = initial_state(model, scenario)
+        self.loop = SupervisorLoop.from_scenario(scenario, model)
+        self.msgs = RunMessages(model.joint_names, model.thruster_names,
+                                set_based=self.loop.names)
+        self.pairer = StatePairer(self, self.msgs, self.on_state, self.p("sim_clock") == "state"
+                                  and self.take_over_sim_time())
         self.status_pub = self.create_publisher(JointState, T.SUPERVISOR_STATUS,
                                                 qos_profile(T.CONTROL_QOS))
-        self.loop.step(q0, np.zeros_like(q0))
+        self.loop.step(x0)
         self.loop.reset()                     # the kernels are loaded; start afresh
         if self.get_parameter("use_sim_time").value:
-            self.watch_publishers({T.JOINTS: ("eely_sim",)})
-        self.announce_when_connected([joints], [self.status_pub])
+            self.watch_publishers({T.ODOMETRY: ("eely_sim",), T.JOINTS: ("eely_sim",)})
+        self.announce_when_connected(list(self.pairer.subscriptions), [self.status_pub])
 
-    def on_joints(self, data: bytes) -> None:
-        """A joint state (serialized): validated, then the step's mode and reference."""
-        try:
-            js = decode_joints(self.msgs, data)
-            self.guard.check(js.stamp_ns)
-        except MessageError as exc:
-            self.reject(str(exc))
-            return
-        self.trace("state_recv", js.stamp_ns)
-        if self.drive_clock:
-            self.set_sim_time(js.stamp_ns)
-        so = self.loop.step(js.q, js.q_dot)
-        self.status_pub.publish(self.msgs.supervisor(js.stamp_ns, so.mode, so.setpoint,
-                                                     so.sigma, so.sigma_dot, so.reference,
-                                                     so.activation))
-        self.trace("sup_pub", js.stamp_ns)
+    def on_state(self, stamp: int, x: np.ndarray) -> None:
+        """A valid state: each set-based task's mode and reference at it."""
+        outs = self.loop.step(x)
+        self.status_pub.publish(self.msgs.statuses(stamp, [
+            (o.mode, o.setpoint, o.sigma, o.sigma_dot, o.reference, o.activation)
+            for o in outs]))
+        self.trace("sup_pub", stamp)
 
 
 def controller_main(args: Sequence[str] | None = None) -> int:

@@ -130,7 +130,10 @@ def _plugins(group: str) -> dict[str, Plugin]:
 
 def refresh() -> None:
     """Read the installed distributions' entry points again (after a ``pip install``)."""
+    from eely_model.scenario import installed_task_kinds
+
     _plugins.cache_clear()
+    installed_task_kinds.cache_clear()
 
 
 def laws() -> dict[str, Plugin]:

@@ -22,7 +22,8 @@ It is three stages, each a kernel of its own:
 3. :func:`torque_and_allocation`: the priority composition [3.18] and the allocation.
 
 A law that is not built in (a plugin) runs the same stages 1 and 3 with its own Python
-``force`` between them (:meth:`OSFController.step`). The general path of
+``force`` between them (:func:`staged_terms`, :func:`staged_torque`,
+:meth:`OSFController.step`). The general path of
 :class:`~eely_osf_controller.controller.OSFController` (plugin task kinds, the smooth
 activation, the adaptive and constrained allocations) forms the same values with numpy and
 the operational-space kernels; the tests hold this step against it, bit for bit.
@@ -37,7 +38,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from eely_model.jit import kernel
+from eely_model.jit import inline_kernel, kernel
 from eely_model.layout import POSE_SIZE, TWIST_SIZE
 from eely_model.linalg import matvec
 from eely_model.model import ModelEvaluation
@@ -255,16 +256,20 @@ def torque_and_allocation(plan: ControlPlan, active: ActivePattern, ev: ModelEva
     return u, tau, residual, n_sat, inside
 
 
+@inline_kernel
+def _state_parts(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(zeta, q, q_dot)`` of a state ``x = [t_b p_b q nu_b q_dot]``."""
+    n_q = (x.shape[0] - POSE_SIZE - TWIST_SIZE) // 2
+    z0 = POSE_SIZE + n_q
+    return x[z0:], x[POSE_SIZE:z0], x[z0 + TWIST_SIZE:]
+
+
 @kernel
 def plan_step(plan: ControlPlan, active: ActivePattern, states: np.ndarray,
               ev: ModelEvaluation, x: np.ndarray, refs: StepReferences, dt: float
               ) -> tuple[ControlStep, np.ndarray]:
     """:func:`control_step` on named records (the form a kernel calls)."""
-    n_q = (x.shape[0] - POSE_SIZE - TWIST_SIZE) // 2        # x = [t_b p_b q nu_b q_dot]
-    z0 = POSE_SIZE + n_q
-    zeta = x[z0:]
-    q = x[POSE_SIZE:z0]
-    qd = x[z0 + TWIST_SIZE:]
+    zeta, q, qd = _state_parts(x)
     e, e_dot, jac, h = task_stack(plan, ev, zeta, q, qd, refs)
     f, after = law_force(plan, states, ev, e, e_dot, jac, h, dt)
     u, tau, residual, n_sat, inside = torque_and_allocation(plan, active, ev, jac, f, zeta)
@@ -291,3 +296,40 @@ def control_step(plan: tuple[Any, ...], active: tuple[Any, ...], states: np.ndar
     """
     return plan_step(ControlPlan(*plan), ActivePattern(*active), states,
                      ModelEvaluation(*ev), x, StepReferences(*refs), dt)
+
+
+@kernel
+def staged_terms(plan: tuple[Any, ...], ev: tuple[Any, ...], x: np.ndarray,
+                 refs: tuple[Any, ...], uses_model: bool
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                            np.ndarray]:
+    """Stage 1 for a law outside the kernels: ``(e, e_dot, J, h, M_x, J M^-1 (C zeta + ...))``.
+
+    :func:`task_stack` and, for a law with ``uses_model``, :func:`model_terms` (else both
+    empty); the records as :func:`control_step` takes them.
+    """
+    p = ControlPlan(*plan)
+    e_v = ModelEvaluation(*ev)
+    zeta, q, qd = _state_parts(x)
+    e, e_dot, jac, h = task_stack(p, e_v, zeta, q, qd, StepReferences(*refs))
+    if uses_model:
+        lam, jmn = model_terms(e_v, jac, p.offsets)
+    else:
+        lam, jmn = np.zeros((0, 0)), np.zeros(0)
+    return e, e_dot, jac, h, lam, jmn
+
+
+@kernel
+def staged_torque(plan: tuple[Any, ...], active: tuple[Any, ...], ev: tuple[Any, ...],
+                  jac: np.ndarray, f: np.ndarray, x: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, float, int, bool, float]:
+    """Stage 3 for a law outside the kernels: :func:`torque_and_allocation`, sigma_dot.
+
+    ``(u, tau, residual, saturated, inside, sigma_dot)`` from the law's forces ``f`` (m,);
+    the records as :func:`control_step` takes them.
+    """
+    e_v = ModelEvaluation(*ev)
+    zeta = _state_parts(x)[0]
+    u, tau, residual, n_sat, inside = torque_and_allocation(
+        ControlPlan(*plan), ActivePattern(*active), e_v, jac, f, zeta)
+    return u, tau, residual, n_sat, inside, np.dot(e_v.J_sigma, zeta)

@@ -161,7 +161,8 @@ class SetBasedSupervisor:
 
     Parameters
     ----------
-    sigma_min, sigma_max : bounds of the feasible set (sigma_max may be ``inf``).
+    sigma_min, sigma_max : bounds of the feasible set of the task's coordinate (sigma for
+        the actuation index; either may be infinite, not both).
     omega, lam, delta : constants of the sigma reference filter (SPEC 5: 0.75, 1, 1).
     sigma0 : initial measured sigma (the filter starts there, at rest).
     h : control step [s].
@@ -174,10 +175,11 @@ class SetBasedSupervisor:
                  lam: float = 1.0, delta: float = 1.0, sigma_max: float = math.inf,
                  activation: str = "switch", band: float = 0.05,
                  release_rate: float = 0.0) -> None:
-        if not (math.isfinite(sigma_min) and sigma_min >= 0.0):
-            raise GainsError("sigma_min", f"must be in [0, inf), got {sigma_min}")
-        if not sigma_max > sigma_min:
-            raise GainsError("sigma_max", f"must be in (sigma_min, inf], got {sigma_max}")
+        if math.isnan(sigma_min) or sigma_min == math.inf:
+            raise GainsError("sigma_min", f"must be a number or -inf, got {sigma_min}")
+        if not sigma_max > sigma_min or (math.isinf(sigma_min) and math.isinf(sigma_max)):
+            raise GainsError("sigma_max", f"must be in (sigma_min, inf] (with one bound "
+                             f"finite), got {sigma_max}")
         if activation not in ACTIVATIONS:
             raise GainsError("activation", f"must be one of {', '.join(ACTIVATIONS)}, got "
                              f"{activation!r}")

@@ -61,11 +61,14 @@ class TaskSpec:
     kind : an installed task kind (``head``, ``joints``, ``sigma`` or a plugin's).
     set_based : the task is switched on and off by the set-based supervisor.
     options : the kind's options, as (name, value) pairs (the scenario's ``options``).
+    channel : the reference channel of a scheduled task (default: its kind's
+        :attr:`TaskKind.channel`); unused for a set-based one.
     """
 
     kind: str
     set_based: bool = False
     options: tuple[tuple[str, Any], ...] = ()
+    channel: str = ""
 
     def task(self, n_joints: int, field: str = "tasks") -> TaskKind:
         """The task kind's object for a vehicle of ``n_joints`` joints.
@@ -81,6 +84,21 @@ class TaskSpec:
     def components(self, n_joints: int) -> tuple[str, ...]:
         """Names of the task's components, in order (errors topics and metrics)."""
         return self.task(n_joints).components
+
+    def reference_key(self, n_joints: int) -> str:
+        """Where the task's reference is in a step's references.
+
+        A scheduled task's: its channel (``head``, ``joints``, ``sigma``); a set-based
+        one's: its (one) component's name, the supervisor's reference of it (``sigma``
+        for the actuation index).
+        """
+        if self.set_based:
+            return self.task(n_joints).components[0]
+        if self.channel:
+            return self.channel
+        from eely_osf_controller import plugins
+
+        return str(plugins.task_class(self.kind, "kind").channel)
 
     def size(self, n_joints: int) -> int:
         """Task dimension m."""
@@ -112,6 +130,8 @@ class TaskKind:
         inside: set-based bounds are converted) or ``-``.
     default_gains : law name -> gain -> value, for laws whose own
         :attr:`~eely_osf_controller.laws.ControlLaw.default_gains` do not know this kind.
+    measured_from_state : whether :meth:`measure` needs the state alone (then a supervisor
+        that has no evaluation of the model at hand does not make one).
     components : the component names (errors topics and metrics), in order.
     """
 
@@ -119,6 +139,7 @@ class TaskKind:
     channel: ClassVar[str] = "sigma"
     unit: ClassVar[str] = "-"
     default_gains: ClassVar[Mapping[str, Mapping[str, Any]]] = {}
+    measured_from_state: ClassVar[bool] = False
 
     def __init__(self, n_joints: int, options: Mapping[str, Any] | None = None,
                  field: str = "tasks") -> None:

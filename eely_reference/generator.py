@@ -57,15 +57,15 @@ class ReferenceGenerator:
         for task in scenario.tasks:
             if task.set_based:
                 continue
-            if task.kind == "sigma":
+            if task.channel == "sigma":
                 if sigma0 is None:
                     raise ReferenceError("sigma0", "an equality sigma task needs the initial "
                                          "sigma")
                 start = np.array([sigma0])
             else:
-                start = initial[task.kind]
-            schedules[task.kind] = SetpointSchedule(start, task.setpoints,
-                                                    f"tasks[{task.kind}].setpoints")
+                start = initial[task.channel]
+            schedules[task.channel] = SetpointSchedule(start, task.setpoints,
+                                                       f"tasks[{task.kind}].setpoints")
         return cls(schedules, scenario.reference, scenario.step)
 
     @property

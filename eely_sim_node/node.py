@@ -160,7 +160,7 @@ class SimNode(EelyNode):
         self.command_sub = self.create_subscription(JointState, T.ACTUATORS, self.on_command,
                                                     qos_profile(T.LOOP_SUB_QOS), raw=True)
         self.waiting = {n.strip() for n in str(self.p("wait_for_nodes")).split(",") if n.strip()}
-        if scenario.set_based_task is None and SUPERVISOR_NODE in self.waiting:
+        if not scenario.set_based_tasks and SUPERVISOR_NODE in self.waiting:
             self.waiting.discard(SUPERVISOR_NODE)   # the scenario's run has no supervisor
             self.get_logger().info(f"scenario {scenario.id} has no set-based task: not "
                                    f"waiting for {SUPERVISOR_NODE}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 import yaml
 
@@ -146,9 +148,8 @@ def test_the_command_line_names_the_fault_and_writes_nothing(tmp_path, capsys):
     bad = write(tmp_path, dict(BASE, controllers=["pid", "lqr"]))
     out = tmp_path / "out"
     assert main(["campaign", str(bad), "--out", str(out)]) == 2
-    assert ("eely: error: controllers[1]: must be an installed control law (gsta, pid, sta), "
-            "got 'lqr'") in \
-        capsys.readouterr().err
+    assert re.search(r"eely: error: controllers\[1\]: must be an installed control law "
+                     r"\((.*, )?gsta, pid, sta(, .*)?\), got 'lqr'", capsys.readouterr().err)
     assert main(["campaign", "IV-robustness", "--out", str(out), "--set",
                  "parameters.world.current.speed.mean.high=7.0"]) == 2
     assert "run IV-default-pid-d00" in capsys.readouterr().err

@@ -92,7 +92,8 @@ def test_no_plots_writes_the_same_metrics_and_tables_without_the_figures(tmp_pat
 def test_eely_sim_rejects_bad_overrides(tmp_path, capsys):
     assert main(["sim", "III", "--controller", "pid", "--out", str(tmp_path / "a"),
                  "--set", "tasks.1.kind=elbow"]) == 2
-    assert "tasks[1].kind: must be head, joints or sigma" in capsys.readouterr().err
+    assert re.search(r"tasks\[1\].kind: must be an installed task kind \(head, (.*, )?joints, "
+                     r"sigma(, .*)?\), got 'elbow'", capsys.readouterr().err)
     assert main(["sim", "III", "--controller", "pid", "--out", str(tmp_path / "b"),
                  "--set", "durration=5"]) == 2
     assert "durration: unknown key" in capsys.readouterr().err

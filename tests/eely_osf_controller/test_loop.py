@@ -16,16 +16,16 @@ SIG = FilterOutput(np.zeros(1), np.zeros(1), np.zeros(1))
 
 
 def test_lockstep_hands_out_a_stamp_once_every_input_is_there():
-    sync = InputSync(["head"], supervised=True)
+    sync = InputSync(["head"], ["sigma"])
     x = np.arange(29.0)
     sync.add_state(4, x, "ev4")                          # type: ignore[arg-type]
     assert sync.take(4) is None                          # no reference, no decision yet
     sync.add_reference("head", 4, REF)
     assert sync.take(4) is None
     sync.add_reference("head", 6, REF)                   # one step ahead (lead)
-    sync.add_supervisor(4, MODE_ACTIVE, SIG)
+    sync.add_supervisor(4, [MODE_ACTIVE], [SIG])
     got = sync.take(4)
-    assert got is not None and got.stamp_ns == 4 and got.mode == MODE_ACTIVE
+    assert got is not None and got.stamp_ns == 4 and got.mode == (MODE_ACTIVE,)
     assert got.x is x and got.evaluation == "ev4" and got.references["sigma"] is SIG
     assert sync.take(4) is None                          # handed out once
     assert 6 in sync.refs["head"] and 4 not in sync.refs["head"]
@@ -34,7 +34,7 @@ def test_lockstep_hands_out_a_stamp_once_every_input_is_there():
 
 
 def test_off_lockstep_each_state_gets_the_latest_inputs():
-    sync = InputSync(["joints"], supervised=False, lockstep=False)
+    sync = InputSync(["joints"], lockstep=False)
     ref_a = FilterOutput(np.ones(8), np.zeros(8), np.zeros(8))
     sync.add_reference("joints", 100, ref_a)
     sync.add_state(250, np.zeros(29), "ev")              # type: ignore[arg-type]
@@ -49,7 +49,10 @@ def test_active_mask():
     specs = [TaskSpec("sigma", True), TaskSpec("head")]
     assert active_mask(specs, None) is None
     assert active_mask(specs, MODE_FREE) == [False, True]
-    assert active_mask(specs, MODE_ACTIVE) == [True, True]
+    assert active_mask(specs, [MODE_ACTIVE]) == [True, True]
+    specs = [TaskSpec("sigma", True), TaskSpec("joints"), TaskSpec("sigma", True),
+             TaskSpec("head")]                     # each set-based task its own mode
+    assert active_mask(specs, [MODE_FREE, MODE_ACTIVE]) == [False, True, True, True]
 
 
 def test_supervisor_loop_agrees_with_the_shared_evaluation_bit_for_bit():
@@ -59,7 +62,8 @@ def test_supervisor_loop_agrees_with_the_shared_evaluation_bit_for_bit():
     x0 = initial_state(model, sc)
     sigma0 = model.index_and_gradient(x0[model.layout.q])[0]
     own = SupervisorLoop(SetBasedSupervisor.from_scenario(sc, sigma0), model)
-    shared = SupervisorLoop(SetBasedSupervisor.from_scenario(sc, sigma0), model)
+    shared = SupervisorLoop.from_scenario(sc, model, sigma0)
+    assert own.names == shared.names == ("sigma",)
     rng = np.random.default_rng(3)
     lay = model.layout
     for _ in range(40):
@@ -67,16 +71,18 @@ def test_supervisor_loop_agrees_with_the_shared_evaluation_bit_for_bit():
         x[lay.q] += rng.normal(scale=0.4, size=8)
         x[lay.q_dot] = rng.normal(scale=0.3, size=8)
         ev = model.evaluate(x, rates=False)
-        a = own.step(x[lay.q], x[lay.q_dot])
-        b = shared.step(x[lay.q], x[lay.q_dot], (ev.sigma, ev.J_sigma[6:]))
+        (a,) = own.step(x)
+        (b,) = shared.step(x, ev)
         assert (a.mode, a.setpoint, a.sigma, a.sigma_dot) == (b.mode, b.setpoint, b.sigma,
                                                               b.sigma_dot)
         assert a.reference.value.tobytes() == b.reference.value.tobytes()
     modes = set()
     own.reset()
     for sigma_q in (0.5, 0.0):                            # far from and at the singularity
-        q = np.full(8, sigma_q) * np.array([1, 0, 1, 0, 1, 0, 1, 0])
-        modes.add(own.step(q, -np.ones(8) * 0.1).mode)
+        x = x0.copy()
+        x[lay.q] = np.full(8, sigma_q) * np.array([1, 0, 1, 0, 1, 0, 1, 0])
+        x[lay.q_dot] = -0.1
+        modes.add(own.step(x)[0].mode)
     assert MODE_FREE in modes
 
 

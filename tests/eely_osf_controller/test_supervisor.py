@@ -53,8 +53,10 @@ def test_supervisor_reference_is_continuous_across_a_switch():
 
 
 def test_supervisor_rejects_bad_bounds():
-    with pytest.raises(GainsError, match="sigma_min"):
-        SetBasedSupervisor(-1.0, 0.2, 0.002)
+    with pytest.raises(GainsError, match="sigma_min: must be a number or -inf"):
+        SetBasedSupervisor(float("nan"), 0.2, 0.002)
+    with pytest.raises(GainsError, match="with one bound finite"):
+        SetBasedSupervisor(-float("inf"), 0.2, 0.002)
     with pytest.raises(GainsError, match="sigma_max"):
         SetBasedSupervisor(0.2, 0.2, 0.002, sigma_max=0.1)
 
