@@ -67,18 +67,13 @@ def errors(run: RunData) -> dict[str, np.ndarray]:
         for i, c in enumerate(("roll", "pitch", "yaw")):
             out[c] = d[:, i]
     if "joints" in tasks and run.has(T.REFERENCE_JOINTS):
-        q = s[true_joints(run)]["position"]
+        q = s[run.true_joints]["position"]
         ref = s[T.REFERENCE_JOINTS]["positions"]
         for i in range(q.shape[1]):
             out[f"q{i + 1}"] = np.degrees(q[:, i] - ref[:, i])
     if "sigma" in tasks and not set_based[tasks.index("sigma")] and run.has(T.REFERENCE_SIGMA):
         out["sigma"] = sigma_series(run) - s[T.REFERENCE_SIGMA]["positions"][:, 0]
     return out
-
-
-def true_joints(run: RunData) -> str:
-    """The topic of the true joint state: the ground truth in a world, else the state."""
-    return T.GROUND_TRUTH_JOINTS if run.has(T.GROUND_TRUTH_JOINTS) else T.JOINTS
 
 
 def sigma_series(run: RunData) -> np.ndarray:

@@ -29,7 +29,7 @@ import numpy as np
 from eely_bringup.errors import RunError
 from eely_model.arrays import unpack_kernel_model
 from eely_model.evaluation import evaluate_all
-from eely_model.jit import kernel
+from eely_model.jit import inline_kernel, kernel
 from eely_model.layout import POSE_SIZE, TWIST_SIZE
 from eely_model.linalg import all_finite, all_within, dot
 from eely_model.model import ModelEvaluation
@@ -37,7 +37,13 @@ from eely_msgs_py.messages import StepRows, allocation_into, supervisor_into
 from eely_osf_controller import OSFController
 from eely_osf_controller.allocation import STATUS_EXCEEDS, STATUS_INSIDE
 from eely_osf_controller.loop import SupervisorLoop
-from eely_osf_controller.step import ActivePattern, ControlPlan, StepReferences, plan_step
+from eely_osf_controller.step import (
+    ActivePattern,
+    ControlPlan,
+    ControlStep,
+    StepReferences,
+    plan_step,
+)
 from eely_osf_controller.supervisor import MODE_ACTIVE, MODE_FREE, SwitchPlan, switched_step
 from eely_sim_node.lockstep import LockstepPlant
 from eely_sim_node.world import named_plant, plain, plant_step
@@ -176,29 +182,36 @@ def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple
             supervisor_into(r.supervisor[i], float(MODE_FREE if free else MODE_ACTIVE),
                             setpoint, ev.sigma, sigma_rate, sref[0, 0], sref[1, 0],
                             sref[2, 0], 0.0 if free else 1.0)
-        r.x[i] = y
-        r.truth[i] = x
-        r.effort[i] = applied[n_t:]
-        r.true_effort[i] = delivered[n_t:]
-        if refs.head.shape[2] == r.head_ref.shape[2]:           # the recorded channels
-            r.head_ref[i] = refs.head[i]
-        if refs.joints.shape[2] == r.joint_ref.shape[2]:
-            r.joint_ref[i] = refs.joints[i]
-        if refs.sigma.shape[2] == r.sigma_ref.shape[2]:
-            r.sigma_ref[i] = refs.sigma[i]
-        r.e[i] = out.e
-        r.e_dot[i] = out.e_dot
-        r.sigma[i] = out.sigma
-        r.sigma_dot[i] = out.sigma_dot
-        r.u[i] = out.u
-        allocation_into(r.allocation[i], out.residual, float(out.saturated),
-                        float(STATUS_INSIDE if out.inside else STATUS_EXCEEDS), 1.0)
+        _record_row(r, i, refs, x, y, applied, delivered, n_t, out)
         applied = out.u
         delivered = stepped[n_x:n_x + n_u]
         r.delivered[i] = delivered
         x = stepped[:n_x].copy()
         y = stepped[n_x + n_u:].copy()
     return count, x, y, free
+
+
+@inline_kernel
+def _record_row(r: StepRows, i: int, refs: BlockReferences, x: np.ndarray, y: np.ndarray,
+                applied: np.ndarray, delivered: np.ndarray, n_t: int, out: ControlStep) -> None:
+    """Row i of the rows: the step's states, efforts before it, references and command."""
+    r.x[i] = y
+    r.truth[i] = x
+    r.effort[i] = applied[n_t:]
+    r.true_effort[i] = delivered[n_t:]
+    if refs.head.shape[2] == r.head_ref.shape[2]:               # the recorded channels
+        r.head_ref[i] = refs.head[i]
+    if refs.joints.shape[2] == r.joint_ref.shape[2]:
+        r.joint_ref[i] = refs.joints[i]
+    if refs.sigma.shape[2] == r.sigma_ref.shape[2]:
+        r.sigma_ref[i] = refs.sigma[i]
+    r.e[i] = out.e
+    r.e_dot[i] = out.e_dot
+    r.sigma[i] = out.sigma
+    r.sigma_dot[i] = out.sigma_dot
+    r.u[i] = out.u
+    allocation_into(r.allocation[i], out.residual, float(out.saturated),
+                    float(STATUS_INSIDE if out.inside else STATUS_EXCEEDS), 1.0)
 
 
 class StepBlocks:

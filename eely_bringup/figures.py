@@ -3,7 +3,7 @@
 - ``positions.png``, ``orientation.png``, ``joints.png``: the head's position and ZYX
   angles and the joint angles against their (filtered) references over time, as the
   study's figures show them (the true values in a world); sigma against sigma_min is
-  ``sigma.png`` (:func:`eely_bringup.analysis.plot_run`).
+  ``sigma.png`` (the analysis's ``plot_run``).
 - ``snake.gif``: the vehicle in 3-D (its links as a polyline from the tail to the head,
   each link's origin marked), the head's path so far and its reference, over
   :data:`ANIMATION_FRAMES` frames evenly spread over the run. Depth is drawn downward.
@@ -35,9 +35,7 @@ def _head(run: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _true_joints(run: Any) -> np.ndarray:
-    from eely_bringup.analysis import true_joints
-
-    return np.asarray(run.series[true_joints(run)]["position"])
+    return np.asarray(run.series[run.true_joints]["position"])
 
 
 def _against_reference(ax: Any, t: np.ndarray, value: np.ndarray, ref: np.ndarray | None,

@@ -107,6 +107,11 @@ class RunData:
         """Whether the run recorded ``topic``."""
         return topic in self.series or topic in self.events
 
+    @property
+    def true_joints(self) -> str:
+        """The topic of the true joint state: the ground truth in a world, else the state."""
+        return T.GROUND_TRUTH_JOINTS if self.has(T.GROUND_TRUTH_JOINTS) else T.JOINTS
+
     def rows(self, index: np.ndarray | slice) -> RunData:
         """The same run at the rows ``index`` of ``t`` and of every series.
 

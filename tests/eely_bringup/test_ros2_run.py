@@ -129,7 +129,7 @@ def test_five_executables_one_by_one_run_scenario_iii_to_a_complete_bag(tmp_path
     (["scenario:=V"], "scenario: unknown scenario 'V'"),
     (["duration:=-1.0"], "parameter duration: must be in [0, inf), got -1.0"),
     (["overrides:='{\"tasks.0.kind\": \"elbow\"}'"],
-     "tasks[0].kind: must be head, joints or sigma"),
+     "tasks[0].kind: must be an installed task kind (head, "),
     (["overrides:={\"duration\": 10.0}"], "a JSON value such as overrides must be quoted"),
     (["steps:=0"], "parameter steps: must be -1 or an integer >= 1, got 0"),
 ])

@@ -125,3 +125,44 @@ def test_a_campaign_compares_the_plugin_law_with_the_study_laws(example, tmp_pat
     assert sorted(rows["controller"]) == ["blsmc", "blsmc", "gsta", "gsta"]
     assert set(rows["status"]) == {"completed"}
     assert np.all(np.isfinite(rows["param.tasks.8.set_based.sigma_min"]))
+
+
+def test_ros2_run_takes_the_plugin_law_as_the_controller_parameter(example, tmp_path):
+    """The installed executables one by one, as ``ros2 run`` starts them, with the shipped
+    parameter files and ``-p controller:=blsmc -p scenario:=<the example's>``: the run
+    completes with the plugin law and the plugin tasks, and an unknown law is refused in
+    one line that lists the installed ones."""
+    from tests.eely_bringup.test_ros2_run import _env, _executable, _start
+
+    domain = 79
+    out = tmp_path / "run"
+    common = ("duration:=2.0", f"scenario:={example}")
+    logs = {n: tmp_path / f"{n}.log" for n in ("recorder", "reference", "controller",
+                                                 "supervisor", "sim")}
+    procs = {"recorder": _start("eely_bringup", "recorder", "recorder", domain,
+                                logs["recorder"], *common, f"out:={out / 'bag'}",
+                                "controller:=blsmc")}
+    from tests.eely_bringup.graph_helpers import stop
+    try:
+        for name, package, exe, extra in (
+                ("sim", "eely_sim_node", "sim_node", ()),
+                ("controller", "eely_osf_controller", "controller_node", ("controller:=blsmc",)),
+                ("supervisor", "eely_osf_controller", "supervisor_node", ()),
+                ("reference", "eely_reference", "reference_node", ())):
+            procs[name] = _start(package, exe, name, domain, logs[name], *common, *extra)
+        assert procs["sim"].wait(timeout=300) == 0, logs["sim"].read_text()
+        assert procs["recorder"].wait(timeout=120) == 0, logs["recorder"].read_text()
+    finally:
+        for proc in procs.values():
+            stop(proc)
+    assert main(["report", str(out), "--no-plots"]) == 0
+    m = _metrics(out)
+    assert m["controller"] == "blsmc" and m["status"] == "completed" and m["steps"] == 1000
+    assert set(m["set_based"]) == {f"q{j}_limit" for j in range(1, 9)}
+    bad = subprocess.run([sys.executable, str(_executable("eely_osf_controller",
+                                                          "controller_node")), "--ros-args",
+                          "-p", "controller:=lqr"], env=_env(domain), capture_output=True,
+                         text=True, timeout=120, check=False)
+    assert bad.returncode == 2
+    assert "controller: must be an installed control law (blsmc, gsta, pid, sta), got 'lqr'" \
+        in bad.stderr + bad.stdout
