@@ -120,15 +120,23 @@ def main() -> None:
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     laws(args.world_duration, args.pairs)
+    node_calls()
     world_cost(args.world_duration, args.pairs)
 
 
 def laws(duration: float, pairs: int) -> None:
-    """Print the real-time factor of III with each law, no bag, alternating runs."""
+    """Print the real-time factor of III with each law, no bag, alternating runs.
+
+    With the example plugin installed (``pip install examples/eely_example_plugins``) its
+    law ``blsmc`` (plain numpy, the compiled stages around its ``force``, one step at a
+    time) runs beside them, and its real-time factor is given against GSTA's, set by set.
+    """
     import statistics
 
+    from eely_osf_controller import plugins
+
     gains = load_gains()
-    names = ("pid", "sta", "gsta")
+    names = ["pid", "sta", "gsta"] + (["blsmc"] if "blsmc" in plugins.law_names() else [])
     for law in names:
         simulate(build_run(load_scenario("III", {"duration": 1.0}), law, gains), None)
     rtf: dict[str, list[float]] = {law: [] for law in names}
@@ -143,6 +151,59 @@ def laws(duration: float, pairs: int) -> None:
           + ", ".join(f"{law.upper()} {statistics.median(rtf[law]):.2f} (controller, and the "
                       f"plant in blocks, {statistics.median(ctrl[law]):.0f} us/step)"
                       for law in names))
+    if "blsmc" in names:
+        ratio = sorted(b / g for b, g in zip(rtf["blsmc"], rtf["gsta"], strict=True))
+        print(f"  the plugin law blsmc / GSTA, real-time factor of the same set: median "
+              f"{statistics.median(ratio):.3f} ({ratio[0]:.3f}-{ratio[-1]:.3f})   "
+              "(target >= 1/3)")
+    else:
+        print("  (the plugin law: pip install examples/eely_example_plugins to measure it)")
+
+
+def node_calls(rounds: int = 7, calls: int = 2000) -> None:
+    """Print what the nodes run, per call: III, GSTA, at a state of the run.
+
+    The controller node's evaluation and step (the evaluation given), the supervisor
+    node's step (its own sigma and gradient) and the simulator's plant step (the perfect
+    world); the best of ``rounds`` rounds of ``calls`` calls each [us].
+    """
+    import time
+
+    import numpy as np
+
+    objs = build_run(load_scenario("III", {"duration": 2.0}), "gsta", load_gains())
+    simulate(objs, None, block_steps=1)
+    plant, ctrl, sup = objs.plant, objs.controller, objs.supervisor
+    assert sup is not None
+    x = plant.x.copy()
+    refs = dict(objs.ticker.generator.step(0.0))
+    refs["sigma"] = sup.step(x)[0].reference
+    ev = ctrl.evaluate(x)
+    stamp = [10 ** 12]
+    u = np.zeros(plant.model.n_inputs)
+
+    def control() -> None:
+        stamp[0] += 2_000_000
+        ctrl.step(stamp[0], x, refs, None, ev)
+
+    def plant_step() -> None:
+        plant.k = 100
+        plant.advance(u)
+
+    out = {}
+    for name, call in (("evaluation", lambda: ctrl.evaluate(x)), ("control step", control),
+                       ("supervisor step", lambda: sup.step(x)), ("plant step", plant_step)):
+        call()
+        best = float("inf")
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                call()
+            best = min(best, (time.perf_counter() - t0) / calls * 1e6)
+        out[name] = best
+    print("what the nodes run, per call (III, GSTA; best of "
+          f"{rounds} x {calls} calls) [us]: " + ", ".join(f"{k} {v:.1f}" for k, v in out.items())
+          + f"; together {sum(out.values()):.1f}")
 
 
 EVERY_EFFECT = {
