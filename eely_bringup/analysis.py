@@ -565,10 +565,22 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
 
     out_dir.mkdir(parents=True, exist_ok=True)
     stride = max(1, run.t.size // 4000)
-    t = run.t[::stride]
-    err = {k: v[::stride] for k, v in errors(run).items()}
     title = f"scenario {run.info.get('scenario')} / {run.info.get('controller')}"
     paths = []
+    for name, draw in (("errors", _errors_figure), ("sigma", _sigma_figure),
+                       ("actuators", _actuators_figure), ("path3d", _path_figure)):
+        fig = draw(plt, run, stride, title)
+        fig.tight_layout()
+        paths.append(out_dir / f"{name}.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths
+
+
+def _errors_figure(plt: Any, run: RunData, stride: int, title: str) -> Any:
+    """The task errors, one panel per unit (every ``stride``-th step)."""
+    t = run.t[::stride]
+    err = {k: v[::stride] for k, v in errors(run).items()}
     groups: list[tuple[str, list[str]]] = [
         ("position error [m]", [c for c in ("x", "y", "z") if c in err]),
         ("orientation error [deg]", [c for c in ("roll", "pitch", "yaw") if c in err]),
@@ -585,29 +597,29 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
         ax.legend(ncol=4, fontsize=7, loc="upper right")
     axes[-1, 0].set_xlabel("t [s]")
     axes[0, 0].set_title(title)
-    fig.tight_layout()
-    paths.append(out_dir / "errors.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    return fig
 
+
+def _sigma_figure(plt: Any, run: RunData, stride: int, title: str) -> Any:
+    """Sigma, its bound and reference, and the supervisor's mode of the sigma task."""
+    t = run.t[::stride]
     fig, ax = plt.subplots(figsize=(9, 3.2))
     ax.plot(t, sigma_series(run)[::stride], label="sigma", lw=1.0)
     if run.info.get("sigma_min") is not None:
         ax.axhline(float(run.info["sigma_min"]), color="r", ls="--", lw=0.8, label="sigma_min")
+    names = set_based_names(run.info)
+    status = (run.series[T.SUPERVISOR_STATUS]["position"]
+              if run.has(T.SUPERVISOR_STATUS) and "sigma" in names else None)
+    at = names.index("sigma") * T.STATUS_SIZE if status is not None else 0
     if run.has(T.REFERENCE_SIGMA):
         ax.plot(t, run.series[T.REFERENCE_SIGMA]["positions"][::stride, 0], lw=0.8, ls=":",
                 label="sigma_d")
-    names = set_based_names(run.info)
-    at = names.index("sigma") * T.STATUS_SIZE if "sigma" in names else None
-    has_status = run.has(T.SUPERVISOR_STATUS) and at is not None
-    if not run.has(T.REFERENCE_SIGMA) and has_status and at is not None:   # set-based: the
-        i_ref = at + T.SUPERVISOR_NAMES.index("sigma_d")                  # supervisor's
-        ax.plot(t, run.series[T.SUPERVISOR_STATUS]["position"][::stride, i_ref], lw=0.8,
-                ls=":", label="sigma_d")
-    if has_status and at is not None:
-        mode = run.series[T.SUPERVISOR_STATUS]["position"][:, at]
+    elif status is not None:                     # set-based: the supervisor's reference
+        i_ref = at + T.SUPERVISOR_NAMES.index("sigma_d")
+        ax.plot(t, status[::stride, i_ref], lw=0.8, ls=":", label="sigma_d")
+    if status is not None:
         ax2 = ax.twinx()
-        ax2.plot(run.t, mode, color="0.6", lw=0.4, label="mode")
+        ax2.plot(run.t, status[:, at], color="0.6", lw=0.4, label="mode")
         ax2.set_ylim(0.5, 2.5)
         ax2.set_yticks([1, 2])
         ax2.set_ylabel("mode")
@@ -616,24 +628,23 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    paths.append(out_dir / "sigma.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    return fig
 
+
+def _actuators_figure(plt: Any, run: RunData, stride: int, title: str) -> Any:
+    """Thruster forces and joint torques commanded (and in a world delivered, dashed)."""
+    t = run.t[::stride]
     u = run.series[T.ACTUATORS]["effort"][::stride]
     n_t = len(run.info["thruster_names"])
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.2), sharex=True)
     delivered = (run.series[T.APPLIED_ACTUATORS]["effort"][::stride]
                  if run.has(T.APPLIED_ACTUATORS) else None)
-    for i in range(n_t):
-        line, = axes[0].plot(t, u[:, i], lw=0.7, label=run.info["thruster_names"][i])
+    names = [*run.info["thruster_names"], *run.info["joint_names"]]
+    for i in range(u.shape[1]):
+        ax = axes[0] if i < n_t else axes[1]
+        line, = ax.plot(t, u[:, i], lw=0.7, label=names[i])
         if delivered is not None:               # in a world: what was delivered, dashed
-            axes[0].plot(t, delivered[:, i], lw=0.7, ls="--", color=line.get_color())
-    for i in range(u.shape[1] - n_t):
-        line, = axes[1].plot(t, u[:, n_t + i], lw=0.7, label=run.info["joint_names"][i])
-        if delivered is not None:
-            axes[1].plot(t, delivered[:, n_t + i], lw=0.7, ls="--", color=line.get_color())
+            ax.plot(t, delivered[:, i], lw=0.7, ls="--", color=line.get_color())
     if delivered is not None:
         axes[0].set_title("commanded (solid) and delivered (dashed)", fontsize=8, loc="right")
     axes[0].set_ylabel("thruster force [N]")
@@ -643,11 +654,11 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(ncol=4, fontsize=6, loc="upper right")
-    fig.tight_layout()
-    paths.append(out_dir / "actuators.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    return fig
 
+
+def _path_figure(plt: Any, run: RunData, stride: int, title: str) -> Any:
+    """The head's 3-D path and its reference (NED, z down)."""
     pose = run.series[T.HEAD]["pose"][::stride]
     fig = plt.figure(figsize=(6.5, 5.5))
     ax3 = fig.add_subplot(projection="3d")
@@ -661,11 +672,7 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
     ax3.invert_zaxis()
     ax3.set_title(title)
     ax3.legend(fontsize=7)
-    fig.tight_layout()
-    paths.append(out_dir / "path3d.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
-    return paths
+    return fig
 
 
 def analyse_run(run_dir: str | Path, plots: bool = True, bag: MemoryBag | None = None

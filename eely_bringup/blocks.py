@@ -159,12 +159,8 @@ def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple
         active = all_on
         filt = s.state
         if s.on:                             # the supervisor's step on this evaluation
-            if restart:                      # the filter starts at the first measured sigma
-                filt = np.zeros((3, 1))
-                filt[0, 0] = ev.sigma
-                filt[1, 0] = ev.sigma
-            sigma_rate = dot(ev.J_sigma[6:], y[qd0:])                       # [5.14]
-            free, setpoint, sref, filt = switched_step(switch, filt, ev.sigma, sigma_rate)
+            free, setpoint, sigma_rate, sref, filt = _switch(switch, s.state, restart, ev,
+                                                             y[qd0:])
             active = off if free else all_on
         step_refs = StepReferences(refs.head[i, 0], refs.head[i, 1], refs.head[i, 2],
                                    refs.joints[i, 0], refs.joints[i, 1], refs.joints[i, 2],
@@ -189,6 +185,26 @@ def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple
         x = stepped[:n_x].copy()
         y = stepped[n_x + n_u:].copy()
     return count, x, y, free
+
+
+@inline_kernel
+def _switch(plan: SwitchPlan, state: np.ndarray, restart: bool, ev: ModelEvaluation,
+            q_dot: np.ndarray) -> tuple[bool, float, float, np.ndarray, np.ndarray]:
+    """The switched supervisor's step on the evaluation ``ev``.
+
+    ``(free, setpoint, sigma_rate, reference (3, 1), filter state after)``: sigma's rate
+    ``(d sigma/dq) q_dot`` [5.14], then the switch and the filter
+    (:func:`~eely_osf_controller.supervisor.switched_step`) from ``state`` (3, 1), or on
+    the run's first step (``restart``) from rest at the measured sigma.
+    """
+    filt = state
+    if restart:                              # the filter starts at the first measured sigma
+        filt = np.zeros((3, 1))
+        filt[0, 0] = ev.sigma
+        filt[1, 0] = ev.sigma
+    sigma_rate = dot(ev.J_sigma[6:], q_dot)                               # [5.14]
+    free, setpoint, ref, after = switched_step(plan, filt, ev.sigma, sigma_rate)
+    return free, setpoint, sigma_rate, ref, after
 
 
 @inline_kernel

@@ -280,6 +280,39 @@ def _criterion(metric: str, v: Any, fieldname: str) -> Criterion:
     return Criterion(metric, op, bound, float(offset))
 
 
+def _parameters(raw: Any) -> list[tuple[str, Distribution]]:
+    """The campaign's ``parameters``: dotted scenario key -> the distribution drawn."""
+    if not isinstance(raw, Mapping):
+        raise CampaignError("parameters", "must map dotted scenario keys to distributions")
+    params = []
+    for key, spec in raw.items():
+        if not isinstance(spec, Mapping):
+            raise CampaignError(f"parameters.{key}", "must be a distribution {dist: uniform, "
+                                "low, high} (normal: mean, std; truncated_normal: mean, std, "
+                                f"low, high), got {spec!r}")
+        try:
+            dist = distribution(spec, f"parameters.{key}", -math.inf, math.inf)
+        except ScenarioError as exc:
+            raise CampaignError(exc.field, str(exc).removeprefix(f"{exc.field}: ")) from exc
+        params.append((str(key), dist))
+    return params
+
+
+def _grid(raw: Any) -> list[tuple[str, tuple[Any, ...]]]:
+    """The campaign's ``grid``: dotted key -> the values swept."""
+    if not isinstance(raw, Mapping):
+        raise CampaignError("grid", "must map dotted keys to lists of values")
+    grid = []
+    for key, values in raw.items():
+        if not isinstance(values, list) or not values:
+            raise CampaignError(f"grid.{key}", f"must be a non-empty list of values, "
+                                f"got {values!r}")
+        for i, v in enumerate(values):
+            _overrides({key: v}, f"grid.{key}[{i}]")
+        grid.append((str(key), tuple(values)))
+    return grid
+
+
 def campaign_from_dict(data: Mapping[str, Any], source: str = "<dict>",
                        base: Path | None = None) -> Campaign:
     """Validate a campaign mapping (scenario files are relative to ``base``)."""
@@ -318,31 +351,8 @@ def campaign_from_dict(data: Mapping[str, Any], source: str = "<dict>",
     draws = _int(data.get("draws", 1), "draws", 1, MAX_RUNS)
     seed = _int(data.get("seed", 0), "seed", 0, 2 ** 63 - 1)
     fixed = _overrides(data.get("set"), "set")
-    raw_params = data.get("parameters") or {}
-    if not isinstance(raw_params, Mapping):
-        raise CampaignError("parameters", "must map dotted scenario keys to distributions")
-    params = []
-    for key, spec in raw_params.items():
-        if not isinstance(spec, Mapping):
-            raise CampaignError(f"parameters.{key}", "must be a distribution {dist: uniform, "
-                                "low, high} (normal: mean, std; truncated_normal: mean, std, "
-                                f"low, high), got {spec!r}")
-        try:
-            dist = distribution(spec, f"parameters.{key}", -math.inf, math.inf)
-        except ScenarioError as exc:
-            raise CampaignError(exc.field, str(exc).removeprefix(f"{exc.field}: ")) from exc
-        params.append((str(key), dist))
-    raw_grid = data.get("grid") or {}
-    if not isinstance(raw_grid, Mapping):
-        raise CampaignError("grid", "must map dotted keys to lists of values")
-    grid = []
-    for key, values in raw_grid.items():
-        if not isinstance(values, list) or not values:
-            raise CampaignError(f"grid.{key}", f"must be a non-empty list of values, "
-                                f"got {values!r}")
-        for i, v in enumerate(values):
-            _overrides({key: v}, f"grid.{key}[{i}]")
-        grid.append((str(key), tuple(values)))
+    params = _parameters(data.get("parameters") or {})
+    grid = _grid(data.get("grid") or {})
     keys = [k for k, _ in fixed]
     for group, names in (("parameters", [k for k, _ in params]), ("grid", [k for k, _ in grid])):
         for k in names:

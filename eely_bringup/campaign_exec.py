@@ -200,6 +200,75 @@ def _error_row(camp: Campaign, run: CampaignRun, reason: str, runs_dir: Path
     return row
 
 
+def _connect(scheduler: str | None, workers: int | None,
+             say: Callable[[str], None]) -> tuple[Any, Any]:
+    """``(client, cluster)``: a client of ``scheduler``, or of a new local cluster.
+
+    The local cluster (then returned too, to be closed) has ``workers`` processes (default:
+    one per core).
+    """
+    from distributed import Client, LocalCluster
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if scheduler:
+        say(f"connecting to the Dask scheduler at {scheduler}")
+        return Client(scheduler, timeout="20s"), None
+    n = workers or os.cpu_count() or 1
+    say(f"starting a local Dask cluster: {n} worker process(es), one thread each")
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address="127.0.0.1:8787")
+    return Client(cluster), cluster
+
+
+def _run_pending(client: Any, camp: Campaign, pending: list[CampaignRun], runs_dir: Path,
+                 done: dict[str, dict[str, Any]], ran: list[str], prog: Progress,
+                 n_workers: int) -> None:
+    """Submit the pending runs and collect their rows into ``done`` (``ran``: their ids).
+
+    A run whose task failed (a killed worker, ...) gets an error row. On Ctrl-C the
+    futures are cancelled and the interrupt goes on.
+    """
+    from distributed import wait
+    from distributed.core import CommClosedError
+
+    by_key: dict[str, CampaignRun] = {}
+    futures = []
+    token = f"{os.getpid()}-{time.time_ns()}"
+    for run in pending:
+        key = f"eely-{camp.id}-{run.id}-{token}"
+        by_key[key] = run
+        futures.append(client.submit(run_task, run, camp.id, str(runs_dir.resolve()),
+                                     camp.record, camp.criteria, key=key, pure=False,
+                                     priority=-run.index))
+    left = set(futures)
+    failed = 0
+    try:
+        while left:
+            try:
+                res = wait(list(left), timeout=1.0, return_when="FIRST_COMPLETED")
+                finished, left = set(res.done), set(res.not_done)
+            except TimeoutError:
+                finished = set()
+            for f in finished:
+                run = by_key[str(f.key)]
+                if f.status == "finished":
+                    row = f.result()
+                else:                       # KilledWorker (the run killed its workers), ...
+                    exc = f.exception()
+                    row = _error_row(camp, run, f"{type(exc).__name__}: {exc}", runs_dir)
+                done[run.id] = row
+                ran.append(run.id)
+                failed += row["status"] != "completed"
+            try:
+                running = sum(len(v) for v in client.processing().values())
+            except (OSError, CommClosedError):
+                running = 0
+            prog(len(ran), failed, min(running, len(left), n_workers or 1), final=not left)
+    except KeyboardInterrupt:
+        client.cancel(futures)
+        raise
+
+
 def execute(camp: Campaign, out: str | Path, workers: int | None = None,
             scheduler: str | None = None, resume: bool = False,
             log: Callable[[str], None] | None = None,
@@ -215,9 +284,6 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
     CampaignInterrupted
         on Ctrl-C, after the cluster is stopped; the finished runs are kept.
     """
-    from distributed import Client, LocalCluster, wait
-    from distributed.core import CommClosedError
-
     say = log or (lambda _text: None)
     out = Path(out)
     runs = expand(camp)
@@ -235,17 +301,7 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
     n_workers = 0
     dashboard = ""
     if pending:
-        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        cluster = None
-        if scheduler:
-            say(f"connecting to the Dask scheduler at {scheduler}")
-            client = Client(scheduler, timeout="20s")
-        else:
-            n = workers or os.cpu_count() or 1
-            say(f"starting a local Dask cluster: {n} worker process(es), one thread each")
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   host="127.0.0.1", dashboard_address="127.0.0.1:8787")
-            client = Client(cluster)
+        client, cluster = _connect(scheduler, workers, say)
         try:
             dashboard = client.dashboard_link or ""
             say(f"Dask dashboard: {dashboard}")
@@ -254,45 +310,11 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
             n_workers = len(client.scheduler_info().get("workers", {}))
             prog = progress or Progress(len(runs), kept=len(done))
             prog.kept = len(done)
-            by_key: dict[str, CampaignRun] = {}
-            futures = []
-            token = f"{os.getpid()}-{time.time_ns()}"
             t_runs = time.monotonic()
             startup = t_runs - t0
-            for run in pending:
-                key = f"eely-{camp.id}-{run.id}-{token}"
-                by_key[key] = run
-                futures.append(client.submit(run_task, run, camp.id, str(runs_dir.resolve()),
-                                             camp.record, camp.criteria, key=key, pure=False,
-                                             priority=-run.index))
-            left = set(futures)
-            failed = 0
             try:
-                while left:
-                    try:
-                        res = wait(list(left), timeout=1.0, return_when="FIRST_COMPLETED")
-                        finished, left = set(res.done), set(res.not_done)
-                    except TimeoutError:
-                        finished = set()
-                    for f in finished:
-                        run = by_key[str(f.key)]
-                        if f.status == "finished":
-                            row = f.result()
-                        else:               # KilledWorker (the run killed its workers), ...
-                            exc = f.exception()
-                            row = _error_row(camp, run, f"{type(exc).__name__}: {exc}",
-                                             runs_dir)
-                        done[run.id] = row
-                        ran.append(run.id)
-                        failed += row["status"] != "completed"
-                    try:
-                        running = sum(len(v) for v in client.processing().values())
-                    except (OSError, CommClosedError):
-                        running = 0
-                    prog(len(ran), failed, min(running, len(left), n_workers or 1),
-                         final=not left)
+                _run_pending(client, camp, pending, runs_dir, done, ran, prog, n_workers)
             except KeyboardInterrupt:
-                client.cancel(futures)
                 raise CampaignInterrupted(len(done), len(runs), len(runs) - len(pending),
                                           time.monotonic() - t0, n_workers) from None
             runs_wall = time.monotonic() - t_runs

@@ -224,7 +224,26 @@ def report_markdown(frame: pd.DataFrame, camp: Campaign, out: Path,
     keys = _groups(frame, camp)
     labels = _label(frame, keys, camp)
     metrics = [m for m in key_metrics(camp) if m in frame.columns]
-    # --- pass rate
+    rates = _pass_rates(frame, keys, labels, lines)
+    _distributions(frame, labels, metrics, lines)
+    if plots:
+        made = _plots(frame, labels, metrics, rates, out / "plots")
+        lines += [f"![{p.stem}](plots/{p.name})" for p in made] + [""]
+    _worst_runs(frame, camp, labels, metrics, worst, lines)
+    _sensitivity(frame, labels, metrics, lines)
+    bad = frame[frame["status"] != "completed"]
+    if len(bad):
+        lines += ["## Runs that did not complete", "", "| run | status | reason |",
+                  "|---|---|---|"]
+        lines += [f"| {r['run']} | {r['status']} | {str(r['reason'])[:120]} |"
+                  for r in bad.to_dict("records")]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _pass_rates(frame: pd.DataFrame, keys: list[str], labels: pd.Series, lines: list[str]
+                ) -> list[tuple[str, int, int]]:
+    """The pass-rate table into ``lines``; ``(group, passed, runs)`` of each group."""
     lines += ["## Pass rate", "",
               f"| {' / '.join(keys)} | runs | completed | passed | pass rate | 95 % CI |",
               "|---|---:|---:|---:|---:|---|"]
@@ -238,7 +257,12 @@ def report_markdown(frame: pd.DataFrame, camp: Campaign, out: Path,
         lines.append(f"| {g} | {size} | {completed} | {k} | {100 * k / size:.1f} % | "
                      f"[{100 * lo:.1f}, {100 * hi:.1f}] % |")
     lines.append("")
-    # --- distributions
+    return rates
+
+
+def _distributions(frame: pd.DataFrame, labels: pd.Series, metrics: list[str],
+                   lines: list[str]) -> None:
+    """The key metrics' medians and 5 %-95 % ranges per group, into ``lines``."""
     lines += ["## Key metrics", "", "Median [5 %, 95 %] over the completed runs.", "",
               "| metric | " + " | ".join(dict.fromkeys(labels)) + " |",
               "|---|" + "---|" * len(dict.fromkeys(labels))]
@@ -254,10 +278,11 @@ def report_markdown(frame: pd.DataFrame, camp: Campaign, out: Path,
                          f"{_num(np.quantile(v, 0.95))}]")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     lines.append("")
-    if plots:
-        made = _plots(frame, labels, metrics, rates, out / "plots")
-        lines += [f"![{p.stem}](plots/{p.name})" for p in made] + [""]
-    # --- worst runs
+
+
+def _worst_runs(frame: pd.DataFrame, camp: Campaign, labels: pd.Series, metrics: list[str],
+                worst: int, lines: list[str]) -> None:
+    """Per group the ``worst`` runs farthest from passing, with their commands."""
     lines += ["## Worst runs", "",
               "Per group, the runs farthest from passing (a run that did not complete first); "
               "each line's command reproduces the run bit for bit.", ""]
@@ -275,52 +300,45 @@ def report_markdown(frame: pd.DataFrame, camp: Campaign, out: Path,
             lines.append(f"| {r['run']} | {status} | {'yes' if r['pass'] else 'no'} | {vals} "
                          f"| `{r['command']}` |")
     lines.append("")
-    # --- sensitivity
+
+
+def _sensitivity(frame: pd.DataFrame, labels: pd.Series, metrics: list[str],
+                 lines: list[str]) -> None:
+    """Spearman's rho of each drawn parameter against each key metric, per group."""
     params = sensitivity_parameters(frame)
     lines += ["## Sensitivity", ""]
     if not params:
         lines += ["No drawn parameter varies across the runs.", ""]
-    else:
-        lines += ["Spearman's rank correlation between each drawn parameter and each key "
-                  "metric over the completed runs of a group (|rho| > 2 / sqrt(n) is marked "
-                  "*: about the 5 % level); rows by the largest |rho|.", ""]
-        for g in dict.fromkeys(labels):
-            sub = frame[(labels == g) & (frame["status"] == "completed")]
-            if len(sub) < MIN_SENSITIVITY_RUNS:
-                lines += [f"### {g}: {len(sub)} completed runs, too few for a rank "
-                          f"correlation (at least {MIN_SENSITIVITY_RUNS})", ""]
-                continue
-            table = []
-            for p in params:
-                cells, top = [], 0.0
-                for m in metrics:
-                    if not pd.api.types.is_numeric_dtype(frame[m]):
-                        continue
-                    rho, count = spearman(sub[p].to_numpy(dtype=float),
-                                          sub[m].to_numpy(dtype=float))
-                    if rho is None:
-                        cells.append("-")
-                        continue
-                    mark = "*" if abs(rho) > 2 / math.sqrt(count) else ""
-                    cells.append(f"{rho:+.2f}{mark}")
-                    top = max(top, abs(rho))
-                table.append((top, p, cells))
-            table.sort(key=lambda t: (-t[0], t[1]))
-            num = [m for m in metrics if pd.api.types.is_numeric_dtype(frame[m])]
-            lines += [f"### {g} ({len(sub)} completed runs)", "",
-                      "| parameter | " + " | ".join(num) + " |",
-                      "|---|" + "---:|" * len(num)]
-            lines += [f"| {p} | " + " | ".join(c) + " |" for _, p, c in table]
-            lines.append("")
-    # --- failures
-    bad = frame[frame["status"] != "completed"]
-    if len(bad):
-        lines += ["## Runs that did not complete", "", "| run | status | reason |",
-                  "|---|---|---|"]
-        lines += [f"| {r['run']} | {r['status']} | {str(r['reason'])[:120]} |"
-                  for r in bad.to_dict("records")]
+        return
+    lines += ["Spearman's rank correlation between each drawn parameter and each key "
+              "metric over the completed runs of a group (|rho| > 2 / sqrt(n) is marked "
+              "*: about the 5 % level); rows by the largest |rho|.", ""]
+    num = [m for m in metrics if pd.api.types.is_numeric_dtype(frame[m])]
+    for g in dict.fromkeys(labels):
+        sub = frame[(labels == g) & (frame["status"] == "completed")]
+        if len(sub) < MIN_SENSITIVITY_RUNS:
+            lines += [f"### {g}: {len(sub)} completed runs, too few for a rank "
+                      f"correlation (at least {MIN_SENSITIVITY_RUNS})", ""]
+            continue
+        table = []
+        for p in params:
+            cells, top = [], 0.0
+            for m in num:
+                rho, count = spearman(sub[p].to_numpy(dtype=float),
+                                      sub[m].to_numpy(dtype=float))
+                if rho is None:
+                    cells.append("-")
+                    continue
+                mark = "*" if abs(rho) > 2 / math.sqrt(count) else ""
+                cells.append(f"{rho:+.2f}{mark}")
+                top = max(top, abs(rho))
+            table.append((top, p, cells))
+        table.sort(key=lambda t: (-t[0], t[1]))
+        lines += [f"### {g} ({len(sub)} completed runs)", "",
+                  "| parameter | " + " | ".join(num) + " |",
+                  "|---|" + "---:|" * len(num)]
+        lines += [f"| {p} | " + " | ".join(c) + " |" for _, p, c in table]
         lines.append("")
-    return "\n".join(lines)
 
 
 def summary_table(frame: pd.DataFrame, camp: Campaign) -> str:

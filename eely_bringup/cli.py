@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -352,6 +353,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_sim.add_argument("--record-every", type=int, default=None,
                        help="record every N-th step (default 1)")
     _plots_option(p_sim)
+    _add_launch(sub)
+    _add_tools(sub)
+    return parser
+
+
+def _add_launch(sub: Any) -> None:
+    """The ``launch`` subcommand's arguments."""
     p_launch = sub.add_parser("launch", help="run a scenario through the ROS 2 node graph")
     p_launch.add_argument("scenario", help="scenario id (I.I, I.II, II, III) or a YAML file")
     p_launch.add_argument("--controller", required=True, metavar="LAW",
@@ -379,6 +387,10 @@ def build_parser() -> argparse.ArgumentParser:
                           help="a publisher on a control topic that is not the run's own: "
                                "log and count it (warn), or stop the run (stop)")
     _plots_option(p_launch)
+
+
+def _add_tools(sub: Any) -> None:
+    """The subcommands around runs: replay, bag, urdf, viz, campaign(s), report."""
     p_play = sub.add_parser("replay", help="publish a recorded bag again")
     p_play.add_argument("dir", help="run or bag directory")
     p_play.add_argument("--rate", type=float, default=1.0, help="speed factor")
@@ -419,7 +431,6 @@ def build_parser() -> argparse.ArgumentParser:
     p_rep.add_argument("dirs", nargs="+", help="run directories")
     p_rep.add_argument("--out", default=None, help="also write the comparison to this file")
     _plots_option(p_rep)
-    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:

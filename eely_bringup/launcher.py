@@ -205,8 +205,8 @@ class RunPlan:
 
     @property
     def set_based(self) -> bool:
-        """Whether the run has a supervisor."""
-        return self.scenario.set_based_task is not None
+        """Whether the run has a supervisor (a set-based task)."""
+        return bool(self.scenario.set_based_tasks)
 
 
 NODE_EXECUTABLES = {"recorder": ("eely_bringup", "recorder"),
@@ -241,7 +241,7 @@ def prepare(opts: LaunchOptions) -> RunPlan:
         raise RunError(f"{out / 'bag'} already exists (runs never overwrite)")
     (out / "logs").mkdir(parents=True, exist_ok=True)
     scenario_file = write_scenario(data, out / "scenario.yaml")
-    set_based = scenario.set_based_task is not None
+    set_based = bool(scenario.set_based_tasks)
     info = describe_run(scenario, opts.controller, run_messages(scenario), scenario.steps, 1)
     info["graph"] = "composed" if opts.composed else "processes"
     rt_priority = opts.rt_priority if _rt_permitted(opts.rt_priority) else 0
@@ -267,14 +267,7 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     from eely_bringup.analysis import analyse_run
 
     plan = prepare(opts)
-    scenario, info, params, out = plan.scenario, plan.info, plan.params_file, opts.out
-    set_based = plan.set_based
-    domain = opts.domain_id if opts.domain_id is not None else fresh_domain_id()
-    env = ros_environment(domain)
-    if opts.composed:
-        names = ["composed"]
-    else:
-        names = [n for n, _, _ in plan.nodes]
+    scenario, info, out = plan.scenario, plan.info, opts.out
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, IO[bytes]] = {}
     status, reason = "completed", ""
@@ -284,48 +277,8 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     previous = {sig: signal.signal(sig, _raise_interrupt)
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        for name in names:
-            cmd = [sys.executable, "-m", "eely_bringup.nodes_entry", name]
-            if name == "composed" and not set_based:
-                cmd.append("--no-supervisor")
-            cmd += ["--ros-args", "--params-file", str(params)]
-            logs[name] = (out / "logs" / f"{name}.log").open("wb")
-            nice = opts.recorder_nice if name == "recorder" else 0
-            procs[name] = subprocess.Popen(
-                cmd, env=env, stdout=logs[name], stderr=subprocess.STDOUT,
-                start_new_session=True,
-                preexec_fn=(lambda n=nice: os.nice(n)) if nice else None)
-        main = "composed" if opts.composed else "sim"
-        watch = StartWatch(out / "logs" / f"{main}.log")
-        while True:
-            done = procs[main].poll()
-            if done is not None:
-                if done == FOREIGN_STOP_EXIT:
-                    status, reason = "stopped", (
-                        f"the simulator stopped the run: a foreign publisher on a control "
-                        f"topic (see {out / 'logs' / 'sim.log'})")
-                elif done == DIVERGED_EXIT:
-                    status, reason = "diverged", _sim_reason(out / "logs" / f"{main}.log")
-                    if "recorder" in procs:      # it ends at the simulator's last status
-                        _wait_for_recorder(procs["recorder"], opts.drain_timeout)
-                elif done != 0:
-                    status, reason = "failed", _died(main, done, out)
-                elif "recorder" in procs:        # it ends once every topic is complete
-                    if not _wait_for_recorder(procs["recorder"], opts.drain_timeout):
-                        status, reason = "incomplete", (
-                            f"the recorder did not receive every step within "
-                            f"{opts.drain_timeout:g} s of the simulator's end (see "
-                            f"{out / 'logs' / 'recorder.log'})")
-                break
-            watch.report()
-            dead = [(n, p.returncode) for n, p in procs.items()
-                    if n != main and p.poll() is not None
-                    and not (n == "recorder" and p.returncode == 0)]   # complete: fine
-            if dead:
-                name, rc = dead[0]
-                status, reason = "failed", _died(name, int(rc), out)
-                break
-            time.sleep(0.05)
+        _start_nodes(plan, opts, procs, logs)
+        status, reason = _watch(procs, opts)
     except KeyboardInterrupt:
         status, reason = "interrupted", "interrupted by the user (Ctrl-C)"
     finally:
@@ -352,6 +305,60 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     if status != "completed":
         raise RunError(f"run {status}: {reason}")
     return metrics
+
+
+def _start_nodes(plan: RunPlan, opts: LaunchOptions, procs: dict[str, subprocess.Popen[bytes]],
+                 logs: dict[str, IO[bytes]]) -> None:
+    """Start the run's node processes (or the one composed), each logging to ``logs/``."""
+    domain = opts.domain_id if opts.domain_id is not None else fresh_domain_id()
+    env = ros_environment(domain)
+    names = ["composed"] if opts.composed else [n for n, _, _ in plan.nodes]
+    for name in names:
+        cmd = [sys.executable, "-m", "eely_bringup.nodes_entry", name]
+        if name == "composed" and not plan.set_based:
+            cmd.append("--no-supervisor")
+        cmd += ["--ros-args", "--params-file", str(plan.params_file)]
+        logs[name] = (opts.out / "logs" / f"{name}.log").open("wb")
+        nice = opts.recorder_nice if name == "recorder" else 0
+        procs[name] = subprocess.Popen(
+            cmd, env=env, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True,
+            preexec_fn=(lambda n=nice: os.nice(n)) if nice else None)
+
+
+def _watch(procs: dict[str, subprocess.Popen[bytes]], opts: LaunchOptions) -> tuple[str, str]:
+    """Wait for the simulator's end (and the recorder's); ``(status, reason)`` of the run.
+
+    A node that dies first ends the run, named with its exit status.
+    """
+    out = opts.out
+    main = "composed" if opts.composed else "sim"
+    watch = StartWatch(out / "logs" / f"{main}.log")
+    while True:
+        done = procs[main].poll()
+        if done is not None:
+            if done == FOREIGN_STOP_EXIT:
+                return "stopped", (f"the simulator stopped the run: a foreign publisher on a "
+                                   f"control topic (see {out / 'logs' / 'sim.log'})")
+            if done == DIVERGED_EXIT:
+                if "recorder" in procs:          # it ends at the simulator's last status
+                    _wait_for_recorder(procs["recorder"], opts.drain_timeout)
+                return "diverged", _sim_reason(out / "logs" / f"{main}.log")
+            if done != 0:
+                return "failed", _died(main, done, out)
+            if "recorder" in procs and not _wait_for_recorder(procs["recorder"],
+                                                              opts.drain_timeout):
+                return "incomplete", (f"the recorder did not receive every step within "
+                                      f"{opts.drain_timeout:g} s of the simulator's end (see "
+                                      f"{out / 'logs' / 'recorder.log'})")
+            return "completed", ""
+        watch.report()
+        dead = [(n, p.returncode) for n, p in procs.items()
+                if n != main and p.poll() is not None
+                and not (n == "recorder" and p.returncode == 0)]   # complete: fine
+        if dead:
+            name, rc = dead[0]
+            return "failed", _died(name, int(rc), out)
+        time.sleep(0.05)
 
 
 class StartWatch:

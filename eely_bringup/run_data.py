@@ -617,22 +617,22 @@ def recorded_steps_planned(info: Mapping[str, Any]) -> int | None:
     return -(-int(steps) // max(1, int(info.get("record_every", 1))))
 
 
-def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
-                 ) -> Iterator[RunData]:
-    """The run of a bag as consecutive windows of at most ``window`` steps, in time order.
+_Shapes = dict[str, dict[str, tuple[tuple[int, ...], np.dtype[Any]]]]
+"""Topic -> slot -> (shape of one message's value, dtype)."""
 
-    Concatenated, the windows' rows are :func:`load_run`'s, value for value. The bag is
-    read twice (the first pass decides which messages and steps are the run's); at most
-    the windows whose messages are still arriving are held (one or two: the bag is in
-    log-time order).
+
+def _first_pass(bag: Path | MemoryBag, info: dict[str, Any]
+                ) -> tuple[dict[str, StepSet], dict[str, int],
+                           dict[str, dict[str, np.ndarray]], _Shapes]:
+    """``(seen, foreign, events, shapes)``: which messages are the run's, read once.
+
+    Each topic's stamps of the run, the foreign messages counted per topic, the event
+    topics' series, and the per-step topics' slot shapes (their values are not kept).
     """
-    if window < 1:
-        raise RunError(f"window: must be at least 1 step, got {window}")
-    bag, info = run_description(run_dir)
     seen: dict[str, StepSet] = {}
     foreign: dict[str, int] = {}
     kept: dict[str, _Columns] = {}
-    shapes: dict[str, dict[str, tuple[tuple[int, ...], np.dtype[Any]]]] = {}
+    shapes: _Shapes = {}
     for topic, stamps, vals in batches_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS,
                                               seen=seen):
         if vals is None:
@@ -646,7 +646,22 @@ def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
             shapes[topic] = {k: (v.shape[1:], v.dtype) for k, v in vals.items()}
     if T.HEAD not in shapes:
         raise RunError(f"{bag}: no {T.HEAD} messages recorded")
-    events = _events(kept)
+    return seen, foreign, _events(kept), shapes
+
+
+def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
+                 ) -> Iterator[RunData]:
+    """The run of a bag as consecutive windows of at most ``window`` steps, in time order.
+
+    Concatenated, the windows' rows are :func:`load_run`'s, value for value. The bag is
+    read twice (the first pass decides which messages and steps are the run's); at most
+    the windows whose messages are still arriving are held (one or two: the bag is in
+    log-time order).
+    """
+    if window < 1:
+        raise RunError(f"window: must be at least 1 step, got {window}")
+    bag, info = run_description(run_dir)
+    seen, foreign, events, shapes = _first_pass(bag, info)
     common = _common(seen, shapes)
     n = common.size
     starts = np.arange(0, n, window)

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from eely_model.arrays import KernelModel
-from eely_model.jit import kernel
+from eely_model.jit import inline_kernel, kernel
 from eely_model.lie import coadjoint_apply_into
 from eely_model.linalg import cholesky, cholesky_solve, cholesky_solve_factored
 
@@ -243,7 +243,22 @@ def actuation_index_terms_cholesky(b: np.ndarray, db: np.ndarray, d2b: np.ndarra
                     k_i[a, c] += q_ea * db_i[e, c]
         for a in range(n_t):
             tr_k[i] += k_i[a, a]
-    grad = 2.0 * sigma * tr_k
+    return sigma, 2.0 * sigma * tr_k, _hessian_products(db, d2b, directions, low, q_mat,
+                                                        s_mat, k_mat, tr_k, sigma)
+
+
+@inline_kernel
+def _hessian_products(db: np.ndarray, d2b: np.ndarray, directions: np.ndarray,
+                      low: np.ndarray, q_mat: np.ndarray, s_mat: np.ndarray,
+                      k_mat: np.ndarray, tr_k: np.ndarray, sigma: float) -> np.ndarray:
+    """``H v`` (n_q, s) of :func:`actuation_index_terms_cholesky` for each direction v.
+
+    ``q_mat`` Q = G^-1 R, ``s_mat`` S = R^T Q, ``k_mat`` the K_i and ``tr_k`` their traces.
+    """
+    n_q = db.shape[0]
+    n_z = db.shape[1]
+    n_t = db.shape[2]
+    s_dirs = directions.shape[1]
     hv = np.zeros((n_q, s_dirs))
     p_v = np.empty((n_z, n_t))
     k_v = np.empty((n_t, n_t))
@@ -293,7 +308,7 @@ def actuation_index_terms_cholesky(b: np.ndarray, db: np.ndarray, d2b: np.ndarra
                     t_pz += db[i, a, c] * z[a, c]
             hv[i, s] = sigma * (4.0 * tr_k[i] * tr_kv - 2.0 * t_kk - 2.0 * t_pzs
                                 + 2.0 * t_qb + 2.0 * t_pz)
-    return sigma, grad, hv
+    return hv
 
 
 @kernel
