@@ -36,17 +36,22 @@ from eely_model.model import ModelEvaluation
 from eely_msgs_py.messages import StepRows, allocation_into, supervisor_into
 from eely_osf_controller import OSFController
 from eely_osf_controller.allocation import STATUS_EXCEEDS, STATUS_INSIDE
+from eely_osf_controller.laws import LawInputs
 from eely_osf_controller.loop import SupervisorLoop
 from eely_osf_controller.step import (
     ActivePattern,
     ControlPlan,
     ControlStep,
     StepReferences,
-    plan_step,
+    control_parts,
+    law_force,
+    model_terms,
+    task_stack,
+    torque_and_allocation,
 )
 from eely_osf_controller.supervisor import MODE_ACTIVE, MODE_FREE, SwitchPlan, switched_step
 from eely_sim_node.lockstep import LockstepPlant
-from eely_sim_node.world import named_plant, plain, plant_step
+from eely_sim_node.world import PlantRecord, named_plant, plain, plant_step
 
 
 class ControllerRecord(NamedTuple):
@@ -102,21 +107,150 @@ class BlockReferences(NamedTuple):
     sigma: np.ndarray
 
 
+class StepStage(NamedTuple):
+    """A block step between its law's inputs and its force: preallocated, written per step.
+
+    The first half of a step (:func:`_inputs`: the evaluation, the supervisor's switch,
+    the task terms) writes it and the second (:func:`_apply`: the torque, the allocation,
+    the command's check, the plant's step) reads it; in between the law makes its force
+    (a built-in one in the kernel, another in Python, :meth:`StepBlocks.run`).
+
+    Attributes
+    ----------
+    mass, b : (n_z, n_z) M and (n_z, n_u) B of the controller's model at the step.
+    j_sigma : (n_z,) J_sigma. sigma : (1,) the actuation index.
+    e, e_dot, h : (m,) the task errors, rates and drifts; jac : (m, n_z) the Jacobians.
+    lam, jmn : (m, m) M_x and (m,) ``J M^-1 (C zeta + D zeta + g)`` (a law with
+        ``uses_model``; else zero).
+    free, setpoint, sigma_rate : (1,) the supervisor's decision (1.0: free), set-point and
+        sigma's rate; reference, filter : (3, 1) the filtered sigma reference and the
+        filter's state after the step.
+    """
+
+    mass: np.ndarray
+    b: np.ndarray
+    j_sigma: np.ndarray
+    sigma: np.ndarray
+    e: np.ndarray
+    e_dot: np.ndarray
+    h: np.ndarray
+    jac: np.ndarray
+    lam: np.ndarray
+    jmn: np.ndarray
+    free: np.ndarray
+    setpoint: np.ndarray
+    sigma_rate: np.ndarray
+    reference: np.ndarray
+    filter: np.ndarray
+
+
+def step_stage(n_z: int, n_u: int, m: int) -> StepStage:
+    """A zeroed :class:`StepStage` (n_z generalized velocities, n_u inputs, m task rows)."""
+    return StepStage(np.zeros((n_z, n_z)), np.zeros((n_z, n_u)), np.zeros(n_z), np.zeros(1),
+                     np.zeros(m), np.zeros(m), np.zeros(m), np.zeros((m, n_z)),
+                     np.zeros((m, m)), np.zeros(m), np.ones(1), np.zeros(1), np.zeros(1),
+                     np.zeros((3, 1)), np.zeros((3, 1)))
+
+
+@inline_kernel
+def _inputs(c: ControllerRecord, s: SupervisorRecord, refs: BlockReferences, i: int,
+            y: np.ndarray, restart: bool, st: StepStage) -> None:
+    """The first half of step i at the measured state ``y``, into ``st``.
+
+    The controller model's evaluation, the supervisor's step on it (sigma's rate
+    ``(d sigma/dq) q_dot`` [5.14]; ``restart``: its first, from rest at the measured sigma),
+    the stacked task terms with the step's references, and for a law with ``uses_model``
+    its model terms.
+    """
+    plan = ControlPlan(*c.plan)
+    km = unpack_kernel_model(c.floats, c.ints)
+    ev = ModelEvaluation(*evaluate_all(km, y, c.v_c, c.v_c_dot, c.rates))
+    zeta, q, qd = control_parts(y)
+    sref = refs.sigma[i]
+    if s.on:                                 # the supervisor's step on this evaluation
+        filt = s.state
+        if restart:                          # the filter starts at the first measured sigma
+            filt = np.zeros((3, 1))
+            filt[0, 0] = ev.sigma
+            filt[1, 0] = ev.sigma
+        sigma_rate = dot(ev.J_sigma[6:], qd)                                # [5.14]
+        free, setpoint, sref, after = switched_step(SwitchPlan(*s.plan), filt, ev.sigma,
+                                                    sigma_rate)
+        st.free[0] = 1.0 if free else 0.0
+        st.setpoint[0] = setpoint
+        st.sigma_rate[0] = sigma_rate
+        st.reference[:] = sref
+        st.filter[:] = after
+    step_refs = StepReferences(refs.head[i, 0], refs.head[i, 1], refs.head[i, 2],
+                               refs.joints[i, 0], refs.joints[i, 1], refs.joints[i, 2],
+                               sref[0], sref[1], sref[2])
+    e, e_dot, jac, h = task_stack(plan, ev, zeta, q, qd, step_refs)
+    if c.rates:
+        lam, jmn = model_terms(ev, jac, plan.offsets)
+        st.lam[:] = lam
+        st.jmn[:] = jmn
+    st.mass[:] = ev.M
+    st.b[:] = ev.B
+    st.j_sigma[:] = ev.J_sigma
+    st.sigma[0] = ev.sigma
+    st.e[:] = e
+    st.e_dot[:] = e_dot
+    st.h[:] = h
+    st.jac[:] = jac
+
+
+@inline_kernel
+def _apply(c: ControllerRecord, s: SupervisorRecord, p: PlantRecord, r: StepRows,
+           refs: BlockReferences, st: StepStage, i: int, i0: int, x: np.ndarray,
+           y: np.ndarray, applied: np.ndarray, delivered: np.ndarray,
+           command_bounds: np.ndarray, f: np.ndarray) -> tuple[int, np.ndarray]:
+    """The second half of step i with the law's forces ``f``: ``(code, plant's output)``.
+
+    The priority composition and the allocation, the command's check (code 1 if
+    ``|u_j| > command_bounds_j``), the plant's step ``i0 + i`` from the true state ``x``
+    (code 2 if it fails or leaves the bounds); at code 0 the supervisor's filter is
+    committed and row i of the rows written. The plant's output: :func:`~eely_sim_node.
+    world.plant_step`'s ``[x_next; applied; y_next]``.
+    """
+    plan = ControlPlan(*c.plan)
+    free = s.on and st.free[0] != 0.0
+    active = ActivePattern(*c.free) if free else ActivePattern(*c.all_on)
+    zeta = control_parts(y)[0]
+    u, tau, residual, n_sat, inside = torque_and_allocation(plan, active, st.mass, st.b,
+                                                            st.jac, f, zeta)
+    out = ControlStep(u, tau, st.e.copy(), st.e_dot.copy(), residual, n_sat, inside,
+                      st.sigma[0], np.dot(st.j_sigma, zeta))
+    if not all_within(u, command_bounds):
+        return 1, u
+    status, stepped, within = plant_step(p, i0 + i, x, u)
+    if status != 0 or not within:
+        return 2, u
+    if s.on:
+        s.state[:] = st.filter
+        supervisor_into(r.supervisor[i], float(MODE_FREE if free else MODE_ACTIVE),
+                        st.setpoint[0], st.sigma[0], st.sigma_rate[0], st.reference[0, 0],
+                        st.reference[1, 0], st.reference[2, 0], 0.0 if free else 1.0)
+    _record_row(r, i, refs, x, y, applied, delivered, out)
+    r.delivered[i] = stepped[x.shape[0]:x.shape[0] + u.shape[0]]
+    return 0, stepped
+
+
 @kernel
 def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple[Any, ...],
                       plant: tuple[Any, ...], i0: int, references: tuple[Any, ...],
                       x: np.ndarray, y: np.ndarray, applied: np.ndarray,
                       delivered: np.ndarray, command_bounds: np.ndarray,
-                      rows: tuple[Any, ...]) -> tuple[int, np.ndarray, np.ndarray, bool]:
-    """Up to ``count`` closed-loop steps: ``(done, x, y, free)`` after them.
+                      rows: tuple[Any, ...], stage: tuple[Any, ...]
+                      ) -> tuple[int, np.ndarray, np.ndarray]:
+    """Up to ``count`` closed-loop steps of a built-in law: ``(done, x, y)`` after them.
 
-    Step i: the controller model's evaluation at the measured state ``y``, the
-    supervisor's step (sigma and its rate ``(d sigma/dq) q_dot`` [5.14] from that
-    evaluation), the control step with the step's references, the check
-    ``|u_j| <= command_bounds_j``, then the plant's step ``i0 + i`` of its record from the
-    true state ``x``. It is committed (the law's and the filter's states advanced, row i
-    of ``rows`` written) if ``y`` is finite, the command passes and the new state is
-    within the plant's bounds; else the block stops there (``done`` = i).
+    Step i: :func:`_inputs` at the measured state ``y`` (the evaluation, the supervisor's
+    step, the task terms), the law's force (:func:`~eely_osf_controller.step.law_force`),
+    then :func:`_apply` (the torque and allocation, the check ``|u_j| <=
+    command_bounds_j``, the plant's step ``i0 + i`` of its record from the true state
+    ``x``). It is committed (the law's and the filter's states advanced, row i of ``rows``
+    written) if ``y`` is finite, the command passes and the new state is within the
+    plant's bounds; else the block stops there (``done`` = i), nothing of it advanced.
 
     Parameters
     ----------
@@ -129,88 +263,74 @@ def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple
     applied, delivered : (n_u,) the command applied and what the actuators delivered over
         the step before the first (the joint states' efforts).
     command_bounds : (n_u,) what the simulator accepts.
-    rows : a :class:`~eely_msgs_py.messages.StepRows` (all of them plain tuples), written.
-
-    Returns ``free``: the supervisor's decision at the last committed step.
+    rows : a :class:`~eely_msgs_py.messages.StepRows`, written. stage : a
+        :class:`StepStage`, the steps' workspace. (Records as :func:`~eely_sim_node.
+        world.plain`'s tuples.)
     """
     c = ControllerRecord(*controller)
-    plan = ControlPlan(*c.plan)
-    all_on = ActivePattern(*c.all_on)
-    off = ActivePattern(*c.free)
     s = SupervisorRecord(*supervisor)
-    switch = SwitchPlan(*s.plan)
     p = named_plant(plant)
     refs = BlockReferences(*references)
     r = StepRows(*rows)
-    km = unpack_kernel_model(c.floats, c.ints)
+    st = StepStage(*stage)
+    plan = ControlPlan(*c.plan)
     n_x = x.shape[0]
-    n_u = command_bounds.shape[0]
-    n_q = (n_x - POSE_SIZE - TWIST_SIZE) // 2
-    n_t = n_u - n_q
-    qd0 = POSE_SIZE + n_q + TWIST_SIZE
-    free = True
     restart = s.restart
-    setpoint = sigma_rate = 0.0
     for i in range(count):
         if not all_finite(y):                # the per-step path says what is wrong
-            return i, x, y, free
-        ev = ModelEvaluation(*evaluate_all(km, y, c.v_c, c.v_c_dot, c.rates))
-        sref = refs.sigma[i]
-        active = all_on
-        filt = s.state
-        if s.on:                             # the supervisor's step on this evaluation
-            free, setpoint, sigma_rate, sref, filt = _switch(switch, s.state, restart, ev,
-                                                             y[qd0:])
-            active = off if free else all_on
-        step_refs = StepReferences(refs.head[i, 0], refs.head[i, 1], refs.head[i, 2],
-                                   refs.joints[i, 0], refs.joints[i, 1], refs.joints[i, 2],
-                                   sref[0], sref[1], sref[2])
-        out, states = plan_step(plan, active, c.states, ev, y, step_refs, c.dt)
-        if not all_within(out.u, command_bounds):
-            return i, x, y, free
-        status, stepped, within = plant_step(p, i0 + i, x, out.u)
-        if status != 0 or not within:
-            return i, x, y, free
+            return i, x, y
+        _inputs(c, s, refs, i, y, restart, st)
+        f, states = law_force(plan, c.states, st.e, st.e_dot, st.h, st.lam, st.jmn, c.dt)
+        code, stepped = _apply(c, s, p, r, refs, st, i, i0, x, y, applied, delivered,
+                               command_bounds, f)
+        if code != 0:
+            return i, x, y
         c.states[:] = states                 # committed: each state advances
-        if s.on:
-            s.state[:] = filt
-            restart = False
-            supervisor_into(r.supervisor[i], float(MODE_FREE if free else MODE_ACTIVE),
-                            setpoint, ev.sigma, sigma_rate, sref[0, 0], sref[1, 0],
-                            sref[2, 0], 0.0 if free else 1.0)
-        _record_row(r, i, refs, x, y, applied, delivered, n_t, out)
-        applied = out.u
-        delivered = stepped[n_x:n_x + n_u]
-        r.delivered[i] = delivered
+        restart = False
+        applied = r.u[i]
+        delivered = r.delivered[i]
         x = stepped[:n_x].copy()
-        y = stepped[n_x + n_u:].copy()
-    return count, x, y, free
+        y = stepped[n_x + applied.shape[0]:].copy()
+    return count, x, y
 
 
-@inline_kernel
-def _switch(plan: SwitchPlan, state: np.ndarray, restart: bool, ev: ModelEvaluation,
-            q_dot: np.ndarray) -> tuple[bool, float, float, np.ndarray, np.ndarray]:
-    """The switched supervisor's step on the evaluation ``ev``.
+@kernel
+def stage_inputs(controller: tuple[Any, ...], supervisor: tuple[Any, ...],
+                 references: tuple[Any, ...], i: int, y: np.ndarray,
+                 stage: tuple[Any, ...]) -> bool:
+    """:func:`_inputs` of step i for a law in Python; False if ``y`` is not finite.
 
-    ``(free, setpoint, sigma_rate, reference (3, 1), filter state after)``: sigma's rate
-    ``(d sigma/dq) q_dot`` [5.14], then the switch and the filter
-    (:func:`~eely_osf_controller.supervisor.switched_step`) from ``state`` (3, 1), or on
-    the run's first step (``restart``) from rest at the measured sigma.
+    The records are those :func:`closed_loop_block` takes; nothing is done on False.
     """
-    filt = state
-    if restart:                              # the filter starts at the first measured sigma
-        filt = np.zeros((3, 1))
-        filt[0, 0] = ev.sigma
-        filt[1, 0] = ev.sigma
-    sigma_rate = dot(ev.J_sigma[6:], q_dot)                               # [5.14]
-    free, setpoint, ref, after = switched_step(plan, filt, ev.sigma, sigma_rate)
-    return free, setpoint, sigma_rate, ref, after
+    if not all_finite(y):
+        return False
+    s = SupervisorRecord(*supervisor)
+    _inputs(ControllerRecord(*controller), s, BlockReferences(*references), i, y, s.restart,
+            StepStage(*stage))
+    return True
+
+
+@kernel
+def stage_apply(controller: tuple[Any, ...], supervisor: tuple[Any, ...],
+                plant: tuple[Any, ...], i0: int, references: tuple[Any, ...], i: int,
+                x: np.ndarray, y: np.ndarray, applied: np.ndarray, delivered: np.ndarray,
+                command_bounds: np.ndarray, rows: tuple[Any, ...], stage: tuple[Any, ...],
+                f: np.ndarray) -> tuple[int, np.ndarray]:
+    """:func:`_apply` of step i with a law's forces ``f`` (m,) made in Python.
+
+    The records as :func:`closed_loop_block` takes them; the law's own states are the
+    caller's to keep or put back.
+    """
+    return _apply(ControllerRecord(*controller), SupervisorRecord(*supervisor),
+                  named_plant(plant), StepRows(*rows), BlockReferences(*references),
+                  StepStage(*stage), i, i0, x, y, applied, delivered, command_bounds, f)
 
 
 @inline_kernel
 def _record_row(r: StepRows, i: int, refs: BlockReferences, x: np.ndarray, y: np.ndarray,
-                applied: np.ndarray, delivered: np.ndarray, n_t: int, out: ControlStep) -> None:
+                applied: np.ndarray, delivered: np.ndarray, out: ControlStep) -> None:
     """Row i of the rows: the step's states, efforts before it, references and command."""
+    n_t = applied.shape[0] - (x.shape[0] - POSE_SIZE - TWIST_SIZE) // 2
     r.x[i] = y
     r.truth[i] = x
     r.effort[i] = applied[n_t:]
@@ -233,6 +353,14 @@ def _record_row(r: StepRows, i: int, refs: BlockReferences, x: np.ndarray, y: np
 class StepBlocks:
     """A run's blocks of steps (module docstring): the objects' records and their rows.
 
+    A built-in law's block is one compiled call (:func:`closed_loop_block`). A law in
+    Python (a plugin's, :attr:`OSFController.path
+    <eely_osf_controller.controller.OSFController.path>` ``staged``) runs the same two
+    halves of each step around its ``force`` (:func:`stage_inputs`, :func:`stage_apply`),
+    its state put back from a copy at a step the block does not commit (the per-step path
+    takes it again: a law keeps its state in :attr:`ControlLaw.state
+    <eely_osf_controller.laws.ControlLaw.state>`).
+
     Parameters
     ----------
     loop, controller : the run's lockstep plant and controller.
@@ -246,9 +374,10 @@ class StepBlocks:
                  supervisor: SupervisorLoop | None, command_bounds: np.ndarray,
                  rows: StepRows) -> None:
         if not self.applies(controller, supervisor):
-            raise RunError("blocks: need the controller's compiled step (a built-in law on "
-                           "built-in tasks, the fixed-damping DLS allocation), a constant "
-                           "current in its model and a switched set-based task")
+            raise RunError("blocks: need the controller's compiled stages (built-in task "
+                           "kinds, the fixed-damping DLS allocation), a constant current in "
+                           "its model and the actuation index's switch (or no set-based "
+                           "task)")
         self.loop = loop
         self.controller = controller
         self.supervisor = supervisor
@@ -265,19 +394,20 @@ class StepBlocks:
             *model.packed, v_c, v_c_dot, controller.law.uses_model, plan,
             controller.active_pattern((True,) * len(off)), controller.active_pattern(off),
             controller.law.states, loop.plant.h))
+        self._stage = step_stage(model.n_zeta, model.n_inputs, int(controller.offsets[-1]))
+        self._stage_args = plain(self._stage)
         self._none = np.zeros((self.steps, 3, 0))     # the references of a channel not listed
-        self.free = True
-        """The supervisor's decision at the last step of the last block."""
 
     @staticmethod
     def applies(controller: OSFController, supervisor: SupervisorLoop | None) -> bool:
         """Whether blocks can run this controller (and supervisor).
 
-        The compiled step (:attr:`OSFController.path` ``compiled``), a constant current in
-        the controller's model, and the set-based task (if any) switched by ``supervisor``
-        (a task list with one needs it).
+        The compiled stages (:attr:`OSFController.path` ``compiled``, or ``staged`` for a
+        law in Python), a constant current in the controller's model, and the set-based
+        task (if any) the actuation index's alone, switched by ``supervisor`` (a task list
+        with one needs it).
         """
-        if controller.path != "compiled" or not controller.model.constant_current:
+        if controller.path == "general" or not controller.model.constant_current:
             return False
         if supervisor is None:
             return not controller.set_based
@@ -304,15 +434,54 @@ class StepBlocks:
         else:
             own = sup.supervisor
             supervisor = (True, tuple(own.plan), own.filter.state, sup.first)
-        done, x, y, free = closed_loop_block(
-            count, self._controller, supervisor, record, i0, refs, plant.x, plant.reading(),
-            loop.applied, plant.delivered, self.command_bounds, self._rows)
+        args = (record, i0, refs, plant.x, plant.reading(), loop.applied, plant.delivered)
+        if ctrl.path == "compiled":
+            done, x, y = closed_loop_block(count, self._controller, supervisor, *args,
+                                           self.command_bounds, self._rows, self._stage_args)
+        else:
+            done, x, y = self._staged(count, supervisor, *args)
         if done:
             r = self.rows
             plant.stepped(done, x, y, r.delivered[done - 1].copy())
             loop.commanded(r.u[done - 1].copy())
             ctrl.stepped(plant.stamp_ns - plant.h_ns)
             if sup is not None:
-                sup.stepped(free)
-            self.free = free
+                sup.stepped(self._stage.free[0] != 0.0)
         return done
+
+    def _staged(self, count: int, supervisor: tuple[Any, ...], record: tuple[Any, ...],
+                i0: int, refs: tuple[Any, ...], x: np.ndarray, y: np.ndarray,
+                applied: np.ndarray, delivered: np.ndarray
+                ) -> tuple[int, np.ndarray, np.ndarray]:
+        """:func:`closed_loop_block` for a law in Python: its force between the halves.
+
+        A step that the block does not commit (a state not finite, a command refused, a
+        plant step that fails or leaves the bounds, a force the law cannot make) leaves
+        the law's states as they were: the per-step path takes it again and says why.
+        """
+        ctrl, st, r = self.controller, self._stage, self.rows
+        law, rows, dt = ctrl.law, ctrl.pattern(tuple([True] * len(ctrl.tasks)))[0], ctrl.period
+        none = (np.zeros((0, 0)), np.zeros(0))
+        n_x = x.shape[0]
+        for i in range(count):
+            if not stage_inputs(self._controller, supervisor, refs, i, y, self._stage_args):
+                return i, x, y
+            saved = law.states.copy()
+            lam, jmn = (st.lam.copy(), st.jmn.copy()) if law.uses_model else none
+            try:
+                f = ctrl.force(LawInputs(rows, st.e.copy(), st.e_dot.copy(), st.h.copy(), lam,
+                                         jmn, dt))
+            except Exception:  # noqa: BLE001 - the per-step path takes the step and raises
+                law.states[:] = saved
+                return i, x, y
+            code, stepped = stage_apply(self._controller, supervisor, record, i0, refs, i, x,
+                                        y, applied, delivered, self.command_bounds,
+                                        self._rows, self._stage_args, f)
+            if code != 0:
+                law.states[:] = saved
+                return i, x, y
+            supervisor = (*supervisor[:3], False)        # the filter restarted at most once
+            applied, delivered = r.u[i], r.delivered[i]
+            x = stepped[:n_x].copy()
+            y = stepped[n_x + applied.shape[0]:].copy()
+        return count, x, y

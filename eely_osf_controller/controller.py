@@ -357,7 +357,7 @@ class OSFController:
             ev_args = tuple(ev)
             e, e_dot, jac, h, lam, jmn = staged_terms(self._plan_args, ev_args, xs,
                                                       tuple(refs), self.law.uses_model)
-            f = self._force(LawInputs(self._all_rows, e, e_dot, h, lam, jmn, dt))
+            f = self.force(LawInputs(self._all_rows, e, e_dot, h, lam, jmn, dt))
             u, tau, residual, n_sat, inside, sigma_dot = staged_torque(
                 self._plan_args, active, ev_args, jac, f, xs)
             sigma = ev.sigma
@@ -365,8 +365,8 @@ class OSFController:
                                   1.0)
         return ControlOutput(u, tau, e, e_dot, flags, sigma, sigma_dot, result)
 
-    def _force(self, inp: LawInputs) -> np.ndarray:
-        """The law's force on every row, checked: (m,) finite floats."""
+    def force(self, inp: LawInputs) -> np.ndarray:
+        """The law's force on every row (``inp.rows``), checked: (m,) floats."""
         f = np.ascontiguousarray(self.law.force(inp), dtype=float)
         if f.shape != inp.e.shape:
             raise ControllerError(f"controller: the {self.law_name} law's force must have "
@@ -396,7 +396,7 @@ class OSFController:
             jmn = jac @ (minv @ (ev.c + ev.d + ev.g))
         else:                                      # a law without the model in f_x
             lam = jmn = _EMPTY
-        force = self._force(LawInputs(all_rows, e_all, e_dot_all, h, lam, jmn, dt))
+        force = self.force(LawInputs(all_rows, e_all, e_dot_all, h, lam, jmn, dt))
         if act is not None and act > 0.0:
             parts = self._blended(ev, jac, force, zeta, flags, act)
         elif all(flags):

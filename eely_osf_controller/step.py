@@ -201,20 +201,20 @@ def model_terms(ev: ModelEvaluation, jac: np.ndarray, offsets: np.ndarray
 
 
 @kernel
-def law_force(plan: ControlPlan, states: np.ndarray, ev: ModelEvaluation,
-              e: np.ndarray, e_dot: np.ndarray, jac: np.ndarray, h: np.ndarray, dt: float
+def law_force(plan: ControlPlan, states: np.ndarray, e: np.ndarray, e_dot: np.ndarray,
+              h: np.ndarray, lam: np.ndarray, jmn: np.ndarray, dt: float
               ) -> tuple[np.ndarray, np.ndarray]:
     """``(f (m,), states after the step)`` of the plan's built-in law on every task row.
 
     ``states`` (n_s, m): the law's states at step k (PID: the integral; STA: alpha, v;
     GSTA: z; :attr:`ControlLaw.states <eely_osf_controller.laws.ControlLaw.states>`), not
-    written: the states of step k + 1 come back.
+    written: the states of step k + 1 come back. ``lam``, ``jmn``: :func:`model_terms`'s
+    (the PID's; the sliding-mode laws take none).
     """
     g = plan.gains
     after = states.copy()
     if plan.law == PID:                                                     # [8.1]
         kp, kd, ki = g[0], g[1], g[2]
-        lam, jmn = model_terms(ev, jac, plan.offsets)
         f, integral = pid_force(e, e_dot, h, lam, jmn, states[0], kp, kd, ki, dt)
         after[0] = integral
     elif plan.law == STA:                                                   # [4.5]-[4.9]
@@ -231,33 +231,34 @@ def law_force(plan: ControlPlan, states: np.ndarray, ev: ModelEvaluation,
 
 
 @kernel
-def torque_and_allocation(plan: ControlPlan, active: ActivePattern, ev: ModelEvaluation,
-                          jac: np.ndarray, f: np.ndarray, zeta: np.ndarray
+def torque_and_allocation(plan: ControlPlan, active: ActivePattern, mass: np.ndarray,
+                          b: np.ndarray, jac: np.ndarray, f: np.ndarray, zeta: np.ndarray
                           ) -> tuple[np.ndarray, np.ndarray, float, int, bool]:
     """``(u, tau, residual, saturated, inside)`` from the stacked task forces ``f`` [3.18].
 
     The active tasks' torques ``N_{<i} (J_i^T f_i - N_i K_dis,i zeta)`` (only the
     projectors they use are formed:
     :func:`~eely_osf_controller.operational_space.needed_torque_parts`), summed in
-    priority order, then the DLS allocation and its report.
+    priority order, then the DLS allocation and its report; ``mass`` (n_z, n_z) M,
+    ``b`` (n_z, n_u) B of the controller's model.
     """
     n_z = zeta.shape[0]
     if active.code == ALL:
-        parts = needed_torque_parts(ev.M, jac, plan.offsets, f, plan.k_dis, zeta)
+        parts = needed_torque_parts(mass, jac, plan.offsets, f, plan.k_dis, zeta)
     elif active.code == NONE:
         parts = np.zeros((1, n_z))
     else:
         jac_on = np.ascontiguousarray(jac[active.rows])
-        parts = needed_torque_parts(ev.M, jac_on, active.splits, f[active.rows],
+        parts = needed_torque_parts(mass, jac_on, active.splits, f[active.rows],
                                     active.k_dis, zeta)
     tau = sum_parts(parts)
-    u = unconstrained(ev.B, tau, plan.damping, plan.threshold, False, plan.no_map)
-    residual, n_sat, inside = allocation_report(ev.B, u, tau, plan.lower, plan.upper)
+    u = unconstrained(b, tau, plan.damping, plan.threshold, False, plan.no_map)
+    residual, n_sat, inside = allocation_report(b, u, tau, plan.lower, plan.upper)
     return u, tau, residual, n_sat, inside
 
 
 @inline_kernel
-def _state_parts(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def control_parts(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(zeta, q, q_dot)`` of a state ``x = [t_b p_b q nu_b q_dot]``."""
     n_q = (x.shape[0] - POSE_SIZE - TWIST_SIZE) // 2
     z0 = POSE_SIZE + n_q
@@ -269,10 +270,15 @@ def plan_step(plan: ControlPlan, active: ActivePattern, states: np.ndarray,
               ev: ModelEvaluation, x: np.ndarray, refs: StepReferences, dt: float
               ) -> tuple[ControlStep, np.ndarray]:
     """:func:`control_step` on named records (the form a kernel calls)."""
-    zeta, q, qd = _state_parts(x)
+    zeta, q, qd = control_parts(x)
     e, e_dot, jac, h = task_stack(plan, ev, zeta, q, qd, refs)
-    f, after = law_force(plan, states, ev, e, e_dot, jac, h, dt)
-    u, tau, residual, n_sat, inside = torque_and_allocation(plan, active, ev, jac, f, zeta)
+    if plan.law == PID:
+        lam, jmn = model_terms(ev, jac, plan.offsets)
+    else:
+        lam, jmn = np.zeros((0, 0)), np.zeros(0)
+    f, after = law_force(plan, states, e, e_dot, h, lam, jmn, dt)
+    u, tau, residual, n_sat, inside = torque_and_allocation(plan, active, ev.M, ev.B, jac, f,
+                                                            zeta)
     return (ControlStep(u, tau, e, e_dot, residual, n_sat, inside, ev.sigma,
                         np.dot(ev.J_sigma, zeta)), after)
 
@@ -310,7 +316,7 @@ def staged_terms(plan: tuple[Any, ...], ev: tuple[Any, ...], x: np.ndarray,
     """
     p = ControlPlan(*plan)
     e_v = ModelEvaluation(*ev)
-    zeta, q, qd = _state_parts(x)
+    zeta, q, qd = control_parts(x)
     e, e_dot, jac, h = task_stack(p, e_v, zeta, q, qd, StepReferences(*refs))
     if uses_model:
         lam, jmn = model_terms(e_v, jac, p.offsets)
@@ -329,7 +335,7 @@ def staged_torque(plan: tuple[Any, ...], active: tuple[Any, ...], ev: tuple[Any,
     the records as :func:`control_step` takes them.
     """
     e_v = ModelEvaluation(*ev)
-    zeta = _state_parts(x)[0]
+    zeta = control_parts(x)[0]
     u, tau, residual, n_sat, inside = torque_and_allocation(
-        ControlPlan(*plan), ActivePattern(*active), e_v, jac, f, zeta)
+        ControlPlan(*plan), ActivePattern(*active), e_v.M, e_v.B, jac, f, zeta)
     return u, tau, residual, n_sat, inside, np.dot(e_v.J_sigma, zeta)

@@ -7,6 +7,7 @@ import pytest
 
 from eely_model import EelyModel, load_model, load_parameters
 from eely_model.jit import check_kernel_cache
+from eely_osf_controller import plugins
 
 U_SHAPE = np.array([np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0])
 I_SHAPE = np.zeros(8)
@@ -41,6 +42,38 @@ def simulate(model: EelyModel, x0: np.ndarray, u: np.ndarray, h: float, steps: i
     for k in range(steps):
         out[k + 1] = model.step(k * h, out[k], u, h)
     return out
+
+
+MODULE = "tests.eely_osf_controller.plugin_laws"
+ENTRY_POINTS = f"""[eely.laws]
+pd = {MODULE}:PdLaw
+broken = no_such_module_anywhere:Law
+notalaw = json:dumps
+misnamed = {MODULE}:MisnamedLaw
+incomplete = {MODULE}:IncompleteLaw
+negative = {MODULE}:NegativeLaw
+wrong_shape = {MODULE}:WrongShapeLaw
+"""
+
+
+def _install(root, name: str, entry_points: str) -> None:
+    """A distribution's dist-info folder (metadata, entry points) under ``root``."""
+    dist = root / f"{name.replace('-', '_')}-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text(entry_points)
+
+
+@pytest.fixture
+def fake_plugins(tmp_path, monkeypatch):
+    """The fake distribution ``fake-eely-plugins`` installed (on sys.path) for one test: the
+    laws of tests/eely_osf_controller/plugin_laws.py, a working PD and broken ones."""
+    _install(tmp_path, "fake-eely-plugins", ENTRY_POINTS)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    plugins.refresh()
+    yield tmp_path
+    monkeypatch.undo()
+    plugins.refresh()
 
 
 def pytest_configure(config: pytest.Config) -> None:

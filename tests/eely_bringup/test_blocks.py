@@ -151,6 +151,24 @@ def test_blocks_without_a_set_based_task_are_the_per_step_loop_byte_for_byte(
     assert blocked[1].shares["controller"] == 0.0
 
 
+@pytest.mark.parametrize(("scenario", "block_steps", "record_every", "over"), [
+    ("III", 256, 1, SWITCHING_PID), ("III", 37, 3, SWITCHING_PID), ("I.I", 256, 1, {}),
+    ("IV", 256, 1, EVERY_EFFECT)])
+def test_blocks_of_a_law_in_python_are_the_per_step_loop_byte_for_byte(
+        fake_plugins, scenario, block_steps, record_every, over):
+    """A plugin law (the PD of plugin_laws, plain numpy) in blocks: the compiled halves
+    of each step around its force are the per-step staged path, the same bytes on every
+    topic and the same states left behind, through the switched task's two modes (III),
+    a sigma task (I.I) and every effect of the world with its faults (IV)."""
+    duration = 9.0 if scenario == "IV" else 14.0
+    per_step = _run("pd", 1, duration, record_every, scenario, **over)
+    blocked = _run("pd", block_steps, duration, record_every, scenario, **over)
+    _same(blocked, per_step)
+    assert blocked[1].shares["blocks"] > 0.0 and per_step[1].shares["blocks"] == 0.0
+    if scenario == "III":
+        assert blocked[2]["frees"] == {True, False}
+
+
 def _limited(monkeypatch, **limits):
     """The simulator's command limits made tighter, for the in-process runner's check and
     its blocks' alike."""
@@ -161,34 +179,42 @@ def _limited(monkeypatch, **limits):
                         functools.partial(runner.command_bounds, limits=lim))
 
 
-def test_a_rejected_command_stops_the_block_and_the_step_path_takes_it(monkeypatch):
+@pytest.mark.parametrize(("law", "duration"), [("gsta", 3.0), ("pd", 10.5)])
+def test_a_rejected_command_stops_the_block_and_the_step_path_takes_it(monkeypatch,
+                                                                       fake_plugins, law,
+                                                                       duration):
     """Thrusts beyond 0.05 N rejected (the hold policy then applies the last valid
     command): the steps with a rejected command are taken on the per-step path, the
-    blocks resume after them, and the run is the per-step one byte for byte."""
+    blocks resume after them, and the run is the per-step one byte for byte; a law in
+    Python (pd: at rest until the reference moves at 10 s) gets its state back from the step the
+    block did not take."""
     _limited(monkeypatch, max_thrust=0.05)
-    per_step = _run("gsta", 1, 3.0)
-    blocked = _run("gsta", 256, 3.0)
+    per_step = _run(law, 1, duration)
+    blocked = _run(law, 256, duration)
     _same(blocked, per_step)
     statuses = [d for topic, _, d in blocked[0] if topic == T.SIM_STATUS]
     assert len(statuses) > 2                       # the counts changed: commands rejected
     assert blocked[1].shares["controller"] > 0.0 and blocked[1].shares["blocks"] > 0.0
 
 
-def test_a_divergence_stops_the_block_and_the_step_path_ends_the_run(monkeypatch):
+@pytest.mark.parametrize("law", ["gsta", "pd"])
+def test_a_divergence_stops_the_block_and_the_step_path_ends_the_run(monkeypatch,
+                                                                     fake_plugins, law):
     """A base speed of 0.02 counted as a divergence: the block stops before the step that
     crosses it, the per-step path takes that step and ends the run with the reason, as
     the per-step loop does."""
     monkeypatch.setitem(lockstep.SANE_LIMITS, "velocity", 0.02)
     monkeypatch.setattr(lockstep, "sane_limits", lockstep.sane_limits.__wrapped__)
-    per_step = _run("gsta", 1, 20.0)
-    blocked = _run("gsta", 256, 20.0)
+    per_step = _run(law, 1, 20.0)
+    blocked = _run(law, 256, 20.0)
     _same(blocked, per_step)
     assert blocked[1].status == "diverged"
     assert blocked[1].reason.startswith("base velocity beyond 0.02 at t = ")
     assert 1 < blocked[1].steps < load_scenario("III", {"duration": 20.0}).steps
 
 
-def test_blocks_apply_to_the_switched_runs_on_the_compiled_path():
+def test_blocks_apply_to_the_switched_runs_on_the_compiled_path(fake_plugins):
+    """The compiled step and the staged one (a law in Python) alike; not the general path."""
     check_kernel_cache()
     gains = load_gains()
     for scenario, law, over, applies in (
@@ -196,6 +222,8 @@ def test_blocks_apply_to_the_switched_runs_on_the_compiled_path():
             ("IV", "gsta", {}, True), ("IV", "pid", {}, True), ("II", "gsta", {}, True),
             ("I.I", "sta", {}, True), ("I.I", "pid", {}, True),
             ("II", "gsta", {"world": {"seed": 1}}, True),       # a world, no supervisor
+            ("III", "pd", {}, True), ("IV", "pd", {}, True),     # a plugin law: staged
+            ("III", "pd", {"allocation.damping": "adaptive"}, False),
             ("III", "pid", {"allocation.damping": "adaptive"}, False),
             ("III", "gsta", {"tasks.0.set_based.activation": "smooth"}, False),
             ("II", "gsta", {"allocation.damping": "adaptive"}, False)):
@@ -204,7 +232,7 @@ def test_blocks_apply_to_the_switched_runs_on_the_compiled_path():
         assert got == applies, (scenario, law, over)
     objs = build_run(load_scenario("III", {"duration": 0.1, "allocation.damping": "adaptive"}),
                      "pid", gains)
-    with pytest.raises(RunError, match="blocks: need the controller's compiled step"):
+    with pytest.raises(RunError, match="blocks: need the controller's compiled stages"):
         StepBlocks(lockstep.LockstepPlant(objs.plant, 2), objs.controller, objs.supervisor,
                    np.ones(18), step_rows(4, 8, 7, 7))
 

@@ -1,7 +1,7 @@
 """Laws and task kinds found through entry points (eely_osf_controller.plugins, SPEC 14).
 
-A fake distribution (a dist-info folder on ``sys.path``, as pip leaves one) registers the
-laws of ``plugin_laws``: one that works, and broken ones of every kind.
+The ``fake_plugins`` fixture (tests/conftest.py: a dist-info folder on ``sys.path``, as
+pip leaves one) registers the laws of ``plugin_laws``: one that works, and broken ones of every kind.
 """
 
 from __future__ import annotations
@@ -22,35 +22,6 @@ from eely_osf_controller import (
     plugins,
 )
 
-MODULE = "tests.eely_osf_controller.plugin_laws"
-ENTRY_POINTS = f"""[eely.laws]
-pd = {MODULE}:PdLaw
-broken = no_such_module_anywhere:Law
-notalaw = json:dumps
-misnamed = {MODULE}:MisnamedLaw
-incomplete = {MODULE}:IncompleteLaw
-negative = {MODULE}:NegativeLaw
-wrong_shape = {MODULE}:WrongShapeLaw
-"""
-
-
-def _install(root, name, entry_points):
-    dist = root / f"{name.replace('-', '_')}-1.0.dist-info"
-    dist.mkdir()
-    (dist / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 1.0\n")
-    (dist / "entry_points.txt").write_text(entry_points)
-
-
-@pytest.fixture
-def fake(tmp_path, monkeypatch):
-    """The fake distribution installed (on sys.path) for one test."""
-    _install(tmp_path, "fake-eely-plugins", ENTRY_POINTS)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    plugins.refresh()
-    yield tmp_path
-    monkeypatch.undo()
-    plugins.refresh()
-
 
 def test_the_suite_registers_its_own_laws_and_tasks_as_plugins():
     laws, tasks = plugins.laws(), plugins.tasks()
@@ -62,7 +33,7 @@ def test_the_suite_registers_its_own_laws_and_tasks_as_plugins():
     assert {"pid", "sta", "gsta"} <= set(plugins.law_names())
 
 
-def test_a_broken_plugin_is_named_with_its_error_and_stops_nothing(fake, capsys):
+def test_a_broken_plugin_is_named_with_its_error_and_stops_nothing(fake_plugins, capsys):
     laws = plugins.laws()
     assert laws["pd"].obj is not None and laws["pd"].distribution == "fake-eely-plugins"
     reasons = {name: laws[name].error for name in
@@ -95,7 +66,8 @@ def test_an_unknown_law_gets_the_list_of_installed_ones(model):
         load_gains(overrides={"lqr": {"head": {"k": 1.0}}})
 
 
-def test_gains_come_from_the_law_and_a_file_overrides_them_entry_by_entry(fake, tmp_path):
+def test_gains_come_from_the_law_and_a_file_overrides_them_entry_by_entry(fake_plugins,
+                                                                         tmp_path):
     gains = load_gains()
     assert gains.values["pd"]["joints"] == {"kp": 25.0, "kd": 2.5, "k_dis": 4.0}
     path = tmp_path / "gains.yaml"
@@ -112,7 +84,7 @@ def test_gains_come_from_the_law_and_a_file_overrides_them_entry_by_entry(fake, 
             load_gains(overrides=bad)
 
 
-def test_a_plugin_law_in_python_is_the_built_in_law_it_mirrors_bit_for_bit(fake):
+def test_a_plugin_law_in_python_is_the_built_in_law_it_mirrors_bit_for_bit(fake_plugins):
     """The plugin PD (plain numpy, on the compiled stages around its force) against the
     study's PID with k_i = 0 on the compiled step: III through both modes of the
     set-based task, every command and state the same bits."""
@@ -136,7 +108,7 @@ def test_a_plugin_law_in_python_is_the_built_in_law_it_mirrors_bit_for_bit(fake)
     assert pid.plant.x.tobytes() == pd.plant.x.tobytes()
 
 
-def test_a_law_whose_force_has_the_wrong_shape_is_refused_naming_it(fake):
+def test_a_law_whose_force_has_the_wrong_shape_is_refused_naming_it(fake_plugins):
     objs = build_run(load_scenario("III", {"duration": 0.1}), "wrong_shape", load_gains())
     result = simulate(objs, None, block_steps=1)
     assert result.status == "diverged"
@@ -144,7 +116,7 @@ def test_a_law_whose_force_has_the_wrong_shape_is_refused_naming_it(fake):
         result.reason
 
 
-def test_the_compiled_path_is_kept_for_the_built_in_classes_only(fake):
+def test_the_compiled_path_is_kept_for_the_built_in_classes_only(fake_plugins):
     """A subclass of a built-in law is a plugin: its own force runs (the staged path)."""
     objs = build_run(load_scenario("III", {"duration": 0.1}), "pd", load_gains())
     assert objs.controller.plan is not None and objs.controller.plan.law == -1
