@@ -128,8 +128,8 @@ def laws(duration: float, pairs: int) -> None:
     """Print the real-time factor of III with each law, no bag, alternating runs.
 
     With the example plugin installed (``pip install examples/eely_example_plugins``) its
-    law ``blsmc`` (plain numpy, the compiled stages around its ``force``, one step at a
-    time) runs beside them, and its real-time factor is given against GSTA's, set by set.
+    law ``blsmc`` (plain numpy: in blocks of steps, the compiled stages around its
+    ``force``) runs beside them, and its real-time factor is given against GSTA's, set by set.
     """
     import statistics
 

@@ -59,7 +59,7 @@ json.dump({"status": status, "kernels": timer.rows}, open(sys.argv[1], "w"))
 def _tree_copy(tree: Path, into: Path) -> Path:
     """The ``eely_*`` packages of ``tree`` copied into ``into`` (no caches)."""
     for pkg in sorted(tree.glob("eely_*")):
-        if pkg.is_dir():
+        if (pkg / "__init__.py").is_file():
             shutil.copytree(pkg, into / pkg.name,
                             ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
     return into
@@ -71,7 +71,7 @@ def _run(tree: Path, out: Path, args: list[str]) -> tuple[float, dict]:
     t0 = time.perf_counter()
     got = subprocess.run([sys.executable, "-c", PROFILE, str(report), "sim", *args,
                           "--out", str(out), "--no-plots"], env=env, capture_output=True,
-                         text=True, check=False)
+                         text=True, check=False, cwd=tree)
     wall = time.perf_counter() - t0
     if got.returncode != 0 or not report.exists():
         raise SystemExit(f"{tree}: eely sim failed:\n{got.stderr[-3000:]}")

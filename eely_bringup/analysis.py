@@ -525,8 +525,11 @@ def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
     for m in metrics:
         wall = m.get("wall_s")
         wall_txt = f", wall {wall:.1f} s" if isinstance(wall, int | float) else ""
+        steps = (f"{m['steps']} steps" if m['status'] == "completed"
+                 or "recorded_steps" not in m else
+                 f"{m['recorded_steps']} of {m['steps']} steps recorded")
         lines.append(f"- scenario {m['scenario']}, controller {m['controller']}: "
-                     f"{m['duration_s']:.1f} s simulated, {m['steps']} steps{wall_txt}, "
+                     f"{m['duration_s']:.1f} s simulated, {steps}{wall_txt}, "
                      f"status {m['status']}{': ' + m['reason'] if m['reason'] else ''}")
     foreign = [f"{m['controller']}: " + ", ".join(f"{t} {n}" for t, n in
                                                 m.get("foreign_messages", {}).items())

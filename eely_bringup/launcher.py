@@ -273,18 +273,22 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     status, reason = "completed", ""
     t0 = time.monotonic()
     # Ctrl-C and SIGTERM stop the run, even where the launcher inherited SIGINT ignored (a
-    # background job of a non-interactive shell)
-    previous = {sig: signal.signal(sig, _raise_interrupt)
+    # background job of a non-interactive shell); a second signal while the nodes stop
+    # changes nothing (they get their own SIGINT from _stop_all)
+    interrupts = _Interrupts()
+    previous = {sig: signal.signal(sig, interrupts.on_signal)
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        _start_nodes(plan, opts, procs, logs)
-        status, reason = _watch(procs, opts)
-    except KeyboardInterrupt:
-        status, reason = "interrupted", "interrupted by the user (Ctrl-C)"
+        try:
+            _start_nodes(plan, opts, procs, logs)
+            status, reason = _watch(procs, opts)
+        except KeyboardInterrupt:
+            status, reason = "interrupted", f"interrupted by {interrupts.name}"
+        interrupts.stopping = True
+        _stop_all(procs)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        _stop_all(procs)
         for fh in logs.values():
             fh.close()
     wall = time.monotonic() - t0
@@ -322,7 +326,7 @@ def _start_nodes(plan: RunPlan, opts: LaunchOptions, procs: dict[str, subprocess
         nice = opts.recorder_nice if name == "recorder" else 0
         procs[name] = subprocess.Popen(
             cmd, env=env, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True,
-            preexec_fn=(lambda n=nice: os.nice(n)) if nice else None)
+            preexec_fn=lambda n=nice: _child_setup(n))
 
 
 def _watch(procs: dict[str, subprocess.Popen[bytes]], opts: LaunchOptions) -> tuple[str, str]:
@@ -433,8 +437,36 @@ def _rt_permitted(priority: int) -> bool:
 
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+class _Interrupts:
+    """The launcher's SIGINT and SIGTERM.
+
+    The first ends the watch; later ones, and any once the nodes are being stopped, are
+    only noted.
+    """
+
+    def __init__(self) -> None:
+        self.name = ""
+        self.stopping = False
+
+    def on_signal(self, signum: int, frame: object) -> None:
+        if self.name or self.stopping:
+            self.name = self.name or signal.Signals(signum).name
+            return
+        self.name = signal.Signals(signum).name + (" (Ctrl-C)" if signum == signal.SIGINT
+                                                   else "")
+        raise KeyboardInterrupt
+
+
+def _child_setup(nice: int) -> None:
+    """In a node's process before it runs: it dies with the launcher, at its niceness."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if nice:
+        os.nice(nice)
 
 
 def _died(name: str, rc: int, out: Path) -> str:
@@ -443,22 +475,35 @@ def _died(name: str, rc: int, out: Path) -> str:
     return f"{node} {how} (see {out / 'logs' / (name + '.log')})"
 
 
-def _stop_all(procs: dict[str, subprocess.Popen[bytes]]) -> None:
-    """SIGINT every live node in order (recorder last), then escalate if needed."""
-    order = [n for n in STOP_ORDER if n in procs] + [n for n in procs if n not in STOP_ORDER]
-    for name in order:
-        proc = procs[name]
-        if proc.poll() is not None:
-            continue
-        if name == "recorder":
-            time.sleep(0.5)                  # let the last messages arrive
+def _stop_all(procs: dict[str, subprocess.Popen[bytes]], grace_s: float = 4.0) -> None:
+    """Stop every live node: SIGINT to all but the recorder, then to it; escalate if needed.
+
+    The recorder is signalled once the others have exited (or after ``grace_s``), so that
+    it holds their last messages and then finalises its bag; a node still alive
+    ``grace_s`` after its SIGINT gets SIGTERM, then SIGKILL.
+    """
+    loop = [p for n, p in procs.items() if n != "recorder" and p.poll() is None]
+    for proc in loop:
         proc.send_signal(signal.SIGINT)
+    _reap(loop, grace_s)
+    recorder = procs.get("recorder")
+    if recorder is not None and recorder.poll() is None:
+        time.sleep(0.2)                      # the last messages in flight
+        recorder.send_signal(signal.SIGINT)
+        _reap([recorder], grace_s)
+
+
+def _reap(procs: list[subprocess.Popen[bytes]], grace_s: float) -> None:
+    """Wait up to ``grace_s`` for ``procs`` to exit; SIGTERM, then SIGKILL, the rest."""
+    end = time.monotonic() + grace_s
+    for proc in procs:
         try:
-            proc.wait(timeout=15)
+            proc.wait(timeout=max(0.0, end - time.monotonic()))
         except subprocess.TimeoutExpired:
             proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+    for proc in procs:
+        try:
+            proc.wait(timeout=1.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()

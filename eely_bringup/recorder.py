@@ -243,9 +243,10 @@ class RecorderNode(EelyNode):
             return
         if held >= self.complete_at or not held <= sim.last <= held + self.h_ns:
             return           # the full length, or the final status is not of the last state
+        if self.end_ns != held:
+            self.get_logger().info(f"the simulator ended the run at t = {held / 1e9:.3f} s "
+                                   f"(before its last step): waiting for every topic up to it")
         self.end_ns = held
-        self.get_logger().info(f"the simulator ended the run at t = {held / 1e9:.3f} s "
-                               f"(before its last step): waiting for every topic up to it")
         for t, cov in self.coverage.items():
             cov.end_at(sim.last if t == T.SIM_STATUS else held)
         self.update_pending()
@@ -254,15 +255,22 @@ class RecorderNode(EelyNode):
         """Finalise the bag (summary, index, metadata.yaml) and say how the recording ended.
 
         ``completed`` once every topic reached the last step, ``ended_early`` once every
-        topic reached the end of a run the simulator ended early, else ``incomplete`` with
-        the topics that did not (a launcher that knows more overwrites it afterwards).
+        topic reached the end of a run the simulator ended early, ``interrupted`` (with the
+        steps held) when SIGINT or SIGTERM stopped the recording before that, else
+        ``incomplete`` with the topics that did not (a launcher that knows more overwrites
+        it afterwards).
         """
         if self.bag is None and self.buffer:
             self.open_bag()
         if self.bag is not None:
             foreign = {t: c.foreign for t, c in sorted(self.coverage.items()) if c.foreign}
             self.bag.add_run_info({"recorder_foreign_messages": foreign})
-            if self.ends_run and not self.finished:
+            if self.stop_signal and not self.finished:
+                held = max(max((c.held_ns for c in self.coverage.values()), default=0), 0)
+                self.bag.add_run_info({"status": "interrupted", "reason": (
+                    f"the recorder was stopped by {self.stop_signal} at t = "
+                    f"{held / 1e9:.3f} s ({held // self.h_ns} steps recorded)")})
+            elif self.ends_run and not self.finished:
                 self.bag.add_run_info({"status": "incomplete", "reason": (
                     f"the recording stopped before {', '.join(sorted(self.pending))} "
                     f"reached t = {self.end_ns / 1e9:.3f} s")})

@@ -39,7 +39,7 @@ from eely_msgs_py.codec import (
     decode_reference,
     decode_supervisor,
 )
-from eely_msgs_py.ros import SCENARIO_PARAMS, EelyNode, Param, qos_profile, run_nodes
+from eely_msgs_py.ros import END_PARAMS, SCENARIO_PARAMS, EelyNode, Param, qos_profile, run_nodes
 from eely_msgs_py.topics import QosSpec
 
 MARKER_QOS = QosSpec("reliable", "volatile", 50)
@@ -59,7 +59,7 @@ def _every(v: Any) -> str | None:
 class VizNode(EelyNode):
     """The live marker publisher (module docstring)."""
 
-    PARAMS = {**SCENARIO_PARAMS,
+    PARAMS = {**SCENARIO_PARAMS, **END_PARAMS,
               "every": Param(25, "publish the markers of every N-th state (25: 20 Hz of a "
                              "500 Hz run)", _every)}
 

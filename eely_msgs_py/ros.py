@@ -12,7 +12,9 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
@@ -26,6 +28,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from eely_model.scenario import Scenario, load_scenario, overrides_from_json, split_overrides
 from eely_msgs_py.errors import NodeParameterError
@@ -134,6 +137,15 @@ SCENARIO_PARAMS = {
 """Parameters of every node that builds part of a run from the scenario."""
 
 
+END_PARAMS = {
+    "end_with_run": Param(True, "exit 0 once the run's simulator has ended (its status "
+                          "publisher is gone from the graph); false: run until stopped (a "
+                          "vehicle's driver never ends)"),
+}
+"""Parameter of the nodes that serve a run without ending it (reference, controller,
+supervisor, live markers)."""
+
+
 def one_of(*choices: str) -> Callable[[Any], str | None]:
     """Validator: one of the given strings."""
     def check(v: Any) -> str | None:
@@ -168,10 +180,37 @@ class EelyNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.finished = False
         self.exit_code = 0
+        self.stop_signal = ""
+        """The signal that stopped the node (``SIGINT``, ``SIGTERM``), once it did."""
         self.rejected = 0
         self._warned: dict[str, float] = {}
         self._trace: list[tuple[str, int, int]] | None = (
             [] if os.environ.get("EELY_TRACE_DIR") else None)
+        if self.all_params.get("end_with_run") is not None and self.p("end_with_run"):
+            self._end_with_simulator()
+
+    def _end_with_simulator(self, period_s: float = 0.25) -> None:
+        """Finish (exit 0) once the simulator's status publisher, seen before, is gone.
+
+        The simulator exits after its last step (or when it stops the run early); the nodes
+        that serve it end with it. A vehicle's driver publishes no simulator status: then
+        this never fires.
+        """
+        from eely_msgs_py.topics import SIM_STATUS
+
+        topic = self.resolve_topic_name(SIM_STATUS.lstrip("/"))
+        seen = [False]
+
+        def check() -> None:
+            if self.count_publishers(topic) > 0:
+                seen[0] = True
+            elif seen[0] and not self.finished:
+                self.finished = True
+                timer.cancel()
+                self.get_logger().info("the simulator has ended the run: exiting "
+                                       "(end_with_run)")
+
+        timer = self.wall_timer(period_s, check)
 
     def trace(self, event: str, stamp: int) -> None:
         """Record ``(event, stamp, monotonic ns)`` when ``EELY_TRACE_DIR`` is set (benchmarks)."""
@@ -459,18 +498,82 @@ def finished_check(nodes: Sequence[EelyNode]) -> Callable[[], bool]:
     return lambda: any(n.finished for n in nodes)
 
 
-def spin_until(executor: Any, finished: Callable[[], bool]) -> None:
-    """Spin one callback at a time until ``finished()`` or rclpy's shutdown.
+class StopRequest:
+    """SIGINT and SIGTERM as a request to stop the process's nodes, never an exception.
 
-    Once the context is shut down (Ctrl-C, SIGTERM, ``rclpy.shutdown``) the executor's next
-    ``spin_once`` raises (rclpy wakes a waiting executor on shutdown), and this returns. It
-    does not ask ``rclpy.ok()`` before every callback: that costs about 3 us, a tenth of
-    the cost of a small message's callback through rclpy, and the recorder takes nine of
-    them a step. An exception while the context is still up is the callback's own, raised.
+    rclpy's own handlers (and Python's default one) raise ``KeyboardInterrupt`` wherever the
+    process is, which aborts it when that is inside the executor's C++ (``terminate called
+    ... KeyboardInterrupt``, exit -6) and leaves a half-written bag when it is inside the
+    recorder's close. Here a signal only sets :attr:`signal`: the spin loop sees it within
+    one callback and the nodes close in order (the recorder finalises its bag). A second
+    signal changes nothing. A callback still busy :attr:`GRACE_S` after the first signal
+    (a kernel compiling on a node's start) is not waited for: the process says so and
+    exits 0 at once (the recorder's callbacks are short: it always closes its bag).
+    """
+
+    GRACE_S = 3.0
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+        self.done = False
+        self._timer: threading.Timer | None = None
+
+    def install(self) -> None:
+        """Take SIGINT and SIGTERM for this process (call before rclpy.init)."""
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        if self.signal is not None:
+            return
+        self.signal = signum
+        self._timer = threading.Timer(self.GRACE_S, self._force)
+        self._timer.daemon = True
+        self._timer.start()
+
+    def _force(self) -> None:
+        if self.done:
+            return
+        sys.stderr.write(f"eely: still busy {self.GRACE_S:g} s after "
+                         f"{signal.Signals(self.signal or signal.SIGINT).name}; exiting now\n")
+        sys.stderr.flush()
+        os._exit(0)
+
+    def finish(self) -> None:
+        """The process has stopped by itself: no forced exit any more."""
+        self.done = True
+        if self._timer is not None:
+            self._timer.cancel()
+
+    def ignore_from_now(self) -> None:
+        """Ignore SIGINT and SIGTERM for the rest of the process (its exit).
+
+        The interpreter's finalisation puts the default handlers back, and a signal then
+        (launch's SIGINT to a node that is exiting by itself, a user's second Ctrl-C) would
+        kill the process (exit -2) that is ending cleanly.
+        """
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+
+
+def spin_until(executor: Any, finished: Callable[[], bool],
+               stop: StopRequest | None = None) -> None:
+    """Spin one callback at a time until ``finished()``, a stop request or rclpy's shutdown.
+
+    Once the context is shut down (``rclpy.shutdown``) the executor's next ``spin_once``
+    raises (rclpy wakes a waiting executor on shutdown), and this returns; a signal
+    (``stop``) is seen after the callback it arrived in, or within the 50 ms wait. It does
+    not ask ``rclpy.ok()`` before every callback: that costs about 3 us, a tenth of the
+    cost of a small message's callback through rclpy, and the recorder takes nine of them
+    a step. An exception while the context is still up is the callback's own, raised.
     """
     try:
-        while not finished():
-            executor.spin_once(timeout_sec=0.05)
+        if stop is None:
+            while not finished():
+                executor.spin_once(timeout_sec=0.05)
+        else:
+            while not finished() and stop.signal is None:
+                executor.spin_once(timeout_sec=0.05)
     except Exception:
         if rclpy.ok():
             raise
@@ -478,21 +581,27 @@ def spin_until(executor: Any, finished: Callable[[], bool]) -> None:
 
 def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | None = None,
               drain_s: float = 0.0) -> int:
-    """Initialise rclpy, build the nodes, spin until they are finished or shutdown; exit code.
+    """Initialise rclpy, build the nodes, spin until they are finished or stopped; exit code.
 
     The nodes are finished when every node that ends the run (``ends_run``) is, or, in a
-    process without such a node, when any is.
+    process without such a node, when any is. SIGINT or SIGTERM (once or more) stops them
+    cleanly (:class:`StopRequest`): each node closes (the recorder finalises its bag) and
+    the process exits 0.
 
     ``drain_s``: wall seconds to keep spinning after a node finished (so that nodes in the
     same process receive the last messages).
     """
+    stop = StopRequest()
+    stop.install()
     try:
-        rclpy.init(args=list(args) if args is not None else None)
+        rclpy.init(args=list(args) if args is not None else None,
+                   signal_handler_options=SignalHandlerOptions.NO)
     except RuntimeError as exc:          # rcl's argument parser (RCLError)
-        sys.stderr.write(f"error: the ROS arguments cannot be parsed: {exc}\n"
-                         "(a JSON value such as overrides must be quoted as a string: "
-                         "-p \"overrides:='{\\\"duration\\\": 10.0}'\"; common values "
-                         "are typed parameters: -p duration:=10.0)\n")
+        sys.stderr.write(f"error: the ROS arguments cannot be parsed: {exc}\n")
+        if any("overrides:=" in a for a in args or sys.argv):
+            sys.stderr.write("(a JSON value such as overrides must be quoted as a string: "
+                             "-p \"overrides:='{\\\"duration\\\": 10.0}'\"; common values "
+                             "are typed parameters: -p duration:=10.0)\n")
         return 2
     nodes: Sequence[EelyNode] = ()
     code = 0
@@ -505,12 +614,17 @@ def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | N
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)
-        spin_until(executor, finished_check(nodes))
+        spin_until(executor, finished_check(nodes), stop)
         end = time.monotonic() + drain_s
-        while rclpy.ok() and time.monotonic() < end:
+        while stop.signal is None and rclpy.ok() and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.02)
-        code = max((n.exit_code for n in nodes), default=0)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        stop.finish()                    # each node's close has its own bound
+        code = 0 if stop.signal is not None else max((n.exit_code for n in nodes), default=0)
+        if stop.signal is not None:
+            for n in nodes:
+                n.stop_signal = signal.Signals(stop.signal).name
+                n.get_logger().info(f"stopping: {n.stop_signal}")
+    except ExternalShutdownException:
         code = 0
     finally:
         for n in nodes:
@@ -520,4 +634,6 @@ def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | N
             finally:
                 n.destroy_node()
         rclpy.try_shutdown()
+        stop.finish()
+        stop.ignore_from_now()
     return code

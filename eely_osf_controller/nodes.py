@@ -35,6 +35,7 @@ from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.codec import StateAssembler, decode_reference, decode_supervisor
 from eely_msgs_py.ros import (
+    END_PARAMS,
     SCENARIO_PARAMS,
     EelyNode,
     Param,
@@ -93,6 +94,7 @@ class ControllerNode(EelyNode):
 
     PARAMS = {
         **SCENARIO_PARAMS,
+        **END_PARAMS,
         "controller": Param("gsta", "task law: any installed one (eely laws lists them)",
                             check_law_name),
         "gains_file": Param("", "gains YAML merged over the defaults ('' for none)"),
@@ -227,7 +229,7 @@ class ControllerNode(EelyNode):
 class SupervisorNode(EelyNode):
     """Set-based supervisor node of every set-based task (module docstring)."""
 
-    PARAMS = {**SCENARIO_PARAMS, "sim_clock": SIM_CLOCK}
+    PARAMS = {**SCENARIO_PARAMS, **END_PARAMS, "sim_clock": SIM_CLOCK}
 
     def __init__(self) -> None:
         super().__init__("eely_supervisor")

@@ -68,6 +68,8 @@ from eely_sim_node.plant import Plant
 
 ACK_WAIT_S = 10.0
 """Longest wall time the finished simulator waits for its last samples to be acknowledged."""
+STOP_ACK_WAIT_S = 2.0
+"""The same wait when a signal stopped the run (the process must be gone within seconds)."""
 PUBLISHER_CHECK_S = 0.5
 """How often the simulator looks at the publishers of the control topics [s]."""
 
@@ -342,15 +344,19 @@ class SimNode(EelyNode):
         """Say where the run stopped; let reliable readers (the recorder) have the last samples.
 
         A reliable writer that is destroyed at once can take unacknowledged samples with it:
-        before the node goes, each publisher waits (at most :data:`ACK_WAIT_S` in all) until
-        every reliable subscriber has acknowledged what it sent (not after a signal: rclpy
-        has shut the context down, and nothing more can be sent or acknowledged).
+        before the node goes, each publisher waits (at most :data:`ACK_WAIT_S` in all,
+        :data:`STOP_ACK_WAIT_S` after SIGINT or SIGTERM) until every reliable subscriber has
+        acknowledged what it sent (not once rclpy's context is shut down: nothing more can
+        be sent or acknowledged). A run stopped by a signal first publishes its final status
+        at its last state, so that the recorder and the nodes serving the run end there.
         """
         self.get_logger().info(f"stopped at t = {self.plant.k * self.plant.h:.3f} s after "
                                f"{self.plant.k} steps")
         if not self.context.ok():
             return
-        end = time.monotonic() + ACK_WAIT_S
+        if self.stop_signal and self.started and not self.finished:
+            self.publish_status(self.plant.stamp_ns, final=True)   # the run ends here
+        end = time.monotonic() + (ACK_WAIT_S if not self.stop_signal else STOP_ACK_WAIT_S)
         for topic, pub in self.pub.items():
             if pub.wait_for_all_acked(Duration(seconds=2.0)):
                 continue

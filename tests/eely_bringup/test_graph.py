@@ -6,8 +6,10 @@ import json
 import re
 import signal
 import sys
+import time
 
 import numpy as np
+import pytest
 from rosbags.highlevel import AnyReader
 
 from tests.eely_bringup.graph_helpers import (
@@ -164,18 +166,56 @@ def test_a_node_that_dies_stops_the_launch_and_is_named(tmp_path):
     assert m["status"] == "failed" and "controller" in m["reason"]
 
 
-def test_ctrl_c_stops_everything_with_the_bag_finalised(tmp_path):
-    proc, out = _launch_bg(tmp_path, 64)
+def _run_pids(out):
+    return {role: pid for role in ("sim", "reference", "controller", "supervisor", "recorder")
+            if (pid := node_pid(str(out), role)) is not None}
+
+
+@pytest.mark.parametrize("signals", [("SIGINT", "SIGINT"), ("SIGTERM",)],
+                         ids=["sigint-twice", "sigterm"])
+def test_a_signal_to_the_launchers_group_stops_everything_with_the_bag_finalised(tmp_path,
+                                                                                signals):
+    """A terminal's Ctrl-C (SIGINT to the launcher's process group, twice as a user does)
+    or SIGTERM: every process of the run is gone within 5 s, none aborts or prints a
+    traceback, the bag is finalised (readable without recover) and the report says
+    ``interrupted`` with the steps recorded."""
+    import os
+    import subprocess
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "eely_bringup.cli", "launch", "III", "--controller", "sta",
+         "--duration", "60", "--no-plots", "--out", str(out)], env=ros_env(64),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    assert wait_for_log(out / "logs" / "sim.log", "starting", 120), "the run did not start"
     wait_for_bag(out, 300_000)                             # the run is under way
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 3 and "interrupted" in stderr
+    pids = _run_pids(out)
+    assert set(pids) == {"sim", "reference", "controller", "supervisor", "recorder"}
+    t0 = time.monotonic()
+    for name in signals:
+        os.killpg(proc.pid, getattr(signal, name))
+        time.sleep(0.2)
+    while time.monotonic() - t0 < 30 and (proc.poll() is None or _run_pids(out)):
+        time.sleep(0.05)
+    gone_s = time.monotonic() - t0
+    stdout, stderr = proc.communicate(timeout=30)
+    assert gone_s <= 5.0, f"the run's processes took {gone_s:.1f} s to exit"
+    assert proc.returncode == 3 and f"interrupted by {signals[0]}" in stderr
+    logs = {p.name: p.read_text(errors="replace") for p in (out / "logs").glob("*.log")}
+    for name, text in [*logs.items(), ("launcher", stderr)]:
+        assert "Traceback" not in text and "Fatal Python error" not in text, (name, text)
+        assert "terminate called" not in text, (name, text)
+    assert all("stopping: SIGINT" in logs[f"{n}.log"] for n in pids)   # from the launcher
     assert (out / "bag" / "metadata.yaml").exists()
     with AnyReader([out / "bag"]) as reader:
         n = sum(1 for _ in reader.messages())
     assert n > 100
-    assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
-    assert node_pid(str(out), "sim") is None and node_pid(str(out), "recorder") is None
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "interrupted" and 0 < m["recorded_steps"] < m["steps"] == 30_000
+    report = eely(["report", str(out), "--no-plots"], 64)
+    assert report.returncode == 0, report.stderr
+    assert (f"{m['recorded_steps']} of 30000 steps recorded" in report.stdout
+            and "status interrupted" in report.stdout), report.stdout
 
 
 def test_killed_recorder_loses_at_most_its_flush_interval_after_recover(tmp_path):

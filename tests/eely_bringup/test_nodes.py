@@ -77,10 +77,28 @@ def test_ament_layout_lets_ros2_run_find_every_executable():
             assert path.is_file() and os.access(path, os.X_OK), path
     # what `ros2 run eely_bringup eely scenarios` executes
     exe = Path(get_package_prefix("eely_bringup")) / "lib" / "eely_bringup" / "eely"
-    out = subprocess.run([sys.executable, str(exe), "scenarios"], capture_output=True,
-                         text=True, timeout=120, check=False)
+    out = subprocess.run([str(exe), "scenarios"], capture_output=True, text=True, timeout=120,
+                         check=False)
     assert out.returncode == 0 and "III" in out.stdout, out.stderr
     assert (Path(get_package_share_directory("eely_bringup")) / "config" / "sim.yaml").exists()
+
+
+def test_a_lib_executable_runs_with_its_environment_off_path(tmp_path):
+    """``lib/<package>/<exe>`` runs with the interpreter it was installed with: started with
+    a PATH that holds no Python of the environment (what ``ros2 run`` from another shell
+    does), it imports the suite and refuses a bad value in one line."""
+    from ament_index_python.packages import get_package_prefix
+
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    exe = Path(get_package_prefix("eely_sim_node")) / "lib" / "eely_sim_node" / "sim_node"
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "ROS_DOMAIN_ID": "78",
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    out = subprocess.run([str(exe), "--ros-args", "-p", "duration:=-1.0"], env=env,
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120, check=False)
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.strip().splitlines()[-1] == (
+        "error: parameter duration: must be in [0, inf), got -1.0")
+    assert "ModuleNotFoundError" not in out.stderr
 
 
 class _Probe:

@@ -58,7 +58,7 @@ def _env(domain):
 
 def _start(package, exe, config, domain, log, *extra):
     """``ros2 run <package> <exe> --ros-args --params-file <config> -p ...`` (what it runs)."""
-    cmd = [sys.executable, str(_executable(package, exe)), "--ros-args", "--params-file",
+    cmd = [str(_executable(package, exe)), "--ros-args", "--params-file",
            str(_config(config))]
     for item in extra:
         cmd += ["-p", item]
@@ -107,6 +107,10 @@ def test_five_executables_one_by_one_run_scenario_iii_to_a_complete_bag(tmp_path
                                     logs["reference"], dur)
         assert procs["sim"].wait(timeout=300) == 0, logs["sim"].read_text()
         assert procs["recorder"].wait(timeout=120) == 0, logs["recorder"].read_text()
+        # the nodes that served the run end with it, by themselves (end_with_run)
+        for name in ("controller", "supervisor", "reference"):
+            assert procs[name].wait(timeout=10) == 0, logs[name].read_text()
+            assert "the simulator has ended the run: exiting" in logs[name].read_text()
     finally:
         for proc in procs.values():
             stop(proc)
@@ -125,6 +129,67 @@ def test_five_executables_one_by_one_run_scenario_iii_to_a_complete_bag(tmp_path
     assert m["status"] == "completed"                # the recorder saw every step
 
 
+def _start_run(tmp_path, domain, *extra):
+    """The five executables of a III run, started as a user would (the recorder first)."""
+    out = tmp_path / "run"
+    logs = {n: tmp_path / f"{n}.log" for n in ("recorder", "reference", "controller",
+                                                 "supervisor", "sim")}
+    procs = {"recorder": _start("eely_bringup", "recorder", "recorder", domain,
+                                logs["recorder"], *extra, f"out:={out / 'bag'}")}
+    for name, package, exe in (("sim", "eely_sim_node", "sim_node"),
+                               ("controller", "eely_osf_controller", "controller_node"),
+                               ("supervisor", "eely_osf_controller", "supervisor_node"),
+                               ("reference", "eely_reference", "reference_node")):
+        procs[name] = _start(package, exe, name, domain, logs[name], *extra)
+    return out, procs, logs
+
+
+@pytest.mark.parametrize("target,signals,status", [
+    ("sim", ("SIGINT", "SIGINT"), "ended_early"),
+    ("recorder", ("SIGTERM",), "interrupted"),
+], ids=["sigint-twice-to-the-simulator", "sigterm-to-the-recorder"])
+def test_a_signal_to_one_node_ends_it_cleanly_and_the_bag_is_finalised(tmp_path, target,
+                                                                       signals, status):
+    """Nodes started one by one (``ros2 run``): SIGINT twice to the simulator ends the run
+    everywhere within 5 s (it publishes its final status; the others end with it, the
+    recorder at that last state); SIGTERM to the recorder finalises its bag as
+    ``interrupted`` with the steps it holds. No process aborts or prints a traceback."""
+    import os
+    import signal as sig
+
+    out, procs, logs = _start_run(tmp_path, 79, "duration:=60.0")
+    try:
+        assert wait_for_log(logs["sim"], "starting", 300), logs["sim"].read_text()
+        path = out / "bag" / "bag.mcap"
+        end = time.monotonic() + 120
+        while time.monotonic() < end and not (path.exists() and path.stat().st_size > 300_000):
+            time.sleep(0.1)
+        t0 = time.monotonic()
+        for name in signals:
+            os.killpg(procs[target].pid, getattr(sig, name))
+            time.sleep(0.2)
+        assert procs[target].wait(timeout=10) == 0, logs[target].read_text()
+        if target == "sim":
+            for name, proc in procs.items():
+                assert proc.wait(timeout=max(0.1, t0 + 5.0 - time.monotonic())) == 0, (
+                    name, logs[name].read_text())
+        assert time.monotonic() - t0 <= 5.0
+    finally:
+        for proc in procs.values():
+            stop(proc)
+    for name, log in logs.items():
+        text = log.read_text(errors="replace")
+        assert "Traceback" not in text and "Fatal Python error" not in text, (name, text)
+        assert "terminate called" not in text, (name, text)
+    assert f"stopping: {signals[0]}" in logs[target].read_text()
+    assert (out / "bag" / "metadata.yaml").exists()
+    report = eely(["report", str(out), "--no-plots"], 79)
+    assert report.returncode == 0, report.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == status and 0 < m["recorded_steps"] < m["steps"] == 30_000, m
+    assert f"{m['recorded_steps']} of 30000 steps recorded" in report.stdout
+
+
 @pytest.mark.parametrize("args,message", [
     (["scenario:=V"], "scenario: unknown scenario 'V'"),
     (["duration:=-1.0"], "parameter duration: must be in [0, inf), got -1.0"),
@@ -134,7 +199,7 @@ def test_five_executables_one_by_one_run_scenario_iii_to_a_complete_bag(tmp_path
     (["steps:=0"], "parameter steps: must be -1 or an integer >= 1, got 0"),
 ])
 def test_a_bad_value_exits_2_naming_the_field(args, message):
-    cmd = [sys.executable, str(_executable("eely_sim_node", "sim_node")), "--ros-args"]
+    cmd = [str(_executable("eely_sim_node", "sim_node")), "--ros-args"]
     for a in args:
         cmd += ["-p", a]
     out = subprocess.run(cmd, env=_env(77), capture_output=True, text=True, timeout=120,

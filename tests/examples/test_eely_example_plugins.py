@@ -159,8 +159,8 @@ def test_ros2_run_takes_the_plugin_law_as_the_controller_parameter(example, tmp_
     m = _metrics(out)
     assert m["controller"] == "blsmc" and m["status"] == "completed" and m["steps"] == 1000
     assert set(m["set_based"]) == {f"q{j}_limit" for j in range(1, 9)}
-    bad = subprocess.run([sys.executable, str(_executable("eely_osf_controller",
-                                                          "controller_node")), "--ros-args",
+    bad = subprocess.run([str(_executable("eely_osf_controller", "controller_node")),
+                          "--ros-args",
                           "-p", "controller:=lqr"], env=_env(domain), capture_output=True,
                          text=True, timeout=120, check=False)
     assert bad.returncode == 2
