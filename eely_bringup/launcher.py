@@ -21,6 +21,7 @@ killed). A run whose recorder did not hold every step of every topic within
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -326,7 +327,7 @@ def _start_nodes(plan: RunPlan, opts: LaunchOptions, procs: dict[str, subprocess
         nice = opts.recorder_nice if name == "recorder" else 0
         procs[name] = subprocess.Popen(
             cmd, env=env, stdout=logs[name], stderr=subprocess.STDOUT, start_new_session=True,
-            preexec_fn=lambda n=nice: _child_setup(n))
+            preexec_fn=functools.partial(_child_setup, nice))
 
 
 def _watch(procs: dict[str, subprocess.Popen[bytes]], opts: LaunchOptions) -> tuple[str, str]:
