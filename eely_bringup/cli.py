@@ -26,6 +26,7 @@ import numpy as np
 from eely_bringup.overrides import parse_overrides
 from eely_model import EelyModelError, load_model
 from eely_model.jit import check_kernel_cache
+from eely_model.scenario import shipped_scenario_ids
 from eely_msgs_py.errors import ContractError
 
 U_SHAPE = np.array([np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0])
@@ -117,7 +118,8 @@ def _launch(args: argparse.Namespace) -> int:
                          args.gains or "", args.domain_id, args.composed,
                          args.command_timeout, args.timeout_policy,
                          rt_priority=args.rt_priority, max_record_lag=args.max_record_lag,
-                         foreign_publishers=args.foreign_publishers, plots=args.plots)
+                         foreign_publishers=args.foreign_publishers, plots=args.plots,
+                         namespace=args.namespace)
     try:
         metrics = launch(opts)
     except RunError as exc:
@@ -340,7 +342,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="also print each law's default gains, as a gains file")
     sub.add_parser("tasks", help="list the installed task kinds (plugins included)")
     p_sim = sub.add_parser("sim", help="run a scenario in-process and write a run directory")
-    p_sim.add_argument("scenario", help="scenario id (I.I, I.II, II, III) or a YAML file")
+    p_sim.add_argument("scenario", help=f"scenario id ({', '.join(shipped_scenario_ids())}) "
+                       "or a YAML file")
     p_sim.add_argument("--controller", required=True, metavar="LAW",
                        help="an installed control law: pid, sta, gsta or a plugin's "
                             "(eely laws)")
@@ -361,7 +364,8 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_launch(sub: Any) -> None:
     """The ``launch`` subcommand's arguments."""
     p_launch = sub.add_parser("launch", help="run a scenario through the ROS 2 node graph")
-    p_launch.add_argument("scenario", help="scenario id (I.I, I.II, II, III) or a YAML file")
+    p_launch.add_argument("scenario", help=f"scenario id "
+                          f"({', '.join(shipped_scenario_ids())}) or a YAML file")
     p_launch.add_argument("--controller", required=True, metavar="LAW",
                           help="an installed control law (eely laws)")
     p_launch.add_argument("--out", required=True, help="run directory to write")
@@ -371,6 +375,9 @@ def _add_launch(sub: Any) -> None:
                           help="override a scenario key or a gain (as for sim)")
     p_launch.add_argument("--domain-id", type=int, default=None,
                           help="ROS_DOMAIN_ID of the run (default: a fresh one)")
+    p_launch.add_argument("--namespace", default="", metavar="NS",
+                          help="ROS namespace of the run's nodes and topics (/NS/eely/...), "
+                               "so that runs or vehicles share one domain (default: none)")
     p_launch.add_argument("--composed", action="store_true",
                           help="all nodes in one process (still separate rclpy nodes)")
     p_launch.add_argument("--command-timeout", type=float, default=2.0,

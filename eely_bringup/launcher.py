@@ -25,6 +25,7 @@ import functools
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -131,6 +132,24 @@ class LaunchOptions:
     plots: bool = True
     """Draw the figures and the animation after the run (``plots/``); False writes the
     metrics and the tables only."""
+    namespace: str = ""
+    """ROS namespace of the run's nodes and topics (``/a``: ``/a/eely/...``, ``/a/clock``);
+    '' for none. Runs in different namespaces share a domain without seeing each other."""
+
+
+NAMESPACE = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")
+"""A ROS namespace: ``/`` then tokens of letters, digits and ``_`` (not starting with a digit)."""
+
+
+def check_namespace(ns: str) -> str:
+    """``ns`` as an absolute namespace ('' stays ''); raises RunError naming the field."""
+    if not ns or ns == "/":
+        return ""
+    full = ns if ns.startswith("/") else "/" + ns
+    if not NAMESPACE.fullmatch(full):
+        raise RunError(f"--namespace: must be a ROS namespace (/name or /name/name, each name "
+                       f"of letters, digits and _ not starting with a digit), got {ns!r}")
+    return full
 
 
 def expected_matches(topics: list[str], set_based: bool) -> dict[str, dict[str, int]]:
@@ -166,18 +185,18 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
               "gains_file": opts.gains_file, "use_sim_time": True, "rt_priority": rt_priority}
     params: dict[str, dict[str, dict[str, Any]]] = {
         "/**": {"ros__parameters": common},
-        "eely_sim": {"ros__parameters": {"use_sim_time": False,
+        "/**/eely_sim": {"ros__parameters": {"use_sim_time": False,
             "command_timeout": opts.command_timeout, "timeout_policy": opts.timeout_policy,
             "foreign_publishers": opts.foreign_publishers,
             "wait_for_subscribers": n_subscribers, "max_record_lag": opts.max_record_lag,
             "wait_for_nodes": ",".join(wait_for)}},
-        "eely_controller": {"ros__parameters": {"lockstep": True}},
-        "eely_recorder": {"ros__parameters": {
+        "/**/eely_controller": {"ros__parameters": {"lockstep": True}},
+        "/**/eely_recorder": {"ros__parameters": {
             "use_sim_time": False, "rt_priority": 0, "out": str((opts.out / "bag").resolve()),
             "topics": topics, "run_info": json.dumps(info), "complete_at": complete_at}},
     }
     for node, counts in (matches or {}).items():
-        params.setdefault(node, {"ros__parameters": {}})["ros__parameters"][
+        params.setdefault(f"/**/{node}", {"ros__parameters": {}})["ros__parameters"][
             "expect_matches"] = json.dumps(counts)
     path = opts.out / "params.yaml"
     with path.open("w") as fh:
@@ -233,6 +252,7 @@ def prepare(opts: LaunchOptions) -> RunPlan:
     why = check_law_name(opts.controller)
     if why is not None:
         raise RunError(f"--controller: {why}")
+    check_namespace(opts.namespace)
     sc_over, gains_over = split_overrides(opts.overrides)
     data, source = scenario_data(opts.scenario, sc_over)
     scenario = scenario_from_dict(data, str(source))
@@ -323,6 +343,8 @@ def _start_nodes(plan: RunPlan, opts: LaunchOptions, procs: dict[str, subprocess
         if name == "composed" and not plan.set_based:
             cmd.append("--no-supervisor")
         cmd += ["--ros-args", "--params-file", str(plan.params_file)]
+        if check_namespace(opts.namespace):
+            cmd += ["-r", f"__ns:={check_namespace(opts.namespace)}"]
         logs[name] = (opts.out / "logs" / f"{name}.log").open("wb")
         nice = opts.recorder_nice if name == "recorder" else 0
         procs[name] = subprocess.Popen(
@@ -333,7 +355,9 @@ def _start_nodes(plan: RunPlan, opts: LaunchOptions, procs: dict[str, subprocess
 def _watch(procs: dict[str, subprocess.Popen[bytes]], opts: LaunchOptions) -> tuple[str, str]:
     """Wait for the simulator's end (and the recorder's); ``(status, reason)`` of the run.
 
-    A node that dies first ends the run, named with its exit status.
+    A node that dies first ends the run, named with its exit status. A node that exits 0
+    has seen the run end (the recorder once complete; the others once the simulator, still
+    closing, has left the graph).
     """
     out = opts.out
     main = "composed" if opts.composed else "sim"
@@ -357,9 +381,8 @@ def _watch(procs: dict[str, subprocess.Popen[bytes]], opts: LaunchOptions) -> tu
                                       f"{out / 'logs' / 'recorder.log'})")
             return "completed", ""
         watch.report()
-        dead = [(n, p.returncode) for n, p in procs.items()
-                if n != main and p.poll() is not None
-                and not (n == "recorder" and p.returncode == 0)]   # complete: fine
+        dead = [(n, p.returncode) for n, p in procs.items()   # exit 0: the run's end seen
+                if n != main and p.poll() is not None and p.returncode != 0]
         if dead:
             name, rc = dead[0]
             return "failed", _died(name, int(rc), out)

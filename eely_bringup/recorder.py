@@ -4,9 +4,14 @@ Raw subscriptions: the serialized bytes are stored as they arrive (no re-seriali
 each message logged at its own header stamp (simulated time in a simulation). The bag is
 created once every expected topic has a matched publisher, with each one's offered QoS in
 ``metadata.yaml``; the recorder then latches ``/eely/ready`` so that the simulator
-starts only when nothing can be lost. On shutdown (Ctrl-C, SIGTERM) the bag is finalised. If
-the recorder is killed (SIGKILL) the chunks written so far survive (at most 0.5 s of log
-time is lost) and ``eely bag recover DIR`` rebuilds a readable bag.
+starts only when nothing can be lost. On SIGINT or SIGTERM (once or more) the bag is
+finalised, its status ``interrupted`` with the steps it holds. If the recorder is killed
+(SIGKILL) the chunks written so far survive (at most 0.5 s of log time is lost) and ``eely
+bag recover DIR`` rebuilds a readable bag.
+
+In a namespace (``--ros-args -r __ns:=/a``) it records that run's topics (``/a/eely/...``,
+``/a/clock``) under the suite's names (``/eely/...``, ``/clock``), the namespace in the run
+info, so that a namespaced bag reads as a plain one.
 
 What it records, when the run is complete and the run's description all come from the
 scenario (``scenario``, ``duration``, ``overrides``, ``controller``, as every node takes
@@ -51,6 +56,7 @@ from eely_msgs_py.ros import (
     SCENARIO_PARAMS,
     EelyNode,
     Param,
+    constrained,
     message_class,
     non_negative,
     qos_profile,
@@ -82,11 +88,12 @@ class RecorderNode(EelyNode):
         "run_info": Param("", "JSON run description stored in the bag ('': described from "
                           "the scenario)"),
         "ready_delay": Param(0.3, "wall seconds between all publishers matched and ready",
-                             non_negative),
+                             non_negative, dynamic=True),
         "complete_at": Param(-1, "stamp [ns] of the run's last step: finish once every topic "
                              "has reached it (-1: the scenario's last step)",
-                             lambda v: None if isinstance(v, int) and v >= -1
-                             else f"must be an integer >= -1, got {v!r}"),
+                             constrained("an integer >= -1", (-1, 2 ** 62))(
+                                 lambda v: None if isinstance(v, int) and v >= -1
+                                 else f"must be an integer >= -1, got {v!r}")),
         "until_shutdown": Param(False, "record until Ctrl-C instead of ending once complete"),
     }
 
@@ -179,7 +186,8 @@ class RecorderNode(EelyNode):
             qos[t] = (qos_to_spec(infos[0].qos_profile, T.TOPIC_QOS[t].depth) if infos
                       else T.TOPIC_QOS[t])
         self.bag = BagWriter(self.p("out"), {t: T.TOPIC_TYPES[t] for t in self.topic_list}, qos)
-        self.bag.add_run_info(self.info)
+        ns = self.get_namespace()
+        self.bag.add_run_info({**self.info, **({"namespace": ns} if ns != "/" else {})})
         for topic, stamp, data in self.buffer:
             self.bag.write(topic, stamp, data)
         self.buffer.clear()

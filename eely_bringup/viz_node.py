@@ -39,7 +39,15 @@ from eely_msgs_py.codec import (
     decode_reference,
     decode_supervisor,
 )
-from eely_msgs_py.ros import END_PARAMS, SCENARIO_PARAMS, EelyNode, Param, qos_profile, run_nodes
+from eely_msgs_py.ros import (
+    END_PARAMS,
+    SCENARIO_PARAMS,
+    EelyNode,
+    Param,
+    constrained,
+    qos_profile,
+    run_nodes,
+)
 from eely_msgs_py.topics import QosSpec
 
 MARKER_QOS = QosSpec("reliable", "volatile", 50)
@@ -52,6 +60,7 @@ go out with what there is: they come from other publishers, and one executor tak
 subscriptions' messages in any order."""
 
 
+@constrained("an integer >= 1", (1, 2 ** 62))
 def _every(v: Any) -> str | None:
     return None if isinstance(v, int) and v >= 1 else f"must be an integer >= 1, got {v!r}"
 

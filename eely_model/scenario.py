@@ -283,6 +283,11 @@ def list_scenarios() -> list[tuple[str, str, Path]]:
     return list_shipped(scenario_dir(), "scenario", ScenarioError)
 
 
+def shipped_scenario_ids() -> list[str]:
+    """The ids of the shipped scenarios (``I.I``, ..., ``IV``)."""
+    return [sid for sid, _, _ in list_scenarios()]
+
+
 def _read_yaml(path: Path) -> dict[str, Any]:
     return read_yaml_mapping(path, "scenario", error=ScenarioError)
 

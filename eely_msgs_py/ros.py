@@ -21,7 +21,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -30,10 +35,18 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from eely_model.scenario import Scenario, load_scenario, overrides_from_json, split_overrides
+from eely_model.scenario import (
+    Scenario,
+    load_scenario,
+    overrides_from_json,
+    shipped_scenario_ids,
+    split_overrides,
+)
 from eely_msgs_py.errors import NodeParameterError
 from eely_msgs_py.topics import QosSpec
 
+RUN_TOPIC_ROOTS = frozenset({"/clock", "/robot_description", "/tf", "/tf_static"})
+"""Topics of a run outside ``/eely/``: in a namespace they are the run's own too."""
 THROTTLE_S = 2.0
 """Throttle period of repeated warnings about bad input [s]."""
 WAIT_FIRST_S = 2.0
@@ -74,27 +87,66 @@ def message_class(type_name: str) -> type:
     return cls
 
 
+def _any(v: Any) -> str | None:
+    return None
+
+
 @dataclass(frozen=True)
 class Param:
-    """A declared parameter: default, description and a validator returning a reason."""
+    """A declared parameter: default, description and a validator returning a reason.
+
+    ``dynamic``: the node reads it while running (``ros2 param set`` takes effect); every
+    other parameter is read-only once the node has started. The validator's
+    ``constraints`` text and ``bounds`` (see :func:`constrained`) go into the parameter's
+    descriptor, which ``ros2 param describe`` shows.
+    """
 
     default: Any
     description: str
-    check: Callable[[Any], str | None] = lambda v: None
+    check: Callable[[Any], str | None] = _any
+    dynamic: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        """The ROS descriptor: description, constraints, range, read-only."""
+        text = getattr(self.check, "constraints", "")
+        bounds = getattr(self.check, "bounds", None)
+        d = ParameterDescriptor(description=self.description, additional_constraints=text,
+                                read_only=not self.dynamic)
+        is_int = isinstance(self.default, int) and not isinstance(self.default, bool)
+        if bounds is not None and is_int:
+            d.integer_range = [IntegerRange(from_value=int(bounds[0]),
+                                            to_value=int(min(bounds[1], 2 ** 62)), step=1)]
+        elif bounds is not None and isinstance(self.default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(bounds[0]),
+                                                         to_value=float(bounds[1]), step=0.0)]
+        return d
 
 
+def constrained(text: str, bounds: tuple[float, float] | None = None
+                ) -> Callable[[Callable[[Any], str | None]], Callable[[Any], str | None]]:
+    """Mark a validator with its constraints for the descriptor: ``text`` and a range."""
+    def mark(check: Callable[[Any], str | None]) -> Callable[[Any], str | None]:
+        check.constraints = text  # type: ignore[attr-defined]
+        check.bounds = bounds  # type: ignore[attr-defined]
+        return check
+    return mark
+
+
+@constrained("a number in (0, inf)", (0.0, float("inf")))
 def positive(v: Any) -> str | None:
     """Validator: a number in (0, inf)."""
     ok = isinstance(v, int | float) and not isinstance(v, bool) and v > 0 and v < float("inf")
     return None if ok else f"must be in (0, inf), got {v!r}"
 
 
+@constrained("a number in [0, inf)", (0.0, float("inf")))
 def non_negative(v: Any) -> str | None:
     """Validator: a number in [0, inf)."""
     ok = isinstance(v, int | float) and not isinstance(v, bool) and 0 <= v < float("inf")
     return None if ok else f"must be in [0, inf), got {v!r}"
 
 
+@constrained("a JSON object: topic -> integer count >= 0")
 def match_counts(v: Any) -> str | None:
     """Validator: a JSON object mapping topic names to counts >= 0."""
     try:
@@ -108,6 +160,7 @@ def match_counts(v: Any) -> str | None:
     return None
 
 
+@constrained("an integer in [0, 99] (0: normal scheduling)", (0, 99))
 def rt_priority_range(v: Any) -> str | None:
     """Validator: a SCHED_FIFO priority, 0 (normal scheduling) to 99."""
     ok = isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 99
@@ -118,7 +171,7 @@ BASE_PARAMS = {
     "expect_matches": Param("{}", "JSON object: topic -> how many endpoints this node's "
                             "publisher (subscribers) or subscription (publishers) of it must "
                             "have matched before the node announces itself ready (default 1)",
-                            match_counts),
+                            match_counts, dynamic=True),
     "rt_priority": Param(0, "SCHED_FIFO priority the node's threads take once it is ready "
                          "(0: normal scheduling); needs root, CAP_SYS_NICE or an rtprio "
                          "limit", rt_priority_range),
@@ -127,8 +180,9 @@ BASE_PARAMS = {
 
 
 SCENARIO_PARAMS = {
-    "scenario": Param("III", "shipped scenario id (I.I, I.II, II, III) or a scenario YAML "
-                      "path: what the node builds its own part of the run from"),
+    "scenario": Param("III", f"shipped scenario id ({', '.join(shipped_scenario_ids())}) or "
+                      "a scenario YAML path: what the node builds its own part of the run "
+                      "from"),
     "duration": Param(0.0, "simulated seconds of the run (0: the scenario's duration)",
                       non_negative),
     "overrides": Param("{}", "last resort for other scenario keys: a JSON object of dotted "
@@ -148,6 +202,7 @@ supervisor, live markers)."""
 
 def one_of(*choices: str) -> Callable[[Any], str | None]:
     """Validator: one of the given strings."""
+    @constrained(f"one of {', '.join(choices)}")
     def check(v: Any) -> str | None:
         return None if v in choices else f"must be one of {', '.join(choices)}, got {v!r}"
     return check
@@ -171,12 +226,8 @@ class EelyNode(Node):
         super().__init__(name, **kwargs)
         self.all_params = {**BASE_PARAMS, **self.PARAMS}
         for pname, spec in self.all_params.items():
-            self.declare_parameter(pname, spec.default,
-                                   ParameterDescriptor(description=spec.description))
-        for pname, spec in self.all_params.items():
-            reason = spec.check(self.get_parameter(pname).value)
-            if reason:
-                raise NodeParameterError(f"parameter {pname}: {reason}")
+            self._accept_override(pname, spec)
+            self.declare_parameter(pname, spec.default, spec.descriptor())
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.finished = False
         self.exit_code = 0
@@ -189,6 +240,66 @@ class EelyNode(Node):
         if self.all_params.get("end_with_run") is not None and self.p("end_with_run"):
             self._end_with_simulator()
 
+    # Topics: every name of the run (RUN_TOPIC_ROOTS) is written absolute
+    # (``/eely/state/joints``, ``/clock``) and taken relative to the node's namespace, so
+    # that a run in namespace ``/a`` has its own ``/a/eely/...`` and ``/a/clock`` (rclpy's
+    # time source subscribes through create_subscription too); in the default namespace the
+    # names are the same. ROS's own topics (``/parameter_events``, ``/rosout``) stay global.
+
+    @staticmethod
+    def relative(topic: str) -> str:
+        """A run topic relative to the node's namespace (the leading ``/`` dropped)."""
+        if topic in RUN_TOPIC_ROOTS or topic.startswith("/eely/"):
+            return topic[1:]
+        return topic
+
+    def canonical(self, resolved: str) -> str:
+        """The suite's name of a resolved topic: ``/a/eely/state/joints`` -> ``/eely/...``."""
+        ns = self.get_namespace()
+        return resolved[len(ns):] if ns != "/" and resolved.startswith(ns + "/") else resolved
+
+    def create_publisher(self, msg_type: Any, topic: str, *args: Any,
+                         **kwargs: Any) -> Any:
+        """rclpy's, on ``topic`` in this node's namespace (:meth:`relative`)."""
+        return super().create_publisher(msg_type, self.relative(topic), *args, **kwargs)
+
+    def create_subscription(self, msg_type: Any, topic: str, *args: Any,
+                            **kwargs: Any) -> Any:
+        """rclpy's, on ``topic`` in this node's namespace (:meth:`relative`)."""
+        return super().create_subscription(msg_type, self.relative(topic), *args, **kwargs)
+
+    def get_publishers_info_by_topic(self, topic_name: str, no_mangle: bool = False
+                                     ) -> list[Any]:
+        """rclpy's, for ``topic_name`` in this node's namespace (:meth:`relative`)."""
+        return super().get_publishers_info_by_topic(self.relative(topic_name), no_mangle)
+
+    def count_publishers(self, topic: str) -> int:
+        """rclpy's, for ``topic`` in this node's namespace (:meth:`relative`)."""
+        return int(super().count_publishers(self.relative(topic)))
+
+    def _accept_override(self, name: str, spec: Param) -> None:
+        """Check the value given for ``name`` (file or command line) before it is declared.
+
+        An integer given for a number (``-p duration:=2``) is taken as that number; any
+        other type, or a value the validator refuses, stops the node with one line
+        (``NodeParameterError``) instead of rclpy's traceback.
+        """
+        given = self._parameter_overrides.get(name)
+        if given is None:
+            return
+        value = given.value
+        want = type(spec.default)
+        if want is float and given.type_ == Parameter.Type.INTEGER:
+            value = float(value)
+            self._parameter_overrides[name] = Parameter(name, Parameter.Type.DOUBLE, value)
+        elif given.type_ != Parameter.Type.from_parameter_value(spec.default):
+            kind = {bool: "true or false", int: "an integer (e.g. 3)",
+                    float: "a number (e.g. 2.0)", str: "a string"}.get(want, "a list")
+            raise NodeParameterError(f"parameter {name}: must be {kind}, got {value!r}")
+        reason = spec.check(value)
+        if reason:
+            raise NodeParameterError(f"parameter {name}: {reason}")
+
     def _end_with_simulator(self, period_s: float = 0.25) -> None:
         """Finish (exit 0) once the simulator's status publisher, seen before, is gone.
 
@@ -198,11 +309,10 @@ class EelyNode(Node):
         """
         from eely_msgs_py.topics import SIM_STATUS
 
-        topic = self.resolve_topic_name(SIM_STATUS.lstrip("/"))
         seen = [False]
 
         def check() -> None:
-            if self.count_publishers(topic) > 0:
+            if self.count_publishers(SIM_STATUS) > 0:
                 seen[0] = True
             elif seen[0] and not self.finished:
                 self.finished = True
@@ -314,14 +424,15 @@ class EelyNode(Node):
         have matched is not delivered, and the lockstep loop would wait for it.
         """
         def check() -> None:
+            want = self.expected_matches
             missing = [f"a publisher of {s.topic_name} ({s.get_publisher_count()}/"
-                       f"{self.expected_matches(s.topic_name)} matched)"
+                       f"{want(self.canonical(s.topic_name))} matched)"
                        for s in subscriptions
-                       if s.get_publisher_count() < self.expected_matches(s.topic_name)]
+                       if s.get_publisher_count() < want(self.canonical(s.topic_name))]
             missing += [f"a subscriber of {p.topic_name} ({p.get_subscription_count()}/"
-                        f"{self.expected_matches(p.topic_name)} matched)"
+                        f"{want(self.canonical(p.topic_name))} matched)"
                         for p in publishers
-                        if p.get_subscription_count() < self.expected_matches(p.topic_name)]
+                        if p.get_subscription_count() < want(self.canonical(p.topic_name))]
             if not missing:
                 timer.cancel()
                 self.announce_ready()
@@ -530,6 +641,11 @@ class StopRequest:
         self._timer = threading.Timer(self.GRACE_S, self._force)
         self._timer.daemon = True
         self._timer.start()
+        try:            # at the node's SCHED_FIFO priority, if it took one: else it starves
+            os.sched_setscheduler(self._timer.native_id or 0, os.sched_getscheduler(0),
+                                  os.sched_getparam(0))
+        except (OSError, AttributeError):
+            pass
 
     def _force(self) -> None:
         if self.done:

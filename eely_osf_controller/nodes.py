@@ -102,7 +102,7 @@ class ControllerNode(EelyNode):
         "lockstep": Param(True, "wait for every input of a stamp (simulation); false: answer "
                           "each state with the latest references (real driver)"),
         "state_timeout": Param(0.2, "wall seconds without a state before commanding zero",
-                               positive),
+                               positive, dynamic=True),
     }
 
     def __init__(self) -> None:

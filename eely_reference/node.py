@@ -27,7 +27,15 @@ from eely_model.jit import check_kernel_cache
 from eely_model.scenario import initial_state
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.ros import END_PARAMS, SCENARIO_PARAMS, EelyNode, Param, qos_profile, run_nodes
+from eely_msgs_py.ros import (
+    END_PARAMS,
+    SCENARIO_PARAMS,
+    EelyNode,
+    Param,
+    constrained,
+    qos_profile,
+    run_nodes,
+)
 from eely_reference.filter import FilterOutput
 from eely_reference.generator import ReferenceGenerator
 from eely_reference.loop import MAX_LEAD, ReferenceTicker
@@ -40,9 +48,10 @@ class ReferenceNode(EelyNode):
         **SCENARIO_PARAMS,
         **END_PARAMS,
         "lead": Param(1, "simulated time: publish each reference this many steps ahead",
-                      lambda v: None if isinstance(v, int) and not isinstance(v, bool)
-                      and 0 <= v <= MAX_LEAD
-                      else f"must be an integer in [0, {MAX_LEAD}], got {v!r}"),
+                      constrained(f"an integer in [0, {MAX_LEAD}]", (0, MAX_LEAD))(
+                          lambda v: None if isinstance(v, int) and not isinstance(v, bool)
+                          and 0 <= v <= MAX_LEAD
+                          else f"must be an integer in [0, {MAX_LEAD}], got {v!r}")),
     }
 
     def __init__(self) -> None:

@@ -51,6 +51,7 @@ from eely_msgs_py.ros import (
     EelyNode,
     Param,
     announced_nodes,
+    constrained,
     non_negative,
     one_of,
     positive,
@@ -99,18 +100,21 @@ class SimNode(EelyNode):
 
     PARAMS = {
         **SCENARIO_PARAMS,
-        "command_timeout": Param(2.0, "wall seconds to wait for a step's command", positive),
+        "command_timeout": Param(2.0, "wall seconds to wait for a step's command", positive,
+                                 dynamic=True),
         "timeout_policy": Param("hold", "on a timeout: hold the last command, or zero",
-                                one_of(*TIMEOUT_POLICIES)),
+                                one_of(*TIMEOUT_POLICIES), dynamic=True),
         "wait_for_subscribers": Param(0, "start once each state topic has this many "
                                       "subscribers", non_negative),
         "wait_for_nodes": Param("", "comma-separated node names whose /eely/ready must have "
                                 "arrived before the first step ('' for none)"),
         "start_delay": Param(0.3, "wall seconds to wait after the graph is ready",
-                             non_negative),
+                             non_negative, dynamic=True),
         "steps": Param(-1, "steps to run (-1: the scenario's duration)",
-                       lambda v: None if isinstance(v, int) and not isinstance(v, bool)
-                       and (v == -1 or v >= 1) else f"must be -1 or an integer >= 1, got {v!r}"),
+                       constrained("-1 or an integer >= 1")(
+                           lambda v: None if isinstance(v, int) and not isinstance(v, bool)
+                           and (v == -1 or v >= 1)
+                           else f"must be -1 or an integer >= 1, got {v!r}")),
         "max_thrust": Param(1000.0, "largest accepted thruster force [N]", positive),
         "max_torque": Param(1000.0, "largest accepted joint torque [N m]", positive),
         "max_record_lag": Param(0.0, "simulated seconds the run may be ahead of what the "
@@ -118,13 +122,13 @@ class SimNode(EelyNode):
                                 "waits for it (0: do not wait)", non_negative),
         "max_record_wait": Param(30.0, "wall seconds a step may wait for the recorder's "
                                  "progress; then the run goes on without waiting for it again "
-                                 "(warned; the bag may miss steps)", positive),
+                                 "(warned; the bag may miss steps)", positive, dynamic=True),
         "start_timeout": Param(300.0, "wall seconds to wait for the graph before giving up "
                                "(exit 1, saying what never came; 0: wait without limit)",
-                               non_negative),
+                               non_negative, dynamic=True),
         "foreign_publishers": Param("warn", "a publisher on a control topic that is not the "
                                     "run's own: warn (log and count it), or stop the run "
-                                    "(exit 4)", one_of("warn", "stop")),
+                                    "(exit 4)", one_of("warn", "stop"), dynamic=True),
         "expected_publishers": Param("{}", "JSON object: control topic -> list of further node "
                                      "names allowed to publish it (a driver, a test tool)",
                                      publisher_lists),

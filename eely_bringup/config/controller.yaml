@@ -1,5 +1,5 @@
 # Parameters of the OSF controller node (eely_osf_controller/controller_node, eely_controller).
-eely_controller:
+/**/eely_controller:
   ros__parameters:
     scenario: III              # tasks and priorities come from the scenario
     duration: 0.0              # s; 0: the scenario's

@@ -1,5 +1,5 @@
 # Parameters of the reference generator node (eely_reference/reference_node, eely_reference).
-eely_reference:
+/**/eely_reference:
   ros__parameters:
     scenario: III
     duration: 0.0              # s; 0: the scenario's

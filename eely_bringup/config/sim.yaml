@@ -1,7 +1,7 @@
 # Parameters of the plant simulator node (eely_sim_node/sim_node, node name eely_sim).
 # With the other four files of this folder, `ros2 run` of the five executables one by one
 # runs scenario III to the end with a complete bag (see the README).
-eely_sim:
+/**/eely_sim:
   ros__parameters:
     scenario: III              # shipped id or a scenario YAML path
     duration: 0.0              # s; 0: the scenario's (250 s for III)

@@ -1,5 +1,5 @@
 # Parameters of the live marker node (eely_bringup/viz_node, eely_viz).
-eely_viz:
+/**/eely_viz:
   ros__parameters:
     scenario: III              # sigma_min and which inputs to await come from it
     duration: 0.0

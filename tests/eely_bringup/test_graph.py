@@ -10,8 +10,10 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 from rosbags.highlevel import AnyReader
 
+from eely_msgs_py import topics as T
 from tests.eely_bringup.graph_helpers import (
     eely,
     node_pid,
@@ -300,6 +302,57 @@ def test_launch_options_are_checked():
     assert bad.returncode == 2 and "world.seed: must be an integer in [0, 2^63)" in bad.stderr
     from pathlib import Path
     assert not Path("/tmp/never-written").exists()
+
+
+def test_two_namespaced_runs_on_one_domain_are_each_the_in_process_run(tmp_path):
+    """Two graph runs at once on one ROS_DOMAIN_ID, in namespaces /a and /b, with different
+    laws: both complete, each bag holds only its own run's messages (none foreign, every
+    topic's count the run's) under the plain topic names with its namespace in the run
+    info, and each equals its in-process run bit for bit. Normal scheduling: eight loop
+    nodes at SCHED_FIFO on two cores starve the recorders."""
+    import subprocess
+
+    domain = 67
+    runs = {"a": ("gsta", "III"), "b": ("pid", "III")}
+    procs = {}
+    for ns, (law, scenario) in runs.items():
+        procs[ns] = subprocess.Popen(
+            [sys.executable, "-m", "eely_bringup.cli", "launch", scenario, "--controller", law,
+             "--duration", "4", "--no-plots", "--namespace", ns, "--domain-id", str(domain),
+             "--rt-priority", "0", "--out", str(tmp_path / ns)], env=ros_env(domain),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True)
+    for ns, proc in procs.items():
+        out, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, (ns, err)
+    for ns, (law, scenario) in runs.items():
+        sim = eely(["sim", scenario, "--controller", law, "--duration", "4", "--no-plots",
+                    "--out", str(tmp_path / f"sim-{ns}")], domain)
+        assert sim.returncode == 0, sim.stderr
+        a, b = states(tmp_path / ns), states(tmp_path / f"sim-{ns}")
+        assert sorted(a) == sorted(b) and len(a) == 2000
+        assert all(a[t].tobytes() == b[t].tobytes() for t in a), ns        # bit for bit
+        m = json.loads((tmp_path / ns / "metrics.json").read_text())
+        assert m["status"] == "completed" and m["controller"] == law
+        assert not m["foreign_messages"] and m["foreign_publishers"] == 0
+        info = json.loads((tmp_path / ns / "bag" / "eely_run.json").read_text())
+        assert info["namespace"] == f"/{ns}"
+        meta = yaml.safe_load((tmp_path / ns / "bag" / "metadata.yaml").read_text())
+        counts = {t["topic_metadata"]["name"]: t["message_count"]
+                  for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+        assert counts[T.JOINTS] == counts[T.ACTUATORS] == counts[T.CLOCK] == 2000, counts
+        mg, ms = _metrics(tmp_path / ns), _metrics(tmp_path / f"sim-{ns}")
+        for key in ("ame", "rmse", "sigma", "steps", "recorded_steps"):
+            assert mg[key] == ms[key], (ns, key)
+    assert "namespace" not in json.loads((tmp_path / "sim-a" / "bag" / "eely_run.json")
+                                         .read_text())
+
+
+def test_a_bad_namespace_is_refused_naming_the_option(tmp_path):
+    got = eely(["launch", "III", "--controller", "pid", "--namespace", "/a/9b", "--out",
+                str(tmp_path / "r")], 68)
+    assert got.returncode == 3
+    assert "--namespace: must be a ROS namespace" in got.stderr and "'/a/9b'" in got.stderr
 
 
 def test_a_hostile_node_on_the_domain_costs_the_run_nothing(tmp_path):

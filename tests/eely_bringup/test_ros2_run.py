@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import json
+import shlex
 import subprocess
 import sys
 import time
@@ -208,24 +209,48 @@ def test_a_bad_value_exits_2_naming_the_field(args, message):
     assert message in out.stderr
 
 
-def test_the_launch_file_is_installed_and_starts_what_eely_launch_starts(tmp_path):
-    """``launch`` is not on the package registries here: the file is checked as text and
-    through the plan it follows, :func:`eely_bringup.launcher.prepare`, which ``eely launch``
-    follows too (the graph test compares the two parameter files)."""
-    from eely_bringup.launcher import LaunchOptions, prepare
-
+def _launch_file_functions(*names):
+    """Functions of the installed launch file that need no ``launch`` (which is not on the
+    package registries here), compiled from its text: the real code, without its imports."""
     _, get_share = _prefix_paths()
     path = Path(get_share("eely_bringup")) / "launch" / "eely.launch.py"
     tree = ast.parse(path.read_text())
+    body = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name in names]
+    namespace = {"Path": Path, "Any": object, "shlex": shlex}
+    exec(compile(ast.Module(body=body, type_ignores=[]), str(path), "exec"), namespace)
+    return tree, [namespace[n] for n in names]
+
+
+def test_the_launch_file_is_installed_and_starts_what_eely_launch_starts(tmp_path):
+    """The file is checked as text and through the plan it follows,
+    :func:`eely_bringup.launcher.prepare`, which ``eely launch`` follows too (the graph test
+    compares the two parameter files); its arguments, their descriptions (the shipped
+    scenarios, the installed laws), its conversion errors and its log redirection are
+    its own functions, run here."""
+    from eely_bringup.launcher import LaunchOptions, prepare
+    from eely_model.scenario import shipped_scenario_ids
+
+    tree, (arguments, number, to_log) = _launch_file_functions("arguments", "_number",
+                                                               "_to_log")
     functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
     assert "generate_launch_description" in functions
     names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
     assert {"prepare", "Node", "DeclareLaunchArgument", "LaunchConfiguration",
-            "dds_profile"} <= names
-    arguments = next(n for n in tree.body if isinstance(n, ast.Assign)
-                     and getattr(n.targets[0], "id", "") == "ARGUMENTS")
-    declared = set(ast.literal_eval(arguments.value))
-    assert {"scenario", "controller", "out", "duration"} <= declared
+            "dds_profile", "check_namespace", "OnProcessExit", "Shutdown"} <= names
+    declared = arguments()
+    assert set(declared) == {"scenario", "controller", "out", "duration", "rt_priority",
+                             "namespace"}
+    assert f"({', '.join(shipped_scenario_ids())})" in declared["scenario"][1]
+    assert "IV" in declared["scenario"][1] and "gsta" in declared["controller"][1]
+    assert number("duration", "2", float) == 2.0
+    with pytest.raises(ValueError, match=r"^launch argument duration: must be a number, "
+                                         r"got 'abc'$"):
+        number("duration", "abc", float)
+    log = tmp_path / "a b" / "sim.log"
+    log.parent.mkdir()
+    cmd = shlex.split(to_log(log, "sim")) + [sys.executable, "-c", "print('to the log')"]
+    assert subprocess.run(cmd, check=False).returncode == 0
+    assert log.read_text() == "to the log\n"
     plan = prepare(LaunchOptions("III", "gsta", tmp_path / "x", {"duration": 5.0}))
     assert [n for n, _, _ in plan.nodes] == ["recorder", "reference", "controller",
                                              "supervisor", "sim"]
@@ -234,7 +259,7 @@ def test_the_launch_file_is_installed_and_starts_what_eely_launch_starts(tmp_pat
     params = yaml.safe_load(plan.params_file.read_text())
     assert params["/**"]["ros__parameters"]["scenario"] == str(plan.scenario_file.resolve())
     assert yaml.safe_load(plan.scenario_file.read_text())["duration"] == 5.0
-    assert params["eely_recorder"]["ros__parameters"]["complete_at"] == 2499 * 2_000_000
+    assert params["/**/eely_recorder"]["ros__parameters"]["complete_at"] == 2499 * 2_000_000
 
 
 def test_nodes_wait_with_a_word(tmp_path):

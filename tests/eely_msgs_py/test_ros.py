@@ -91,3 +91,106 @@ def test_finished_check_waits_for_every_node_that_ends_the_run():
     a = SimpleNamespace(ends_run=False, finished=False)
     b = SimpleNamespace(ends_run=False, finished=False)
     _done_once_finished(finished_check([a, b]), b)
+
+
+class _ParamNode:
+    """An EelyNode with a few typed parameters, built in this process."""
+
+    @staticmethod
+    def make(ros, **given):
+        from rclpy.parameter import Parameter
+
+        from eely_msgs_py.ros import SCENARIO_PARAMS, EelyNode, Param, one_of, positive
+
+        class Probe(EelyNode):
+            PARAMS = {**SCENARIO_PARAMS,
+                      "timeout": Param(2.0, "wall seconds", positive, dynamic=True),
+                      "policy": Param("hold", "what to do", one_of("hold", "zero"))}
+
+        return Probe("eely_param_probe",
+                     parameter_overrides=[Parameter(k, value=v) for k, v in given.items()])
+
+
+def test_an_integer_given_for_a_number_is_that_number(ros):
+    node = _ParamNode.make(ros, duration=2, timeout=3)
+    assert node.p("duration") == 2.0 and isinstance(node.p("duration"), float)
+    assert node.p("timeout") == 3.0
+    node.destroy_node()
+
+
+@pytest.mark.parametrize("given,message", [
+    ({"duration": "abc"}, "parameter duration: must be a number (e.g. 2.0), got 'abc'"),
+    ({"duration": -1.0}, "parameter duration: must be in [0, inf), got -1.0"),
+    ({"policy": 3}, "parameter policy: must be a string, got 3"),
+    ({"policy": "drop"}, "parameter policy: must be one of hold, zero, got 'drop'"),
+])
+def test_a_bad_value_is_one_line_naming_the_parameter(ros, given, message):
+    from eely_msgs_py.errors import NodeParameterError
+
+    with pytest.raises(NodeParameterError) as err:
+        _ParamNode.make(ros, **given)
+    assert str(err.value) == message
+
+
+def test_descriptors_carry_ranges_and_what_is_read_only(ros):
+    from rclpy.parameter import Parameter
+
+    node = _ParamNode.make(ros)
+    d = {n: node.describe_parameter(n) for n in ("duration", "timeout", "policy", "scenario",
+                                                 "rt_priority")}
+    assert d["duration"].read_only and d["scenario"].read_only and d["policy"].read_only
+    assert not d["timeout"].read_only
+    assert d["duration"].additional_constraints == "a number in [0, inf)"
+    assert d["duration"].floating_point_range[0].from_value == 0.0
+    assert d["timeout"].additional_constraints == "a number in (0, inf)"
+    assert d["policy"].additional_constraints == "one of hold, zero"
+    assert (d["rt_priority"].integer_range[0].from_value,
+            d["rt_priority"].integer_range[0].to_value) == (0, 99)
+    assert all(x.description for x in d.values())
+    # a run's definition cannot change under it; what the node reads live can
+    assert not node.set_parameters([Parameter("duration", value=5.0)])[0].successful
+    assert node.set_parameters([Parameter("timeout", value=4.0)])[0].successful
+    bad = node.set_parameters([Parameter("timeout", value=-4.0)])[0]
+    assert not bad.successful and "timeout" in bad.reason
+    node.destroy_node()
+
+
+def test_every_numeric_parameter_of_every_node_has_its_range_described():
+    """What ``ros2 param describe`` shows for each node's numbers: a constraint text."""
+    from eely_bringup.recorder import RecorderNode
+    from eely_bringup.viz_node import VizNode
+    from eely_msgs_py.ros import BASE_PARAMS
+    from eely_osf_controller.nodes import ControllerNode, SupervisorNode
+    from eely_reference.node import ReferenceNode
+    from eely_sim_node.node import SimNode
+
+    for cls in (SimNode, ControllerNode, SupervisorNode, ReferenceNode, RecorderNode, VizNode):
+        for name, spec in {**BASE_PARAMS, **cls.PARAMS}.items():
+            d = spec.descriptor()
+            assert d.description, (cls.__name__, name)
+            if isinstance(spec.default, int | float) and not isinstance(spec.default, bool):
+                assert d.additional_constraints, (cls.__name__, name)
+
+
+def test_a_signal_is_a_stop_request_not_an_exception():
+    """SIGINT (twice) and SIGTERM set the request; nothing is raised in the process."""
+    import os
+    import signal
+
+    from eely_msgs_py.ros import StopRequest
+
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop = StopRequest()
+    try:
+        stop.install()
+        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+        assert stop.signal == signal.SIGINT           # the first one, the others changed nothing
+        stop.finish()                                 # stopped in time: no forced exit
+        time.sleep(StopRequest.GRACE_S + 0.2)
+    finally:
+        stop.finish()
+        for s, h in before.items():
+            signal.signal(s, h)
