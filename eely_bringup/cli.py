@@ -19,6 +19,8 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from datetime import UTC
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -74,9 +76,19 @@ class _Progress:
         sys.stderr.flush()
 
 
-def _sim(args: argparse.Namespace) -> int:
-    from pathlib import Path
+def _run_dir(given: str | None, scenario_id: str, law: str) -> Path:
+    """``--out``, or ``runs/<scenario>-<law>-<UTC time>/`` (said on stderr) without it."""
+    from datetime import datetime
 
+    if given:
+        return Path(given)
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    out = Path("runs") / f"{scenario_id}-{law}-{stamp}"
+    sys.stderr.write(f"eely: writing the run to {out}\n")
+    return out
+
+
+def _sim(args: argparse.Namespace) -> int:
     from eely_bringup.errors import RunError
     from eely_bringup.runner import real_time_factor, run_to_directory, sim_objects
 
@@ -87,7 +99,7 @@ def _sim(args: argparse.Namespace) -> int:
         over["record_every"] = args.record_every
     objs = sim_objects(args.scenario, args.controller, over, args.gains)
     scenario = objs.scenario
-    out = Path(args.out)
+    out = _run_dir(args.out, scenario.id, args.controller)
     if (out / "bag").exists():
         sys.stderr.write(f"eely: error: {out / 'bag'} already exists (runs never overwrite)\n")
         return 2
@@ -106,15 +118,21 @@ def _sim(args: argparse.Namespace) -> int:
 
 
 def _launch(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from eely_bringup.errors import RunError
     from eely_bringup.launcher import LaunchOptions, launch
 
     over = parse_overrides(args.set or [])
     if args.duration is not None:
         over["duration"] = args.duration
-    opts = LaunchOptions(args.scenario, args.controller, Path(args.out), over,
+    from eely_model.scenario import scenario_data
+
+    try:
+        sid = str(scenario_data(args.scenario, {})[0].get("id", Path(args.scenario).stem))
+    except ValueError as exc:
+        sys.stderr.write(f"eely: error: {exc}\n")
+        return 2
+    out = _run_dir(args.out, sid, args.controller)
+    opts = LaunchOptions(args.scenario, args.controller, out, over,
                          args.gains or "", args.domain_id, args.composed,
                          args.command_timeout, args.timeout_policy,
                          rt_priority=args.rt_priority, max_record_lag=args.max_record_lag,
@@ -128,8 +146,8 @@ def _launch(args: argparse.Namespace) -> int:
     sys.stdout.write(f"{metrics['scenario']} / {metrics['controller']} through the node graph"
                      f" ({'composed' if args.composed else 'separate processes'}): "
                      f"{metrics['steps']} steps, wall {metrics['wall_s']:.1f} s, "
-                     f"{metrics['command_timeouts']} command timeouts; wrote {args.out}\n")
-    sys.stdout.write((Path(args.out) / "report.md").read_text())
+                     f"{metrics['command_timeouts']} command timeouts; wrote {out}\n")
+    sys.stdout.write((out / "report.md").read_text())
     return 0
 
 
@@ -184,8 +202,6 @@ def _bag(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from eely_bringup.analysis import compare_runs
 
     text = compare_runs(args.dirs, plots=args.plots)
@@ -225,7 +241,6 @@ def _campaign(args: argparse.Namespace) -> int:
     import os
     import platform
     import shlex
-    from pathlib import Path
 
     from eely_bringup.campaign import load_campaign
     from eely_bringup.campaign_exec import CampaignInterrupted, execute
@@ -347,7 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_sim.add_argument("--controller", required=True, metavar="LAW",
                        help="an installed control law: pid, sta, gsta or a plugin's "
                             "(eely laws)")
-    p_sim.add_argument("--out", required=True, help="run directory to write")
+    p_sim.add_argument("--out", default=None, help="run directory to write (default: "
+                       "runs/<scenario>-<law>-<UTC time>/)")
     p_sim.add_argument("--duration", type=float, default=None, help="shorten the run [s]")
     p_sim.add_argument("--gains", default=None, help="gains YAML merged over the defaults")
     p_sim.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -368,7 +384,8 @@ def _add_launch(sub: Any) -> None:
                           f"({', '.join(shipped_scenario_ids())}) or a YAML file")
     p_launch.add_argument("--controller", required=True, metavar="LAW",
                           help="an installed control law (eely laws)")
-    p_launch.add_argument("--out", required=True, help="run directory to write")
+    p_launch.add_argument("--out", default=None, help="run directory to write (default: "
+                          "runs/<scenario>-<law>-<UTC time>/)")
     p_launch.add_argument("--duration", type=float, default=None, help="shorten the run [s]")
     p_launch.add_argument("--gains", default=None, help="gains YAML merged over the defaults")
     p_launch.add_argument("--set", action="append", metavar="KEY=VALUE",

@@ -43,6 +43,16 @@ def test_eely_sim_writes_a_run_directory(tmp_path, capsys):
     assert "already exists" in capsys.readouterr().err
 
 
+def test_without_out_a_run_goes_to_runs_scenario_law_time(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["sim", "I.I", "--controller", "pid", "--duration", "0.1", "--no-plots"]) == 0
+    said = capsys.readouterr()
+    (run,) = (tmp_path / "runs").iterdir()
+    assert re.fullmatch(r"I\.I-pid-\d{8}T\d{6}Z", run.name)
+    assert f"eely: writing the run to runs/{run.name}" in said.err
+    assert (run / "metrics.json").is_file() and (run / "bag" / "metadata.yaml").is_file()
+
+
 def test_eely_sim_says_when_it_compiles_the_kernels(tmp_path, capsys, monkeypatch):
     """After an install (the kernel caches just dropped) the first step waits for the
     compile: ``eely sim`` says so first; with the caches in place it says nothing."""
