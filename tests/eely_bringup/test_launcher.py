@@ -99,7 +99,7 @@ def test_the_recorder_stays_at_normal_priority_under_a_real_time_loop(tmp_path, 
     params = yaml.safe_load(plan.params_file.read_text())
     loop = params["/**"]["ros__parameters"]["rt_priority"]
     assert loop == (asked if _rt_permitted(asked) else 0)
-    assert params["eely_recorder"]["ros__parameters"]["rt_priority"] == 0
-    said = json.loads(params["eely_recorder"]["ros__parameters"]["run_info"])["scheduling"]
+    assert params["/**/eely_recorder"]["ros__parameters"]["rt_priority"] == 0
+    said = json.loads(params["/**/eely_recorder"]["ros__parameters"]["run_info"])["scheduling"]
     assert said == ("SCHED_FIFO priority 10 (loop nodes)" if loop else
                     "normal" + (" (SCHED_FIFO 10 not permitted)" if asked else ""))

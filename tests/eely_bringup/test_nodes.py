@@ -396,9 +396,10 @@ def test_parameters_are_validated_at_start_and_on_change(tmp_path):
         assert node.p("timeout_policy") == "hold"
         ok = node.set_parameters([Parameter("command_timeout", value=0.5)])[0]
         assert ok.successful and node.p("command_timeout") == 0.5
-        bad = node.set_parameters([Parameter("rt_priority", value=120)])[0]       # every node
-        assert not bad.successful and bad.reason.startswith("rt_priority: must be an integer "
-                                                            "in [0, 99]")
+        bad = node.set_parameters([Parameter("rt_priority", value=5)])[0]     # set at start
+        assert not bad.successful and "read-only" in bad.reason
+        bad = node.set_parameters([Parameter("duration", value=5.0)])[0]      # the run's own
+        assert not bad.successful and "read-only" in bad.reason
         bad = node.set_parameters([Parameter("expect_matches", value='{"/clock": -1}')])[0]
         assert not bad.successful and "expect_matches: must be a JSON object" in bad.reason
         node.destroy_node()
