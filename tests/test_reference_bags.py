@@ -35,7 +35,8 @@ def _timeless(metrics: dict) -> dict:
 
 def test_the_reference_bags_are_there_and_small():
     """A fresh clone holds them as plain files (no LFS pointers), at most about 10 MB."""
-    assert {p.name for p in RUNS} >= {"III-gsta-switch", "IV-gsta-fault"}
+    assert {p.name for p in RUNS} >= {"III-gsta-switch", "IV-gsta-fault",
+                                      "III-gsta-switch-a41eed4", "III-gsta-switch-391938c"}
     files = [f for f in BAGS_DIR.rglob("*") if f.is_file()]
     assert sum(f.stat().st_size for f in files) <= 10_000_000
     for run in RUNS:
@@ -56,6 +57,25 @@ def test_what_the_reference_bags_hold():
     faults = info["world"]["actuators"]["faults"]
     assert any(0.0 < f["t"] < info["duration_s"] for f in faults)
     assert {T.GROUND_TRUTH_ODOMETRY, T.GROUND_TRUTH_JOINTS} <= set(_counts(iv))
+
+
+def test_the_old_layouts_are_the_old_layouts():
+    """The bags kept for the layouts before today's really are in them."""
+    oldest = BAGS_DIR / "III-gsta-switch-a41eed4" / "bag"
+    assert not (oldest / "eely_run.json").exists()           # run info in the MCAP file
+    middle = BAGS_DIR / "III-gsta-switch-391938c"
+    assert (middle / "bag" / "eely_run.json").exists()
+    from eely_msgs_py.bag import read_messages
+
+    status = [d for t, _, d in read_messages(middle / "bag", {T.SIM_STATUS})]
+    assert status and all(len(_positions(d)) == 2 for d in status)   # before foreign counts
+
+
+def _positions(data):
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    return store.deserialize_cdr(bytes(data), "sensor_msgs/msg/JointState").position
 
 
 @pytest.mark.parametrize("run", RUNS, ids=[r.name for r in RUNS])
