@@ -502,19 +502,21 @@ def _died(name: str, rc: int, out: Path) -> str:
 def _stop_all(procs: dict[str, subprocess.Popen[bytes]], grace_s: float = 4.0) -> None:
     """Stop every live node: SIGINT to all but the recorder, then to it; escalate if needed.
 
-    The recorder is signalled once the others have exited (or after ``grace_s``), so that
-    it holds their last messages and then finalises its bag; a node still alive
-    ``grace_s`` after its SIGINT gets SIGTERM, then SIGKILL.
+    The recorder is signalled once the others have exited, or half a second after them
+    (so that it holds their last messages and then finalises its bag, within the same few
+    seconds); a node still alive ``grace_s`` after its SIGINT gets SIGTERM, then SIGKILL.
     """
     loop = [p for n, p in procs.items() if n != "recorder" and p.poll() is None]
     for proc in loop:
         proc.send_signal(signal.SIGINT)
-    _reap(loop, grace_s)
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end and any(p.poll() is None for p in loop):
+        time.sleep(0.02)
     recorder = procs.get("recorder")
     if recorder is not None and recorder.poll() is None:
-        time.sleep(0.2)                      # the last messages in flight
         recorder.send_signal(signal.SIGINT)
-        _reap([recorder], grace_s)
+        loop.append(recorder)
+    _reap(loop, grace_s)
 
 
 def _reap(procs: list[subprocess.Popen[bytes]], grace_s: float) -> None:

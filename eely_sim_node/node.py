@@ -69,8 +69,9 @@ from eely_sim_node.plant import Plant
 
 ACK_WAIT_S = 10.0
 """Longest wall time the finished simulator waits for its last samples to be acknowledged."""
-STOP_ACK_WAIT_S = 2.0
-"""The same wait when a signal stopped the run (the process must be gone within seconds)."""
+STOP_ACK_WAIT_S = 1.0
+"""The same wait, in all, when a signal stopped the run (every process is gone within
+seconds; the recorder, stopped after the loop's nodes, keeps what it got)."""
 PUBLISHER_CHECK_S = 0.5
 """How often the simulator looks at the publishers of the control topics [s]."""
 
@@ -360,9 +361,10 @@ class SimNode(EelyNode):
             return
         if self.stop_signal and self.started and not self.finished:
             self.publish_status(self.plant.stamp_ns, final=True)   # the run ends here
-        end = time.monotonic() + (ACK_WAIT_S if not self.stop_signal else STOP_ACK_WAIT_S)
+        bound = ACK_WAIT_S if not self.stop_signal else STOP_ACK_WAIT_S
+        end = time.monotonic() + bound
         for topic, pub in self.pub.items():
-            if pub.wait_for_all_acked(Duration(seconds=2.0)):
+            if pub.wait_for_all_acked(Duration(seconds=max(0.0, min(2.0, end - time.monotonic())))):
                 continue
             left = end - time.monotonic()
             self.get_logger().info(f"waiting up to {max(left, 0.0):.0f} s more for the "
@@ -370,7 +372,7 @@ class SimNode(EelyNode):
                                    f"last samples")
             if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
                 self.get_logger().warning(f"{topic}: not every subscriber acknowledged the "
-                                          f"last samples within {ACK_WAIT_S:g} s")
+                                          f"last samples within {bound:g} s")
 
     def after_step(self, going_on: bool) -> None:
         """Publish the next state, or finish (the run's steps are done or it diverged).

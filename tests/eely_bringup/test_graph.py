@@ -197,17 +197,25 @@ def test_a_signal_to_the_launchers_group_stops_everything_with_the_bag_finalised
     for name in signals:
         os.killpg(proc.pid, getattr(signal, name))
         time.sleep(0.2)
+    nodes_s = None
     while time.monotonic() - t0 < 30 and (proc.poll() is None or _run_pids(out)):
+        if nodes_s is None and not _run_pids(out):
+            nodes_s = time.monotonic() - t0
         time.sleep(0.05)
     gone_s = time.monotonic() - t0
     stdout, stderr = proc.communicate(timeout=30)
-    assert gone_s <= 5.0, f"the run's processes took {gone_s:.1f} s to exit"
+    assert gone_s <= 5.0, (f"the run's processes took {gone_s:.1f} s to exit (the nodes "
+                           f"{nodes_s} s)")
     assert proc.returncode == 3 and f"interrupted by {signals[0]}" in stderr
     logs = {p.name: p.read_text(errors="replace") for p in (out / "logs").glob("*.log")}
     for name, text in [*logs.items(), ("launcher", stderr)]:
         assert "Traceback" not in text and "Fatal Python error" not in text, (name, text)
         assert "terminate called" not in text, (name, text)
-    assert all("stopping: SIGINT" in logs[f"{n}.log"] for n in pids)   # from the launcher
+    loop = ("sim", "reference", "controller", "supervisor")
+    assert all("stopping: SIGINT" in logs[f"{n}.log"] for n in loop)   # from the launcher
+    # the recorder: its SIGINT, or the simulator's final status first (it ends there)
+    assert ("stopping: SIGINT" in logs["recorder.log"]
+            or "the simulator ended the run" in logs["recorder.log"]), logs["recorder.log"]
     assert (out / "bag" / "metadata.yaml").exists()
     with AnyReader([out / "bag"]) as reader:
         n = sum(1 for _ in reader.messages())
