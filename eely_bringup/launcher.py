@@ -305,9 +305,9 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
             status, reason = _watch(procs, opts)
         except KeyboardInterrupt:
             status, reason = "interrupted", f"interrupted by {interrupts.name}"
+    finally:
         interrupts.stopping = True
         _stop_all(procs)
-    finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         for fh in logs.values():
