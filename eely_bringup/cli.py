@@ -28,7 +28,7 @@ import numpy as np
 from eely_bringup.overrides import parse_overrides
 from eely_model import EelyModelError, load_model
 from eely_model.jit import check_kernel_cache
-from eely_model.scenario import shipped_scenario_ids
+from eely_model.scenario import scenario_data, shipped_scenario_ids
 from eely_msgs_py.errors import ContractError
 
 U_SHAPE = np.array([np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0, np.pi / 6, 0])
@@ -124,10 +124,8 @@ def _launch(args: argparse.Namespace) -> int:
     over = parse_overrides(args.set or [])
     if args.duration is not None:
         over["duration"] = args.duration
-    from eely_model.scenario import scenario_data
-
     try:
-        sid = str(scenario_data(args.scenario, {})[0].get("id", Path(args.scenario).stem))
+        sid = str(scenario_data(args.scenario)[0].get("id", Path(args.scenario).stem))
     except ValueError as exc:
         sys.stderr.write(f"eely: error: {exc}\n")
         return 2

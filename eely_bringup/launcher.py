@@ -52,9 +52,6 @@ from eely_osf_controller import load_gains
 from eely_osf_controller.plugins import check_law_name
 from eely_sim_node.lockstep import DIVERGED_EXIT, FOREIGN_STOP_EXIT
 
-STOP_ORDER = ("sim", "reference", "supervisor", "controller", "recorder")
-
-
 
 def fresh_domain_id() -> int:
     """A ROS domain id for a run (1..100, from the launcher's pid)."""

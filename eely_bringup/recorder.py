@@ -274,7 +274,7 @@ class RecorderNode(EelyNode):
             foreign = {t: c.foreign for t, c in sorted(self.coverage.items()) if c.foreign}
             self.bag.add_run_info({"recorder_foreign_messages": foreign})
             if self.stop_signal and not self.finished:
-                held = max(max((c.held_ns for c in self.coverage.values()), default=0), 0)
+                held = max([0, *(c.held_ns for c in self.coverage.values())])
                 self.bag.add_run_info({"status": "interrupted", "reason": (
                     f"the recorder was stopped by {self.stop_signal} at t = "
                     f"{held / 1e9:.3f} s ({held // self.h_ns} steps recorded)")})

@@ -237,7 +237,7 @@ class EelyNode(Node):
         self._warned: dict[str, float] = {}
         self._trace: list[tuple[str, int, int]] | None = (
             [] if os.environ.get("EELY_TRACE_DIR") else None)
-        if self.all_params.get("end_with_run") is not None and self.p("end_with_run"):
+        if "end_with_run" in self.all_params and self.p("end_with_run"):
             self._end_with_simulator()
 
     # Topics: every name of the run (RUN_TOPIC_ROOTS) is written absolute
@@ -684,12 +684,8 @@ def spin_until(executor: Any, finished: Callable[[], bool],
     a step. An exception while the context is still up is the callback's own, raised.
     """
     try:
-        if stop is None:
-            while not finished():
-                executor.spin_once(timeout_sec=0.05)
-        else:
-            while not finished() and stop.signal is None:
-                executor.spin_once(timeout_sec=0.05)
+        while not finished() and (stop is None or stop.signal is None):
+            executor.spin_once(timeout_sec=0.05)
     except Exception:
         if rclpy.ok():
             raise
