@@ -198,6 +198,7 @@ class MetricsAccumulator:
         self._count: dict[str, int] = {}
         self._act: dict[str, Any] | None = None
         self._alloc: dict[str, Any] | None = None
+        self._timing: list[np.ndarray] = []                   # (n, 4) /eely/sim/timing
         self._events: dict[str, dict[str, np.ndarray]] | None = None   # the run's, in every
         self._foreign: dict[str, int] = {}                               # window
 
@@ -248,6 +249,8 @@ class MetricsAccumulator:
             self._add_actuation(run, u)
         if run.has(T.ALLOCATION_STATUS):
             self._add_allocation(run)
+        if run.has(T.SIM_TIMING):
+            self._timing.append(run.series[T.SIM_TIMING]["position"].astype(np.float32))
 
     def _add_actuation(self, run: RunData, command: np.ndarray) -> None:
         """Commanded against delivered (:meth:`result`'s ``actuation``)."""
@@ -370,6 +373,10 @@ class MetricsAccumulator:
         }
         if self._set_based:
             out["set_based"] = self._set_based_metrics()
+        if self._timing:
+            self._timing[0] = _joined(self._timing)
+            del self._timing[1:]
+            out["realtime"] = timing_metrics(self._timing[0], float(info.get("step_s", 0.002)))
         if "world" in info:
             out["world"] = info["world"]
             out["survived"] = survived(str(status), self._ame["settled"])
@@ -401,6 +408,78 @@ class MetricsAccumulator:
         if status is None or self.rows == 0 or i >= status["position"].shape[1]:
             return None
         return int(status["position"][-1, i])
+
+
+LATENCY_QUANTILES = (0.5, 0.9, 0.99, 0.999)
+"""Quantiles of the answer latency in ``metrics.json`` (``realtime.latency_ms``)."""
+LATENCY_BINS_MS = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0, 100.0)
+"""Upper edges [ms] of the latency histogram (``realtime.histogram``; the last bin is
+open)."""
+
+
+def timing_metrics(rows: np.ndarray, h: float) -> dict[str, Any]:
+    """The real-time driver's record of its steps as ``metrics.json``'s ``realtime``.
+
+    ``rows``: ``/eely/sim/timing`` (:data:`~eely_msgs_py.topics.SIM_TIMING_NAMES`), ``h``
+    the step [s].
+
+    ``within_step_fraction``: share of the steps whose answer arrived within the step ``h``
+    (the must-hold of a real-time run); ``held``: steps that applied an older command;
+    ``unanswered``: steps no answer came for; latency quantiles, mean and max [ms] over
+    the answered steps, the histogram of their latencies (count per bin, upper edges
+    ``bins_ms``), and the driver's own lateness taking its steps (p99, max [ms]).
+    """
+    rows = rows[np.isfinite(rows).all(axis=1)]
+    n = int(rows.shape[0])
+    answered = rows[:, 2] > 0.5
+    lat_ms = rows[answered, 0].astype(np.float64) * 1e3
+    delay_ms = rows[:, 3].astype(np.float64) * 1e3
+    within = int(np.count_nonzero(answered & (rows[:, 0] < h)))
+    counts = np.histogram(lat_ms, bins=[-np.inf, *LATENCY_BINS_MS, np.inf])[0]
+    q: dict[str, float | None] = {f"p{100 * p:g}": (float(np.quantile(lat_ms, p))
+                                                   if lat_ms.size else None)
+                                  for p in LATENCY_QUANTILES}
+    return {"steps": n, "step_ms": h * 1e3,
+            "within_step": within, "within_step_fraction": within / n if n else None,
+            "held": int(np.count_nonzero(rows[:, 1] > 0.5)),
+            "unanswered": int(n - np.count_nonzero(answered)),
+            "latency_ms": {**q, "mean": float(lat_ms.mean()) if lat_ms.size else None,
+                           "max": float(lat_ms.max()) if lat_ms.size else None},
+            "histogram": {"bins_ms": list(LATENCY_BINS_MS), "counts": counts.tolist()},
+            "tick_delay_ms": {"p99": float(np.quantile(delay_ms, 0.99)) if n else None,
+                              "max": float(delay_ms.max()) if n else None}}
+
+
+def realtime_line(timing: dict[str, Any]) -> str:
+    """One line of a real-time run's timing: within the step, p99 latency, held steps."""
+    lat = timing["latency_ms"]
+    frac = timing["within_step_fraction"]
+    return (f"real time: {_pct(frac)} of {timing['steps']} steps answered within the step "
+            f"({timing['step_ms']:g} ms); latency p50 {_g(lat['p50'], '.3f')} ms, p99 "
+            f"{_g(lat['p99'], '.3f')} ms, max {_g(lat['max'], '.3f')} ms; {timing['held']} "
+            f"steps held, {timing['unanswered']} unanswered")
+
+
+def realtime_table(metrics: Sequence[dict[str, Any]]) -> str:
+    """Markdown table of the real-time runs' answer latencies and the histogram."""
+    rows = ["| controller | steps | within the step | held | unanswered | p50 [ms] | "
+            "p90 [ms] | p99 [ms] | p99.9 [ms] | max [ms] | driver late p99 [ms] |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    hist = []
+    for m in metrics:
+        r = m["realtime"]
+        lat = r["latency_ms"]
+        rows.append(f"| {m['controller']} | {r['steps']} | {_pct(r['within_step_fraction'])} "
+                    f"| {r['held']} | {r['unanswered']} | "
+                    + " | ".join(_g(lat[k], ".3f") for k in ("p50", "p90", "p99", "p99.9",
+                                                            "max"))
+                    + f" | {_g(r['tick_delay_ms']['p99'], '.3f')} |")
+        edges = r["histogram"]["bins_ms"]
+        labels = [f"<= {e:g}" for e in edges] + [f"> {edges[-1]:g}"]
+        hist.append(f"{m['controller']}: " + ", ".join(
+            f"{lab} ms: {c}" for lab, c in zip(labels, r["histogram"]["counts"], strict=True)
+            if c))
+    return "\n".join(rows) + "\n\nLatency histogram (answered steps): " + "; ".join(hist) + "."
 
 
 def compute_metrics(run: RunData) -> dict[str, Any]:
@@ -546,6 +625,12 @@ def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
               "mode) and elsewhere; time active = share of steps in mode 2; residual = "
               "||B u - tau||; at limit = share of steps with an actuator at or beyond its "
               "limit.", "", command_table(metrics), ""]
+    timed = [m for m in metrics if m.get("realtime")]
+    if timed:
+        lines += ["The simulator as the vehicle's driver (real time): the latency of each "
+                  "step's answer, from the state's stamp to the arrival of the command "
+                  "stamped with it; held = steps that applied an older command because "
+                  "the answer was late.", "", realtime_table(timed), ""]
     in_world = [m for m in metrics if "world" in m]
     if in_world:
         effects = sorted({e for m in in_world for e in m["world"].get("effects", [])})
@@ -559,7 +644,8 @@ def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
 def plot_run(run: RunData, out_dir: Path) -> list[Path]:
     """Plots of SPEC 8: task errors, sigma and mode, actuator commands, 3-D head path.
 
-    In a world the actuator plot also shows what was delivered (dashed).
+    In a world the actuator plot also shows what was delivered (dashed); a real-time run
+    also has the answer latencies (``latency.png``).
     """
     import matplotlib
 
@@ -570,14 +656,39 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
     stride = max(1, run.t.size // 4000)
     title = f"scenario {run.info.get('scenario')} / {run.info.get('controller')}"
     paths = []
-    for name, draw in (("errors", _errors_figure), ("sigma", _sigma_figure),
-                       ("actuators", _actuators_figure), ("path3d", _path_figure)):
+    figures = [("errors", _errors_figure), ("sigma", _sigma_figure),
+               ("actuators", _actuators_figure), ("path3d", _path_figure)]
+    if run.has(T.SIM_TIMING):
+        figures.append(("latency", _latency_figure))
+    for name, draw in figures:
         fig = draw(plt, run, stride, title)
         fig.tight_layout()
         paths.append(out_dir / f"{name}.png")
         fig.savefig(paths[-1], dpi=110)
         plt.close(fig)
     return paths
+
+
+def _latency_figure(plt: Any, run: RunData, stride: int, title: str) -> Any:
+    """The answer latency of every step over time, and its distribution (log counts)."""
+    rows = run.series[T.SIM_TIMING]["position"]
+    ok = np.isfinite(rows).all(axis=1) & (rows[:, 2] > 0.5)
+    lat = rows[ok, 0] * 1e3
+    h_ms = float(run.info.get("step_s", 0.002)) * 1e3
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.4))
+    a.plot(run.t[ok], lat, ",", alpha=0.6)
+    a.axhline(h_ms, color="r", lw=0.8, label=f"step ({h_ms:g} ms)")
+    a.set_xlabel("t [s]")
+    a.set_ylabel("latency [ms]")
+    a.legend(fontsize=7)
+    a.grid(alpha=0.3)
+    b.hist(lat, bins=100, log=True)
+    b.axvline(h_ms, color="r", lw=0.8)
+    b.set_xlabel("latency [ms]")
+    b.set_ylabel("steps")
+    b.grid(alpha=0.3)
+    fig.suptitle(f"{title}: state stamp to command arrival")
+    return fig
 
 
 def _errors_figure(plt: Any, run: RunData, stride: int, title: str) -> Any:

@@ -118,6 +118,7 @@ def _sim(args: argparse.Namespace) -> int:
 
 
 def _launch(args: argparse.Namespace) -> int:
+    from eely_bringup.analysis import realtime_line
     from eely_bringup.errors import RunError
     from eely_bringup.launcher import LaunchOptions, launch
 
@@ -135,7 +136,7 @@ def _launch(args: argparse.Namespace) -> int:
                          args.command_timeout, args.timeout_policy,
                          rt_priority=args.rt_priority, max_record_lag=args.max_record_lag,
                          foreign_publishers=args.foreign_publishers, plots=args.plots,
-                         namespace=args.namespace)
+                         namespace=args.namespace, realtime=args.realtime)
     try:
         metrics = launch(opts)
     except RunError as exc:
@@ -144,7 +145,11 @@ def _launch(args: argparse.Namespace) -> int:
     sys.stdout.write(f"{metrics['scenario']} / {metrics['controller']} through the node graph"
                      f" ({'composed' if args.composed else 'separate processes'}): "
                      f"{metrics['steps']} steps, wall {metrics['wall_s']:.1f} s, "
-                     f"{metrics['command_timeouts']} command timeouts; wrote {out}\n")
+                     f"{metrics['command_timeouts']} "
+                     f"{'steps held' if args.realtime else 'command timeouts'}; wrote {out}\n")
+    timing = metrics.get("realtime")
+    if timing:
+        sys.stdout.write(realtime_line(timing) + "\n")
     sys.stdout.write((out / "report.md").read_text())
     return 0
 
@@ -393,6 +398,10 @@ def _add_launch(sub: Any) -> None:
     p_launch.add_argument("--namespace", default="", metavar="NS",
                           help="ROS namespace of the run's nodes and topics (/NS/eely/...), "
                                "so that runs or vehicles share one domain (default: none)")
+    p_launch.add_argument("--realtime", action="store_true",
+                          help="the simulator as the vehicle's driver: steps on the wall clock "
+                               "at the scenario's rate, the other nodes on wall time; records "
+                               "each step's latency")
     p_launch.add_argument("--composed", action="store_true",
                           help="all nodes in one process (still separate rclpy nodes)")
     p_launch.add_argument("--command-timeout", type=float, default=2.0,

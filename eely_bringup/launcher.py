@@ -129,6 +129,11 @@ class LaunchOptions:
     plots: bool = True
     """Draw the figures and the animation after the run (``plots/``); False writes the
     metrics and the tables only."""
+    realtime: bool = False
+    """Run the simulator as the vehicle's driver (``eely_sim_node.realtime``): it steps on
+    the wall clock at the scenario's rate with the newest command and publishes no
+    ``/clock``; the other nodes run as on the vehicle (wall time, the controller answering
+    each state at once). Each step's latency is recorded (``/eely/sim/timing``)."""
     namespace: str = ""
     """ROS namespace of the run's nodes and topics (``/a``: ``/a/eely/...``, ``/a/clock``);
     '' for none. Runs in different namespaces share a domain without seeing each other."""
@@ -149,16 +154,19 @@ def check_namespace(ns: str) -> str:
     return full
 
 
-def expected_matches(topics: list[str], set_based: bool) -> dict[str, dict[str, int]]:
+def expected_matches(topics: list[str], set_based: bool, realtime: bool = False
+                     ) -> dict[str, dict[str, int]]:
     """Node -> topic -> endpoints its publisher (or subscription) of the topic must match.
 
     Every run topic is recorded (one subscriber: the recorder) and consumed by the loop
-    nodes that need it; each subscription of a loop node needs its one publisher.
+    nodes that need it; each subscription of a loop node needs its one publisher. On wall
+    time (``realtime``) the reference generator takes its ticks from the joint states.
     """
-    readers = {T.JOINTS: 2 + int(set_based), T.ODOMETRY: 2, T.CLOCK: 2, T.ACTUATORS: 2,
-               T.SUPERVISOR_STATUS: 2, **dict.fromkeys(T.REFERENCE_TOPICS.values(), 2)}
+    readers = {T.JOINTS: 2 + int(set_based) + int(realtime), T.ODOMETRY: 2, T.CLOCK: 2,
+               T.ACTUATORS: 2, T.SUPERVISOR_STATUS: 2,
+               **dict.fromkeys(T.REFERENCE_TOPICS.values(), 2)}
     subs = {t: readers.get(t, 1) for t in topics}
-    owners = {"eely_sim": (T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD, T.SIM_STATUS),
+    owners = {"eely_sim": (T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD, T.SIM_STATUS, T.SIM_TIMING),
               "eely_controller": (T.ACTUATORS, T.CONTROLLER_STATUS, T.ALLOCATION_STATUS),
               "eely_supervisor": (T.SUPERVISOR_STATUS,),
               "eely_reference": tuple(T.REFERENCE_TOPICS.values())}
@@ -179,15 +187,17 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
     """
     common = {"scenario": str(scenario_file.resolve()), "duration": 0.0,
               "overrides": json.dumps(gains_overrides), "controller": opts.controller,
-              "gains_file": opts.gains_file, "use_sim_time": True, "rt_priority": rt_priority}
+              "gains_file": opts.gains_file, "use_sim_time": not opts.realtime,
+              "rt_priority": rt_priority}
     params: dict[str, dict[str, dict[str, Any]]] = {
         "/**": {"ros__parameters": common},
         "/**/eely_sim": {"ros__parameters": {"use_sim_time": False,
             "command_timeout": opts.command_timeout, "timeout_policy": opts.timeout_policy,
             "foreign_publishers": opts.foreign_publishers,
-            "wait_for_subscribers": n_subscribers, "max_record_lag": opts.max_record_lag,
-            "wait_for_nodes": ",".join(wait_for)}},
-        "/**/eely_controller": {"ros__parameters": {"lockstep": True}},
+            "wait_for_subscribers": n_subscribers,
+            "max_record_lag": 0.0 if opts.realtime else opts.max_record_lag,
+            "wait_for_nodes": ",".join(wait_for), "realtime": opts.realtime}},
+        "/**/eely_controller": {"ros__parameters": {"lockstep": not opts.realtime}},
         "/**/eely_recorder": {"ros__parameters": {
             "use_sim_time": False, "rt_priority": 0, "out": str((opts.out / "bag").resolve()),
             "topics": topics, "run_info": json.dumps(info), "complete_at": complete_at}},
@@ -262,18 +272,21 @@ def prepare(opts: LaunchOptions) -> RunPlan:
     set_based = bool(scenario.set_based_tasks)
     info = describe_run(scenario, opts.controller, run_messages(scenario), scenario.steps, 1)
     info["graph"] = "composed" if opts.composed else "processes"
+    if opts.realtime:
+        info["clock"] = "realtime driver"
     rt_priority = opts.rt_priority if _rt_permitted(opts.rt_priority) else 0
     info["scheduling"] = (f"SCHED_FIFO priority {rt_priority} (loop nodes)" if rt_priority
                           else "normal" + (f" (SCHED_FIFO {opts.rt_priority} not permitted)"
                                            if opts.rt_priority else ""))
-    topics = list(run_topics(scenario))
+    topics = list(run_topics(scenario, opts.realtime))
     # every node announces itself once its endpoints are matched (expected_matches)
     wait_for = ["eely_recorder", "eely_reference", "eely_controller",
                 *(["eely_supervisor"] if set_based else [])]
     gains_only = {k: v for k, v in opts.overrides.items() if k.startswith("gains.")}
     params = write_params(opts, info, topics, 2, wait_for, scenario_file, gains_only,
                           complete_at=scenario.last_stamp_ns,
-                          matches=expected_matches(topics, set_based), rt_priority=rt_priority)
+                          matches=expected_matches(topics, set_based, opts.realtime),
+                          rt_priority=rt_priority)
     names = ["recorder", "reference", "controller", *(["supervisor"] if set_based else []),
              "sim"]
     return RunPlan(scenario, scenario_file, params,

@@ -97,17 +97,21 @@ class RunObjects:
         return self.ticker.generator
 
 
-def run_topics(scenario: Scenario) -> dict[str, str]:
+def run_topics(scenario: Scenario, realtime: bool = False) -> dict[str, str]:
     """Topic -> type of everything a run of ``scenario`` publishes (SPEC 9).
 
     No supervisor status without a set-based task, only the reference topics of the
     scheduled tasks (a set-based sigma task takes its reference from
     ``/eely/supervisor/status``), and the ground-truth and delivered-actuator topics
     (:data:`~eely_msgs_py.topics.WORLD_TOPICS`) only in a scenario with a ``world``.
+    With the simulator as a real-time driver (``realtime``) there is no ``/clock`` and
+    there is the driver's ``/eely/sim/timing``.
     """
     kinds = set(scenario.scheduled_kinds)
+    left_out = T.CLOCK if realtime else T.SIM_TIMING
     return {topic: msgtype for topic, msgtype in T.TOPIC_TYPES.items()
-            if not (topic == T.SUPERVISOR_STATUS and not scenario.set_based_tasks)
+            if topic != left_out
+            and not (topic == T.SUPERVISOR_STATUS and not scenario.set_based_tasks)
             and not (topic in T.WORLD_TOPICS and scenario.world is None)
             and not any(topic == ref and kind not in kinds
                         for kind, ref in T.REFERENCE_TOPICS.items())}

@@ -98,6 +98,8 @@ class RunMessages:
                                               len(T.ALLOCATION_NAMES), 0, 0),
             T.SIM_STATUS: _joint_state(T.SIM_STATUS, T.SIM_STATUS_NAMES,
                                        len(T.SIM_STATUS_NAMES), 0, 0),
+            T.SIM_TIMING: _joint_state(T.SIM_TIMING, T.SIM_TIMING_NAMES,
+                                       len(T.SIM_TIMING_NAMES), 0, 0),
         }
         self._own = {topic: t.place() for topic, t in self.templates.items()}
         self.layout = layout(n_q)
@@ -276,6 +278,13 @@ class RunMessages:
         m = self._own[T.SIM_STATUS]
         m.put("position", np.array([float(timeouts), float(rejected),
                                     float(foreign_publishers)]))
+        return self._encoded(m, stamp_ns)
+
+    def sim_timing(self, stamp_ns: int, latency_s: float, held: bool, answered: bool,
+                   tick_delay_s: float) -> bytes:
+        """``sensor_msgs/JointState`` timing of one real-time step (``topics.SIM_TIMING_NAMES``)."""
+        m = self._own[T.SIM_TIMING]
+        m.put("position", np.array([latency_s, float(held), float(answered), tick_delay_s]))
         return self._encoded(m, stamp_ns)
 
     # ------------------------------------------------------------------ decode

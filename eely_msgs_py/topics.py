@@ -29,6 +29,9 @@ SUPERVISOR_STATUS = "/eely/supervisor/status"
 CONTROLLER_STATUS = "/eely/controller/status"
 ALLOCATION_STATUS = "/eely/controller/allocation"
 SIM_STATUS = "/eely/sim/status"
+SIM_TIMING = "/eely/sim/timing"
+"""The real-time driver's record of every step (``--realtime``): what answered the state
+and when (:data:`SIM_TIMING_NAMES`). Published by the simulator in real-time mode only."""
 GROUND_TRUTH_ODOMETRY = "/eely/ground_truth/odometry"
 GROUND_TRUTH_JOINTS = "/eely/ground_truth/joints"
 APPLIED_ACTUATORS = "/eely/sim/actuators"
@@ -63,6 +66,7 @@ TOPIC_TYPES: dict[str, str] = {
     CONTROLLER_STATUS: "sensor_msgs/msg/JointState",
     ALLOCATION_STATUS: "sensor_msgs/msg/JointState",
     SIM_STATUS: "sensor_msgs/msg/JointState",
+    SIM_TIMING: "sensor_msgs/msg/JointState",
     GROUND_TRUTH_ODOMETRY: "nav_msgs/msg/Odometry",
     GROUND_TRUTH_JOINTS: "sensor_msgs/msg/JointState",
     APPLIED_ACTUATORS: "sensor_msgs/msg/JointState",
@@ -110,6 +114,16 @@ SIM_STATUS_NAMES = ("command_timeouts", "rejected_commands", "foreign_publishers
 publishers of a control topic that are not the run's own: :data:`CONTROL_PUBLISHERS`)."""
 LEGACY_SIM_STATUS_NAMES = ("command_timeouts", "rejected_commands")
 """``/eely/sim/status`` entries of bags recorded before ``foreign_publishers`` existed."""
+SIM_TIMING_NAMES = ("latency", "held", "answered", "tick_delay")
+"""Entries of ``/eely/sim/timing`` (``position`` field), one message per step k, stamped with
+the state of step k: the latency [s] from that stamp (the state's sample instant on the
+driver's clock) to the arrival of the command answering it (0 if none came); 1 if the step
+applied the previous command because that answer had not arrived when the step was taken
+(else 0); 1 if the answer arrived at all (within :data:`TIMING_WINDOW_STEPS` steps); and
+how late [s] the driver took the step, after its instant on the wall clock."""
+TIMING_WINDOW_STEPS = 50
+"""Steps the real-time driver waits for a late answer before it records the step unanswered
+(``/eely/sim/timing`` trails the state by this many steps)."""
 CONTROL_PUBLISHERS = {ACTUATORS: ("eely_controller",), ODOMETRY: ("eely_sim",),
                       JOINTS: ("eely_sim",), CLOCK: ("eely_sim",)}
 """The control topics and the nodes of a run that publish them: any other publisher on one

@@ -5,7 +5,8 @@ and (with a set-based task) the supervisor status; publishes ``/eely/cmd/actuato
 (stamped with the state it answers) and ``/eely/controller/status``. Its inputs are paired
 by :class:`~eely_osf_controller.loop.InputSync`: with ``lockstep`` (simulation) it computes
 step k once every input stamped k has arrived; without (a real driver on wall time) it
-answers each state with the latest references, and when no state has arrived for
+answers each state at once with the latest references and supervisor decision, its scenario
+time counted from the first state's stamp, and when no state has arrived for
 ``state_timeout`` seconds it commands zero and says so.
 
 Supervisor (``eely_supervisor``): from each joint state (sigma depends on the joint angles
@@ -135,6 +136,10 @@ class ControllerNode(EelyNode):
         self.status_pub = self.create_publisher(JointState, T.CONTROLLER_STATUS, qos)
         self.alloc_pub = self.create_publisher(JointState, T.ALLOCATION_STATUS, qos)
         self.last_state_wall = time.monotonic()
+        self.last_state_ns: int | None = None
+        """Stamp of the newest state [ns] (None: none yet)."""
+        self.t0_ns = 0
+        """Stamp of scenario time 0 [ns]: 0 in lockstep, the first state's off lockstep."""
         self.stale = False
         if not self.sync.lockstep:
             self.wall_timer(0.05, self.watchdog)
@@ -156,10 +161,13 @@ class ControllerNode(EelyNode):
         The evaluation needs the state alone, so it runs while the supervisor decides.
         """
         self.last_state_wall = time.monotonic()
+        if self.last_state_ns is None and not self.sync.lockstep:
+            self.t0_ns = stamp                # a driver's clock may count from anywhere
+        self.last_state_ns = stamp
         if self.stale:
             self.stale = False
             self.get_logger().info("state is fresh again: control resumed")
-        t = seconds(stamp)
+        t = seconds(stamp - self.t0_ns)
         try:
             ev = self.ctrl.evaluate(x, t)
         except Exception as exc:  # noqa: BLE001 - a bad state must not kill the node
@@ -198,7 +206,7 @@ class ControllerNode(EelyNode):
         inp = self.sync.take(stamp)
         if inp is None:
             return
-        t = seconds(inp.stamp_ns)
+        t = seconds(inp.stamp_ns - self.t0_ns)
         try:
             out = self.ctrl.step(inp.stamp_ns, inp.x, inp.references,
                                  active_mask(self.specs, inp.mode), inp.evaluation, t=t,
@@ -215,15 +223,20 @@ class ControllerNode(EelyNode):
                                                     a.status, a.scale))
 
     def watchdog(self) -> None:
-        """Wall mode: command zero while the state is stale."""
-        if time.monotonic() - self.last_state_wall <= float(self.p("state_timeout")):
+        """Off lockstep: command zero while the state is stale (once a state has come).
+
+        The zero command is stamped on the driver's clock: the last state's stamp plus the
+        wall time since it came.
+        """
+        waited = time.monotonic() - self.last_state_wall
+        if self.last_state_ns is None or waited <= float(self.p("state_timeout")):
             return
         if not self.stale:
             self.stale = True
             self.get_logger().warning(
                 f"state stale: none for more than {self.p('state_timeout')} s; commanding zero")
-        now = self.get_clock().now().nanoseconds
-        self.cmd_pub.publish(self.msgs.actuators(now, np.zeros(self.n_u)))
+        stamp = self.last_state_ns + int(waited * 1e9)
+        self.cmd_pub.publish(self.msgs.actuators(stamp, np.zeros(self.n_u)))
 
 
 class SupervisorNode(EelyNode):

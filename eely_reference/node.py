@@ -6,27 +6,31 @@ runner drives too): the references of the tick and of the steps up to ``lead`` l
 (tick k brings those of step k + lead; the first tick those of steps 0..lead), stamped
 with their step, without waiting for any other node. The controller then has them before
 it needs them, and the generator is off the loop's critical path. None is published past
-the scenario's last step. On wall time (a real driver, no ``/clock``) a timer of the
-scenario's step does the same. Publishes ``/eely/reference/head``,
-``/eely/reference/joints`` and, for an equality sigma task, ``/eely/reference/sigma``
-(trajectory_msgs/JointTrajectory, one point; a set-based sigma task gets its reference
-from the supervisor instead).
+the scenario's last step. On wall time (a real driver, no ``/clock``) each state
+(``/eely/state/joints``) is the tick instead, its stamp counted from the first state's
+(the driver's clock may count from anywhere) and put on the step grid: the references go
+out stamped on the driver's clock, a step ahead of the state that brought them.
+Publishes ``/eely/reference/head``, ``/eely/reference/joints`` and, for an equality sigma
+task, ``/eely/reference/sigma`` (trajectory_msgs/JointTrajectory, one point; a set-based
+sigma task gets its reference from the supervisor instead).
 
 Parameters: ``scenario``, ``duration``, ``overrides`` (the node builds only the
-generator), ``lead`` (steps, simulated time only); ``use_sim_time``.
+generator), ``lead`` (steps); ``use_sim_time``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from eely_model import load_model, load_parameters
 from eely_model.jit import check_kernel_cache
 from eely_model.scenario import initial_state
-from eely_msgs_py import RunMessages
+from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
+from eely_msgs_py.cdr import header_stamp_ns
 from eely_msgs_py.ros import (
     END_PARAMS,
     SCENARIO_PARAMS,
@@ -47,7 +51,8 @@ class ReferenceNode(EelyNode):
     PARAMS = {
         **SCENARIO_PARAMS,
         **END_PARAMS,
-        "lead": Param(1, "simulated time: publish each reference this many steps ahead",
+        "lead": Param(1, "publish each reference this many steps ahead of the tick (the /clock "
+                      "tick, or the driver's state on wall time)",
                       constrained(f"an integer in [0, {MAX_LEAD}]", (0, MAX_LEAD))(
                           lambda v: None if isinstance(v, int) and not isinstance(v, bool)
                           and 0 <= v <= MAX_LEAD
@@ -77,8 +82,10 @@ class ReferenceNode(EelyNode):
         if self.get_parameter("use_sim_time").value:
             inputs.append(self.subscribe_clock(self.on_clock, repeats=True))
             self.watch_publishers({T.CLOCK: ("eely_sim",)})
-        else:
-            self.create_timer(scenario.step, self.on_timer)
+        else:                                # the driver's states are the ticks
+            inputs.append(self.create_subscription(JointState, T.JOINTS, self.on_state,
+                                                   qos_profile(T.LOOP_SUB_QOS), raw=True))
+        self.h_ns = scenario.step_ns
         self.announce_when_connected(inputs, list(self.pubs.values()))
 
     def on_clock(self, stamp: int) -> None:
@@ -88,12 +95,20 @@ class ReferenceNode(EelyNode):
             self.publish(st, refs)
             self.trace("ref_pub", st)
 
-    def on_timer(self) -> None:
-        """Wall-clock tick (no simulator): scenario time counts from the first tick."""
-        now = self.get_clock().now().nanoseconds
+    def on_state(self, data: bytes) -> None:
+        """A driver's state (serialized): the tick of its stamp, from the first state's on."""
+        try:
+            stamp = header_stamp_ns(data)
+        except MessageError as exc:
+            self.reject(f"{T.JOINTS}: {exc}")
+            return
         if self.t0_ns is None:
-            self.t0_ns = now
-        self.publish(now, self.ticker.generator.step((now - self.t0_ns) / 1e9))
+            self.t0_ns = stamp
+        k = (stamp - self.t0_ns + self.h_ns // 2) // self.h_ns
+        if k < 0:
+            return                           # before the first state: nothing to bring
+        for st, refs in self.ticker.tick(k * self.h_ns):
+            self.publish(self.t0_ns + st, refs)
 
     def publish(self, stamp_ns: int, refs: dict[str, FilterOutput]) -> None:
         """Publish each channel's reference stamped ``stamp_ns``."""

@@ -1,5 +1,11 @@
 """The plant simulator node: owns simulated time and steps in lockstep with the command.
 
+With ``realtime`` it is the vehicle's driver instead
+(:class:`~eely_sim_node.realtime.RealtimeLoop`): it steps on the wall clock at the
+scenario's rate, applies the newest command it has, publishes no ``/clock``, and records
+on ``/eely/sim/timing`` how long each state took to be answered. The rest of this
+docstring describes the lockstep simulator.
+
 It publishes ``/clock`` and the state of step k (odometry, joints, head ground truth; in a
 scenario with a ``world``, the state topics carry what the sensors give, and the true state
 and the delivered actuation go out on :data:`~eely_msgs_py.topics.WORLD_TOPICS`), and
@@ -18,8 +24,8 @@ Parameters: ``scenario``, ``duration``, ``overrides`` (the scenario; the node bu
 the plant), ``steps`` (-1: the scenario's), ``command_timeout`` [s], ``timeout_policy``,
 ``wait_for_subscribers`` (start once every state topic has that many subscribers),
 ``wait_for_nodes``, ``start_delay`` [s], ``max_thrust``, ``max_torque``,
-``max_record_lag`` [s], ``max_record_wait`` [s], ``start_timeout`` [s]; and every node's
-``expect_matches`` and ``rt_priority``. Every wait has a bound: the start
+``max_record_lag`` [s], ``max_record_wait`` [s], ``start_timeout`` [s], ``realtime``; and
+every node's ``expect_matches`` and ``rt_priority``. Every wait has a bound: the start
 (``start_timeout``, then exit 1), a command (``command_timeout``, then the policy), the
 recorder's progress (``max_record_wait``, then the run goes on without waiting for it).
 Exit status: 0 after the run's steps, 1 a start that never came, 4 stopped for a foreign
@@ -66,6 +72,7 @@ from eely_sim_node.lockstep import (
     LockstepPlant,
 )
 from eely_sim_node.plant import Plant
+from eely_sim_node.realtime import RealtimeLoop
 
 ACK_WAIT_S = 10.0
 """Longest wall time the finished simulator waits for its last samples to be acknowledged."""
@@ -130,6 +137,10 @@ class SimNode(EelyNode):
         "foreign_publishers": Param("warn", "a publisher on a control topic that is not the "
                                     "run's own: warn (log and count it), or stop the run "
                                     "(exit 4)", one_of("warn", "stop"), dynamic=True),
+        "realtime": Param(False, "be the vehicle's driver: step on the wall clock at the "
+                          "scenario's rate with the newest command, publish no /clock, record "
+                          "each step's answer on /eely/sim/timing (max_record_lag is not "
+                          "waited for)"),
         "expected_publishers": Param("{}", "JSON object: control topic -> list of further node "
                                      "names allowed to publish it (a driver, a test tool)",
                                      publisher_lists),
@@ -146,13 +157,17 @@ class SimNode(EelyNode):
         self.steps = scenario.steps if steps < 0 else steps
         self.limits = InputLimits(max_thrust=self.p("max_thrust"), max_torque=self.p("max_torque"))
         qos = qos_profile(T.CONTROL_QOS)
+        self.realtime = bool(self.p("realtime"))
         self.pub = {
-            T.CLOCK: self.create_publisher(Clock, T.CLOCK, qos_profile(T.CLOCK_QOS)),
             T.ODOMETRY: self.create_publisher(Odometry, T.ODOMETRY, qos),
             T.JOINTS: self.create_publisher(JointState, T.JOINTS, qos),
             T.HEAD: self.create_publisher(PoseStamped, T.HEAD, qos),
             T.SIM_STATUS: self.create_publisher(JointState, T.SIM_STATUS, qos),
         }
+        if self.realtime:                     # a driver: no /clock; its timing record
+            self.pub[T.SIM_TIMING] = self.create_publisher(JointState, T.SIM_TIMING, qos)
+        else:
+            self.pub[T.CLOCK] = self.create_publisher(Clock, T.CLOCK, qos_profile(T.CLOCK_QOS))
         self.world = scenario.world is not None     # ground truth and delivered actuators
         if self.world:
             self.pub[T.GROUND_TRUTH_ODOMETRY] = self.create_publisher(
@@ -173,6 +188,10 @@ class SimNode(EelyNode):
                                    f"waiting for {SUPERVISOR_NODE}")
         self.create_subscription(String, T.READY, self.on_ready, qos_profile(T.READY_QOS))
         self.max_lag_ns = int(round(float(self.p("max_record_lag")) * 1e9))
+        if self.realtime and self.max_lag_ns > 0:
+            self.get_logger().warning("realtime: a driver does not wait for the recorder "
+                                      "(max_record_lag ignored)")
+            self.max_lag_ns = 0
         self.recorded_ns = 0                  # what the recorder holds (nothing yet)
         self.held = False                     # the next state waits for the recorder
         if self.max_lag_ns > 0:
@@ -180,6 +199,7 @@ class SimNode(EelyNode):
                                      qos_profile(T.LOOP_SUB_QOS), raw=True)
         self.warm_up()
         self.loop = LockstepPlant(self.plant, self.steps, self.p("timeout_policy"))
+        self.rt = RealtimeLoop(self.loop) if self.realtime else None
         self.started = False
         self.created_at = time.monotonic()
         self.held_since = 0.0                 # when the recorder last moved during a wait
@@ -257,7 +277,12 @@ class SimNode(EelyNode):
                 self.started = True
                 self.take_rt_priority()
                 self.get_logger().info(f"starting: {self.steps} steps of "
-                                       f"{self.plant.h * 1e3:g} ms")
+                                       f"{self.plant.h * 1e3:g} ms"
+                                       + (" on the wall clock (realtime)" if self.rt else ""))
+                if self.rt is not None:       # the first state's instant: now
+                    self.rt.start(time.monotonic_ns())
+                    self.timer.cancel()
+                    self.wall_timer(self.plant.h, self.on_tick)
                 self.publish_state()
             return
         if self.held and not self.finished:
@@ -285,6 +310,28 @@ class SimNode(EelyNode):
             f"({loop.timeouts + 1} timeouts so far)", throttle_duration_sec=2.0)
         self.after_step(loop.timeout())
 
+    # -- real time
+    def on_tick(self) -> None:
+        """Real time: take every step whose instant has come (module docstring)."""
+        rt = self.rt
+        assert rt is not None
+        while not self.finished:
+            now = time.monotonic_ns()
+            if not rt.due(now):
+                break
+            self.after_step(rt.step(now))
+        if not self.finished:
+            self.publish_timings()
+
+    def publish_timings(self, final: bool = False) -> None:
+        """``/eely/sim/timing`` of the steps due (every step left with ``final``)."""
+        if self.rt is None:
+            return
+        pub = self.pub[T.SIM_TIMING]
+        for s in self.rt.timings(final):
+            pub.publish(self.msgs.sim_timing(s.stamp_ns, s.latency_s, s.held, s.answered,
+                                             s.tick_delay_s))
+
     # -- lockstep
     def publish_state(self) -> None:
         """Publish the state topics and /clock of the current step."""
@@ -297,7 +344,8 @@ class SimNode(EelyNode):
         # whose output depends on time alone
         self.pub[T.JOINTS].publish(m.joints(st, s.x, self.loop.applied[self.n_t:]))
         self.pub[T.ODOMETRY].publish(m.odometry(st, s.x))
-        self.pub[T.CLOCK].publish(m.clock(st))
+        if self.rt is None:
+            self.pub[T.CLOCK].publish(m.clock(st))
         p_h, q_h = self.plant.model.head_pose_of_state(s.truth)
         self.pub[T.HEAD].publish(m.head(st, p_h, q_h))
         if self.world:
@@ -338,11 +386,14 @@ class SimNode(EelyNode):
         except MessageError as exc:
             self.reject(str(exc))
             return
-        why = self.loop.refusal(cmd.stamp_ns)
+        why = (self.loop if self.rt is None else self.rt).refusal(cmd.stamp_ns)
         if why is not None:
             self.reject(f"{T.ACTUATORS}.{why}")
             return
         self.trace("cmd_recv", cmd.stamp_ns)
+        if self.rt is not None:               # applied at the next step's instant
+            self.rt.command(cmd.stamp_ns, cmd.u, time.monotonic_ns())
+            return
         self.after_step(self.loop.command(cmd.stamp_ns, cmd.u))
 
     def close(self) -> None:
@@ -360,6 +411,7 @@ class SimNode(EelyNode):
         if not self.context.ok():
             return
         if self.stop_signal and self.started and not self.finished:
+            self.publish_timings(final=True)
             self.publish_status(self.plant.stamp_ns, final=True)   # the run ends here
         bound = ACK_WAIT_S if not self.stop_signal else STOP_ACK_WAIT_S
         end = time.monotonic() + bound
@@ -389,10 +441,12 @@ class SimNode(EelyNode):
         self.finished = True
         if self.loop.reason:
             self.exit_code = DIVERGED_EXIT
+        self.publish_timings(final=True)
         self.publish_status(self.plant.stamp_ns, final=True)
         why = f"; {self.loop.reason}" if self.loop.reason else ""
+        held = "steps held" if self.rt is not None else "timeouts"
         self.get_logger().info(f"finished after {self.plant.k} steps ({self.loop.timeouts} "
-                               f"timeouts, {self.rejected} rejected){why}")
+                               f"{held}, {self.rejected} rejected){why}")
         if self.max_lag_ns > 0:
             self.get_logger().info(f"waited for the recorder {self.holds} times, "
                                    f"{self.held_s:.2f} s of wall time in all")

@@ -57,6 +57,9 @@ def arguments() -> dict[str, tuple[str, str]]:
                               "(0: normal scheduling)"),
         "namespace": ("", "ROS namespace of the run's nodes and topics ('': none), so that "
                           "runs or vehicles share one domain"),
+        "realtime": ("false", "true: the simulator as the vehicle's driver, stepping on the "
+                              "wall clock at the scenario's rate (the other nodes on wall "
+                              "time); false: lockstep simulation"),
     }
 
 
@@ -66,6 +69,13 @@ def _number(name: str, text: str, kind: type) -> Any:
     except ValueError:
         what = "a number" if kind is float else "an integer"
         raise ValueError(f"launch argument {name}: must be {what}, got {text!r}") from None
+
+
+def _flag(name: str, text: str) -> bool:
+    low = text.strip().lower()
+    if low not in ("true", "false"):
+        raise ValueError(f"launch argument {name}: must be true or false, got {text!r}")
+    return low == "true"
 
 
 def _to_log(path: Path, name: str) -> str:
@@ -106,7 +116,8 @@ def _nodes(context: LaunchContext) -> list[Any]:
     opts = LaunchOptions(scenario=arg("scenario"), controller=arg("controller"), out=out,
                          overrides={"duration": duration} if duration > 0 else {},
                          rt_priority=_number("rt_priority", arg("rt_priority"), int),
-                         namespace=arg("namespace"))
+                         namespace=arg("namespace"),
+                         realtime=_flag("realtime", arg("realtime")))
     plan = prepare(opts)
     logs = (out / "logs").resolve()
     nodes = {name: Node(package=package, executable=executable, exec_name=executable,
