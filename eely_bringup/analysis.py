@@ -198,7 +198,6 @@ class MetricsAccumulator:
         self._count: dict[str, int] = {}
         self._act: dict[str, Any] | None = None
         self._alloc: dict[str, Any] | None = None
-        self._timing: list[np.ndarray] = []                   # (n, 4) /eely/sim/timing
         self._events: dict[str, dict[str, np.ndarray]] | None = None   # the run's, in every
         self._foreign: dict[str, int] = {}                               # window
 
@@ -249,8 +248,6 @@ class MetricsAccumulator:
             self._add_actuation(run, u)
         if run.has(T.ALLOCATION_STATUS):
             self._add_allocation(run)
-        if run.has(T.SIM_TIMING):
-            self._timing.append(run.series[T.SIM_TIMING]["position"].astype(np.float32))
 
     def _add_actuation(self, run: RunData, command: np.ndarray) -> None:
         """Commanded against delivered (:meth:`result`'s ``actuation``)."""
@@ -373,10 +370,9 @@ class MetricsAccumulator:
         }
         if self._set_based:
             out["set_based"] = self._set_based_metrics()
-        if self._timing:
-            self._timing[0] = _joined(self._timing)
-            del self._timing[1:]
-            out["realtime"] = timing_metrics(self._timing[0], float(info.get("step_s", 0.002)))
+        timing = self._events.get(T.SIM_TIMING)
+        if timing is not None:
+            out["realtime"] = timing_metrics(timing["position"], float(info.get("step_s", 0.002)))
         if "world" in info:
             out["world"] = info["world"]
             out["survived"] = survived(str(status), self._ame["settled"])
@@ -658,7 +654,7 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
     paths = []
     figures = [("errors", _errors_figure), ("sigma", _sigma_figure),
                ("actuators", _actuators_figure), ("path3d", _path_figure)]
-    if run.has(T.SIM_TIMING):
+    if T.SIM_TIMING in run.events:
         figures.append(("latency", _latency_figure))
     for name, draw in figures:
         fig = draw(plt, run, stride, title)
@@ -671,12 +667,13 @@ def plot_run(run: RunData, out_dir: Path) -> list[Path]:
 
 def _latency_figure(plt: Any, run: RunData, stride: int, title: str) -> Any:
     """The answer latency of every step over time, and its distribution (log counts)."""
-    rows = run.series[T.SIM_TIMING]["position"]
+    timing = run.events[T.SIM_TIMING]
+    rows = timing["position"]
     ok = np.isfinite(rows).all(axis=1) & (rows[:, 2] > 0.5)
     lat = rows[ok, 0] * 1e3
     h_ms = float(run.info.get("step_s", 0.002)) * 1e3
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.4))
-    a.plot(run.t[ok], lat, ",", alpha=0.6)
+    a.plot(timing["stamp"][ok] / 1e9, lat, ",", alpha=0.6)
     a.axhline(h_ms, color="r", lw=0.8, label=f"step ({h_ms:g} ms)")
     a.set_xlabel("t [s]")
     a.set_ylabel("latency [ms]")

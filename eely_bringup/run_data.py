@@ -49,8 +49,10 @@ from eely_msgs_py.codec import (
 from eely_msgs_py.errors import MessageError
 from eely_msgs_py.validation import InputLimits
 
-EVENT_TOPICS = {T.SIM_STATUS}
-"""Topics published when their content changes, not at every step (not aligned with t)."""
+EVENT_TOPICS = {T.SIM_STATUS, T.SIM_TIMING}
+"""Topics kept whole in their own stamp order, not aligned with t: published when their
+content changes (the simulator's status), or a record of every step that counts the steps
+the other topics miss (the real-time driver's timing)."""
 GAPPED_TOPICS = frozenset({T.ACTUATORS, T.APPLIED_ACTUATORS})
 """Per-step topics that may miss a step without taking it out of the run's time line: a
 command the simulator rejected (beyond its limits, counted in ``rejected_commands``) is

@@ -524,3 +524,54 @@ def test_the_live_viz_node_publishes_what_eely_viz_writes(tmp_path):
     assert len(got) - len(bad) >= 250, \
         f"{len(bad)} of {len(got)} without every input; first: {first_difference(bad[0])}"
 
+
+
+def test_a_realtime_run_records_every_steps_latency_and_stays_near_the_lockstep_run(tmp_path):
+    """``eely launch --realtime``: the simulator as the vehicle's driver on the wall clock,
+    the others on wall time. Every step's timing is in the bag and in ``metrics.json`` as
+    the bag says; no ``/clock``; the trajectory stays close to the lockstep run's. (How
+    many answers are in time depends on the machine and on SCHED_FIFO being permitted:
+    ``bench/realtime.py`` measures it.)"""
+    args = ["III", "--controller", "gsta", "--duration", "3"]
+    graph = eely(["launch", *args, "--realtime", "--no-plots", "--out", str(tmp_path / "rt")],
+                 93)
+    assert graph.returncode == 0, graph.stderr + graph.stdout
+    assert re.search(r"real time: [\d.]+ % of 1500 steps answered within the step \(2 ms\); "
+                     r"latency p50 [\d.]+ ms, p99 [\d.]+ ms", graph.stdout), graph.stdout
+    sim = eely(["sim", *args, "--no-plots", "--out", str(tmp_path / "sim")], 93)
+    assert sim.returncode == 0, sim.stderr
+    bag = tmp_path / "rt" / "bag"
+    with AnyReader([bag]) as reader:
+        topics = {c.topic for c in reader.connections}
+        rows = {}
+        for conn, _, raw in reader.messages([c for c in reader.connections
+                                             if c.topic == T.SIM_TIMING]):
+            msg = reader.deserialize(raw, conn.msgtype)
+            assert tuple(msg.name) == T.SIM_TIMING_NAMES
+            rows[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = msg.position
+    assert T.CLOCK not in topics and T.SIM_TIMING in topics
+    assert sorted(rows) == [k * 2_000_000 for k in range(1500)]   # every step, in order
+    timing = np.array([rows[s] for s in sorted(rows)])
+    m = _metrics(tmp_path / "rt")
+    rt = m["realtime"]
+    answered = timing[:, 2] > 0.5
+    assert rt["steps"] == 1500 and rt["held"] == int(np.sum(timing[:, 1] > 0.5))
+    assert rt["held"] == m["command_timeouts"]            # the steps that held the last
+    assert rt["unanswered"] == int(np.sum(~answered))
+    assert rt["within_step"] == int(np.sum(answered & (timing[:, 0] < 0.002)))
+    assert sum(rt["histogram"]["counts"]) == int(answered.sum())
+    lat = rt["latency_ms"]
+    assert lat["p50"] == pytest.approx(np.quantile(timing[answered, 0] * 1e3, 0.5), rel=1e-5)
+    assert 0 < lat["p50"] <= lat["p90"] <= lat["p99"] <= lat["p99.9"] <= lat["max"]
+    assert rt["within_step_fraction"] == rt["within_step"] / 1500
+    assert m["status"] == "completed" and m["foreign_messages"] == {}
+    report = (tmp_path / "rt" / "report.md").read_text()
+    assert "The simulator as the vehicle's driver (real time)" in report
+    from eely_bringup.analysis import load_run, plot_run
+
+    drawn = plot_run(load_run(tmp_path / "rt"), tmp_path / "plots")
+    assert drawn[-1].name == "latency.png" and drawn[-1].stat().st_size > 10_000
+    ms = _metrics(tmp_path / "sim")
+    for comp in ("x", "y", "z"):                       # physically close: millimetres
+        assert abs(m["rmse"][comp] - ms["rmse"][comp]) < 5e-3, comp
+    assert abs(m["sigma"]["min"] - ms["sigma"]["min"]) < 0.02

@@ -230,8 +230,8 @@ def test_the_launch_file_is_installed_and_starts_what_eely_launch_starts(tmp_pat
     from eely_bringup.launcher import LaunchOptions, prepare
     from eely_model.scenario import shipped_scenario_ids
 
-    tree, (arguments, number, to_log) = _launch_file_functions("arguments", "_number",
-                                                               "_to_log")
+    tree, (arguments, number, flag, to_log) = _launch_file_functions(
+        "arguments", "_number", "_flag", "_to_log")
     functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
     assert "generate_launch_description" in functions
     names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
@@ -239,13 +239,17 @@ def test_the_launch_file_is_installed_and_starts_what_eely_launch_starts(tmp_pat
             "dds_profile", "check_namespace", "OnProcessExit", "Shutdown"} <= names
     declared = arguments()
     assert set(declared) == {"scenario", "controller", "out", "duration", "rt_priority",
-                             "namespace"}
+                             "namespace", "realtime"}
     assert f"({', '.join(shipped_scenario_ids())})" in declared["scenario"][1]
     assert "IV" in declared["scenario"][1] and "gsta" in declared["controller"][1]
     assert number("duration", "2", float) == 2.0
     with pytest.raises(ValueError, match=r"^launch argument duration: must be a number, "
                                          r"got 'abc'$"):
         number("duration", "abc", float)
+    assert flag("realtime", "True") is True and flag("realtime", "false") is False
+    with pytest.raises(ValueError, match=r"^launch argument realtime: must be true or false, "
+                                         r"got 'yes'$"):
+        flag("realtime", "yes")
     log = tmp_path / "a b" / "sim.log"
     log.parent.mkdir()
     cmd = shlex.split(to_log(log, "sim")) + [sys.executable, "-c", "print('to the log')"]
@@ -260,6 +264,17 @@ def test_the_launch_file_is_installed_and_starts_what_eely_launch_starts(tmp_pat
     assert params["/**"]["ros__parameters"]["scenario"] == str(plan.scenario_file.resolve())
     assert yaml.safe_load(plan.scenario_file.read_text())["duration"] == 5.0
     assert params["/**/eely_recorder"]["ros__parameters"]["complete_at"] == 2499 * 2_000_000
+    rt = prepare(LaunchOptions("III", "gsta", tmp_path / "rt", {"duration": 5.0},
+                               realtime=True))
+    params = yaml.safe_load(rt.params_file.read_text())
+    assert params["/**"]["ros__parameters"]["use_sim_time"] is False   # the vehicle's view
+    assert params["/**/eely_sim"]["ros__parameters"]["realtime"] is True
+    assert params["/**/eely_sim"]["ros__parameters"]["max_record_lag"] == 0.0
+    assert params["/**/eely_controller"]["ros__parameters"]["lockstep"] is False
+    recorded = params["/**/eely_recorder"]["ros__parameters"]["topics"]
+    assert "/clock" not in recorded and "/eely/sim/timing" in recorded
+    matches = json.loads(params["/**/eely_sim"]["ros__parameters"]["expect_matches"])
+    assert matches["/eely/state/joints"] == 4 and "/clock" not in matches
 
 
 def test_nodes_wait_with_a_word(tmp_path):

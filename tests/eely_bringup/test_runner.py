@@ -116,7 +116,7 @@ def test_bag_opens_with_rosbags_and_holds_every_step(tmp_path):
     with AnyReader([out / "bag"]) as reader:
         topics = {c.topic for c in reader.connections}
         assert topics == (set(T.TOPIC_TYPES) - {T.REFERENCE_JOINTS, T.REFERENCE_SIGMA}
-                          - set(T.WORLD_TOPICS))
+                          - set(T.WORLD_TOPICS) - {T.SIM_TIMING})   # a real-time driver's
         n: dict[str, int] = {}
         for conn, _stamp, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)

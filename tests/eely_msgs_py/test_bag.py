@@ -189,7 +189,7 @@ def test_the_writers_fast_path_writes_rosbags_bytes(tmp_path):
         files[name] = (mcap_file(tmp_path / name / "bag").read_bytes(),
                        (tmp_path / name / "bag" / "metadata.yaml").read_bytes())
     assert files["fast"] == files["public"]
-    assert len(list(read_messages(tmp_path / "fast" / "bag"))) == 400 * 15 + 1   # 15 topics
+    assert len(list(read_messages(tmp_path / "fast" / "bag"))) == 400 * len(T.TOPIC_TYPES) + 1
 
 
 def _batch_steps(msgs, batch, rng, steps, single):

@@ -39,6 +39,7 @@ def _all(msgs, rng, stamp):
         T.CONTROLLER_STATUS: msgs.controller(stamp, rng.normal(size=7), rng.normal(size=7),
                                              0.2, 0.01),
         T.SIM_STATUS: msgs.sim_status(stamp, 3, 1),
+        T.SIM_TIMING: msgs.sim_timing(stamp, 1.25e-3, False, True, 2e-5),
         T.ALLOCATION_STATUS: msgs.allocation(stamp, 0.25, 2, 3, 0.5),
         T.GROUND_TRUTH_ODOMETRY: msgs.odometry(stamp, x, T.GROUND_TRUTH_ODOMETRY),
         T.GROUND_TRUTH_JOINTS: msgs.joints(stamp, x, rng.normal(size=8), T.GROUND_TRUTH_JOINTS),
