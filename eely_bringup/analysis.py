@@ -673,7 +673,7 @@ def _latency_figure(plt: Any, run: RunData, stride: int, title: str) -> Any:
     lat = rows[ok, 0] * 1e3
     h_ms = float(run.info.get("step_s", 0.002)) * 1e3
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.4))
-    a.plot(timing["stamp"][ok] / 1e9, lat, ",", alpha=0.6)
+    a.plot(timing["stamp"][ok] / 1e9, lat, ".", ms=1.5, alpha=0.6)
     a.axhline(h_ms, color="r", lw=0.8, label=f"step ({h_ms:g} ms)")
     a.set_xlabel("t [s]")
     a.set_ylabel("latency [ms]")
