@@ -163,7 +163,7 @@ def test_controller_fed_by_a_replayed_bag_reproduces_the_recorded_commands(tmp_p
         lambda m: got.__setitem__(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
                                   np.array(m.effort)), 100)
     try:
-        replay = eely(["replay", str(run), "--rate", "0.3", "--wait-for-subscribers", "1",
+        replay = eely(["replay", str(run), "--rate", "0.6", "--wait-for-subscribers", "1",
                        "--wait-for-nodes", "eely_controller", "--topics",
                        T.ODOMETRY, T.JOINTS, T.REFERENCE_HEAD,
                        T.SUPERVISOR_STATUS], 71, timeout=300)
