@@ -13,10 +13,17 @@ the run's commit, so
   the run is a row with status ``error``), and the campaign completes with every row once;
 - Ctrl-C cancels what runs and keeps what finished (:class:`CampaignInterrupted`);
 - ``resume`` runs exactly the runs without a ``row.json``.
+
+Every worker must run the client's suite: the same version, the same sources (a digest of
+every file of the six packages) and the same law and task plugins
+(:func:`suite_identity`). A worker that differs is refused, named with what differs: it
+warms nothing up and no run is given to it.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.util
 import json
 import os
 import shutil
@@ -42,6 +49,51 @@ from eely_bringup.campaign import (
 )
 
 WARM_STEPS = 3
+SUITE_PACKAGES = ("eely_model", "eely_msgs_py", "eely_reference", "eely_osf_controller",
+                  "eely_sim_node", "eely_bringup")
+"""The suite's import packages, whose files make its sources digest."""
+WORKER_WAIT_S = 60.0
+"""Wall seconds a campaign waits for a first worker on a cluster that has none."""
+SOURCES_DIGEST_CHARS = 16
+"""Hex characters of the sources digest shown and compared."""
+
+
+def suite_identity() -> dict[str, str]:
+    """What this process runs: the suite's version, its sources and its plugins.
+
+    ``version``: the installed distribution's; ``sources``: a digest of every file of the
+    six packages as this process imports them (``__pycache__`` left out); ``plugins``: each
+    law and task plugin's name, distribution and version. Two processes with the same
+    identity compute the same runs from the same inputs (on the same kind of CPU).
+    """
+    from importlib import metadata
+
+    from eely_osf_controller import plugins
+
+    digest = hashlib.sha256()
+    for name in SUITE_PACKAGES:
+        spec = importlib.util.find_spec(name)
+        if spec is None or not spec.submodule_search_locations:
+            raise CampaignError(name, "the suite's package is not importable here")
+        root = Path(next(iter(spec.submodule_search_locations)))
+        for f in sorted(root.rglob("*")):
+            if f.is_file() and "__pycache__" not in f.parts:
+                digest.update(f"{name}/{f.relative_to(root).as_posix()}\0".encode())
+                digest.update(f.read_bytes())
+    try:
+        version = metadata.version("eely-osf")
+    except metadata.PackageNotFoundError:
+        version = "not installed"
+    found = [*plugins.laws().values(), *plugins.tasks().values()]
+    return {"version": version, "sources": digest.hexdigest()[:SOURCES_DIGEST_CHARS],
+            "plugins": ", ".join(sorted(f"{p.group.rpartition('.')[2]} {p.name}: "
+                                        f"{p.distribution} {p.version}" for p in found))}
+
+
+def identity_differences(mine: dict[str, str], theirs: dict[str, str]) -> str:
+    """What differs between two :func:`suite_identity` (``''``: nothing)."""
+    return "; ".join(f"{key} {theirs.get(key, '?')!r} (this client: {mine[key]!r})"
+                     for key in mine if theirs.get(key) != mine[key])
 
 
 class CampaignInterrupted(Exception):  # noqa: N818 - it is what happened, not a fault
@@ -72,14 +124,57 @@ def warm_up() -> float:
 
 
 class WarmUp(WorkerPlugin):
-    """Worker plugin: the worker's numba kernels loaded before its first run."""
+    """Worker plugin: the worker's numba kernels loaded before its first run.
+
+    Only on a worker that runs the client's suite (``identity``): another one is left as
+    it is (the client refuses it).
+    """
 
     name = "eely-warm-up"
+
+    def __init__(self, identity: dict[str, str] | None = None) -> None:
+        self.identity = identity
 
     def setup(self, worker: Any) -> None:
         """Run when the plugin reaches a worker (also one the nanny restarted)."""
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        if self.identity is not None and identity_differences(self.identity,
+                                                              suite_identity()):
+            return
         worker.eely_warm_up_s = warm_up()
+
+
+def accepted_workers(client: Any, say: Callable[[str], None]) -> list[str]:
+    """The addresses of the cluster's workers that run this client's suite.
+
+    Every other worker is named with what differs; none accepted raises CampaignError
+    (nothing ran).
+    """
+    if not client.scheduler_info().get("workers"):
+        say(f"waiting up to {WORKER_WAIT_S:g} s for a worker to join the cluster")
+        try:
+            client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+        except TimeoutError:
+            raise CampaignError("--scheduler", f"no worker joined the cluster within "
+                                f"{WORKER_WAIT_S:g} s") from None
+    mine = suite_identity()
+    theirs = client.run(suite_identity)
+    names = {a: w.get("name", a) for a, w in client.scheduler_info()["workers"].items()}
+    accepted, refused = [], []
+    for address, identity in sorted(theirs.items()):
+        why = identity_differences(mine, identity)
+        if why:
+            refused.append(f"{address} ({names.get(address, address)}): {why}")
+        else:
+            accepted.append(address)
+    for line in refused:
+        say(f"refusing worker {line}")
+    if not accepted:
+        raise CampaignError("--scheduler", (
+            "no worker of the cluster runs this client's suite (install the same version, "
+            "sources and plugins on the workers): " + "; ".join(refused))
+            if refused else "the cluster has no worker left")
+    return accepted
 
 
 @dataclass
@@ -222,8 +317,8 @@ def _connect(scheduler: str | None, workers: int | None,
 
 def _run_pending(client: Any, camp: Campaign, pending: list[CampaignRun], runs_dir: Path,
                  done: dict[str, dict[str, Any]], ran: list[str], prog: Progress,
-                 n_workers: int) -> None:
-    """Submit the pending runs and collect their rows into ``done`` (``ran``: their ids).
+                 workers: list[str]) -> None:
+    """Submit the pending runs to ``workers``; collect their rows into ``done`` (ids: ``ran``).
 
     A run whose task failed (a killed worker, ...) gets an error row. On Ctrl-C the
     futures are cancelled and the interrupt goes on.
@@ -239,7 +334,8 @@ def _run_pending(client: Any, camp: Campaign, pending: list[CampaignRun], runs_d
         by_key[key] = run
         futures.append(client.submit(run_task, run, camp.id, str(runs_dir.resolve()),
                                      camp.record, camp.criteria, key=key, pure=False,
-                                     priority=-run.index))
+                                     priority=-run.index, workers=workers,
+                                     allow_other_workers=False))
     left = set(futures)
     failed = 0
     try:
@@ -263,7 +359,7 @@ def _run_pending(client: Any, camp: Campaign, pending: list[CampaignRun], runs_d
                 running = sum(len(v) for v in client.processing().values())
             except (OSError, CommClosedError):
                 running = 0
-            prog(len(ran), failed, min(running, len(left), n_workers or 1), final=not left)
+            prog(len(ran), failed, min(running, len(left), len(workers) or 1), final=not left)
     except KeyboardInterrupt:
         client.cancel(futures)
         raise
@@ -305,15 +401,16 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
         try:
             dashboard = client.dashboard_link or ""
             say(f"Dask dashboard: {dashboard}")
+            accepted = accepted_workers(client, say)
             say("warming the numba cache on each worker")
-            client.register_plugin(WarmUp())
-            n_workers = len(client.scheduler_info().get("workers", {}))
+            client.register_plugin(WarmUp(suite_identity()))
+            n_workers = len(accepted)
             prog = progress or Progress(len(runs), kept=len(done))
             prog.kept = len(done)
             t_runs = time.monotonic()
             startup = t_runs - t0
             try:
-                _run_pending(client, camp, pending, runs_dir, done, ran, prog, n_workers)
+                _run_pending(client, camp, pending, runs_dir, done, ran, prog, accepted)
             except KeyboardInterrupt:
                 raise CampaignInterrupted(len(done), len(runs), len(runs) - len(pending),
                                           time.monotonic() - t0, n_workers) from None

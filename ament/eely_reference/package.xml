@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
   <depend>eely_model</depend>
   <depend>eely_msgs_py</depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <export>

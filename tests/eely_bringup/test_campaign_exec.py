@@ -169,32 +169,61 @@ def test_ctrl_c_keeps_what_finished_and_resume_runs_only_the_rest(small, tmp_pat
     assert "holds a different campaign (differs in draws)" in capsys.readouterr().err
 
 
+def _changed_suite(tmp_path: Path) -> Path:
+    """A copy of this tree's packages with one comment added: another suite's sources."""
+    import shutil
+
+    import eely_bringup
+
+    repo = Path(eely_bringup.__file__).resolve().parent.parent
+    copy = tmp_path / "other-suite"
+    for pkg in ("eely_model", "eely_msgs_py", "eely_reference", "eely_osf_controller",
+                "eely_sim_node", "eely_bringup"):
+        shutil.copytree(repo / pkg, copy / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    with (copy / "eely_bringup" / "campaign.py").open("a") as fh:
+        fh.write("# a local change\n")
+    return copy
+
+
 def test_the_same_campaign_runs_unchanged_on_an_existing_cluster(small, tmp_path, capsys):
+    """The campaign on an external scheduler, its rows those of the local cluster; a worker
+    running other sources of the suite is refused, named, and given no run."""
     sched_file = tmp_path / "scheduler.json"
+    worker = stranger = None
     sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
                               "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                               "--scheduler-file", str(sched_file)], env=ENV,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    worker = None
     try:
         deadline = time.monotonic() + 60
         while not sched_file.exists() and time.monotonic() < deadline:
             time.sleep(0.1)
         address = json.loads(sched_file.read_text())["address"]
-        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker",
-                                   address, "--nworkers", "1", "--nthreads", "1",
-                                   "--no-dashboard", "--host", "127.0.0.1"], env=ENV,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        cmd = [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers",
+               "1", "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"]
+        worker = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)
+        other = _changed_suite(tmp_path)               # imports its own copy of the suite
+        stranger = subprocess.Popen([*cmd, "--name", "stranger"], cwd=other,
+                                    env=dict(ENV, PYTHONPATH=str(other)),
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        from distributed import Client
+
+        with Client(address, timeout="20s") as c:
+            c.wait_for_workers(2, timeout=120)
         out = tmp_path / "external"
         assert main(campaign_argv(out, 1, "--scheduler", address)) == 0
         err = capsys.readouterr().err
         assert f"connecting to the Dask scheduler at {address}" in err
+        refusal = [line for line in err.splitlines() if "refusing worker" in line]
+        assert len(refusal) == 1 and "(stranger): sources '" in refusal[0], err
+        assert stranger.poll() is None
         frame = table(out)
         pd.testing.assert_frame_equal(frame, table(small).iloc[:2].reset_index(drop=True),
                                       check_dtype=False)   # no NaN in this one's columns
         assert sched.poll() is None and worker.poll() is None    # the cluster is left running
     finally:
-        for p in (worker, sched):
+        for p in (worker, stranger, sched):
             if p is not None:
                 p.terminate()
                 p.wait(timeout=30)
