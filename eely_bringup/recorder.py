@@ -31,7 +31,8 @@ run diverged) ends the recording at its last state.
 
 Parameters: ``out`` (bag directory, must not exist), ``topics`` (empty: the scenario's),
 ``run_info`` (JSON stored in the bag for ``eely report``; empty: described from the
-scenario), ``complete_at`` (-1: the scenario's last step), ``until_shutdown``.
+scenario), ``complete_at`` (-1: the scenario's last step), ``until_shutdown``, ``realtime``
+(the simulator runs as a real-time driver: the default topics are that run's).
 """
 
 from __future__ import annotations
@@ -95,13 +96,15 @@ class RecorderNode(EelyNode):
                                  lambda v: None if isinstance(v, int) and v >= -1
                                  else f"must be an integer >= -1, got {v!r}")),
         "until_shutdown": Param(False, "record until Ctrl-C instead of ending once complete"),
+        "realtime": Param(False, "the run's simulator is a real-time driver: by default no "
+                          "/clock and its /eely/sim/timing are recorded"),
     }
 
     def __init__(self) -> None:
         super().__init__("eely_recorder")
         scenario, _ = self.load_scenario()
         chosen = [t for t in self.p("topics") if t]
-        self.topic_list = chosen or list(run_topics(scenario))
+        self.topic_list = chosen or list(run_topics(scenario, bool(self.p("realtime"))))
         self.step_topics = set(self.topic_list) - {T.SIM_STATUS}   # the others: on change
         text = self.p("run_info")
         try:

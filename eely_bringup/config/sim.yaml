@@ -15,4 +15,5 @@
     max_thrust: 1000.0         # N, larger commands are rejected
     max_torque: 1000.0         # N m
     max_record_lag: 1.0        # s the run may be ahead of the recorder (0: do not wait)
+    realtime: false            # true: the vehicle's driver, on the wall clock (README)
     use_sim_time: false        # the simulator owns simulated time

@@ -67,6 +67,42 @@ def _start(package, exe, config, domain, log, *extra):
                             stderr=subprocess.STDOUT, start_new_session=True)
 
 
+def test_five_executables_one_by_one_run_the_simulator_as_a_realtime_driver(tmp_path):
+    """The README's one-by-one recipe for the driver's view: the shipped parameter files,
+    ``realtime:=true`` on the simulator and the recorder, wall time and no lockstep on the
+    others. The run ends everywhere, its bag has the driver's timing of every step and no
+    ``/clock``."""
+    domain = 79
+    out = tmp_path / "run"
+    dur = "duration:=2.0"
+    wall = ("use_sim_time:=false",)
+    nodes = {"recorder": ("eely_bringup", "recorder", ("realtime:=true", f"out:={out / 'bag'}")),
+             "sim": ("eely_sim_node", "sim_node", ("realtime:=true",)),
+             "controller": ("eely_osf_controller", "controller_node",
+                            (*wall, "lockstep:=false")),
+             "supervisor": ("eely_osf_controller", "supervisor_node", wall),
+             "reference": ("eely_reference", "reference_node", wall)}
+    logs = {n: tmp_path / f"{n}.log" for n in nodes}
+    procs = {}
+    try:
+        for name, (package, exe, extra) in nodes.items():
+            procs[name] = _start(package, exe, name, domain, logs[name], dur, *extra)
+        for name in ("sim", "recorder", "controller", "supervisor", "reference"):
+            assert procs[name].wait(timeout=300) == 0, logs[name].read_text()
+    finally:
+        for proc in procs.values():
+            stop(proc)
+    assert "steps of 2 ms on the wall clock (realtime)" in logs["sim"].read_text()
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
+    counts = {t["topic_metadata"]["name"]: t["message_count"]
+              for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    assert T.CLOCK not in counts and counts[T.SIM_TIMING] == 1000
+    assert counts[T.JOINTS] == 1000
+    assert eely(["report", str(out)], domain).returncode == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "completed" and m["realtime"]["steps"] == 1000
+
+
 def test_the_installed_packages_are_this_tree():
     """Every file of the six packages (modules, scenarios, parameter, gains, campaign and
     launch files) is installed, byte for byte: what the executables import from this tree is
