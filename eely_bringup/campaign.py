@@ -47,6 +47,7 @@ import yaml
 
 from eely_bringup.errors import RunError, ScenarioError
 from eely_bringup.overrides import format_override, parse_overrides, sim_command
+from eely_bringup.portable import cpu_model, portable_active
 from eely_model.files import list_shipped, read_yaml_mapping, resolve_shipped
 from eely_model.scenario import resolve_scenario_path, scenario_data, set_path
 from eely_model.world import Distribution, distribution
@@ -56,7 +57,7 @@ STUDY_LAWS = ("pid", "sta", "gsta")
 """The controllers of a campaign that names none: the study's laws."""
 RECORD = ("metrics", "bag")
 TOP_KEYS = ("id", "title", "scenarios", "controllers", "variants", "draws", "seed", "set",
-            "parameters", "grid", "record", "criteria")
+            "parameters", "grid", "record", "criteria", "portable")
 """The keys of a campaign file."""
 MAX_RUNS = 100_000
 DERIVED = {
@@ -126,6 +127,9 @@ class Campaign:
     criteria: tuple[Criterion, ...]
     data: dict[str, Any] = field(compare=False, hash=False)
     source: str = "<dict>"
+    portable: bool = False
+    """Every run in portable mode (:mod:`eely_bringup.portable`): rows any x86-64 machine
+    reproduces bit for bit; never mixed with native rows."""
 
     @property
     def grid_points(self) -> int:
@@ -153,11 +157,12 @@ class CampaignRun:
     seed: int | None
     sets: tuple[str, ...]
     values: tuple[tuple[str, Any], ...]     # the drawn and grid values, by dotted key
+    portable: bool = False                  # run in portable mode (the campaign's setting)
 
     def command(self, out: str | None = None) -> str:
         """The ``eely sim`` command that reproduces this run."""
         return sim_command(self.scenario, self.controller, self.sets,
-                           out or f"runs/{self.id}")
+                           out or f"runs/{self.id}", self.portable)
 
 
 # ------------------------------------------------------------------------ loading
@@ -367,9 +372,13 @@ def campaign_from_dict(data: Mapping[str, Any], source: str = "<dict>",
     if not isinstance(raw_crit, Mapping):
         raise CampaignError("criteria", "must map metric names to {min: X} or {max: X}")
     criteria = tuple(_criterion(str(m), v, f"criteria.{m}") for m, v in raw_crit.items())
+    portable = data.get("portable", False)
+    if not isinstance(portable, bool):
+        raise CampaignError("portable", f"must be true or false, got {portable!r}")
     camp = Campaign(cid, title, tuple(scenarios), controllers, tuple(variants), draws, seed,
                     fixed, tuple(params), tuple(grid), record, criteria,
-                    data=json.loads(json.dumps(dict(data), default=str)), source=source)
+                    data=json.loads(json.dumps(dict(data), default=str)), source=source,
+                    portable=portable)
     if camp.n_runs > MAX_RUNS:
         raise CampaignError("draws", f"the campaign has {camp.n_runs} runs; at most "
                             f"{MAX_RUNS} are allowed")
@@ -430,7 +439,7 @@ def expand(camp: Campaign) -> list[CampaignRun]:
                         parts.append(f"d{d:04d}")
                         runs.append(CampaignRun(len(runs), _run_id(parts), scenario, variant,
                                                 law, gi, d, seed, sets,
-                                                tuple(values.items())))
+                                                tuple(values.items()), camp.portable))
     return runs
 
 
@@ -560,9 +569,14 @@ def run_task(run: CampaignRun, camp_id: str, runs_dir: str, record: str,
     (tmp / "command.txt").write_text(run.command() + "\n")
     status, reason = "completed", ""
     metrics: dict[str, Any] | None = None
-    extra: dict[str, Any] = {}
     sim_s = 0.0
+    extra: dict[str, Any] = {"portable": run.portable, "cpu": cpu_model()}
     try:
+        if run.portable != portable_active():
+            raise CampaignError("portable", f"the campaign runs {_mode(run.portable)} but this "
+                                f"worker runs {_mode(not run.portable)}: start its workers "
+                                f"{'with' if run.portable else 'without'} the pins of "
+                                f"eely_bringup.portable.PORTABLE_ENV")
         objs = sim_objects(run.scenario, run.controller, parse_overrides(run.sets))
         t1 = time.perf_counter()
         try:
@@ -596,6 +610,10 @@ def run_task(run: CampaignRun, camp_id: str, runs_dir: str, record: str,
         shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
     return row
+
+
+def _mode(portable: bool) -> str:
+    return "in portable mode" if portable else "natively"
 
 
 def _json_default(v: object) -> object:

@@ -15,13 +15,15 @@ the run's commit, so
 - ``resume`` runs exactly the runs without a ``row.json``.
 
 Every worker must run the client's suite: the same version, the same sources (a digest of
-every file of the six packages) and the same law and task plugins
-(:func:`suite_identity`). A worker that differs is refused, named with what differs: it
-warms nothing up and no run is given to it.
+every file of the six packages) and the same law and task plugins, in the campaign's mode
+(portable or native, :mod:`eely_bringup.portable`; :func:`suite_identity`). A worker that
+differs is refused, named with what differs: it warms nothing up and no run is given to
+it. A portable campaign's local workers are spawned with the pins of portable mode.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import json
@@ -29,7 +31,7 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -47,6 +49,7 @@ from eely_bringup.campaign import (
     validate_runs,
     write_campaign,
 )
+from eely_bringup.portable import PORTABLE_ENV, portable_active
 
 WARM_STEPS = 3
 SUITE_PACKAGES = ("eely_model", "eely_msgs_py", "eely_reference", "eely_osf_controller",
@@ -58,13 +61,15 @@ SOURCES_DIGEST_CHARS = 16
 """Hex characters of the sources digest shown and compared."""
 
 
-def suite_identity() -> dict[str, str]:
-    """What this process runs: the suite's version, its sources and its plugins.
+def suite_identity(portable: bool | None = None) -> dict[str, str]:
+    """What this process runs: the suite's version, its sources, its plugins, its mode.
 
     ``version``: the installed distribution's; ``sources``: a digest of every file of the
     six packages as this process imports them (``__pycache__`` left out); ``plugins``: each
-    law and task plugin's name, distribution and version. Two processes with the same
-    identity compute the same runs from the same inputs (on the same kind of CPU).
+    law and task plugin's name, distribution and version; ``portable``: ``on`` if the
+    process runs in portable mode (``portable`` given: that mode instead, what a client
+    expects). Two processes with the same identity compute the same runs from the same
+    inputs (in portable mode on any x86-64 machine, else on the same kind of CPU).
     """
     from importlib import metadata
 
@@ -85,9 +90,11 @@ def suite_identity() -> dict[str, str]:
     except metadata.PackageNotFoundError:
         version = "not installed"
     found = [*plugins.laws().values(), *plugins.tasks().values()]
+    mode = portable_active() if portable is None else portable
     return {"version": version, "sources": digest.hexdigest()[:SOURCES_DIGEST_CHARS],
             "plugins": ", ".join(sorted(f"{p.group.rpartition('.')[2]} {p.name}: "
-                                        f"{p.distribution} {p.version}" for p in found))}
+                                        f"{p.distribution} {p.version}" for p in found)),
+            "portable": "on" if mode else "off"}
 
 
 def identity_differences(mine: dict[str, str], theirs: dict[str, str]) -> str:
@@ -144,11 +151,12 @@ class WarmUp(WorkerPlugin):
         worker.eely_warm_up_s = warm_up()
 
 
-def accepted_workers(client: Any, say: Callable[[str], None]) -> list[str]:
+def accepted_workers(client: Any, say: Callable[[str], None], portable: bool = False
+                     ) -> list[str]:
     """The addresses of the cluster's workers that run this client's suite.
 
-    Every other worker is named with what differs; none accepted raises CampaignError
-    (nothing ran).
+    In the mode ``portable`` (the campaign's). Every other worker is named with what
+    differs; none accepted raises CampaignError (nothing ran).
     """
     if not client.scheduler_info().get("workers"):
         say(f"waiting up to {WORKER_WAIT_S:g} s for a worker to join the cluster")
@@ -157,7 +165,7 @@ def accepted_workers(client: Any, say: Callable[[str], None]) -> list[str]:
         except TimeoutError:
             raise CampaignError("--scheduler", f"no worker joined the cluster within "
                                 f"{WORKER_WAIT_S:g} s") from None
-    mine = suite_identity()
+    mine = suite_identity(portable)
     theirs = client.run(suite_identity)
     names = {a: w.get("name", a) for a, w in client.scheduler_info()["workers"].items()}
     accepted, refused = [], []
@@ -266,7 +274,7 @@ def prepare_directory(camp: Campaign, out: Path, resume: bool) -> None:
         if not resume:
             raise CampaignError("--out", f"{out} already holds a campaign: add --resume to run "
                                 "what is missing, or choose another directory")
-        old = json.loads(stored.read_text())
+        old = {"portable": False, **json.loads(stored.read_text())}   # from before the key
         new = describe(camp)
         if old != new:
             diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
@@ -296,11 +304,12 @@ def _error_row(camp: Campaign, run: CampaignRun, reason: str, runs_dir: Path
 
 
 def _connect(scheduler: str | None, workers: int | None,
-             say: Callable[[str], None]) -> tuple[Any, Any]:
+             say: Callable[[str], None], portable: bool = False) -> tuple[Any, Any]:
     """``(client, cluster)``: a client of ``scheduler``, or of a new local cluster.
 
     The local cluster (then returned too, to be closed) has ``workers`` processes (default:
-    one per core).
+    one per core), spawned with the pins of portable mode if ``portable`` (also a worker
+    the nanny restarts).
     """
     from distributed import Client, LocalCluster
 
@@ -310,9 +319,33 @@ def _connect(scheduler: str | None, workers: int | None,
         return Client(scheduler, timeout="20s"), None
     n = workers or os.cpu_count() or 1
     say(f"starting a local Dask cluster: {n} worker process(es), one thread each")
+    if portable:
+        say("portable mode: the workers pin the libraries' kernel paths")
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            host="127.0.0.1", dashboard_address="127.0.0.1:8787")
     return Client(cluster), cluster
+
+
+@contextlib.contextmanager
+def _mode_environment(portable: bool) -> Iterator[None]:
+    """The process's environment with exactly the pins of the mode, while it lasts.
+
+    The local workers (and any the nanny restarts) are spawned with this environment, so
+    they run in the campaign's mode whatever mode this process runs in.
+    """
+    saved = {k: os.environ.get(k) for k in PORTABLE_ENV}
+    for k in PORTABLE_ENV:
+        os.environ.pop(k, None)
+    if portable:
+        os.environ.update(PORTABLE_ENV)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _run_pending(client: Any, camp: Campaign, pending: list[CampaignRun], runs_dir: Path,
@@ -397,28 +430,29 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
     n_workers = 0
     dashboard = ""
     if pending:
-        client, cluster = _connect(scheduler, workers, say)
-        try:
-            dashboard = client.dashboard_link or ""
-            say(f"Dask dashboard: {dashboard}")
-            accepted = accepted_workers(client, say)
-            say("warming the numba cache on each worker")
-            client.register_plugin(WarmUp(suite_identity()))
-            n_workers = len(accepted)
-            prog = progress or Progress(len(runs), kept=len(done))
-            prog.kept = len(done)
-            t_runs = time.monotonic()
-            startup = t_runs - t0
+        with _mode_environment(camp.portable):
+            client, cluster = _connect(scheduler, workers, say, camp.portable)
             try:
-                _run_pending(client, camp, pending, runs_dir, done, ran, prog, accepted)
-            except KeyboardInterrupt:
-                raise CampaignInterrupted(len(done), len(runs), len(runs) - len(pending),
-                                          time.monotonic() - t0, n_workers) from None
-            runs_wall = time.monotonic() - t_runs
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+                dashboard = client.dashboard_link or ""
+                say(f"Dask dashboard: {dashboard}")
+                accepted = accepted_workers(client, say, camp.portable)
+                say("warming the numba cache on each worker")
+                client.register_plugin(WarmUp(suite_identity(camp.portable)))
+                n_workers = len(accepted)
+                prog = progress or Progress(len(runs), kept=len(done))
+                prog.kept = len(done)
+                t_runs = time.monotonic()
+                startup = t_runs - t0
+                try:
+                    _run_pending(client, camp, pending, runs_dir, done, ran, prog, accepted)
+                except KeyboardInterrupt:
+                    raise CampaignInterrupted(len(done), len(runs), len(runs) - len(pending),
+                                              time.monotonic() - t0, n_workers) from None
+                runs_wall = time.monotonic() - t_runs
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
     for tmp in runs_dir.glob("*.tmp-*"):     # a killed worker's run, finished elsewhere
         if tmp.name.rpartition(".tmp-")[0] in done:
             shutil.rmtree(tmp, ignore_errors=True)

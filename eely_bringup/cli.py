@@ -249,7 +249,10 @@ def _campaign(args: argparse.Namespace) -> int:
     from eely_bringup.campaign_exec import CampaignInterrupted, execute
     from eely_bringup.campaign_report import report_markdown, results_frame, write_results
 
-    camp = load_campaign(args.campaign, parse_overrides(args.set or []))
+    over = parse_overrides(args.set or [])
+    if args.portable:                       # eely --portable campaign: a portable campaign
+        over["portable"] = True
+    camp = load_campaign(args.campaign, over)
     out = Path(args.out)
 
     def say(text: str) -> None:
@@ -351,6 +354,10 @@ def _plots_option(parser: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``eely``."""
     parser = argparse.ArgumentParser(prog="eely", description="Eely OSF suite")
+    parser.add_argument("--portable", action="store_true",
+                        help="the same bits on any x86-64 machine: pin the libraries' kernel "
+                             "paths to a baseline (eely_bringup.portable; the command starts "
+                             "itself again with them)")
     sub = parser.add_subparsers(dest="command", required=True)
     p_model = sub.add_parser("model", help="print the vehicle model's calibration figures")
     p_model.add_argument("--params", default=None, help="parameter file (default: shipped)")
@@ -464,9 +471,29 @@ def _add_tools(sub: Any) -> None:
     _plots_option(p_rep)
 
 
+def _become_portable(argv: list[str]) -> None:
+    """Start this command again with the pins of portable mode, unless they are in effect.
+
+    The pins are read as numpy, scipy and glibc load, so this process, which has loaded
+    them, cannot become portable itself.
+    """
+    import os
+
+    from eely_bringup.portable import portable_active, portable_environment
+
+    if portable_active():
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(sys.executable, [sys.executable, "-m", "eely_bringup.cli", *argv],
+              portable_environment())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``eely`` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
+    if args.portable:
+        _become_portable(sys.argv[1:] if argv is None else list(argv))
     if check_kernel_cache() and args.command == "sim":   # no cache yet: the first step waits
         sys.stderr.write("eely: compiling the numerical kernels (the first run after an "
                          "install or a change of them: a few minutes of a core; later runs "

@@ -78,9 +78,14 @@ def format_override(key: str, value: Any) -> str:
     return f"{key}={format_value(value)}"
 
 
-def sim_command(scenario: str, controller: str, sets: Sequence[str], out: str) -> str:
-    """The shell command of an ``eely sim`` run with these ``--set`` items."""
-    words = ["eely", "sim", scenario, "--controller", controller]
+def sim_command(scenario: str, controller: str, sets: Sequence[str], out: str,
+                portable: bool = False) -> str:
+    """The shell command of an ``eely sim`` run with these ``--set`` items.
+
+    ``portable``: in portable mode (``eely --portable sim``).
+    """
+    words = ["eely", *(["--portable"] if portable else []), "sim", scenario, "--controller",
+             controller]
     for item in sets:
         words += ["--set", item]
     words += ["--out", out]

@@ -109,6 +109,38 @@ def test_a_row_is_reproduced_by_its_command_bit_for_bit(small, tmp_path, capsys)
     assert again == first                     # every number, bit for bit (bag vs memory)
 
 
+def test_a_portable_campaign_records_its_mode_and_never_mixes_with_native_rows(small, tmp_path,
+                                                                             capsys):
+    """``portable: true``: the local workers spawned with the pins, every row says so with
+    its worker's CPU, its command is portable and reproduces it on a host whose libraries
+    would pick other kernels; a native campaign's directory does not resume portable."""
+    out = tmp_path / "portable"
+    assert main(campaign_argv(out, 1, "--workers", "1", "--set", "portable=true")) == 0
+    frame = pd.read_parquet(out / "results.parquet").set_index("run")
+    assert frame["status"].isin(["completed", "diverged"]).all()   # ran in portable mode
+    assert frame["portable"].all() and (frame["cpu"].str.len() > 0).all()
+    run = "IV-default-gsta-d0000"
+    words = shlex.split(frame.loc[run, "command"])
+    assert words[:3] == ["eely", "--portable", "sim"]
+    again = tmp_path / "again"
+    words[words.index("--out") + 1] = str(again)
+    done = subprocess.run([sys.executable, "-m", "eely_bringup.cli", *words[1:]],
+                          env=dict(ENV, OPENBLAS_CORETYPE="Sandybridge"), capture_output=True,
+                          text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr
+    first, second = (json.loads((d / "metrics.json").read_text())
+                     for d in (out / "runs" / run, again))
+    first.pop("wall_s")
+    second.pop("wall_s")
+    assert first == second
+    native = pd.read_parquet(small / "results.parquet").set_index("run")
+    assert not native["portable"].any()
+    capsys.readouterr()
+    assert main(campaign_argv(small, 2, "--workers", "2", "--resume", "--set",
+                              "portable=true")) == 2
+    assert "holds a different campaign (differs in portable)" in capsys.readouterr().err
+
+
 def test_sigkill_of_a_worker_mid_run_loses_and_duplicates_nothing(small, tmp_path):
     out = tmp_path / "killed"
     proc = start(out, 4)
@@ -218,6 +250,14 @@ def test_the_same_campaign_runs_unchanged_on_an_existing_cluster(small, tmp_path
         refusal = [line for line in err.splitlines() if "refusing worker" in line]
         assert len(refusal) == 1 and "(stranger): sources '" in refusal[0], err
         assert stranger.poll() is None
+        # a portable campaign refuses the native workers, naming what differs: nothing runs
+        assert main(campaign_argv(tmp_path / "portable", 1, "--scheduler", address, "--set",
+                                  "portable=true")) == 2
+        err = capsys.readouterr().err
+        assert "no worker of the cluster runs this client's suite" in err
+        assert "portable 'off' (this client: 'on')" in err
+        assert not (tmp_path / "portable" / "runs").exists() or not any(
+            (tmp_path / "portable" / "runs").iterdir())
         frame = table(out)
         pd.testing.assert_frame_equal(frame, table(small).iloc[:2].reset_index(drop=True),
                                       check_dtype=False)   # no NaN in this one's columns
