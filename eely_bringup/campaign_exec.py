@@ -23,7 +23,6 @@ it. A portable campaign's local workers are spawned with the pins of portable mo
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import importlib.util
 import json
@@ -31,7 +30,7 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -49,7 +48,7 @@ from eely_bringup.campaign import (
     validate_runs,
     write_campaign,
 )
-from eely_bringup.portable import PORTABLE_ENV, portable_active
+from eely_bringup.portable import mode_environment, portable_active
 
 WARM_STEPS = 3
 SUITE_PACKAGES = ("eely_model", "eely_msgs_py", "eely_reference", "eely_osf_controller",
@@ -326,28 +325,6 @@ def _connect(scheduler: str | None, workers: int | None,
     return Client(cluster), cluster
 
 
-@contextlib.contextmanager
-def _mode_environment(portable: bool) -> Iterator[None]:
-    """The process's environment with exactly the pins of the mode, while it lasts.
-
-    The local workers (and any the nanny restarts) are spawned with this environment, so
-    they run in the campaign's mode whatever mode this process runs in.
-    """
-    saved = {k: os.environ.get(k) for k in PORTABLE_ENV}
-    for k in PORTABLE_ENV:
-        os.environ.pop(k, None)
-    if portable:
-        os.environ.update(PORTABLE_ENV)
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def _run_pending(client: Any, camp: Campaign, pending: list[CampaignRun], runs_dir: Path,
                  done: dict[str, dict[str, Any]], ran: list[str], prog: Progress,
                  workers: list[str]) -> None:
@@ -430,7 +407,7 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
     n_workers = 0
     dashboard = ""
     if pending:
-        with _mode_environment(camp.portable):
+        with mode_environment(camp.portable):
             client, cluster = _connect(scheduler, workers, say, camp.portable)
             try:
                 dashboard = client.dashboard_link or ""

@@ -17,9 +17,10 @@ them) or not at all.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 
 PORTABLE_ENV = {
     "OPENBLAS_CORETYPE": "Prescott",
@@ -52,3 +53,25 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine() or "unknown"
+
+
+@contextlib.contextmanager
+def mode_environment(portable: bool) -> Iterator[None]:
+    """The process's environment with exactly the pins of the mode, while it lasts.
+
+    Processes spawned meanwhile (a campaign's local workers, and any their nanny restarts;
+    a pool's workers) run in that mode, whatever mode this process runs in.
+    """
+    saved = {k: os.environ.get(k) for k in PORTABLE_ENV}
+    for k in PORTABLE_ENV:
+        os.environ.pop(k, None)
+    if portable:
+        os.environ.update(PORTABLE_ENV)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v

@@ -1,25 +1,25 @@
 """The 12 full runs of the study (4 scenarios x 3 controllers), SPEC 7 durations.
 
-Each run's ``metrics.json`` must equal, apart from ``wall_s`` (and up to round-off, rel
-1e-9), one of the committed reference sets:
+The reference set is ``tests/fixtures/metrics_12_runs.portable.json``: the metrics in
+portable mode (:mod:`eely_bringup.portable`, ``tools/portable_fixture.py``), which every
+x86-64-v2 machine reproduces bit for bit. The 12 runs are made in portable mode and each
+``metrics.json`` (apart from ``wall_s``) must equal it exactly.
 
-- ``tests/fixtures/metrics_12_runs.json``: the metrics of these runs on the commit before
-  the architecture redesign (issue 9), so that the redesign provably changed no behaviour;
-  written on the machines of that time (CPU not recorded);
-- ``tests/fixtures/metrics_12_runs.znver3.json``: the metrics where numba compiles for AMD
-  Zen 3 (``znver3``) since the composite-rigid-body dynamics (issue 15), which changed the
-  round-off of every step: the PID's metrics moved by at most 1e-8 relative, the GSTA's by
-  2e-13 (median) and up to 9 % in the settled errors at their chattering floor (1e-8 m,
-  1e-6 deg; the two CPUs' sets differ by 12 % there); the STA runs, chaotic at the ulp
-  level, moved as much as a 1-ulp change of the initial state moves them on the code
-  before (README, "Benchmarks").
-
-numba compiles the kernels for the host CPU: another CPU (vector width, FMA contraction)
-gives other round-off, which the sliding-mode laws amplify over 100-300 s (settled errors
-at their chattering floor change by up to 80 %, the instant of a flat sigma's minimum by
-seconds). On a CPU with a reference set the match must be exact; on any other the runs must
-agree with the nearest set physically (:func:`_physically_close`: 2e-3 m, deg or
-absolute, or 1 %; the instant of sigma's minimum not compared; mode switches within 10 %).
+Natively, the libraries pick their kernels for the host CPU (OpenBLAS's, numpy's loops,
+libm's; numba's code gives the same bits on every target): another CPU gives other
+round-off, which the sliding-mode laws amplify over 100-300 s (settled errors at their
+chattering floor change by up to 80 %, the instant of a flat sigma's minimum by seconds).
+The :data:`NATIVE` runs are also made natively and held against the native sets (up to
+round-off, rel 1e-9): ``tests/fixtures/metrics_12_runs.json``, the runs on the commit before
+the architecture redesign (issue 9, CPU not recorded), and
+``tests/fixtures/metrics_12_runs.znver3.json``, the libraries' kernels of AMD Zen 3 since
+the composite-rigid-body dynamics (issue 15; the PID's metrics moved by at most 1e-8
+relative, the GSTA's by 2e-13 (median) and up to 9 % in the settled errors at their
+chattering floor, the STA runs as much as a 1-ulp change of the initial state moves them).
+On a CPU with a native set the match must be exact; on any other the native runs must agree
+with the nearest set, the portable one included, physically (:func:`_physically_close`:
+2e-3 m, deg or absolute, or 1 %; the instant of sigma's minimum not compared; mode switches
+within 10 %).
 """
 
 import json
@@ -39,6 +39,9 @@ pytestmark = pytest.mark.slow
 
 SCENARIOS = ("I.I", "I.II", "II", "III")
 LAWS = ("pid", "sta", "gsta")
+NATIVE = (*((s, law) for s in ("I.I", "I.II") for law in LAWS), ("III", "gsta"))
+"""The runs also made natively (the libraries' kernels of this host) and held against the
+native sets: the 100 s scenarios with every law, and III with GSTA."""
 
 
 def _run(out: Path, scenario: str, law: str) -> None:
@@ -47,16 +50,27 @@ def _run(out: Path, scenario: str, law: str) -> None:
                      keep_bag=False)        # the same metrics as from the bag, bit for bit
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """All 12 runs, one worker process per core (each run is single-threaded)."""
-    root = tmp_path_factory.mktemp("full")
-    jobs = sorted(((s, law) for s in SCENARIOS for law in LAWS),
-                  key=lambda j: -load_scenario(j[0]).duration)      # longest first
-    with run_pool() as pool:
+def _run_all(root: Path, portable: bool, which=None) -> Path:
+    """The runs ``which`` (default: all 12) into ``root``, one worker process per core (each
+    run is single-threaded)."""
+    which = [(s, law) for s in SCENARIOS for law in LAWS] if which is None else which
+    jobs = sorted(which, key=lambda j: -load_scenario(j[0]).duration)      # longest first
+    with run_pool(portable) as pool:
         for f in [pool.submit(_run, root / f"{s}-{law}", s, law) for s, law in jobs]:
             f.result()
     return root
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """The :data:`NATIVE` runs, natively."""
+    return _run_all(tmp_path_factory.mktemp("full"), portable=False, which=NATIVE)
+
+
+@pytest.fixture(scope="module")
+def portable_runs(tmp_path_factory):
+    """All 12 runs in portable mode."""
+    return _run_all(tmp_path_factory.mktemp("portable"), portable=True)
 
 
 def _metrics(root, scenario, law):
@@ -65,8 +79,8 @@ def _metrics(root, scenario, law):
 
 @pytest.mark.parametrize("law", LAWS)
 @pytest.mark.parametrize("scenario", SCENARIOS)
-def test_full_run_completes(runs, scenario, law):
-    m = _metrics(runs, scenario, law)
+def test_full_run_completes(portable_runs, scenario, law):
+    m = _metrics(portable_runs, scenario, law)
     assert m["status"] == "completed"
     assert m["steps"] == load_scenario(scenario).steps
     if scenario == "III":
@@ -79,9 +93,19 @@ def test_full_run_completes(runs, scenario, law):
 
 
 FIXTURES_DIR = Path(__file__).parents[1] / "fixtures"
+PORTABLE = FIXTURES_DIR / "metrics_12_runs.portable.json"
 REFERENCES = {"before issue 9": (FIXTURES_DIR / "metrics_12_runs.json", None),
-              "znver3": (FIXTURES_DIR / "metrics_12_runs.znver3.json", "znver3")}
-"""Reference sets: name -> (file, the CPU numba compiled for; None: not recorded)."""
+              "znver3": (FIXTURES_DIR / "metrics_12_runs.znver3.json", "znver3"),
+              "portable": (PORTABLE, None)}
+"""Native reference sets: name -> (file, the CPU they were made on; None: any)."""
+
+
+@pytest.mark.parametrize("law", LAWS)
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_portable_runs_equal_the_portable_fixture_bit_for_bit(portable_runs, scenario, law):
+    got = dict(_metrics(portable_runs, scenario, law))
+    got.pop("wall_s")
+    assert got == json.loads(PORTABLE.read_text())[f"{scenario}-{law}"]
 
 
 def host_cpu() -> str:
@@ -121,11 +145,36 @@ def _compare(got, want, where, mismatches):
             mismatches.append(f"{where}: {got!r} != {want!r}")
 
 
-@pytest.mark.parametrize("law", LAWS)
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize(("scenario", "law"), NATIVE)
 def test_full_run_metrics_equal_the_fixture(runs, scenario, law):
     got = dict(_metrics(runs, scenario, law))
     got.pop("wall_s")
+    got = _as_the_first_sets(got)
+    name = f"{scenario}-{law}"
+    found: dict[str, list[str]] = {}
+    for ref, (path, _cpu) in REFERENCES.items():
+        found[ref] = []
+        want = json.loads(path.read_text())[name]
+        _compare(got, _as_the_first_sets(want) if path == PORTABLE else want, name,
+                 found[ref])
+    if any(not m for m in found.values()):
+        return                                # equal to a reference set up to round-off
+    cpu = host_cpu()
+    known = [ref for ref, (_, c) in REFERENCES.items() if c == cpu]
+    assert not known, f"on {cpu}, differs from {known[0]}:\n" + "\n".join(found[known[0]])
+    nearest = min(found, key=lambda ref: len(found[ref]))
+    want = json.loads(REFERENCES[nearest][0].read_text())[name]
+    loose: list[str] = []
+    _physically_close(got, _as_the_first_sets(want) if nearest == "portable" else want, name,
+                      loose)
+    assert not loose, (f"on {cpu} (no reference set), differs physically from {nearest}:\n"
+                       + "\n".join(loose))
+
+
+def _as_the_first_sets(got):
+    """The metrics as the first two reference sets hold them: the entries added since are
+    checked (a clean run, the study's allocation and switch) and left out."""
+    got = dict(got)
     assert got.pop("foreign_messages") == {}          # added after the fixture: a clean run
     assert got.pop("foreign_publishers") == 0
     # added after the fixture (issue 11): the study's allocation and switch, reported
@@ -138,18 +187,4 @@ def test_full_run_metrics_equal_the_fixture(runs, scenario, law):
     sigma = dict(got["sigma"])
     assert sigma.pop("activation", "switch") == "switch"
     got["sigma"] = sigma
-    name = f"{scenario}-{law}"
-    found: dict[str, list[str]] = {}
-    for ref, (path, _cpu) in REFERENCES.items():
-        found[ref] = []
-        _compare(got, json.loads(path.read_text())[name], name, found[ref])
-    if any(not m for m in found.values()):
-        return                                # equal to a reference set up to round-off
-    cpu = host_cpu()
-    known = [ref for ref, (_, c) in REFERENCES.items() if c == cpu]
-    assert not known, f"on {cpu}, differs from {known[0]}:\n" + "\n".join(found[known[0]])
-    nearest = min(found, key=lambda ref: len(found[ref]))
-    loose: list[str] = []
-    _physically_close(got, json.loads(REFERENCES[nearest][0].read_text())[name], name, loose)
-    assert not loose, (f"on {cpu} (no reference set), differs physically from {nearest}:\n"
-                       + "\n".join(loose))
+    return got
