@@ -151,11 +151,11 @@ class WarmUp(WorkerPlugin):
 
 
 def accepted_workers(client: Any, say: Callable[[str], None], portable: bool = False
-                     ) -> list[str]:
-    """The addresses of the cluster's workers that run this client's suite.
+                     ) -> tuple[list[str], bool]:
+    """``(addresses, refused)``: the workers running this client's suite; any refused.
 
-    In the mode ``portable`` (the campaign's). Every other worker is named with what
-    differs; none accepted raises CampaignError (nothing ran).
+    The client's suite in the mode ``portable`` (the campaign's). Every other worker is
+    named with what differs; none accepted raises CampaignError (nothing ran).
     """
     if not client.scheduler_info().get("workers"):
         say(f"waiting up to {WORKER_WAIT_S:g} s for a worker to join the cluster")
@@ -181,7 +181,7 @@ def accepted_workers(client: Any, say: Callable[[str], None], portable: bool = F
             "no worker of the cluster runs this client's suite (install the same version, "
             "sources and plugins on the workers): " + "; ".join(refused))
             if refused else "the cluster has no worker left")
-    return accepted
+    return accepted, bool(refused)
 
 
 @dataclass
@@ -327,11 +327,14 @@ def _connect(scheduler: str | None, workers: int | None,
 
 def _run_pending(client: Any, camp: Campaign, pending: list[CampaignRun], runs_dir: Path,
                  done: dict[str, dict[str, Any]], ran: list[str], prog: Progress,
-                 workers: list[str]) -> None:
-    """Submit the pending runs to ``workers``; collect their rows into ``done`` (ids: ``ran``).
+                 n_workers: int, only: list[str] | None = None) -> None:
+    """Submit the pending runs; collect their rows into ``done`` (ids: ``ran``).
 
-    A run whose task failed (a killed worker, ...) gets an error row. On Ctrl-C the
-    futures are cancelled and the interrupt goes on.
+    ``only``: the workers the runs are restricted to (a cluster with refused workers; a
+    worker that joins later, or that its nanny restarts at a new address, gets none);
+    None: any worker, also one the nanny restarts. A run whose task failed (a killed
+    worker, ...) gets an error row. On Ctrl-C the futures are cancelled and the interrupt
+    goes on.
     """
     from distributed import wait
     from distributed.core import CommClosedError
@@ -344,7 +347,7 @@ def _run_pending(client: Any, camp: Campaign, pending: list[CampaignRun], runs_d
         by_key[key] = run
         futures.append(client.submit(run_task, run, camp.id, str(runs_dir.resolve()),
                                      camp.record, camp.criteria, key=key, pure=False,
-                                     priority=-run.index, workers=workers,
+                                     priority=-run.index, workers=only,
                                      allow_other_workers=False))
     left = set(futures)
     failed = 0
@@ -369,7 +372,7 @@ def _run_pending(client: Any, camp: Campaign, pending: list[CampaignRun], runs_d
                 running = sum(len(v) for v in client.processing().values())
             except (OSError, CommClosedError):
                 running = 0
-            prog(len(ran), failed, min(running, len(left), len(workers) or 1), final=not left)
+            prog(len(ran), failed, min(running, len(left), n_workers or 1), final=not left)
     except KeyboardInterrupt:
         client.cancel(futures)
         raise
@@ -412,7 +415,7 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
             try:
                 dashboard = client.dashboard_link or ""
                 say(f"Dask dashboard: {dashboard}")
-                accepted = accepted_workers(client, say, camp.portable)
+                accepted, refused = accepted_workers(client, say, camp.portable)
                 say("warming the numba cache on each worker")
                 client.register_plugin(WarmUp(suite_identity(camp.portable)))
                 n_workers = len(accepted)
@@ -421,7 +424,8 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
                 t_runs = time.monotonic()
                 startup = t_runs - t0
                 try:
-                    _run_pending(client, camp, pending, runs_dir, done, ran, prog, accepted)
+                    _run_pending(client, camp, pending, runs_dir, done, ran, prog, n_workers,
+                                 accepted if refused else None)
                 except KeyboardInterrupt:
                     raise CampaignInterrupted(len(done), len(runs), len(runs) - len(pending),
                                               time.monotonic() - t0, n_workers) from None

@@ -67,6 +67,13 @@ def _start(package, exe, config, domain, log, *extra):
                             stderr=subprocess.STDOUT, start_new_session=True)
 
 
+def _message_counts(bag):
+    """Topic -> messages, as the bag's ``metadata.yaml`` counts them."""
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())
+    return {t["topic_metadata"]["name"]: t["message_count"]
+            for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+
+
 def test_five_executables_one_by_one_run_the_simulator_as_a_realtime_driver(tmp_path):
     """The README's one-by-one recipe for the driver's view: the shipped parameter files,
     ``realtime:=true`` on the simulator and the recorder, wall time and no lockstep on the
@@ -93,9 +100,7 @@ def test_five_executables_one_by_one_run_the_simulator_as_a_realtime_driver(tmp_
         for proc in procs.values():
             stop(proc)
     assert "steps of 2 ms on the wall clock (realtime)" in logs["sim"].read_text()
-    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
-    counts = {t["topic_metadata"]["name"]: t["message_count"]
-              for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    counts = _message_counts(out / "bag")
     assert T.CLOCK not in counts and counts[T.SIM_TIMING] == 1000
     assert counts[T.JOINTS] == 1000
     assert eely(["report", str(out)], domain).returncode == 0
@@ -152,9 +157,7 @@ def test_five_executables_one_by_one_run_scenario_iii_to_a_complete_bag(tmp_path
         for proc in procs.values():
             stop(proc)
     assert "finished after 1000 steps (0 timeouts, 0 rejected)" in logs["sim"].read_text()
-    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
-    counts = {t["topic_metadata"]["name"]: t["message_count"]
-              for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]}
+    counts = _message_counts(out / "bag")
     assert set(counts) == {T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD, T.ACTUATORS,
                            T.REFERENCE_HEAD, T.SUPERVISOR_STATUS, T.CONTROLLER_STATUS,
                            T.ALLOCATION_STATUS, T.SIM_STATUS}
