@@ -9,7 +9,7 @@ it needs them, and the generator is off the loop's critical path. None is publis
 the scenario's last step. On wall time (a real driver, no ``/clock``) each state
 (``/eely/state/joints``) is the tick instead, its stamp counted from the first state's
 (the driver's clock may count from anywhere) and put on the step grid: the references go
-out stamped on the driver's clock, a step ahead of the state that brought them.
+out stamped on the driver's clock, ``lead`` steps ahead of the state that brought them.
 Publishes ``/eely/reference/head``, ``/eely/reference/joints`` and, for an equality sigma
 task, ``/eely/reference/sigma`` (trajectory_msgs/JointTrajectory, one point; a set-based
 sigma task gets its reference from the supervisor instead).
