@@ -60,6 +60,8 @@ def arguments() -> dict[str, tuple[str, str]]:
         "realtime": ("false", "true: the simulator as the vehicle's driver, stepping on the "
                               "wall clock at the scenario's rate (the other nodes on wall "
                               "time); false: lockstep simulation"),
+        "portable": ("false", "true: every node process in portable mode, the same bits on "
+                              "any x86-64 machine (eely_bringup.portable); false: native"),
     }
 
 
@@ -142,7 +144,11 @@ def _nodes(context: LaunchContext) -> list[Any]:
                 on_exit=[EmitEvent(event=Shutdown(reason="the run is over and reported"))]))]
         return seen
 
-    return [*nodes.values(),
+    from eely_bringup.portable import PORTABLE_ENV
+
+    pins = ([SetEnvironmentVariable(k, v) for k, v in PORTABLE_ENV.items()]
+            if _flag("portable", arg("portable")) else [])
+    return [*pins, *nodes.values(),
             *(RegisterEventHandler(OnProcessExit(target_action=nodes[name],
                                                  on_exit=on_exit(name)))
               for name in ("sim", "recorder"))]

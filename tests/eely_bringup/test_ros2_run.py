@@ -278,7 +278,7 @@ def test_the_launch_file_is_installed_and_starts_what_eely_launch_starts(tmp_pat
             "dds_profile", "check_namespace", "OnProcessExit", "Shutdown"} <= names
     declared = arguments()
     assert set(declared) == {"scenario", "controller", "out", "duration", "rt_priority",
-                             "namespace", "realtime"}
+                             "namespace", "realtime", "portable"}
     assert f"({', '.join(shipped_scenario_ids())})" in declared["scenario"][1]
     assert "IV" in declared["scenario"][1] and "gsta" in declared["controller"][1]
     assert number("duration", "2", float) == 2.0
