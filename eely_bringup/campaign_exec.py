@@ -150,12 +150,12 @@ class WarmUp(WorkerPlugin):
         worker.eely_warm_up_s = warm_up()
 
 
-def accepted_workers(client: Any, say: Callable[[str], None], portable: bool = False
+def accepted_workers(client: Any, say: Callable[[str], None], mine: dict[str, str]
                      ) -> tuple[list[str], bool]:
-    """``(addresses, refused)``: the workers running this client's suite; any refused.
+    """``(addresses, refused)``: the workers running the suite ``mine``; any refused.
 
-    The client's suite in the mode ``portable`` (the campaign's). Every other worker is
-    named with what differs; none accepted raises CampaignError (nothing ran).
+    ``mine``: the client's :func:`suite_identity` in the campaign's mode. Every other worker
+    is named with what differs; none accepted raises CampaignError (nothing ran).
     """
     if not client.scheduler_info().get("workers"):
         say(f"waiting up to {WORKER_WAIT_S:g} s for a worker to join the cluster")
@@ -164,7 +164,6 @@ def accepted_workers(client: Any, say: Callable[[str], None], portable: bool = F
         except TimeoutError:
             raise CampaignError("--scheduler", f"no worker joined the cluster within "
                                 f"{WORKER_WAIT_S:g} s") from None
-    mine = suite_identity(portable)
     theirs = client.run(suite_identity)
     names = {a: w.get("name", a) for a, w in client.scheduler_info()["workers"].items()}
     accepted, refused = [], []
@@ -415,9 +414,10 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
             try:
                 dashboard = client.dashboard_link or ""
                 say(f"Dask dashboard: {dashboard}")
-                accepted, refused = accepted_workers(client, say, camp.portable)
+                mine = suite_identity(camp.portable)
+                accepted, refused = accepted_workers(client, say, mine)
                 say("warming the numba cache on each worker")
-                client.register_plugin(WarmUp(suite_identity(camp.portable)))
+                client.register_plugin(WarmUp(mine))
                 n_workers = len(accepted)
                 prog = progress or Progress(len(runs), kept=len(done))
                 prog.kept = len(done)

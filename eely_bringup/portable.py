@@ -18,6 +18,7 @@ them) or not at all.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import platform
 from collections.abc import Iterator, Mapping
@@ -43,6 +44,7 @@ def portable_environment(env: Mapping[str, str] | None = None) -> dict[str, str]
     return {**(os.environ if env is None else env), **PORTABLE_ENV}
 
 
+@functools.cache
 def cpu_model() -> str:
     """The machine's CPU model (``/proc/cpuinfo``'s model name, else the platform's)."""
     try:

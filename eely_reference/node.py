@@ -85,7 +85,6 @@ class ReferenceNode(EelyNode):
         else:                                # the driver's states are the ticks
             inputs.append(self.create_subscription(JointState, T.JOINTS, self.on_state,
                                                    qos_profile(T.LOOP_SUB_QOS), raw=True))
-        self.h_ns = scenario.step_ns
         self.announce_when_connected(inputs, list(self.pubs.values()))
 
     def on_clock(self, stamp: int) -> None:
@@ -104,10 +103,11 @@ class ReferenceNode(EelyNode):
             return
         if self.t0_ns is None:
             self.t0_ns = stamp
-        k = (stamp - self.t0_ns + self.h_ns // 2) // self.h_ns
+        h_ns = self.ticker.h_ns
+        k = (stamp - self.t0_ns + h_ns // 2) // h_ns
         if k < 0:
             return                           # before the first state: nothing to bring
-        for st, refs in self.ticker.tick(k * self.h_ns):
+        for st, refs in self.ticker.tick(k * h_ns):
             self.publish(self.t0_ns + st, refs)
 
     def publish(self, stamp_ns: int, refs: dict[str, FilterOutput]) -> None:

@@ -157,14 +157,14 @@ class SimNode(EelyNode):
         self.steps = scenario.steps if steps < 0 else steps
         self.limits = InputLimits(max_thrust=self.p("max_thrust"), max_torque=self.p("max_torque"))
         qos = qos_profile(T.CONTROL_QOS)
-        self.realtime = bool(self.p("realtime"))
+        realtime = bool(self.p("realtime"))
         self.pub = {
             T.ODOMETRY: self.create_publisher(Odometry, T.ODOMETRY, qos),
             T.JOINTS: self.create_publisher(JointState, T.JOINTS, qos),
             T.HEAD: self.create_publisher(PoseStamped, T.HEAD, qos),
             T.SIM_STATUS: self.create_publisher(JointState, T.SIM_STATUS, qos),
         }
-        if self.realtime:                     # a driver: no /clock; its timing record
+        if realtime:                          # a driver: no /clock; its timing record
             self.pub[T.SIM_TIMING] = self.create_publisher(JointState, T.SIM_TIMING, qos)
         else:
             self.pub[T.CLOCK] = self.create_publisher(Clock, T.CLOCK, qos_profile(T.CLOCK_QOS))
@@ -188,7 +188,7 @@ class SimNode(EelyNode):
                                    f"waiting for {SUPERVISOR_NODE}")
         self.create_subscription(String, T.READY, self.on_ready, qos_profile(T.READY_QOS))
         self.max_lag_ns = int(round(float(self.p("max_record_lag")) * 1e9))
-        if self.realtime and self.max_lag_ns > 0:
+        if realtime and self.max_lag_ns > 0:
             self.get_logger().warning("realtime: a driver does not wait for the recorder "
                                       "(max_record_lag ignored)")
             self.max_lag_ns = 0
@@ -199,7 +199,7 @@ class SimNode(EelyNode):
                                      qos_profile(T.LOOP_SUB_QOS), raw=True)
         self.warm_up()
         self.loop = LockstepPlant(self.plant, self.steps, self.p("timeout_policy"))
-        self.rt = RealtimeLoop(self.loop) if self.realtime else None
+        self.rt = RealtimeLoop(self.loop) if realtime else None
         self.started = False
         self.created_at = time.monotonic()
         self.held_since = 0.0                 # when the recorder last moved during a wait

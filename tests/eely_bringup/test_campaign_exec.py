@@ -206,11 +206,11 @@ def _changed_suite(tmp_path: Path) -> Path:
     import shutil
 
     import eely_bringup
+    from eely_bringup.campaign_exec import SUITE_PACKAGES
 
     repo = Path(eely_bringup.__file__).resolve().parent.parent
     copy = tmp_path / "other-suite"
-    for pkg in ("eely_model", "eely_msgs_py", "eely_reference", "eely_osf_controller",
-                "eely_sim_node", "eely_bringup"):
+    for pkg in SUITE_PACKAGES:
         shutil.copytree(repo / pkg, copy / pkg, ignore=shutil.ignore_patterns("__pycache__"))
     with (copy / "eely_bringup" / "campaign.py").open("a") as fh:
         fh.write("# a local change\n")
