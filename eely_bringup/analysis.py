@@ -29,7 +29,7 @@ from eely_bringup.run_data import (
     run_description,
     set_based_names,
 )
-from eely_model.lie import quat_to_rpy
+from eely_model.lie import quats_to_rpy
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import MemoryBag
 
@@ -61,8 +61,7 @@ def errors(run: RunData) -> dict[str, np.ndarray]:
         ref = s[T.REFERENCE_HEAD]["positions"]
         for i, c in enumerate("xyz"):
             out[c] = pose[:, i] - ref[:, i]
-        wxyz = pose[:, [6, 3, 4, 5]]
-        rpy = np.array([quat_to_rpy(p) for p in wxyz]).reshape(-1, 3)
+        rpy = quats_to_rpy(pose[:, [6, 3, 4, 5]])
         d = _wrap_deg(np.degrees(rpy - ref[:, 3:6]))
         for i, c in enumerate(("roll", "pitch", "yaw")):
             out[c] = d[:, i]
@@ -76,22 +75,23 @@ def errors(run: RunData) -> dict[str, np.ndarray]:
     return out
 
 
-def sigma_series(run: RunData) -> np.ndarray:
+def sigma_series(run: RunData, model: Any = None) -> np.ndarray:
     """True actuation index (N,) of the nominal vehicle at the recorded joint angles.
 
     Without a world it is the controller's (last entry of its status: the state is the
     truth); in a world it is computed from the ground-truth joint angles, since the
-    controller's is that of the measured ones (:func:`measured_sigma_series`).
+    controller's is that of the measured ones (:func:`measured_sigma_series`). ``model``:
+    the nominal model (default: loaded here).
     """
     if not run.has(T.GROUND_TRUTH_JOINTS):
         return measured_sigma_series(run)
     cached = run.series[T.GROUND_TRUTH_JOINTS].get("sigma")
     if cached is None:
-        from eely_model import load_model
+        if model is None:
+            from eely_model import load_model
 
-        model = load_model()
-        q = run.series[T.GROUND_TRUTH_JOINTS]["position"]
-        cached = np.array([model.index_and_gradient(row)[0] for row in q])
+            model = load_model()
+        cached = model.indices(run.series[T.GROUND_TRUTH_JOINTS]["position"])
         run.series[T.GROUND_TRUTH_JOINTS]["sigma"] = cached
     return cached
 
@@ -164,27 +164,84 @@ def _smaller(old: float | None, new: float) -> float:
     return new if old is None else float(np.min(np.array([old, new])))
 
 
+class _Sum:
+    """A sum over a run's rows, the parts added in row order.
+
+    ``block`` None: the sum of the whole run's rows at once (``np.sum(axis=0)`` over their
+    concatenation: what one computation over whole arrays gives; the parts are kept); else
+    the rows of each block of ``block`` rows of the run summed at once and the blocks' sums
+    added in order (what a bag's windows of ``block`` steps give; the parts of the block
+    being filled are kept).
+    """
+
+    def __init__(self, block: int | None) -> None:
+        self.block = block
+        self.total: Any = 0.0
+        self._parts: list[tuple[int, np.ndarray]] = []     # (first row, part)
+
+    def add(self, part: np.ndarray, offset: int) -> None:
+        """Add ``part``, rows of the window whose first row is the run's row ``offset``."""
+        if part.size:
+            self._parts.append((offset, part))
+            self._settle(offset)
+
+    def by_blocks(self, block: int) -> None:
+        """Sum by blocks of ``block`` rows from now on (the parts kept so far too)."""
+        self.block = block
+        if self._parts:
+            self._settle(self._parts[-1][0])
+
+    def _settle(self, offset: int) -> None:
+        """Sum the blocks before the one holding row ``offset`` into the total."""
+        if self.block is None:
+            return
+        current = offset // self.block
+        while self._parts and self._parts[0][0] // self.block < current:
+            first = self._parts[0][0] // self.block
+            group = [p for o, p in self._parts if o // self.block == first]
+            self._parts = self._parts[len(group):]
+            self.total = self.total + np.sum(_joined(group), axis=0)
+
+    def value(self) -> Any:
+        """The sum of every row added (0.0 if none)."""
+        total = self.total
+        if self.block is None:
+            if self._parts:
+                total = total + np.sum(_joined([p for _, p in self._parts]), axis=0)
+            return total
+        groups: dict[int, list[np.ndarray]] = {}
+        for o, p in self._parts:
+            groups.setdefault(o // self.block, []).append(p)
+        for group in groups.values():
+            total = total + np.sum(_joined(group), axis=0)
+        return total
+
+
 class MetricsAccumulator:
     """The ``metrics.json`` content of SPEC 10 from a run's windows, added in time order.
 
     What needs every step (the supervisor's mode, the command's step changes and where
-    they fall, the time line) is kept, 20 bytes a step; the rest is reduced window by window:
-    maxima, minima (the actuation index's first minimum and its time) and counts exactly,
-    sums of squares and means up to round-off. One window (:func:`compute_metrics`) gives exactly
-    what a computation over whole arrays gives.
+    they fall, the time line) is kept, 20 bytes a step; the rest is reduced window by
+    window: maxima, minima (the actuation index's first minimum and its time) and counts
+    exactly, the settled window from the last :data:`SETTLED_S` of the windows (the run's end
+    is known at :meth:`result`), sums as :class:`_Sum` with ``block`` (None: the values
+    summed are kept, so that the result is the computation over whole arrays exactly,
+    whatever the windows; a number: the sums of each ``block`` rows, as a bag's windows of
+    that many steps give them). :func:`compute_metrics` (one window) gives exactly what a
+    computation over whole arrays gives.
 
     Parameters
     ----------
     info : the run description.
-    last_t : time of the run's last recorded step [s] (None: no step), for the settled
-        window.
+    block : rows summed at once (see above).
     """
 
-    def __init__(self, info: dict[str, Any], last_t: float | None) -> None:
+    def __init__(self, info: dict[str, Any], block: int | None = None) -> None:
         self.info = info
-        h = float(info.get("step_s", 0.002))
-        self.end = float(last_t) + h if last_t is not None else 0.0
+        self.h = float(info.get("step_s", 0.002))
+        self.block = block
         self.rows = 0
+        self._last_t: float | None = None
         self._t: list[np.ndarray] = []
         self._sigma_min: tuple[float, float] | None = None     # (min, its first t)
         self._measured_min: float | None = None
@@ -194,10 +251,12 @@ class MetricsAccumulator:
         self._du: list[np.ndarray] = []
         self._last_u: np.ndarray | None = None
         self._ame: dict[str, dict[str, float | None]] = {"transition": {}, "settled": {}}
-        self._sq: dict[str, Any] = {}
+        self._tail: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []   # (t, errors)
+        self._sq: dict[str, _Sum] = {}
         self._count: dict[str, int] = {}
         self._act: dict[str, Any] | None = None
         self._alloc: dict[str, Any] | None = None
+        self._model: Any = None                         # the nominal model, loaded once
         self._events: dict[str, dict[str, np.ndarray]] | None = None   # the run's, in every
         self._foreign: dict[str, int] = {}                               # window
 
@@ -205,21 +264,30 @@ class MetricsAccumulator:
         """Take the next window of the run (every window has the same topics)."""
         self._events, self._foreign = run.events, run.foreign
         t = run.t
+        offset = self.rows
         self.rows += t.size
         self._t.append(t)
         err = errors(run)
         transition = (t >= TRANSITION[0]) & (t < TRANSITION[1])
-        settled = t >= self.end - SETTLED_S - 1e-9
-        for name, mask in (("transition", transition), ("settled", settled)):
-            ame = self._ame[name]
-            for k, v in err.items():
-                ame.setdefault(k, None)
-                if mask.any():
-                    ame[k] = _larger(ame[k], float(np.max(np.abs(v[mask]))))
+        ame = self._ame["transition"]
         for k, v in err.items():
-            self._sq[k] = self._sq.get(k, 0.0) + np.sum(v ** 2)
+            ame.setdefault(k, None)
+            self._ame["settled"].setdefault(k, None)
+            if transition.any():
+                ame[k] = _larger(ame[k], float(np.max(np.abs(v[transition]))))
+        if t.size:
+            self._last_t = float(t[-1])
+            self._tail.append((t, err))
+            while self._tail[0][0][-1] < self._settled_from():   # never in the settled window
+                del self._tail[0]
+        for k, v in err.items():
+            self._sq.setdefault(k, _Sum(self.block)).add(v ** 2, offset)
             self._count[k] = self._count.get(k, 0) + v.size
-        sigma = sigma_series(run)
+        if self._model is None and run.has(T.GROUND_TRUTH_JOINTS):
+            from eely_model import load_model
+
+            self._model = load_model()
+        sigma = sigma_series(run, self._model)
         if sigma.size:                          # the first smallest: a later window's wins
             first = int(np.argmin(sigma))       # only if smaller
             low = float(np.min(sigma))
@@ -245,21 +313,47 @@ class MetricsAccumulator:
             self._du.append(np.max(np.abs(np.diff(ext, axis=0)), axis=1))
             self._last_u = u[-1].copy()
         if run.has(T.APPLIED_ACTUATORS):
-            self._add_actuation(run, u)
+            self._add_actuation(run, u, offset)
         if run.has(T.ALLOCATION_STATUS):
-            self._add_allocation(run)
+            self._add_allocation(run, offset)
 
-    def _add_actuation(self, run: RunData, command: np.ndarray) -> None:
+    def by_blocks(self, block: int) -> None:
+        """Sum by blocks of ``block`` rows from now on (:class:`_Sum`).
+
+        For a run found longer than a bag's reader reads in one pass.
+        """
+        self.block = block
+        for total in self._sums():
+            total.by_blocks(block)
+
+    def _sums(self) -> list[_Sum]:
+        sums = list(self._sq.values())
+        if self._act is not None:
+            sums.append(self._act["abs"])
+        if self._alloc is not None:
+            sums.append(self._alloc["sum"])
+        return sums
+
+    def _end(self) -> float:
+        """The run's end [s] if it ended at the last row added: its time plus a step."""
+        return self._last_t + self.h if self._last_t is not None else 0.0
+
+    def _settled_from(self) -> float:
+        """The first time [s] of the settled window if the run ended at the last row added."""
+        return self._end() - SETTLED_S - 1e-9
+
+    def _add_actuation(self, run: RunData, command: np.ndarray, offset: int) -> None:
         """Commanded against delivered (:meth:`result`'s ``actuation``)."""
         delivered = run.series[T.APPLIED_ACTUATORS]["effort"]
         n_t = len(run.info["thruster_names"])
         gap = np.isnan(command).any(axis=1) | np.isnan(delivered).any(axis=1)
         command, delivered = command[~gap], delivered[~gap]
-        a = self._act = self._act or {"shortfall": None, "abs": 0.0, "n": 0, "beyond": 0}
+        a = self._act = self._act or {"shortfall": None, "abs": _Sum(self.block), "n": 0,
+                                      "beyond": 0}
         if not command.size:
             return
         a["shortfall"] = _larger(a["shortfall"], float(np.max(np.abs(command - delivered))))
-        a["abs"] = a["abs"] + np.sum(np.abs(delivered[:, :n_t]), axis=0)
+        a["abs"].add(np.abs(delivered[:, :n_t]), offset)
         a["n"] += command.shape[0]
         act = (run.info.get("world") or {}).get("actuators")
         if act is not None:
@@ -269,15 +363,15 @@ class MetricsAccumulator:
             beyond |= (np.abs(command[:, n_t:]) > tmax).any(axis=1)
             a["beyond"] += int(np.count_nonzero(beyond))
 
-    def _add_allocation(self, run: RunData) -> None:
+    def _add_allocation(self, run: RunData, offset: int) -> None:
         a = run.series[T.ALLOCATION_STATUS]["position"]
         a = a[np.isfinite(a).all(axis=1)]
-        s = self._alloc = self._alloc or {"max": None, "sum": 0.0, "n": 0, "saturated": 0,
-                                          "min_scale": None, "steps": {}}
+        s = self._alloc = self._alloc or {"max": None, "sum": _Sum(self.block), "n": 0,
+                                          "saturated": 0, "min_scale": None, "steps": {}}
         if a.shape[0] == 0:
             return
         s["max"] = _larger(s["max"], float(a[:, 0].max()))
-        s["sum"] = s["sum"] + np.sum(a[:, 0])
+        s["sum"].add(a[:, 0], offset)
         s["n"] += a.shape[0]
         s["saturated"] += int(np.count_nonzero(a[:, 1] > 0))
         s["min_scale"] = _smaller(s["min_scale"], float(a[:, 3].min()))
@@ -297,7 +391,7 @@ class MetricsAccumulator:
             return None
         n = a["n"]
         out: dict[str, Any] = {"max_shortfall": a["shortfall"],
-                               "mean_abs_thrust_n": (a["abs"] / n).round(6).tolist()
+                               "mean_abs_thrust_n": (a["abs"].value() / n).round(6).tolist()
                                if n else None}
         if (self.info.get("world") or {}).get("actuators") is not None and n:
             out["saturated_fraction"] = a["beyond"] / n
@@ -316,16 +410,33 @@ class MetricsAccumulator:
         from eely_osf_controller.allocation import STATUS_NAMES
 
         n = s["n"]
-        return {"residual_max": s["max"], "residual_mean": float(s["sum"] / n),
+        return {"residual_max": s["max"], "residual_mean": float(s["sum"].value() / n),
                 "saturated_fraction": s["saturated"] / n, "min_scale": s["min_scale"],
                 "steps": {name: s["steps"][code] for code, name in STATUS_NAMES.items()
                           if s["steps"].get(code)}}
 
-    def result(self) -> dict[str, Any]:
-        """The metrics of the windows added so far (the run, once every window is in)."""
+    def result(self, events: dict[str, dict[str, np.ndarray]] | None = None,
+               foreign: dict[str, int] | None = None) -> dict[str, Any]:
+        """The metrics of the windows added so far (the run, once every window is in).
+
+        ``events``, ``foreign``: the run's event topics and foreign counts (default: those
+        the last window carried).
+        """
         if self._events is None:
             raise RunError("metrics: no window of the run was added")
+        if events is not None:
+            self._events = events
+        if foreign is not None:
+            self._foreign = foreign
         info = self.info
+        end, first = self._end(), self._settled_from()
+        settled = self._ame["settled"]
+        for t, err in self._tail:
+            mask = t >= first
+            if mask.any():
+                for k, v in err.items():
+                    settled[k] = _larger(settled[k], float(np.max(np.abs(v[mask]))))
+        self._tail = []
         t = self._t[0] = _joined(self._t)                  # joined once, the parts freed
         del self._t[1:]
         low = self._sigma_min
@@ -347,11 +458,11 @@ class MetricsAccumulator:
             du = self._du[0] = _joined(self._du)
             del self._du[1:]
         status = info.get("status", "unknown")
-        rmse = {k: float(np.sqrt(self._sq[k] / self._count[k])) for k in self._sq}
+        rmse = {k: float(np.sqrt(self._sq[k].value() / self._count[k])) for k in self._sq}
         out = {
             "scenario": info.get("scenario"),
             "controller": info.get("controller"),
-            "duration_s": round(self.end, 9),
+            "duration_s": round(end, 9),
             "steps": int(info.get("steps", self.rows)),
             "recorded_steps": int(self.rows),
             "wall_s": info.get("wall_s"),
@@ -480,7 +591,7 @@ def realtime_table(metrics: Sequence[dict[str, Any]]) -> str:
 
 def compute_metrics(run: RunData) -> dict[str, Any]:
     """The ``metrics.json`` content of SPEC 10 from a whole run's decoded data."""
-    acc = MetricsAccumulator(run.info, run.last_t)
+    acc = MetricsAccumulator(run.info)
     acc.add(run)
     return acc.result()
 
@@ -790,10 +901,20 @@ def analyse_run(run_dir: str | Path, plots: bool = True, bag: MemoryBag | None =
                 ) -> dict[str, Any]:
     """Recompute ``metrics.json``, ``report.md`` and ``plots/`` of a run from its bag.
 
-    ``bag``: the run's messages in memory (a run that kept no bag) instead of ``RUN/bag``.
+    ``bag``: the run's messages in memory instead of ``RUN/bag``.
     """
     run_dir = Path(run_dir)
     metrics, run = measure_run(run_dir if bag is None else bag, PLOT_ROWS if plots else 0)
+    write_analysis(run_dir, metrics, run, plots)
+    return metrics
+
+
+def write_analysis(run_dir: Path, metrics: dict[str, Any], run: RunData, plots: bool = True
+                   ) -> None:
+    """Write a run's ``metrics.json``, ``report.md`` and (``plots``) its figures.
+
+    The figures are drawn from ``run``'s rows, into ``run_dir/plots``.
+    """
     with (run_dir / "metrics.json").open("w") as fh:
         json.dump(metrics, fh, indent=2, allow_nan=False, default=_json_default)
         fh.write("\n")
@@ -809,7 +930,6 @@ def analyse_run(run_dir: str | Path, plots: bool = True, bag: MemoryBag | None =
             f"![{caption}](plots/{names[stem]})" for stem, caption in FIGURES
             if stem in names) + "\n"
     (run_dir / "report.md").write_text(text)
-    return metrics
 
 
 FIGURES = (("positions", "head position and its reference"),
@@ -843,18 +963,18 @@ def measure_run(source: str | Path | MemoryBag, plot_rows: int = PLOT_ROWS,
     for w in iter_windows(source, window):
         assert w.window is not None
         if acc is None:
-            acc = MetricsAccumulator(w.info, w.window.last_t)
+            acc = MetricsAccumulator(w.info, window)
             stride = max(1, -(-w.window.total // plot_rows)) if plot_rows > 0 else 0
         acc.add(w)
         if stride:
             first = -w.window.offset % stride
             kept.append(w.rows(slice(first, None, stride)))
     assert acc is not None                        # iter_windows yields at least one window
-    return acc.result(), _concatenate(kept) if kept else RunData(info, np.zeros(0), {})
+    return acc.result(), concatenate_rows(kept) if kept else RunData(info, np.zeros(0), {})
 
 
-def _concatenate(parts: Sequence[RunData]) -> RunData:
-    """Windows of a run as one RunData (its figures' rows)."""
+def concatenate_rows(parts: Sequence[RunData]) -> RunData:
+    """Rows of a run's windows as one RunData (its figures' rows)."""
     first = parts[0]
     return RunData(first.info, np.concatenate([p.t for p in parts]),
                    {topic: {k: np.concatenate([p.series[topic][k] for p in parts])

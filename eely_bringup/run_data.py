@@ -353,14 +353,14 @@ def _batch_of_run(msgs: RunMessages, topic: str, datas: Sequence[bytes | memoryv
     slow = np.ones(n, dtype=bool)
     groups: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
     size = template.size
-    check = _ROW_VALIDATORS.get(topic, _finite_rows)
     for length in np.unique(lengths[(lengths >= size) & (lengths <= size + 8)]).tolist():
         idx = np.flatnonzero(lengths == length)
         rows = np.frombuffer(b"".join([datas[i] for i in idx.tolist()]),
                              dtype=np.uint8).reshape(idx.size, length)
         ok, decoded = template.decode_rows(rows)
         vals = {k: v for k, v in decoded.items() if k not in ("stamp", "clock")}
-        good, unsure = check(msgs, vals) if vals else _all(np.ones(idx.size, dtype=bool))
+        good, unsure = check_rows(msgs, topic, vals) if vals else _all(np.ones(idx.size,
+                                                                                dtype=bool))
         fast = ok & ~unsure                       # the rest: one by one, below
         slow[idx[fast]] = False
         valid[idx[fast]] = good[fast]
@@ -493,7 +493,7 @@ def _finite_rows(msgs: RunMessages, vals: Mapping[str, np.ndarray]
     return _all(np.logical_and.reduce([np.isfinite(v).all(axis=1) for v in vals.values()]))
 
 
-_ROW_VALIDATORS: dict[str, Any] = {
+ROW_CHECKS: dict[str, Any] = {
     **{topic: (lambda m, v: odometry_rows(v["pose"], v["twist"], ANALYSIS_LIMITS))
        for topic in (T.ODOMETRY, T.GROUND_TRUTH_ODOMETRY)},
     **{topic: (lambda m, v: _all(joints_rows(v["position"], v["velocity"], ANALYSIS_LIMITS)))
@@ -506,6 +506,17 @@ _ROW_VALIDATORS: dict[str, Any] = {
 }
 """:data:`_VALIDATORS` of many messages in the run's layout at once: ``(valid, unsure)``
 per row (an unsure row is asked of the decoder itself)."""
+
+
+def check_rows(msgs: RunMessages, topic: str, vals: Mapping[str, np.ndarray]
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """``(valid, unsure)`` of rows of ``topic``'s slot values (n, ...) in the run's layout.
+
+    The topic's :data:`ROW_CHECKS`, else every value finite; an unsure row is left to
+    :func:`is_run_message` on its message.
+    """
+    check = ROW_CHECKS.get(topic)
+    return _finite_rows(msgs, vals) if check is None else check(msgs, vals)
 
 
 class _Columns:

@@ -24,6 +24,7 @@ import numpy as np
 
 from eely_bringup.blocks import StepBlocks
 from eely_bringup.errors import RunError
+from eely_bringup.run_records import RunRecords
 from eely_model import (
     ConstantCurrent,
     EelyModel,
@@ -32,6 +33,7 @@ from eely_model import (
     load_model,
     load_parameters,
 )
+from eely_model.lie import quats_to_rpy
 from eely_model.scenario import (
     Scenario,
     initial_state,
@@ -291,6 +293,56 @@ class _Recorder:
             self.step(i, k0 + i, st, rejected)
             self.delivered(i, k0 + i, st)
 
+    def end(self, stamp_ns: int, counts: tuple[int, int, int]) -> None:
+        """The simulator's status at the run's end."""
+        self.bag.write(T.SIM_STATUS, stamp_ns, self.msg.sim_status(stamp_ns, *counts))
+
+
+class _RowRecorder:
+    """A run's recording into :class:`~eely_bringup.run_records.RunRecords` (metrics only).
+
+    :class:`_Recorder`'s steps without messages; a block's recorded rows at once.
+    """
+
+    def __init__(self, records: RunRecords, rows: StepRows, loop: LockstepPlant,
+                 every: int) -> None:
+        records.bind(rows)
+        self.records, self.loop, self.every = records, loop, every
+
+    def step(self, i: int, k: int, stamp_ns: int, rejected: int) -> None:
+        """Row ``i`` as step ``k`` stamped ``stamp_ns`` (if it is recorded)."""
+        if k % self.every:
+            return
+        self.records.put(i, 1, 1, stamp_ns)
+        counts = self.loop.status_due(rejected)
+        if counts is not None:
+            self.records.status(stamp_ns, counts)
+
+    def delivered(self, i: int, k: int, stamp_ns: int) -> None:
+        """What the actuators delivered over step ``k`` (row ``i``)."""
+        if k % self.every == 0:
+            self.records.applied(i)
+
+    def block(self, k0: int, stamp0: int, done: int, rejected: int) -> None:
+        """The rows of ``done`` steps from step ``k0`` stamped ``stamp0``.
+
+        No count of the simulator's status changes inside a block: it can be due only at
+        the block's first recorded step.
+        """
+        first = -k0 % self.every
+        if first >= done:
+            return
+        stamp = stamp0 + first * self.loop.plant.h_ns
+        self.records.put(first, self.every, len(range(first, done, self.every)), stamp,
+                         delivered=True)
+        counts = self.loop.status_due(rejected)
+        if counts is not None:
+            self.records.status(stamp, counts)
+
+    def end(self, stamp_ns: int, counts: tuple[int, int, int]) -> None:
+        """The simulator's status at the run's end."""
+        self.records.status(stamp_ns, counts)
+
 
 class _Loop:
     """The in-process closed loop of :func:`simulate`: its objects, their steps, the times.
@@ -298,8 +350,8 @@ class _Loop:
     Parameters as :func:`simulate`'s; ``n`` steps, recorded every ``every``-th.
     """
 
-    def __init__(self, objs: RunObjects, bag: BagWriter | MemoryBag | None, n: int,
-                 every: int, block_steps: int) -> None:
+    def __init__(self, objs: RunObjects, bag: BagWriter | MemoryBag | RunRecords | None,
+                 n: int, every: int, block_steps: int) -> None:
         self.objs = objs
         self.n = n
         plant, ctrl, sup = objs.plant, objs.controller, objs.supervisor
@@ -308,8 +360,11 @@ class _Loop:
         self.n_t = model.n_thrusters
         self.rows = step_rows(max(block_steps, 1), model.n_joints, self.n_t,
                               int(ctrl.offsets[-1]), len(objs.messages.set_based))
-        self.recorder = None if bag is None else _Recorder(bag, objs, self.rows, self.loop,
-                                                           every)
+        self.recorder: _Recorder | _RowRecorder | None = None
+        if isinstance(bag, RunRecords):
+            self.recorder = _RowRecorder(bag, self.rows, self.loop, every)
+        elif bag is not None:
+            self.recorder = _Recorder(bag, objs, self.rows, self.loop, every)
         self.accepted = command_check(objs.messages)
         self.blocks = None
         if block_steps > 1 and objs.ticker.lead == 0 and StepBlocks.applies(ctrl, sup):
@@ -433,7 +488,8 @@ def _fill_row(rows: StepRows, x: np.ndarray, truth: np.ndarray, applied: np.ndar
                     float(a.status), float(a.scale))
 
 
-def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | None = None,
+def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | RunRecords | None,
+             steps: int | None = None,
              record_every: int | None = None,
              progress: Callable[[int, int], None] | None = None,
              block_steps: int = BLOCK_STEPS) -> RunResult:
@@ -485,10 +541,9 @@ def simulate(objs: RunObjects, bag: BagWriter | MemoryBag | None, steps: int | N
         run.ticked_ns = plant.stamp_ns + plant.h_ns  # the failed step's tick came
     if run.pending_ns <= run.ticked_ns < run.pending_end:   # ended inside a block's ticks
         objs.ticker.rewind(run.ticked_ns)
-    if bag is not None and result.steps > 0:     # the end, as the simulator node marks it
-        counts = loop.status_due(run.rejected, final=True)
-        bag.write(T.SIM_STATUS, plant.stamp_ns,
-                  objs.messages.sim_status(plant.stamp_ns, *counts or (0, 0, 0)))
+    if run.recorder is not None and result.steps > 0:   # the end, as the simulator node
+        counts = loop.status_due(run.rejected, final=True)  # marks it
+        run.recorder.end(plant.stamp_ns, counts or (0, 0, 0))
     result.wall_s = clock() - t_start
     result.t_end = plant.k * plant.h
     result.info = run_info(objs, result.steps, every)
@@ -502,36 +557,48 @@ def run_to_directory(objs: RunObjects, out: str | Path, steps: int | None = None
     """Run and write the run directory of SPEC 10 (``bag/``, ``metrics.json``, ...).
 
     ``plots``: also the figures and the animation (``plots/``, linked from ``report.md``).
-    ``keep_bag``: False keeps the messages in memory (:class:`~eely_msgs_py.bag.MemoryBag`)
-    and writes no ``bag/``: the same metrics, bit for bit, for runs that keep only those.
+    ``keep_bag``: False writes no ``bag/``: the metrics are accumulated as the run goes
+    (:class:`~eely_bringup.run_records.RunRecords`), the same as from the bag, bit for bit,
+    and the figures drawn from every k-th step (every step of a run of up to
+    :data:`~eely_bringup.analysis.PLOT_ROWS` recorded steps).
 
     Raises
     ------
     RunError
         if the run diverged or was interrupted; the directory holds the bag up to that point
-        and a ``metrics.json`` that says so.
+        (with ``keep_bag``) and a ``metrics.json`` that says so.
     """
-    from eely_bringup.analysis import analyse_run  # matplotlib only when a run is written
+    from eely_bringup.analysis import PLOT_ROWS, analyse_run, write_analysis
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    bag: BagWriter | MemoryBag = (BagWriter(out / "bag", run_topics(objs.scenario)) if keep_bag
-                                  else MemoryBag(run_topics(objs.scenario)))
     every = objs.scenario.record_every if record_every is None else int(record_every)
     n = objs.scenario.steps if steps is None else int(steps)
-    bag.add_run_info(run_info(objs, n, every))
+    kernel = objs.plant.model.kernel
+    sink: BagWriter | RunRecords = (
+        BagWriter(out / "bag", run_topics(objs.scenario)) if keep_bag else
+        RunRecords(objs.messages, run_topics(objs.scenario), run_info(objs, n, every),
+                   kernel.axes, kernel.lengths, PLOT_ROWS if plots else 0))
+    if isinstance(sink, BagWriter):
+        sink.add_run_info(run_info(objs, n, every))
     try:
-        result = simulate(objs, bag, steps, record_every, progress)
+        result = simulate(objs, sink, steps, record_every, progress)
     except BaseException:
-        bag.close()                        # keep what was recorded, then re-raise
+        if isinstance(sink, BagWriter):
+            sink.close()                   # keep what was recorded, then re-raise
         raise
-    bag.add_run_info({**result.info, "status": result.status, "reason": result.reason,
-                      "wall_s": round(result.wall_s, 3)})
-    bag.close()
-    analyse_run(out, plots=plots, bag=bag if isinstance(bag, MemoryBag) else None)
+    final = {**result.info, "status": result.status, "reason": result.reason,
+             "wall_s": round(result.wall_s, 3)}
+    if isinstance(sink, BagWriter):
+        sink.add_run_info(final)
+        sink.close()
+        analyse_run(out, plots=plots)
+    else:
+        write_analysis(out, *sink.result(final), plots=plots)
     if result.status != "completed":
-        raise RunError(f"run {result.status}: {result.reason}; {out} holds the bag up to "
-                       f"t = {result.t_end:.3f} s and metrics.json says so")
+        held = "the bag up to" if keep_bag else "the metrics of the run up to"
+        raise RunError(f"run {result.status}: {result.reason}; {out} holds {held} t = "
+                       f"{result.t_end:.3f} s and metrics.json says so")
     return result
 
 
@@ -553,8 +620,9 @@ def warm_kernels(part: str) -> float:
       plant's step in one kernel; in the perfect world and in scenario IV's), then the
       controller's own per-step kernels (its evaluation and its compiled step);
     - ``"loop"``: the plant's step and the head pose (perfect world and scenario IV's),
-      the actuation index, the reference filter, the supervisor's step and the recording,
-      none of which needs the controller's kernels.
+      the actuation index, the reference filter, the supervisor's step, the recording (into
+      messages and into the analysis' rows) and the analysis' angles and indices, none of
+      which needs the controller's kernels.
 
     Each process then loads from the cache what the other compiled (a kernel asked for
     before the other has written it is compiled again: slower, never different).
@@ -594,6 +662,12 @@ def warm_kernels(part: str) -> float:
                             False, True)
         StepMessages(msgs, batch.messages, model.kernel.axes, model.kernel.lengths,
                      rows).put(0)
+        records = RunRecords(msgs, run_topics(scenarios[0]), {"step_s": scenarios[0].step},
+                             model.kernel.axes, model.kernel.lengths, plot_rows=0)
+        records.bind(rows)
+        records.put(0, 1, 1, 0)
+        quats_to_rpy(plant.x[None, 3:7])
+        model.indices(plant.x[None, 7:7 + model.n_joints])
     return time.perf_counter() - t0
 
 

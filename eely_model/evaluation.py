@@ -105,3 +105,13 @@ def index_and_gradient_packed(floats: np.ndarray, ints: np.ndarray, q: np.ndarra
                               ) -> tuple[float, np.ndarray]:
     """:func:`index_and_gradient` of a packed model."""
     return index_and_gradient(unpack_kernel_model(floats, ints), q)
+
+
+@kernel
+def indices_packed(floats: np.ndarray, ints: np.ndarray, qs: np.ndarray) -> np.ndarray:
+    """Sigma [5.1] at each row of ``qs`` (n, n_q), as :func:`index_and_gradient` gives it."""
+    km = unpack_kernel_model(floats, ints)
+    out = np.empty(qs.shape[0])
+    for i in range(qs.shape[0]):
+        out[i] = index_and_gradient(km, qs[i])[0]
+    return out

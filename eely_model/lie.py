@@ -213,3 +213,12 @@ def quat_to_rpy(p: np.ndarray) -> np.ndarray:
     theta = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return np.array([phi, theta, psi])
+
+
+@kernel
+def quats_to_rpy(p: np.ndarray) -> np.ndarray:
+    """:func:`quat_to_rpy` of each row of ``p`` (n, 4) ``[w, x, y, z]``: (n, 3) [rad]."""
+    out = np.empty((p.shape[0], 3))
+    for i in range(p.shape[0]):
+        out[i] = quat_to_rpy(p[i])
+    return out

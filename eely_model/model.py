@@ -37,7 +37,7 @@ from eely_model.dynamics import (
     state_derivative_packed,
 )
 from eely_model.errors import StateError
-from eely_model.evaluation import evaluate_all_packed, index_and_gradient_packed
+from eely_model.evaluation import evaluate_all_packed, index_and_gradient_packed, indices_packed
 from eely_model.integrators import (
     STAGE_TIMES,
     checked_plant_step,
@@ -410,6 +410,18 @@ class EelyModel:
         """
         sigma, grad = index_and_gradient_packed(*self._packed, self._vec(q, self.n_joints, "q"))
         return float(sigma), grad
+
+    def indices(self, qs: np.ndarray) -> np.ndarray:
+        """Sigma (n,) [5.1] at each row of the joint angles ``qs`` (n, n_q), in one call.
+
+        Each equal to :meth:`index_and_gradient`'s at that row.
+        """
+        qs = np.ascontiguousarray(qs, dtype=float)
+        if qs.ndim != 2 or qs.shape[1] != self.n_joints:
+            raise StateError(f"qs: expected shape (n, {self.n_joints}), got {qs.shape}")
+        if not all_finite(qs.reshape(-1)):
+            raise StateError("qs: every entry must be finite")
+        return indices_packed(*self._packed, qs)
 
     def actuation_index_jacobian(self, q: np.ndarray) -> np.ndarray:
         """``J_sigma = [0_{1x6}, d sigma/dq]`` (n_z,) [5.14]."""

@@ -298,7 +298,7 @@ class RunMessages:
         return template.decode(data, check)
 
 
-_NONE = np.zeros(0)
+_NONE = np.zeros((1, 0))
 
 
 class StepRows(NamedTuple):
@@ -357,9 +357,12 @@ def step_rows(n: int, n_q: int, n_t: int, m: int, set_based: int = 1) -> StepRow
 
 
 class MessageViews(NamedTuple):
-    """The float fields of a step's messages, where :func:`put_row` writes them.
+    """The float fields of steps' messages, where :func:`put_row` writes them.
 
-    Each an empty array for a message the run does not record. ``odometry_*``,
+    (n, size) arrays, a row per step (one row: a laid-out message's own values; more: the
+    rows the analysis reads, :mod:`eely_bringup.run_records`); both as plain tuples.
+
+    Each (n, 0) for a message the run does not record. ``odometry_*``,
     ``joints_*``, ``head_pose``: the state topics and the head; ``true_*``: the ground
     truth; ``head_ref_*``, ``joint_ref_*``, ``sigma_ref_*``: the references' positions,
     velocities and accelerations; ``supervisor``, ``controller_*``, ``actuators``,
@@ -393,6 +396,21 @@ class MessageViews(NamedTuple):
     allocation: np.ndarray
 
 
+_HEAD_REF, _JOINT_REF, _SIGMA_REF = (T.REFERENCE_TOPICS[k] for k in ("head", "joints", "sigma"))
+VIEW_SLOTS: tuple[tuple[str, str], ...] = (
+    (T.ODOMETRY, "pose"), (T.ODOMETRY, "twist"), (T.JOINTS, "position"),
+    (T.JOINTS, "velocity"), (T.JOINTS, "effort"), (T.HEAD, "pose"),
+    (T.GROUND_TRUTH_ODOMETRY, "pose"), (T.GROUND_TRUTH_ODOMETRY, "twist"),
+    (T.GROUND_TRUTH_JOINTS, "position"), (T.GROUND_TRUTH_JOINTS, "velocity"),
+    (T.GROUND_TRUTH_JOINTS, "effort"), (_HEAD_REF, "positions"), (_HEAD_REF, "velocities"),
+    (_HEAD_REF, "accelerations"), (_JOINT_REF, "positions"), (_JOINT_REF, "velocities"),
+    (_JOINT_REF, "accelerations"), (_SIGMA_REF, "positions"), (_SIGMA_REF, "velocities"),
+    (_SIGMA_REF, "accelerations"), (T.SUPERVISOR_STATUS, "position"),
+    (T.CONTROLLER_STATUS, "position"), (T.CONTROLLER_STATUS, "velocity"),
+    (T.ACTUATORS, "effort"), (T.ALLOCATION_STATUS, "position"))
+"""``(topic, slot)`` of each :class:`MessageViews` field, in its order."""
+
+
 class StepMessages:
     """Writes :class:`StepRows` rows into a run's laid-out messages, a step per call.
 
@@ -417,23 +435,9 @@ class StepMessages:
         self.axes = np.ascontiguousarray(axes, dtype=float)
         self.lengths = np.ascontiguousarray(lengths, dtype=float)
 
-        def view(topic: str, name: str) -> np.ndarray:
-            m = messages.get(topic)
-            return _NONE if m is None else m.views[name]
-
-        head, joints, sigma = (T.REFERENCE_TOPICS[k] for k in ("head", "joints", "sigma"))
-        views = MessageViews(
-            view(T.ODOMETRY, "pose"), view(T.ODOMETRY, "twist"), view(T.JOINTS, "position"),
-            view(T.JOINTS, "velocity"), view(T.JOINTS, "effort"), view(T.HEAD, "pose"),
-            view(T.GROUND_TRUTH_ODOMETRY, "pose"), view(T.GROUND_TRUTH_ODOMETRY, "twist"),
-            view(T.GROUND_TRUTH_JOINTS, "position"), view(T.GROUND_TRUTH_JOINTS, "velocity"),
-            view(T.GROUND_TRUTH_JOINTS, "effort"), view(head, "positions"),
-            view(head, "velocities"), view(head, "accelerations"), view(joints, "positions"),
-            view(joints, "velocities"), view(joints, "accelerations"),
-            view(sigma, "positions"), view(sigma, "velocities"), view(sigma, "accelerations"),
-            view(T.SUPERVISOR_STATUS, "position"), view(T.CONTROLLER_STATUS, "position"),
-            view(T.CONTROLLER_STATUS, "velocity"), view(T.ACTUATORS, "effort"),
-            view(T.ALLOCATION_STATUS, "position"))
+        views = MessageViews(*(
+            _NONE if messages.get(topic) is None else messages[topic].views[name].reshape(1, -1)
+            for topic, name in VIEW_SLOTS))
         n = rows.x.shape[0]
         wanted = {"supervisor": rows.supervisor.shape[1],
                   "head_ref_value": rows.head_ref.shape[2],
@@ -456,7 +460,7 @@ class StepMessages:
 
         Raises :class:`~eely_model.errors.StateError` if its true state is not finite.
         """
-        if not put_row(*self._args, i, self.axes, self.lengths):
+        if not put_row(*self._args, i, 0, self.axes, self.lengths):
             raise StateError(f"x: every entry must be finite, got {self.rows.truth[i]}")
 
 
@@ -541,9 +545,9 @@ def allocation_into(status: np.ndarray, residual: float, saturated: float, code:
 
 
 @kernel
-def put_row(views: tuple[Any, ...], rows: tuple[Any, ...], i: int, axes: np.ndarray,
+def put_row(views: tuple[Any, ...], rows: tuple[Any, ...], i: int, j: int, axes: np.ndarray,
             lengths: np.ndarray) -> bool:
-    """Write row ``i`` of a :class:`StepRows` into a :class:`MessageViews` (plain tuples).
+    """Write row ``i`` of a :class:`StepRows` into row ``j`` of a :class:`MessageViews`.
 
     Each message as its ``put_*`` writes it; the head pose is the true state's. False
     (nothing written) if the true state is not finite.
@@ -555,26 +559,41 @@ def put_row(views: tuple[Any, ...], rows: tuple[Any, ...], i: int, axes: np.ndar
     if not all_finite(truth):
         return False
     x = r.x[i]
-    odometry_into(v.odometry_pose, v.odometry_twist, x, n_q)
-    joints_into(v.joints_position, v.joints_velocity, v.joints_effort, x, r.effort[i], n_q)
+    odometry_into(v.odometry_pose[j], v.odometry_twist[j], x, n_q)
+    joints_into(v.joints_position[j], v.joints_velocity[j], v.joints_effort[j], x, r.effort[i],
+                n_q)
     p_h, q_h = head_pose_of_state(truth, axes, lengths)
-    head_into(v.head_pose, p_h, q_h)
-    if v.true_pose.shape[0] != 0:
-        odometry_into(v.true_pose, v.true_twist, truth, n_q)
-        joints_into(v.true_position, v.true_velocity, v.true_effort, truth,
+    head_into(v.head_pose[j], p_h, q_h)
+    if v.true_pose.shape[1] != 0:
+        odometry_into(v.true_pose[j], v.true_twist[j], truth, n_q)
+        joints_into(v.true_position[j], v.true_velocity[j], v.true_effort[j], truth,
                     r.true_effort[i], n_q)
-    fill(v.head_ref_value, r.head_ref[i, 0])
-    fill(v.head_ref_rate, r.head_ref[i, 1])
-    fill(v.head_ref_accel, r.head_ref[i, 2])
-    fill(v.joint_ref_value, r.joint_ref[i, 0])
-    fill(v.joint_ref_rate, r.joint_ref[i, 1])
-    fill(v.joint_ref_accel, r.joint_ref[i, 2])
-    fill(v.sigma_ref_value, r.sigma_ref[i, 0])
-    fill(v.sigma_ref_rate, r.sigma_ref[i, 1])
-    fill(v.sigma_ref_accel, r.sigma_ref[i, 2])
-    fill(v.supervisor, r.supervisor[i])
-    fill(v.actuators, r.u[i])
-    fill(v.allocation, r.allocation[i])
-    controller_into(v.controller_position, v.controller_velocity, r.e[i], r.e_dot[i],
+    fill(v.head_ref_value[j], r.head_ref[i, 0])
+    fill(v.head_ref_rate[j], r.head_ref[i, 1])
+    fill(v.head_ref_accel[j], r.head_ref[i, 2])
+    fill(v.joint_ref_value[j], r.joint_ref[i, 0])
+    fill(v.joint_ref_rate[j], r.joint_ref[i, 1])
+    fill(v.joint_ref_accel[j], r.joint_ref[i, 2])
+    fill(v.sigma_ref_value[j], r.sigma_ref[i, 0])
+    fill(v.sigma_ref_rate[j], r.sigma_ref[i, 1])
+    fill(v.sigma_ref_accel[j], r.sigma_ref[i, 2])
+    fill(v.supervisor[j], r.supervisor[i])
+    fill(v.actuators[j], r.u[i])
+    fill(v.allocation[j], r.allocation[i])
+    controller_into(v.controller_position[j], v.controller_velocity[j], r.e[i], r.e_dot[i],
                     r.sigma[i], r.sigma_dot[i])
     return True
+
+
+@kernel
+def put_rows(views: tuple[Any, ...], rows: tuple[Any, ...], first: int, stride: int,
+             count: int, at: int, axes: np.ndarray, lengths: np.ndarray) -> int:
+    """:func:`put_row` of rows ``first + r stride`` into rows ``at + r``, r < ``count``.
+
+    Returns how many were written: ``count``, or the place of the first row whose true
+    state is not finite (it and the rows after it are not written).
+    """
+    for r in range(count):
+        if not put_row(views, rows, first + r * stride, at + r, axes, lengths):
+            return r
+    return count

@@ -29,7 +29,7 @@ def _warmed(part):
     or loaded from the cache) in this fresh process."""
     from eely_bringup import blocks
     from eely_bringup.runner import warm_kernels
-    from eely_model import evaluation
+    from eely_model import evaluation, lie
     from eely_msgs_py import messages
     from eely_osf_controller import step, supervisor
     from eely_reference import filter as reference_filter
@@ -44,7 +44,10 @@ def _warmed(part):
                "supervisor": supervisor.switched_step,
                "reference": reference_filter.filter_run,
                "blocks": blocks.closed_loop_block,
-               "recording": messages.put_row}
+               "recording": messages.put_row,
+               "records": messages.put_rows,
+               "angles": lie.quats_to_rpy,
+               "indices": evaluation.indices_packed}
     return {name for name, k in kernels.items() if k.signatures}
 
 
@@ -64,7 +67,8 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             got[part] = pool.submit(_warmed, part).result()
     assert got["controller"] == {"evaluation", "blocks", "control", "reference"}
-    assert got["loop"] == {"world", "index", "supervisor", "reference", "recording"}
+    assert got["loop"] == {"world", "index", "supervisor", "reference", "recording", "records",
+                           "angles", "indices"}
     with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
         warm_kernels("all")
 
