@@ -65,14 +65,19 @@ class RunRecords:
     info : the run description (its ``steps`` and ``record_every`` plan the rows).
     axes, lengths : the model's joint axes and link lengths (the head pose).
     plot_rows : rows kept for the figures, every k-th (0: none).
-    window : rows per window.
+    window : rows per window (a divisor of ``block``).
+    single_pass, block : as the bag's reader (:func:`~eely_bringup.analysis.measure_run`'s
+        ``single_pass`` and ``window``): a run of more recorded steps than ``single_pass``
+        has its sums grouped by blocks of ``block`` rows.
     """
 
     def __init__(self, msgs: RunMessages, topics: dict[str, str], info: dict[str, Any],
                  axes: np.ndarray, lengths: np.ndarray, plot_rows: int = PLOT_ROWS,
-                 window: int = RECORD_WINDOW) -> None:
-        if window < 1 or WINDOW_STEPS % window:
-            raise RunError(f"window: must divide {WINDOW_STEPS} steps, got {window}")
+                 window: int = RECORD_WINDOW, single_pass: int = SINGLE_PASS_STEPS,
+                 block: int = WINDOW_STEPS) -> None:
+        if window < 1 or block % window:
+            raise RunError(f"window: must divide the block of {block} steps, got {window}")
+        self.single_pass, self.block = single_pass, block
         self.msgs, self.info, self.window = msgs, info, window
         self.axes, self.lengths = axes, lengths
         self.h_ns = step_ns(info)
@@ -161,7 +166,7 @@ class RunRecords:
                 self.foreign[topic] = self.foreign.get(topic, 0) + int(n - ok.sum())
             if topic in GAPPED_TOPICS:
                 gaps[topic] = ok
-            else:
+            elif topic not in SKIPPED_TOPICS:    # counted, but a step's without them too
                 keep &= ok
         series: dict[str, dict[str, np.ndarray]] = {}
         for topic in self.topics:
@@ -180,8 +185,8 @@ class RunRecords:
             self.kept.append(w.rows(slice(first, None, self.stride)))
         self.offset += t.size
         self.n = 0
-        if self.offset > SINGLE_PASS_STEPS and self.acc.block is None:
-            self.acc.by_blocks(WINDOW_STEPS)      # a bag's reader reads it in windows
+        if self.offset > self.single_pass and self.acc.block is None:
+            self.acc.by_blocks(self.block)        # a bag's reader reads it in windows
 
     def _valid(self, topic: str, vals: dict[str, np.ndarray]) -> np.ndarray:
         """Which rows of ``topic`` the bag's reader keeps as the run's (:data:`ROW_CHECKS`).
@@ -224,8 +229,8 @@ class RunRecords:
         """
         self._flush()
         self.info.update(info)
-        if (recorded_steps_planned(self.info) or 0) > SINGLE_PASS_STEPS:
-            self.acc.by_blocks(WINDOW_STEPS)
+        if (recorded_steps_planned(self.info) or 0) > self.single_pass:
+            self.acc.by_blocks(self.block)
         if self.written == 0:
             raise RunError(f"in-process run: no {T.HEAD} messages recorded")
         foreign = dict(sorted(self.foreign.items()))

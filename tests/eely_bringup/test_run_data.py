@@ -103,11 +103,11 @@ def _close(a, b, path=()):
         assert a == b, (path, a, b)
 
 
-def _windowed_metrics(source, window):
+def _windowed_metrics(source, window, block=None):
     acc = None
     for w in iter_windows(source, window):
         if acc is None:
-            acc = MetricsAccumulator(w.info, w.window.last_t)
+            acc = MetricsAccumulator(w.info, block)
         acc.add(w)
     return acc.result()
 
@@ -135,10 +135,15 @@ def test_a_clean_run_reads_the_same_from_its_bag_and_from_memory(dirty):
 
 
 def test_metrics_of_windows_are_the_whole_runs(dirty):
+    """Summed over the whole run, exactly whatever the windows; summed window by window,
+    up to round-off."""
     for name in ("clean", "dirty"):
         whole = compute_metrics(load_run(dirty / name))
-        _close(_windowed_metrics(dirty / name, 997), whole)
-        assert _windowed_metrics(dirty / name, 10**6) == whole     # one window: exact
+        assert _windowed_metrics(dirty / name, 997) == whole
+        assert _windowed_metrics(dirty / name, 10**6, 10**6) == whole   # one window
+        by_windows = _windowed_metrics(dirty / name, 997, 997)
+        _close(by_windows, whole)
+        assert by_windows["rmse"] != whole["rmse"]          # the sums' order is another
     written = json.loads((dirty / "clean" / "metrics.json").read_text())
     assert json.loads(json.dumps(compute_metrics(load_run(dirty / "clean")))) == written
 
@@ -162,7 +167,7 @@ def test_nothing_kept_from_a_window_holds_it_alive(dirty):
     acc, kept, refs = None, [], []
     for w in iter_windows(dirty / "dirty", 256):
         if acc is None:
-            acc = MetricsAccumulator(w.info, w.window.last_t)
+            acc = MetricsAccumulator(w.info, 256)
         acc.add(w)
         kept.append(w.rows(slice(0, None, 7)))
         refs += [weakref.ref(v) for slots in w.series.values() for v in slots.values()]
