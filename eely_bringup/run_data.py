@@ -20,6 +20,7 @@ may miss a step: NaN there).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -31,7 +32,13 @@ import numpy as np
 from eely_bringup.errors import RunError
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.bag import MemoryBag, read_messages, read_run_info
+from eely_msgs_py.bag import (
+    MemoryBag,
+    message_rows,
+    read_message_chunks,
+    read_messages,
+    read_run_info,
+)
 from eely_msgs_py.cdr import header_stamp_ns, header_stamps
 from eely_msgs_py.codec import (
     DECODED,
@@ -300,63 +307,124 @@ def batches_of_run(bag: Path | MemoryBag, info: dict[str, Any],
     with its batch as arrays (:meth:`~eely_msgs_py.cdr.CdrTemplate.decode_rows`, the
     contract's row checks ``codec.*_rows``); any other (another serializer's bytes, a
     status from before its last entry, a quaternion norm at a bound) is checked alone, as
-    :func:`messages_of_run` does. Reads the bag once, streaming.
+    :func:`messages_of_run` does. Reads the bag once, streaming; a bag file whose chunks
+    are in log-time order is read chunk by chunk as arrays
+    (:func:`~eely_msgs_py.bag.read_message_chunks`), no message handled alone.
     """
     msgs = run_codecs(info)
     h_ns = step_ns(info)
     seen = {} if seen is None else seen
     legacy = _legacy_templates()
     counts = foreign if foreign is not None else {}
-    pending: dict[str, list[bytes | memoryview]] = {}
 
-    def flush(topic: str, datas: list[bytes | memoryview]
+    def flush(topic: str, pending: _Pending
               ) -> tuple[str, np.ndarray, dict[str, np.ndarray] | None] | None:
         stamps = seen.get(topic)
         if stamps is None:
             stamps = seen[topic] = StepSet(h_ns)
-        got = _batch_of_run(msgs, topic, datas, h_ns, stamps, legacy.get(topic),
-                            topic not in decode_skip)
-        if got[0].size < len(datas):
-            counts[topic] = counts.get(topic, 0) + len(datas) - got[0].size
+        got = _batch_of_run(msgs, topic, pending.n, pending.groups(), h_ns, stamps,
+                            legacy.get(topic), topic not in decode_skip)
+        if got[0].size < pending.n:
+            counts[topic] = counts.get(topic, 0) + pending.n - got[0].size
         if not got[0].size:
             return None
         return topic, got[0], None if topic in decode_skip else got[1]
 
-    for topic, _, data in _source(bag, topics):
-        datas = pending.get(topic)
-        if datas is None:
-            datas = pending[topic] = []
-        datas.append(data)
-        if len(datas) >= batch:
+    pending: dict[str, _Pending] = {}
+    for topic, part in _parts(bag, topics or set(T.TOPIC_TYPES)):
+        p = pending.get(topic)
+        if p is None:
+            p = pending[topic] = _Pending()
+        p.add(part)
+        if p.n >= batch:
             del pending[topic]
-            out = flush(topic, datas)
+            out = flush(topic, p)
             if out is not None:
                 yield out
-    for topic, datas in pending.items():
-        out = flush(topic, datas)
+    for topic, p in pending.items():
+        out = flush(topic, p)
         if out is not None:
             yield out
 
 
-def _batch_of_run(msgs: RunMessages, topic: str, datas: Sequence[bytes | memoryview],
-                  h_ns: int, seen: StepSet, legacy: Any, values: bool
-                  ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Stamps and values of the messages of ``datas`` that belong to the run.
+_Group = tuple[np.ndarray, np.ndarray]
+"""Messages of one length L: (k,) their places in a batch, (k, L) uint8 their bytes."""
 
-    ``datas``: one topic's, in arrival order; ``seen`` gets the stamps (:func:`batches_of_run`).
+
+def _parts(bag: Path | MemoryBag, wanted: set[str]) -> Iterator[tuple[str, list[_Group]]]:
+    """The bag's wanted messages in log-time order, as runs of one topic's messages.
+
+    Each part: the topic, and its messages grouped by length (places counted from the
+    part's first message).
     """
-    template = msgs.templates[topic]
-    n = len(datas)
-    stamps = np.zeros(n, dtype=np.int64)
-    valid = np.zeros(n, dtype=bool)
-    lengths = np.fromiter(map(len, datas), dtype=np.int64, count=n)
-    slow = np.ones(n, dtype=bool)
-    groups: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
-    size = template.size
-    for length in np.unique(lengths[(lengths >= size) & (lengths <= size + 8)]).tolist():
+    chunks = None if isinstance(bag, MemoryBag) else read_message_chunks(bag, wanted)
+    if chunks is None:
+        source = _source(bag, wanted)
+        for topic, group in itertools.groupby(source, key=lambda m: m[0]):
+            yield topic, _by_length([data for _, _, data in group])
+        return
+    for chunk in chunks:
+        for cid in np.unique(chunk.channel).tolist():
+            sel = chunk.channel == cid
+            start, size = chunk.start[sel], chunk.size[sel]
+            groups = []
+            for length in np.unique(size).tolist():
+                idx = np.flatnonzero(size == length)
+                rows = message_rows(chunk.raw, start[idx], length)
+                groups.append((idx, rows))
+            yield chunk.topic[cid], groups
+
+
+def _by_length(datas: Sequence[bytes | memoryview]) -> list[_Group]:
+    """Messages grouped by length (:data:`_Group`)."""
+    lengths = np.fromiter(map(len, datas), dtype=np.int64, count=len(datas))
+    groups = []
+    for length in np.unique(lengths).tolist():
         idx = np.flatnonzero(lengths == length)
         rows = np.frombuffer(b"".join([datas[i] for i in idx.tolist()]),
                              dtype=np.uint8).reshape(idx.size, length)
+        groups.append((idx, rows))
+    return groups
+
+
+class _Pending:
+    """One topic's messages gathered for a batch, in arrival order."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self._parts: list[tuple[int, list[_Group]]] = []
+
+    def add(self, groups: list[_Group]) -> None:
+        self._parts.append((self.n, groups))
+        self.n += sum(idx.size for idx, _ in groups)
+
+    def groups(self) -> list[_Group]:
+        """The batch's messages grouped by length, places counted from its first."""
+        by_length: dict[int, list[_Group]] = {}
+        for offset, groups in self._parts:
+            for idx, rows in groups:
+                by_length.setdefault(rows.shape[1], []).append((idx + offset, rows))
+        return [(np.concatenate([i for i, _ in g]), np.concatenate([r for _, r in g]))
+                if len(g) > 1 else g[0] for g in by_length.values()]
+
+
+def _batch_of_run(msgs: RunMessages, topic: str, n: int, groups: Sequence[_Group],
+                  h_ns: int, seen: StepSet, legacy: Any, values: bool
+                  ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Stamps and values of the messages of a batch that belong to the run.
+
+    ``n`` messages of ``topic``, in arrival order, grouped by length (:data:`_Group`);
+    ``seen`` gets the stamps (:func:`batches_of_run`).
+    """
+    template = msgs.templates[topic]
+    stamps = np.zeros(n, dtype=np.int64)
+    valid = np.zeros(n, dtype=bool)
+    slow = np.ones(n, dtype=bool)
+    decoded_groups: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
+    size = template.size
+    for idx, rows in groups:
+        if not size <= rows.shape[1] <= size + 8:
+            continue
         ok, decoded = template.decode_rows(rows)
         vals = {k: v for k, v in decoded.items() if k not in ("stamp", "clock")}
         good, unsure = check_rows(msgs, topic, vals) if vals else _all(np.ones(idx.size,
@@ -365,12 +433,14 @@ def _batch_of_run(msgs: RunMessages, topic: str, datas: Sequence[bytes | memoryv
         slow[idx[fast]] = False
         valid[idx[fast]] = good[fast]
         stamps[idx] = header_stamps(rows)
-        groups.append((idx[fast], {k: v[fast] for k, v in vals.items()}))
+        decoded_groups.append((idx[fast], {k: v[fast] for k, v in vals.items()}))
     alone: dict[int, dict[str, np.ndarray]] = {}
-    for i in np.flatnonzero(slow).tolist():               # one by one, as messages_of_run
-        got = _one_of_run(msgs, topic, legacy, datas[i], h_ns, values)
-        if got is not None:
-            stamps[i], valid[i], alone[i] = got[0], True, got[1]
+    for idx, rows in groups:                      # one by one, as messages_of_run
+        for j in np.flatnonzero(slow[idx]).tolist():
+            i = int(idx[j])
+            got = _one_of_run(msgs, topic, legacy, rows[j].tobytes(), h_ns, values)
+            if got is not None:
+                stamps[i], valid[i], alone[i] = got[0], True, got[1]
     cand = np.flatnonzero(valid & (stamps % h_ns == 0))
     _, first = np.unique(stamps[cand], return_index=True)     # a stamp's first message
     acc = cand[np.sort(first)]
@@ -381,7 +451,7 @@ def _batch_of_run(msgs: RunMessages, topic: str, datas: Sequence[bytes | memoryv
     out: dict[str, np.ndarray] = {}
     if not values:
         return stamps[acc], out
-    for idx, vals in groups:
+    for idx, vals in decoded_groups:
         r = row[idx]
         keep = r >= 0
         for k, v in vals.items():

@@ -74,6 +74,8 @@ _MESSAGE_HEAD = struct.Struct("<HIQQ")
 """A Message record's fixed part (MCAP spec): channel id, sequence, log time, publish time."""
 _RECORD_HEAD = struct.Struct("<BQ")
 """Every record's opcode and content length."""
+_MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size
+_RECORD_HEAD_SIZE = _RECORD_HEAD.size
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")
 """A Message record up to its data: opcode, length, then :data:`_MESSAGE_HEAD`."""
 _ROSBAGS_CHUNK_BYTES = 2**20
@@ -632,27 +634,151 @@ def _merge_chunks(fh: Any, summary: Any, topics: set[str] | None
             heapq.heappush(heap, entry)
 
 
-def _chunk_messages(chunk: Any) -> Iterator[tuple[int, int, bytes]]:
-    """``(channel id, log time, data)`` of a chunk's Message records, in file order."""
+@dataclass(frozen=True)
+class ChunkMessages:
+    """The wanted Message records of one chunk as arrays, in log-time order.
+
+    Ties in log time in file order.
+
+    Attributes
+    ----------
+    topic : channel id -> topic of the wanted channels.
+    raw : the chunk's records (uint8).
+    channel, log_time, start, size : (n,) int64 each message's channel id, log time [ns],
+        and where its data lies in ``raw``.
+    """
+
+    topic: Mapping[int, str]
+    raw: np.ndarray
+    channel: np.ndarray
+    log_time: np.ndarray
+    start: np.ndarray
+    size: np.ndarray
+
+
+def read_message_chunks(path: str | Path, topics: set[str] | None = None
+                        ) -> Iterator[ChunkMessages] | None:
+    """The wanted messages of a bag chunk by chunk, as arrays (:class:`ChunkMessages`).
+
+    Concatenated, the chunks' messages are :func:`read_messages`' in its order. None when
+    that order is not the chunks' own: a bag without a chunk index, or whose chunks overlap
+    in log time (:func:`read_messages` merges those).
+    """
+    with mcap_file(path).open("rb") as fh:
+        try:
+            summary = make_reader(fh).get_summary()
+        except Exception:  # noqa: BLE001 - an unfinished file: read_messages says why
+            return None
+    if summary is None or not summary.chunk_indexes:
+        return None
+    index = sorted(summary.chunk_indexes,
+                   key=lambda ci: (ci.message_start_time, ci.chunk_start_offset))
+    for a, b in zip(index, index[1:], strict=False):
+        if a.message_end_time > b.message_start_time or (
+                a.message_end_time == b.message_start_time
+                and a.chunk_start_offset > b.chunk_start_offset):
+            return None
+    names = {cid: ch.topic for cid, ch in summary.channels.items()
+             if topics is None or ch.topic in topics}
+    return _chunks(mcap_file(path), index, names)
+
+
+def _chunks(file: Path, index: Sequence[ChunkIndex], names: Mapping[int, str]
+            ) -> Iterator[ChunkMessages]:
+    wanted = np.array(sorted(names), dtype=np.int64)
+    with file.open("rb") as fh:
+        for ci in index:
+            if ci.message_index_offsets and not names.keys() & ci.message_index_offsets.keys():
+                continue
+            fh.seek(ci.chunk_start_offset + 1 + 8)
+            raw = np.frombuffer(_chunk_bytes(Chunk.read(ReadDataStream(fh))), dtype=np.uint8)
+            cid, log_time, start, size, whole = message_records(raw)
+            if not whole:
+                raise BagError(f"{file}: a chunk at byte {ci.chunk_start_offset} ends inside "
+                               f"a record; try `eely bag recover`")
+            keep = np.isin(cid, wanted)
+            if not keep.any():
+                continue
+            cid, log_time, start, size = cid[keep], log_time[keep], start[keep], size[keep]
+            if (np.diff(log_time) < 0).any():                  # in log-time order, stably
+                order = np.argsort(log_time, kind="stable")
+                cid, log_time, start, size = cid[order], log_time[order], start[order], size[order]
+            yield ChunkMessages(names, raw, cid, log_time, start, size)
+
+
+@kernel
+def message_records(raw: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    """Each Message record of a chunk's records ``raw`` (uint8), in file order.
+
+    Channel id, log time, data start and data size (int64 arrays), and whether every record
+    head lay inside ``raw``. A record running past the end is cut there.
+    """
+    capacity = raw.shape[0] // _RECORD_HEAD_SIZE + 1
+    cid = np.empty(capacity, np.int64)
+    log_time = np.empty(capacity, np.int64)
+    start = np.empty(capacity, np.int64)
+    size = np.empty(capacity, np.int64)
+    n, pos, end = 0, 0, raw.shape[0]
+    while pos < end:
+        if pos + _RECORD_HEAD_SIZE > end:
+            return cid[:n], log_time[:n], start[:n], size[:n], False
+        length = np.int64(0)
+        for i in range(8):
+            length |= np.int64(raw[pos + 1 + i]) << (8 * i)
+        at = pos + _RECORD_HEAD_SIZE
+        if raw[pos] == _MESSAGE_OPCODE:
+            if at + _MESSAGE_HEAD_SIZE > end:
+                return cid[:n], log_time[:n], start[:n], size[:n], False
+            cid[n] = np.int64(raw[at]) | (np.int64(raw[at + 1]) << 8)
+            t = np.int64(0)
+            for i in range(8):
+                t |= np.int64(raw[at + 6 + i]) << (8 * i)
+            log_time[n] = t
+            start[n] = at + _MESSAGE_HEAD_SIZE
+            stop = end if length < 0 or length > end - at else at + length
+            size[n] = max(0, stop - start[n])
+            n += 1
+        if length < 0 or length > end - at:
+            break
+        pos = at + int(length)
+    return cid[:n], log_time[:n], start[:n], size[:n], True
+
+
+@kernel
+def message_rows(raw: np.ndarray, start: np.ndarray, length: int) -> np.ndarray:
+    """The ``length`` bytes from each of ``start`` (n,) in ``raw`` (uint8): (n, length)."""
+    out = np.empty((start.shape[0], length), np.uint8)
+    for i in range(start.shape[0]):
+        a = start[i]
+        for j in range(length):
+            out[i, j] = raw[a + j]
+    return out
+
+
+def _chunk_bytes(chunk: Any) -> bytes:
+    """A chunk's records, decompressed."""
     if chunk.compression == "zstd":
         import zstandard
 
-        raw = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    elif chunk.compression == "":
-        raw = chunk.data
-    else:                                         # lz4, or what mcap supports next
-        from mcap.stream_reader import get_chunk_data_stream
+        return bytes(zstandard.decompress(chunk.data, chunk.uncompressed_size))
+    if chunk.compression == "":
+        return bytes(chunk.data)
+    from mcap.stream_reader import get_chunk_data_stream  # lz4, or what mcap supports next
 
-        stream, size = get_chunk_data_stream(chunk)
-        raw = stream.read(size)
-    pos, end = 0, len(raw)
-    while pos < end:
-        opcode, length = _RECORD_HEAD.unpack_from(raw, pos)
-        start = pos + _RECORD_HEAD.size
-        if opcode == _MESSAGE_OPCODE:
-            cid, _, log_time, _ = _MESSAGE_HEAD.unpack_from(raw, start)
-            yield cid, log_time, raw[start + _MESSAGE_HEAD.size:start + length]
-        pos = start + length
+    stream, size = get_chunk_data_stream(chunk)
+    return bytes(stream.read(size))
+
+
+def _chunk_messages(chunk: Any) -> Iterator[tuple[int, int, bytes]]:
+    """``(channel id, log time, data)`` of a chunk's Message records, in file order."""
+    raw = _chunk_bytes(chunk)
+    cid, log_time, start, size, whole = message_records(np.frombuffer(raw, dtype=np.uint8))
+    if not whole:
+        raise BagError("a chunk ends inside a record; try `eely bag recover`")
+    for c, t, a, n in zip(cid.tolist(), log_time.tolist(), start.tolist(), size.tolist(),
+                          strict=True):
+        yield c, t, raw[a:a + n]
 
 
 def read_run_info(path: str | Path) -> dict[str, Any]:

@@ -23,7 +23,13 @@ from eely_model.jit import check_kernel_cache
 from eely_model.scenario import load_scenario
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.bag import BagWriter, MemoryBag, read_messages, read_run_info
+from eely_msgs_py.bag import (
+    BagWriter,
+    MemoryBag,
+    read_message_chunks,
+    read_messages,
+    read_run_info,
+)
 from eely_osf_controller import load_gains
 
 MEANS = {("rmse",), ("allocation", "residual_mean"), ("actuation", "mean_abs_thrust_n")}
@@ -282,10 +288,12 @@ def _per_topic(items):
     return got
 
 
-def test_batches_are_the_messages_of_the_run_one_by_one(dirty):
+@pytest.mark.parametrize("source", ["memory", "file"])
+def test_batches_are_the_messages_of_the_run_one_by_one(dirty, tmp_path, source):
     """The batch reader (row checks on arrays) against the one-message reader (the
     contract's decoders), on every kind of message a broken or foreign publisher sends:
-    the same messages with the same values, foreign counts and stamps seen."""
+    the same messages with the same values, foreign counts and stamps seen; from memory
+    and from a bag file read chunk by chunk as arrays."""
     from eely_bringup.run_data import EVENT_TOPICS, _legacy_status_template
 
     info = read_run_info(dirty / "dirty" / "bag")
@@ -307,6 +315,13 @@ def test_batches_are_the_messages_of_the_run_one_by_one(dirty):
             extra.append(data)
         for d in extra:
             mem.write(topic, stamp, d)
+    if source == "file":
+        with BagWriter(tmp_path / "bag", T.TOPIC_TYPES, flush_interval_ns=30_000_000) as w:
+            w.add_run_info(info)
+            for item in mem.messages():
+                w.write(*item)
+        assert read_message_chunks(tmp_path / "bag") is not None
+        mem = tmp_path / "bag"
     skip = frozenset({T.ODOMETRY, T.CLOCK})
     one_seen, one_foreign = {}, {}
     one = {}

@@ -1,4 +1,5 @@
 import json
+import struct
 
 import numpy as np
 import pytest
@@ -14,6 +15,8 @@ from eely_msgs_py.bag import (
     MemoryBag,
     RecordBatch,
     mcap_file,
+    message_records,
+    read_message_chunks,
     read_messages,
     read_run_info,
     recover,
@@ -166,6 +169,48 @@ def test_read_messages_merges_chunks_in_mcaps_log_time_order(tmp_path):
     assert [m[1] for m in got] == sorted(m[1] for m in got)
     assert list(read_messages(tmp_path / "bag", {T.HEAD, T.CLOCK})) == \
         [m for m in ref if m[0] in (T.HEAD, T.CLOCK)]
+
+
+def _chunk_list(path, topics=None):
+    chunks = read_message_chunks(path, topics)
+    if chunks is None:
+        return None
+    return [(c.topic[int(cid)], int(t), c.raw[a:a + n].tobytes()) for c in chunks
+            for cid, t, a, n in zip(c.channel, c.log_time, c.start, c.size, strict=True)]
+
+
+@pytest.mark.parametrize("flush_ns", [1, 40, 10**12])
+def test_message_chunks_are_read_messages_where_the_chunks_are_in_order(tmp_path, flush_ns):
+    """Chunks that follow each other in log time, each in order or not, read as arrays:
+    read_messages' messages, order (ties in file order) and bytes, with a topic filter
+    too; chunks that overlap in time are left to read_messages."""
+    topics = {t: T.TOPIC_TYPES[t] for t in (T.CLOCK, T.HEAD, T.JOINTS)}
+    rng = np.random.default_rng(12)
+    with BagWriter(tmp_path / "bag", topics, flush_interval_ns=flush_ns) as w:
+        for k in range(2000):
+            topic = list(topics)[int(rng.integers(0, 3))]
+            late = int(rng.integers(0, 3)) if flush_ns > 10**9 else 0   # in one chunk
+            w.write(topic, 10 * (k // 5) - late + 2, rng.bytes(int(rng.integers(0, 300))))
+    got = _chunk_list(tmp_path / "bag")
+    assert got is not None and len(got) == 2000
+    assert got == list(read_messages(tmp_path / "bag"))
+    assert _chunk_list(tmp_path / "bag", {T.HEAD}) == list(read_messages(tmp_path / "bag",
+                                                                         {T.HEAD}))
+    with BagWriter(tmp_path / "late", topics, flush_interval_ns=40) as w:
+        for k in range(200):
+            w.write(T.HEAD, 1000 - 5 * k if k % 50 == 0 else 10 * k, b"x")
+    assert _chunk_list(tmp_path / "late") is None
+    assert len(list(read_messages(tmp_path / "late"))) == 200
+
+
+def test_a_chunk_cut_inside_a_record_is_refused():
+    rec = struct.pack("<BQHIQQ", 5, 22 + 4, 1, 0, 7, 7) + b"abcd"
+    cid, t, start, size, whole = message_records(np.frombuffer(rec * 2, dtype=np.uint8))
+    assert whole and cid.tolist() == [1, 1] and t.tolist() == [7, 7]
+    assert size.tolist() == [4, 4] and start.tolist() == [31, 31 + len(rec)]
+    assert not message_records(np.frombuffer(rec + rec[:5], dtype=np.uint8))[4]
+    cut = message_records(np.frombuffer(rec + rec[:-2], dtype=np.uint8))   # data cut short
+    assert cut[4] and cut[3].tolist() == [4, 2]
 
 
 def test_the_writers_fast_path_writes_rosbags_bytes(tmp_path):
