@@ -25,6 +25,7 @@ from eely_bringup.run_data import (
     iter_windows,
     load_run,
     messages_of_run,
+    one_pass_windows,
     recorded_steps_planned,
     run_description,
     set_based_names,
@@ -948,29 +949,43 @@ def measure_run(source: str | Path | MemoryBag, plot_rows: int = PLOT_ROWS,
 
     A run of at most ``single_pass`` recorded steps (as its description plans them) is read
     whole (:func:`load_run`; the figures see every step); a longer one in windows of
-    ``window`` steps (:func:`~eely_bringup.run_data.iter_windows`), its metrics accumulated
-    (:class:`MetricsAccumulator`) and every k-th row kept for the figures, at most
-    ``plot_rows`` of them (none with 0), so that memory does not grow with the run's length.
+    ``window`` steps, its metrics accumulated (:class:`MetricsAccumulator`, the sums window
+    by window) and every k-th row kept for the figures (k from the run's rows, or those the
+    description plans when read once; at most ``plot_rows`` of them; none with 0), so that
+    memory does not grow with
+    the run's length: in one reading where the bag allows
+    (:func:`~eely_bringup.run_data.one_pass_windows`), else in two
+    (:func:`~eely_bringup.run_data.iter_windows`).
     """
     _, info = run_description(source)
     planned = recorded_steps_planned(info)
     if planned is not None and planned <= single_pass:
         run = load_run(source)
         return compute_metrics(run), run
-    acc: MetricsAccumulator | None = None
+    acc = MetricsAccumulator(info, window)
     kept: list[RunData] = []
-    stride = 1
-    for w in iter_windows(source, window):
+    stride = [0]
+
+    def take(w: RunData) -> None:
         assert w.window is not None
-        if acc is None:
-            acc = MetricsAccumulator(w.info, window)
-            stride = max(1, -(-w.window.total // plot_rows)) if plot_rows > 0 else 0
+        if not kept and plot_rows > 0:
+            stride[0] = max(1, -(-(w.window.total or planned or 0) // plot_rows))
         acc.add(w)
-        if stride:
-            first = -w.window.offset % stride
-            kept.append(w.rows(slice(first, None, stride)))
-    assert acc is not None                        # iter_windows yields at least one window
-    return acc.result(), concatenate_rows(kept) if kept else RunData(info, np.zeros(0), {})
+        if stride[0]:
+            kept.append(w.rows(slice(-w.window.offset % stride[0], None, stride[0])))
+
+    got = one_pass_windows(source, window, take) if planned is not None else None
+    if got is not None:
+        result = acc.result(*got)
+    else:                                     # a bag of late messages: read twice
+        acc, kept = MetricsAccumulator(info, window), []
+        for w in iter_windows(source, window):
+            take(w)
+        result = acc.result()
+    run = concatenate_rows(kept) if kept else RunData(info, np.zeros(0), {})
+    if got is not None:
+        run.events, run.foreign = got
+    return result, run
 
 
 def concatenate_rows(parts: Sequence[RunData]) -> RunData:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from eely_model import EelyModel, load_model
-from eely_model.lie import quat_to_rpy
+from eely_model.lie import quats_to_rpy
 from eely_msgs_py import topics as T
 
 ANIMATION_FRAMES = 30
@@ -61,7 +61,7 @@ def study_figures(run: Any, out_dir: Path) -> list[Path]:
     t = run.t[::stride]
     title = f"scenario {run.info.get('scenario')} / {run.info.get('controller')}"
     p, quat = _head(run)
-    rpy = np.degrees(np.array([quat_to_rpy(qq) for qq in quat[::stride]]).reshape(-1, 3))
+    rpy = np.degrees(quats_to_rpy(np.ascontiguousarray(quat[::stride], dtype=float)))
     ref = (run.series[T.REFERENCE_HEAD]["positions"][::stride]
            if run.has(T.REFERENCE_HEAD) else None)
     out = []

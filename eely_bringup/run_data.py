@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +34,7 @@ from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.bag import (
     MemoryBag,
+    bag_summary,
     message_rows,
     read_message_chunks,
     read_messages,
@@ -296,7 +297,8 @@ BATCH_MESSAGES = 2048
 def batches_of_run(bag: Path | MemoryBag, info: dict[str, Any],
                    foreign: dict[str, int] | None = None,
                    topics: set[str] | None = None, decode_skip: frozenset[str] = frozenset(),
-                   seen: dict[str, StepSet] | None = None, batch: int = BATCH_MESSAGES
+                   seen: dict[str, StepSet] | None = None, batch: int = BATCH_MESSAGES,
+                   trusted: frozenset[str] = frozenset()
                    ) -> Iterator[tuple[str, np.ndarray, dict[str, np.ndarray] | None]]:
     """:func:`messages_of_run`'s messages a topic's batch at a time: ``(topic, stamps, values)``.
 
@@ -310,6 +312,9 @@ def batches_of_run(bag: Path | MemoryBag, info: dict[str, Any],
     :func:`messages_of_run` does. Reads the bag once, streaming; a bag file whose chunks
     are in log-time order is read chunk by chunk as arrays
     (:func:`~eely_msgs_py.bag.read_message_chunks`), no message handled alone.
+    ``trusted``: topics a reading of this bag found to hold only the run's messages, one
+    per stamp (no foreign message): decoded without their checks (their stamps are not
+    added to ``seen``).
     """
     msgs = run_codecs(info)
     h_ns = step_ns(info)
@@ -319,6 +324,10 @@ def batches_of_run(bag: Path | MemoryBag, info: dict[str, Any],
 
     def flush(topic: str, pending: _Pending
               ) -> tuple[str, np.ndarray, dict[str, np.ndarray] | None] | None:
+        if topic in trusted and topic not in decode_skip:
+            fast = _trusted_batch(msgs.templates[topic], pending.groups())
+            if fast is not None:
+                return topic, *fast
         stamps = seen.get(topic)
         if stamps is None:
             stamps = seen[topic] = StepSet(h_ns)
@@ -406,6 +415,24 @@ class _Pending:
                 by_length.setdefault(rows.shape[1], []).append((idx + offset, rows))
         return [(np.concatenate([i for i, _ in g]), np.concatenate([r for _, r in g]))
                 if len(g) > 1 else g[0] for g in by_length.values()]
+
+
+def _trusted_batch(template: Any, groups: Sequence[_Group]
+                   ) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
+    """Stamps and values of a batch of messages known to be the run's (``trusted``).
+
+    None if some message is not in ``template``'s layout (a legacy status, another
+    serializer's bytes): the batch is then read as any other.
+    """
+    if len(groups) != 1:
+        return None
+    idx, rows = groups[0]
+    if not template.size <= rows.shape[1] <= template.size + 8:
+        return None
+    ok, decoded = template.decode_rows(rows)
+    if not ok.all() or not (np.diff(idx) > 0).all():
+        return None
+    return header_stamps(rows), {k: v for k, v in decoded.items() if k not in ("stamp", "clock")}
 
 
 def _batch_of_run(msgs: RunMessages, topic: str, n: int, groups: Sequence[_Group],
@@ -732,6 +759,151 @@ def _first_pass(bag: Path | MemoryBag, info: dict[str, Any]
     return seen, foreign, _events(kept), shapes
 
 
+ONE_PASS_HELD = 4
+"""Windows' (or batches') worth of rows per topic :func:`one_pass_windows` may hold, waiting
+for a topic that has not spoken yet, before it gives up."""
+
+
+def topics_with_messages(bag: Path | MemoryBag) -> set[str] | None:
+    """The topics a bag file holds messages of, from its summary (None: it does not say)."""
+    if isinstance(bag, MemoryBag):
+        return None
+    summary = bag_summary(bag)
+    if summary is None or summary.statistics is None:
+        return None
+    counts = summary.statistics.channel_message_counts
+    return {ch.topic for cid, ch in summary.channels.items() if counts.get(cid, 0) > 0}
+
+
+class _Stream:
+    """One per-step topic's messages of the run not yet placed in a window, in stamp order."""
+
+    def __init__(self) -> None:
+        self.stamps = np.empty(0, dtype=np.int64)
+        self.vals: dict[str, np.ndarray] = {}
+        self.last = -1 << 62                     # the last stamp received
+
+    def extend(self, stamps: np.ndarray, vals: Mapping[str, np.ndarray]) -> bool:
+        """Append; False if the stamps do not follow the ones before in increasing order."""
+        if stamps.size and (stamps[0] <= self.last or (np.diff(stamps) <= 0).any()):
+            return False
+        self.stamps = np.concatenate([self.stamps, stamps])
+        self.vals = {k: np.concatenate([self.vals[k], v]) if k in self.vals else v
+                     for k, v in vals.items()}
+        if stamps.size:
+            self.last = int(stamps[-1])
+        return True
+
+    def take(self, upto: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Remove and return the messages stamped up to ``upto``."""
+        n = int(np.searchsorted(self.stamps, upto, side="right"))
+        out = self.stamps[:n], {k: v[:n] for k, v in self.vals.items()}
+        self.stamps = self.stamps[n:]
+        self.vals = {k: v[n:] for k, v in self.vals.items()}
+        return out
+
+
+def one_pass_windows(run_dir: str | Path | MemoryBag, window: int,
+                     each: Callable[[RunData], None]
+                     ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, int]] | None:
+    """:func:`iter_windows`' windows from one reading of the bag, handed to ``each``.
+
+    For a bag whose every per-step topic brings its run's messages in increasing stamp
+    order (what the in-process runner and a recorder in lockstep write): a step is placed
+    once every topic has passed its stamp, so the windows are :func:`iter_windows`' (the
+    same rows and values) without a first pass. Their ``events``, ``foreign`` and
+    ``window`` (``total``, ``last_t``) are not known before the end: each window has empty
+    ones. Returns the run's events and foreign counts, or None, having stopped, when the
+    bag is not such a bag (a late message, more than :data:`ONE_PASS_HELD` windows held
+    waiting for a topic that has not spoken yet): the caller then reads it with
+    :func:`iter_windows`.
+    """
+    bag, info = run_description(run_dir)
+    expected = topics_with_messages(bag)
+    if expected is None:
+        return None
+    steps = sorted(expected - EVENT_TOPICS - SKIPPED_TOPICS)
+    if T.HEAD not in steps:
+        return None
+    streams = {topic: _Stream() for topic in steps}
+    foreign: dict[str, int] = {}
+    events: dict[str, _Columns] = {}
+    rows: list[tuple[np.ndarray, dict[str, dict[str, np.ndarray]]]] = []
+    held = 0
+    offset = 0
+    spoken: set[str] = set()
+
+    def place(upto: int) -> None:
+        nonlocal held, offset
+        parts = {topic: streams[topic].take(upto) for topic in steps if topic in spoken}
+        common = parts[T.HEAD][0]
+        for topic, (stamps, _) in parts.items():
+            if topic not in GAPPED_TOPICS and topic != T.HEAD:
+                common = common[np.isin(common, stamps, assume_unique=True)]
+        series: dict[str, dict[str, np.ndarray]] = {}
+        for topic, (stamps, vals) in parts.items():
+            pos = np.minimum(np.searchsorted(stamps, common), max(stamps.size - 1, 0))
+            if topic in GAPPED_TOPICS:
+                hit = stamps[pos] == common if stamps.size else np.zeros(common.size, bool)
+                series[topic] = {k: np.where(hit.reshape(-1, *([1] * (v.ndim - 1))), v[pos],
+                                             np.nan) if v.shape[0] else
+                                 np.full((common.size, *v.shape[1:]), np.nan)
+                                 for k, v in vals.items()}
+            else:
+                series[topic] = {k: v[pos] for k, v in vals.items()}
+        rows.append((common, series))
+        held += common.size
+        while held >= window or (upto == _END and held):
+            cut(min(window, held))
+
+    def cut(n: int) -> None:
+        nonlocal held, offset
+        stamps = np.concatenate([c for c, _ in rows])
+        series = {topic: {k: np.concatenate([r[1][topic][k] for r in rows])
+                          for k in rows[0][1][topic]} for topic in rows[0][1]}
+        each(RunData(info, stamps[:n] / 1e9,
+                     {t: {k: v[:n] for k, v in slots.items()} for t, slots in series.items()},
+                     {}, {}, Window(offset, 0, None)))
+        offset += n
+        held -= n
+        rows.clear()
+        if held:
+            rows.append((stamps[n:], {t: {k: v[n:] for k, v in slots.items()}
+                                      for t, slots in series.items()}))
+
+    for topic, stamps, vals in batches_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS):
+        if vals is None:
+            continue
+        if topic in EVENT_TOPICS:
+            c = events.get(topic)
+            if c is None:
+                c = events[topic] = _Columns()
+            c.extend(stamps, vals)
+            continue
+        if topic not in streams or not streams[topic].extend(stamps, vals):
+            return None
+        spoken.add(topic)
+        if spoken != set(steps):
+            if (sum(s.stamps.size for s in streams.values())
+                    > ONE_PASS_HELD * max(window, BATCH_MESSAGES) * len(steps)):
+                return None
+            continue
+        frontier = min(s.last for s in streams.values())
+        if frontier >= (streams[T.HEAD].stamps[0] if streams[T.HEAD].stamps.size else _END):
+            place(frontier)
+    if T.HEAD not in spoken:
+        raise RunError(f"{bag}: no {T.HEAD} messages recorded")
+    place(_END)
+    if offset == 0:                               # no step of the run: one empty window
+        each(RunData(info, np.zeros(0), {topic: {k: v[:0] for k, v in streams[topic].vals.items()}
+                                          for topic in steps if topic in spoken},
+                     {}, {}, Window(0, 0, None)))
+    return _events(events), dict(sorted(foreign.items()))
+
+
+_END = (1 << 63) - 1
+
+
 def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
                  ) -> Iterator[RunData]:
     """The run of a bag as consecutive windows of at most ``window`` steps, in time order.
@@ -772,7 +944,8 @@ def iter_windows(run_dir: str | Path | MemoryBag, window: int = WINDOW_STEPS
                          for k, (shape, dtype) in slots.items()}
                  for topic, slots in shapes.items()}, [0])
 
-    for topic, stamps, vals in batches_of_run(bag, info, topics=set(shapes)):
+    trusted = frozenset(topic for topic in shapes if not foreign.get(topic))
+    for topic, stamps, vals in batches_of_run(bag, info, topics=set(shapes), trusted=trusted):
         if vals is None:
             continue
         pos = np.minimum(np.searchsorted(common, stamps), n - 1)

@@ -656,6 +656,25 @@ class ChunkMessages:
     size: np.ndarray
 
 
+def bag_summary(path: str | Path) -> Any:
+    """The MCAP summary of a bag (``mcap``'s), None for a file without one.
+
+    Read once per file content (kept for the bag file's path, size and modification time).
+    """
+    file = mcap_file(path)
+    st = file.stat()
+    return _summary(str(file), st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=4)
+def _summary(file: str, size: int, mtime_ns: int) -> Any:
+    with open(file, "rb") as fh:
+        try:
+            return make_reader(fh).get_summary()
+        except Exception:  # noqa: BLE001 - an unfinished file: read_messages says why
+            return None
+
+
 def read_message_chunks(path: str | Path, topics: set[str] | None = None
                         ) -> Iterator[ChunkMessages] | None:
     """The wanted messages of a bag chunk by chunk, as arrays (:class:`ChunkMessages`).
@@ -664,11 +683,7 @@ def read_message_chunks(path: str | Path, topics: set[str] | None = None
     that order is not the chunks' own: a bag without a chunk index, or whose chunks overlap
     in log time (:func:`read_messages` merges those).
     """
-    with mcap_file(path).open("rb") as fh:
-        try:
-            summary = make_reader(fh).get_summary()
-        except Exception:  # noqa: BLE001 - an unfinished file: read_messages says why
-            return None
+    summary = bag_summary(path)
     if summary is None or not summary.chunk_indexes:
         return None
     index = sorted(summary.chunk_indexes,
@@ -683,27 +698,74 @@ def read_message_chunks(path: str | Path, topics: set[str] | None = None
     return _chunks(mcap_file(path), index, names)
 
 
+CHUNKS_BYTES = 1 << 22
+"""Bytes of records :func:`read_message_chunks` gathers from consecutive chunks at once."""
+_CHUNK_HEAD = struct.Struct("<QQQII")
+"""A Chunk record up to its compression name: start and end time, uncompressed size and
+CRC, the name's length."""
+
+
 def _chunks(file: Path, index: Sequence[ChunkIndex], names: Mapping[int, str]
             ) -> Iterator[ChunkMessages]:
     wanted = np.array(sorted(names), dtype=np.int64)
+    held: list[tuple[np.ndarray, tuple[np.ndarray, ...]]] = []
+    size = 0
     with file.open("rb") as fh:
         for ci in index:
             if ci.message_index_offsets and not names.keys() & ci.message_index_offsets.keys():
                 continue
-            fh.seek(ci.chunk_start_offset + 1 + 8)
-            raw = np.frombuffer(_chunk_bytes(Chunk.read(ReadDataStream(fh))), dtype=np.uint8)
-            cid, log_time, start, size, whole = message_records(raw)
+            fh.seek(ci.chunk_start_offset + _RECORD_HEAD_SIZE)
+            raw = np.frombuffer(_chunk_bytes(_read_chunk(fh.read(ci.chunk_length
+                                                                 - _RECORD_HEAD_SIZE))),
+                                dtype=np.uint8)
+            cid, log_time, start, length, whole = message_records(raw)
             if not whole:
                 raise BagError(f"{file}: a chunk at byte {ci.chunk_start_offset} ends inside "
                                f"a record; try `eely bag recover`")
             keep = np.isin(cid, wanted)
             if not keep.any():
                 continue
-            cid, log_time, start, size = cid[keep], log_time[keep], start[keep], size[keep]
-            if (np.diff(log_time) < 0).any():                  # in log-time order, stably
-                order = np.argsort(log_time, kind="stable")
-                cid, log_time, start, size = cid[order], log_time[order], start[order], size[order]
-            yield ChunkMessages(names, raw, cid, log_time, start, size)
+            got: tuple[np.ndarray, ...] = (cid[keep], log_time[keep], start[keep], length[keep])
+            if (np.diff(got[1]) < 0).any():                   # in log-time order, stably
+                order = np.argsort(got[1], kind="stable")
+                got = tuple(a[order] for a in got)
+            held.append((raw, got))
+            size += raw.size
+            if size >= CHUNKS_BYTES:
+                yield _joined_chunks(names, held)
+                held, size = [], 0
+    if held:
+        yield _joined_chunks(names, held)
+
+
+def _joined_chunks(names: Mapping[int, str],
+                   held: Sequence[tuple[np.ndarray, tuple[np.ndarray, ...]]]) -> ChunkMessages:
+    """Consecutive chunks' messages as one :class:`ChunkMessages` (their records joined)."""
+    if len(held) == 1:
+        raw, (cid, log_time, start, size) = held[0]
+        return ChunkMessages(names, raw, cid, log_time, start, size)
+    offsets = np.cumsum([0] + [raw.size for raw, _ in held[:-1]])
+    return ChunkMessages(names, np.concatenate([raw for raw, _ in held]),
+                         np.concatenate([g[0] for _, g in held]),
+                         np.concatenate([g[1] for _, g in held]),
+                         np.concatenate([g[2] + o for (_, g), o in zip(held, offsets,
+                                                                      strict=True)]),
+                         np.concatenate([g[3] for _, g in held]))
+
+
+def _read_chunk(body: bytes) -> Any:
+    """A Chunk record's content as :class:`mcap.records.Chunk`."""
+    start, end, size, crc, name_length = _CHUNK_HEAD.unpack_from(body, 0)
+    at = _CHUNK_HEAD.size
+    compression = body[at:at + name_length].decode()
+    at += name_length
+    (data_length,) = struct.unpack_from("<Q", body, at)
+    at += 8
+    if at + data_length > len(body):
+        raise BagError("a chunk's records run past its end; try `eely bag recover`")
+    return Chunk(compression=compression, data=body[at:at + data_length],
+                 message_start_time=start, message_end_time=end, uncompressed_crc=crc,
+                 uncompressed_size=size)
 
 
 @kernel
@@ -750,9 +812,7 @@ def message_rows(raw: np.ndarray, start: np.ndarray, length: int) -> np.ndarray:
     """The ``length`` bytes from each of ``start`` (n,) in ``raw`` (uint8): (n, length)."""
     out = np.empty((start.shape[0], length), np.uint8)
     for i in range(start.shape[0]):
-        a = start[i]
-        for j in range(length):
-            out[i, j] = raw[a + j]
+        out[i, :] = raw[start[i]:start[i] + length]
     return out
 
 
@@ -790,10 +850,12 @@ def read_run_info(path: str | Path) -> dict[str, Any]:
     """
     info: dict[str, Any] = {}
     try:
-        with mcap_file(path).open("rb") as fh:
-            for record in make_reader(fh).iter_metadata():
-                if record.name == RUN_INFO:
-                    info.update(json.loads(record.metadata["json"]))
+        summary = bag_summary(path)
+        if summary is not None and any(m.name == RUN_INFO for m in summary.metadata_indexes):
+            with mcap_file(path).open("rb") as fh:
+                for record in make_reader(fh).iter_metadata():
+                    if record.name == RUN_INFO:
+                        info.update(json.loads(record.metadata["json"]))
     except BagError:
         raise
     except Exception:  # noqa: BLE001 - an unfinished file has no metadata index

@@ -17,6 +17,7 @@ from eely_bringup.run_data import (
     iter_windows,
     load_run,
     messages_of_run,
+    one_pass_windows,
 )
 from eely_bringup.runner import build_run, run_to_directory
 from eely_model.jit import check_kernel_cache
@@ -75,7 +76,7 @@ def dirty(tmp_path_factory):
     return root
 
 
-def _same_rows(whole, parts):
+def _same_rows(whole, parts, meta=True):
     assert sum(p.t.size for p in parts) == whole.t.size
     assert np.array_equal(np.concatenate([p.t for p in parts]), whole.t)
     assert {topic: set(s) for topic, s in whole.series.items()} == \
@@ -85,7 +86,7 @@ def _same_rows(whole, parts):
             got = np.concatenate([p.series[topic][k] for p in parts])
             assert got.dtype == v.dtype and got.shape == v.shape, (topic, k)
             assert np.array_equal(got, v, equal_nan=True), (topic, k)
-    for p in parts:
+    for p in parts if meta else ():
         assert p.foreign == whole.foreign
         assert p.events.keys() == whole.events.keys()
         for topic, slots in whole.events.items():
@@ -130,6 +131,35 @@ def test_windows_hold_the_rows_of_the_whole_run(dirty, window):
                for p in parts)
     assert max(p.t.size for p in parts) == min(window, whole.t.size)
     _same_rows(whole, parts)
+
+
+@pytest.mark.parametrize("window", [1, 997, 10**6])
+def test_one_reading_gives_the_windows_of_two_where_the_bag_allows(dirty, tmp_path, window):
+    """A bag whose topics bring their messages in stamp order (in log-time order: the dirty
+    bag's late writes are merged back) is read once, into the windows the two readings
+    give (rows, values, events, foreign counts); a bag where a topic's message arrives
+    after a later stamp's is left to the two readings."""
+    for name in ("clean", "dirty"):
+        got = []
+        done = one_pass_windows(dirty / name, window, got.append)
+        assert done is not None, name
+        events, foreign = done
+        two = list(iter_windows(dirty / name, window))
+        assert [w.window.offset for w in got] == [w.window.offset for w in two]
+        _same_rows(load_run(dirty / name), got, meta=False)
+        assert foreign == two[0].foreign
+        assert events.keys() == two[0].events.keys() == {T.SIM_STATUS}
+        for k, v in events[T.SIM_STATUS].items():
+            assert np.array_equal(v, two[0].events[T.SIM_STATUS][k])
+    info = read_run_info(dirty / "clean" / "bag")
+    topics = {topic for topic, _, _ in read_messages(dirty / "clean" / "bag")}
+    with BagWriter(tmp_path / "late" / "bag", {t: T.TOPIC_TYPES[t] for t in topics}) as w:
+        w.add_run_info(info)
+        for topic, stamp, data in read_messages(dirty / "clean" / "bag"):
+            late = topic == T.JOINTS and stamp % 400_000_000 == 0
+            w.write(topic, stamp + 5_000_000 * late, data)     # logged 5 ms after its stamp
+    assert one_pass_windows(tmp_path / "late", window, got.append) is None
+    _same_rows(load_run(tmp_path / "late"), list(iter_windows(tmp_path / "late", window)))
 
 
 def test_a_clean_run_reads_the_same_from_its_bag_and_from_memory(dirty):
