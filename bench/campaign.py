@@ -1,15 +1,17 @@
 """Campaign throughput and memory on Dask: runs per hour, what a run costs beyond its
 simulation, and a worker's peak memory.
 
-    python bench/campaign.py [--runs 12] [--duration 10] [--pairs 2] [--compare TREE]
+    python bench/campaign.py [--runs 12] [--duration 60] [--pairs 2] [--compare TREE]
                              [--rss-duration 250]
 
 Throughput: the shipped ``IV-robustness`` campaign cut to ``--runs`` runs of ``--duration``
-s (GSTA, STA and PID on the same draws), each session in a fresh directory and a fresh
-process. Without ``--compare``: sessions of 1 and 2 workers, alternating ``--pairs`` times.
-With ``--compare TREE`` (another checkout of the suite, e.g. an older commit): sessions of 2
-workers of this tree and of TREE, alternating ``--pairs`` times in the same minutes (each
-session's processes import the suite from its own tree). Per run, where the time goes:
+s (GSTA, STA and PID on the same draws; 60 s, the shipped campaign's runs), each session
+in a fresh directory and a fresh process, after an untimed session per tree (its kernels
+compiled or loaded). Without ``--compare``: sessions of 1 and 2 workers, alternating
+``--pairs`` times. With ``--compare TREE`` (another checkout of the suite, e.g. an older
+commit): sessions of 2 workers of this tree and of TREE, alternating ``--pairs`` times in
+the same minutes (each session's processes import the suite from its own tree). Per run,
+where the time goes:
 
 - ``sim``: the simulation loop (``metrics.json``'s ``wall_s``: the closed loop and its
   recording);
@@ -141,7 +143,7 @@ def _table(results: list[dict[str, float]], key: str, label: str) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=12)
-    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--pairs", type=int, default=2)
     ap.add_argument("--compare", type=Path, default=None,
                     help="another checkout of the suite, alternated with this one")
@@ -160,6 +162,9 @@ def main() -> int:
     trees = [("this", HERE)] + ([("compare", args.compare.resolve())] if args.compare else [])
     results = []
     with tempfile.TemporaryDirectory() as tmp:
+        for name, tree in trees:                 # untimed: each tree's kernels compiled
+            run_session(tree, ["--session", "runs", "--workers", "2", "--runs", "3",
+                               "--duration", "0.1"], Path(tmp) / f"warm-{name}")
         for p in range(args.pairs):
             plan = ([(name, tree, 2) for name, tree in trees] if args.compare
                     else [("this", HERE, 1), ("this", HERE, 2)])
@@ -185,7 +190,9 @@ def main() -> int:
     print(f"\nIV-robustness, {args.runs}-run sessions of {args.duration:g} s runs "
           f"({os.cpu_count()} cores), {args.pairs} alternations")
     ok = True
-    if args.compare:
+    if not results:
+        pass
+    elif args.compare:
         _table(results, "tree", "tree")
         mean = {name: statistics.fmean(r["runs_per_hour"] for r in results
                                        if r["tree"] == name) for name, _ in trees}

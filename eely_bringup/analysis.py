@@ -165,35 +165,72 @@ def _smaller(old: float | None, new: float) -> float:
     return new if old is None else float(np.min(np.array([old, new])))
 
 
+def _carried(acc: np.ndarray | None, rows: np.ndarray) -> np.ndarray:
+    """``acc`` plus the rows of ``rows`` (n, k), added one after the other.
+
+    What ``np.sum(axis=0)`` of C-ordered rows does: carried over parts, it gives the sum of
+    their concatenation exactly.
+    """
+    return np.sum(rows, axis=0) if acc is None else np.sum(np.vstack([acc[None], rows]), axis=0)
+
+
 class _Sum:
     """A sum over a run's rows, the parts added in row order.
 
     ``block`` None: the sum of the whole run's rows at once (``np.sum(axis=0)`` over their
-    concatenation: what one computation over whole arrays gives; the parts are kept); else
-    the rows of each block of ``block`` rows of the run summed at once and the blocks' sums
-    added in order (what a bag's windows of ``block`` steps give; the parts of the block
-    being filled are kept).
+    concatenation: what one computation over whole arrays gives); else the rows of each
+    block of ``block`` rows of the run summed at once and the blocks' sums added in order
+    (what a bag's windows of ``block`` steps give); ``then``: the ``block`` it may be told
+    to sum by later (:meth:`by_blocks`). A sum of (n,) parts is pairwise over the rows it
+    sums at once, so those parts are kept until then; a sum of (n, k) parts (``axis=0`` of
+    C-ordered rows) adds the rows one after the other, so it is carried from one part to
+    the next (:func:`_carried`) and nothing is kept.
     """
 
-    def __init__(self, block: int | None) -> None:
-        self.block = block
+    def __init__(self, block: int | None, then: int | None = None) -> None:
+        self.block, self.then = block, then
         self.total: Any = 0.0
         self._parts: list[tuple[int, np.ndarray]] = []     # (first row, part)
+        self._whole: np.ndarray | None = None               # (k,) every row's, carried
+        self._current: np.ndarray | None = None             # (k,) the current block's
+        self._current_at = 0
 
     def add(self, part: np.ndarray, offset: int) -> None:
         """Add ``part``, rows of the window whose first row is the run's row ``offset``."""
-        if part.size:
+        if not part.size:
+            return
+        if part.ndim == 1:
             self._parts.append((offset, part))
             self._settle(offset)
+            return
+        rows = np.ascontiguousarray(part)
+        if self.block is None:
+            self._whole = _carried(self._whole, rows)
+        group = self.block if self.block is not None else self.then
+        if group is not None:
+            at = offset // group
+            if self._current is not None and at != self._current_at:
+                self.total = self.total + self._current
+                self._current = None
+            self._current_at = at
+            self._current = _carried(self._current, rows)
 
     def by_blocks(self, block: int) -> None:
-        """Sum by blocks of ``block`` rows from now on (the parts kept so far too)."""
-        self.block = block
+        """Sum by blocks of ``block`` rows from now on (the rows added so far too).
+
+        Raises
+        ------
+        RunError
+            if ``block`` is not the ``then`` it was made with and rows were carried.
+        """
+        if self._whole is not None and block != self.then:
+            raise RunError(f"block: the sums were carried by {self.then} rows, got {block}")
+        self.block, self._whole = block, None
         if self._parts:
             self._settle(self._parts[-1][0])
 
     def _settle(self, offset: int) -> None:
-        """Sum the blocks before the one holding row ``offset`` into the total."""
+        """Sum the (n,) parts' blocks before the one holding row ``offset`` into the total."""
         if self.block is None:
             return
         current = offset // self.block
@@ -205,11 +242,15 @@ class _Sum:
 
     def value(self) -> Any:
         """The sum of every row added (0.0 if none)."""
-        total = self.total
         if self.block is None:
+            if self._whole is not None:
+                return 0.0 + self._whole
             if self._parts:
-                total = total + np.sum(_joined([p for _, p in self._parts]), axis=0)
-            return total
+                return self.total + np.sum(_joined([p for _, p in self._parts]), axis=0)
+            return self.total
+        total = self.total
+        if self._current is not None:
+            total = total + self._current
         groups: dict[int, list[np.ndarray]] = {}
         for o, p in self._parts:
             groups.setdefault(o // self.block, []).append(p)
@@ -235,12 +276,14 @@ class MetricsAccumulator:
     ----------
     info : the run description.
     block : rows summed at once (see above).
+    then : the ``block`` :meth:`by_blocks` may switch to.
     """
 
-    def __init__(self, info: dict[str, Any], block: int | None = None) -> None:
+    def __init__(self, info: dict[str, Any], block: int | None = None,
+                 then: int | None = None) -> None:
         self.info = info
         self.h = float(info.get("step_s", 0.002))
-        self.block = block
+        self.block, self.then = block, then
         self.rows = 0
         self._last_t: float | None = None
         self._t: list[np.ndarray] = []
@@ -282,7 +325,7 @@ class MetricsAccumulator:
             while self._tail[0][0][-1] < self._settled_from():   # never in the settled window
                 del self._tail[0]
         for k, v in err.items():
-            self._sq.setdefault(k, _Sum(self.block)).add(v ** 2, offset)
+            self._sq.setdefault(k, _Sum(self.block, self.then)).add(v ** 2, offset)
             self._count[k] = self._count.get(k, 0) + v.size
         if self._model is None and run.has(T.GROUND_TRUTH_JOINTS):
             from eely_model import load_model
@@ -349,8 +392,8 @@ class MetricsAccumulator:
         n_t = len(run.info["thruster_names"])
         gap = np.isnan(command).any(axis=1) | np.isnan(delivered).any(axis=1)
         command, delivered = command[~gap], delivered[~gap]
-        a = self._act = self._act or {"shortfall": None, "abs": _Sum(self.block), "n": 0,
-                                      "beyond": 0}
+        a = self._act = self._act or {"shortfall": None, "abs": _Sum(self.block, self.then),
+                                      "n": 0, "beyond": 0}
         if not command.size:
             return
         a["shortfall"] = _larger(a["shortfall"], float(np.max(np.abs(command - delivered))))
@@ -367,12 +410,13 @@ class MetricsAccumulator:
     def _add_allocation(self, run: RunData, offset: int) -> None:
         a = run.series[T.ALLOCATION_STATUS]["position"]
         a = a[np.isfinite(a).all(axis=1)]
-        s = self._alloc = self._alloc or {"max": None, "sum": _Sum(self.block), "n": 0,
-                                          "saturated": 0, "min_scale": None, "steps": {}}
+        s = self._alloc = self._alloc or {"max": None, "sum": _Sum(self.block, self.then),
+                                          "n": 0, "saturated": 0, "min_scale": None,
+                                          "steps": {}}
         if a.shape[0] == 0:
             return
         s["max"] = _larger(s["max"], float(a[:, 0].max()))
-        s["sum"].add(a[:, 0], offset)
+        s["sum"].add(a[:, 0].copy(), offset)
         s["n"] += a.shape[0]
         s["saturated"] += int(np.count_nonzero(a[:, 1] > 0))
         s["min_scale"] = _smaller(s["min_scale"], float(a[:, 3].min()))

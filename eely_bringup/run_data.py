@@ -649,6 +649,15 @@ class _Columns:
         return {k: v[:self.n] for k, v in self._slots.items()}
 
 
+def _keep(cols: dict[str, _Columns], topic: str, stamps: np.ndarray,
+          vals: Mapping[str, np.ndarray]) -> None:
+    """Append a topic's messages to its columns (made at its first)."""
+    c = cols.get(topic)
+    if c is None:
+        c = cols[topic] = _Columns()
+    c.extend(stamps, vals)
+
+
 def run_description(run_dir: str | Path | MemoryBag) -> tuple[Path | MemoryBag, dict[str, Any]]:
     """The bag of a run directory (or a bag directory, or a memory bag) and its description."""
     if isinstance(run_dir, MemoryBag):
@@ -693,12 +702,8 @@ def load_run(run_dir: str | Path | MemoryBag) -> RunData:
     seen: dict[str, StepSet] = {}
     for topic, stamps, vals in batches_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS,
                                               seen=seen):
-        if vals is None:                          # checked and counted, not decoded
-            continue
-        c = cols.get(topic)
-        if c is None:
-            c = cols[topic] = _Columns()
-        c.extend(stamps, vals)
+        if vals is not None:                      # else checked and counted, not decoded
+            _keep(cols, topic, stamps, vals)
     if T.HEAD not in cols:
         raise RunError(f"{bag}: no {T.HEAD} messages recorded")
     events = _events(cols)
@@ -748,10 +753,7 @@ def _first_pass(bag: Path | MemoryBag, info: dict[str, Any]
         if vals is None:
             continue
         if topic in EVENT_TOPICS:
-            c = kept.get(topic)
-            if c is None:
-                c = kept[topic] = _Columns()
-            c.extend(stamps, vals)
+            _keep(kept, topic, stamps, vals)
         elif topic not in shapes:
             shapes[topic] = {k: (v.shape[1:], v.dtype) for k, v in vals.items()}
     if T.HEAD not in shapes:
@@ -875,10 +877,7 @@ def one_pass_windows(run_dir: str | Path | MemoryBag, window: int,
         if vals is None:
             continue
         if topic in EVENT_TOPICS:
-            c = events.get(topic)
-            if c is None:
-                c = events[topic] = _Columns()
-            c.extend(stamps, vals)
+            _keep(events, topic, stamps, vals)
             continue
         if topic not in streams or not streams[topic].extend(stamps, vals):
             return None

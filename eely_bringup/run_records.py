@@ -37,7 +37,7 @@ from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.messages import VIEW_SLOTS, StepRows, put_rows, step_rows
 
-RECORD_WINDOW = 4096
+RECORD_WINDOW = 2048
 """Rows of one window of :class:`RunRecords` (a divisor of
 :data:`~eely_bringup.run_data.WINDOW_STEPS`, so that a long run's sums are grouped as a
 bag's windows group them)."""
@@ -82,7 +82,7 @@ class RunRecords:
         self.axes, self.lengths = axes, lengths
         self.h_ns = step_ns(info)
         planned = recorded_steps_planned(info) or 0
-        self.acc = MetricsAccumulator(info)
+        self.acc = MetricsAccumulator(info, None, block)
         self.stride = max(1, -(-planned // plot_rows)) if plot_rows > 0 else 0
         self.topics = [t for t in topics if t not in EVENT_TOPICS and t != T.CLOCK]
         written = {*VIEW_SLOTS, (T.APPLIED_ACTUATORS, "effort")}

@@ -31,29 +31,21 @@ from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk, ChunkIndex
-from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
-from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-from rosbags.rosbag2.metadata import (
-    Qos,
-    QosDurability,
-    QosHistory,
-    QosLiveliness,
-    QosReliability,
-    QosTime,
-)
-from rosbags.typesys import Stores, get_typestore
 
 from eely_model.jit import kernel
 from eely_msgs_py.cdr import CdrTemplate, PlacedMessage, stamp_to_time
 from eely_msgs_py.errors import BagError
 from eely_msgs_py.topics import TOPIC_QOS, TOPIC_TYPES, QosSpec
+
+if TYPE_CHECKING:                   # rosbags is imported where a bag is written or typed
+    from rosbags.rosbag2.metadata import Qos
 
 ROSBAG2_VERSION: Literal[9] = 9
 RUN_INFO = "eely_run"
@@ -66,6 +58,8 @@ FLUSH_INTERVAL_NS = 500_000_000
 
 @functools.lru_cache(maxsize=1)
 def _typestore() -> Any:
+    from rosbags.typesys import Stores, get_typestore
+
     return get_typestore(Stores.ROS2_KILTED)
 
 
@@ -101,6 +95,8 @@ def _fast_path_fits(writer: Any) -> bool:
 
     Checked once per bag (a rosbags release that changes them gets the public ``write``).
     """
+    from rosbags.rosbag2.enums import CompressionMode
+
     storage = getattr(writer, "storage", None)
     chunk = getattr(storage, "chunk", None)
     return (writer.compression_mode != CompressionMode.MESSAGE
@@ -122,18 +118,25 @@ def message_definition(msgtype: str) -> str:
     return str(text)
 
 
-_INFINITE = QosTime(sec=2147483647, nsec=4294967295)
-
-
 def rosbags_qos(spec: QosSpec) -> Qos:
     """The rosbags ``Qos`` of a :class:`QosSpec` (offered QoS in ``metadata.yaml``)."""
+    from rosbags.rosbag2.metadata import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    infinite = QosTime(sec=2147483647, nsec=4294967295)
     return Qos(history=QosHistory.KEEP_LAST, depth=spec.depth,
                reliability=(QosReliability.RELIABLE if spec.reliability == "reliable"
                             else QosReliability.BEST_EFFORT),
                durability=(QosDurability.TRANSIENT_LOCAL
                            if spec.durability == "transient_local" else QosDurability.VOLATILE),
-               deadline=_INFINITE, lifespan=_INFINITE, liveliness=QosLiveliness.AUTOMATIC,
-               liveliness_lease_duration=_INFINITE, avoid_ros_namespace_conventions=False)
+               deadline=infinite, lifespan=infinite, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=infinite, avoid_ros_namespace_conventions=False)
 
 
 class BagWriter:
@@ -156,6 +159,9 @@ class BagWriter:
         if self.path.exists():
             raise BagError(f"{self.path}: already exists (a bag is never overwritten)")
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+        from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
         self._writer = Writer(self.path, version=ROSBAG2_VERSION,
                               storage_plugin=StoragePlugin.MCAP)
         self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
