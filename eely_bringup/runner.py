@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from eely_bringup.analysis import PLOT_ROWS, analyse_run, write_analysis
 from eely_bringup.blocks import StepBlocks
 from eely_bringup.errors import RunError
 from eely_bringup.run_records import RunRecords
@@ -568,8 +569,6 @@ def run_to_directory(objs: RunObjects, out: str | Path, steps: int | None = None
         if the run diverged or was interrupted; the directory holds the bag up to that point
         (with ``keep_bag``) and a ``metrics.json`` that says so.
     """
-    from eely_bringup.analysis import PLOT_ROWS, analyse_run, write_analysis
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     every = objs.scenario.record_every if record_every is None else int(record_every)
