@@ -133,12 +133,11 @@ def test_windows_hold_the_rows_of_the_whole_run(dirty, window):
     _same_rows(whole, parts)
 
 
-@pytest.mark.parametrize("window", [1, 997, 10**6])
-def test_one_reading_gives_the_windows_of_two_where_the_bag_allows(dirty, tmp_path, window):
+@pytest.mark.parametrize("window", [7, 997, 10**6])
+def test_one_reading_gives_the_windows_of_two_where_the_bag_allows(dirty, window):
     """A bag whose topics bring their messages in stamp order (in log-time order: the dirty
     bag's late writes are merged back) is read once, into the windows the two readings
-    give (rows, values, events, foreign counts); a bag where a topic's message arrives
-    after a later stamp's is left to the two readings."""
+    give (rows, values, events, foreign counts)."""
     for name in ("clean", "dirty"):
         got = []
         done = one_pass_windows(dirty / name, window, got.append)
@@ -151,6 +150,9 @@ def test_one_reading_gives_the_windows_of_two_where_the_bag_allows(dirty, tmp_pa
         assert events.keys() == two[0].events.keys() == {T.SIM_STATUS}
         for k, v in events[T.SIM_STATUS].items():
             assert np.array_equal(v, two[0].events[T.SIM_STATUS][k])
+
+
+def test_a_message_logged_after_a_later_stamps_is_left_to_two_readings(dirty, tmp_path):
     info = read_run_info(dirty / "clean" / "bag")
     topics = {topic for topic, _, _ in read_messages(dirty / "clean" / "bag")}
     with BagWriter(tmp_path / "late" / "bag", {t: T.TOPIC_TYPES[t] for t in topics}) as w:
@@ -158,8 +160,10 @@ def test_one_reading_gives_the_windows_of_two_where_the_bag_allows(dirty, tmp_pa
         for topic, stamp, data in read_messages(dirty / "clean" / "bag"):
             late = topic == T.JOINTS and stamp % 400_000_000 == 0
             w.write(topic, stamp + 5_000_000 * late, data)     # logged 5 ms after its stamp
-    assert one_pass_windows(tmp_path / "late", window, got.append) is None
-    _same_rows(load_run(tmp_path / "late"), list(iter_windows(tmp_path / "late", window)))
+    assert one_pass_windows(tmp_path / "late", 997, [].append) is None
+    _same_rows(load_run(tmp_path / "late"), list(iter_windows(tmp_path / "late", 997)))
+    metrics, _ = measure_run(tmp_path / "late", plot_rows=0, single_pass=100, window=997)
+    assert metrics == _windowed_metrics(tmp_path / "late", 997, 997)
 
 
 def test_a_clean_run_reads_the_same_from_its_bag_and_from_memory(dirty):

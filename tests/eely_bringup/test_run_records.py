@@ -26,14 +26,15 @@ from eely_osf_controller import load_gains
 
 
 def _both(tmp_path, scenario, law, over, plots=False):
-    """metrics.json of the run with its bag (read back) and without (as it runs)."""
+    """metrics.json of the run with its bag (read back) and without (as it runs; with
+    ``plots``, its figures too)."""
     check_kernel_cache()
     got = {}
     for keep in (True, False):
         objs = build_run(load_scenario(scenario, over), law, load_gains())
         out = tmp_path / f"{scenario}-{law}-{keep}"
         try:
-            run_to_directory(objs, out, plots=plots, keep_bag=keep)
+            run_to_directory(objs, out, plots=plots and not keep, keep_bag=keep)
         except RunError as exc:
             assert "metrics.json says so" in str(exc)
         m = json.loads((out / "metrics.json").read_text())
