@@ -179,7 +179,12 @@ class RunRecords:
                 for k, v in self.series[topic].items()}
         t = self.stamps[:n][keep] / 1e9
         w = RunData(self.info, t, series, {}, {}, Window(self.offset, 0, None))
-        self.acc.add(w)
+        start, end = self.offset, self.offset + t.size
+        cuts = [start, *range((start // self.block + 1) * self.block, end, self.block), end]
+        for a, b in zip(cuts, cuts[1:], strict=False):    # a block's rows apart, as the
+            piece = w if len(cuts) == 2 else w.rows(slice(a - start, b - start))  # reader
+            piece.window = Window(a, 0, None)                                     # sums them
+            self.acc.add(piece)
         if self.stride:
             first = -self.offset % self.stride
             self.kept.append(w.rows(slice(first, None, self.stride)))

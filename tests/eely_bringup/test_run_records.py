@@ -138,6 +138,43 @@ def test_rows_the_checks_are_unsure_of_are_decided_as_the_readers(tmp_path):
     assert np.array_equal(kept.t, read.t) and read.t.size == len(norms)
 
 
+def test_steps_out_of_the_run_leave_the_sums_grouped_as_the_readers(tmp_path):
+    """Steps the checks take out of the run (a joint state that is not finite) shift the
+    windows' rows; past one reading the sums still group the run's rows by the reader's
+    blocks."""
+    check_kernel_cache()
+    sc = load_scenario("I.I", {"duration": 1.0})
+    objs = build_run(sc, "gsta", load_gains())
+    model = objs.plant.model
+    n = 60
+    rows = step_rows(n, model.n_joints, model.n_thrusters, int(objs.controller.offsets[-1]))
+    rng = np.random.default_rng(3)
+    rows.truth[:] = objs.plant.x
+    rows.truth[:, :3] += rng.normal(scale=0.3, size=(n, 3))    # errors that differ by row
+    rows.truth[:, 7:7 + model.n_joints] += rng.normal(scale=0.2, size=(n, model.n_joints))
+    rows.x[:] = rows.truth
+    rows.delivered[:] = rows.u[:] = rng.normal(scale=50.0, size=rows.u.shape)
+    rows.x[[3, 4, 17, 30, 41], 8] = np.nan                # out of the run
+    info = {**run_info(objs, n, 1), "status": "completed", "reason": ""}
+    mem = MemoryBag(run_topics(sc))
+    mem.add_run_info(info)
+    refs = [topic for kind, topic in T.REFERENCE_TOPICS.items() if kind in sc.scheduled_kinds]
+    batch = _step_batch(mem, objs.messages, refs, False, False)
+    put = StepMessages(objs.messages, batch.messages, model.kernel.axes, model.kernel.lengths,
+                       rows)
+    for i in range(n):
+        put.put(i)
+        batch.write(i * objs.plant.h_ns)
+    read, _ = measure_run(mem, plot_rows=0, single_pass=10, window=8)
+    records = RunRecords(objs.messages, run_topics(sc), dict(info), model.kernel.axes,
+                         model.kernel.lengths, plot_rows=0, window=4, single_pass=10, block=8)
+    records.bind(rows)
+    records.put(0, 1, n, 0)
+    streamed, _ = records.result(info)
+    assert streamed == read and read["recorded_steps"] == n - 5
+    assert read["foreign_messages"] == {T.JOINTS: 5}
+
+
 def test_a_run_that_records_nothing_is_refused(tmp_path):
     sc = load_scenario("I.I", {"duration": 1.0})
     objs = build_run(sc, "gsta", load_gains())
