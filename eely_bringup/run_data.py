@@ -817,7 +817,8 @@ def one_pass_windows(run_dir: str | Path | MemoryBag, window: int,
     ``window`` (``total``, ``last_t``) are not known before the end: each window has empty
     ones. Returns the run's events and foreign counts, or None, having stopped, when the
     bag is not such a bag (a late message, more than :data:`ONE_PASS_HELD` windows held
-    waiting for a topic that has not spoken yet): the caller then reads it with
+    waiting for a topic that has not spoken yet or has gone silent): the caller then reads
+    it with
     :func:`iter_windows`.
     """
     bag, info = run_description(run_dir)
@@ -882,10 +883,10 @@ def one_pass_windows(run_dir: str | Path | MemoryBag, window: int,
         if topic not in streams or not streams[topic].extend(stamps, vals):
             return None
         spoken.add(topic)
+        if (sum(s.stamps.size for s in streams.values())      # waiting for a topic that
+                > ONE_PASS_HELD * max(window, BATCH_MESSAGES) * len(steps)):  # is silent
+            return None
         if spoken != set(steps):
-            if (sum(s.stamps.size for s in streams.values())
-                    > ONE_PASS_HELD * max(window, BATCH_MESSAGES) * len(steps)):
-                return None
             continue
         frontier = min(s.last for s in streams.values())
         if frontier >= (streams[T.HEAD].stamps[0] if streams[T.HEAD].stamps.size else _END):

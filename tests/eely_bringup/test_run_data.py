@@ -166,6 +166,28 @@ def test_a_message_logged_after_a_later_stamps_is_left_to_two_readings(dirty, tm
     assert metrics == _windowed_metrics(tmp_path / "late", 997, 997)
 
 
+def test_a_topic_gone_silent_holds_the_rows_until_the_end_or_gives_up(dirty, tmp_path,
+                                                                      monkeypatch):
+    """A topic that stops early holds every later step back: read once to the end, the same
+    windows; past the rows one reading may hold, left to two readings."""
+    from eely_bringup import run_data
+
+    info = read_run_info(dirty / "clean" / "bag")
+    topics = {topic for topic, _, _ in read_messages(dirty / "clean" / "bag")}
+    with BagWriter(tmp_path / "silent" / "bag", {t: T.TOPIC_TYPES[t] for t in topics}) as w:
+        w.add_run_info(info)
+        for topic, stamp, data in read_messages(dirty / "clean" / "bag"):
+            if not (topic == T.ALLOCATION_STATUS and stamp > 2_000_000_000):
+                w.write(topic, stamp, data)
+    got = []
+    assert one_pass_windows(tmp_path / "silent", 997, got.append) is not None
+    two = list(iter_windows(tmp_path / "silent", 997))
+    assert two[-1].t[-1] == 2.0
+    _same_rows(load_run(tmp_path / "silent"), got, meta=False)
+    monkeypatch.setattr(run_data, "ONE_PASS_HELD", 0.5)
+    assert one_pass_windows(tmp_path / "silent", 997, [].append) is None
+
+
 def test_a_clean_run_reads_the_same_from_its_bag_and_from_memory(dirty):
     mem = MemoryBag()
     mem.add_run_info(read_run_info(dirty / "clean" / "bag"))
