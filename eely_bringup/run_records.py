@@ -37,7 +37,7 @@ from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
 from eely_msgs_py.messages import VIEW_SLOTS, StepRows, put_rows, step_rows
 
-RECORD_WINDOW = 2048
+RECORD_WINDOW = 1024
 """Rows of one window of :class:`RunRecords` (a divisor of
 :data:`~eely_bringup.run_data.WINDOW_STEPS`, so that a long run's sums are grouped as a
 bag's windows group them)."""
