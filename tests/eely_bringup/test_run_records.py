@@ -102,6 +102,22 @@ def test_a_long_run_sums_by_the_bag_readers_windows(tmp_path):
                    window=300, block=1024)
 
 
+def _bag_of_rows(objs, sc, rows, n, info):
+    """The first ``n`` step rows written as the runner writes a bag's messages (a scenario
+    without a world or a supervisor), in memory."""
+    model = objs.plant.model
+    mem = MemoryBag(run_topics(sc))
+    mem.add_run_info(info)
+    refs = [topic for kind, topic in T.REFERENCE_TOPICS.items() if kind in sc.scheduled_kinds]
+    batch = _step_batch(mem, objs.messages, refs, False, False)
+    put = StepMessages(objs.messages, batch.messages, model.kernel.axes, model.kernel.lengths,
+                       rows)
+    for i in range(n):
+        put.put(i)
+        batch.write(i * objs.plant.h_ns)
+    return mem
+
+
 def test_rows_the_checks_are_unsure_of_are_decided_as_the_readers(tmp_path):
     """A quaternion whose norm is within the margin of a bound of (0.5, 2) is asked of the
     decoder on its message, in the bag's reader and here alike (a state the decoder refuses
@@ -118,17 +134,7 @@ def test_rows_the_checks_are_unsure_of_are_decided_as_the_readers(tmp_path):
     for i, norm in enumerate(norms):
         rows.x[i, 3:7] *= norm / np.linalg.norm(rows.x[i, 3:7])
     info = {**run_info(objs, len(norms), 1), "status": "completed", "reason": ""}
-    h_ns = objs.plant.h_ns
-    mem = MemoryBag(run_topics(sc))
-    mem.add_run_info(info)
-    refs = [topic for kind, topic in T.REFERENCE_TOPICS.items() if kind in sc.scheduled_kinds]
-    batch = _step_batch(mem, objs.messages, refs, False, False)
-    put = StepMessages(objs.messages, batch.messages, model.kernel.axes, model.kernel.lengths,
-                       rows)
-    for i in range(len(norms)):
-        put.put(i)
-        batch.write(i * h_ns)
-    read = load_run(mem)
+    read = load_run(_bag_of_rows(objs, sc, rows, len(norms), info))
     records = RunRecords(objs.messages, run_topics(sc), dict(info), model.kernel.axes,
                          model.kernel.lengths)
     records.bind(rows)
@@ -156,16 +162,7 @@ def test_steps_out_of_the_run_leave_the_sums_grouped_as_the_readers(tmp_path):
     rows.delivered[:] = rows.u[:] = rng.normal(scale=50.0, size=rows.u.shape)
     rows.x[[3, 4, 17, 30, 41], 8] = np.nan                # out of the run
     info = {**run_info(objs, n, 1), "status": "completed", "reason": ""}
-    mem = MemoryBag(run_topics(sc))
-    mem.add_run_info(info)
-    refs = [topic for kind, topic in T.REFERENCE_TOPICS.items() if kind in sc.scheduled_kinds]
-    batch = _step_batch(mem, objs.messages, refs, False, False)
-    put = StepMessages(objs.messages, batch.messages, model.kernel.axes, model.kernel.lengths,
-                       rows)
-    for i in range(n):
-        put.put(i)
-        batch.write(i * objs.plant.h_ns)
-    read, _ = measure_run(mem, plot_rows=0, single_pass=10, window=8)
+    read, _ = measure_run(_bag_of_rows(objs, sc, rows, n, info), plot_rows=0, single_pass=10, window=8)
     records = RunRecords(objs.messages, run_topics(sc), dict(info), model.kernel.axes,
                          model.kernel.lengths, plot_rows=0, window=4, single_pass=10, block=8)
     records.bind(rows)
