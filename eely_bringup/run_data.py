@@ -837,7 +837,7 @@ def one_pass_windows(run_dir: str | Path | MemoryBag, window: int,
     spoken: set[str] = set()
 
     def place(upto: int) -> None:
-        nonlocal held, offset
+        nonlocal held
         parts = {topic: streams[topic].take(upto) for topic in steps if topic in spoken}
         common = parts[T.HEAD][0]
         for topic, (stamps, _) in parts.items():
