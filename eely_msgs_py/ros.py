@@ -29,6 +29,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -570,6 +571,29 @@ class EelyNode(Node):
     def close(self) -> None:
         """Release resources before the node is destroyed (override)."""
 
+    def release_samples(self, end: float) -> None:
+        """Wait until every reliable reader has acknowledged what this node's run topics sent.
+
+        A reliable writer that is destroyed at once can take unacknowledged samples with it
+        (a sample a loaded reader missed is repaired from the writer's history, so only
+        while the writer exists). Each publisher of a run topic waits in turn, until the
+        monotonic instant ``end`` at most; a wait longer than two seconds is said, one that
+        runs out is warned. A reader that has left needs no acknowledgement.
+        """
+        for pub in list(self.publishers):
+            topic = self.canonical(pub.topic_name)
+            if not (topic in RUN_TOPIC_ROOTS or topic.startswith("/eely/")):
+                continue
+            if pub.wait_for_all_acked(Duration(seconds=max(0.0, min(2.0, end - time.monotonic())))):
+                continue
+            left = end - time.monotonic()
+            if left > 0:
+                self.get_logger().info(f"waiting up to {left:.0f} s more for the subscribers "
+                                       f"of {topic} to acknowledge the last samples")
+            if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
+                self.get_logger().warning(f"{topic}: not every subscriber acknowledged the "
+                                          f"last samples in time")
+
 
 def announced_nodes(node: Node) -> set[str]:
     """Names of the nodes that have announced themselves on ``/eely/ready``.
@@ -691,6 +715,14 @@ def spin_until(executor: Any, finished: Callable[[], bool],
             raise
 
 
+ACK_WAIT_S = 10.0
+"""Longest wall time a process's nodes wait, in all, for their last samples to be
+acknowledged once the run is over (:meth:`EelyNode.release_samples`)."""
+STOP_ACK_WAIT_S = 1.0
+"""The same wait when a signal stopped the process (every process is gone within seconds;
+the recorder, stopped after the loop's nodes, keeps what it got)."""
+
+
 def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | None = None,
               drain_s: float = 0.0) -> int:
     """Initialise rclpy, build the nodes, spin until they are finished or stopped; exit code.
@@ -739,9 +771,12 @@ def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | N
     except ExternalShutdownException:
         code = 0
     finally:
+        end = time.monotonic() + (STOP_ACK_WAIT_S if stop.signal is not None else ACK_WAIT_S)
         for n in nodes:
             try:
                 n.close()
+                if rclpy.ok():
+                    n.release_samples(end)
                 n.flush_trace()
             finally:
                 n.destroy_node()

@@ -41,7 +41,6 @@ from collections.abc import Sequence
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
-from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -74,11 +73,6 @@ from eely_sim_node.lockstep import (
 from eely_sim_node.plant import Plant
 from eely_sim_node.realtime import RealtimeLoop
 
-ACK_WAIT_S = 10.0
-"""Longest wall time the finished simulator waits for its last samples to be acknowledged."""
-STOP_ACK_WAIT_S = 1.0
-"""The same wait, in all, when a signal stopped the run (every process is gone within
-seconds; the recorder, stopped after the loop's nodes, keeps what it got)."""
 PUBLISHER_CHECK_S = 0.5
 """How often the simulator looks at the publishers of the control topics [s]."""
 
@@ -397,14 +391,11 @@ class SimNode(EelyNode):
         self.after_step(self.loop.command(cmd.stamp_ns, cmd.u))
 
     def close(self) -> None:
-        """Say where the run stopped; let reliable readers (the recorder) have the last samples.
+        """Say where the run stopped; a run stopped by a signal ends at its last state.
 
-        A reliable writer that is destroyed at once can take unacknowledged samples with it:
-        before the node goes, each publisher waits (at most :data:`ACK_WAIT_S` in all,
-        :data:`STOP_ACK_WAIT_S` after SIGINT or SIGTERM) until every reliable subscriber has
-        acknowledged what it sent (not once rclpy's context is shut down: nothing more can
-        be sent or acknowledged). A run stopped by a signal first publishes its final status
-        at its last state, so that the recorder and the nodes serving the run end there.
+        Such a run first publishes its final status at its last state, so that the recorder
+        and the nodes serving the run end there (then, as every node's, the publishers wait
+        for their last samples to be acknowledged: :meth:`EelyNode.release_samples`).
         """
         self.get_logger().info(f"stopped at t = {self.plant.k * self.plant.h:.3f} s after "
                                f"{self.plant.k} steps")
@@ -413,18 +404,6 @@ class SimNode(EelyNode):
         if self.stop_signal and self.started and not self.finished:
             self.publish_timings(final=True)
             self.publish_status(self.plant.stamp_ns, final=True)   # the run ends here
-        bound = ACK_WAIT_S if not self.stop_signal else STOP_ACK_WAIT_S
-        end = time.monotonic() + bound
-        for topic, pub in self.pub.items():
-            if pub.wait_for_all_acked(Duration(seconds=max(0.0, min(2.0, end - time.monotonic())))):
-                continue
-            left = end - time.monotonic()
-            self.get_logger().info(f"waiting up to {max(left, 0.0):.0f} s more for the "
-                                   f"subscribers of {topic} (the recorder) to acknowledge the "
-                                   f"last samples")
-            if left <= 0 or not pub.wait_for_all_acked(Duration(seconds=left)):
-                self.get_logger().warning(f"{topic}: not every subscriber acknowledged the "
-                                          f"last samples within {bound:g} s")
 
     def after_step(self, going_on: bool) -> None:
         """Publish the next state, or finish (the run's steps are done or it diverged).

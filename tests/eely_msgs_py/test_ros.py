@@ -194,3 +194,59 @@ def test_a_signal_is_a_stop_request_not_an_exception():
         stop.finish()
         for s, h in before.items():
             signal.signal(s, h)
+
+
+_BURST_NODE = """
+import array, sys
+from std_msgs.msg import UInt8MultiArray
+from eely_msgs_py.ros import EelyNode, run_nodes
+
+class Burst(EelyNode):
+    def __init__(self):
+        super().__init__("eely_burst")
+        self.out = self.create_publisher(UInt8MultiArray, "/eely/test/burst", {depth})
+        self.wall_timer(0.05, self.send)
+
+    def send(self):
+        if self.finished or self.out.get_subscription_count() < 1:
+            return
+        for i in range({count}):
+            self.out.publish(UInt8MultiArray(data=array.array("B", [i % 256]) * {size}))
+        self.finished = True
+
+
+sys.exit(run_nodes(lambda: [Burst()]))
+"""
+
+
+def test_a_node_that_ends_leaves_once_a_loaded_reader_has_every_sample(tmp_path):
+    """A node publishes a burst (far more than a shared-memory segment holds) and ends at
+    once: its process waits until the reliable reader, in another process, acknowledged
+    every sample, so the reader gets all of them, in order."""
+    import subprocess
+    import sys
+
+    from std_msgs.msg import UInt8MultiArray
+
+    from eely_msgs_py.ros import qos_profile
+    from eely_msgs_py.topics import QosSpec
+    from tests.eely_bringup.graph_helpers import ros_env
+    from tests.eely_bringup.test_nodes import _Probe
+
+    count, size, domain = 400, 64 * 1024, 59
+    probe = _Probe(domain)
+    got: list[int] = []
+    probe.node.create_subscription(UInt8MultiArray, "/eely/test/burst",
+                                   lambda m: got.append(m.data[0]),
+                                   qos_profile(QosSpec("reliable", "volatile", count)))
+    script = _BURST_NODE.format(depth=count, count=count, size=size)
+    try:
+        proc = subprocess.run([sys.executable, "-c", script], env=ros_env(domain),
+                              capture_output=True, text=True, timeout=120, check=False)
+        assert proc.returncode == 0, proc.stderr
+        end = time.monotonic() + 10.0
+        while len(got) < count and time.monotonic() < end:
+            time.sleep(0.05)
+    finally:
+        probe.close()
+    assert got == [i % 256 for i in range(count)], (len(got), proc.stderr)
