@@ -616,12 +616,13 @@ def warm_kernels(part: str) -> float:
 
     - ``"controller"``: the in-process runner's block of steps (:mod:`.blocks`: the
       controller model's evaluation, the supervisor's switch, the control step and the
-      plant's step in one kernel; in the perfect world and in scenario IV's), then the
-      controller's own per-step kernels (its evaluation and its compiled step);
+      plant's step in one kernel; in the perfect world and in scenario IV's);
     - ``"loop"``: the plant's step and the head pose (perfect world and scenario IV's),
       the actuation index, the reference filter, the supervisor's step, the recording (into
       messages and into the analysis' rows) and the analysis' angles and indices, none of
-      which needs the controller's kernels.
+      which needs the controller's kernels; last, the controller's own per-step kernels
+      (what its node runs), whose parts the other process has compiled for the block by
+      then.
 
     Each process then loads from the cache what the other compiled (a kernel asked for
     before the other has written it is compiled again: slower, never different).
@@ -644,7 +645,6 @@ def warm_kernels(part: str) -> float:
             objs = build_run(scenario, "gsta", load_gains())
             if simulate(objs, None, block_steps=2).status != "completed":
                 raise RunError("warm_kernels: a block of steps did not run")  # pragma: no cover
-        objs.controller.warm_up(initial_state(objs.controller.model, scenarios[0]))
     else:                                # no controller here: its model is not evaluated
         for scenario in scenarios:
             plant = Plant.from_scenario(scenario)
@@ -667,6 +667,8 @@ def warm_kernels(part: str) -> float:
         records.put(0, 1, 1, 0)
         quats_to_rpy(plant.x[None, 3:7])
         model.indices(plant.x[None, 7:7 + model.n_joints])
+        controller = build_run(scenarios[0], "gsta", load_gains()).controller
+        controller.warm_up(initial_state(controller.model, scenarios[0]))
     return time.perf_counter() - t0
 
 

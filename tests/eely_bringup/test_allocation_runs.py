@@ -1,4 +1,4 @@
-"""Closed-loop checks of issue 11: allocation options and the smooth activation, in-process.
+"""Closed-loop checks of the allocation options and the smooth activation, in-process.
 
 Each run drives the same pure objects as the node graph (``build_run`` + ``simulate``);
 the controller's outputs are observed step by step (its own step, or the in-process

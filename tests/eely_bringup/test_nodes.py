@@ -154,7 +154,8 @@ def test_controller_fed_by_a_replayed_bag_reproduces_the_recorded_commands(tmp_p
                                                {"tasks.0.set_based.sigma_min": 0.284}),
                                            "use_sim_time": True,
                                            "expect_matches": json.dumps(
-                                               {T.CONTROLLER_STATUS: 0})})
+                                               {T.CONTROLLER_STATUS: 0,
+                                                T.ALLOCATION_STATUS: 0})})
     ctrl = _node("controller", params, 71, tmp_path / "controller.log")
     probe = _Probe(71)
     got: dict[int, np.ndarray] = {}

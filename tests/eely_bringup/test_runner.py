@@ -57,8 +57,10 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
     filter, a small one, is in both: the controller's share runs blocks, which take their
     references from it. (The block calls the plant's step and the supervisor's switch,
     which the loop share compiles too; the controller's share compiles the model's
-    evaluation first, by which time the other has cached them. A kernel loaded from the
-    cache comes whole, its callees inside: they show no signature of their own here.)"""
+    evaluation first, by which time the other has cached them. The loop share ends with
+    the controller's compiled step, which takes the model's evaluation: by then the other
+    share has cached it. A kernel loaded from the cache comes whole, its callees inside:
+    they show no signature of their own here.)"""
     from eely_bringup.runner import warm_kernels
 
     got = {}
@@ -66,9 +68,9 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
         with ProcessPoolExecutor(max_workers=1,
                                  mp_context=multiprocessing.get_context("spawn")) as pool:
             got[part] = pool.submit(_warmed, part).result()
-    assert got["controller"] == {"evaluation", "blocks", "control", "reference"}
+    assert got["controller"] == {"evaluation", "blocks", "reference"}
     assert got["loop"] == {"world", "index", "supervisor", "reference", "recording", "records",
-                           "angles", "indices"}
+                           "angles", "indices", "control", "evaluation"}
     with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
         warm_kernels("all")
 
