@@ -443,16 +443,18 @@ def expand(camp: Campaign) -> list[CampaignRun]:
     return runs
 
 
-def validate_runs(runs: Sequence[CampaignRun]) -> None:
+def validate_runs(runs: Sequence[CampaignRun]) -> frozenset[str]:
     """Build every distinct scenario and gains of the runs once; raise on the first fault.
 
     The error names the run and the field (``run IV-default-gsta-d0003:
-    world.current.speed.mean: ...``), before anything runs.
+    world.current.speed.mean: ...``), before anything runs. Returns the allocation methods
+    the runs use (``allocation.method``: what a worker loads the kernels of).
     """
     from eely_model.scenario import load_scenario, split_overrides
     from eely_osf_controller import load_gains
 
     seen: set[tuple[str, tuple[str, ...]]] = set()
+    methods: set[str] = set()
     for run in runs:
         key = (run.scenario, run.sets)
         if key in seen:
@@ -460,10 +462,11 @@ def validate_runs(runs: Sequence[CampaignRun]) -> None:
         seen.add(key)
         try:
             sc_over, g_over = split_overrides(parse_overrides(run.sets))
-            load_scenario(run.scenario, sc_over)
+            methods.add(load_scenario(run.scenario, sc_over).allocation.method)
             load_gains(None, g_over)
         except ScenarioError as exc:
             raise CampaignError(f"run {run.id}", str(exc)) from exc
+    return frozenset(methods)
 
 
 # ------------------------------------------------------------------------ one run

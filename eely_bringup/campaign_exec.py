@@ -30,7 +30,7 @@ import os
 import shutil
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -49,6 +49,7 @@ from eely_bringup.campaign import (
     write_campaign,
 )
 from eely_bringup.portable import mode_environment, portable_active
+from eely_model.scenario import ALLOCATION_METHODS
 
 WARM_STEPS = 3
 SUITE_PACKAGES = ("eely_model", "eely_msgs_py", "eely_reference", "eely_osf_controller",
@@ -115,15 +116,20 @@ class CampaignInterrupted(Exception):  # noqa: N818 - it is what happened, not a
         super().__init__(f"interrupted: {done} of {total} runs are kept")
 
 
-def warm_up() -> float:
-    """Load (or compile) every kernel of a run once in this process; returns seconds."""
+def warm_up(methods: Collection[str] = ALLOCATION_METHODS) -> float:
+    """Load (or compile) the kernels of a run once in this process; returns seconds.
+
+    A few steps of scenario IV for every built-in law with each allocation method of
+    ``methods`` (the others' kernels stay unloaded: the constrained allocation's hold
+    about 30 MiB of a worker).
+    """
     from eely_bringup.runner import sim_objects, simulate
     from eely_model.jit import check_kernel_cache
 
     t0 = time.perf_counter()
     check_kernel_cache()
     for law in ("pid", "sta", "gsta"):
-        for method in ("dls", "constrained"):
+        for method in sorted(methods):
             objs = sim_objects("IV", law, {"allocation.method": method})
             simulate(objs, None, steps=WARM_STEPS)
     return time.perf_counter() - t0
@@ -138,8 +144,11 @@ class WarmUp(WorkerPlugin):
 
     name = "eely-warm-up"
 
-    def __init__(self, identity: dict[str, str] | None = None) -> None:
+    def __init__(self, identity: dict[str, str] | None = None,
+                 methods: Collection[str] = ALLOCATION_METHODS) -> None:
         self.identity = identity
+        self.methods = tuple(sorted(methods))
+        """The allocation methods whose kernels are loaded (the campaign's runs' own)."""
 
     def setup(self, worker: Any) -> None:
         """Run when the plugin reaches a worker (also one the nanny restarted)."""
@@ -147,7 +156,7 @@ class WarmUp(WorkerPlugin):
         if self.identity is not None and identity_differences(self.identity,
                                                               suite_identity()):
             return
-        worker.eely_warm_up_s = warm_up()
+        worker.eely_warm_up_s = warm_up(self.methods)
 
 
 def accepted_workers(client: Any, say: Callable[[str], None], mine: dict[str, str]
@@ -395,7 +404,7 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
     say = log or (lambda _text: None)
     out = Path(out)
     runs = expand(camp)
-    validate_runs(runs)
+    methods = validate_runs(runs)
     prepare_directory(camp, out, resume)
     runs_dir = out / "runs"
     done = read_rows(runs_dir, runs)
@@ -417,7 +426,7 @@ def execute(camp: Campaign, out: str | Path, workers: int | None = None,
                 mine = suite_identity(camp.portable)
                 accepted, refused = accepted_workers(client, say, mine)
                 say("warming the numba cache on each worker")
-                client.register_plugin(WarmUp(mine))
+                client.register_plugin(WarmUp(mine, methods))
                 n_workers = len(accepted)
                 prog = progress or Progress(len(runs), kept=len(done))
                 prog.kept = len(done)

@@ -40,8 +40,15 @@ def test_the_shipped_campaign_is_listed_and_valid():
     camp = load_campaign("IV-robustness")
     assert camp.n_runs == 150 and camp.controllers == ("pid", "sta", "gsta")
     runs = expand(camp)
-    validate_runs(runs[:6])
+    assert validate_runs(runs[:6]) == {"dls"}        # what a worker loads the kernels of
     assert len({r.id for r in runs}) == 150
+
+
+def test_validation_gives_the_allocation_methods_of_the_runs(tmp_path):
+    data = {**BASE, "variants": {"dls": {}, "qp": {"allocation.method": "constrained"}}}
+    runs = expand(load_campaign(write(tmp_path, data)))
+    assert validate_runs(runs) == {"dls", "constrained"}
+    assert validate_runs([r for r in runs if r.variant == "dls"]) == {"dls"}
 
 
 def test_expansion_shares_each_draw_across_controllers(tmp_path):

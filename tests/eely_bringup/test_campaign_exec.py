@@ -267,3 +267,26 @@ def test_the_same_campaign_runs_unchanged_on_an_existing_cluster(small, tmp_path
             if p is not None:
                 p.terminate()
                 p.wait(timeout=30)
+
+
+def _loaded_after_warm_up(methods):
+    """Whether the constrained allocation's kernel has a signature after ``warm_up``."""
+    from eely_bringup.campaign_exec import warm_up
+    from eely_osf_controller import allocation
+
+    warm_up(methods)
+    return bool(allocation.level_problem.signatures)
+
+
+def test_a_worker_loads_only_the_kernels_of_the_campaigns_allocation_methods():
+    """The warm-up of a campaign whose runs all use the DLS allocation leaves the
+    constrained allocation's kernels unloaded (a worker's memory); with it, they are."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    got = {}
+    for methods in (("dls",), ("dls", "constrained")):
+        with ProcessPoolExecutor(max_workers=1,
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            got[methods] = pool.submit(_loaded_after_warm_up, methods).result()
+    assert got == {("dls",): False, ("dls", "constrained"): True}
