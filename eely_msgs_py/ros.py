@@ -209,6 +209,20 @@ def one_of(*choices: str) -> Callable[[Any], str | None]:
     return check
 
 
+NORMAL_THREADS = ("dds.asyn",)
+"""Name prefixes of the threads a node's SCHED_FIFO priority leaves at normal scheduling:
+Fast DDS's asynchronous senders (:meth:`EelyNode.take_rt_priority`)."""
+
+
+def _thread_name(tid: str) -> str:
+    """The name of thread ``tid`` of this process ('' if it has gone)."""
+    try:
+        with open(f"/proc/self/task/{tid}/comm") as fh:
+            return fh.read().strip()
+    except OSError:
+        return ""
+
+
 class EelyNode(Node):
     """Base of every Eely node: declared, validated parameters and throttled warnings.
 
@@ -494,17 +508,23 @@ class EelyNode(Node):
         self._wait_since = None
 
     def take_rt_priority(self) -> bool:
-        """Give every thread of this process SCHED_FIFO ``rt_priority`` (if set).
+        """Give the threads of this process SCHED_FIFO ``rt_priority`` (if set).
 
         Called once the node is warmed up and connected, so that loading and discovery
-        run at normal priority. Returns whether it did; where it is not permitted the node
-        keeps normal scheduling and warns.
+        run at normal priority. Every thread but Fast DDS's asynchronous senders
+        (:data:`NORMAL_THREADS`): one of those retries without pause while a reader's
+        queue is full, and at SCHED_FIFO it would take the CPU from that very reader (the
+        recorder, a monitor: normal processes), which then never drains its queue.
+        Returns whether it did; where it is not permitted the node keeps normal scheduling
+        and warns.
         """
         priority = int(self.p("rt_priority"))
         if priority <= 0:
             return False
         try:
             for tid in os.listdir("/proc/self/task"):
+                if _thread_name(tid).startswith(NORMAL_THREADS):
+                    continue
                 os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError) as exc:
             self.get_logger().warning(f"rt_priority {priority}: not permitted ({exc}); "

@@ -250,3 +250,48 @@ def test_a_node_that_ends_leaves_once_a_loaded_reader_has_every_sample(tmp_path)
     finally:
         probe.close()
     assert got == [i % 256 for i in range(count)], (len(got), proc.stderr)
+
+
+_RT_NODE = """
+import json, os, sys
+import rclpy
+from std_msgs.msg import String
+from eely_msgs_py.ros import EelyNode
+
+rclpy.init(args=["--ros-args", "-p", "rt_priority:=3"])
+node = EelyNode("eely_rt_probe")
+node.create_publisher(String, "/eely/test/rt", 10).publish(String(data="x"))
+took = node.take_rt_priority()
+policy = {}
+for tid in os.listdir("/proc/self/task"):
+    with open(f"/proc/self/task/{tid}/comm") as fh:
+        policy[tid] = (fh.read().strip(), os.sched_getscheduler(int(tid)))
+print(json.dumps({"took": took, "threads": list(policy.values())}))
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_a_real_time_node_leaves_the_dds_asynchronous_senders_at_normal_priority():
+    """``rt_priority``: every thread of the process runs SCHED_FIFO but Fast DDS's
+    asynchronous senders, which would otherwise spin at that priority over a reader (a
+    normal process) whose queue is full."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from tests.eely_bringup.graph_helpers import ros_env
+
+    out = subprocess.run([sys.executable, "-c", _RT_NODE], env=ros_env(57),
+                         capture_output=True, text=True, timeout=60, check=False)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    threads = got["threads"]
+    senders = [p for name, p in threads if name.startswith("dds.asyn")]
+    others = [p for name, p in threads if not name.startswith("dds.asyn")]
+    assert senders and all(p == os.SCHED_OTHER for p in senders), threads
+    if got["took"]:
+        assert others and all(p == os.SCHED_FIFO for p in others), threads
+    else:                        # not permitted here: the node says so, nothing changes
+        assert "not permitted" in out.stderr and all(p == os.SCHED_OTHER for p in others)
