@@ -1,0 +1,233 @@
+"""The state estimator: its correction against the textbook's, latency, consistency."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from eely_model import load_model
+from eely_model.layout import StateLayout
+from eely_model.scenario import initial_state, load_scenario
+from eely_model.world import SensorChannel
+from eely_osf_controller import load_gains
+from eely_osf_controller.errors import ControllerError
+from eely_osf_controller.estimation import (
+    EstimatorSettings,
+    StateEstimator,
+    apply_error,
+    channel_plans,
+    joseph_update,
+    rotation_error,
+)
+
+
+def _spd(rng: np.random.Generator, n: int) -> np.ndarray:
+    a = rng.standard_normal((n, n))
+    return a @ a.T + n * np.eye(n)
+
+
+def test_a_correction_is_the_textbook_kalman_gain_and_covariance() -> None:
+    rng = np.random.default_rng(3)
+    p = _spd(rng, 10)
+    rows = np.array([2, 5, 7])
+    r = rng.standard_normal(3)
+    var = np.array([0.5, 1.0, 2.0])
+    h = np.zeros((3, 10))
+    h[np.arange(3), rows] = 1.0
+    s = h @ p @ h.T + np.diag(var)
+    k = p @ h.T @ np.linalg.inv(s)
+    delta, post, nis = joseph_update(p, rows, r, var)
+    np.testing.assert_allclose(delta, k @ r, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(post, (np.eye(10) - k @ h) @ p, rtol=1e-10, atol=1e-12)
+    assert nis == pytest.approx(float(r @ np.linalg.inv(s) @ r), rel=1e-12)
+    assert np.all(np.linalg.eigvalsh(post) > 0.0)
+    np.testing.assert_array_equal(post, post.T)
+
+
+def test_a_scalar_correction_by_hand() -> None:
+    """Prior variance 4, measurement variance 1: gain 4/5, posterior variance 4/5."""
+    delta, post, nis = joseph_update(np.diag([4.0, 9.0]), np.array([0]), np.array([1.0]),
+                                     np.array([1.0]))
+    assert delta == pytest.approx([0.8, 0.0])
+    assert post == pytest.approx(np.diag([0.8, 9.0]))
+    assert nis == pytest.approx(0.2)
+
+
+def test_an_error_state_takes_the_estimate_to_the_truth() -> None:
+    lay = StateLayout(8)
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal(lay.n_x)
+    x[lay.p_b] /= np.linalg.norm(x[lay.p_b])
+    delta = 0.1 * rng.standard_normal(12 + 2 * lay.n_q)
+    y = apply_error(lay, x, delta)
+    assert np.linalg.norm(y[lay.p_b]) == pytest.approx(1.0, abs=1e-15)
+    np.testing.assert_allclose(rotation_error(x[lay.p_b], y[lay.p_b]), delta[3:6], atol=1e-14)
+    np.testing.assert_allclose(y[lay.p_b.stop:] - x[lay.p_b.stop:], delta[6:], atol=1e-15)
+    # the sign of a quaternion does not matter: the shorter way round
+    np.testing.assert_allclose(rotation_error(x[lay.p_b], -y[lay.p_b]), delta[3:6], atol=1e-14)
+
+
+def test_a_channel_gives_a_new_sample_at_its_rate_and_late() -> None:
+    lay = StateLayout(8)
+    plans = {p.name: p for p in channel_plans(lay, {
+        "position": SensorChannel(noise_std=0.01, period_steps=50, latency_steps=10)})}
+    pos = plans["position"]
+    given = {k: pos.taken(k) for k in range(0, 130) if pos.taken(k) is not None}
+    assert given == {0: 0, 60: 50, 110: 100}
+    assert all(plans["joint_rate"].taken(k) == k for k in range(5))   # unlisted: every step
+    assert plans["joint_rate"].std[0] < 1e-6 < pos.std[0]
+
+
+def _channels(latency: bool) -> dict[str, SensorChannel]:
+    return {"position": SensorChannel(noise_std=0.01, period_steps=50,
+                                      latency_steps=10 if latency else 0),
+            "attitude": SensorChannel(noise_std=math.radians(0.05), period_steps=5),
+            "linear_velocity": SensorChannel(noise_std=0.005, period_steps=10,
+                                             latency_steps=5 if latency else 0),
+            "angular_velocity": SensorChannel(noise_std=math.radians(0.05)),
+            "joint_angle": SensorChannel(noise_std=math.radians(0.01)),
+            "joint_rate": SensorChannel(noise_std=math.radians(0.1))}
+
+
+def _reading(lay: StateLayout, samples: list[np.ndarray], k: int,
+             channels: dict[str, SensorChannel]) -> np.ndarray:
+    """What the sensors give at step k: each channel's sample of the step it was taken at."""
+    parts = {"position": lay.t_b, "attitude": lay.p_b, "linear_velocity": lay.v_b,
+             "angular_velocity": lay.omega_b, "joint_angle": lay.q, "joint_rate": lay.q_dot}
+    y = samples[k].copy()
+    for name, ch in channels.items():
+        j = ch.period_steps * (max(k - ch.latency_steps, 0) // ch.period_steps)
+        y[parts[name]] = samples[j][parts[name]]
+    return y
+
+
+def test_a_late_sample_ends_where_it_would_have_had_it_come_on_time() -> None:
+    """The same samples, given late or on time: the same estimate, bit for bit.
+
+    Position every 50 steps 10 late, linear velocity every 10 steps 5 late, against the
+    same channels on time. Wherever both filters hold the same samples (k mod 50 >= 10
+    and k mod 10 >= 5), the late one has run forward again from each late sample's step
+    and gives the on-time one's estimate exactly.
+    """
+    model = load_model()
+    lay = StateLayout(model.n_joints)
+    scenario = load_scenario("III")
+    h = scenario.step
+    rng = np.random.default_rng(11)
+    x = initial_state(model, scenario)
+    truth, samples, commands = [], [], []
+    for k in range(130):
+        truth.append(x)
+        noisy = x.copy()
+        noisy[lay.t_b] += 0.01 * rng.standard_normal(3)
+        dth = math.radians(0.05) * rng.standard_normal(3)
+        noisy[lay.p_b] = apply_error(lay, x, np.concatenate([np.zeros(3), dth,
+                                                             np.zeros(2 * lay.n_q + 6)]))[lay.p_b]
+        noisy[lay.p_b.stop:] += 1e-3 * rng.standard_normal(lay.n_x - lay.p_b.stop)
+        samples.append(noisy)
+        u = 5.0 * rng.standard_normal(model.n_inputs)
+        commands.append(u)
+        x = model.step(k * h, x, u, h)
+    late = StateEstimator(model, _channels(True), h)
+    on_time = StateEstimator(model, _channels(False), h)
+    compared = 0
+    for k in range(130):
+        a = late.estimate(k, _reading(lay, samples, k, _channels(True)))
+        b = on_time.estimate(k, _reading(lay, samples, k, _channels(False)))
+        if (k % 50 >= 10 or k < 50) and (k % 10 >= 5 or k < 10):
+            np.testing.assert_array_equal(a, b, err_msg=f"step {k}")
+            np.testing.assert_array_equal(late.cov, on_time.cov, err_msg=f"step {k}")
+            compared += 1
+        elif k % 50 < 10 and k >= 50:
+            assert not np.array_equal(a, b)          # the late position is not in yet
+        late.command(commands[k])
+        on_time.command(commands[k])
+    assert compared == 60              # steps 0-9, five of each ten to 49, 30 from 60 on
+
+
+def _closed_loop(seed: int, duration: float, settings: EstimatorSettings
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """III with noisy, slow and late sensors, GSTA on the estimate: NEES, errors, raw errors."""
+    from eely_bringup.runner import build_run  # noqa: PLC0415
+    from eely_osf_controller.loop import active_mask  # noqa: PLC0415
+    from eely_reference.loop import block_references  # noqa: PLC0415
+    from eely_sim_node.lockstep import LockstepPlant  # noqa: PLC0415
+
+    world = {"seed": seed, "sensors": {
+        "position": {"noise_std": 0.01, "rate_hz": 10.0, "latency_steps": 10},
+        "attitude_deg": {"noise_std": 0.05, "rate_hz": 100.0},
+        "linear_velocity": {"noise_std": 0.005, "rate_hz": 50.0, "latency_steps": 5},
+        "angular_velocity_deg_s": {"noise_std": 0.05},
+        "joint_angle_deg": {"noise_std": 0.01},
+        "joint_rate_deg_s": {"noise_std": 0.1}}}
+    scenario = load_scenario("III", {"duration": duration, "world": world})
+    objs = build_run(scenario, "gsta", load_gains())
+    ctrl, sup = objs.controller, objs.supervisor
+    assert scenario.world is not None and sup is not None
+    loop = LockstepPlant(objs.plant, scenario.steps)
+    est = StateEstimator(ctrl.model, scenario.world.sensors, scenario.step, settings)
+    nees, errors, raw = [], [], []
+    for k in range(scenario.steps):
+        s = loop.sample()
+        x = est.estimate(k, s.x)
+        d = est.error(s.truth)
+        nees.append(float(d @ np.linalg.solve(est.cov, d)))
+        errors.append(d)
+        raw.append(s.x[7:] - s.truth[7:])
+        refs = block_references(objs.ticker.tick_block(s.stamp_ns, 1), 0)
+        ev = ctrl.evaluate(x, s.t)
+        so = sup.step(x, ev)
+        for name, o in zip(sup.names, so, strict=True):
+            refs[name] = o.reference
+        out = ctrl.step(s.stamp_ns, x, refs, active_mask(objs.task_specs,
+                                                         [o.mode for o in so]), ev, t=s.t)
+        loop.command(s.stamp_ns, out.u)
+        est.command(out.u)
+    return np.array(nees), np.array(errors), np.array(raw), est.n_d
+
+
+def test_the_filter_is_not_overconfident_on_seeded_runs() -> None:
+    """NEES averaged over 8 seeded runs: under its chi-square bound, and not far below.
+
+    The world is the nominal model's with sensor noise, rates and latency only. The
+    average over M runs of ``delta^T P^-1 delta`` is chi-square with ``M n_d`` degrees of
+    freedom over M for a consistent filter [Bar-Shalom et al. 2001, 5.4.2]. It must stay
+    under the band's 97.5 % bound at 90 % of the instants (the filter is not
+    overconfident), and its mean over the runs at least 3/4 of ``n_d``: the random walk of
+    the velocities makes the filter conservative there (their own NEES is below one), not
+    blind. The estimate beats the raw sensors on every velocity.
+    """
+    runs = [_closed_loop(seed, 1.0, EstimatorSettings(0.02, 0.02, 0.1)) for seed in range(8)]
+    n_d = runs[0][3]
+    nees = np.mean([r[0] for r in runs], axis=0)[100::20]
+    m = len(runs)
+    hi = stats.chi2.ppf(0.975, m * n_d) / m
+    assert np.mean(nees <= hi) >= 0.9, (hi, np.round(nees, 1))
+    assert nees.mean() >= 0.75 * n_d, np.round(nees, 1)
+    errors = np.concatenate([r[1][100:] for r in runs])
+    raw = np.concatenate([r[2][100:] for r in runs])
+    n = (n_d - 12) // 2
+    est_rms = np.sqrt(np.mean(errors[:, 6 + n:] ** 2, axis=0))
+    raw_rms = np.sqrt(np.mean(raw[:, n:] ** 2, axis=0))
+    assert np.all(est_rms < raw_rms), (est_rms, raw_rms)
+
+
+def test_bad_input_is_named() -> None:
+    with pytest.raises(ControllerError, match=r"estimation\.joint_acceleration: .*\[0, inf\)"):
+        EstimatorSettings(joint_acceleration=-1.0)
+    model = load_model()
+    est = StateEstimator(model, None, 0.002)
+    with pytest.raises(ControllerError, match="in order from 0"):
+        est.estimate(1, np.zeros(model.n_state))
+    with pytest.raises(ControllerError, match="command\\(\\) before"):
+        est.command(np.zeros(model.n_inputs))
+    x = np.zeros(model.n_state)
+    x[3] = 1.0
+    est.estimate(0, x)
+    with pytest.raises(ControllerError, match="step 0 has no command"):
+        est.estimate(1, x)
+    with pytest.raises(ControllerError, match=f"{model.n_inputs} entries"):
+        est.command(np.zeros(3))
