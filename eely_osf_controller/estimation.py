@@ -2,31 +2,32 @@
 
 An error-state Kalman filter on the whole state ``x = [t_b; p_b; q; nu_b; q_dot]``:
 
-- **prediction** with the controller's nominal model and the command it sent,
-  ``x_hat[k+1|k] = f(x_hat[k|k], u[k])`` (the model's own integrator step,
-  :meth:`~eely_model.model.EelyModel.step`), and the error covariance through the
-  kinematic linearisation ``P[k+1|k] = F P[k|k] F^T + Q`` below;
+- **prediction** with the controller's nominal model and the command it sent: the model's
+  accelerations ``zeta_dot = M^-1 (B u - C zeta - D zeta - g)`` [2.9] at the estimate
+  (:func:`~eely_model.dynamics.state_derivative`), the velocities stepped by them and the
+  pose by the velocities over the step h (the attitude by the exact rotation of the
+  angular velocity); the error covariance through the linearisation below;
 - **correction** by each sensor channel (SPEC 11) when it gives a new sample, at its own
   rate, with the channel's white-noise variance as ``R``;
 - **latency**: a sample taken at step ``k - d`` and given at step k corrects the estimate of
-  step ``k - d``; the filter then runs forward again to k from its buffered priors, commands
-  and samples (re-prediction, not a linearised shortcut), so a late sample ends where it
-  would have had it come on time.
+  step ``k - d``, and the filter runs forward again to k from its buffered priors, commands
+  and samples, the model evaluated again at every corrected step. A late sample ends where
+  it would have had it come on time.
 
-The error state (``n_d = 12 + 2 n_q``) is ``delta = [dt (3); dtheta (3); dq (n_q); dnu (6);
-dq_dot (n_q)]``: the position error in NED [m], the attitude error as a small rotation in the
-base frame, ``p = p_hat (x) exp(dtheta / 2)`` [rad], then the joints and velocities as they
-are. Apart from the attitude, ``delta[6:]`` has the layout of ``x[7:]``.
-
-Error dynamics over a step h (first order; the model's accelerations are taken as exact,
-what they miss is the process noise): ``F = I + h A`` with
+The error state is ``delta_b = [dt (3); dtheta (3); dv (3); dw (3)]`` for the base (the
+position error in NED [m]; the attitude error as a small rotation in the base frame,
+``p = p_hat (x) exp(dtheta / 2)`` [rad]; the base-frame velocities) and ``[dq_j; dq_dot_j]``
+for each joint. Over a step, ``F = I + h A`` with
 
     dt_dot = R(p) dv - R(p) [v]x dtheta,   dtheta_dot = -[w]x dtheta + dw,   dq_dot = dq_dot,
 
-and a random walk of the velocities, ``Q = h diag(0, ..., s_v^2, s_w^2, s_qd^2)``: the
-spectral densities of the accelerations the model does not predict
-(:class:`EstimatorSettings`). The update is Joseph's form, which keeps ``P`` symmetric and
-positive semi-definite [Bar-Shalom, Li and Kirubarajan 2001, 5.2.3].
+and a random walk of the velocities, ``Q = h diag(0, 0, s_v^2, s_w^2)`` and ``h diag(0,
+s_qd^2)``: the spectral densities of the accelerations the model does not predict
+(:class:`EstimatorSettings`). The accelerations' dependence on the error is left to ``Q``,
+so that ``F`` couples neither the base to the joints nor one joint to another; the sensor
+channels do not either, and the covariance stays block diagonal: a 12 x 12 block for the
+base and a 2 x 2 block per joint [Bar-Shalom, Li and Kirubarajan 2001, 5.2 (the filter),
+6.2 (white-noise acceleration models)].
 
 A channel the scenario's ``world.sensors`` does not list carries the true value: it is
 taken as measured at every step with a negligible variance (:data:`EXACT_STD`).
@@ -37,20 +38,26 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from eely_model.layout import StateLayout
+from eely_model.arrays import unpack_kernel_model
+from eely_model.dynamics import state_derivative
+from eely_model.jit import kernel
 from eely_model.lie import quat_multiply, quat_to_rot
 from eely_model.model import EelyModel
-from eely_model.world import SENSOR_CHANNELS, SensorChannel
+from eely_model.world import SensorChannel
 from eely_osf_controller.errors import ControllerError
 
 EXACT_STD = 1e-9
 """Standard deviation [SI] given to a channel the sensors report without error."""
 
-CHANNELS = tuple(name for name, _, _ in SENSOR_CHANNELS.values())
-"""The sensor channels, in the order the filter applies a step's samples."""
+CHANNELS = ("position", "attitude", "linear_velocity", "angular_velocity", "joint_angle",
+            "joint_rate")
+"""The sensor channels (:data:`~eely_model.world.SENSOR_CHANNELS`), in the order the filter
+applies a step's samples: the four of the base (rows 0, 3, 6 and 9 of its error state), then
+the joints'."""
 
 
 @dataclass(frozen=True)
@@ -62,7 +69,7 @@ class EstimatorSettings:
     linear_acceleration : spectral density ``s_v`` of the base's unpredicted linear
         acceleration [m s^-2 / sqrt(Hz)].
     angular_acceleration : ``s_w`` of its angular acceleration [rad s^-2 / sqrt(Hz)].
-    joint_acceleration : ``s_qd`` of the joints' [rad s^-2 / sqrt(Hz)].
+    joint_acceleration : ``s_qd`` of each joint's [rad s^-2 / sqrt(Hz)].
     """
 
     linear_acceleration: float = 0.05
@@ -72,129 +79,306 @@ class EstimatorSettings:
     def __post_init__(self) -> None:
         for name in ("linear_acceleration", "angular_acceleration", "joint_acceleration"):
             value = getattr(self, name)
-            if not (isinstance(value, float | int) and math.isfinite(value) and value >= 0.0):
+            if (isinstance(value, bool) or not isinstance(value, float | int)
+                    or not math.isfinite(value) or value < 0.0):
                 raise ControllerError(f"estimation.{name}: must be a number in [0, inf), "
                                       f"got {value!r}")
 
 
-@dataclass(frozen=True)
-class ChannelPlan:
-    """Where a channel sits and when it gives a new sample.
+class EstimatorPlan(NamedTuple):
+    """What the filter's kernels take that is fixed.
 
     Attributes
     ----------
-    name : the channel (:data:`CHANNELS`).
-    rows : its entries of the error state ``delta``.
-    std : (len(rows),) its white noise's standard deviation [SI].
-    period, latency : sample every ``period`` steps, given ``latency`` steps late.
+    floats, ints : the nominal model, packed (:attr:`EelyModel.packed`).
+    v_c, v_c_dot : (3,) the controller model's constant current and its rate (inertial).
+    h : the control step [s].
+    q_base : (12,) the base's process noise per step (``Q`` diagonal).
+    q_joint : the joint rate's process noise per step [rad^2 s^-2].
+    var : (6, n_q) each channel's noise variance (channel rows of :data:`CHANNELS`; the
+        base channels use their first three entries).
+    period, latency : (6,) int64, each channel's sample period and latency [steps].
     """
 
-    name: str
-    rows: np.ndarray
-    std: np.ndarray
-    period: int
-    latency: int
-
-    def taken(self, k: int) -> int | None:
-        """The step of the sample first given at step ``k``, or None if it gives none.
-
-        As the sensors (SPEC 11): the sample of step ``j = P floor((k - L) / P)`` is given
-        from step ``j + L``; before that, the sample of step 0 is given from step 0.
-        """
-        if k == 0:
-            return 0
-        j = k - self.latency
-        if j > 0 and j % self.period == 0:
-            return j
-        return None
+    floats: np.ndarray
+    ints: np.ndarray
+    v_c: np.ndarray
+    v_c_dot: np.ndarray
+    h: float
+    q_base: np.ndarray
+    q_joint: float
+    var: np.ndarray
+    period: np.ndarray
+    latency: np.ndarray
 
 
-def channel_plans(lay: StateLayout, sensors: Mapping[str, SensorChannel] | None
-                  ) -> tuple[ChannelPlan, ...]:
-    """The plan of every channel (:data:`CHANNELS` order) for a scenario's sensors."""
-    n = lay.n_q
-    rows = {"position": np.arange(0, 3), "attitude": np.arange(3, 6),
-            "joint_angle": np.arange(6, 6 + n), "linear_velocity": np.arange(6 + n, 9 + n),
-            "angular_velocity": np.arange(9 + n, 12 + n),
-            "joint_rate": np.arange(12 + n, 12 + 2 * n)}
-    sensors = sensors or {}
-    plans = []
-    for name in CHANNELS:
-        ch = sensors.get(name)
-        idx = rows[name]
-        if ch is None or ch.noise_std <= 0.0:
-            std = np.full(len(idx), EXACT_STD)
-        else:
-            std = np.full(len(idx), float(ch.noise_std))
-        plans.append(ChannelPlan(name, idx, std, 1 if ch is None else ch.period_steps,
-                                 0 if ch is None else ch.latency_steps))
-    return tuple(plans)
+class EstimatorBuffers(NamedTuple):
+    """The filter's state, updated in place by :func:`estimate_step` (``D`` buffered steps).
+
+    Attributes
+    ----------
+    x : (n_x,) the estimate of the last step; p_base (12, 12), p_joint (n_q, 2, 2) its
+        covariance's blocks.
+    prior, prior_base, prior_joint : step s's prior in slot ``s mod D``: (D, n_x),
+        (D, 12, 12), (D, n_q, 2, 2).
+    sample : (D, n_x) the values of the samples taken at the slot's step; taken : (D, 6)
+        whether channel c gave one (1) or not (0).
+    command : (D, n_u) the command sent at the slot's step; sent : (D,) whether it came.
+    nis : (6,) the normalised innovation squared of each channel's last correction.
+    k : (1,) int64, the last estimated step (-1 before the first).
+    """
+
+    x: np.ndarray
+    p_base: np.ndarray
+    p_joint: np.ndarray
+    prior: np.ndarray
+    prior_base: np.ndarray
+    prior_joint: np.ndarray
+    sample: np.ndarray
+    taken: np.ndarray
+    command: np.ndarray
+    sent: np.ndarray
+    nis: np.ndarray
+    k: np.ndarray
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+@kernel
+def sample_step(k: int, period: int, latency: int) -> int:
+    """The step of the sample a channel first gives at step ``k``, or -1 if none.
+
+    As the sensors (SPEC 11): the sample of step ``j = P floor((k - L) / P)`` is given from
+    step ``j + L``; before that, the sample of step 0 is given from step 0.
+    """
+    if k == 0:
+        return 0
+    j = k - latency
+    if j > 0 and j % period == 0:
+        return j
+    return -1
 
 
+@kernel
 def rotation_error(p_hat: np.ndarray, p: np.ndarray) -> np.ndarray:
     """``dtheta`` (3,) [rad] with ``p = p_hat (x) exp(dtheta / 2)`` (the shorter way round)."""
-    conj = np.array([p_hat[0], -p_hat[1], -p_hat[2], -p_hat[3]])
+    conj = np.empty(4)
+    conj[0] = p_hat[0]
+    conj[1:] = -p_hat[1:4]
     d = quat_multiply(conj, p)
     if d[0] < 0.0:
         d = -d
     s = math.sqrt(d[1] ** 2 + d[2] ** 2 + d[3] ** 2)
-    if s == 0.0:
-        return np.zeros(3)
-    return (2.0 * math.atan2(s, d[0]) / s) * d[1:]
-
-
-def apply_error(lay: StateLayout, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """``x`` corrected by the error state ``delta`` (module docstring): a new array."""
-    out = x.copy()
-    out[lay.t_b] += delta[0:3]
-    dth = delta[3:6]
-    angle = math.sqrt(float(dth @ dth))
-    if angle > 0.0:
-        dq = np.concatenate([[math.cos(0.5 * angle)], math.sin(0.5 * angle) / angle * dth])
-        p = quat_multiply(x[lay.p_b], dq)
-        out[lay.p_b] = p / math.sqrt(float(p @ p))
-    out[lay.p_b.stop:] += delta[6:]
+    out = np.zeros(3)
+    if s > 0.0:
+        out[:] = (2.0 * math.atan2(s, d[0]) / s) * d[1:]
     return out
 
 
-def joseph_update(p: np.ndarray, rows: np.ndarray, r: np.ndarray, var: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, float]:
-    """One Kalman correction by a measurement of the entries ``rows`` of the error state.
+@kernel
+def rotate_by(p: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
+    """``p (x) exp(dtheta / 2)`` (4,), normalised."""
+    angle = math.sqrt(dtheta[0] ** 2 + dtheta[1] ** 2 + dtheta[2] ** 2)
+    if angle == 0.0:
+        return p.copy()
+    dq = np.empty(4)
+    dq[0] = math.cos(0.5 * angle)
+    dq[1:] = (math.sin(0.5 * angle) / angle) * dtheta
+    out = quat_multiply(p, dq)
+    return out / math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2 + out[3] ** 2)
 
-    ``H`` selects ``rows``; ``S = H P H^T + R``, ``K = P H^T S^-1``, the correction
-    ``K r`` and ``P+ = (I - K H) P (I - K H)^T + K R K^T`` (Joseph's form).
 
-    Parameters
-    ----------
-    p : (n_d, n_d) prior covariance. rows : (m,) measured entries. r : (m,) innovation.
-    var : (m,) the measurement noise's variances (``R`` diagonal).
+@kernel
+def _skew(v: np.ndarray) -> np.ndarray:
+    s = np.zeros((3, 3))
+    s[0, 1] = -v[2]
+    s[0, 2] = v[1]
+    s[1, 2] = -v[0]
+    s[1, 0] = v[2]
+    s[2, 0] = -v[1]
+    s[2, 1] = v[0]
+    return s
+
+
+@kernel
+def base_transition(x: np.ndarray, h: float) -> np.ndarray:
+    """The base's ``F = I + h A`` (12, 12) at the estimate ``x`` (module docstring)."""
+    n_q = (x.shape[0] - 13) // 2
+    rot = quat_to_rot(x[3:7])
+    v = x[7 + n_q:10 + n_q]
+    w = x[10 + n_q:13 + n_q]
+    f = np.eye(12)
+    f[0:3, 6:9] += h * rot
+    f[0:3, 3:6] -= h * (rot @ _skew(v))
+    f[3:6, 3:6] -= h * _skew(w)
+    for i in range(3):
+        f[3 + i, 9 + i] += h
+    return f
+
+
+@kernel
+def predict(plan: EstimatorPlan, x: np.ndarray, p_base: np.ndarray, p_joint: np.ndarray,
+            u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The prior of the next step ``(x, P_base, P_joint)`` from an estimate and its command."""
+    km = unpack_kernel_model(plan.floats, plan.ints)
+    n_q = (x.shape[0] - 13) // 2
+    h = plan.h
+    acc = state_derivative(km, x, u, plan.v_c, plan.v_c_dot)[7 + n_q:]
+    out = x.copy()
+    out[0:3] += h * (quat_to_rot(x[3:7]) @ np.ascontiguousarray(x[7 + n_q:10 + n_q]))
+    out[3:7] = rotate_by(x[3:7], h * x[10 + n_q:13 + n_q])
+    out[7:7 + n_q] += h * x[13 + n_q:]
+    out[7 + n_q:] += h * acc
+    f = base_transition(x, h)
+    pb = f @ p_base @ f.T
+    for i in range(12):
+        pb[i, i] += plan.q_base[i]
+    pj = np.empty_like(p_joint)
+    for j in range(n_q):                      # [[1, h], [0, 1]] P [[1, 0], [h, 1]] + Q
+        a, b, d = p_joint[j, 0, 0], p_joint[j, 0, 1], p_joint[j, 1, 1]
+        pj[j, 0, 0] = a + 2.0 * h * b + h * h * d
+        pj[j, 0, 1] = b + h * d
+        pj[j, 1, 0] = b + h * d
+        pj[j, 1, 1] = d + plan.q_joint
+    return out, 0.5 * (pb + pb.T), pj
+
+
+@kernel
+def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+    """A Kalman correction by a measurement of the rows ``a ... a + m`` of a block.
+
+    ``S = H P H^T + R``, ``K = P H^T S^-1``, the correction ``K r`` and the posterior
+    ``P - K H P`` (symmetrised), with ``H`` selecting the rows.
 
     Returns
     -------
-    (correction (n_d,), posterior covariance (n_d, n_d), the normalised innovation
-    squared ``r^T S^-1 r``).
+    (correction (n,), posterior covariance (n, n), ``r^T S^-1 r``).
     """
-    s = p[np.ix_(rows, rows)] + np.diag(var)
-    ph = p[:, rows]
-    gain = np.linalg.solve(s, ph.T).T                         # K = P H^T S^-1 (S symmetric)
-    ikh = np.eye(p.shape[0])
-    ikh[:, rows] -= gain
-    post = ikh @ p @ ikh.T + (gain * var) @ gain.T
-    return gain @ r, 0.5 * (post + post.T), float(r @ np.linalg.solve(s, r))
+    m = r.shape[0]
+    s = p[a:a + m, a:a + m].copy()
+    for i in range(m):
+        s[i, i] += var[i]
+    hp = np.ascontiguousarray(p[a:a + m, :])
+    gain_t = np.linalg.solve(s, hp)                       # (S^-1 H P) = K^T
+    post = p - gain_t.T @ hp
+    return gain_t.T @ r, 0.5 * (post + post.T), float(r @ np.linalg.solve(s, r))
 
 
-@dataclass
-class _Step:
-    """What the filter keeps of one past step to run forward from it again."""
+@kernel
+def correct(plan: EstimatorPlan, x: np.ndarray, p_base: np.ndarray, p_joint: np.ndarray,
+            y: np.ndarray, taken: np.ndarray, nis: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The posterior ``(x, P_base, P_joint)`` from a prior and the samples ``taken`` of ``y``.
 
-    prior: np.ndarray
-    cov: np.ndarray
-    samples: dict[str, np.ndarray]
-    command: np.ndarray | None = None
+    Channels in :data:`CHANNELS` order; ``nis`` (6,) gets each corrected channel's
+    normalised innovation squared.
+    """
+    n_q = (x.shape[0] - 13) // 2
+    x = x.copy()
+    pb = p_base
+    pj = p_joint.copy()
+    for c in range(6):
+        if taken[c] == 0:
+            continue
+        if c < 4:                                     # position, attitude, v, w: the base
+            if c == 0:
+                r = y[0:3] - x[0:3]
+            elif c == 1:
+                r = rotation_error(x[3:7], y[3:7])
+            elif c == 2:
+                r = y[7 + n_q:10 + n_q] - x[7 + n_q:10 + n_q]
+            else:
+                r = y[10 + n_q:13 + n_q] - x[10 + n_q:13 + n_q]
+            delta, pb, value = correct_rows(pb, 3 * c, r, plan.var[c, :3])
+            nis[c] = value
+            x[0:3] += delta[0:3]
+            x[3:7] = rotate_by(x[3:7], delta[3:6])
+            x[7 + n_q:13 + n_q] += delta[6:12]
+        else:                                         # joint angles (4) or rates (5)
+            row = 0 if c == 4 else 1
+            first = 7 if c == 4 else 13 + n_q
+            total = 0.0
+            for j in range(n_q):
+                r = y[first + j] - x[first + j]
+                s = pj[j, row, row] + plan.var[c, j]
+                k0, k1 = pj[j, 0, row] / s, pj[j, 1, row] / s
+                x[7 + j] += k0 * r
+                x[13 + n_q + j] += k1 * r
+                a, b, d = pj[j, 0, 0], pj[j, 0, 1], pj[j, 1, 1]
+                hp0, hp1 = pj[j, row, 0], pj[j, row, 1]
+                pj[j, 0, 0] = a - k0 * hp0
+                pj[j, 0, 1] = b - k0 * hp1
+                pj[j, 1, 0] = b - k0 * hp1
+                pj[j, 1, 1] = d - k1 * hp1
+                total += r * r / s
+            nis[c] = total
+    return x, pb, pj
+
+
+@kernel
+def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndarray) -> int:
+    """The estimate of step ``k`` from the sensors' reading ``y`` into ``buf``; a status.
+
+    0: done (``buf.x`` and its covariance are step k's); 1: ``k`` is not the step after
+    the last; 2: the last step has no command. Nothing changes unless 0.
+    """
+    depth = buf.prior.shape[0]
+    if k != buf.k[0] + 1:
+        return 1
+    s = k % depth
+    if k == 0:
+        buf.x[:] = y
+        buf.p_base[:] = 0.0
+        for c in range(4):
+            for i in range(3):
+                buf.p_base[3 * c + i, 3 * c + i] = plan.var[c, i]
+        buf.p_joint[:] = 0.0
+        for j in range(buf.p_joint.shape[0]):
+            buf.p_joint[j, 0, 0] = plan.var[4, j]
+            buf.p_joint[j, 1, 1] = plan.var[5, j]
+        buf.prior[s] = buf.x
+        buf.prior_base[s] = buf.p_base
+        buf.prior_joint[s] = buf.p_joint
+        buf.taken[s] = 0
+        buf.sent[s] = 0
+        buf.k[0] = 0
+        return 0
+    last = (k - 1) % depth
+    if buf.sent[last] == 0:
+        return 2
+    x, pb, pj = predict(plan, buf.x, buf.p_base, buf.p_joint, buf.command[last])
+    buf.prior[s] = x
+    buf.prior_base[s] = pb
+    buf.prior_joint[s] = pj
+    buf.taken[s] = 0
+    buf.sent[s] = 0
+    n_q = buf.p_joint.shape[0]
+    parts = ((0, 3), (3, 7), (7 + n_q, 10 + n_q), (10 + n_q, 13 + n_q), (7, 7 + n_q),
+             (13 + n_q, 13 + 2 * n_q))                # each channel's entries of x
+    earliest = k
+    for c in range(6):
+        j = sample_step(k, plan.period[c], plan.latency[c])
+        if j < 0:
+            continue
+        lo, hi = parts[c]
+        buf.sample[j % depth, lo:hi] = y[lo:hi]
+        buf.taken[j % depth, c] = 1
+        earliest = min(earliest, j)
+    i = earliest % depth                      # run forward from the earliest sample's step
+    x, pb, pj = correct(plan, buf.prior[i], buf.prior_base[i], buf.prior_joint[i],
+                        buf.sample[i], buf.taken[i], buf.nis)
+    for step in range(earliest + 1, k + 1):
+        before = (step - 1) % depth
+        i = step % depth
+        x, pb, pj = predict(plan, x, pb, pj, buf.command[before])
+        buf.prior[i] = x
+        buf.prior_base[i] = pb
+        buf.prior_joint[i] = pj
+        x, pb, pj = correct(plan, x, pb, pj, buf.sample[i], buf.taken[i], buf.nis)
+    buf.x[:] = x
+    buf.p_base[:] = pb
+    buf.p_joint[:] = pj
+    buf.k[0] = k
+    return 0
 
 
 class StateEstimator:
@@ -206,7 +390,7 @@ class StateEstimator:
 
     Parameters
     ----------
-    model : the controller's nominal model (its integrator and its current).
+    model : the controller's nominal model (constant current).
     sensors : the scenario's ``world.sensors`` (None: every channel exact).
     h : control step [s].
     settings : the process noise (:class:`EstimatorSettings`).
@@ -216,71 +400,78 @@ class StateEstimator:
                  settings: EstimatorSettings | None = None) -> None:
         if not (math.isfinite(h) and h > 0.0):
             raise ControllerError(f"h: the control step must be a number > 0 s, got {h!r}")
+        if not model.constant_current:
+            raise ControllerError("estimation: the controller's model must have a constant "
+                                  "current (its nominal water)")
         self.model = model
-        self.lay = StateLayout(model.n_joints)
+        self.n_q = n_q = model.n_joints
         self.h = float(h)
-        self.settings = settings if settings is not None else EstimatorSettings()
-        self.plans = channel_plans(self.lay, sensors)
-        self.n_d = 12 + 2 * self.lay.n_q
-        self.depth = max(plan.latency for plan in self.plans) + 1
-        s = self.settings
-        n = self.lay.n_q
-        q = np.zeros(self.n_d)
-        q[6 + n:9 + n] = s.linear_acceleration ** 2
-        q[9 + n:12 + n] = s.angular_acceleration ** 2
-        q[12 + n:] = s.joint_acceleration ** 2
-        self.q = self.h * q
+        self.settings = s = settings if settings is not None else EstimatorSettings()
+        sensors = sensors or {}
+        var = np.empty((6, n_q))
+        period = np.ones(6, dtype=np.int64)
+        latency = np.zeros(6, dtype=np.int64)
+        for c, name in enumerate(CHANNELS):
+            ch = sensors.get(name)
+            std = EXACT_STD if ch is None or ch.noise_std <= 0.0 else float(ch.noise_std)
+            var[c] = std * std
+            if ch is not None:
+                period[c], latency[c] = ch.period_steps, ch.latency_steps
+        q_base = np.zeros(12)
+        q_base[6:9] = self.h * s.linear_acceleration ** 2
+        q_base[9:12] = self.h * s.angular_acceleration ** 2
+        v_c, v_c_dot = model.stage_currents(0.0, self.h)
+        floats, ints = model.packed
+        self.plan = EstimatorPlan(floats, ints, v_c[0].copy(), v_c_dot[0].copy(), self.h,
+                                  q_base, self.h * s.joint_acceleration ** 2, var, period,
+                                  latency)
+        self.depth = int(latency.max()) + 1
         self.reset()
 
     def reset(self) -> None:
         """Back to before step 0."""
-        self.k = -1
-        self.x = np.zeros(self.lay.n_x)
-        self.cov = np.zeros((self.n_d, self.n_d))
-        self.nis: dict[str, float] = {}
-        self._past: list[_Step] = []            # steps k - depth + 1 ... k, oldest first
+        d, n_x, n_q = self.depth, self.model.n_state, self.n_q
+        self.buffers = EstimatorBuffers(
+            np.zeros(n_x), np.zeros((12, 12)), np.zeros((n_q, 2, 2)), np.zeros((d, n_x)),
+            np.zeros((d, 12, 12)), np.zeros((d, n_q, 2, 2)), np.zeros((d, n_x)),
+            np.zeros((d, 6), dtype=np.int64), np.zeros((d, self.model.n_inputs)),
+            np.zeros(d, dtype=np.int64), np.full(6, np.nan), np.array([-1], dtype=np.int64))
 
-    def transition(self, x: np.ndarray) -> np.ndarray:
-        """``F = I + h A`` (n_d, n_d) of the error dynamics at ``x`` (module docstring)."""
-        lay, n, h = self.lay, self.lay.n_q, self.h
-        rot = quat_to_rot(x[lay.p_b])
-        v, w = x[lay.v_b], x[lay.omega_b]
-        f = np.eye(self.n_d)
-        f[0:3, 6 + n:9 + n] = h * rot
-        f[0:3, 3:6] = -h * rot @ _skew(v)
-        f[3:6, 3:6] -= h * _skew(w)
-        f[3:6, 9 + n:12 + n] = h * np.eye(3)
-        f[6:6 + n, 12 + n:] = h * np.eye(n)
-        return f
+    @property
+    def k(self) -> int:
+        """The last estimated step (-1 before the first)."""
+        return int(self.buffers.k[0])
 
-    def _innovation(self, name: str, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        lay = self.lay
-        if name == "position":
-            return y[lay.t_b] - x[lay.t_b]
-        if name == "attitude":
-            return rotation_error(x[lay.p_b], y[lay.p_b])
-        part = {"joint_angle": lay.q, "linear_velocity": lay.v_b,
-                "angular_velocity": lay.omega_b, "joint_rate": lay.q_dot}[name]
-        return y[part] - x[part]
+    @property
+    def x(self) -> np.ndarray:
+        """The last estimate ``x_hat[k|k]`` (n_x,), a copy."""
+        return self.buffers.x.copy()
 
-    def _correct(self, x: np.ndarray, cov: np.ndarray, samples: Mapping[str, np.ndarray]
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        for plan in self.plans:
-            y = samples.get(plan.name)
-            if y is None:
-                continue
-            r = self._innovation(plan.name, x, y)
-            delta, cov, nis = joseph_update(cov, plan.rows, r, plan.std ** 2)
-            x = apply_error(self.lay, x, delta)
-            self.nis[plan.name] = nis
-        return x, cov
+    @property
+    def n_d(self) -> int:
+        """Size of the error state: 12 for the base, 2 per joint."""
+        return 12 + 2 * self.n_q
 
-    def _predict(self, k: int, x: np.ndarray, cov: np.ndarray, u: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        """Prior of step ``k + 1`` from the posterior of step k and its command."""
-        f = self.transition(x)
-        x_next = self.model.step(k * self.h, x, u, self.h)
-        return x_next, f @ cov @ f.T + np.diag(self.q)
+    @property
+    def cov(self) -> np.ndarray:
+        """The last estimate's error covariance (n_d, n_d) in :meth:`error`'s order."""
+        n = self.n_q
+        out = np.zeros((self.n_d, self.n_d))
+        b = self.buffers
+        out[:6, :6] = b.p_base[:6, :6]
+        out[:6, 6 + n:12 + n] = b.p_base[:6, 6:]
+        out[6 + n:12 + n, :6] = b.p_base[6:, :6]
+        out[6 + n:12 + n, 6 + n:12 + n] = b.p_base[6:, 6:]
+        for j in range(n):
+            for r, rr in ((0, 6 + j), (1, 12 + n + j)):
+                for c, cc in ((0, 6 + j), (1, 12 + n + j)):
+                    out[rr, cc] = b.p_joint[j, r, c]
+        return out
+
+    @property
+    def nis(self) -> dict[str, float]:
+        """Each channel's normalised innovation squared at its last correction."""
+        return {name: float(v) for name, v in zip(CHANNELS, self.buffers.nis, strict=True)}
 
     def estimate(self, k: int, y: np.ndarray) -> np.ndarray:
         """The estimate ``x_hat[k|k]`` (n_x,) from the sensors' reading ``y`` of step ``k``.
@@ -288,53 +479,19 @@ class StateEstimator:
         Raises
         ------
         ControllerError
-            if steps come out of order, or step ``k - 1`` had no :meth:`command`.
+            if steps come out of order, step ``k - 1`` had no :meth:`command`, or ``y`` is
+            not a finite state vector.
         """
-        if k != self.k + 1:
-            raise ControllerError(f"estimation: step {k} after step {self.k} (in order from 0)")
         y = np.asarray(y, dtype=float)
-        if y.shape != (self.lay.n_x,):
-            raise ControllerError(f"estimation: the reading must have {self.lay.n_x} entries, "
-                                  f"got shape {y.shape}")
-        self.nis = {}
-        if k == 0:
-            prior = y.copy()
-            cov = np.zeros((self.n_d, self.n_d))
-            for plan in self.plans:
-                cov[plan.rows, plan.rows] = plan.std ** 2
-            self._past = [_Step(prior, cov, {})]
-            self.x, self.cov, self.k = prior, cov, 0
-            return prior.copy()
-        last = self._past[-1]
-        if last.command is None:
+        if y.shape != (self.model.n_state,) or not np.all(np.isfinite(y)):
+            raise ControllerError(f"estimation: the reading must be {self.model.n_state} "
+                                  f"finite numbers, got shape {y.shape}")
+        status = estimate_step(self.plan, self.buffers, int(k), y)
+        if status == 1:
+            raise ControllerError(f"estimation: step {k} after step {self.k} (in order from 0)")
+        if status == 2:
             raise ControllerError(f"estimation: step {k - 1} has no command (call command())")
-        prior, cov = self._predict(k - 1, self.x, self.cov, last.command)
-        self._past.append(_Step(prior, cov, {}))
-        if len(self._past) > self.depth:
-            del self._past[0]
-        earliest = k
-        for plan in self.plans:
-            j = plan.taken(k)
-            if j is None:
-                continue
-            self._past[j - k - 1].samples[plan.name] = y.copy()
-            earliest = min(earliest, j)
-        x, cov = self._run_from(k, earliest)
-        self.x, self.cov, self.k = x, cov, k
-        return x.copy()
-
-    def _run_from(self, k: int, j: int) -> tuple[np.ndarray, np.ndarray]:
-        """The posterior of step ``k``, running the filter again from step ``j``'s prior."""
-        first = len(self._past) - 1 - (k - j)
-        step = self._past[first]
-        x, cov = self._correct(step.prior, step.cov, step.samples)
-        for i in range(first + 1, len(self._past)):
-            before = self._past[i - 1]
-            assert before.command is not None
-            prior, pcov = self._predict(k - (len(self._past) - i), x, cov, before.command)
-            self._past[i].prior, self._past[i].cov = prior, pcov
-            x, cov = self._correct(prior, pcov, self._past[i].samples)
-        return x, cov
+        return self.buffers.x.copy()
 
     def command(self, u: np.ndarray) -> None:
         """What the controller sent at the last estimated step (n_u,): the next prediction's."""
@@ -344,13 +501,18 @@ class StateEstimator:
         if u.shape != (self.model.n_inputs,):
             raise ControllerError(f"estimation: the command must have {self.model.n_inputs} "
                                   f"entries, got shape {u.shape}")
-        self._past[-1].command = u.copy()
+        s = self.k % self.depth
+        self.buffers.command[s] = u
+        self.buffers.sent[s] = 1
 
     def error(self, truth: np.ndarray) -> np.ndarray:
-        """The error state ``delta`` (n_d,) taking the current estimate to ``truth``."""
-        lay = self.lay
+        """The error state (n_d,) taking the estimate to ``truth``.
+
+        ``[dt; dtheta; dq; dnu; dq_dot]``: after the pose, the layout of ``x[7:]``.
+        """
+        x = self.buffers.x
         out = np.empty(self.n_d)
-        out[0:3] = truth[lay.t_b] - self.x[lay.t_b]
-        out[3:6] = rotation_error(self.x[lay.p_b], truth[lay.p_b])
-        out[6:] = truth[lay.p_b.stop:] - self.x[lay.p_b.stop:]
+        out[0:3] = truth[0:3] - x[0:3]
+        out[3:6] = rotation_error(x[3:7], truth[3:7])
+        out[6:] = truth[7:] - x[7:]
         return out

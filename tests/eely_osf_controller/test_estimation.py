@@ -17,10 +17,10 @@ from eely_osf_controller.errors import ControllerError
 from eely_osf_controller.estimation import (
     EstimatorSettings,
     StateEstimator,
-    apply_error,
-    channel_plans,
-    joseph_update,
+    correct_rows,
+    rotate_by,
     rotation_error,
+    sample_step,
 )
 
 
@@ -31,17 +31,18 @@ def _spd(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def test_a_correction_is_the_textbook_kalman_gain_and_covariance() -> None:
     rng = np.random.default_rng(3)
-    p = _spd(rng, 10)
-    rows = np.array([2, 5, 7])
+    p = _spd(rng, 12)
     r = rng.standard_normal(3)
     var = np.array([0.5, 1.0, 2.0])
-    h = np.zeros((3, 10))
-    h[np.arange(3), rows] = 1.0
+    h = np.zeros((3, 12))
+    h[np.arange(3), np.arange(6, 9)] = 1.0
     s = h @ p @ h.T + np.diag(var)
     k = p @ h.T @ np.linalg.inv(s)
-    delta, post, nis = joseph_update(p, rows, r, var)
+    joseph = (np.eye(12) - k @ h) @ p @ (np.eye(12) - k @ h).T + k @ np.diag(var) @ k.T
+    delta, post, nis = correct_rows(p, 6, r, var)
     np.testing.assert_allclose(delta, k @ r, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(post, (np.eye(10) - k @ h) @ p, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(post, (np.eye(12) - k @ h) @ p, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(post, joseph, rtol=1e-10, atol=1e-12)
     assert nis == pytest.approx(float(r @ np.linalg.inv(s) @ r), rel=1e-12)
     assert np.all(np.linalg.eigvalsh(post) > 0.0)
     np.testing.assert_array_equal(post, post.T)
@@ -49,36 +50,29 @@ def test_a_correction_is_the_textbook_kalman_gain_and_covariance() -> None:
 
 def test_a_scalar_correction_by_hand() -> None:
     """Prior variance 4, measurement variance 1: gain 4/5, posterior variance 4/5."""
-    delta, post, nis = joseph_update(np.diag([4.0, 9.0]), np.array([0]), np.array([1.0]),
-                                     np.array([1.0]))
+    delta, post, nis = correct_rows(np.diag([4.0, 9.0]), 0, np.array([1.0]), np.array([1.0]))
     assert delta == pytest.approx([0.8, 0.0])
     assert post == pytest.approx(np.diag([0.8, 9.0]))
     assert nis == pytest.approx(0.2)
 
 
-def test_an_error_state_takes_the_estimate_to_the_truth() -> None:
-    lay = StateLayout(8)
+def test_a_rotation_error_undoes_the_rotation() -> None:
     rng = np.random.default_rng(5)
-    x = rng.standard_normal(lay.n_x)
-    x[lay.p_b] /= np.linalg.norm(x[lay.p_b])
-    delta = 0.1 * rng.standard_normal(12 + 2 * lay.n_q)
-    y = apply_error(lay, x, delta)
-    assert np.linalg.norm(y[lay.p_b]) == pytest.approx(1.0, abs=1e-15)
-    np.testing.assert_allclose(rotation_error(x[lay.p_b], y[lay.p_b]), delta[3:6], atol=1e-14)
-    np.testing.assert_allclose(y[lay.p_b.stop:] - x[lay.p_b.stop:], delta[6:], atol=1e-15)
+    p = rng.standard_normal(4)
+    p /= np.linalg.norm(p)
+    dth = 0.3 * rng.standard_normal(3)
+    y = rotate_by(p, dth)
+    assert np.linalg.norm(y) == pytest.approx(1.0, abs=1e-15)
+    np.testing.assert_allclose(rotation_error(p, y), dth, atol=1e-14)
     # the sign of a quaternion does not matter: the shorter way round
-    np.testing.assert_allclose(rotation_error(x[lay.p_b], -y[lay.p_b]), delta[3:6], atol=1e-14)
+    np.testing.assert_allclose(rotation_error(p, -y), dth, atol=1e-14)
+    np.testing.assert_allclose(rotation_error(p, p), np.zeros(3), atol=1e-15)
 
 
 def test_a_channel_gives_a_new_sample_at_its_rate_and_late() -> None:
-    lay = StateLayout(8)
-    plans = {p.name: p for p in channel_plans(lay, {
-        "position": SensorChannel(noise_std=0.01, period_steps=50, latency_steps=10)})}
-    pos = plans["position"]
-    given = {k: pos.taken(k) for k in range(0, 130) if pos.taken(k) is not None}
+    given = {k: sample_step(k, 50, 10) for k in range(130) if sample_step(k, 50, 10) >= 0}
     assert given == {0: 0, 60: 50, 110: 100}
-    assert all(plans["joint_rate"].taken(k) == k for k in range(5))   # unlisted: every step
-    assert plans["joint_rate"].std[0] < 1e-6 < pos.std[0]
+    assert [sample_step(k, 1, 0) for k in range(4)] == [0, 1, 2, 3]
 
 
 def _channels(latency: bool) -> dict[str, SensorChannel]:
@@ -124,8 +118,7 @@ def test_a_late_sample_ends_where_it_would_have_had_it_come_on_time() -> None:
         noisy = x.copy()
         noisy[lay.t_b] += 0.01 * rng.standard_normal(3)
         dth = math.radians(0.05) * rng.standard_normal(3)
-        noisy[lay.p_b] = apply_error(lay, x, np.concatenate([np.zeros(3), dth,
-                                                             np.zeros(2 * lay.n_q + 6)]))[lay.p_b]
+        noisy[lay.p_b] = rotate_by(x[lay.p_b], dth)
         noisy[lay.p_b.stop:] += 1e-3 * rng.standard_normal(lay.n_x - lay.p_b.stop)
         samples.append(noisy)
         u = 5.0 * rng.standard_normal(model.n_inputs)
