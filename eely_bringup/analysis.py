@@ -76,6 +76,41 @@ def errors(run: RunData) -> dict[str, np.ndarray]:
     return out
 
 
+ESTIMATION_PARTS = (("position_m", 3), ("attitude_deg", 3), ("linear_velocity_m_s", 3),
+                    ("angular_velocity_deg_s", 3), ("joint_angle_deg", 0), ("joint_rate_deg_s", 0))
+"""The parts of the estimation error (metrics' ``estimation``), each with its size (0: one
+per joint), in the order of :func:`estimation_errors`' columns."""
+
+
+def estimation_errors(run: RunData) -> np.ndarray:
+    """The state estimate's error (N, 12 + 2 n_q) against the ground truth, report units.
+
+    Columns in :data:`ESTIMATION_PARTS`' order: the base position [m] (NED); its attitude
+    as the small rotation ``dtheta`` taking the estimate to the truth, ``p = p_hat (x)
+    exp(dtheta / 2)``, in the estimate's base frame [deg]; the base-frame linear [m/s] and
+    angular [deg/s] velocities; the joint angles [deg] and rates [deg/s]. Each is
+    truth minus estimate.
+    """
+    s = run.series
+    est, true = s[T.ESTIMATE_ODOMETRY], s[T.GROUND_TRUTH_ODOMETRY]
+    ej, tj = s[T.ESTIMATE_JOINTS], s[T.GROUND_TRUTH_JOINTS]
+    n = est["pose"].shape[0]
+    w_h, v_h = est["pose"][:, 6], -est["pose"][:, 3:6]      # conj(p_hat), poses x y z w
+    w, v = true["pose"][:, 6], true["pose"][:, 3:6]
+    d_w = w_h * w - np.einsum("ij,ij->i", v_h, v)
+    d_v = w_h[:, None] * v + w[:, None] * v_h + np.cross(v_h, v)
+    d_v = np.where((d_w < 0.0)[:, None], -d_v, d_v)            # the shorter way round
+    norm = np.sqrt(np.einsum("ij,ij->i", d_v, d_v))
+    scale = np.divide(2.0 * np.arctan2(norm, np.abs(d_w)), norm, out=np.full(n, 2.0),
+                      where=norm > 0.0)
+    return np.concatenate([
+        true["pose"][:, 0:3] - est["pose"][:, 0:3], np.degrees(scale[:, None] * d_v),
+        true["twist"][:, 0:3] - est["twist"][:, 0:3],
+        np.degrees(true["twist"][:, 3:6] - est["twist"][:, 3:6]),
+        np.degrees(tj["position"] - ej["position"]), np.degrees(tj["velocity"] - ej["velocity"])],
+        axis=1)
+
+
 def sigma_series(run: RunData, model: Any = None) -> np.ndarray:
     """True actuation index (N,) of the nominal vehicle at the recorded joint angles.
 
@@ -298,6 +333,7 @@ class MetricsAccumulator:
         self._tail: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []   # (t, errors)
         self._sq: dict[str, _Sum] = {}
         self._count: dict[str, int] = {}
+        self._est: tuple[_Sum, int] | None = None              # squares of its error, rows
         self._act: dict[str, Any] | None = None
         self._alloc: dict[str, Any] | None = None
         self._model: Any = None                         # the nominal model, loaded once
@@ -360,6 +396,11 @@ class MetricsAccumulator:
             self._add_actuation(run, u, offset)
         if run.has(T.ALLOCATION_STATUS):
             self._add_allocation(run, offset)
+        if run.has(T.ESTIMATE_ODOMETRY) and run.has(T.GROUND_TRUTH_ODOMETRY):
+            total, n = self._est or (_Sum(self.block, self.then), 0)
+            est_err = estimation_errors(run)
+            total.add(est_err ** 2, offset)
+            self._est = (total, n + est_err.shape[0])
 
     def by_blocks(self, block: int) -> None:
         """Sum by blocks of ``block`` rows from now on (:class:`_Sum`).
@@ -376,6 +417,8 @@ class MetricsAccumulator:
             sums.append(self._act["abs"])
         if self._alloc is not None:
             sums.append(self._alloc["sum"])
+        if self._est is not None:
+            sums.append(self._est[0])
         return sums
 
     def _end(self) -> float:
@@ -529,11 +572,27 @@ class MetricsAccumulator:
         timing = self._events.get(T.SIM_TIMING)
         if timing is not None:
             out["realtime"] = timing_metrics(timing["position"], float(info.get("step_s", 0.002)))
+        if self._est is not None:
+            out["estimation"] = self._estimation()
         if "world" in info:
             out["world"] = info["world"]
             out["survived"] = survived(str(status), self._ame["settled"])
             out["actuation"] = self._actuation()
         return out
+
+    def _estimation(self) -> dict[str, Any]:
+        """The state estimate's error (:func:`estimation_errors`): RMSE of each part."""
+        assert self._est is not None
+        total, n = self._est
+        rmse = np.sqrt(np.asarray(total.value(), dtype=float) / max(n, 1))
+        n_q = (rmse.size - 12) // 2
+        parts: dict[str, list[float]] = {}
+        at = 0
+        for name, size in ESTIMATION_PARTS:
+            size = size or n_q
+            parts[name] = [float(v) for v in rmse[at:at + size]]
+            at += size
+        return {"filter": (self.info.get("estimation") or {}).get("filter"), "rmse": parts}
 
     def _set_based_metrics(self) -> dict[str, dict[str, Any]]:
         """Each set-based task but the actuation index: its mode and measured coordinate.
@@ -750,6 +809,25 @@ def command_table(metrics: Sequence[dict[str, Any]]) -> str:
     return "\n".join(rows)
 
 
+def estimation_table(metrics: Sequence[dict[str, Any]]) -> str:
+    """Markdown table of the state estimate's error of the runs that had one.
+
+    Per run: the filter and the largest RMSE component of each part of
+    :data:`ESTIMATION_PARTS` (position [m], attitude [deg], linear [m/s] and angular
+    [deg/s] velocity, joint angle [deg] and rate [deg/s]).
+    """
+    heads = ["position [m]", "attitude [deg]", "linear velocity [m/s]",
+             "angular velocity [deg/s]", "joint angle [deg]", "joint rate [deg/s]"]
+    rows = ["| controller | filter | " + " | ".join(heads) + " |",
+            "|---|---|" + "---:|" * len(heads)]
+    for m in metrics:
+        est = m["estimation"]
+        rmse = est["rmse"]
+        rows.append(f"| {m['controller']} | {est.get('filter')} | " + " | ".join(
+            f"{max(rmse[name]):.3g}" for name, _ in ESTIMATION_PARTS) + " |")
+    return "\n".join(rows)
+
+
 def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
     """A report with the error table and the sigma statistics of one or more runs."""
     lines = [f"# {title}", ""]
@@ -783,6 +861,11 @@ def report_markdown(metrics: Sequence[dict[str, Any]], title: str) -> str:
                   "step's answer, from the state's stamp to the arrival of the command "
                   "stamped with it; held = steps that applied an older command because "
                   "the answer was late.", "", realtime_table(timed), ""]
+    estimated = [m for m in metrics if m.get("estimation")]
+    if estimated:
+        lines += ["The state estimate the controller took (SPEC 15) against the ground truth: "
+                  "RMSE of each part, the largest component (the base's three axes; the "
+                  "joints).", "", estimation_table(estimated), ""]
     in_world = [m for m in metrics if "world" in m]
     if in_world:
         effects = sorted({e for m in in_world for e in m["world"].get("effects", [])})

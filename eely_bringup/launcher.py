@@ -154,21 +154,26 @@ def check_namespace(ns: str) -> str:
     return full
 
 
-def expected_matches(topics: list[str], set_based: bool, realtime: bool = False
-                     ) -> dict[str, dict[str, int]]:
+def expected_matches(topics: list[str], set_based: bool, realtime: bool = False,
+                     estimated: bool = False) -> dict[str, dict[str, int]]:
     """Node -> topic -> endpoints its publisher (or subscription) of the topic must match.
 
     Every run topic is recorded (one subscriber: the recorder) and consumed by the loop
     nodes that need it; each subscription of a loop node needs its one publisher. On wall
-    time (``realtime``) the reference generator takes its ticks from the joint states.
+    time (``realtime``) the reference generator takes its ticks from the joint states. With
+    a state estimate (``estimated``) the estimator reads the state topics and the command,
+    and the controller and supervisor read the estimate's topics.
     """
-    readers = {T.JOINTS: 2 + int(set_based) + int(realtime), T.ODOMETRY: 2, T.CLOCK: 2,
-               T.ACTUATORS: 2, T.SUPERVISOR_STATUS: 2,
+    state_readers = 2 + int(set_based and not estimated)
+    readers = {T.JOINTS: state_readers + int(realtime), T.ODOMETRY: 2, T.CLOCK: 2,
+               T.ACTUATORS: 2 + int(estimated), T.SUPERVISOR_STATUS: 2,
+               T.ESTIMATE_ODOMETRY: 2, T.ESTIMATE_JOINTS: 2 + int(set_based),
                **dict.fromkeys(T.REFERENCE_TOPICS.values(), 2)}
     subs = {t: readers.get(t, 1) for t in topics}
     owners = {"eely_sim": (T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD, T.SIM_STATUS, T.SIM_TIMING),
               "eely_controller": (T.ACTUATORS, T.CONTROLLER_STATUS, T.ALLOCATION_STATUS),
               "eely_supervisor": (T.SUPERVISOR_STATUS,),
+              "eely_estimator": T.ESTIMATE_TOPICS,
               "eely_reference": tuple(T.REFERENCE_TOPICS.values())}
     out = {node: {t: subs[t] for t in mine if t in subs} for node, mine in owners.items()}
     out["eely_sim"][T.ACTUATORS] = 1                 # the command subscription
@@ -198,6 +203,7 @@ def write_params(opts: LaunchOptions, info: dict[str, Any], topics: list[str],
             "max_record_lag": 0.0 if opts.realtime else opts.max_record_lag,
             "wait_for_nodes": ",".join(wait_for), "realtime": opts.realtime}},
         "/**/eely_controller": {"ros__parameters": {"lockstep": not opts.realtime}},
+        "/**/eely_estimator": {"ros__parameters": {"timeout_policy": opts.timeout_policy}},
         "/**/eely_recorder": {"ros__parameters": {
             "use_sim_time": False, "rt_priority": 0, "out": str((opts.out / "bag").resolve()),
             "topics": topics, "run_info": json.dumps(info), "complete_at": complete_at}},
@@ -240,6 +246,7 @@ NODE_EXECUTABLES = {"recorder": ("eely_bringup", "recorder"),
                     "reference": ("eely_reference", "reference_node"),
                     "controller": ("eely_osf_controller", "controller_node"),
                     "supervisor": ("eely_osf_controller", "supervisor_node"),
+                    "estimator": ("eely_osf_controller", "estimator_node"),
                     "sim": ("eely_sim_node", "sim_node")}
 """Node name -> (ROS package, executable) as installed under ``lib/<package>/``."""
 
@@ -270,6 +277,10 @@ def prepare(opts: LaunchOptions) -> RunPlan:
     (out / "logs").mkdir(parents=True, exist_ok=True)
     scenario_file = write_scenario(data, out / "scenario.yaml")
     set_based = bool(scenario.set_based_tasks)
+    estimated = scenario.estimation.on
+    if estimated and opts.realtime:
+        raise RunError("estimation.filter: the estimator runs on the simulator's lockstep "
+                       "steps; with --realtime set estimation.filter: none")
     info = describe_run(scenario, opts.controller, run_messages(scenario), scenario.steps, 1)
     info["graph"] = "composed" if opts.composed else "processes"
     if opts.realtime:
@@ -281,14 +292,16 @@ def prepare(opts: LaunchOptions) -> RunPlan:
     topics = list(run_topics(scenario, opts.realtime))
     # every node announces itself once its endpoints are matched (expected_matches)
     wait_for = ["eely_recorder", "eely_reference", "eely_controller",
-                *(["eely_supervisor"] if set_based else [])]
+                *(["eely_supervisor"] if set_based else []),
+                *(["eely_estimator"] if estimated else [])]
     gains_only = {k: v for k, v in opts.overrides.items() if k.startswith("gains.")}
     params = write_params(opts, info, topics, 2, wait_for, scenario_file, gains_only,
                           complete_at=scenario.last_stamp_ns,
-                          matches=expected_matches(topics, set_based, opts.realtime),
+                          matches=expected_matches(topics, set_based, opts.realtime,
+                                                   estimated),
                           rt_priority=rt_priority)
-    names = ["recorder", "reference", "controller", *(["supervisor"] if set_based else []),
-             "sim"]
+    names = ["recorder", "reference", *(["estimator"] if estimated else []), "controller",
+             *(["supervisor"] if set_based else []), "sim"]
     return RunPlan(scenario, scenario_file, params,
                    tuple((n, *NODE_EXECUTABLES[n]) for n in names), info)
 
@@ -352,6 +365,8 @@ def _start_nodes(plan: RunPlan, opts: LaunchOptions, procs: dict[str, subprocess
         cmd = [sys.executable, "-m", "eely_bringup.nodes_entry", name]
         if name == "composed" and not plan.set_based:
             cmd.append("--no-supervisor")
+        if name == "composed" and plan.scenario.estimation.on:
+            cmd.append("--estimator")
         cmd += ["--ros-args", "--params-file", str(plan.params_file)]
         if check_namespace(opts.namespace):
             cmd += ["-r", f"__ns:={check_namespace(opts.namespace)}"]

@@ -66,7 +66,18 @@ GAPPED_TOPICS = frozenset({T.ACTUATORS, T.APPLIED_ACTUATORS})
 command the simulator rejected (beyond its limits, counted in ``rejected_commands``) is
 not the run's, and the step it answered stays; its row is NaN."""
 SKIPPED_TOPICS = frozenset({T.CLOCK, T.ODOMETRY, T.GROUND_TRUTH_ODOMETRY})
-"""Checked and counted, not kept: no metric or figure reads them."""
+"""Checked and counted, not kept: no metric or figure reads them (but see
+:func:`skipped_topics`)."""
+
+
+def skipped_topics(info: Mapping[str, Any]) -> frozenset[str]:
+    """:data:`SKIPPED_TOPICS` of a run: with a state estimate the true base odometry is kept.
+
+    The estimate's error against it is a metric (SPEC 15).
+    """
+    if info.get("estimation"):
+        return SKIPPED_TOPICS - {T.GROUND_TRUTH_ODOMETRY}
+    return SKIPPED_TOPICS
 SINGLE_PASS_STEPS = 1 << 17
 """Runs of at most this many recorded steps (262 s at 2 ms) are read whole, in one pass."""
 WINDOW_STEPS = 1 << 15
@@ -700,8 +711,8 @@ def load_run(run_dir: str | Path | MemoryBag) -> RunData:
     cols: dict[str, _Columns] = {}
     foreign: dict[str, int] = {}
     seen: dict[str, StepSet] = {}
-    for topic, stamps, vals in batches_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS,
-                                              seen=seen):
+    for topic, stamps, vals in batches_of_run(bag, info, foreign,
+                                              decode_skip=skipped_topics(info), seen=seen):
         if vals is not None:                      # else checked and counted, not decoded
             _keep(cols, topic, stamps, vals)
     if T.HEAD not in cols:
@@ -748,8 +759,8 @@ def _first_pass(bag: Path | MemoryBag, info: dict[str, Any]
     foreign: dict[str, int] = {}
     kept: dict[str, _Columns] = {}
     shapes: _Shapes = {}
-    for topic, stamps, vals in batches_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS,
-                                              seen=seen):
+    for topic, stamps, vals in batches_of_run(bag, info, foreign,
+                                              decode_skip=skipped_topics(info), seen=seen):
         if vals is None:
             continue
         if topic in EVENT_TOPICS:
@@ -825,7 +836,7 @@ def one_pass_windows(run_dir: str | Path | MemoryBag, window: int,
     expected = topics_with_messages(bag)
     if expected is None:
         return None
-    steps = sorted(expected - EVENT_TOPICS - SKIPPED_TOPICS)
+    steps = sorted(expected - EVENT_TOPICS - skipped_topics(info))
     if T.HEAD not in steps:
         return None
     streams = {topic: _Stream() for topic in steps}
@@ -874,7 +885,8 @@ def one_pass_windows(run_dir: str | Path | MemoryBag, window: int,
             rows.append((stamps[n:], {t: {k: v[n:] for k, v in slots.items()}
                                       for t, slots in series.items()}))
 
-    for topic, stamps, vals in batches_of_run(bag, info, foreign, decode_skip=SKIPPED_TOPICS):
+    for topic, stamps, vals in batches_of_run(bag, info, foreign,
+                                              decode_skip=skipped_topics(info)):
         if vals is None:
             continue
         if topic in EVENT_TOPICS:

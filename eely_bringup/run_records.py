@@ -23,13 +23,13 @@ from eely_bringup.run_data import (
     EVENT_TOPICS,
     GAPPED_TOPICS,
     SINGLE_PASS_STEPS,
-    SKIPPED_TOPICS,
     WINDOW_STEPS,
     RunData,
     Window,
     check_rows,
     is_run_message,
     recorded_steps_planned,
+    skipped_topics,
     step_ns,
 )
 from eely_model.errors import StateError
@@ -85,13 +85,16 @@ class RunRecords:
         self.acc = MetricsAccumulator(info, None, block)
         self.stride = max(1, -(-planned // plot_rows)) if plot_rows > 0 else 0
         self.topics = [t for t in topics if t not in EVENT_TOPICS and t != T.CLOCK]
+        self.skipped = skipped_topics(info)
         written = {*VIEW_SLOTS, (T.APPLIED_ACTUATORS, "effort")}
         self.series: dict[str, dict[str, np.ndarray]] = {}
         for topic in self.topics:
             for k, shape in _slot_shapes(msgs, topic).items():
                 if (topic, k) in written:
                     self.series.setdefault(topic, {})[k] = np.empty((window, *shape))
-                elif topic not in SKIPPED_TOPICS:
+                elif k.endswith("_covariance"):         # an odometry's: zero in every message
+                    self.series.setdefault(topic, {})[k] = np.zeros((window, *shape))
+                elif topic not in self.skipped:
                     raise RunError(f"{topic}: its slot {k!r} is not written from the step "
                                    f"rows")
         empty = np.zeros((window, 0))
@@ -166,11 +169,11 @@ class RunRecords:
                 self.foreign[topic] = self.foreign.get(topic, 0) + int(n - ok.sum())
             if topic in GAPPED_TOPICS:
                 gaps[topic] = ok
-            elif topic not in SKIPPED_TOPICS:    # counted, but a step's without them too
+            elif topic not in self.skipped:      # counted, but a step's without them too
                 keep &= ok
         series: dict[str, dict[str, np.ndarray]] = {}
         for topic in self.topics:
-            if topic in SKIPPED_TOPICS:
+            if topic in self.skipped:
                 continue
             gap = gaps.get(topic)
             series[topic] = {

@@ -61,6 +61,7 @@ from eely_osf_controller import (
     load_gains,
     task_specs,
 )
+from eely_osf_controller.estimation import StateEstimator
 from eely_osf_controller.loop import SupervisorLoop, active_mask
 from eely_reference import FilterOutput, ReferenceGenerator
 from eely_reference.loop import ReferenceTicker, block_references
@@ -93,6 +94,8 @@ class RunObjects:
     controller: OSFController
     messages: RunMessages
     task_specs: tuple[TaskSpec, ...]
+    estimator: StateEstimator | None = None
+    """Between the sensors and the controller and supervisor (``estimation`` on)."""
 
     @property
     def generator(self) -> ReferenceGenerator:
@@ -106,7 +109,8 @@ def run_topics(scenario: Scenario, realtime: bool = False) -> dict[str, str]:
     No supervisor status without a set-based task, only the reference topics of the
     scheduled tasks (a set-based sigma task takes its reference from
     ``/eely/supervisor/status``), and the ground-truth and delivered-actuator topics
-    (:data:`~eely_msgs_py.topics.WORLD_TOPICS`) only in a scenario with a ``world``.
+    (:data:`~eely_msgs_py.topics.WORLD_TOPICS`) only in a scenario with a ``world``, the
+    estimate's (:data:`~eely_msgs_py.topics.ESTIMATE_TOPICS`) only with ``estimation`` on.
     With the simulator as a real-time driver (``realtime``) there is no ``/clock`` and
     there is the driver's ``/eely/sim/timing``.
     """
@@ -116,6 +120,7 @@ def run_topics(scenario: Scenario, realtime: bool = False) -> dict[str, str]:
             if topic != left_out
             and not (topic == T.SUPERVISOR_STATUS and not scenario.set_based_tasks)
             and not (topic in T.WORLD_TOPICS and scenario.world is None)
+            and not (topic in T.ESTIMATE_TOPICS and not scenario.estimation.on)
             and not any(topic == ref and kind not in kinds
                         for kind, ref in T.REFERENCE_TOPICS.items())}
 
@@ -158,8 +163,13 @@ def build_run(scenario: Scenario, law: str, gains: Gains,
     generator = ReferenceGenerator.from_scenario(scenario, sigma0)
     messages = run_messages(scenario, plant.model.params)
     ticker = ReferenceTicker.from_scenario(scenario, generator, batch=REFERENCE_BATCH)
+    estimator = None
+    if scenario.estimation.on:
+        estimator = StateEstimator(controller_model, scenario.world.sensors
+                                   if scenario.world is not None else None, scenario.step,
+                                   scenario.estimation)
     return RunObjects(scenario, law, plant, ticker, supervisor, controller, messages,
-                      controller.tasks)
+                      controller.tasks, estimator)
 
 
 def sim_objects(scenario_ref: str | Path, law: str, overrides: Mapping[str, Any],
@@ -226,7 +236,12 @@ def describe_run(scenario: Scenario, law: str, messages: RunMessages, steps: int
                            "failed": list(alloc.failed)},
             "joint_names": list(messages.joint_names),
             "thruster_names": list(messages.thruster_names),
-            "components": list(messages.components), **world_entry}
+            "components": list(messages.components), **world_entry,
+            **({"estimation": {"filter": est.filter,
+                               "linear_acceleration": est.linear_acceleration,
+                               "angular_acceleration": est.angular_acceleration,
+                               "joint_acceleration": est.joint_acceleration}}
+               if (est := scenario.estimation).on else {})}
 
 
 def _finite(v: float) -> float | None:
@@ -235,14 +250,16 @@ def _finite(v: float) -> float | None:
 
 
 def _step_batch(bag: BagWriter | MemoryBag, msg: RunMessages, references: list[str],
-                world: bool, supervised: bool) -> RecordBatch:
+                world: bool, supervised: bool, estimated: bool = False) -> RecordBatch:
     """The messages written at every recorded step, in the order the runner writes them.
 
-    ``references``: the recorded reference topics.
+    ``references``: the recorded reference topics; ``estimated``: the estimate's topics.
     """
     topics = [T.CLOCK, T.ODOMETRY, T.JOINTS, T.HEAD]
     if world:
         topics += [T.GROUND_TRUTH_ODOMETRY, T.GROUND_TRUTH_JOINTS]
+    if estimated:
+        topics += list(T.ESTIMATE_TOPICS)
     topics += references
     if supervised:
         topics.append(T.SUPERVISOR_STATUS)
@@ -264,7 +281,8 @@ class _Recorder:
         self.world = objs.plant.world is not None
         refs = [topic for kind, topic in T.REFERENCE_TOPICS.items()
                 if kind in sc.scheduled_kinds]
-        self.batch = _step_batch(bag, msg, refs, self.world, objs.supervisor is not None)
+        self.batch = _step_batch(bag, msg, refs, self.world, objs.supervisor is not None,
+                                 objs.estimator is not None)
         self.messages = StepMessages(msg, self.batch.messages, model.kernel.axes,
                                      model.kernel.lengths, rows)
         self.bag, self.msg, self.rows, self.loop, self.every = bag, msg, rows, loop, every
@@ -368,7 +386,8 @@ class _Loop:
             self.recorder = _Recorder(bag, objs, self.rows, self.loop, every)
         self.accepted = command_check(objs.messages)
         self.blocks = None
-        if block_steps > 1 and objs.ticker.lead == 0 and StepBlocks.applies(ctrl, sup):
+        if (block_steps > 1 and objs.ticker.lead == 0 and objs.estimator is None
+                and StepBlocks.applies(ctrl, sup)):
             self.blocks = StepBlocks(self.loop, ctrl, sup, command_bounds(objs.messages),
                                      self.rows)
         self.block_steps = max(block_steps, 1)
@@ -415,7 +434,7 @@ class _Loop:
 
     def single(self, clock: Callable[[], float]) -> bool:
         """One step on the per-step path (the nodes' calls); whether the run goes on."""
-        objs, loop, rows = self.objs, self.loop, self.rows
+        objs, loop, rows, est = self.objs, self.loop, self.rows, self.objs.estimator
         ctrl, sup = objs.controller, objs.supervisor
         t0 = clock()
         s = loop.sample()            # the plant's reading (a chunk of the sensors' draws)
@@ -423,21 +442,23 @@ class _Loop:
         row = self.references(s.stamp_ns, self.n - self.k)
         refs = block_references(self.pending, row)
         t2 = clock()
-        ev = ctrl.evaluate(s.x, s.t)        # one evaluation, shared with the supervisor
+        x = s.x if est is None else est.estimate(self.k, s.x)    # what the controller sees
+        ev = ctrl.evaluate(x, s.t)          # one evaluation, shared with the supervisor
         t3 = clock()
         so: tuple[SupervisorOutput, ...] = ()
         if sup is not None:
-            so = sup.step(s.x, ev)
+            so = sup.step(x, ev)
             for name, o in zip(sup.names, so, strict=True):
                 refs[name] = o.reference     # a set-based reference is the supervisor's
         t4 = clock()
-        out = ctrl.step(s.stamp_ns, s.x, refs, active_mask(objs.task_specs, [o.mode for o in so]
-                                                           if so else None), ev, t=s.t,
+        out = ctrl.step(s.stamp_ns, x, refs, active_mask(objs.task_specs, [o.mode for o in so]
+                                                         if so else None), ev, t=s.t,
                         activation=so[0].activation if so and ctrl.smooth else None)
         t5 = clock()
         if self.recorder is not None:
             _fill_row(rows, s.x, s.truth, loop.applied, objs.plant.delivered, refs, so, out,
                       self.n_t)
+            rows.estimate[0] = x
             self.recorder.step(0, self.k, s.stamp_ns, self.rejected)
         t6 = clock()
         if self.accepted(out.u):
@@ -445,6 +466,8 @@ class _Loop:
         else:                              # as the simulator node: rejected, the policy
             self.rejected += 1
             going_on = loop.timeout()
+        if est is not None:                # the estimator predicts with what was applied
+            est.command(loop.applied)
         t7 = clock()
         if self.recorder is not None:
             rows.delivered[0] = objs.plant.delivered
@@ -622,7 +645,7 @@ def warm_kernels(part: str) -> float:
       messages and into the analysis' rows) and the analysis' angles and indices, none of
       which needs the controller's kernels; last, the controller's own per-step kernels
       (what its node runs), whose parts the other process has compiled for the block by
-      then.
+      then, and the state estimator's (scenario IV's sensors).
 
     Each process then loads from the cache what the other compiled (a kernel asked for
     before the other has written it is compiled again: slower, never different).
@@ -668,7 +691,14 @@ def warm_kernels(part: str) -> float:
         quats_to_rpy(plant.x[None, 3:7])
         model.indices(plant.x[None, 7:7 + model.n_joints])
         controller = build_run(scenarios[0], "gsta", load_gains()).controller
-        controller.warm_up(initial_state(controller.model, scenarios[0]))
+        x0 = initial_state(controller.model, scenarios[0])
+        controller.warm_up(x0)
+        world = scenarios[1].world
+        estimator = StateEstimator(controller.model, world.sensors if world else None,
+                                   scenarios[1].step)
+        estimator.estimate(0, x0)
+        estimator.command(np.zeros(controller.model.n_inputs))
+        estimator.estimate(1, x0)
     return time.perf_counter() - t0
 
 

@@ -55,7 +55,7 @@ SHAPES = {"U": (30.0, 0.0, 30.0, 0.0, 30.0, 0.0, 30.0, 0.0), "I": (0.0,) * 8}
 """Named initial shapes [deg] (SPEC 1)."""
 
 _TOP_KEYS = {"id", "title", "duration", "step", "initial", "tasks", "current", "reference",
-             "record_every", "world", "allocation"}
+             "record_every", "world", "allocation", "estimation"}
 _INITIAL_KEYS = {"shape", "q_deg", "head_position", "head_rpy_deg"}
 _TASK_KEYS = {"kind", "setpoints", "set_based", "options", "reference"}
 _SETPOINT_KEYS = {"t", "value", "shape"}
@@ -74,6 +74,11 @@ limits with priorities (SPEC 12)."""
 DAMPING_LAWS = ("fixed", "adaptive")
 """How the allocation is damped: lambda in every configuration (the study), or only as the
 smallest singular value of B falls below a threshold (and kept out of the top task)."""
+_ESTIMATION_KEYS = {"filter", "linear_acceleration", "angular_acceleration_deg",
+                    "joint_acceleration_deg"}
+ESTIMATION_FILTERS = ("none", "kalman")
+"""What the controller and the supervisor take as the state (SPEC 15): the sensors as they are
+(the study), or the state estimate of a Kalman filter on them."""
 ACTIVATIONS = ("switch", "smooth")
 """How the set-based task enters the hierarchy: the study's switch (SPEC 6) or a continuous
 activation over a band above sigma_min (SPEC 13)."""
@@ -204,6 +209,33 @@ class AllocationOptions:
 
 
 @dataclass(frozen=True)
+class EstimationOptions:
+    """The scenario's ``estimation`` section: what the controller takes as the state.
+
+    Attributes
+    ----------
+    filter : ``none`` (the sensors as they are: the study) or ``kalman`` (the estimate of
+        :mod:`eely_osf_controller.estimation`, which the supervisor takes too).
+    linear_acceleration : spectral density of the base's linear acceleration the nominal
+        model does not predict [m s^-2 / sqrt(Hz)] (file: ``linear_acceleration``).
+    angular_acceleration : the same for its angular acceleration [rad s^-2 / sqrt(Hz)]
+        (file: ``angular_acceleration_deg``, in degrees).
+    joint_acceleration : the same for each joint's [rad s^-2 / sqrt(Hz)] (file:
+        ``joint_acceleration_deg``).
+    """
+
+    filter: str = "none"
+    linear_acceleration: float = 0.05
+    angular_acceleration: float = math.radians(3.0)
+    joint_acceleration: float = math.radians(10.0)
+
+    @property
+    def on(self) -> bool:
+        """Whether a filter runs between the sensors and the controller."""
+        return self.filter != "none"
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario (see the module docstring for units)."""
 
@@ -220,6 +252,7 @@ class Scenario:
     record_every: int = 1
     world: World | None = None
     allocation: AllocationOptions = AllocationOptions()
+    estimation: EstimationOptions = EstimationOptions()
     source: str = "<dict>"
 
     @property
@@ -466,7 +499,29 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
         head_rpy=tuple(math.radians(v) for v in head_rpy),  # type: ignore[arg-type]
         tasks=tuple(tasks), current=current, reference=reference,  # type: ignore[arg-type]
         record_every=record_every, world=world, allocation=_allocation(
-            data.get("allocation", {})), source=source)
+            data.get("allocation", {})), estimation=_estimation(data.get("estimation", {})),
+        source=source)
+
+
+def _estimation(raw: Any) -> EstimationOptions:
+    m = _mapping(raw, "estimation")
+    _unknown(m, _ESTIMATION_KEYS, "estimation")
+    kind = m.get("filter", "none")
+    if kind not in ESTIMATION_FILTERS:
+        raise ScenarioError("estimation.filter", f"must be one of "
+                            f"{', '.join(ESTIMATION_FILTERS)}, got {kind!r}")
+    d = EstimationOptions()
+
+    def degrees(key: str, default: float) -> float:
+        if key not in m:
+            return default
+        return math.radians(_number(m[key], f"estimation.{key}", 0.0, 10000.0))
+
+    return EstimationOptions(
+        kind, _number(m.get("linear_acceleration", d.linear_acceleration),
+                      "estimation.linear_acceleration", 0.0, 100.0),
+        degrees("angular_acceleration_deg", d.angular_acceleration),
+        degrees("joint_acceleration_deg", d.joint_acceleration))
 
 
 def _allocation(raw: Any) -> AllocationOptions:

@@ -100,6 +100,8 @@ class RunMessages:
                                        len(T.SIM_STATUS_NAMES), 0, 0),
             T.SIM_TIMING: _joint_state(T.SIM_TIMING, T.SIM_TIMING_NAMES,
                                        len(T.SIM_TIMING_NAMES), 0, 0),
+            T.ESTIMATE_ODOMETRY: _odometry(T.ESTIMATE_ODOMETRY),
+            T.ESTIMATE_JOINTS: _joint_state(T.ESTIMATE_JOINTS, self.joint_names, n_q, n_q, n_q),
         }
         self._own = {topic: t.place() for topic, t in self.templates.items()}
         self.layout = layout(n_q)
@@ -151,7 +153,8 @@ class RunMessages:
                topic: str = T.JOINTS) -> bytes:
         """``sensor_msgs/JointState``: positions [rad], velocities [rad/s], torques [N m].
 
-        ``topic``: the state topic, or :data:`~eely_msgs_py.topics.GROUND_TRUTH_JOINTS`.
+        ``topic``: the state topic, :data:`~eely_msgs_py.topics.GROUND_TRUTH_JOINTS` or
+        :data:`~eely_msgs_py.topics.ESTIMATE_JOINTS`.
         """
         return self._encoded(self.put_joints(self._own[topic], x, effort), stamp_ns)
 
@@ -322,6 +325,7 @@ class StepRows(NamedTuple):
     u : (n, n_u) the command. allocation : (n, 4) ``/eely/controller/allocation``'s
         entries (:func:`allocation_into`).
     delivered : (n, n_u) what the actuators delivered over the step.
+    estimate : (n, n_x) the state estimate the controller took (``estimation`` on).
     """
 
     x: np.ndarray
@@ -339,6 +343,7 @@ class StepRows(NamedTuple):
     u: np.ndarray
     allocation: np.ndarray
     delivered: np.ndarray
+    estimate: np.ndarray
 
 
 def step_rows(n: int, n_q: int, n_t: int, m: int, set_based: int = 1) -> StepRows:
@@ -353,7 +358,7 @@ def step_rows(n: int, n_q: int, n_t: int, m: int, set_based: int = 1) -> StepRow
                     np.zeros((n, 3, 1)), np.zeros((n, T.STATUS_SIZE * set_based)),
                     np.zeros((n, m)), np.zeros((n, m)), np.zeros(n), np.zeros(n),
                     np.zeros((n, n_u)), np.zeros((n, len(T.ALLOCATION_NAMES))),
-                    np.zeros((n, n_u)))
+                    np.zeros((n, n_u)), np.zeros((n, n_x)))
 
 
 class MessageViews(NamedTuple):
@@ -366,7 +371,7 @@ class MessageViews(NamedTuple):
     ``joints_*``, ``head_pose``: the state topics and the head; ``true_*``: the ground
     truth; ``head_ref_*``, ``joint_ref_*``, ``sigma_ref_*``: the references' positions,
     velocities and accelerations; ``supervisor``, ``controller_*``, ``actuators``,
-    ``allocation``: the statuses and the command.
+    ``allocation``: the statuses and the command; ``estimate_*``: the state estimate.
     """
 
     odometry_pose: np.ndarray
@@ -394,6 +399,11 @@ class MessageViews(NamedTuple):
     controller_velocity: np.ndarray
     actuators: np.ndarray
     allocation: np.ndarray
+    estimate_pose: np.ndarray
+    estimate_twist: np.ndarray
+    estimate_position: np.ndarray
+    estimate_velocity: np.ndarray
+    estimate_effort: np.ndarray
 
 
 _HEAD_REF, _JOINT_REF, _SIGMA_REF = (T.REFERENCE_TOPICS[k] for k in ("head", "joints", "sigma"))
@@ -407,7 +417,10 @@ VIEW_SLOTS: tuple[tuple[str, str], ...] = (
     (_JOINT_REF, "accelerations"), (_SIGMA_REF, "positions"), (_SIGMA_REF, "velocities"),
     (_SIGMA_REF, "accelerations"), (T.SUPERVISOR_STATUS, "position"),
     (T.CONTROLLER_STATUS, "position"), (T.CONTROLLER_STATUS, "velocity"),
-    (T.ACTUATORS, "effort"), (T.ALLOCATION_STATUS, "position"))
+    (T.ACTUATORS, "effort"), (T.ALLOCATION_STATUS, "position"),
+    (T.ESTIMATE_ODOMETRY, "pose"), (T.ESTIMATE_ODOMETRY, "twist"),
+    (T.ESTIMATE_JOINTS, "position"), (T.ESTIMATE_JOINTS, "velocity"),
+    (T.ESTIMATE_JOINTS, "effort"))
 """``(topic, slot)`` of each :class:`MessageViews` field, in its order."""
 
 
@@ -582,6 +595,10 @@ def put_row(views: tuple[Any, ...], rows: tuple[Any, ...], i: int, j: int, axes:
     fill(v.allocation[j], r.allocation[i])
     controller_into(v.controller_position[j], v.controller_velocity[j], r.e[i], r.e_dot[i],
                     r.sigma[i], r.sigma_dot[i])
+    if v.estimate_pose.shape[1] != 0:
+        odometry_into(v.estimate_pose[j], v.estimate_twist[j], r.estimate[i], n_q)
+        joints_into(v.estimate_position[j], v.estimate_velocity[j], v.estimate_effort[j],
+                    r.estimate[i], r.effort[i], n_q)
     return True
 
 

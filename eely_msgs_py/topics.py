@@ -41,6 +41,13 @@ and joint state (the state topics then carry what the sensors give; ``/eely/stat
 stays ground truth), and what the actuators delivered over each step (``effort``: thruster
 forces [N], then joint torques [N m]; the command is ``/eely/cmd/actuators``). The
 ground-truth joints' ``effort`` is the delivered joint torque."""
+ESTIMATE_ODOMETRY = "/eely/estimate/odometry"
+ESTIMATE_JOINTS = "/eely/estimate/joints"
+ESTIMATE_TOPICS = (ESTIMATE_ODOMETRY, ESTIMATE_JOINTS)
+"""Published in a run with ``estimation`` on (SPEC 15): the state estimate the controller and
+the supervisor take instead of the state topics, in their layout (the joints' ``effort``:
+the joint torques of the command the prediction took, the step before's, as the state's),
+stamped with the state it estimates."""
 REFERENCE_TOPICS = {"head": REFERENCE_HEAD, "joints": REFERENCE_JOINTS, "sigma": REFERENCE_SIGMA}
 """The reference topic of each task kind."""
 ROBOT_DESCRIPTION = "/robot_description"
@@ -70,6 +77,8 @@ TOPIC_TYPES: dict[str, str] = {
     GROUND_TRUTH_ODOMETRY: "nav_msgs/msg/Odometry",
     GROUND_TRUTH_JOINTS: "sensor_msgs/msg/JointState",
     APPLIED_ACTUATORS: "sensor_msgs/msg/JointState",
+    ESTIMATE_ODOMETRY: "nav_msgs/msg/Odometry",
+    ESTIMATE_JOINTS: "sensor_msgs/msg/JointState",
 }
 """Every topic of a run and its ROS 2 message type."""
 

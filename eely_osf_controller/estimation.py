@@ -23,11 +23,11 @@ for each joint. Over a step, ``F = I + h A`` with
 
 and a random walk of the velocities, ``Q = h diag(0, 0, s_v^2, s_w^2)`` and ``h diag(0,
 s_qd^2)``: the spectral densities of the accelerations the model does not predict
-(:class:`EstimatorSettings`). The accelerations' dependence on the error is left to ``Q``,
-so that ``F`` couples neither the base to the joints nor one joint to another; the sensor
-channels do not either, and the covariance stays block diagonal: a 12 x 12 block for the
-base and a 2 x 2 block per joint [Bar-Shalom, Li and Kirubarajan 2001, 5.2 (the filter),
-6.2 (white-noise acceleration models)].
+(:class:`~eely_model.scenario.EstimationOptions`). The accelerations' dependence on the
+error is left to ``Q``, so that ``F`` couples neither the base to the joints nor one joint
+to another; the sensor channels do not either, and the covariance stays block diagonal: a
+12 x 12 block for the base and a 2 x 2 block per joint [Bar-Shalom, Li and Kirubarajan
+2001, 5.2 (the filter), 6.2 (white-noise acceleration models)].
 
 A channel the scenario's ``world.sensors`` does not list carries the true value: it is
 taken as measured at every step with a negligible variance (:data:`EXACT_STD`).
@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -47,6 +46,7 @@ from eely_model.dynamics import state_derivative
 from eely_model.jit import kernel
 from eely_model.lie import quat_multiply, quat_to_rot
 from eely_model.model import EelyModel
+from eely_model.scenario import EstimationOptions
 from eely_model.world import SensorChannel
 from eely_osf_controller.errors import ControllerError
 
@@ -58,31 +58,6 @@ CHANNELS = ("position", "attitude", "linear_velocity", "angular_velocity", "join
 """The sensor channels (:data:`~eely_model.world.SENSOR_CHANNELS`), in the order the filter
 applies a step's samples: the four of the base (rows 0, 3, 6 and 9 of its error state), then
 the joints'."""
-
-
-@dataclass(frozen=True)
-class EstimatorSettings:
-    """The filter's process noise: what the nominal model does not predict.
-
-    Attributes
-    ----------
-    linear_acceleration : spectral density ``s_v`` of the base's unpredicted linear
-        acceleration [m s^-2 / sqrt(Hz)].
-    angular_acceleration : ``s_w`` of its angular acceleration [rad s^-2 / sqrt(Hz)].
-    joint_acceleration : ``s_qd`` of each joint's [rad s^-2 / sqrt(Hz)].
-    """
-
-    linear_acceleration: float = 0.05
-    angular_acceleration: float = 0.05
-    joint_acceleration: float = 0.2
-
-    def __post_init__(self) -> None:
-        for name in ("linear_acceleration", "angular_acceleration", "joint_acceleration"):
-            value = getattr(self, name)
-            if (isinstance(value, bool) or not isinstance(value, float | int)
-                    or not math.isfinite(value) or value < 0.0):
-                raise ControllerError(f"estimation.{name}: must be a number in [0, inf), "
-                                      f"got {value!r}")
 
 
 class EstimatorPlan(NamedTuple):
@@ -393,11 +368,12 @@ class StateEstimator:
     model : the controller's nominal model (constant current).
     sensors : the scenario's ``world.sensors`` (None: every channel exact).
     h : control step [s].
-    settings : the process noise (:class:`EstimatorSettings`).
+    settings : the process noise (:class:`~eely_model.scenario.EstimationOptions`; its
+        ``filter`` is not read here).
     """
 
     def __init__(self, model: EelyModel, sensors: Mapping[str, SensorChannel] | None, h: float,
-                 settings: EstimatorSettings | None = None) -> None:
+                 settings: EstimationOptions | None = None) -> None:
         if not (math.isfinite(h) and h > 0.0):
             raise ControllerError(f"h: the control step must be a number > 0 s, got {h!r}")
         if not model.constant_current:
@@ -406,7 +382,7 @@ class StateEstimator:
         self.model = model
         self.n_q = n_q = model.n_joints
         self.h = float(h)
-        self.settings = s = settings if settings is not None else EstimatorSettings()
+        self.settings = s = settings if settings is not None else EstimationOptions()
         sensors = sensors or {}
         var = np.empty((6, n_q))
         period = np.ones(6, dtype=np.int64)

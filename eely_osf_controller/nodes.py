@@ -9,6 +9,14 @@ answers each state at once with the latest references and supervisor decision, i
 time counted from the first state's stamp, and when no state has arrived for
 ``state_timeout`` seconds it commands zero and says so.
 
+Estimator (``eely_estimator``, a run with ``estimation`` on; SPEC 15): from the state
+topics (what the sensors give) and each command, the state estimate
+(:class:`~eely_osf_controller.estimation.StateEstimator`) on ``/eely/estimate/odometry`` and
+``/eely/estimate/joints``, stamped with the state it estimates; the controller and the
+supervisor then take those instead of the state topics. The estimate of step k needs the
+command of step k - 1 (the prediction's): it waits for it, and for a command the contract
+rejects it applies the simulator's ``timeout_policy`` (``hold``: the last valid command).
+
 Supervisor (``eely_supervisor``): from each joint state (sigma depends on the joint angles
 alone, and ``J_sigma = [0, d sigma/dq]``, so the base odometry is not needed), the mode
 and the filtered sigma reference (:class:`~eely_osf_controller.loop.SupervisorLoop`), in
@@ -34,7 +42,13 @@ from eely_model.jit import check_kernel_cache
 from eely_model.scenario import initial_state, seconds
 from eely_msgs_py import MessageError, RunMessages
 from eely_msgs_py import topics as T
-from eely_msgs_py.codec import StateAssembler, decode_reference, decode_supervisor
+from eely_msgs_py.cdr import header_stamp_ns
+from eely_msgs_py.codec import (
+    StateAssembler,
+    decode_command,
+    decode_reference,
+    decode_supervisor,
+)
 from eely_msgs_py.ros import (
     END_PARAMS,
     SCENARIO_PARAMS,
@@ -46,6 +60,8 @@ from eely_msgs_py.ros import (
     run_nodes,
 )
 from eely_osf_controller.controller import OSFController
+from eely_osf_controller.errors import ControllerError
+from eely_osf_controller.estimation import StateEstimator
 from eely_osf_controller.gains import load_gains
 from eely_osf_controller.loop import InputSync, SupervisorLoop, active_mask
 from eely_osf_controller.plugins import check_law_name
@@ -64,17 +80,20 @@ class StatePairer:
     """
 
     def __init__(self, node: EelyNode, msgs: RunMessages,
-                 on_state: Callable[[int, np.ndarray], None], drive_clock: bool = False) -> None:
+                 on_state: Callable[[int, np.ndarray], None], drive_clock: bool = False,
+                 estimated: bool = False) -> None:
         self.node = node
         self.drive_clock = drive_clock
         self.assembler = StateAssembler(msgs)
         self.on_state = on_state
         qos = qos_profile(T.LOOP_SUB_QOS)
+        self.topics = T.ESTIMATE_TOPICS if estimated else (T.ODOMETRY, T.JOINTS)
+        """The state's two topics: the sensors', or with ``estimated`` the estimate's."""
         self.subscriptions = [
-            node.create_subscription(Odometry, T.ODOMETRY, lambda d: self.receive(d, True),
+            node.create_subscription(Odometry, self.topics[0], lambda d: self.receive(d, True),
                                      qos, raw=True),
-            node.create_subscription(JointState, T.JOINTS, lambda d: self.receive(d, False),
-                                     qos, raw=True)]
+            node.create_subscription(JointState, self.topics[1],
+                                     lambda d: self.receive(d, False), qos, raw=True)]
 
     def receive(self, data: bytes, is_odom: bool) -> None:
         """One serialized half of a state; hands complete, valid states to ``on_state``."""
@@ -120,8 +139,9 @@ class ControllerNode(EelyNode):
         self.warm_up(initial_state(model, scenario))
         supervised = bool(set_based)
         self.sync = InputSync(scenario.scheduled_kinds, set_based, bool(self.p("lockstep")))
+        estimated = scenario.estimation.on
         self.pairer = StatePairer(self, self.msgs, self.on_state, self.p("sim_clock") == "state"
-                                  and self.take_over_sim_time())
+                                  and self.take_over_sim_time(), estimated)
         sub_qos = qos_profile(T.LOOP_SUB_QOS)
         inputs = list(self.pairer.subscriptions)
         for kind in scenario.scheduled_kinds:
@@ -144,8 +164,9 @@ class ControllerNode(EelyNode):
         if not self.sync.lockstep:
             self.wall_timer(0.05, self.watchdog)
         else:                                 # in simulation every input has a known author
+            state_author = ("eely_estimator",) if estimated else ("eely_sim",)
             self.watch_publishers({
-                T.ODOMETRY: ("eely_sim",), T.JOINTS: ("eely_sim",),
+                **dict.fromkeys(self.pairer.topics, state_author),
                 **{T.REFERENCE_TOPICS[k]: ("eely_reference",) for k in scenario.scheduled_kinds},
                 **({T.SUPERVISOR_STATUS: ("eely_supervisor",)} if supervised else {})})
         self.announce_when_connected(inputs, [self.cmd_pub, self.status_pub, self.alloc_pub])
@@ -252,14 +273,16 @@ class SupervisorNode(EelyNode):
         self.loop = SupervisorLoop.from_scenario(scenario, model)
         self.msgs = RunMessages(model.joint_names, model.thruster_names,
                                 set_based=self.loop.names)
+        estimated = scenario.estimation.on
         self.pairer = StatePairer(self, self.msgs, self.on_state, self.p("sim_clock") == "state"
-                                  and self.take_over_sim_time())
+                                  and self.take_over_sim_time(), estimated)
         self.status_pub = self.create_publisher(JointState, T.SUPERVISOR_STATUS,
                                                 qos_profile(T.CONTROL_QOS))
         self.loop.step(x0)
         self.loop.reset()                     # the kernels are loaded; start afresh
         if self.get_parameter("use_sim_time").value:
-            self.watch_publishers({T.ODOMETRY: ("eely_sim",), T.JOINTS: ("eely_sim",)})
+            self.watch_publishers(dict.fromkeys(
+                self.pairer.topics, ("eely_estimator",) if estimated else ("eely_sim",)))
         self.announce_when_connected(list(self.pairer.subscriptions), [self.status_pub])
 
     def on_state(self, stamp: int, x: np.ndarray) -> None:
@@ -271,10 +294,123 @@ class SupervisorNode(EelyNode):
         self.trace("sup_pub", stamp)
 
 
+class EstimatorNode(EelyNode):
+    """State estimator node (module docstring)."""
+
+    PARAMS = {
+        **SCENARIO_PARAMS,
+        **END_PARAMS,
+        "sim_clock": SIM_CLOCK,
+        "timeout_policy": Param("hold", "for a step whose command the contract rejects, what "
+                                "the prediction takes: the simulator's policy (hold the last "
+                                "valid command, or zero)", one_of("hold", "zero")),
+    }
+
+    def __init__(self) -> None:
+        super().__init__("eely_estimator")
+        scenario, _ = self.load_scenario()
+        if not scenario.estimation.on:
+            raise ControllerError("estimation.filter: the scenario has none (set "
+                                  "estimation.filter: kalman to run the estimator)")
+        model = load_model()                  # the controller's nominal model, in still water
+        self.est = StateEstimator(model, scenario.world.sensors if scenario.world else None,
+                                  scenario.step, scenario.estimation)
+        self.h_ns = scenario.step_ns
+        self.n_t = model.n_thrusters
+        self.msgs = RunMessages(model.joint_names, model.thruster_names)
+        self.pairer = StatePairer(self, self.msgs, self.on_state, self.p("sim_clock") == "state"
+                                  and self.take_over_sim_time())
+        self.cmd_sub = self.create_subscription(JointState, T.ACTUATORS, self.on_command,
+                                                qos_profile(T.LOOP_SUB_QOS), raw=True)
+        qos = qos_profile(T.CONTROL_QOS)
+        self.odom_pub = self.create_publisher(Odometry, T.ESTIMATE_ODOMETRY, qos)
+        self.joints_pub = self.create_publisher(JointState, T.ESTIMATE_JOINTS, qos)
+        self.states: dict[int, tuple[int, np.ndarray]] = {}   # step -> (stamp, reading)
+        self.commands: dict[int, np.ndarray | None] = {}      # step -> command (None: refused)
+        self.applied = np.zeros(model.n_inputs)             # the last command predicted with
+        self.last_valid = np.zeros(model.n_inputs)
+        x0 = initial_state(model, scenario)
+        self.est.estimate(0, x0)              # loads the kernels; then start afresh
+        self.est.command(self.applied)
+        self.est.estimate(1, x0)
+        self.est.reset()
+        if self.get_parameter("use_sim_time").value:
+            self.watch_publishers({T.ODOMETRY: ("eely_sim",), T.JOINTS: ("eely_sim",),
+                                   T.ACTUATORS: ("eely_controller",)})
+        self.announce_when_connected([*self.pairer.subscriptions, self.cmd_sub],
+                                     [self.odom_pub, self.joints_pub])
+
+    def _step(self, stamp: int) -> int | None:
+        k, rest = divmod(stamp, self.h_ns)
+        if rest or k < 0:
+            self.reject(f"estimation: stamp {stamp} ns is not on the run's step grid "
+                        f"({self.h_ns} ns from 0)")
+            return None
+        return k
+
+    def on_state(self, stamp: int, x: np.ndarray) -> None:
+        """A valid reading of the sensors: estimated once the step before has its command."""
+        k = self._step(stamp)
+        if k is not None and k > self.est.k:
+            self.states.setdefault(k, (stamp, x))
+            self._advance()
+
+    def on_command(self, data: bytes) -> None:
+        """A command (serialized): the first valid one of a stamp is what was applied."""
+        try:
+            stamp, u = decode_command(self.msgs, data)
+        except MessageError as exc:
+            self.reject(str(exc))
+            try:
+                k = self._step(header_stamp_ns(data))
+            except MessageError:
+                return
+            if k is not None and k > self.est.k - 1:
+                self.commands.setdefault(k, None)   # the simulator refuses it too
+            return
+        k = self._step(stamp)
+        if k is not None and self.commands.get(k) is None and k > self.est.k - 1:
+            self.commands[k] = u
+            self._advance()
+
+    def _advance(self) -> None:
+        """Estimate every step whose reading and previous command are in, in order."""
+        while (k := self.est.k + 1) in self.states:
+            if k > 0:
+                if k - 1 not in self.commands:
+                    return
+                u = self.commands.pop(k - 1)
+                if u is None:                    # refused: the simulator's policy
+                    u = self.last_valid if self.p("timeout_policy") == "hold" else \
+                        np.zeros_like(self.last_valid)
+                else:
+                    self.last_valid = u
+                self.applied = u
+                self.est.command(u)
+            stamp, y = self.states.pop(k)
+            try:
+                x = self.est.estimate(k, y)
+            except ControllerError as exc:
+                self.reject(str(exc))
+                return
+            self.odom_pub.publish(self.msgs.odometry(stamp, x, T.ESTIMATE_ODOMETRY))
+            self.joints_pub.publish(self.msgs.joints(stamp, x, self.applied[self.n_t:],
+                                                     T.ESTIMATE_JOINTS))
+            self.trace("est_pub", stamp)
+        for old in [s for s in self.states if s <= self.est.k]:
+            del self.states[old]
+
+
 def controller_main(args: Sequence[str] | None = None) -> int:
     """Console entry point ``eely-controller-node``."""
     check_kernel_cache()
     return run_nodes(lambda: [ControllerNode()], args)
+
+
+def estimator_main(args: Sequence[str] | None = None) -> int:
+    """Console entry point ``eely-estimator-node``."""
+    check_kernel_cache()
+    return run_nodes(lambda: [EstimatorNode()], args)
 
 
 def supervisor_main(args: Sequence[str] | None = None) -> int:

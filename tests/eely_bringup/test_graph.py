@@ -129,6 +129,29 @@ def test_constrained_allocation_and_smooth_activation_are_the_same_in_the_graph(
     assert mg["allocation_options"]["method"] == "constrained"
 
 
+def test_the_estimator_node_gives_the_in_process_estimate_bit_for_bit(tmp_path):
+    """IV's sensors with estimation on: the estimator node between the simulator and the
+    controller and supervisor gives the in-process run's estimate, commands and states,
+    bit for bit, and the same metrics (the estimate's error among them)."""
+    args = ["IV", "--controller", "gsta", "--duration", "3", "--set",
+            "estimation.filter=kalman"]
+    _graph_and_sim(tmp_path, args, 69)
+    a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
+    assert sorted(a) == sorted(b) and len(a) == 1500
+    assert all(a[t].tobytes() == b[t].tobytes() for t in a)         # bit for bit
+    for topic in (*T.ESTIMATE_TOPICS, T.ACTUATORS, T.SUPERVISOR_STATUS):
+        ga, sa = topic_values(tmp_path / "graph", topic), topic_values(tmp_path / "sim", topic)
+        assert sorted(ga) == sorted(sa) and len(ga) == 1500, topic
+        assert all(ga[t][k].tobytes() == sa[t][k].tobytes() for t in ga for k in ga[t]), topic
+    est = topic_values(tmp_path / "sim", T.ESTIMATE_JOINTS)
+    measured = topic_values(tmp_path / "sim", T.JOINTS)
+    assert all(not np.array_equal(est[t]["position"], measured[t]["position"])
+               for t in sorted(est)[1:])                      # the filter's, not the sensors'
+    mg, ms = _metrics(tmp_path / "graph"), _metrics(tmp_path / "sim")
+    assert mg == ms
+    assert mg["estimation"]["filter"] == "kalman"
+
+
 def test_composed_graph_reproduces_scenario_i_i(tmp_path):
     args = ["I.I", "--controller", "pid", "--duration", "12"]
     graph_out, _ = _graph_and_sim(tmp_path, args, 62, "--composed")

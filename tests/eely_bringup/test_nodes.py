@@ -65,7 +65,7 @@ def test_ament_layout_lets_ros2_run_find_every_executable():
     if sys.prefix not in os.environ["AMENT_PREFIX_PATH"].split(os.pathsep):
         os.environ["AMENT_PREFIX_PATH"] += os.pathsep + sys.prefix
     expected = {"eely_sim_node": ["sim_node"], "eely_reference": ["reference_node"],
-                "eely_osf_controller": ["controller_node", "supervisor_node"],
+                "eely_osf_controller": ["controller_node", "supervisor_node", "estimator_node"],
                 "eely_bringup": ["recorder", "eely"], "eely_msgs_py": []}
     assert set(expected) <= set(get_packages_with_prefixes())
     for pkg, exes in expected.items():

@@ -49,12 +49,15 @@ def _both(tmp_path, scenario, law, over, plots=False):
     ("IV", "pid", {"duration": 4.0}),                 # diverges; commands beyond the limits
     ("I.I", "sta", {"duration": 12.0, "record_every": 3}),   # the transition; every 3rd
     ("III", "gsta", {"duration": 2.0}),               # the supervisor
+    ("IV", "sta", {"duration": 2.0, "estimation": {"filter": "kalman"}}),   # the estimate
 ])
 def test_metrics_as_the_run_goes_are_the_bags_bit_for_bit(tmp_path, scenario, law, over):
     bag, streamed, _ = _both(tmp_path, scenario, law, over)
     assert streamed == bag
     if law == "pid":                                  # the contract's checks, as the reader
         assert bag["status"] == "diverged" and bag["foreign_messages"][T.ACTUATORS] > 0
+    if "estimation" in over:
+        assert bag["estimation"]["rmse"]["position_m"][0] > 0.0
     if scenario == "I.I":
         assert bag["ame"]["transition"]["x"] is not None
         assert bag["recorded_steps"] == 2000

@@ -31,7 +31,7 @@ def _warmed(part):
     from eely_bringup.runner import warm_kernels
     from eely_model import evaluation, lie
     from eely_msgs_py import messages
-    from eely_osf_controller import step, supervisor
+    from eely_osf_controller import estimation, step, supervisor
     from eely_reference import filter as reference_filter
     from eely_sim_node import world
 
@@ -47,7 +47,8 @@ def _warmed(part):
                "recording": messages.put_row,
                "records": messages.put_rows,
                "angles": lie.quats_to_rpy,
-               "indices": evaluation.indices_packed}
+               "indices": evaluation.indices_packed,
+               "estimation": estimation.estimate_step}
     return {name for name, k in kernels.items() if k.signatures}
 
 
@@ -70,7 +71,7 @@ def test_the_two_warm_up_shares_split_the_kernels_between_them():
             got[part] = pool.submit(_warmed, part).result()
     assert got["controller"] == {"evaluation", "blocks", "reference"}
     assert got["loop"] == {"world", "index", "supervisor", "reference", "recording", "records",
-                           "angles", "indices", "control", "evaluation"}
+                           "angles", "indices", "control", "evaluation", "estimation"}
     with pytest.raises(ValueError, match="part: must be one of controller, loop, got 'all'"):
         warm_kernels("all")
 
@@ -122,7 +123,8 @@ def test_bag_opens_with_rosbags_and_holds_every_step(tmp_path):
     with AnyReader([out / "bag"]) as reader:
         topics = {c.topic for c in reader.connections}
         assert topics == (set(T.TOPIC_TYPES) - {T.REFERENCE_JOINTS, T.REFERENCE_SIGMA}
-                          - set(T.WORLD_TOPICS) - {T.SIM_TIMING})   # a real-time driver's
+                          - set(T.WORLD_TOPICS) - set(T.ESTIMATE_TOPICS)
+                          - {T.SIM_TIMING})                         # a real-time driver's
         n: dict[str, int] = {}
         for conn, _stamp, raw in reader.messages():
             reader.deserialize(raw, conn.msgtype)

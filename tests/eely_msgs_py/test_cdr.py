@@ -44,6 +44,8 @@ def _all(msgs, rng, stamp):
         T.GROUND_TRUTH_ODOMETRY: msgs.odometry(stamp, x, T.GROUND_TRUTH_ODOMETRY),
         T.GROUND_TRUTH_JOINTS: msgs.joints(stamp, x, rng.normal(size=8), T.GROUND_TRUTH_JOINTS),
         T.APPLIED_ACTUATORS: msgs.actuators(stamp, rng.normal(size=15), T.APPLIED_ACTUATORS),
+        T.ESTIMATE_ODOMETRY: msgs.odometry(stamp, x, T.ESTIMATE_ODOMETRY),
+        T.ESTIMATE_JOINTS: msgs.joints(stamp, x, rng.normal(size=8), T.ESTIMATE_JOINTS),
     }
 
 

@@ -10,12 +10,11 @@ from scipy import stats
 
 from eely_model import load_model
 from eely_model.layout import StateLayout
-from eely_model.scenario import initial_state, load_scenario
+from eely_model.scenario import EstimationOptions, initial_state, load_scenario
 from eely_model.world import SensorChannel
 from eely_osf_controller import load_gains
 from eely_osf_controller.errors import ControllerError
 from eely_osf_controller.estimation import (
-    EstimatorSettings,
     StateEstimator,
     correct_rows,
     rotate_by,
@@ -141,7 +140,7 @@ def test_a_late_sample_ends_where_it_would_have_had_it_come_on_time() -> None:
     assert compared == 60              # steps 0-9, five of each ten to 49, 30 from 60 on
 
 
-def _closed_loop(seed: int, duration: float, settings: EstimatorSettings
+def _closed_loop(seed: int, duration: float, settings: EstimationOptions
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """III with noisy, slow and late sensors, GSTA on the estimate: NEES, errors, raw errors."""
     from eely_bringup.runner import build_run  # noqa: PLC0415
@@ -193,7 +192,8 @@ def test_the_filter_is_not_overconfident_on_seeded_runs() -> None:
     the velocities makes the filter conservative there (their own NEES is below one), not
     blind. The estimate beats the raw sensors on every velocity.
     """
-    runs = [_closed_loop(seed, 1.0, EstimatorSettings(0.02, 0.02, 0.1)) for seed in range(8)]
+    settings = EstimationOptions("kalman", 0.02, 0.02, 0.1)
+    runs = [_closed_loop(seed, 1.0, settings) for seed in range(8)]
     n_d = runs[0][3]
     nees = np.mean([r[0] for r in runs], axis=0)[100::20]
     m = len(runs)
@@ -209,8 +209,6 @@ def test_the_filter_is_not_overconfident_on_seeded_runs() -> None:
 
 
 def test_bad_input_is_named() -> None:
-    with pytest.raises(ControllerError, match=r"estimation\.joint_acceleration: .*\[0, inf\)"):
-        EstimatorSettings(joint_acceleration=-1.0)
     model = load_model()
     est = StateEstimator(model, None, 0.002)
     with pytest.raises(ControllerError, match="in order from 0"):
@@ -224,3 +222,7 @@ def test_bad_input_is_named() -> None:
         est.estimate(1, x)
     with pytest.raises(ControllerError, match=f"{model.n_inputs} entries"):
         est.command(np.zeros(3))
+    with pytest.raises(ControllerError, match="finite"):
+        est.estimate(0, np.full(model.n_state, np.nan))
+    with pytest.raises(ControllerError, match="constant current"):
+        StateEstimator(load_model(current=lambda t: (np.zeros(3), np.zeros(3))), None, 0.002)
