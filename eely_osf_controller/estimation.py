@@ -45,6 +45,7 @@ from eely_model.arrays import unpack_kernel_model
 from eely_model.dynamics import state_derivative
 from eely_model.jit import kernel
 from eely_model.lie import quat_multiply, quat_to_rot
+from eely_model.linalg import cholesky, cholesky_solve_factored
 from eely_model.model import EelyModel
 from eely_model.scenario import EstimationOptions
 from eely_model.world import SensorChannel
@@ -137,14 +138,16 @@ def rotation_error(p_hat: np.ndarray, p: np.ndarray) -> np.ndarray:
     """``dtheta`` (3,) [rad] with ``p = p_hat (x) exp(dtheta / 2)`` (the shorter way round)."""
     conj = np.empty(4)
     conj[0] = p_hat[0]
-    conj[1:] = -p_hat[1:4]
+    for i in range(1, 4):
+        conj[i] = -p_hat[i]
     d = quat_multiply(conj, p)
-    if d[0] < 0.0:
-        d = -d
+    sign = -1.0 if d[0] < 0.0 else 1.0
     s = math.sqrt(d[1] ** 2 + d[2] ** 2 + d[3] ** 2)
     out = np.zeros(3)
     if s > 0.0:
-        out[:] = (2.0 * math.atan2(s, d[0]) / s) * d[1:]
+        scale = sign * 2.0 * math.atan2(s, sign * d[0]) / s
+        for i in range(3):
+            out[i] = scale * d[1 + i]
     return out
 
 
@@ -156,7 +159,9 @@ def rotate_by(p: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
         return p.copy()
     dq = np.empty(4)
     dq[0] = math.cos(0.5 * angle)
-    dq[1:] = (math.sin(0.5 * angle) / angle) * dtheta
+    scale = math.sin(0.5 * angle) / angle
+    for i in range(3):
+        dq[1 + i] = scale * dtheta[i]
     out = quat_multiply(p, dq)
     return out / math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2 + out[3] ** 2)
 
@@ -174,18 +179,37 @@ def _skew(v: np.ndarray) -> np.ndarray:
 
 
 @kernel
+def _part(x: np.ndarray, first: int, scale: float) -> np.ndarray:
+    """``scale * x[first:first + 3]`` as a new (3,) array."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = scale * x[first + i]
+    return out
+
+
+@kernel
+def _copy_into(dst: np.ndarray, src: np.ndarray) -> None:
+    """Every entry of ``src`` into ``dst``, both C-ordered of one size (any shapes)."""
+    d = dst.reshape(dst.size)
+    s = src.reshape(src.size)
+    for i in range(d.shape[0]):
+        d[i] = s[i]
+
+
+@kernel
 def base_transition(x: np.ndarray, h: float) -> np.ndarray:
     """The base's ``F = I + h A`` (12, 12) at the estimate ``x`` (module docstring)."""
     n_q = (x.shape[0] - 13) // 2
     rot = quat_to_rot(x[3:7])
-    v = x[7 + n_q:10 + n_q]
-    w = x[10 + n_q:13 + n_q]
+    rv = rot @ _skew(_part(x, 7 + n_q, 1.0))
+    sw = _skew(_part(x, 10 + n_q, 1.0))
     f = np.eye(12)
-    f[0:3, 6:9] += h * rot
-    f[0:3, 3:6] -= h * (rot @ _skew(v))
-    f[3:6, 3:6] -= h * _skew(w)
-    for i in range(3):
-        f[3 + i, 9 + i] += h
+    for a in range(3):
+        for b in range(3):
+            f[a, 6 + b] += h * rot[a, b]
+            f[a, 3 + b] -= h * rv[a, b]
+            f[3 + a, 3 + b] -= h * sw[a, b]
+        f[3 + a, 9 + a] += h
     return f
 
 
@@ -196,12 +220,19 @@ def predict(plan: EstimatorPlan, x: np.ndarray, p_base: np.ndarray, p_joint: np.
     km = unpack_kernel_model(plan.floats, plan.ints)
     n_q = (x.shape[0] - 13) // 2
     h = plan.h
-    acc = state_derivative(km, x, u, plan.v_c, plan.v_c_dot)[7 + n_q:]
+    x_dot = state_derivative(km, x, u, plan.v_c, plan.v_c_dot)
     out = x.copy()
-    out[0:3] += h * (quat_to_rot(x[3:7]) @ np.ascontiguousarray(x[7 + n_q:10 + n_q]))
-    out[3:7] = rotate_by(x[3:7], h * x[10 + n_q:13 + n_q])
-    out[7:7 + n_q] += h * x[13 + n_q:]
-    out[7 + n_q:] += h * acc
+    rot = quat_to_rot(x[3:7])
+    for a in range(3):                        # t_b += h R(p) v
+        out[a] += h * (rot[a, 0] * x[7 + n_q] + rot[a, 1] * x[8 + n_q]
+                       + rot[a, 2] * x[9 + n_q])
+    quat = rotate_by(x[3:7], _part(x, 10 + n_q, h))
+    for i in range(4):
+        out[3 + i] = quat[i]
+    for j in range(n_q):                      # q += h q_dot
+        out[7 + j] += h * x[13 + n_q + j]
+    for i in range(7 + n_q, x.shape[0]):      # zeta += h zeta_dot [2.9]
+        out[i] += h * x_dot[i]
     f = base_transition(x, h)
     pb = f @ p_base @ f.T
     for i in range(12):
@@ -229,13 +260,26 @@ def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray
     (correction (n,), posterior covariance (n, n), ``r^T S^-1 r``).
     """
     m = r.shape[0]
-    s = p[a:a + m, a:a + m].copy()
+    n = p.shape[0]
+    s = np.empty((m, m))
+    hp = np.empty((m, n))
     for i in range(m):
+        for j in range(m):
+            s[i, j] = p[a + i, a + j]
         s[i, i] += var[i]
-    hp = np.ascontiguousarray(p[a:a + m, :])
-    gain_t = np.linalg.solve(s, hp)                       # (S^-1 H P) = K^T
+        for j in range(n):
+            hp[i, j] = p[a + i, j]
+    low, _ = cholesky(s)                                  # S is SPD: R > 0
+    gain_t = cholesky_solve_factored(low, hp)             # S^-1 H P = K^T
+    rhs = np.empty((m, 1))
+    for i in range(m):
+        rhs[i, 0] = r[i]
+    w = cholesky_solve_factored(low, rhs)                 # S^-1 r
+    nis = 0.0
+    for i in range(m):
+        nis += r[i] * w[i, 0]
     post = p - gain_t.T @ hp
-    return gain_t.T @ r, 0.5 * (post + post.T), float(r @ np.linalg.solve(s, r))
+    return gain_t.T @ r, 0.5 * (post + post.T), nis
 
 
 @kernel
@@ -251,40 +295,41 @@ def correct(plan: EstimatorPlan, x: np.ndarray, p_base: np.ndarray, p_joint: np.
     x = x.copy()
     pb = p_base
     pj = p_joint.copy()
+    first = (0, 3, 7 + n_q, 10 + n_q)                 # the base channels' entries of x
     for c in range(6):
         if taken[c] == 0:
             continue
         if c < 4:                                     # position, attitude, v, w: the base
-            if c == 0:
-                r = y[0:3] - x[0:3]
-            elif c == 1:
+            if c == 1:
                 r = rotation_error(x[3:7], y[3:7])
-            elif c == 2:
-                r = y[7 + n_q:10 + n_q] - x[7 + n_q:10 + n_q]
             else:
-                r = y[10 + n_q:13 + n_q] - x[10 + n_q:13 + n_q]
-            delta, pb, value = correct_rows(pb, 3 * c, r, plan.var[c, :3])
+                r = _part(y, first[c], 1.0) - _part(x, first[c], 1.0)
+            delta, pb, value = correct_rows(pb, 3 * c, r, plan.var[c])
             nis[c] = value
-            x[0:3] += delta[0:3]
-            x[3:7] = rotate_by(x[3:7], delta[3:6])
-            x[7 + n_q:13 + n_q] += delta[6:12]
+            for i in range(3):
+                x[i] += delta[i]
+                x[7 + n_q + i] += delta[6 + i]
+                x[10 + n_q + i] += delta[9 + i]
+            quat = rotate_by(x[3:7], _part(delta, 3, 1.0))
+            for i in range(4):
+                x[3 + i] = quat[i]
         else:                                         # joint angles (4) or rates (5)
             row = 0 if c == 4 else 1
-            first = 7 if c == 4 else 13 + n_q
+            entry = 7 if c == 4 else 13 + n_q
             total = 0.0
             for j in range(n_q):
-                r = y[first + j] - x[first + j]
+                r_j = y[entry + j] - x[entry + j]
                 s = pj[j, row, row] + plan.var[c, j]
                 k0, k1 = pj[j, 0, row] / s, pj[j, 1, row] / s
-                x[7 + j] += k0 * r
-                x[13 + n_q + j] += k1 * r
+                x[7 + j] += k0 * r_j
+                x[13 + n_q + j] += k1 * r_j
                 a, b, d = pj[j, 0, 0], pj[j, 0, 1], pj[j, 1, 1]
                 hp0, hp1 = pj[j, row, 0], pj[j, row, 1]
                 pj[j, 0, 0] = a - k0 * hp0
                 pj[j, 0, 1] = b - k0 * hp1
                 pj[j, 1, 0] = b - k0 * hp1
                 pj[j, 1, 1] = d - k1 * hp1
-                total += r * r / s
+                total += r_j * r_j / s
             nis[c] = total
     return x, pb, pj
 
@@ -300,42 +345,43 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
     if k != buf.k[0] + 1:
         return 1
     s = k % depth
+    n_q = buf.p_joint.shape[0]
     if k == 0:
-        buf.x[:] = y
-        buf.p_base[:] = 0.0
+        pb = np.zeros((12, 12))
         for c in range(4):
             for i in range(3):
-                buf.p_base[3 * c + i, 3 * c + i] = plan.var[c, i]
-        buf.p_joint[:] = 0.0
-        for j in range(buf.p_joint.shape[0]):
-            buf.p_joint[j, 0, 0] = plan.var[4, j]
-            buf.p_joint[j, 1, 1] = plan.var[5, j]
-        buf.prior[s] = buf.x
-        buf.prior_base[s] = buf.p_base
-        buf.prior_joint[s] = buf.p_joint
-        buf.taken[s] = 0
-        buf.sent[s] = 0
+                pb[3 * c + i, 3 * c + i] = plan.var[c, i]
+        pj = np.zeros((n_q, 2, 2))
+        for j in range(n_q):
+            pj[j, 0, 0] = plan.var[4, j]
+            pj[j, 1, 1] = plan.var[5, j]
+        x = y.copy()
+    else:
+        last = (k - 1) % depth
+        if buf.sent[last] == 0:
+            return 2
+        x, pb, pj = predict(plan, buf.x, buf.p_base, buf.p_joint, buf.command[last])
+    _copy_into(buf.prior[s], x)
+    _copy_into(buf.prior_base[s], pb)
+    _copy_into(buf.prior_joint[s], pj)
+    for c in range(6):
+        buf.taken[s, c] = 0
+    buf.sent[s] = 0
+    if k == 0:
+        _copy_into(buf.x, x)
+        _copy_into(buf.p_base, pb)
+        _copy_into(buf.p_joint, pj)
         buf.k[0] = 0
         return 0
-    last = (k - 1) % depth
-    if buf.sent[last] == 0:
-        return 2
-    x, pb, pj = predict(plan, buf.x, buf.p_base, buf.p_joint, buf.command[last])
-    buf.prior[s] = x
-    buf.prior_base[s] = pb
-    buf.prior_joint[s] = pj
-    buf.taken[s] = 0
-    buf.sent[s] = 0
-    n_q = buf.p_joint.shape[0]
-    parts = ((0, 3), (3, 7), (7 + n_q, 10 + n_q), (10 + n_q, 13 + n_q), (7, 7 + n_q),
-             (13 + n_q, 13 + 2 * n_q))                # each channel's entries of x
+    first = (0, 3, 7 + n_q, 10 + n_q, 7, 13 + n_q)   # each channel's entries of x
+    size = (3, 4, 3, 3, n_q, n_q)
     earliest = k
     for c in range(6):
         j = sample_step(k, plan.period[c], plan.latency[c])
         if j < 0:
             continue
-        lo, hi = parts[c]
-        buf.sample[j % depth, lo:hi] = y[lo:hi]
+        for e in range(first[c], first[c] + size[c]):
+            buf.sample[j % depth, e] = y[e]
         buf.taken[j % depth, c] = 1
         earliest = min(earliest, j)
     i = earliest % depth                      # run forward from the earliest sample's step
@@ -345,13 +391,13 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
         before = (step - 1) % depth
         i = step % depth
         x, pb, pj = predict(plan, x, pb, pj, buf.command[before])
-        buf.prior[i] = x
-        buf.prior_base[i] = pb
-        buf.prior_joint[i] = pj
+        _copy_into(buf.prior[i], x)
+        _copy_into(buf.prior_base[i], pb)
+        _copy_into(buf.prior_joint[i], pj)
         x, pb, pj = correct(plan, x, pb, pj, buf.sample[i], buf.taken[i], buf.nis)
-    buf.x[:] = x
-    buf.p_base[:] = pb
-    buf.p_joint[:] = pj
+    _copy_into(buf.x, x)
+    _copy_into(buf.p_base, pb)
+    _copy_into(buf.p_joint, pj)
     buf.k[0] = k
     return 0
 
