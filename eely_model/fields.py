@@ -1,4 +1,4 @@
-"""Checks of scenario fields: numbers in a range, mappings, known keys.
+"""Checks of scenario fields: numbers in a range, choices, mappings, known keys.
 
 Each raises :class:`~eely_model.errors.ScenarioError` naming the field (``tasks[1].t``,
 ``world.current.speed.std``) and what is allowed. Shared by the scenario schema
@@ -8,7 +8,7 @@ Each raises :class:`~eely_model.errors.ScenarioError` naming the field (``tasks[
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from eely_model.errors import ScenarioError
@@ -24,6 +24,13 @@ def number(v: Any, field: str, low: float = -math.inf, high: float = math.inf,
     if not (math.isfinite(x) and (x > low if low_open else x >= low) and x <= high):
         raise ScenarioError(field, f"must be in {bound}, got {x:g}")
     return x
+
+
+def choice(v: Any, field: str, choices: Sequence[str]) -> str:
+    """``v``, which must be one of ``choices``."""
+    if not isinstance(v, str) or v not in choices:
+        raise ScenarioError(field, f"must be one of {', '.join(choices)}, got {v!r}")
+    return v
 
 
 def mapping(v: Any, field: str) -> Mapping[str, Any]:

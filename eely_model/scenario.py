@@ -39,6 +39,7 @@ import numpy as np
 import yaml
 
 from eely_model.errors import ScenarioError
+from eely_model.fields import choice as _choice
 from eely_model.fields import mapping as _mapping
 from eely_model.fields import number as _number
 from eely_model.fields import unknown as _unknown
@@ -506,10 +507,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Scena
 def _estimation(raw: Any) -> EstimationOptions:
     m = _mapping(raw, "estimation")
     _unknown(m, _ESTIMATION_KEYS, "estimation")
-    kind = m.get("filter", "none")
-    if kind not in ESTIMATION_FILTERS:
-        raise ScenarioError("estimation.filter", f"must be one of "
-                            f"{', '.join(ESTIMATION_FILTERS)}, got {kind!r}")
+    kind = _choice(m.get("filter", "none"), "estimation.filter", ESTIMATION_FILTERS)
     d = EstimationOptions()
 
     def degrees(key: str, default: float) -> float:
@@ -527,14 +525,9 @@ def _estimation(raw: Any) -> EstimationOptions:
 def _allocation(raw: Any) -> AllocationOptions:
     m = _mapping(raw, "allocation")
     _unknown(m, _ALLOCATION_KEYS, "allocation")
-    method = m.get("method", "dls")
-    if method not in ALLOCATION_METHODS:
-        raise ScenarioError("allocation.method", f"must be one of "
-                            f"{', '.join(ALLOCATION_METHODS)}, got {method!r}")
-    damping = m.get("damping", "fixed" if method == "dls" else "adaptive")
-    if damping not in DAMPING_LAWS:
-        raise ScenarioError("allocation.damping", f"must be one of {', '.join(DAMPING_LAWS)}, "
-                            f"got {damping!r}")
+    method = _choice(m.get("method", "dls"), "allocation.method", ALLOCATION_METHODS)
+    damping = _choice(m.get("damping", "fixed" if method == "dls" else "adaptive"),
+                      "allocation.damping", DAMPING_LAWS)
     lam = None if m.get("lambda") is None else _number(m["lambda"], "allocation.lambda",
                                                        0.0, 10.0)
     threshold = _number(m.get("threshold", 0.05), "allocation.threshold", 0.0, 100.0,
@@ -600,10 +593,8 @@ def _task(raw: Mapping[str, Any], field: str, duration: float) -> ScenarioTask:
         hi_raw = sb.get("sigma_max", math.inf)
         hi = math.inf if hi_raw in (math.inf, ".inf", "inf", None) else _number(
             hi_raw, f"{field}.set_based.sigma_max", lo, 1e6, low_open=True)
-        activation = sb.get("activation", "switch")
-        if activation not in ACTIVATIONS:
-            raise ScenarioError(f"{field}.set_based.activation", f"must be one of "
-                                f"{', '.join(ACTIVATIONS)}, got {activation!r}")
+        activation = _choice(sb.get("activation", "switch"), f"{field}.set_based.activation",
+                             ACTIVATIONS)
         band = _number(sb.get("band", 0.05), f"{field}.set_based.band", 0.0, 1e3,
                        low_open=True)
         rate = _number(sb.get("release_rate", 0.0), f"{field}.set_based.release_rate", 0.0,
