@@ -23,7 +23,9 @@ Prints, measured in one run on this machine:
   thruster failing, noise, bias, hold and latency on every sensor channel), no bag, in
   alternating runs of the same minutes; target: at most 15 % more. The thruster fails at a
   quarter of the run and a joint sticks at half of it; what a stuck joint costs per step
-  is also measured on its own.
+  is also measured on its own;
+* the cost of the state estimate (SPEC 15): IV's step with ``estimation.filter: kalman``
+  against without, alternating runs of ``--world-duration`` s; target: at most 25 % more.
 
 Run: ``python bench/closed_loop.py [--duration S] [--world-duration S] [--pairs N]``
 (default: the full 250 s; 10 s world runs, 9 pairs: the world ratio is the median of the
@@ -122,6 +124,7 @@ def main() -> None:
     laws(args.world_duration, args.pairs)
     node_calls()
     world_cost(args.world_duration, args.pairs)
+    estimation_cost(args.world_duration, args.pairs)
 
 
 def laws(duration: float, pairs: int) -> None:
@@ -266,6 +269,33 @@ def world_cost(duration: float, pairs: int) -> None:
     extra = step["stuck from t = 0"] - step["no stuck joint"]
     print(f"  a stuck joint costs the plant and controller {extra:.1f} us/step while it is "
           f"stuck (its brake torque, from the first stage's dynamics)")
+
+
+def estimation_cost(duration: float, pairs: int) -> None:
+    """Print IV's in-process step with the state estimate against without (SPEC 15).
+
+    Alternating runs of the same minutes; each pair's ratio against the run just before
+    it, and the median of the pairs. Without a filter the run takes the compiled blocks of
+    steps; with one, the per-step path (the blocks do not hold the filter).
+    """
+    import statistics
+
+    gains = load_gains()
+    runs = {"sensors": {}, "kalman": {"estimation.filter": "kalman"}}
+    for over in runs.values():
+        simulate(build_run(load_scenario("IV", over, 1.0), "gsta", gains), None)
+    per_step: dict[str, list[float]] = {k: [] for k in runs}
+    for _ in range(pairs):
+        for label, over in runs.items():
+            result = simulate(build_run(load_scenario("IV", over, duration), "gsta", gains),
+                              None)
+            per_step[label].append(result.wall_s / result.steps * 1e6)
+    pair = sorted(k / b for k, b in zip(per_step["kalman"], per_step["sensors"], strict=True))
+    print(f"state estimation, IV, GSTA, {duration:g} s runs, {pairs} alternating sets, no bag: "
+          f"sensors {statistics.median(per_step['sensors']):.1f} us/step, kalman "
+          f"{statistics.median(per_step['kalman']):.1f} us/step; kalman / sensors "
+          f"{statistics.median(pair):.3f} ({pair[0]:.3f}-{pair[-1]:.3f})   (target <= 1.25)")
+
 
 if __name__ == "__main__":
     main()
