@@ -37,7 +37,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from eely_model import load_model
+from eely_model import ConstantCurrent, load_model
 from eely_model.jit import check_kernel_cache
 from eely_model.scenario import initial_state, seconds
 from eely_msgs_py import MessageError, RunMessages
@@ -312,7 +312,7 @@ class EstimatorNode(EelyNode):
         if not scenario.estimation.on:
             raise ControllerError("estimation.filter: the scenario has none (set "
                                   "estimation.filter: kalman to run the estimator)")
-        model = load_model()                  # the controller's nominal model, in still water
+        model = load_model(current=ConstantCurrent())   # the controller's: still water
         self.est = StateEstimator(model, scenario.world.sensors if scenario.world else None,
                                   scenario.step, scenario.estimation)
         self.h_ns = scenario.step_ns
