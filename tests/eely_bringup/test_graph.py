@@ -69,18 +69,21 @@ def test_lockstep_graph_reproduces_the_in_process_run(tmp_path):
 def test_the_graph_sees_the_same_imperfect_world_bit_for_bit(tmp_path):
     """Scenario IV with every effect on (uncertainty, Gauss-Markov current, saturation,
     lag, a thruster dying at 1 s and a joint stuck at 2 s, sensor noise, bias, hold and
-    latency): the node graph and the in-process run give the same measured states, ground
-    truth, delivered actuation and metrics, bit for bit."""
+    latency) and the state estimate between the sensors and the controller and supervisor
+    (the estimator node in the graph): the node graph and the in-process run give the same
+    measured states, ground truth, delivered actuation, estimates, commands and metrics,
+    bit for bit."""
     from eely_msgs_py import topics as T
     args = ["IV", "--controller", "gsta", "--duration", "4", "--set",
             "world.actuators.faults=[{thruster: thruster4, t: 1.0}, {joint: joint5, t: 2.0}]",
             "--set", "world.actuators.rate_limit=true",
-            "--set", "world.current.depth_gradient_per_m=0.05"]
+            "--set", "world.current.depth_gradient_per_m=0.05",
+            "--set", "estimation.filter=kalman"]
     _graph_and_sim(tmp_path, args, 67)
     a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
     assert sorted(a) == sorted(b) and len(a) == 2000
     assert all(a[t].tobytes() == b[t].tobytes() for t in a)         # bit for bit
-    for topic in T.WORLD_TOPICS:
+    for topic in (*T.WORLD_TOPICS, *T.ESTIMATE_TOPICS, T.ACTUATORS, T.SUPERVISOR_STATUS):
         ga, sa = topic_values(tmp_path / "graph", topic), topic_values(tmp_path / "sim", topic)
         assert sorted(ga) == sorted(sa) and len(ga) == 2000, topic
         assert all(ga[t][k].tobytes() == sa[t][k].tobytes() for t in ga for k in ga[t]), topic
@@ -93,8 +96,12 @@ def test_the_graph_sees_the_same_imperfect_world_bit_for_bit(tmp_path):
     measured = topic_values(tmp_path / "sim", T.JOINTS)
     assert all(not np.array_equal(measured[t]["position"], truth[t]["position"])
                for t in late)                                         # the sensors' view
+    est = topic_values(tmp_path / "sim", T.ESTIMATE_JOINTS)
+    assert all(not np.array_equal(est[t]["position"], measured[t]["position"])
+               for t in sorted(est)[1:])                      # the filter's, not the sensors'
     mg, ms = _metrics(tmp_path / "graph"), _metrics(tmp_path / "sim")
     assert mg == ms
+    assert mg["estimation"]["filter"] == "kalman"
     assert mg["world"]["seed"] == 1 and set(mg["world"]["drawn"]) >= {"drag", "added_mass"}
     assert mg["world"]["effects"] == ["uncertainty", "current", "actuators", "sensors"]
 
@@ -127,29 +134,6 @@ def test_constrained_allocation_and_smooth_activation_are_the_same_in_the_graph(
     assert mg == ms
     assert mg["allocation"]["steps"].get("scaled", 0) > 100
     assert mg["allocation_options"]["method"] == "constrained"
-
-
-def test_the_estimator_node_gives_the_in_process_estimate_bit_for_bit(tmp_path):
-    """IV's sensors with estimation on: the estimator node between the simulator and the
-    controller and supervisor gives the in-process run's estimate, commands and states,
-    bit for bit, and the same metrics (the estimate's error among them)."""
-    args = ["IV", "--controller", "gsta", "--duration", "3", "--set",
-            "estimation.filter=kalman"]
-    _graph_and_sim(tmp_path, args, 69)
-    a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
-    assert sorted(a) == sorted(b) and len(a) == 1500
-    assert all(a[t].tobytes() == b[t].tobytes() for t in a)         # bit for bit
-    for topic in (*T.ESTIMATE_TOPICS, T.ACTUATORS, T.SUPERVISOR_STATUS):
-        ga, sa = topic_values(tmp_path / "graph", topic), topic_values(tmp_path / "sim", topic)
-        assert sorted(ga) == sorted(sa) and len(ga) == 1500, topic
-        assert all(ga[t][k].tobytes() == sa[t][k].tobytes() for t in ga for k in ga[t]), topic
-    est = topic_values(tmp_path / "sim", T.ESTIMATE_JOINTS)
-    measured = topic_values(tmp_path / "sim", T.JOINTS)
-    assert all(not np.array_equal(est[t]["position"], measured[t]["position"])
-               for t in sorted(est)[1:])                      # the filter's, not the sensors'
-    mg, ms = _metrics(tmp_path / "graph"), _metrics(tmp_path / "sim")
-    assert mg == ms
-    assert mg["estimation"]["filter"] == "kalman"
 
 
 def test_composed_graph_reproduces_scenario_i_i(tmp_path):
