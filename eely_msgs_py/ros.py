@@ -210,8 +210,8 @@ def one_of(*choices: str) -> Callable[[Any], str | None]:
 
 
 NORMAL_THREADS = ("dds.asyn",)
-"""Name prefixes of the threads a node's SCHED_FIFO priority leaves at normal scheduling:
-Fast DDS's asynchronous senders (:meth:`EelyNode.take_rt_priority`)."""
+"""Name prefixes of the threads a node's SCHED_FIFO priority leaves at normal scheduling in
+a simulated-time run: Fast DDS's asynchronous senders (:meth:`EelyNode.take_rt_priority`)."""
 
 
 def _thread_name(tid: str) -> str:
@@ -511,19 +511,24 @@ class EelyNode(Node):
         """Give the threads of this process SCHED_FIFO ``rt_priority`` (if set).
 
         Called once the node is warmed up and connected, so that loading and discovery
-        run at normal priority. Every thread but Fast DDS's asynchronous senders
-        (:data:`NORMAL_THREADS`): one of those retries without pause while a reader's
-        queue is full, and at SCHED_FIFO it would take the CPU from that very reader (the
-        recorder, a monitor: normal processes), which then never drains its queue.
-        Returns whether it did; where it is not permitted the node keeps normal scheduling
-        and warns.
+        run at normal priority. In a run on simulated time, every thread but Fast DDS's
+        asynchronous senders (:data:`NORMAL_THREADS`): one of those retries without pause
+        while a reader's queue is full, and at SCHED_FIFO it would take the CPU from that
+        very reader (the recorder, a monitor: normal processes), which then never drains
+        its queue; the lockstep waits for the recorder instead. On the wall clock
+        (:meth:`on_wall_clock`) the senders carry the answers that must come within the
+        step, and at normal priority the loop's other threads keep them from the CPU until
+        a publisher's queue is full and a publish fails: every thread then. Returns
+        whether it did; where it is not permitted the node keeps normal scheduling and
+        warns.
         """
         priority = int(self.p("rt_priority"))
         if priority <= 0:
             return False
+        normal = () if self.on_wall_clock() else NORMAL_THREADS
         try:
             for tid in os.listdir("/proc/self/task"):
-                if _thread_name(tid).startswith(NORMAL_THREADS):
+                if normal and _thread_name(tid).startswith(normal):
                     continue
                 os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError) as exc:
@@ -533,6 +538,10 @@ class EelyNode(Node):
             return False
         self.get_logger().info(f"running SCHED_FIFO priority {priority}")
         return True
+
+    def on_wall_clock(self) -> bool:
+        """Whether the node serves a run at the real rate: not on simulated time."""
+        return not self.get_parameter("use_sim_time").value
 
     def announce_ready(self) -> None:
         """Latch ``/eely/ready`` with this node's name (it is warmed up and subscribed)."""

@@ -390,6 +390,13 @@ class SimNode(EelyNode):
             return
         self.after_step(self.loop.command(cmd.stamp_ns, cmd.u))
 
+    def on_wall_clock(self) -> bool:
+        """Whether the simulator is the vehicle's driver (``realtime``).
+
+        Its own clock is the wall clock either way; only a driver steps at the real rate.
+        """
+        return bool(self.p("realtime"))
+
     def close(self) -> None:
         """Say where the run stopped; a run stopped by a signal ends at its last state.
 

@@ -258,7 +258,7 @@ import rclpy
 from std_msgs.msg import String
 from eely_msgs_py.ros import EelyNode
 
-rclpy.init(args=["--ros-args", "-p", "rt_priority:=3"])
+rclpy.init(args=["--ros-args", "-p", "rt_priority:=3", *sys.argv[1:]])
 node = EelyNode("eely_rt_probe")
 node.create_publisher(String, "/eely/test/rt", 10).publish(String(data="x"))
 took = node.take_rt_priority()
@@ -272,10 +272,13 @@ rclpy.shutdown()
 """
 
 
-def test_a_real_time_node_leaves_the_dds_asynchronous_senders_at_normal_priority():
-    """``rt_priority``: every thread of the process runs SCHED_FIFO but Fast DDS's
-    asynchronous senders, which would otherwise spin at that priority over a reader (a
-    normal process) whose queue is full."""
+@pytest.mark.parametrize("sim_time", [True, False], ids=["simulated-time", "wall-clock"])
+def test_a_real_time_node_leaves_the_dds_asynchronous_senders_at_normal_priority_on_sim_time(
+        sim_time):
+    """``rt_priority``: on simulated time every thread of the process runs SCHED_FIFO but
+    Fast DDS's asynchronous senders, which would otherwise spin at that priority over a
+    reader (a normal process) whose queue is full; on the wall clock (a driver's rate) the
+    senders too, since they carry the answers due within the step."""
     import json
     import os
     import subprocess
@@ -283,15 +286,19 @@ def test_a_real_time_node_leaves_the_dds_asynchronous_senders_at_normal_priority
 
     from tests.eely_bringup.graph_helpers import ros_env
 
-    out = subprocess.run([sys.executable, "-c", _RT_NODE], env=ros_env(57),
+    out = subprocess.run([sys.executable, "-c", _RT_NODE, "-p",
+                          f"use_sim_time:={str(sim_time).lower()}"], env=ros_env(57),
                          capture_output=True, text=True, timeout=60, check=False)
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.strip().splitlines()[-1])
     threads = got["threads"]
     senders = [p for name, p in threads if name.startswith("dds.asyn")]
     others = [p for name, p in threads if not name.startswith("dds.asyn")]
-    assert senders and all(p == os.SCHED_OTHER for p in senders), threads
+    assert senders and others, threads
     if got["took"]:
-        assert others and all(p == os.SCHED_FIFO for p in others), threads
+        assert all(p == os.SCHED_FIFO for p in others), threads
+        want = os.SCHED_OTHER if sim_time else os.SCHED_FIFO
+        assert all(p == want for p in senders), threads
     else:                        # not permitted here: the node says so, nothing changes
-        assert "not permitted" in out.stderr and all(p == os.SCHED_OTHER for p in others)
+        assert "not permitted" in out.stderr
+        assert all(p == os.SCHED_OTHER for _, p in threads), threads
