@@ -36,6 +36,7 @@ from eely_model.model import ModelEvaluation
 from eely_msgs_py.messages import StepRows, allocation_into, supervisor_into
 from eely_osf_controller import OSFController
 from eely_osf_controller.allocation import STATUS_EXCEEDS, STATUS_INSIDE
+from eely_osf_controller.controller import LIMITED_STATUSES
 from eely_osf_controller.laws import LawInputs
 from eely_osf_controller.loop import SupervisorLoop
 from eely_osf_controller.step import (
@@ -86,13 +87,15 @@ class SupervisorRecord(NamedTuple):
 
     ``plan``: its :class:`~eely_osf_controller.supervisor.SwitchPlan`; ``state`` (3, 1) its
     filter's state, advanced in place; ``restart``: the block's first step is the run's
-    first, where the filter starts at the measured sigma.
+    first, where the filter starts at the measured sigma; ``free``: its decision at the
+    step before the block's first (the switch's hysteresis reads it).
     """
 
     on: bool
     plan: SwitchPlan
     state: np.ndarray
     restart: bool
+    free: bool
 
 
 class BlockReferences(NamedTuple):
@@ -154,11 +157,12 @@ def step_stage(n_z: int, n_u: int, m: int) -> StepStage:
 
 @inline_kernel
 def _inputs(c: ControllerRecord, s: SupervisorRecord, refs: BlockReferences, i: int,
-            y: np.ndarray, restart: bool, st: StepStage) -> None:
+            y: np.ndarray, restart: bool, was_free: bool, st: StepStage) -> None:
     """The first half of step i at the measured state ``y``, into ``st``.
 
     The controller model's evaluation, the supervisor's step on it (sigma's rate
-    ``(d sigma/dq) q_dot`` [5.14]; ``restart``: its first, from rest at the measured sigma),
+    ``(d sigma/dq) q_dot`` [5.14]; ``restart``: its first, from rest at the measured sigma;
+    ``was_free``: its decision at the step before),
     the stacked task terms with the step's references, and for a law with ``uses_model``
     its model terms.
     """
@@ -175,7 +179,7 @@ def _inputs(c: ControllerRecord, s: SupervisorRecord, refs: BlockReferences, i: 
             filt[1, 0] = ev.sigma
         sigma_rate = dot(ev.J_sigma[6:], qd)                                # [5.14]
         free, setpoint, sref, after = switched_step(SwitchPlan(*s.plan), filt, ev.sigma,
-                                                    sigma_rate)
+                                                    sigma_rate, was_free)
         st.free[0] = 1.0 if free else 0.0
         st.setpoint[0] = setpoint
         st.sigma_rate[0] = sigma_rate
@@ -276,10 +280,11 @@ def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple
     plan = ControlPlan(*c.plan)
     n_x = x.shape[0]
     restart = s.restart
+    was_free = s.free
     for i in range(count):
         if not all_finite(y):                # the per-step path says what is wrong
             return i, x, y
-        _inputs(c, s, refs, i, y, restart, st)
+        _inputs(c, s, refs, i, y, restart, was_free, st)
         f, states = law_force(plan, c.states, st.e, st.e_dot, st.h, st.lam, st.jmn, c.dt)
         code, stepped = _apply(c, s, p, r, refs, st, i, i0, x, y, applied, delivered,
                                command_bounds, f)
@@ -287,6 +292,7 @@ def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple
             return i, x, y
         c.states[:] = states                 # committed: each state advances
         restart = False
+        was_free = st.free[0] != 0.0
         applied = r.u[i]
         delivered = r.delivered[i]
         x = stepped[:n_x].copy()
@@ -306,7 +312,7 @@ def stage_inputs(controller: tuple[Any, ...], supervisor: tuple[Any, ...],
         return False
     s = SupervisorRecord(*supervisor)
     _inputs(ControllerRecord(*controller), s, BlockReferences(*references), i, y, s.restart,
-            StepStage(*stage))
+            s.free, StepStage(*stage))
     return True
 
 
@@ -405,9 +411,12 @@ class StepBlocks:
         The compiled stages (:attr:`OSFController.path` ``compiled``, or ``staged`` for a
         law in Python), a constant current in the controller's model, and the set-based
         task (if any) the actuation index's alone, switched by ``supervisor`` (a task list
-        with one needs it).
+        with one needs it); not a law that takes the references' accelerations apart
+        (:attr:`ControlLaw.uses_reference_acceleration
+        <eely_osf_controller.laws.ControlLaw.uses_reference_acceleration>`).
         """
-        if controller.path == "general" or not controller.model.constant_current:
+        if (controller.path == "general" or not controller.model.constant_current
+                or controller.law.uses_reference_acceleration):
             return False
         if supervisor is None:
             return not controller.set_based
@@ -429,11 +438,12 @@ class StepBlocks:
                      for kind in ("head", "joints", "sigma"))
         supervisor: tuple[Any, ...]
         if sup is None:
-            supervisor = (False, (0.0, 0.0, np.zeros(1), 0.0, 0.0, 0.0), np.zeros((3, 1)),
-                          False)
+            supervisor = (False, (0.0, 0.0, np.zeros(1), 0.0, 0.0, 0.0, 0.0), np.zeros((3, 1)),
+                          False, True)
         else:
             own = sup.supervisor
-            supervisor = (True, tuple(own.plan), own.filter.state, sup.first)
+            supervisor = (True, tuple(own.plan), own.filter.state, sup.first,
+                          own.mode == MODE_FREE)
         args = (record, i0, refs, plant.x, plant.reading(), loop.applied, plant.delivered)
         if ctrl.path == "compiled":
             done, x, y = closed_loop_block(count, self._controller, supervisor, *args,
@@ -444,7 +454,7 @@ class StepBlocks:
             r = self.rows
             plant.stepped(done, x, y, r.delivered[done - 1].copy())
             loop.commanded(r.u[done - 1].copy())
-            ctrl.stepped(plant.stamp_ns - plant.h_ns)
+            ctrl.stepped(plant.stamp_ns - plant.h_ns, _limited(r.allocation[done - 1]))
             if sup is not None:
                 sup.stepped(self._stage.free[0] != 0.0)
         return done
@@ -463,6 +473,7 @@ class StepBlocks:
         law, rows, dt = ctrl.law, ctrl.pattern(tuple([True] * len(ctrl.tasks)))[0], ctrl.period
         none = (np.zeros((0, 0)), np.zeros(0))
         n_x = x.shape[0]
+        limited = ctrl.limited
         for i in range(count):
             if not stage_inputs(self._controller, supervisor, refs, i, y, self._stage_args):
                 return i, x, y
@@ -470,7 +481,7 @@ class StepBlocks:
             lam, jmn = (st.lam.copy(), st.jmn.copy()) if law.uses_model else none
             try:
                 f = ctrl.force(LawInputs(rows, st.e.copy(), st.e_dot.copy(), st.h.copy(), lam,
-                                         jmn, dt))
+                                         jmn, dt, limited))
             except Exception:  # noqa: BLE001 - the per-step path takes the step and raises
                 law.states[:] = saved
                 return i, x, y
@@ -480,8 +491,15 @@ class StepBlocks:
             if code != 0:
                 law.states[:] = saved
                 return i, x, y
-            supervisor = (*supervisor[:3], False)        # the filter restarted at most once
+            supervisor = (*supervisor[:3], False,        # the filter restarted at most once
+                          self._stage.free[0] != 0.0)
             applied, delivered = r.u[i], r.delivered[i]
+            limited = _limited(r.allocation[i])
             x = stepped[:n_x].copy()
             y = stepped[n_x + applied.shape[0]:].copy()
         return count, x, y
+
+
+def _limited(allocation: np.ndarray) -> bool:
+    """Whether a row's allocation entries (``allocation_into``'s) say: not delivered whole."""
+    return int(allocation[2]) in LIMITED_STATUSES

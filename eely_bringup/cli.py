@@ -370,8 +370,8 @@ def build_parser() -> argparse.ArgumentParser:
     p_sim.add_argument("scenario", help=f"scenario id ({', '.join(shipped_scenario_ids())}) "
                        "or a YAML file")
     p_sim.add_argument("--controller", required=True, metavar="LAW",
-                       help="an installed control law: pid, sta, gsta or a plugin's "
-                            "(eely laws)")
+                       help="an installed control law: the study's pid, sta, gsta, their "
+                            "pid_aw, sta_aw, gsta_aw, or a plugin's (eely laws)")
     p_sim.add_argument("--out", default=None, help="run directory to write (default: "
                        "runs/<scenario>-<law>-<UTC time>/)")
     p_sim.add_argument("--duration", type=float, default=None, help="shorten the run [s]")

@@ -18,6 +18,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from eely_model.errors import ParameterError
@@ -186,6 +187,17 @@ class ModelParameters:
     def n_thrusters(self) -> int:
         """Number of thrusters n_t."""
         return len(self.thrusters)
+
+    def input_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(u_min, u_max)``, each (n_t + n_q,): the actuators' ranges.
+
+        The thrusters' force range [N], then the joints' torque range [N m]
+        (:attr:`actuator_limits`).
+        """
+        lim = self.actuator_limits
+        n_t, n_q = self.n_thrusters, self.n_joints
+        return (np.concatenate([np.full(n_t, lim.thrust_min), np.full(n_q, -lim.torque_max)]),
+                np.concatenate([np.full(n_t, lim.thrust_max), np.full(n_q, lim.torque_max)]))
 
     def with_environment(self, **changes: Any) -> ModelParameters:
         """Return a copy with fields of :class:`Environment` replaced (validated)."""

@@ -60,7 +60,8 @@ _TOP_KEYS = {"id", "title", "duration", "step", "initial", "tasks", "current", "
 _INITIAL_KEYS = {"shape", "q_deg", "head_position", "head_rpy_deg"}
 _TASK_KEYS = {"kind", "setpoints", "set_based", "options", "reference"}
 _SETPOINT_KEYS = {"t", "value", "shape"}
-_SET_BASED_KEYS = {"sigma_min", "sigma_max", "activation", "band", "release_rate"}
+_SET_BASED_KEYS = {"sigma_min", "sigma_max", "activation", "band", "release_rate", "margin",
+                   "hysteresis"}
 _BOUND_KEYS = {"lower", "upper", "lower_deg", "upper_deg"}
 BUILT_IN_KINDS = ("head", "joints", "sigma")
 """The suite's own task kinds; any other must be installed (entry-point group ``eely.tasks``)."""
@@ -156,6 +157,14 @@ class ScenarioTask:
     release_rate : rho [1/s]; if positive, the smooth activation is also multiplied by a
         bell in sigma_dot (1 for sigma_dot <= 0, 0 for sigma_dot >= rho), so that the task
         lets go while sigma rises; 0: no bell.
+    margin : m [-] >= 0: the supervisor keeps the coordinate in the tightened set
+        ``[lower + m, upper - m]`` (0, the study: the bounds themselves). Sized from the
+        noise of the measured (or estimated) coordinate and the overshoot of the switch's
+        reference filter, it keeps the coordinate itself inside ``[lower, upper]``.
+    hysteresis : b [-] >= 0 of the switch (the ``switch`` activation): an active task's
+        set-point is b inside the (tightened) bound and it is released only once the
+        coordinate is back b / 2 inside, so that noise at the bound does not toggle the
+        mode (0, the study: the extended tangent cone alone decides).
     options : the kind's options, as (name, value) pairs in the file's order.
     channel : the reference channel of a scheduled task (its kind for a built-in one);
         '' for a set-based task (its reference is the supervisor's).
@@ -169,6 +178,8 @@ class ScenarioTask:
     activation: str = "switch"
     band: float = 0.05
     release_rate: float = 0.0
+    margin: float = 0.0
+    hysteresis: float = 0.0
     options: tuple[tuple[str, Any], ...] = ()
     channel: str = ""
 
@@ -602,10 +613,22 @@ def _task(raw: Mapping[str, Any], field: str, duration: float) -> ScenarioTask:
         if activation == "switch" and ("band" in sb or "release_rate" in sb):
             raise ScenarioError(f"{field}.set_based.band", "band and release_rate belong to "
                                 "the smooth activation: set activation: smooth")
-        if lo + band >= hi:
-            raise ScenarioError(f"{field}.set_based.band", f"must leave sigma_min + band "
-                                f"below sigma_max = {hi:g}, got {band:g}")
-        return ScenarioTask(kind, (), True, lo, hi, activation, band, rate)
+        margin = _number(sb.get("margin", 0.0), f"{field}.set_based.margin", 0.0, 1e3)
+        hysteresis = _number(sb.get("hysteresis", 0.0), f"{field}.set_based.hysteresis", 0.0,
+                             1e3)
+        if activation == "smooth" and "hysteresis" in sb:
+            raise ScenarioError(f"{field}.set_based.hysteresis", "the hysteresis belongs to "
+                                "the switch: set activation: switch")
+        if lo + margin + hysteresis >= hi - margin:
+            raise ScenarioError(f"{field}.set_based.hysteresis", f"must leave sigma_min + "
+                                f"margin + hysteresis below sigma_max - margin = "
+                                f"{hi - margin:g}, got {hysteresis:g}")
+        if lo + margin + band >= hi - margin:
+            raise ScenarioError(f"{field}.set_based.band", f"must leave sigma_min + margin + "
+                                f"band below sigma_max - margin = {hi - margin:g}, got band "
+                                f"{band:g}, margin {margin:g}")
+        return ScenarioTask(kind, (), True, lo, hi, activation, band, rate, margin,
+                            hysteresis)
     return ScenarioTask(kind, _setpoints(raw, field, kind), channel=kind)
 
 

@@ -255,10 +255,7 @@ class Allocator:
 
         ``damping``: lambda when the options give none (default: the parameter file's).
         """
-        lim = params.actuator_limits
-        n_t, n_q = len(params.thrusters), len(params.joints)
-        lower = np.concatenate([np.full(n_t, lim.thrust_min), np.full(n_q, -lim.torque_max)])
-        upper = np.concatenate([np.full(n_t, lim.thrust_max), np.full(n_q, lim.torque_max)])
+        lower, upper = params.input_bounds()
         return cls(options, params.allocation_damping if damping is None else float(damping),
                    lower, upper, [t.name for t in params.thrusters])
 

@@ -31,7 +31,9 @@ from eely_model.scenario import AllocationOptions, Scenario, seconds
 from eely_osf_controller import plugins
 from eely_osf_controller.allocation import (
     STATUS_EXCEEDS,
+    STATUS_FALLBACK,
     STATUS_INSIDE,
+    STATUS_SCALED,
     AllocationResult,
     Allocator,
     consistent_force_map,
@@ -77,6 +79,8 @@ BUILT_IN_LAWS: dict[type[ControlLaw], tuple[int, tuple[str, ...]]] = {
     GstaLaw: (GSTA, ("k1", "k2", "beta")),
 }
 """The laws the compiled step knows, by exact class: code and the gains' row order."""
+LIMITED_STATUSES = frozenset({STATUS_EXCEEDS, STATUS_SCALED, STATUS_FALLBACK})
+"""The allocation statuses of a command not delivered whole (:attr:`OSFController.limited`)."""
 PATHS = ("compiled", "staged", "general")
 """The ways a step can go (module docstring)."""
 
@@ -125,6 +129,8 @@ class OSFController:
     plan : the compiled step's constants (None on the general path).
     path : ``compiled``, ``staged`` or ``general`` (module docstring); a test may set
         ``general`` to run the oracle.
+    limited : whether the last step's command was not delivered whole (its allocation's
+        status in :data:`LIMITED_STATUSES`): the law's next :class:`LawInputs` says so.
     """
 
     def __init__(self, model: EelyModel, tasks: Sequence[TaskSpec], law: str, gains: Gains,
@@ -177,6 +183,7 @@ class OSFController:
         self._patterns: dict[tuple[bool, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._active: dict[tuple[bool, ...], tuple[Any, ...]] = {}
         self._last_ns: int | None = None
+        self.limited = False
         self._layout = model.layout
         self._all_on = (True,) * len(self.tasks)
         self.plan = self._make_plan()
@@ -221,9 +228,10 @@ class OSFController:
                            alloc.upper, alloc.no_map(self.model.n_zeta))
 
     def reset(self) -> None:
-        """Zero the law's integrator states and forget the last stamp."""
+        """Zero the law's integrator states, forget the last stamp and the last limit."""
         self.law.reset()
         self._last_ns = None
+        self.limited = False
 
     def warm_up(self, x0: np.ndarray) -> None:
         """:meth:`reset`, one step at ``x0`` on zero references, then :meth:`reset` again.
@@ -323,14 +331,17 @@ class OSFController:
         else:
             out = self._general_step(x, references, flags, ev, dt, act)
         self._last_ns = stamp_ns
+        self.limited = out.allocation.status in LIMITED_STATUSES
         return out
 
-    def stepped(self, stamp_ns: int) -> None:
+    def stepped(self, stamp_ns: int, limited: bool) -> None:
         """After steps made from :attr:`plan` outside :meth:`step` (a block of steps).
 
-        ``stamp_ns``: the last one's stamp, the next ``dt``'s start.
+        ``stamp_ns``: the last one's stamp, the next ``dt``'s start; ``limited``: whether
+        its command was not delivered whole (:attr:`limited`).
         """
         self._last_ns = stamp_ns
+        self.limited = limited
 
     def step_references(self, references: Mapping[str, FilterOutput]) -> StepReferences:
         """The compiled step's references: each channel's (value, rate, accel) or empty."""
@@ -357,7 +368,13 @@ class OSFController:
             ev_args = tuple(ev)
             e, e_dot, jac, h, lam, jmn = staged_terms(self._plan_args, ev_args, xs,
                                                       tuple(refs), self.law.uses_model)
-            f = self.force(LawInputs(self._all_rows, e, e_dot, h, lam, jmn, dt))
+            acc = _EMPTY
+            if self.law.uses_reference_acceleration:
+                h0 = staged_terms(self._plan_args, ev_args, xs, tuple(_at_rest(refs)),
+                                  False)[3]
+                acc = h0 - h
+            f = self.force(LawInputs(self._all_rows, e, e_dot, h, lam, jmn, dt, self.limited,
+                                     acc))
             u, tau, residual, n_sat, inside, sigma_dot = staged_torque(
                 self._plan_args, active, ev_args, jac, f, xs)
             sigma = ev.sigma
@@ -396,7 +413,16 @@ class OSFController:
             jmn = jac @ (minv @ (ev.c + ev.d + ev.g))
         else:                                      # a law without the model in f_x
             lam = jmn = _EMPTY
-        force = self.force(LawInputs(all_rows, e_all, e_dot_all, h, lam, jmn, dt))
+        acc = _EMPTY
+        if self.law.uses_reference_acceleration:
+            h0 = np.concatenate([
+                kind.terms(x, ev, _at_rest(references[key]) if spec.set_based
+                           else kind.reference(_at_rest(references[key]))).h
+                for spec, kind, key in zip(self.tasks, self.kinds, self.reference_keys,
+                                           strict=True)])
+            acc = h0 - h
+        force = self.force(LawInputs(all_rows, e_all, e_dot_all, h, lam, jmn, dt,
+                                     self.limited, acc))
         if act is not None and act > 0.0:
             parts = self._blended(ev, jac, force, zeta, flags, act)
         elif all(flags):
@@ -449,6 +475,15 @@ class OSFController:
         else:
             parts_e = np.zeros((0, jac.shape[1]))
         return blend_set_based(tau_s, proj_s, parts_e, activation)
+
+
+def _at_rest(ref: Any) -> Any:
+    """A :class:`FilterOutput` or :class:`StepReferences` with its accelerations zeroed."""
+    if isinstance(ref, FilterOutput):
+        return FilterOutput(ref.value, ref.rate, np.zeros_like(ref.accel))
+    return StepReferences(ref.head_value, ref.head_rate, np.zeros_like(ref.head_accel),
+                          ref.joint_value, ref.joint_rate, np.zeros_like(ref.joint_accel),
+                          ref.sigma_value, ref.sigma_rate, np.zeros_like(ref.sigma_accel))
 
 
 def task_specs(scenario: Scenario) -> tuple[TaskSpec, ...]:

@@ -428,6 +428,7 @@ class StateEstimator:
         self.model = model
         self.n_q = n_q = model.n_joints
         self.h = float(h)
+        self._u_min, self._u_max = model.params.input_bounds()
         self.settings = s = settings if settings is not None else EstimationOptions()
         sensors = sensors or {}
         var = np.empty((6, n_q))
@@ -516,7 +517,13 @@ class StateEstimator:
         return self.buffers.x.copy()
 
     def command(self, u: np.ndarray) -> None:
-        """What the controller sent at the last estimated step (n_u,): the next prediction's."""
+        """What the controller sent at the last estimated step (n_u,): the next prediction's.
+
+        The prediction takes it clipped to the nominal actuator limits
+        (:meth:`~eely_model.parameters.ModelParameters.input_bounds`): no actuator delivers
+        more, and a command beyond them (the study's allocation does not bound its answer)
+        would otherwise predict accelerations the vehicle never has.
+        """
         if self.k < 0:
             raise ControllerError("estimation: command() before the first estimate()")
         u = np.asarray(u, dtype=float)
@@ -524,7 +531,7 @@ class StateEstimator:
             raise ControllerError(f"estimation: the command must have {self.model.n_inputs} "
                                   f"entries, got shape {u.shape}")
         s = self.k % self.depth
-        self.buffers.command[s] = u
+        np.clip(u, self._u_min, self._u_max, out=self.buffers.command[s])
         self.buffers.sent[s] = 1
 
     def error(self, truth: np.ndarray) -> np.ndarray:

@@ -133,7 +133,7 @@ def gains_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Gains:
 
 
 def gain_value(v: Any, field: str, bound: str) -> float | tuple[float, ...]:
-    """A gain's value checked against its range (``"[0, inf)"`` or ``"(0, inf)"``).
+    """A gain's value checked against its range (``"[0, inf)"``, ``"(0, inf)"``, ``"[0, 1]"``).
 
     A scalar gives a float; a list, a tuple of floats (one per component).
     """
@@ -144,6 +144,8 @@ def gain_value(v: Any, field: str, bound: str) -> float | tuple[float, ...]:
             raise GainsError(field, f"must be a number or a list of numbers, got {v!r}")
         x = float(item)
         ok = np.isfinite(x) and (x > 0.0 if bound.startswith("(") else x >= 0.0)
+        if bound == "[0, 1]":
+            ok = ok and x <= 1.0
         if not ok:
             raise GainsError(field, f"must be in {bound}, got {x}")
         out.append(x)

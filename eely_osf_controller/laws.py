@@ -107,6 +107,14 @@ class LawInputs(NamedTuple):
         empty).
     jmn : (m,) ``J M^-1 (C zeta + D zeta + g)`` (laws with ``uses_model``; else empty).
     dt : step [s].
+    limited : whether the previous step's command was not delivered whole: the DLS answer
+        beyond an actuator's limit (the actuators clip it), or the constrained
+        allocation's torques scaled or its fallback (:attr:`OSFController.limited
+        <eely_osf_controller.controller.OSFController.limited>`). An anti-windup law stops
+        its integrators growing while it holds (:mod:`eely_osf_controller.robust_laws`).
+    acc : (m,) the reference accelerations' part of ``-h`` (``h`` with the references'
+        accelerations zeroed is ``h + acc``), for a law with
+        :attr:`ControlLaw.uses_reference_acceleration`; else empty.
     """
 
     rows: np.ndarray
@@ -116,9 +124,11 @@ class LawInputs(NamedTuple):
     lam: np.ndarray
     jmn: np.ndarray
     dt: float
+    limited: bool = False
+    acc: np.ndarray = np.zeros(0)
 
 
-GAIN_RANGES = ("[0, inf)", "(0, inf)")
+GAIN_RANGES = ("[0, inf)", "(0, inf)", "[0, 1]")
 """The ranges a gain may declare in :attr:`ControlLaw.gain_ranges`."""
 
 GainValue = float | Sequence[float]
@@ -143,7 +153,10 @@ class ControlLaw:
     state_names : the per-component integrator states, each (m_all,), zeroed by
         :meth:`reset`.
     uses_model : whether :meth:`force` needs ``inp.lam`` (M_x) and ``inp.jmn``.
-    gain_ranges : gain name -> ``"[0, inf)"`` or ``"(0, inf)"``. A gain named ``k_dis``
+    uses_reference_acceleration : whether :meth:`force` needs ``inp.acc`` (an instance
+        may set it from its gains; the controller then computes the task terms a second
+        time, and the in-process runner takes the per-step path).
+    gain_ranges : gain name -> a range of :data:`GAIN_RANGES`. A gain named ``k_dis``
         is the controller's: the null-space damping ``-N_x K_dis zeta`` of each task
         (a scalar per task), added to the task's torque.
     default_gains : task kind -> gain -> a scalar or one value per component (the shape
@@ -154,6 +167,7 @@ class ControlLaw:
     name: ClassVar[str] = ""
     state_names: ClassVar[tuple[str, ...]] = ()
     uses_model: ClassVar[bool] = False
+    uses_reference_acceleration: bool = False
     gain_ranges: ClassVar[Mapping[str, str]] = {}
     default_gains: ClassVar[Mapping[str, Mapping[str, GainValue]]] = {}
 

@@ -108,7 +108,8 @@ class SupervisorLoop:
             ref = scenario.reference
             omega = float(ref.omega(kind.channel, n_q)[0])
             tasks.append(SetBasedTask(kind.components[0], kind, SetBasedSupervisor(
-                t.lower, 0.0, scenario.step, omega, ref.lam, ref.delta, t.upper)))
+                t.lower + t.margin, 0.0, scenario.step, omega, ref.lam, ref.delta,
+                t.upper - t.margin)))
         if not tasks:
             raise GainsError("tasks", f"scenario {scenario.id} has no set-based task, so it "
                              "needs no supervisor")

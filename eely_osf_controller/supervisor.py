@@ -85,15 +85,24 @@ def in_extended_tangent_cone(value: float, rate: float, lower: float, upper: flo
 
 
 @kernel
-def switch_decision(value: float, rate: float, lower: float, upper: float
-                    ) -> tuple[bool, float]:
-    """``(free, edge)`` of the switch (SPEC 6).
+def switch_decision(value: float, rate: float, lower: float, upper: float, hysteresis: float,
+                    was_free: bool) -> tuple[bool, float]:
+    """``(free, edge)`` of the switch (SPEC 6), with a hysteresis band ``hysteresis`` [-].
 
-    ``free`` while :func:`in_extended_tangent_cone` holds; ``edge`` the bound the
-    set-point goes to when not (``lower`` at or below it, else ``upper``).
+    ``hysteresis`` 0 (the study): ``free`` while :func:`in_extended_tangent_cone` holds;
+    ``edge`` the bound the set-point goes to when not (``lower`` at or below it, else
+    ``upper``). ``hysteresis`` b > 0: a free task becomes active on the same condition, but
+    its set-point is ``lower + b`` (``upper - b``), inside the set, and an active task is
+    released only once the value is back past ``lower + b / 2`` (``upper - b / 2``); so
+    noise on the value and its rate at the bound does not toggle the mode (``was_free``:
+    the previous step's decision).
     """
-    free = in_extended_tangent_cone(value, rate, lower, upper)
-    return free, (lower if value <= lower else upper)
+    if hysteresis == 0.0 or was_free:
+        free = in_extended_tangent_cone(value, rate, lower, upper)
+    else:
+        free = lower + 0.5 * hysteresis <= value <= upper - 0.5 * hysteresis
+    low_side = value <= lower if hysteresis == 0.0 else value - lower <= upper - value
+    return free, (lower + hysteresis if low_side else upper - hysteresis)
 
 
 class SwitchPlan(NamedTuple):
@@ -104,6 +113,7 @@ class SwitchPlan(NamedTuple):
     lower, upper : the feasible set's bounds (``upper`` may be inf).
     omega : (1,) the reference filter's natural frequency [rad/s].
     lam, delta : its damping constants (SPEC 5). h : the control step [s].
+    hysteresis : b [-] of :func:`switch_decision` (0: the study's switch).
     """
 
     lower: float
@@ -112,18 +122,21 @@ class SwitchPlan(NamedTuple):
     lam: float
     delta: float
     h: float
+    hysteresis: float
 
 
 @kernel
-def switched_step(plan: SwitchPlan, state: np.ndarray, value: float, rate: float
-                  ) -> tuple[bool, float, np.ndarray, np.ndarray]:
+def switched_step(plan: SwitchPlan, state: np.ndarray, value: float, rate: float,
+                  was_free: bool) -> tuple[bool, float, np.ndarray, np.ndarray]:
     """One step of the switched supervisor: ``(free, setpoint, reference, state after)``.
 
     The switch (:func:`switch_decision`), then the reference filter's output at ``state``
     (3, 1) and its step toward the set-point (the measured value while free, else the
     violated bound). ``reference`` (3, 1): the filtered value, rate and acceleration.
+    ``was_free``: the previous step's decision (read with a hysteresis only).
     """
-    free, edge = switch_decision(value, rate, plan.lower, plan.upper)        # SPEC 6
+    free, edge = switch_decision(value, rate, plan.lower, plan.upper, plan.hysteresis,
+                                 was_free)                                   # SPEC 6
     setpoint = value if free else edge
     r = np.empty(1)
     r[0] = setpoint
@@ -169,12 +182,13 @@ class SetBasedSupervisor:
     activation : ``switch`` (the study) or ``smooth`` (module docstring).
     band : Delta [-] of the smooth activation.
     release_rate : rho [1/s] of its rate bell (0: none).
+    hysteresis : b [-] of the switch (:func:`switch_decision`; 0: the study's).
     """
 
     def __init__(self, sigma_min: float, sigma0: float, h: float, omega: float = 0.75,
                  lam: float = 1.0, delta: float = 1.0, sigma_max: float = math.inf,
                  activation: str = "switch", band: float = 0.05,
-                 release_rate: float = 0.0) -> None:
+                 release_rate: float = 0.0, hysteresis: float = 0.0) -> None:
         if math.isnan(sigma_min) or sigma_min == math.inf:
             raise GainsError("sigma_min", f"must be a number or -inf, got {sigma_min}")
         if not sigma_max > sigma_min or (math.isinf(sigma_min) and math.isinf(sigma_max)):
@@ -187,6 +201,9 @@ class SetBasedSupervisor:
             raise GainsError("band", f"must be in (0, inf), got {band}")
         if not (math.isfinite(release_rate) and release_rate >= 0.0):
             raise GainsError("release_rate", f"must be in [0, inf), got {release_rate}")
+        if not (math.isfinite(hysteresis) and 0.0 <= hysteresis < sigma_max - sigma_min):
+            raise GainsError("hysteresis", f"must be in [0, {sigma_max - sigma_min:g}) (the "
+                             f"set's width), got {hysteresis}")
         self.smooth = activation == "smooth"
         self.band = float(band)
         self.release_rate = float(release_rate)
@@ -197,23 +214,26 @@ class SetBasedSupervisor:
         self.filter = ThirdOrderFilter(np.array([omega]), np.array([sigma0]), lam, delta)
         self.mode = MODE_FREE
         self.plan = SwitchPlan(self.sigma_min, self.sigma_max, self.filter.omega,
-                               self.filter.lam, self.filter.delta, self.h)
+                               self.filter.lam, self.filter.delta, self.h, float(hysteresis))
         """The switch's constants (:func:`switched_step`)."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, sigma0: float) -> SetBasedSupervisor:
         """The supervisor of a scenario's set-based task (bounds and filter constants).
 
-        ``sigma0`` is the initial measured sigma. Raises ``GainsError`` naming ``tasks`` if
-        the scenario has no set-based task.
+        Its bounds are the task's tightened by its ``margin``, its switch the task's
+        ``hysteresis`` (:class:`~eely_model.scenario.ScenarioTask`). ``sigma0`` is the
+        initial measured sigma. Raises ``GainsError`` naming ``tasks`` if the scenario has
+        no set-based task.
         """
         task = scenario.set_based_task
         if task is None:
             raise GainsError("tasks", f"scenario {scenario.id} has no set-based task, so it "
                              "needs no supervisor")
         ref = scenario.reference
-        return cls(task.sigma_min, sigma0, scenario.step, ref.omega_sigma, ref.lam, ref.delta,
-                   task.sigma_max, task.activation, task.band, task.release_rate)
+        return cls(task.sigma_min + task.margin, sigma0, scenario.step, ref.omega_sigma,
+                   ref.lam, ref.delta, task.sigma_max - task.margin, task.activation, task.band,
+                   task.release_rate, task.hysteresis)
 
     def reset(self, sigma0: float | None = None) -> None:
         """Back to mode 1 with the filter at rest at ``sigma0`` (default: the initial one)."""
@@ -236,7 +256,8 @@ class SetBasedSupervisor:
             return SupervisorOutput(self.mode, setpoint, ref, float(sigma), float(sigma_dot),
                                     act)
         free, setpoint, out, self.filter.state = switched_step(
-            self.plan, self.filter.state, float(sigma), float(sigma_dot))
+            self.plan, self.filter.state, float(sigma), float(sigma_dot),
+            self.mode == MODE_FREE)
         self.stepped(free)
         return SupervisorOutput(self.mode, setpoint, FilterOutput(out[0], out[1], out[2]),
                                 float(sigma), float(sigma_dot), 0.0 if free else 1.0)

@@ -34,9 +34,13 @@ def write(tmp_path, data, name="c.yaml"):
     return path
 
 
-def test_the_shipped_campaign_is_listed_and_valid():
+def test_the_shipped_campaigns_are_listed_and_valid():
     ids = [cid for cid, _, _ in list_campaigns()]
-    assert "IV-robustness" in ids
+    assert {"IV-robustness", "IV-robust-laws"} <= set(ids)
+    laws = load_campaign("IV-robust-laws")
+    assert laws.n_runs == 600 and set(laws.controllers) == {"pid", "sta", "gsta", "pid_aw",
+                                                             "sta_aw", "gsta_aw"}
+    assert len({r.id for r in expand(laws)}) == 600
     camp = load_campaign("IV-robustness")
     assert camp.n_runs == 150 and camp.controllers == ("pid", "sta", "gsta")
     runs = expand(camp)
@@ -155,8 +159,10 @@ def test_the_command_line_names_the_fault_and_writes_nothing(tmp_path, capsys):
     bad = write(tmp_path, dict(BASE, controllers=["pid", "lqr"]))
     out = tmp_path / "out"
     assert main(["campaign", str(bad), "--out", str(out)]) == 2
-    assert re.search(r"eely: error: controllers\[1\]: must be an installed control law "
-                     r"\((.*, )?gsta, pid, sta(, .*)?\), got 'lqr'", capsys.readouterr().err)
+    listed = re.search(r"eely: error: controllers\[1\]: must be an installed control law "
+                       r"\(([^)]*)\), got 'lqr'", capsys.readouterr().err)
+    assert listed and {"pid", "sta", "gsta", "pid_aw", "sta_aw", "gsta_aw"} <= set(
+        listed.group(1).split(", "))
     assert main(["campaign", "IV-robustness", "--out", str(out), "--set",
                  "parameters.world.current.speed.mean.high=7.0"]) == 2
     assert "run IV-default-pid-d00" in capsys.readouterr().err

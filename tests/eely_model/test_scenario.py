@@ -85,7 +85,18 @@ def _base():
      r"set_based.band: band and release_rate belong to the smooth activation"),
     ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "sigma_max": 0.12,
                                                "activation": "smooth", "band": 0.05}}],
-     r"set_based.band: must leave sigma_min \+ band below sigma_max"),
+     r"set_based.band: must leave sigma_min \+ margin \+ band below sigma_max - margin"),
+    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "margin": -0.01}}],
+     r"set_based.margin: must be in \[0, 1000\]"),
+    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "hysteresis": -1}}],
+     r"set_based.hysteresis: must be in \[0, 1000\]"),
+    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "activation": "smooth",
+                                               "hysteresis": 0.01}}],
+     r"set_based.hysteresis: the hysteresis belongs to the switch"),
+    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "sigma_max": 0.2,
+                                               "margin": 0.03, "hysteresis": 0.05}}],
+     r"set_based.hysteresis: must leave sigma_min \+ margin \+ hysteresis below "
+     r"sigma_max - margin = 0.17, got 0.05"),
     ("allocation", {"method": "qp"}, "allocation.method: must be one of dls, constrained"),
     ("allocation", {"damping": "auto"}, "allocation.damping: must be one of fixed, adaptive"),
     ("allocation", {"threshold": 0}, r"allocation.threshold: must be in \(0, 100\]"),
@@ -113,6 +124,19 @@ def test_allocation_and_activation_defaults_and_overrides():
                                "tasks.0.set_based.activation": "smooth"})
     assert sc.allocation.damping == "adaptive"          # the constrained method's default
     assert sc.tasks[0].activation == "smooth" and sc.tasks[0].band == 0.05
+    assert (sc.tasks[0].margin, sc.tasks[0].hysteresis) == (0.0, 0.0)    # the study's
+
+
+def test_the_margin_tightens_the_supervisors_set_and_the_hysteresis_reaches_its_switch():
+    from eely_model.scenario import load_scenario
+    from eely_osf_controller import SetBasedSupervisor
+
+    sc = load_scenario("IV", {"tasks.0.set_based.margin": 0.015,
+                              "tasks.0.set_based.hysteresis": 0.02})
+    assert (sc.tasks[0].margin, sc.tasks[0].hysteresis) == (0.015, 0.02)
+    sup = SetBasedSupervisor.from_scenario(sc, 0.2)
+    assert sup.sigma_min == pytest.approx(0.115) and sup.plan.hysteresis == 0.02
+    assert sc.tasks[0].sigma_min == 0.1                  # the constraint the metrics hold
 
 
 def test_user_scenario_file_and_overrides(tmp_path):

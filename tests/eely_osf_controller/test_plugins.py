@@ -58,11 +58,11 @@ def test_a_broken_plugin_is_named_with_its_error_and_stops_nothing(fake_plugins,
 
 def test_an_unknown_law_gets_the_list_of_installed_ones(model):
     with pytest.raises(ControllerError, match=r"controller: no control law 'lqr' is installed; "
-                       r"installed: .*gsta, pid, sta"):
+                       r"installed: .*gsta, gsta_aw, pid, pid_aw, sta, sta_aw"):
         OSFController(model, [TaskSpec("head")], "lqr", load_gains(), 0.002)
     assert "must be an installed control law" in plugins.check_law_name("lqr")
     assert plugins.check_law_name("gsta") is None
-    with pytest.raises(GainsError, match=r"lqr: unknown law; installed: .*gsta, pid, sta"):
+    with pytest.raises(GainsError, match=r"lqr: unknown law; installed: .*gsta, gsta_aw, pid, pid_aw, sta, sta_aw"):
         load_gains(overrides={"lqr": {"head": {"k": 1.0}}})
 
 

@@ -98,3 +98,46 @@ def test_smooth_supervisor_modes_setpoints_and_activation():
     for bad in ({"activation": "fade"}, {"band": 0.0}, {"release_rate": -1.0}):
         with pytest.raises(GainsError, match=next(iter(bad))):
             SetBasedSupervisor(0.1, 0.3, 0.002, **bad)
+
+
+@pytest.mark.parametrize("was_free", [True, False])
+@pytest.mark.parametrize("value,rate", [(0.5, -1.0), (0.1, -1.0), (0.1, 0.0), (0.05, 1.0),
+                                        (1.0, 1.0), (1.5, -1.0)])
+def test_without_hysteresis_the_switch_is_the_tangent_cone_whatever_came_before(
+        value, rate, was_free):
+    from eely_osf_controller.supervisor import switch_decision
+
+    free, edge = switch_decision(value, rate, 0.1, 1.0, 0.0, was_free)
+    assert free is in_extended_tangent_cone(value, rate, 0.1, 1.0)
+    assert edge == (0.1 if value <= 0.1 else 1.0)
+
+
+def test_the_hysteresis_holds_an_active_task_until_it_is_back_inside():
+    sup = SetBasedSupervisor(0.10, 0.2, 0.002, hysteresis=0.02)
+    assert sup.step(0.099, -0.01).mode == MODE_ACTIVE           # entered as the study's
+    out = sup.step(0.099, 0.01)                                  # rising: the study lets go
+    assert out.mode == MODE_ACTIVE and out.setpoint == pytest.approx(0.12)
+    assert sup.step(0.1099, 0.01).mode == MODE_ACTIVE            # not yet b / 2 inside
+    out = sup.step(0.1101, 0.0)
+    assert out.mode == MODE_FREE and out.setpoint == 0.1101
+    assert sup.step(0.105, -0.01).mode == MODE_FREE              # inside the set: free
+    with pytest.raises(GainsError, match=r"hysteresis: must be in \[0, 0.9\)"):
+        SetBasedSupervisor(0.10, 0.2, 0.002, sigma_max=1.0, hysteresis=0.95)
+
+
+def test_the_hysteresis_keeps_the_mode_calm_under_noise_at_the_bound():
+    """sigma wandering 2 mm about its bound with noise of 3e-3 on it and 0.05 /s on its rate
+    for 60 s: the study's switch toggles on most crossings; a hysteresis whose half is five
+    noise stds (0.03) enters and stays but for the odd tail of the noise."""
+    rng = np.random.default_rng(11)
+    n, h = 30_000, 0.002
+    t = np.arange(n) * h
+    sigma = 0.10 + 0.002 * np.sin(0.3 * t) + rng.normal(scale=0.003, size=n)
+    rate = 0.0006 * np.cos(0.3 * t) + rng.normal(scale=0.05, size=n)
+    counts = {}
+    for b in (0.0, 0.03):
+        sup = SetBasedSupervisor(0.10, 0.2, h, hysteresis=b)
+        modes = np.array([sup.step(s, r).mode for s, r in zip(sigma, rate, strict=True)])
+        counts[b] = int(np.count_nonzero(np.diff(modes)))
+    assert counts[0.0] > 1000
+    assert 1 <= counts[0.03] <= 3

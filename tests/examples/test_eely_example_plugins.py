@@ -164,5 +164,5 @@ def test_ros2_run_takes_the_plugin_law_as_the_controller_parameter(example, tmp_
                           "-p", "controller:=lqr"], env=_env(domain), capture_output=True,
                          text=True, timeout=120, check=False)
     assert bad.returncode == 2
-    assert "controller: must be an installed control law (blsmc, gsta, pid, sta), got 'lqr'" \
-        in bad.stderr + bad.stdout
+    assert ("controller: must be an installed control law (blsmc, gsta, gsta_aw, pid, pid_aw, "
+            "sta, sta_aw), got 'lqr'") in bad.stderr + bad.stdout
