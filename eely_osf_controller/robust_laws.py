@@ -19,11 +19,12 @@ the study's laws bit for bit while no command is limited):
   a - ...)``; 0: a PID without it, ``x_dd_d`` left out of the drift ``h``).
 - ``sta_aw``: the adaptation of Shtessel, Taleb and Plestan, "A novel adaptive-gain
   supertwisting sliding mode controller", Automatica 48(5), 2012, eq. (13): ``alpha``
-  rises at ``omega1 sqrt(gamma1 / 2)`` while ``|s| > mu`` and falls at the same rate
-  otherwise, down to ``alpha_min``. The study's law [4.8] only rises (its ``alpha_m`` is
-  this ``mu``), so sensor noise that crosses ``mu`` winds it up for good; here the gain
-  follows the sliding variable's real excursions. ``mu`` is sized from the noise of
-  ``s = e + e_dot`` (a few of its standard deviations).
+  rises at ``omega1 sqrt(gamma1 / 2)`` while ``|s| > mu`` and falls otherwise, at
+  ``fall`` times that rate (their law: ``fall = 1``), down to ``alpha_min``. The study's
+  law [4.8] only rises (``fall = 0``; its ``alpha_m`` is this ``mu``), so sensor noise that
+  crosses ``mu`` winds the gain up for good; here the gain follows the sliding variable's
+  real excursions. ``mu`` is sized from the noise of ``s = e + e_dot`` (a few of its
+  standard deviations): on pure noise below it the gain stays at its floor.
 - ``gsta_aw``: the GSTA with the anti-windup alone.
 """
 
@@ -89,21 +90,23 @@ class StaAwLaw(ControlLaw):
     """Adaptive super-twisting on ``s = e + e_dot`` [4.3] whose gain falls back.
 
     ``f = -alpha |s|^(1/2) sgn(s) + v`` [4.5], ``v_dot = -beta sgn(s)`` [4.6], ``beta =
-    2 eps1 alpha + lambda1 + 4 eps1^2`` [4.9]; ``alpha_dot = omega1 sqrt(gamma1 / 2)
-    sgn(|s| - mu)``, ``alpha >= alpha_min`` (Shtessel et al. 2012, eq. 13); conditional
-    integration of ``v`` and ``alpha`` while limited.
+    2 eps1 alpha + lambda1 + 4 eps1^2`` [4.9]; ``alpha_dot = omega1 sqrt(gamma1 / 2)``
+    while ``|s| > mu``, ``-fall omega1 sqrt(gamma1 / 2)`` otherwise, ``alpha >=
+    alpha_min`` (Shtessel et al. 2012, eq. 13); conditional integration of ``v`` and
+    ``alpha`` while limited.
     """
 
     name = "sta_aw"
     state_names = ("alpha", "v")
-    gain_ranges = {"mu": "(0, inf)", "alpha_min": "[0, inf)", "eps1": "[0, inf)",
-                   "omega1": "[0, inf)", "lambda1": "[0, inf)", "gamma1": "[0, inf)"}
+    gain_ranges = {"mu": "(0, inf)", "fall": "[0, 1]", "alpha_min": "[0, inf)",
+                   "eps1": "[0, inf)", "omega1": "[0, inf)", "lambda1": "[0, inf)",
+                   "gamma1": "[0, inf)"}
     default_gains = {
-        "head": {"mu": 0.02, "alpha_min": 0.0, "eps1": 0.0001, "omega1": 8.0,
+        "head": {"mu": 0.005, "fall": 0.02, "alpha_min": 0.0, "eps1": 0.0001, "omega1": 8.0,
                  "lambda1": 0.1, "gamma1": 1.0},
-        "joints": {"mu": 0.02, "alpha_min": 0.0, "eps1": 0.0001, "omega1": 3.5,
-                   "lambda1": 0.1, "gamma1": 1.0},
-        "sigma": {"mu": 0.005, "alpha_min": 0.0, "eps1": 0.0001, "omega1": 20.0,
+        "joints": {"mu": 0.005, "fall": 0.02, "alpha_min": 0.0, "eps1": 0.0001,
+                   "omega1": 3.5, "lambda1": 0.1, "gamma1": 1.0},
+        "sigma": {"mu": 0.005, "fall": 0.02, "alpha_min": 0.0, "eps1": 0.0001, "omega1": 20.0,
                   "lambda1": 2.0, "gamma1": 2.0},
     }
 
@@ -118,7 +121,8 @@ class StaAwLaw(ControlLaw):
         v_next = v - inp.dt * beta * sg                                          # [4.6]
         step = inp.dt * g["omega1"][r] * np.sqrt(0.5 * g["gamma1"][r])
         rises = np.abs(s) > g["mu"][r]
-        alpha_next = np.where(rises, alpha + step, np.maximum(alpha - step, g["alpha_min"][r]))
+        alpha_next = np.where(rises, alpha + step,
+                              np.maximum(alpha - g["fall"][r] * step, g["alpha_min"][r]))
         st["v"][r] = np.where(_held(-sg * v >= 0.0, inp.limited), v, v_next)
         st["alpha"][r] = np.where(_held(rises, inp.limited), alpha, alpha_next)
         return f

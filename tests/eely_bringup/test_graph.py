@@ -109,10 +109,11 @@ def test_the_graph_sees_the_same_imperfect_world_bit_for_bit(tmp_path):
 def test_constrained_allocation_and_smooth_activation_are_the_same_in_the_graph(tmp_path):
     """III with both options on (constrained allocation with a failed thruster, asked far
     beyond the limits so the priorities scale the head's torque; smooth activation crossing
-    its band): the node graph and the in-process run agree bit for bit, allocation status
+    its band), with a law that holds its integrators while the command is limited
+    (``sta_aw``): the node graph and the in-process run agree bit for bit, allocation status
     and activation included."""
     from eely_msgs_py import topics as T
-    args = ["III", "--controller", "gsta", "--duration", "8",
+    args = ["III", "--controller", "sta_aw", "--duration", "8",
             "--set", "tasks.0.set_based.sigma_min=0.2",
             "--set", "tasks.0.set_based.activation=smooth",
             "--set", "allocation.method=constrained", "--set", "allocation.failed=[thruster1]",

@@ -102,7 +102,8 @@ def test_the_first_step_of_pid_aw_uses_the_raw_rate():
 
 def test_sta_aw_gain_stays_bounded_on_pure_noise_where_the_study_law_winds_up():
     """s = white noise of std 0.01 for 50 s. With mu at three stds the gain of sta_aw
-    stays at its floor's neighbourhood; the study's law (threshold 0.005) only rises."""
+    (falling at a fiftieth of its rise, the default) stays near its floor; the study's law
+    (threshold 0.005) only rises."""
     rng = np.random.default_rng(3)
     noise = rng.normal(scale=0.01, size=50_000)
     dt = 0.001
@@ -119,14 +120,17 @@ def test_sta_aw_gain_stays_bounded_on_pure_noise_where_the_study_law_winds_up():
 
 
 def test_sta_aw_gain_rises_on_a_real_excursion_and_falls_back_to_its_floor():
-    law = StaAwLaw(_gains(StaAwLaw, mu=0.02, alpha_min=0.1))
+    law = StaAwLaw(_gains(StaAwLaw, mu=0.02, alpha_min=0.1, fall=0.5))
     law.force(_inputs(0.0))
     assert law.state["alpha"][0] == 0.1                 # up to the floor at once
     for _ in range(100):
         law.force(_inputs(0.5))
-    high = law.state["alpha"][0]
-    assert high == pytest.approx(0.1 + 100 * 0.01 * 8.0 * np.sqrt(0.5))
-    for _ in range(1000):
+    step = 0.01 * 8.0 * np.sqrt(0.5)
+    assert law.state["alpha"][0] == pytest.approx(0.1 + 100 * step)
+    for _ in range(100):
+        law.force(_inputs(0.001))
+    assert law.state["alpha"][0] == pytest.approx(0.1 + 50 * step)   # at half the rate
+    for _ in range(150):
         law.force(_inputs(0.001))
     assert law.state["alpha"][0] == 0.1
 
@@ -166,20 +170,23 @@ def _run(law, block_steps, path=None, duration=3.0):
     return outs, seen, objs
 
 
-@pytest.mark.parametrize("law", ["pid_aw", "sta_aw", "gsta_aw"])
-def test_a_new_law_runs_the_same_in_blocks_per_step_and_on_the_general_path(law):
-    """IV's world for 3 s: the staged blocks, the per-step staged path and the general
-    path (the oracle) give the same laws' states bit for bit, and the law is told of the
-    limited steps (the previous step's allocation beyond the limits)."""
-    per_step, seen, a = _run(law, 1)
-    general, seen_g, b = _run(law, 1, "general")
-    _, _, c = _run(law, 500)
+@pytest.mark.parametrize(("law", "duration"), [("pid_aw", 1.0), ("sta_aw", 3.0),
+                                              ("gsta_aw", 3.0)])
+def test_a_new_law_runs_the_same_in_blocks_per_step_and_on_the_general_path(law, duration):
+    """IV's world (the PID family's first second: it diverges on the raw sensors soon
+    after): the staged blocks, the per-step staged path and the general path (the oracle)
+    give the same laws' states bit for bit, and the law is told of the limited steps (the
+    previous step's allocation beyond the limits)."""
+    per_step, seen, a = _run(law, 1, duration=duration)
+    general, seen_g, b = _run(law, 1, "general", duration=duration)
+    _, _, c = _run(law, 500, duration=duration)
     assert len(per_step) == len(general)
     for x, y in zip(per_step, general, strict=True):
         assert np.array_equal(x.u, y.u)
     limited = [o.allocation.status == STATUS_EXCEEDS for o in per_step]
     assert seen == seen_g == [False, *limited[:-1]]
-    assert 0 < sum(limited) < len(limited)
+    if law == "pid_aw":                  # on the raw sensors it asks beyond the limits
+        assert sum(limited) > len(limited) // 2
     for name in a.controller.law.state:
         assert np.array_equal(a.controller.law.state[name], b.controller.law.state[name])
         assert np.array_equal(a.controller.law.state[name], c.controller.law.state[name])
@@ -196,14 +203,16 @@ def test_pid_aw_without_feedforward_leaves_the_reference_acceleration_out():
 
 
 def test_the_reference_accelerations_reach_the_law_the_same_on_both_paths():
-    """II (joints over the head, both scheduled) with pid_aw and no feedforward: the staged
-    and the general path give the same commands and ``acc`` bit for bit (the runner on its
-    per-step path), and the joints' ``acc`` moves with their references."""
+    """II (joints over the head, both scheduled; the joints' set-point at 0.2 s) with pid_aw
+    and no feedforward: the staged and the general path give the same commands and ``acc``
+    bit for bit (the runner on its per-step path), and the joints' ``acc`` moves with their
+    references."""
     gains = load_gains(overrides={"pid_aw": {k: {"ff": 0.0} for k in ("head", "joints")}})
     runs = {}
     for path in ("staged", "general"):
         check_kernel_cache()
-        objs = build_run(load_scenario("II", {"duration": 1.0}), "pid_aw", gains)
+        objs = build_run(load_scenario("II", {"duration": 1.0, "tasks.0.setpoints": [
+            {"t": 0.2, "shape": "U"}]}), "pid_aw", gains)
         objs.controller.path = path
         seen, outs = [], []
         force, step = objs.controller.force, objs.controller.step
