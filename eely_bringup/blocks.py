@@ -438,12 +438,12 @@ class StepBlocks:
                      for kind in ("head", "joints", "sigma"))
         supervisor: tuple[Any, ...]
         if sup is None:
-            supervisor = (False, (0.0, 0.0, np.zeros(1), 0.0, 0.0, 0.0, 0.0), np.zeros((3, 1)),
-                          False, True)
+            supervisor = plain(SupervisorRecord(False, SwitchPlan(
+                0.0, 0.0, np.zeros(1), 0.0, 0.0, 0.0, 0.0), np.zeros((3, 1)), False, True))
         else:
             own = sup.supervisor
-            supervisor = (True, tuple(own.plan), own.filter.state, sup.first,
-                          own.mode == MODE_FREE)
+            supervisor = plain(SupervisorRecord(True, own.plan, own.filter.state, sup.first,
+                                                own.mode == MODE_FREE))
         args = (record, i0, refs, plant.x, plant.reading(), loop.applied, plant.delivered)
         if ctrl.path == "compiled":
             done, x, y = closed_loop_block(count, self._controller, supervisor, *args,
@@ -491,8 +491,8 @@ class StepBlocks:
             if code != 0:
                 law.states[:] = saved
                 return i, x, y
-            supervisor = (*supervisor[:3], False,        # the filter restarted at most once
-                          self._stage.free[0] != 0.0)
+            supervisor = tuple(SupervisorRecord(*supervisor)._replace(   # restarted at most
+                restart=False, free=self._stage.free[0] != 0.0))             # once
             applied, delivered = r.u[i], r.delivered[i]
             limited = _limited(r.allocation[i])
             x = stepped[:n_x].copy()
