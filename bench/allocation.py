@@ -1,4 +1,4 @@
-"""Benchmark: the allocation options on scenario III (issue 11).
+"""Benchmark: the allocation options on scenario III.
 
 Prints, measured in one run on this machine:
 

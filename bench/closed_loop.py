@@ -2,9 +2,8 @@
 
 Prints, measured in one run on this machine:
 
-* the real-time factor (simulated s per wall s) without writing a bag (target >= 40, issue
-  15; >= 10 before it) and with every topic recorded at every step (target >= 25; >= 5
-  before);
+* the real-time factor (simulated s per wall s) without writing a bag (target >= 40) and
+  with every topic recorded at every step (target >= 25);
 * the same runs on the per-step path (``simulate(..., block_steps=1)``): the runner's
   compiled blocks of steps (:mod:`eely_bringup.blocks`) against one step at a time, the
   ratio of the same invocation's runs;
@@ -14,7 +13,7 @@ Prints, measured in one run on this machine:
   of steps), in microseconds per step, and recording's cost over the rest of the recorded
   run's step (one run's ratio: it survives the machine's drift);
 * the real-time factor of III with each law (PID, STA, GSTA; no bag, alternating runs of
-  ``--world-duration`` s): the issue asks the same order for every law;
+  ``--world-duration`` s): every law should run at the same order of speed;
 * the resident memory during the recorded run at a quarter, half and the end of it (the
   bag is streamed: memory must not grow with run length);
 * the cost of the imperfect world (SPEC 11): the closed-loop step of III in the perfect

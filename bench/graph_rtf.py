@@ -4,7 +4,7 @@ Prints, measured in one run on this machine:
 
 * the real-time factor (simulated s per wall s, from the first state to the last command)
   of the graph as separate processes as the launcher runs them (the loop nodes SCHED_FIFO
-  where permitted; target >= 2, issue 15; >= 1.0 before it), as separate processes with
+  where permitted; target >= 2), as separate processes with
   normal scheduling (target >= 1.3), and composed in one process, next to the in-process
   runner's; for each graph run the scheduling obtained and whether its bag holds every
   step of every topic, and how often and how long the simulator waited for the recorder

@@ -9,7 +9,7 @@ and of every process it started every ``--sample`` wall seconds and prints, ever
 finished, then ``analysing``), and at the end each process's peak (VmHWM) and growth while
 simulating.
 
-Targets (issue 15): memory flat while simulating; peak of ``eely sim`` and of
+Targets: memory flat while simulating; peak of ``eely sim`` and of
 ``eely report`` at most 0.5 GiB for a 1-hour run. A short ``eely sim`` runs first so that
 numba's cache is filled: compiling the kernels in a process costs it a few hundred MiB
 that it keeps (a fresh install's first run).

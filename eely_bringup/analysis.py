@@ -776,7 +776,7 @@ def _pct(v: float | None, digits: int = 2) -> str:
 
 
 def command_table(metrics: Sequence[dict[str, Any]]) -> str:
-    """Markdown table: switching against smooth, DLS against constrained (issue 11).
+    """Markdown table: switching against smooth, DLS against constrained.
 
     Per run: the activation law and allocation method, the largest per-step change of the
     command ``||u_k - u_(k-1)||_inf`` at the set-based task's switches and elsewhere, the

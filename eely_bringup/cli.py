@@ -347,8 +347,8 @@ def _positive_int(text: str) -> int:
 
 def _plots_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plots", dest="plots", action="store_false",
-                        help="metrics and tables only: no figures or animation (about 8 s "
-                             "less a run; `eely report DIR` draws them later)")
+                        help="metrics and tables only: no figures or animation (`eely "
+                             "report DIR` draws them later)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,4 @@
-"""The study's figures of a run and an animation of the snake (issue 13), with matplotlib.
+"""The study's figures of a run and an animation of the snake, with matplotlib.
 
 - ``positions.png``, ``orientation.png``, ``joints.png``: the head's position and ZYX
   angles and the joint angles against their (filtered) references over time, as the

@@ -19,7 +19,7 @@ NAMES = ("sim", "reference", "supervisor", "estimator", "controller", "recorder"
 
 
 #: NAME -> (module, class) of each single-node process: a process imports its own node's
-#: modules only, so it starts sooner (about 1 s against 2.6 s of imports).
+#: modules only, so it starts sooner.
 NODES = {"sim": ("eely_sim_node.node", "SimNode"),
          "reference": ("eely_reference.node", "ReferenceNode"),
          "supervisor": ("eely_osf_controller.nodes", "SupervisorNode"),

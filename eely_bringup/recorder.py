@@ -77,6 +77,8 @@ def _topics(v: Any) -> str | None:
 class RecorderNode(EelyNode):
     """Raw MCAP recorder (module docstring)."""
 
+    NAME = "eely_recorder"
+
     PARAMS = {
         "out": Param("bag", "bag directory to write (must not exist)",
                      lambda v: None if v else "must be a directory path"),
@@ -101,7 +103,7 @@ class RecorderNode(EelyNode):
     }
 
     def __init__(self) -> None:
-        super().__init__("eely_recorder")
+        super().__init__(self.NAME)
         scenario, _ = self.load_scenario()
         chosen = [t for t in self.p("topics") if t]
         self.topic_list = chosen or list(run_topics(scenario, bool(self.p("realtime"))))

@@ -9,8 +9,7 @@ Two readers give the same rows:
   ``window`` steps, each a :class:`RunData` of its own: the first pass finds which messages
   belong to the run (every check of the first reader) and the steps every topic recorded,
   the second decodes only those into the window they fall in. Memory is bounded by a
-  window, whatever the run's length (issue 15: a run of hours is analysed in at most
-  0.5 GiB).
+  window, whatever the run's length.
 
 Both keep one value per topic and step: the first message of the run at that stamp (the
 run's layout, finite values, a stamp on the step grid; anything else is counted as foreign).

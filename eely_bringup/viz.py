@@ -1,4 +1,4 @@
-"""The visual companion of a run: ``RUN/viz.mcap`` from the run's bag alone (issue 13).
+"""The visual companion of a run: ``RUN/viz.mcap`` from the run's bag alone.
 
 What a 3-D viewer (Foxglove, RViz) needs, as standard ROS 2 messages in an MCAP rosbag2
 file (serialized with ``rosbags``' type store; no ROS runtime):

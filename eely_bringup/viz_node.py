@@ -1,4 +1,4 @@
-"""Live markers during a graph run (``ros2 run eely_bringup viz_node``), issue 13.
+"""Live markers during a graph run (``ros2 run eely_bringup viz_node``).
 
 Subscribes (reliable, as the recorder: it loses nothing) to the state topics (odometry and
 joints, paired and validated as every node pairs them; only the shown stamps are decoded)
@@ -68,12 +68,14 @@ def _every(v: Any) -> str | None:
 class VizNode(EelyNode):
     """The live marker publisher (module docstring)."""
 
+    NAME = "eely_viz"
+
     PARAMS = {**SCENARIO_PARAMS, **END_PARAMS,
               "every": Param(25, "publish the markers of every N-th state (25: 20 Hz of a "
                              "500 Hz run)", _every)}
 
     def __init__(self) -> None:
-        super().__init__("eely_viz")
+        super().__init__(self.NAME)
         scenario, _ = self.load_scenario()
         model = load_model()
         sb = scenario.set_based_task

@@ -74,7 +74,7 @@ class ConstantCurrent:
 class ModelEvaluation(NamedTuple):
     """Everything a controller needs at one state (see :meth:`EelyModel.evaluate`).
 
-    A named tuple, built on every step: 0.4 us where a frozen dataclass took 1.8.
+    A named tuple, built on every step (cheaper to build than a frozen dataclass).
 
     Attributes
     ----------
@@ -531,6 +531,6 @@ def load_model(path: str | Path | None = None, current: CurrentFunction | None =
 def _finite(h: float) -> bool:
     """Whether the step ``h`` is finite (``math.isfinite``; numpy's ufunc for an array).
 
-    A scalar ufunc costs 1-2 us on every step, its code cold after the kernels'.
+    A float takes ``math.isfinite``: a scalar ufunc would cost more on every step.
     """
     return isfinite(h) if isinstance(h, float | int) else bool(np.all(np.isfinite(h)))

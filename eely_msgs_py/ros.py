@@ -231,6 +231,8 @@ class EelyNode(Node):
     on every later change (rejected with the reason, the old value kept).
     """
 
+    NAME = ""
+    """The node's name in the ROS graph (each subclass's own)."""
     PARAMS: dict[str, Param] = {}
     ends_run = False
     """Whether the node ends the run by itself (sets ``finished``): the simulator after its
@@ -587,8 +589,8 @@ class EelyNode(Node):
     def warn_every(self, period_s: float, key: str, text: Callable[[], str]) -> None:
         """Log ``text()`` as a warning at most once per ``period_s`` for ``key``.
 
-        Cheap when it does not log: rclpy's own throttled logging costs about 0.2 ms a call
-        (it inspects the caller's frame), which a flood of bad input would pay every time.
+        Cheap when it does not log: rclpy's own throttled logging inspects the caller's frame
+        on every call, which a flood of bad input would pay every time.
         """
         now = time.monotonic()
         said = self._warned.get(key)
@@ -732,9 +734,9 @@ def spin_until(executor: Any, finished: Callable[[], bool],
     Once the context is shut down (``rclpy.shutdown``) the executor's next ``spin_once``
     raises (rclpy wakes a waiting executor on shutdown), and this returns; a signal
     (``stop``) is seen after the callback it arrived in, or within the 50 ms wait. It does
-    not ask ``rclpy.ok()`` before every callback: that costs about 3 us, a tenth of the
-    cost of a small message's callback through rclpy, and the recorder takes nine of them
-    a step. An exception while the context is still up is the callback's own, raised.
+    not ask ``rclpy.ok()`` before every callback: that would add a tenth to the cost of a
+    small message's callback, and the recorder takes nine of them a step. An exception
+    while the context is still up is the callback's own, raised.
     """
     try:
         while not finished() and (stop is None or stop.signal is None):

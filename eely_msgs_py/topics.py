@@ -167,7 +167,7 @@ LOOP_SUB_QOS = QosSpec("best_effort", "volatile", 1000)
 """What the nodes of the lockstep loop subscribe with (state, command, references, supervisor
 status, ``/clock``): best effort, as ROS 2 subscribes sensor data. Every publisher offers
 reliable delivery (the recorder and any tool can have it), but a reliable subscription costs
-acknowledgements on every message: here a round trip takes 35 % less CPU without them.
+acknowledgements on every message.
 These subscribers keep up with the loop by construction (nothing is queued beyond the step
 in flight), and on one machine the samples go through shared memory, so none is lost; a
 lost one would show as a command timeout, logged and counted. A best-effort subscription
@@ -183,3 +183,50 @@ READY_QOS = QosSpec("reliable", "transient_local", 1)
 """``/eely/ready`` (std_msgs/String, the node's name): each node latches it once it is
 warmed up and subscribed (the recorder once its bag is open); the simulator starts when
 every expected node has announced itself."""
+
+TOPIC_CONTENT: dict[str, str] = {
+    CLOCK: "simulated time (the simulator only; a real driver publishes none)",
+    ODOMETRY: f"base (tail) pose in `{WORLD_FRAME}` (x north, y east, z down), twist in the "
+              f"base frame [m/s, rad/s], `child_frame_id` `{BASE_FRAME}`; with a world, what "
+              "the sensors give",
+    JOINTS: "`joint1`..`joint8`: position [rad], velocity [rad/s], effort = applied torque "
+            "[N m]",
+    HEAD: f"head (end-effector) pose, ground truth, `{WORLD_FRAME}`",
+    ACTUATORS: "`thruster1`..`thruster7` then `joint1`..`joint8` in `effort` [N, N m]; "
+               "`header.stamp` = the stamp of the state it answers",
+    REFERENCE_HEAD: f"one point: `{' '.join(HEAD_REFERENCE_NAMES)}` [m, rad] with rates and "
+                    "accelerations (filtered)",
+    REFERENCE_JOINTS: "one point: `joint1`..`joint8` [rad] with rates and accelerations",
+    REFERENCE_SIGMA: "one point: `sigma` with rate and acceleration (only for an equality "
+                     "sigma task)",
+    SUPERVISOR_STATUS: f"`position` = [{', '.join(SUPERVISOR_NAMES)}] per set-based task "
+                       "(another task's entries prefixed with its name): its mode, set-point, "
+                       "value, rate, filtered reference and activation (A in [0, 1]; the "
+                       "switch: 0 or 1); bags of an older layout have the first seven, read "
+                       "as the switch",
+    CONTROLLER_STATUS: f"names = task components (`x y z ex ey ez`, `q1`.., `sigma`) and "
+                       f"`{ACTUATION_INDEX_NAME}`; `position` = errors (m, quaternion vector "
+                       "part, rad, -) and sigma; `velocity` = their rates",
+    ALLOCATION_STATUS: f"`position` = [{', '.join(ALLOCATION_NAMES)}]: `||B u - tau||`, "
+                       "actuators at a limit, status (0 inside the limits, 1 beyond them with "
+                       "dls, 2 redistributed, 3 scaled, 4 solver fallback), smallest task scale",
+    SIM_STATUS: f"`position` = [{', '.join(SIM_STATUS_NAMES)}] counted since the start; at "
+                "the first step, whenever a count changes, and at the end (stamped one step "
+                "after the last state); bags of an older layout have the first two",
+    SIM_TIMING: f"real-time mode only: `position` = [{', '.join(SIM_TIMING_NAMES)}] per step",
+    GROUND_TRUTH_ODOMETRY: "only with a `world`: the true base state",
+    GROUND_TRUTH_JOINTS: "only with a `world`: the true joint state; effort = delivered "
+                         "torques",
+    APPLIED_ACTUATORS: "only with a `world`: what the actuators delivered over the step, "
+                       "laid out as the command [N, N m]",
+    ESTIMATE_ODOMETRY: "only with `estimation.filter: kalman`: the base state estimate the "
+                       "controller and supervisor take, in the state topic's layout",
+    ESTIMATE_JOINTS: "only with `estimation.filter: kalman`: the joint state estimate; effort "
+                     "= the torques the prediction took",
+    ROBOT_DESCRIPTION: "std_msgs/String: the URDF, latched by the simulator (not recorded)",
+    READY: "std_msgs/String: each node's name, latched once it is warmed up and its "
+           "endpoints are matched (not recorded)",
+    RECORDER_PROGRESS: "rosgraph_msgs/Clock: the stamp up to which the recorder holds every "
+                       "per-step topic, every 20 ms (not recorded)",
+}
+"""What each topic carries, its units and frames (the documentation's topic reference)."""

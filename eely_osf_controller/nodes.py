@@ -110,7 +110,9 @@ class StatePairer:
 
 
 class ControllerNode(EelyNode):
-    """Operational-space controller node (module docstring)."""
+    """The operational-space controller: a command per state (inputs paired: `InputSync`)."""
+
+    NAME = "eely_controller"
 
     PARAMS = {
         **SCENARIO_PARAMS,
@@ -126,7 +128,7 @@ class ControllerNode(EelyNode):
     }
 
     def __init__(self) -> None:
-        super().__init__("eely_controller")
+        super().__init__(self.NAME)
         scenario, gains_over = self.load_scenario()
         gains = load_gains(self.p("gains_file") or None, gains_over)
         self.ctrl = OSFController.from_scenario(scenario, self.p("controller"), gains)
@@ -261,12 +263,14 @@ class ControllerNode(EelyNode):
 
 
 class SupervisorNode(EelyNode):
-    """Set-based supervisor node of every set-based task (module docstring)."""
+    """The set-based supervisor: each set-based task's mode and reference (`SupervisorLoop`)."""
+
+    NAME = "eely_supervisor"
 
     PARAMS = {**SCENARIO_PARAMS, **END_PARAMS, "sim_clock": SIM_CLOCK}
 
     def __init__(self) -> None:
-        super().__init__("eely_supervisor")
+        super().__init__(self.NAME)
         scenario, _ = self.load_scenario()
         model = load_model()
         x0 = initial_state(model, scenario)
@@ -295,7 +299,9 @@ class SupervisorNode(EelyNode):
 
 
 class EstimatorNode(EelyNode):
-    """State estimator node (module docstring)."""
+    """The state estimator: each state's estimate from the sensors and the command."""
+
+    NAME = "eely_estimator"
 
     PARAMS = {
         **SCENARIO_PARAMS,
@@ -307,7 +313,7 @@ class EstimatorNode(EelyNode):
     }
 
     def __init__(self) -> None:
-        super().__init__("eely_estimator")
+        super().__init__(self.NAME)
         scenario, _ = self.load_scenario()
         if not scenario.estimation.on:
             raise ControllerError("estimation.filter: the scenario has none (set "

@@ -46,7 +46,9 @@ from eely_reference.loop import MAX_LEAD, ReferenceTicker
 
 
 class ReferenceNode(EelyNode):
-    """Publishes the filtered references of every scheduled task (module docstring)."""
+    """The reference generator: each scheduled task's filtered references (`ReferenceTicker`)."""
+
+    NAME = "eely_reference"
 
     PARAMS = {
         **SCENARIO_PARAMS,
@@ -60,7 +62,7 @@ class ReferenceNode(EelyNode):
     }
 
     def __init__(self) -> None:
-        super().__init__("eely_reference")
+        super().__init__(self.NAME)
         scenario, _ = self.load_scenario()
         sigma0 = None
         if "sigma" in scenario.scheduled_kinds:     # an equality sigma task starts at sigma_0

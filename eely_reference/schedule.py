@@ -41,7 +41,7 @@ class SetpointSchedule:
                                      f"after {times[-1]}")
             times.append(float(t_k))
             values.append(v.copy())
-        self.times = tuple(times)      # for bisect: 0.1 us a lookup, np.searchsorted 1.6 us
+        self.times = tuple(times)      # for bisect, cheaper per lookup than np.searchsorted
         self.values = values
         self._table = np.vstack([self.initial, *values])    # row k: r after k switches
         self._times = np.array(times, dtype=float)

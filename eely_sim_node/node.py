@@ -96,7 +96,9 @@ SUPERVISOR_NODE = "eely_supervisor"
 
 
 class SimNode(EelyNode):
-    """Lockstep plant simulator (see the module docstring)."""
+    """The plant simulator: owns simulated time, steps on each command (:class:`LockstepPlant`)."""
+
+    NAME = "eely_sim"
 
     ends_run = True
 
@@ -141,7 +143,7 @@ class SimNode(EelyNode):
     }
 
     def __init__(self) -> None:
-        super().__init__("eely_sim")
+        super().__init__(self.NAME)
         scenario, _ = self.load_scenario()
         self.plant = Plant.from_scenario(scenario)
         model = self.plant.model

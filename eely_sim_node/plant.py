@@ -5,7 +5,7 @@ every run path stamps the same instants exactly, and integrates the model with o
 Bogacki-Shampine step per control step, the delivered actuation held over the step
 (zero-order hold). A scenario's ``world`` (:class:`PlantWorld`) gives the plant its own
 perturbed model, the water, the actuators and the sensors; without one the plant is the
-study's perfect world, bit for bit as before.
+study's perfect world.
 """
 
 from __future__ import annotations

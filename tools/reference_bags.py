@@ -9,7 +9,7 @@ so that something happens inside it:
   modes from the first steps;
 * ``IV-gsta-fault``: scenario IV with its world (uncertain model, current, actuator
   saturation and lag, noisy sensors, the ground-truth topics), its surge thruster failing
-  at t = 1.5 s instead of 120 s.
+  at t = 1.5 s (the scenario's own fault comes at 120 s).
 
 Run: ``python tools/reference_bags.py [NAME ...] [--into DIR]`` (default: every bag, into
 ``bags/``). A bag that exists is replaced. When the bag layout changes, keep the old

@@ -10,12 +10,8 @@ libm's; numba's code gives the same bits on every target): another CPU gives oth
 round-off, which the sliding-mode laws amplify over 100-300 s (settled errors at their
 chattering floor change by up to 80 %, the instant of a flat sigma's minimum by seconds).
 The :data:`NATIVE` runs are also made natively and held against the native sets (up to
-round-off, rel 1e-9): ``tests/fixtures/metrics_12_runs.json``, the runs on the commit before
-the architecture redesign (issue 9, CPU not recorded), and
-``tests/fixtures/metrics_12_runs.znver3.json``, the libraries' kernels of AMD Zen 3 since
-the composite-rigid-body dynamics (issue 15; the PID's metrics moved by at most 1e-8
-relative, the GSTA's by 2e-13 (median) and up to 9 % in the settled errors at their
-chattering floor, the STA runs as much as a 1-ulp change of the initial state moves them).
+round-off, rel 1e-9): ``tests/fixtures/metrics_12_runs.json`` (a CPU not recorded) and
+``tests/fixtures/metrics_12_runs.znver3.json`` (the libraries' kernels of AMD Zen 3).
 On a CPU with a native set the match must be exact; on any other the native runs must agree
 with the nearest set, the portable one included, physically (:func:`_physically_close`:
 2e-3 m, deg or absolute, or 1 %; the instant of sigma's minimum not compared; mode switches
@@ -94,7 +90,7 @@ def test_full_run_completes(portable_runs, scenario, law):
 
 FIXTURES_DIR = Path(__file__).parents[1] / "fixtures"
 PORTABLE = FIXTURES_DIR / "metrics_12_runs.portable.json"
-REFERENCES = {"before issue 9": (FIXTURES_DIR / "metrics_12_runs.json", None),
+REFERENCES = {"reference": (FIXTURES_DIR / "metrics_12_runs.json", None),
               "znver3": (FIXTURES_DIR / "metrics_12_runs.znver3.json", "znver3"),
               "portable": (PORTABLE, None)}
 """Native reference sets: name -> (file, the CPU they were made on; None: any)."""
@@ -177,7 +173,7 @@ def _as_the_first_sets(got):
     got = dict(got)
     assert got.pop("foreign_messages") == {}          # added after the fixture: a clean run
     assert got.pop("foreign_publishers") == 0
-    # added after the fixture (issue 11): the study's allocation and switch, reported
+    # added after the fixture: the study's allocation and switch, reported
     assert got.pop("allocation_options") == {"method": "dls", "damping": "fixed",
                                              "lambda": None, "threshold": 0.05, "failed": []}
     assert got.pop("command")["max_step_change"] > 0.0
