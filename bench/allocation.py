@@ -88,6 +88,9 @@ def main() -> None:
     for name in VARIANTS:
         us = np.concatenate(alloc_us[name])
         med = statistics.median(rtf[name])
+        if us.size == 0:      # the compiled step allocates inside its kernel: not timed apart
+            print(f"{name:28s} {med:6.2f} {med / base - 1:+8.1%} {'(compiled step)':>13s}")
+            continue
         print(f"{name:28s} {med:6.2f} {med / base - 1:+8.1%} {np.median(us):10.1f} us "
               f"{np.percentile(us, 99):6.1f} {us.max():7.1f}  {counts[name]}")
     print("\nasked beyond the limits (head set-point (4, 4, 4) m, (60, 40, 90) deg at 0.5 s, "

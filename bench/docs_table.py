@@ -50,35 +50,36 @@ REPORT_RUN = "build/bench/report-run"
 BENCHMARKS = (
     Benchmark("model_step", ("--repeat", "500"),
               "evaluation <= 80 us; plant step <= 100 us",
-              r"(?i)^(evaluate|step|ratio|dynamics).*"),
+              r".*(target|ratio).*"),
     Benchmark("closed_loop", ("--pairs", "3"),
               "real-time factor >= 40 without a bag, >= 25 recording; estimation costs "
-              "<= 25 %", r"(?i).*(real-time factor|ratio|rtf).*"),
+              "<= 25 %", r"(no bag|bag, every step) +real-time|blocks / per-step|the plugin law"
+              r"|every effect on|state estimation"),
     Benchmark("allocation", ("--duration", "30", "--pairs", "1"),
               "constrained: median <= 30 us, p99 <= 100 us, costs <= 15 %",
-              r"(?i).*(median|ratio|rtf|real-time).*"),
+              r"(dls|constrained|smooth) .*[0-9]"),
     Benchmark("analysis", ("--duration", "20", "--repeat", "2"),
-              "analysis cost per recorded step", r"(?i).*(ms per step|ms/step|per step).*"),
+              "analysis cost per recorded step", r".*ms per step"),
     Benchmark("graph_rtf", ("--duration", "20"),
               "graph real-time factor >= 2 (SCHED_FIFO), >= 1.3 (normal)",
-              r"(?i).*(real-time factor|rtf|p50|median).*"),
+              r".*real-time factor"),
     Benchmark("flood_rtf", ("--duration", "10", "--rounds", "1"),
-              "flooded / clean real-time factor >= 0.5", r"(?i).*(ratio|rtf|clean|flood).*"),
+              "flooded / clean real-time factor >= 0.5", r".*(real-time factor|flooded / clean)"),
     Benchmark("realtime", ("--duration", "30"),
-              ">= 99 % of steps answered within the step", r"(?i).*(within|latency|held).*"),
+              ">= 99 % of steps answered within the step", r"(real time:|target:)"),
     Benchmark("portable", ("--duration", "20", "--rounds", "1"),
               "portable mode's cost; no message differs in portable mode",
-              r"(?i).*(ratio|differ|rtf|real-time).*"),
+              r"(portable/native|natively|in portable mode)"),
     Benchmark("memory", ("--duration", "600", "--every", "120"),
               "memory flat while simulating; peak <= 0.5 GiB (1-hour run)",
-              r"(?i).*(peak|growth|VmHWM).*"),
+              r"(eely sim|eely report) +peak|targets"),
     Benchmark("report", (REPORT_RUN, "--pairs", "1"), "peak RSS < 0.5 GiB",
-              r"(?i).*(median|wall|rss|peak).*",
+              r".*median",
               before=("eely", "sim", "III", "--controller", "gsta", "--duration", "300",
                       "--no-plots", "--out", REPORT_RUN)),
-    Benchmark("campaign", ("--runs", "4", "--duration", "20", "--pairs", "1",
+    Benchmark("campaign", ("--runs", "12", "--duration", "60", "--pairs", "1",
                            "--rss-duration", "60"),
-              "runs per hour; a worker's peak memory", r"(?i).*(per hour|runs/h|peak|rss).*"),
+              "runs per hour; a worker's peak memory", r".*(target|workers / 1 worker).*"),
     Benchmark("cold_start", ("--rounds", "1"),
               "the first eely sim after an install, and a warm one",
               r"(?i).*(cold|warm|ratio).*\d.*"),
@@ -136,8 +137,8 @@ def run(bench: Benchmark) -> None:
 
 def _doc_line(name: str) -> str:
     tree = ast.parse((ROOT / "bench" / f"{name}.py").read_text())
-    doc = ast.get_docstring(tree) or ""
-    return doc.strip().splitlines()[0].removeprefix("Benchmark: ").rstrip(".")
+    doc = " ".join((ast.get_docstring(tree) or "").strip().split("\n\n")[0].split())
+    return doc.removeprefix("Benchmark: ").rstrip(".").replace("``", "`")
 
 
 def _cell(text: str) -> str:
@@ -159,7 +160,8 @@ def page() -> str:
                  if re.match(bench.figures, ln.strip()) and ln.strip()]
         figures = "<br>".join(_cell(ln) for ln in lines[:8]) or "(see the output below)"
         if info["exit"]:
-            figures = f"**exit {info['exit']}**<br>{figures}"
+            figures = (f"**exit {info['exit']}: a target not met, or a failure (below)**<br>"
+                       f"{figures}")
         command = f"`python bench/{bench.name}.py {' '.join(bench.args)}`"
         rows.append(f"| {bench.name} | {_cell(_doc_line(bench.name))} | {command} | "
                     f"{figures} | {_cell(bench.target)} |\n")

@@ -79,9 +79,9 @@ PackedModel = tuple[np.ndarray, np.ndarray]
 def pack_kernel_model(km: KernelModel) -> PackedModel:
     """``km`` as two contiguous arrays, for the kernels called from Python on every step.
 
-    numba types a tuple of 16 arrays on every call (about 3 us); two arrays cost a tenth of
-    that. ``floats``: every float field raveled in field order; ``ints``: ``[n, n_t,
-    n_quad]`` then ``thruster_link``. :func:`unpack_kernel_model` gives the fields back as
+    numba types a tuple of 16 arrays on every call; two arrays cost far less to type.
+    ``floats``: every float field raveled in field order; ``ints``: ``[n, n_t, n_quad]``
+    then ``thruster_link``. :func:`unpack_kernel_model` gives the fields back as
     views, of the same numba types (the kernels that take them are the same compiled code).
     """
     floats = np.concatenate([np.ravel(a) for name, a in km._asdict().items()

@@ -56,7 +56,7 @@ def mat6_vec_pair(m: np.ndarray, x: np.ndarray, y: np.ndarray, mx: np.ndarray,
     The zero entries of ``m`` are skipped (a link's inertia has 10 of 36, its added mass 9):
     a sum that starts at +0 is never -0, so adding a product ``0 x_c = +-0`` leaves it as it
     is, and skipping it gives the dense loop's bits for finite ``x``, ``y`` (the branches
-    follow the same pattern on every call; 40 % less time).
+    follow the same pattern on every call, so they predict well).
     """
     for r in range(6):
         sx = 0.0

@@ -86,7 +86,7 @@ def inline_kernel(func: F) -> F:
 
     LLVM leaves a call to another kernel out of line; where the helper runs once per
     column of a loop the calls cost more than its arithmetic (the link Jacobians' column
-    transport: 0.56 us a call against 0.35 inlined). The same operations, the same bits.
+    transport). The same operations, the same bits.
     """
     compiled: F = numba.njit(cache=True, nogil=True, inline="always")(func)  # type: ignore[assignment]
     return compiled

@@ -100,7 +100,7 @@ def _transport_columns(r_joint: np.ndarray, j: int, length: float, a: np.ndarray
     """``a[j + 1, :, c] = Ad^-1(A_j) a[j, :, c]`` for ``c < 6 + j``, ``A_j = (R_j, [l_j, 0, 0])``.
 
     :func:`~eely_model.lie.adjoint_inverse_apply`'s operations in its order (the offset's
-    zero entries multiplied as there), on indices: a view per column, as before, cost more
+    zero entries multiplied as there), on indices: a view per column would cost more
     than its arithmetic. The same bits.
     """
     p0 = length

@@ -92,7 +92,7 @@ def cholesky_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @kernel
 def all_finite(a: np.ndarray) -> bool:
-    """Whether every entry of the 1-D ``a`` is finite (0.3 us; ``np.isfinite(a).all()`` 2 us)."""
+    """Whether every entry of the 1-D ``a`` is finite (``np.isfinite(a).all()``, one loop)."""
     for v in a:
         if not np.isfinite(v):
             return False
@@ -104,8 +104,7 @@ def all_within(a: np.ndarray, bound: np.ndarray) -> bool:
     """Whether ``|a_i| <= bound_i`` for every entry of the 1-D ``a`` (False for NaN).
 
     ``(np.abs(a) <= bound).all()`` in one compiled loop: the check of every step's command
-    and state, where numpy's three calls cost 3-9 us inside the closed loop. False when the
-    lengths differ.
+    and state, in place of numpy's three calls. False when the lengths differ.
     """
     if a.shape[0] != bound.shape[0]:
         return False
@@ -119,8 +118,8 @@ def all_within(a: np.ndarray, bound: np.ndarray) -> bool:
 def dot(a: np.ndarray, b: np.ndarray) -> float:
     """``a . b`` of two 1-D arrays: numba's ``np.dot``, the BLAS ``ddot`` numpy's calls.
 
-    The same bits as ``float(a @ b)`` (tests compare them); one compiled call where numpy's
-    costs 1-9 us inside the closed loop, its code cold after the kernels'.
+    The same bits as ``float(a @ b)`` (tests compare them); one compiled call in place of
+    numpy's, whose code is cold after the kernels'.
     """
     return np.dot(a, b)
 

@@ -584,7 +584,7 @@ def read_messages(path: str | Path, topics: set[str] | None = None
 
     Ties in log time come in file order: the order of ``mcap``'s
     ``iter_messages(log_time_order=True)``, merged here over the chunk index with plain
-    tuple keys (a tenth of its cost per message). A bag without a chunk index (an
+    tuple keys (cheaper per message). A bag without a chunk index (an
     unfinished file) is read by ``mcap`` itself.
     """
     try:
@@ -851,7 +851,7 @@ def read_run_info(path: str | Path) -> dict[str, Any]:
     """The run description of a bag.
 
     ``custom_data`` of ``metadata.yaml``, then ``eely_run.json`` (the newest, with status and
-    wall time once the run ended) laid over it; bags written before the redesign kept it in
+    wall time once the run ended) laid over it; bags of the oldest layout keep it in
     an MCAP metadata record, which is read first.
     """
     info: dict[str, Any] = {}

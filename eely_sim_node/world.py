@@ -273,7 +273,7 @@ def gauss_markov_block(n: np.ndarray, first: bool, last: float, m: float, std: f
     """One block of :class:`GaussMarkovSeries` from its normals ``n`` (BLOCK,).
 
     ``first``: the series' first block, ``x[0] = clip(m + std n[0])``; else it goes on from
-    the previous block's ``last`` value. 20 us a block (the Python loop took 1.7 ms).
+    the previous block's ``last`` value, in one compiled loop.
     """
     out = np.empty(n.shape[0])
     start = 0

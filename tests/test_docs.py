@@ -57,6 +57,7 @@ def _blocks() -> list[str]:
     text = GETTING_STARTED.read_text()
     blocks = re.findall(r"```sh\n(.*?)```", text, re.S)
     assert len(blocks) >= 5, "Getting started lost its commands"
+    assert text.count("```") == 2 * len(blocks), "every code block there is a sh block, run"
     return blocks
 
 
