@@ -132,13 +132,13 @@ SCENARIO_KEYS: tuple[Key, ...] = (
         "set-point lies b inside the bound and the task is released b/2 back inside", "0",
         0.0, 1e3),
     Key("tasks[].set_based.lower", "number", "task unit", "a plugin task's lower bound",
-        "-inf", range_note="[-1e+06, 1e+06]"),
+        "-inf (none)", range_note="[-1e+06, 1e+06]"),
     Key("tasks[].set_based.upper", "number", "task unit", "a plugin task's upper bound",
-        "inf", range_note="[-1e+06, 1e+06]"),
+        "inf (none)", range_note="[-1e+06, 1e+06]"),
     Key("tasks[].set_based.lower_deg", "number", "deg", "a plugin task's lower bound, for an "
-        "angle", "-inf", range_note="[-1e+06, 1e+06]"),
+        "angle", "-inf (none)", range_note="[-1e+06, 1e+06]"),
     Key("tasks[].set_based.upper_deg", "number", "deg", "a plugin task's upper bound, for an "
-        "angle", "inf", range_note="[-1e+06, 1e+06]"),
+        "angle", "inf (none)", range_note="[-1e+06, 1e+06]"),
     Key("tasks[].options", "mapping", "-", "a plugin task kind's own options (it checks them)",
         "{}"),
     Key("tasks[].reference", "choice", "-", "a scheduled plugin task: the reference channel "
@@ -192,25 +192,27 @@ SCENARIO_KEYS: tuple[Key, ...] = (
     Key("world.uncertainty", "mapping", "-", "the vehicle's parameters as they really are",
         "- (nominal)"),
     Key("world.uncertainty.mass", _U, "-", "factor on each link's mass (its weight follows)",
-        "1", 0.1, 10.0),
-    Key("world.uncertainty.inertia", _U, "-", "factor on each link's rotational inertia", "1",
+        "1 (nominal)", 0.1, 10.0),
+    Key("world.uncertainty.inertia", _U, "-", "factor on each link's rotational inertia",
+        "1 (nominal)",
         0.1, 10.0),
     Key("world.uncertainty.added_mass", _U, "-", "factor on each link's added-mass "
-        "coefficient C_a", "1", 0.0, 10.0),
+        "coefficient C_a", "1 (nominal)", 0.0, 10.0),
     Key("world.uncertainty.added_mass_ratio", _U, "-", "factor on each link's added-mass "
-        "ratio alpha", "1", 0.0, 10.0),
+        "ratio alpha", "1 (nominal)", 0.0, 10.0),
     Key("world.uncertainty.drag", _U, "-", "factor per link on each drag coefficient (C_dx, "
-        "C_dc, C_dphi, C_dl, beta, gamma, drawn apart)", "1", 0.0, 10.0),
+        "C_dc, C_dphi, C_dl, beta, gamma, drawn apart)", "1 (nominal)", 0.0, 10.0),
     Key("world.uncertainty.buoyancy_ratio", _U, "-", "buoyancy over weight of every link",
         "the parameter file's", 0.5, 1.5),
     Key("world.uncertainty.center_of_gravity_m", _U, "m", "offset of each link's centre of "
-        "gravity, per axis", "0", -0.1, 0.1),
+        "gravity, per axis", "0 (nominal)", -0.1, 0.1),
     Key("world.uncertainty.center_of_buoyancy_m", _U, "m", "offset of each link's centre of "
-        "buoyancy, per axis", "0", -0.1, 0.1),
-    Key("world.uncertainty.thruster_gain", _U, "-", "factor on each thruster's force", "1",
+        "buoyancy, per axis", "0 (nominal)", -0.1, 0.1),
+    Key("world.uncertainty.thruster_gain", _U, "-", "factor on each thruster's force",
+        "1 (nominal)",
         0.0, 2.0),
     Key("world.uncertainty.thruster_misalignment_deg", _U, "deg", "two tilt angles per "
-        "thruster axis", "0", -10.0, 10.0),
+        "thruster axis", "0 (nominal)", -10.0, 10.0),
     Key("<quantity>.dist", "choice", "-", "a quantity's law instead of a number (each element "
         "drawn apart; normal only where the range is unbounded)", "- (a number: fixed)",
         choices=("uniform", "normal", "truncated_normal")),
@@ -271,7 +273,7 @@ SCENARIO_KEYS: tuple[Key, ...] = (
     Key("world.actuators.faults[].efficiency", "number", "-", "a thruster's remaining "
         "efficiency (0: dead)", "0", 0.0, 1.0),
     Key("world.actuators.faults[].stuck", "boolean", "-", "a joint fault: must be true",
-        "true"),
+        "true (the only joint fault)"),
     Key("world.sensors", "mapping", "-", "what the controller and supervisor receive, per "
         "channel; channels not listed are exact", "- (exact)"),
     Key("world.sensors.<channel>", "mapping", "-", "one of position [m], attitude_deg [deg], "

@@ -196,3 +196,90 @@ def test_the_choices_are_the_validators() -> None:
             named = re.search(r"one of (.*?)(?: \(|, got)", str(exc))
             assert named, str(exc)
             assert tuple(named.group(1).split(", ")) == key.choices, (path, str(exc))
+
+
+DEFAULTS: dict[str, tuple[dict[str, Any], Any]] = {
+    # documented key -> (what the scenario needs for the key to be read, where its value lands)
+    "step": ({}, lambda s: s.step),
+    "record_every": ({}, lambda s: s.record_every),
+    "reference.omega_position": ({}, lambda s: s.reference.omega_position),
+    "reference.omega_orientation": ({}, lambda s: s.reference.omega_orientation),
+    "reference.omega_joints": ({}, lambda s: s.reference.omega_joints),
+    "reference.omega_sigma": ({}, lambda s: s.reference.omega_sigma),
+    "reference.lam": ({}, lambda s: s.reference.lam),
+    "reference.delta": ({}, lambda s: s.reference.delta),
+    "tasks[].set_based.band": ({"tasks.0.set_based.activation": "smooth"},
+                               lambda s: s.tasks[0].band),
+    "tasks[].set_based.release_rate": ({"tasks.0.set_based.activation": "smooth"},
+                                       lambda s: s.tasks[0].release_rate),
+    "tasks[].set_based.margin": ({}, lambda s: s.tasks[0].margin),
+    "tasks[].set_based.hysteresis": ({}, lambda s: s.tasks[0].hysteresis),
+    "tasks[].set_based.activation": ({}, lambda s: s.tasks[0].activation),
+    "tasks[].set_based.sigma_max": ({}, lambda s: s.tasks[0].upper),
+    "allocation.method": ({}, lambda s: s.allocation.method),
+    "allocation.threshold": ({}, lambda s: s.allocation.threshold),
+    "estimation.filter": ({}, lambda s: s.estimation.filter),
+    "estimation.linear_acceleration": ({}, lambda s: s.estimation.linear_acceleration),
+    "estimation.angular_acceleration_deg": ({}, lambda s: math.degrees(
+        s.estimation.angular_acceleration)),
+    "estimation.joint_acceleration_deg": ({}, lambda s: math.degrees(
+        s.estimation.joint_acceleration)),
+    "world.seed": ({"world": {}}, lambda s: s.world.seed),
+    "world.actuators.saturation": ({"world.actuators": {}}, lambda s: s.world.actuators.saturation),
+    "world.actuators.lag": ({"world.actuators": {}}, lambda s: s.world.actuators.lag),
+    "world.actuators.rate_limit": ({"world.actuators": {}}, lambda s: s.world.actuators.rate_limit),
+    "world.actuators.faults[].efficiency": (
+        {"world.actuators.faults": [{"thruster": "thruster4", "t": 1.0}]},
+        lambda s: s.world.actuators.faults[0].efficiency),
+    "world.current.direction_deg": ({"world.current.speed": 0.1},
+                                    lambda s: math.degrees(s.world.current.direction.mean)),
+    "world.current.elevation_deg": ({"world.current.speed": 0.1},
+                                    lambda s: math.degrees(s.world.current.elevation.mean)),
+    "world.current.depth_gradient_per_m": ({"world.current.speed": 0.1},
+                                           lambda s: s.world.current.depth_gradient),
+    "world.current.reference_depth_m": ({"world.current.speed": 0.1},
+                                        lambda s: s.world.current.reference_depth),
+    "world.current.<quantity>.std": ({"world.current.speed": {"mean": 0.1}},
+                                     lambda s: s.world.current.speed.std),
+    "world.current.<quantity>.time_constant_s": (
+        {"world.current.speed": {"mean": 0.1}}, lambda s: s.world.current.speed.time_constant),
+    "world.sensors.<channel>.noise_std": ({"world.sensors.position": {}},
+                                          lambda s: s.world.sensors["position"].noise_std),
+    "world.sensors.<channel>.bias_std": ({"world.sensors.position": {}},
+                                         lambda s: s.world.sensors["position"].bias_std),
+    "world.sensors.<channel>.bias_time_constant_s": (
+        {"world.sensors.position": {}},
+        lambda s: s.world.sensors["position"].bias_time_constant),
+    "world.sensors.<channel>.latency_steps": (
+        {"world.sensors.position": {}}, lambda s: s.world.sensors["position"].latency_steps),
+}
+"""Where each documented default can be read back from a validated scenario."""
+
+
+def _literal(text: str) -> Any:
+    """A documented default as a value: a number, a boolean or a word (else None)."""
+    words = {"true": True, "false": False, "inf": math.inf}
+    if text in words:
+        return words[text]
+    try:
+        return float(text)
+    except ValueError:
+        return text if re.fullmatch(r"[a-z]+", text) else None
+
+
+def test_every_plain_documented_default_is_checked() -> None:
+    plain = {k.path for k in SCENARIO_KEYS
+             if _literal(k.default) is not None and k.default not in ("required",)}
+    assert plain <= set(DEFAULTS), sorted(plain - set(DEFAULTS))
+
+
+@pytest.mark.parametrize("path", sorted(DEFAULTS))
+def test_every_documented_default_is_what_a_file_without_the_key_gets(path: str) -> None:
+    key = next(k for k in SCENARIO_KEYS if k.path == path)
+    context, read = DEFAULTS[path]
+    got = read(scenario_from_dict(_data(context)))
+    want = _literal(key.default)
+    if isinstance(want, float):
+        assert float(got) == pytest.approx(want, rel=1e-12), (path, got, key.default)
+    else:
+        assert got == want, (path, got, key.default)
