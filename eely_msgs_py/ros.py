@@ -209,6 +209,11 @@ def one_of(*choices: str) -> Callable[[Any], str | None]:
     return check
 
 
+LOAD_SAY_S = 3.0
+"""Wall seconds of a node's warm-up after which it says it is loading (compiling) kernels."""
+LOAD_EVERY_S = 15.0
+"""Wall seconds between its later messages while the kernels still load."""
+
 NORMAL_THREADS = ("dds.asyn",)
 """Name prefixes of the threads a node's SCHED_FIFO priority leaves at normal scheduling in
 a simulated-time run: Fast DDS's asynchronous senders (:meth:`EelyNode.take_rt_priority`)."""
@@ -431,6 +436,36 @@ class EelyNode(Node):
         ``expect_matches`` gives them per topic; ``default`` is used for any other.
         """
         return int(json.loads(self.p("expect_matches") or "{}").get(topic, default))
+
+    def loading_kernels(self, load: Callable[[], object]) -> None:
+        """Run ``load`` (the node's warm-up, which loads its numerical kernels), saying so.
+
+        Loading takes about a second; on the first start after an install or a change of
+        the kernels they are compiled, which takes minutes. After :data:`LOAD_SAY_S` the node
+        logs what it is doing, again every :data:`LOAD_EVERY_S`, and how long it took.
+        """
+        done = threading.Event()
+        t0 = time.monotonic()
+
+        def say() -> None:
+            wait = LOAD_SAY_S
+            while not done.wait(wait):
+                self.get_logger().info(
+                    f"loading the numerical kernels: {time.monotonic() - t0:.0f} s (the first "
+                    "start after an install or a change of them compiles them: a few "
+                    "minutes of a core; later starts take about a second)")
+                wait = LOAD_EVERY_S
+
+        thread = threading.Thread(target=say, name="eely-kernel-load", daemon=True)
+        thread.start()
+        try:
+            load()
+        finally:
+            done.set()
+            thread.join()
+        took = time.monotonic() - t0
+        if took > LOAD_SAY_S:
+            self.get_logger().info(f"numerical kernels ready after {took:.0f} s")
 
     def announce_when_connected(self, subscriptions: Sequence[Any],
                                 publishers: Sequence[Any]) -> None:

@@ -175,7 +175,7 @@ class ControllerNode(EelyNode):
 
     def warm_up(self, x0: np.ndarray) -> None:
         """One step on the initial state (loads every kernel), then a reset controller."""
-        self.ctrl.warm_up(x0)
+        self.loading_kernels(lambda: self.ctrl.warm_up(x0))
 
     # -- inputs
     def on_state(self, stamp: int, x: np.ndarray) -> None:
@@ -282,7 +282,7 @@ class SupervisorNode(EelyNode):
                                   and self.take_over_sim_time(), estimated)
         self.status_pub = self.create_publisher(JointState, T.SUPERVISOR_STATUS,
                                                 qos_profile(T.CONTROL_QOS))
-        self.loop.step(x0)
+        self.loading_kernels(lambda: self.loop.step(x0))
         self.loop.reset()                     # the kernels are loaded; start afresh
         if self.get_parameter("use_sim_time").value:
             self.watch_publishers(dict.fromkeys(
@@ -336,9 +336,12 @@ class EstimatorNode(EelyNode):
         self.applied = np.zeros(model.n_inputs)             # the last command predicted with
         self.last_valid = np.zeros(model.n_inputs)
         x0 = initial_state(model, scenario)
-        self.est.estimate(0, x0)              # loads the kernels; then start afresh
-        self.est.command(self.applied)
-        self.est.estimate(1, x0)
+        def load() -> None:                   # loads the kernels; then start afresh
+            self.est.estimate(0, x0)
+            self.est.command(self.applied)
+            self.est.estimate(1, x0)
+
+        self.loading_kernels(load)
         self.est.reset()
         if self.get_parameter("use_sim_time").value:
             self.watch_publishers({T.ODOMETRY: ("eely_sim",), T.JOINTS: ("eely_sim",),

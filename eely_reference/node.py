@@ -77,7 +77,7 @@ class ReferenceNode(EelyNode):
         qos = qos_profile(T.CONTROL_QOS)
         self.pubs = {c: self.create_publisher(JointTrajectory, T.REFERENCE_TOPICS[c], qos)
                      for c in generator.channels}
-        generator.step(0.0)                  # load the kernels once, then start afresh
+        self.loading_kernels(lambda: generator.step(0.0))   # then start afresh
         self.ticker.reset()
         self.t0_ns: int | None = None
         inputs = []

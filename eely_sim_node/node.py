@@ -213,9 +213,12 @@ class SimNode(EelyNode):
     # -- start
     def warm_up(self) -> None:
         """Load every kernel once (first step, head pose), then back to the initial state."""
-        self.plant.advance(np.zeros(self.plant.model.n_inputs))
-        self.plant.model.head_pose_of_state(self.plant.x)
-        self.plant.reset()
+        def load() -> None:
+            self.plant.advance(np.zeros(self.plant.model.n_inputs))
+            self.plant.model.head_pose_of_state(self.plant.x)
+            self.plant.reset()
+
+        self.loading_kernels(load)
 
     def on_ready(self, msg: String) -> None:
         """A node has announced itself."""

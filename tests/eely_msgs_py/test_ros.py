@@ -302,3 +302,21 @@ def test_a_real_time_node_leaves_the_dds_asynchronous_senders_at_normal_priority
     else:                        # not permitted here: the node says so, nothing changes
         assert "not permitted" in out.stderr
         assert all(p == os.SCHED_OTHER for _, p in threads), threads
+
+
+def test_a_long_warm_up_says_what_it_loads_and_how_long_it_took(ros, monkeypatch, capfd):
+    from eely_msgs_py import ros as ros_module
+
+    monkeypatch.setattr(ros_module, "LOAD_SAY_S", 0.2)
+    monkeypatch.setattr(ros_module, "LOAD_EVERY_S", 0.3)
+    node = _ParamNode.make(ros)
+    ran = []
+    node.loading_kernels(lambda: (time.sleep(1.0), ran.append(1)))
+    node.loading_kernels(lambda: ran.append(2))          # a quick one says nothing
+    node.destroy_node()
+    err = capfd.readouterr().err
+    assert ran == [1, 2]
+    said = [line for line in err.splitlines() if "loading the numerical kernels" in line]
+    assert 2 <= len(said) <= 4, err                      # at 0.2 s, then every 0.3 s
+    assert "compiles them" in said[0]
+    assert err.count("numerical kernels ready after") == 1, err
