@@ -282,7 +282,7 @@ class SupervisorNode(EelyNode):
                                   and self.take_over_sim_time(), estimated)
         self.status_pub = self.create_publisher(JointState, T.SUPERVISOR_STATUS,
                                                 qos_profile(T.CONTROL_QOS))
-        self.loading_kernels(lambda: self.loop.step(x0))
+        self.loop.step(x0)
         self.loop.reset()                     # the kernels are loaded; start afresh
         if self.get_parameter("use_sim_time").value:
             self.watch_publishers(dict.fromkeys(
