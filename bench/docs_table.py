@@ -22,6 +22,7 @@ import json
 import os
 import platform
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -120,7 +121,7 @@ def run(bench: Benchmark) -> None:
     bindir = Path(sys.executable).parent
     if bench.before:
         cmd = [str(bindir / bench.before[0]), *bench.before[1:]]
-        subprocess.run(["rm", "-rf", str(ROOT / REPORT_RUN)], check=True)
+        shutil.rmtree(ROOT / REPORT_RUN, ignore_errors=True)
         subprocess.run(cmd, cwd=ROOT, env=_env(), check=True, capture_output=True)
     sys.stderr.write(f"docs_table: running bench/{bench.name}.py {' '.join(bench.args)}\n")
     t0 = time.perf_counter()

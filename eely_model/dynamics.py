@@ -403,7 +403,7 @@ def held_state_derivative(km: KernelModel, x: np.ndarray, u: np.ndarray, stuck: 
         for s in range(n_s):
             gain[r, s] = sol[6 + stuck[r], 1 + s]
     if n_s == 1:       # LAPACK's 1 x 1 solve is this one division (the same bits), without
-        tau_s = a0 / gain[0, 0]            # its copies: a microsecond of every held step
+        tau_s = a0 / gain[0, 0]            # its copies, on every held step
     else:
         tau_s = np.linalg.solve(gain, a0)
     zeta_dot = sol[:, 0].copy()

@@ -1,7 +1,7 @@
 """The one place that chooses how the numerical kernels are compiled.
 
 The kernels are plain numpy code compiled with numba in ``nopython`` mode and cached on
-disk, so that a model evaluation costs tens of microseconds instead of milliseconds.
+disk, so that a model evaluation runs as compiled code, not as Python.
 Setting ``NUMBA_DISABLE_JIT=1`` runs exactly the same code as ordinary Python (slow, but
 steppable in a debugger).
 

@@ -3,8 +3,8 @@
 Every topic of a run has a constant layout: its frame ids, name lists and array lengths
 never change during the run, so a message is constant byte runs (encapsulation header,
 strings, counts, padding) interleaved with value slots (a stamp, float64 arrays). A
-:class:`CdrTemplate` lays that out once; :meth:`encode` then joins bytes (about a
-microsecond) and :meth:`decode` reads the slots at their fixed offsets. The bytes are
+:class:`CdrTemplate` lays that out once; :meth:`encode` then joins bytes and
+:meth:`decode` reads the slots at their fixed offsets. The bytes are
 what a ROS 2 CDR serializer produces for the same values, byte for byte against
 ``rosbags`` (which zeroes padding) and up to the padding bytes against rclpy's fastcdr
 (tests check both); the nodes publish these bytes, so both run paths record the same.

@@ -887,8 +887,8 @@ class PlantRecord(NamedTuple):
 def plain(record: tuple[Any, ...]) -> tuple[Any, ...]:
     """A record as plain nested tuples: what the kernels' entry points take.
 
-    numba types a plain tuple in C, a named one in Python (about a microsecond more per
-    call); the kernels name it again on entry (:func:`named_plant`).
+    numba types a plain tuple in C, a named one in Python (slower on every call); the
+    kernels name it again on entry (:func:`named_plant`).
     """
     return tuple(plain(v) if isinstance(v, tuple) else v for v in record)
 
