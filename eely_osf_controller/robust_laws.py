@@ -16,7 +16,13 @@ the study's laws bit for bit while no command is limited):
   (0: the raw rate, as the study's PID), ``e_dot_f <- e_dot_f + dt / (tau_d + dt)
   (e_dot - e_dot_f)``, started at the first step's rate; and the reference-acceleration
   feedforward weighted per task by ``ff`` in [0, 1] (1, the study: ``f_x = M_x (x_dd_d +
-  a - ...)``; 0: a PID without it, ``x_dd_d`` left out of the drift ``h``).
+  a - ...)``; 0: a PID without it, ``x_dd_d`` left out of the drift ``h``); and a lead
+  that compensates a first-order lag of the actuators, time constant ``t_act`` [s] (0, the
+  study: none): the force passes through ``(1 + t_act s) / (1 + tau_c s)``, which cancels
+  the actuators' ``1 / (1 + t_act s)`` and leaves the faster ``1 / (1 + tau_c s)``
+  (a lead compensator: Franklin, Powell and Emami-Naeini, *Feedback Control of Dynamic
+  Systems*, 7th ed., 2015, sec. 6.7). The loop's bandwidth stays the study's: without it,
+  a thruster lag of 0.1 s against the head's ``K_p`` (20 rad/s) is unstable.
 - ``sta_aw``: the adaptation of Shtessel, Taleb and Plestan, "A novel adaptive-gain
   supertwisting sliding mode controller", Automatica 48(5), 2012, eq. (13): ``alpha``
   rises at ``omega1 sqrt(gamma1 / 2)`` while ``|s| > mu`` and falls otherwise, at
@@ -48,23 +54,31 @@ class PidAwLaw(ControlLaw):
     ``f_x = M_x (a - h_w + J M^-1 (C zeta + D zeta + g))``, ``a = -(K_p e + K_d e_dot_f +
     K_i int e dt)``, ``h_w = h + (1 - ff) acc`` (``acc``: the references' accelerations,
     :class:`LawInputs`); the integral is held while limited where ``e`` and it share a
-    sign.
+    sign. With ``t_act > 0`` the law returns the lead ``y + t_act (y - y_prev) / dt`` of
+    ``y``, ``f_x`` low-passed with time constant ``tau_c`` (``y <- y + dt / (tau_c + dt)
+    (f_x - y)``, started at the first step's force): ``(1 + t_act s) / (1 + tau_c s)``
+    discretised backwards.
     """
 
     name = "pid_aw"
-    state_names = ("integral", "e_dot_f", "primed")
+    state_names = ("integral", "e_dot_f", "primed", "f_lp")
     uses_model = True
     gain_ranges = {"kp": "[0, inf)", "kd": "[0, inf)", "ki": "[0, inf)", "k_dis": "[0, inf)",
-                   "tau_d": "[0, inf)", "ff": "[0, 1]"}
+                   "tau_d": "[0, inf)", "ff": "[0, 1]", "t_act": "[0, inf)",
+                   "tau_c": "[0, inf)"}
     default_gains = {
-        "head": {"kp": 400.0, "kd": 20.0, "ki": 30.0, "k_dis": 4.0, "tau_d": 0.02, "ff": 1.0},
-        "joints": {"kp": 25.0, "kd": 2.5, "ki": 0.5, "k_dis": 4.0, "tau_d": 0.02, "ff": 1.0},
-        "sigma": {"kp": 30.0, "kd": 2.0, "ki": 2.0, "k_dis": 4.0, "tau_d": 0.02, "ff": 1.0},
+        "head": {"kp": 400.0, "kd": 20.0, "ki": 30.0, "k_dis": 4.0, "tau_d": 0.02, "ff": 1.0,
+                 "t_act": 0.0, "tau_c": 0.02},
+        "joints": {"kp": 25.0, "kd": 2.5, "ki": 0.5, "k_dis": 4.0, "tau_d": 0.02, "ff": 1.0,
+                   "t_act": 0.0, "tau_c": 0.02},
+        "sigma": {"kp": 30.0, "kd": 2.0, "ki": 2.0, "k_dis": 4.0, "tau_d": 0.02, "ff": 1.0,
+                  "t_act": 0.0, "tau_c": 0.02},
     }
 
     def __init__(self, gains: Mapping[str, np.ndarray]) -> None:
         super().__init__(gains)
         self.uses_reference_acceleration = bool(np.any(self.gains["ff"] != 1.0))
+        self.compensates_lag = bool(np.any(self.gains["t_act"] > 0.0))
 
     def force(self, inp: LawInputs) -> np.ndarray:  # noqa: D102
         g, r, st = self.gains, inp.rows, self.state
@@ -83,7 +97,12 @@ class PidAwLaw(ControlLaw):
                                      g["kp"][r], g["kd"][r], g["ki"][r], inp.dt)   # [8.1]
         held = _held(inp.e * integral >= 0.0, inp.limited)
         st["integral"][r] = np.where(held, integral, integral_next)
-        return f
+        if not self.compensates_lag:
+            return f
+        y_prev = np.where(primed, st["f_lp"][r], f)
+        y = y_prev + inp.dt / (g["tau_c"][r] + inp.dt) * (f - y_prev)
+        st["f_lp"][r] = y
+        return y + g["t_act"][r] * (y - y_prev) / inp.dt
 
 
 class StaAwLaw(ControlLaw):

@@ -95,6 +95,38 @@ def test_pid_aw_filters_the_error_rate_to_first_order():
         assert f == pytest.approx(-(1.0 - a ** n), rel=1e-12)
 
 
+def test_pid_aw_lead_through_the_actuators_lag_delivers_the_low_passed_pid_force():
+    """A first-order lag of time constant t_act (backward Euler, started at the first
+    command) after the law delivers exactly the PID force low-passed with tau_c: the lead
+    cancels the lag."""
+    rng = np.random.default_rng(11)
+    dt, t_act, tau_c = 0.002, 0.1, 0.02
+    plain = PidAwLaw(_gains(PidAwLaw, tau_d=0.0))
+    lead = PidAwLaw(_gains(PidAwLaw, tau_d=0.0, t_act=t_act, tau_c=tau_c))
+    delivered = low = None
+    for _ in range(400):
+        e, e_dot = rng.normal(size=2)
+        f = plain.force(_inputs(e, e_dot, dt=dt))[0]
+        u = lead.force(_inputs(e, e_dot, dt=dt))[0]
+        low = f if low is None else low + dt / (tau_c + dt) * (f - low)
+        delivered = u if delivered is None else delivered + dt / (t_act + dt) * (u - delivered)
+        assert delivered == pytest.approx(low, rel=1e-9, abs=1e-9)
+    assert np.array_equal(plain.state["integral"], lead.state["integral"])
+
+
+def test_pid_aw_lead_raises_the_high_frequency_gain_by_t_act_over_tau_c():
+    """A step of the force after a steady start: the lead's first output jumps by
+    t_act / tau_c times what the low-pass passes at once, the plain law's by 1."""
+    dt, t_act, tau_c = 0.002, 0.1, 0.02
+    lead = PidAwLaw(_gains(PidAwLaw, kp=1.0, kd=0.0, ki=0.0, tau_d=0.0, t_act=t_act,
+                           tau_c=tau_c))
+    assert lead.force(_inputs(0.0, dt=dt))[0] == 0.0
+    jump = lead.force(_inputs(-1.0, dt=dt))[0]
+    a = dt / (tau_c + dt)
+    assert jump == pytest.approx(a + t_act * a / dt, rel=1e-12)
+    assert jump == pytest.approx((dt + t_act) / (dt + tau_c), rel=1e-12)
+
+
 def test_the_first_step_of_pid_aw_uses_the_raw_rate():
     law = PidAwLaw(_gains(PidAwLaw, kp=0.0, ki=0.0, kd=2.0, tau_d=1.0))
     assert law.force(_inputs(0.0, 0.3))[0] == pytest.approx(-0.6)
