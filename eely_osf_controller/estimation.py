@@ -14,20 +14,32 @@ An error-state Kalman filter on the whole state ``x = [t_b; p_b; q; nu_b; q_dot]
   and samples, the model evaluated again at every corrected step. A late sample ends where
   it would have had it come on time.
 
-The error state is ``delta_b = [dt (3); dtheta (3); dv (3); dw (3)]`` for the base (the
-position error in NED [m]; the attitude error as a small rotation in the base frame,
-``p = p_hat (x) exp(dtheta / 2)`` [rad]; the base-frame velocities) and ``[dq_j; dq_dot_j]``
-for each joint. Over a step, ``F = I + h A`` with
+The error state is ``delta_b = [dt (3); dtheta (3); dv (3); dw (3); db (3)]`` for the base
+(the position error in NED [m]; the attitude error as a small rotation in the base frame,
+``p = p_hat (x) exp(dtheta / 2)`` [rad]; the base-frame velocities; the error of ``b``, the
+linear-velocity sensor's bias in the base frame [m/s]) and ``[dq_j; dq_dot_j]`` for each
+joint. Over a step, ``F = I + h A`` with
 
     dt_dot = R(p) dv - R(p) [v]x dtheta,   dtheta_dot = -[w]x dtheta + dw,   dq_dot = dq_dot,
 
-and a random walk of the velocities, ``Q = h diag(0, 0, s_v^2, s_w^2)`` and ``h diag(0,
-s_qd^2)``: the spectral densities of the accelerations the model does not predict
-(:class:`~eely_model.scenario.EstimationOptions`). The accelerations' dependence on the
-error is left to ``Q``, so that ``F`` couples neither the base to the joints nor one joint
-to another; the sensor channels do not either, and the covariance stays block diagonal: a
-12 x 12 block for the base and a 2 x 2 block per joint [Bar-Shalom, Li and Kirubarajan
+and ``b <- a b``, ``a = exp(-h / T_b)``; a random walk of the velocities, ``Q = h diag(0,
+0, s_v^2, s_w^2)`` and ``h diag(0, s_qd^2)``: the spectral densities of the accelerations
+the model does not predict (:class:`~eely_model.scenario.EstimationOptions`); and the
+bias's Gauss-Markov noise ``s_b^2 (1 - a^2)``. The accelerations' dependence on the error
+is left to ``Q``, so that ``F`` couples neither the base to the joints nor one joint to
+another; the sensor channels do not either, and the covariance stays block diagonal: a
+15 x 15 block for the base and a 2 x 2 block per joint [Bar-Shalom, Li and Kirubarajan
 2001, 5.2 (the filter), 6.2 (white-noise acceleration models)].
+
+**The linear-velocity sensor's bias** (a DVL's) is a state: that channel measures ``v +
+b``, ``b`` a Gauss-Markov process of the channel's declared stationary std ``s_b`` and time
+constant ``T_b`` (``world.sensors.linear_velocity.bias_std``, ``bias_time_constant_s``),
+started at 0 with variance ``s_b^2``. The position fixes make it observable: integrated, a
+biased velocity drifts away from them [Farrell, *Aided Navigation*, 2008, 7.2 (sensor
+error states)]. Left out, a bias of a few mm/s holds the position estimate centimetres off
+the fixes. A channel without a declared bias gives ``s_b = 0``, and the state stays 0. The
+other channels' biases are left to their noise: the position's has no other reference to
+be seen against, and the attitude's and the rates' move the head by millimetres.
 
 A channel the scenario's ``world.sensors`` does not list carries the true value: it is
 taken as measured at every step with a negligible variance (:data:`EXACT_STD`).
@@ -69,11 +81,13 @@ class EstimatorPlan(NamedTuple):
     floats, ints : the nominal model, packed (:attr:`EelyModel.packed`).
     v_c, v_c_dot : (3,) the controller model's constant current and its rate (inertial).
     h : the control step [s].
-    q_base : (12,) the base's process noise per step (``Q`` diagonal).
+    q_base : (15,) the base's process noise per step (``Q`` diagonal).
     q_joint : the joint rate's process noise per step [rad^2 s^-2].
     var : (6, n_q) each channel's noise variance (channel rows of :data:`CHANNELS`; the
         base channels use their first three entries).
     period, latency : (6,) int64, each channel's sample period and latency [steps].
+    bias_a, bias_var : the linear-velocity bias's decay per step ``a`` and its stationary
+        variance ``s_b^2`` [m^2 s^-2] (module docstring).
     """
 
     floats: np.ndarray
@@ -86,6 +100,8 @@ class EstimatorPlan(NamedTuple):
     var: np.ndarray
     period: np.ndarray
     latency: np.ndarray
+    bias_a: float
+    bias_var: float
 
 
 class EstimatorBuffers(NamedTuple):
@@ -93,10 +109,10 @@ class EstimatorBuffers(NamedTuple):
 
     Attributes
     ----------
-    x : (n_x,) the estimate of the last step; p_base (12, 12), p_joint (n_q, 2, 2) its
-        covariance's blocks.
-    prior, prior_base, prior_joint : step s's prior in slot ``s mod D``: (D, n_x),
-        (D, 12, 12), (D, n_q, 2, 2).
+    x : (n_x,) the estimate of the last step; bias (3,) the linear-velocity sensor's bias
+        estimate then; p_base (15, 15), p_joint (n_q, 2, 2) their covariance's blocks.
+    prior, prior_bias, prior_base, prior_joint : step s's prior in slot ``s mod D``:
+        (D, n_x), (D, 3), (D, 15, 15), (D, n_q, 2, 2).
     sample : (D, n_x) the values of the samples taken at the slot's step; taken : (D, 6)
         whether channel c gave one (1) or not (0).
     command : (D, n_u) the command sent at the slot's step; sent : (D,) whether it came.
@@ -105,9 +121,11 @@ class EstimatorBuffers(NamedTuple):
     """
 
     x: np.ndarray
+    bias: np.ndarray
     p_base: np.ndarray
     p_joint: np.ndarray
     prior: np.ndarray
+    prior_bias: np.ndarray
     prior_base: np.ndarray
     prior_joint: np.ndarray
     sample: np.ndarray
@@ -197,26 +215,28 @@ def _copy_into(dst: np.ndarray, src: np.ndarray) -> None:
 
 
 @kernel
-def base_transition(x: np.ndarray, h: float) -> np.ndarray:
-    """The base's ``F = I + h A`` (12, 12) at the estimate ``x`` (module docstring)."""
+def base_transition(x: np.ndarray, h: float, bias_a: float) -> np.ndarray:
+    """The base's ``F = I + h A`` (15, 15) at the estimate ``x`` (module docstring)."""
     n_q = (x.shape[0] - 13) // 2
     rot = quat_to_rot(x[3:7])
     rv = rot @ _skew(_part(x, 7 + n_q, 1.0))
     sw = _skew(_part(x, 10 + n_q, 1.0))
-    f = np.eye(12)
+    f = np.eye(15)
     for a in range(3):
         for b in range(3):
             f[a, 6 + b] += h * rot[a, b]
             f[a, 3 + b] -= h * rv[a, b]
             f[3 + a, 3 + b] -= h * sw[a, b]
         f[3 + a, 9 + a] += h
+        f[12 + a, 12 + a] = bias_a
     return f
 
 
 @kernel
-def predict(plan: EstimatorPlan, x: np.ndarray, p_base: np.ndarray, p_joint: np.ndarray,
-            u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The prior of the next step ``(x, P_base, P_joint)`` from an estimate and its command."""
+def predict(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.ndarray,
+            p_joint: np.ndarray, u: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The next step's prior ``(x, bias, P_base, P_joint)`` from an estimate and its command."""
     km = unpack_kernel_model(plan.floats, plan.ints)
     n_q = (x.shape[0] - 13) // 2
     h = plan.h
@@ -233,9 +253,9 @@ def predict(plan: EstimatorPlan, x: np.ndarray, p_base: np.ndarray, p_joint: np.
         out[7 + j] += h * x[13 + n_q + j]
     for i in range(7 + n_q, x.shape[0]):      # zeta += h zeta_dot [2.9]
         out[i] += h * x_dot[i]
-    f = base_transition(x, h)
+    f = base_transition(x, h, plan.bias_a)
     pb = f @ p_base @ f.T
-    for i in range(12):
+    for i in range(15):
         pb[i, i] += plan.q_base[i]
     pj = np.empty_like(p_joint)
     for j in range(n_q):                      # [[1, h], [0, 1]] P [[1, 0], [h, 1]] + Q
@@ -244,16 +264,17 @@ def predict(plan: EstimatorPlan, x: np.ndarray, p_base: np.ndarray, p_joint: np.
         pj[j, 0, 1] = b + h * d
         pj[j, 1, 0] = b + h * d
         pj[j, 1, 1] = d + plan.q_joint
-    return out, 0.5 * (pb + pb.T), pj
+    return out, plan.bias_a * bias, 0.5 * (pb + pb.T), pj
 
 
 @kernel
-def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray
+def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray, b: int
                  ) -> tuple[np.ndarray, np.ndarray, float]:
     """A Kalman correction by a measurement of the rows ``a ... a + m`` of a block.
 
     ``S = H P H^T + R``, ``K = P H^T S^-1``, the correction ``K r`` and the posterior
-    ``P - K H P`` (symmetrised), with ``H`` selecting the rows.
+    ``P - K H P`` (symmetrised), with ``H`` selecting the rows; with ``b >= 0`` the
+    measurement is the sum of rows ``a + i`` and ``b + i`` (a value and its sensor's bias).
 
     Returns
     -------
@@ -264,11 +285,12 @@ def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray
     s = np.empty((m, m))
     hp = np.empty((m, n))
     for i in range(m):
-        for j in range(m):
-            s[i, j] = p[a + i, a + j]
-        s[i, i] += var[i]
         for j in range(n):
-            hp[i, j] = p[a + i, j]
+            hp[i, j] = p[a + i, j] if b < 0 else p[a + i, j] + p[b + i, j]
+    for i in range(m):
+        for j in range(m):
+            s[i, j] = hp[i, a + j] if b < 0 else hp[i, a + j] + hp[i, b + j]
+        s[i, i] += var[i]
     low, _ = cholesky(s)                                  # S is SPD: R > 0
     gain_t = cholesky_solve_factored(low, hp)             # S^-1 H P = K^T
     rhs = np.empty((m, 1))
@@ -283,16 +305,17 @@ def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray
 
 
 @kernel
-def correct(plan: EstimatorPlan, x: np.ndarray, p_base: np.ndarray, p_joint: np.ndarray,
-            y: np.ndarray, taken: np.ndarray, nis: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The posterior ``(x, P_base, P_joint)`` from a prior and the samples ``taken`` of ``y``.
+def correct(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.ndarray,
+            p_joint: np.ndarray, y: np.ndarray, taken: np.ndarray, nis: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The posterior ``(x, bias, P_base, P_joint)`` from a prior and the samples ``taken``.
 
     Channels in :data:`CHANNELS` order; ``nis`` (6,) gets each corrected channel's
     normalised innovation squared.
     """
     n_q = (x.shape[0] - 13) // 2
     x = x.copy()
+    bias = bias.copy()
     pb = p_base
     pj = p_joint.copy()
     first = (0, 3, 7 + n_q, 10 + n_q)                 # the base channels' entries of x
@@ -304,12 +327,15 @@ def correct(plan: EstimatorPlan, x: np.ndarray, p_base: np.ndarray, p_joint: np.
                 r = rotation_error(x[3:7], y[3:7])
             else:
                 r = _part(y, first[c], 1.0) - _part(x, first[c], 1.0)
-            delta, pb, value = correct_rows(pb, 3 * c, r, plan.var[c])
+            if c == 2:                                # the linear velocity reads v + b
+                r = r - bias
+            delta, pb, value = correct_rows(pb, 3 * c, r, plan.var[c], 12 if c == 2 else -1)
             nis[c] = value
             for i in range(3):
                 x[i] += delta[i]
                 x[7 + n_q + i] += delta[6 + i]
                 x[10 + n_q + i] += delta[9 + i]
+                bias[i] += delta[12 + i]
             quat = rotate_by(x[3:7], _part(delta, 3, 1.0))
             for i in range(4):
                 x[3 + i] = quat[i]
@@ -331,7 +357,7 @@ def correct(plan: EstimatorPlan, x: np.ndarray, p_base: np.ndarray, p_joint: np.
                 pj[j, 1, 1] = d - k1 * hp1
                 total += r_j * r_j / s
             nis[c] = total
-    return x, pb, pj
+    return x, bias, pb, pj
 
 
 @kernel
@@ -347,21 +373,26 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
     s = k % depth
     n_q = buf.p_joint.shape[0]
     if k == 0:
-        pb = np.zeros((12, 12))
+        pb = np.zeros((15, 15))
         for c in range(4):
             for i in range(3):
                 pb[3 * c + i, 3 * c + i] = plan.var[c, i]
+        for i in range(3):
+            pb[12 + i, 12 + i] = plan.bias_var
         pj = np.zeros((n_q, 2, 2))
         for j in range(n_q):
             pj[j, 0, 0] = plan.var[4, j]
             pj[j, 1, 1] = plan.var[5, j]
         x = y.copy()
+        bias = np.zeros(3)
     else:
         last = (k - 1) % depth
         if buf.sent[last] == 0:
             return 2
-        x, pb, pj = predict(plan, buf.x, buf.p_base, buf.p_joint, buf.command[last])
+        x, bias, pb, pj = predict(plan, buf.x, buf.bias, buf.p_base, buf.p_joint,
+                                  buf.command[last])
     _copy_into(buf.prior[s], x)
+    _copy_into(buf.prior_bias[s], bias)
     _copy_into(buf.prior_base[s], pb)
     _copy_into(buf.prior_joint[s], pj)
     for c in range(6):
@@ -369,6 +400,7 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
     buf.sent[s] = 0
     if k == 0:
         _copy_into(buf.x, x)
+        _copy_into(buf.bias, bias)
         _copy_into(buf.p_base, pb)
         _copy_into(buf.p_joint, pj)
         buf.k[0] = 0
@@ -385,17 +417,20 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
         buf.taken[j % depth, c] = 1
         earliest = min(earliest, j)
     i = earliest % depth                      # run forward from the earliest sample's step
-    x, pb, pj = correct(plan, buf.prior[i], buf.prior_base[i], buf.prior_joint[i],
-                        buf.sample[i], buf.taken[i], buf.nis)
+    x, bias, pb, pj = correct(plan, buf.prior[i], buf.prior_bias[i], buf.prior_base[i],
+                              buf.prior_joint[i], buf.sample[i], buf.taken[i], buf.nis)
     for step in range(earliest + 1, k + 1):
         before = (step - 1) % depth
         i = step % depth
-        x, pb, pj = predict(plan, x, pb, pj, buf.command[before])
+        x, bias, pb, pj = predict(plan, x, bias, pb, pj, buf.command[before])
         _copy_into(buf.prior[i], x)
+        _copy_into(buf.prior_bias[i], bias)
         _copy_into(buf.prior_base[i], pb)
         _copy_into(buf.prior_joint[i], pj)
-        x, pb, pj = correct(plan, x, pb, pj, buf.sample[i], buf.taken[i], buf.nis)
+        x, bias, pb, pj = correct(plan, x, bias, pb, pj, buf.sample[i], buf.taken[i],
+                                  buf.nis)
     _copy_into(buf.x, x)
+    _copy_into(buf.bias, bias)
     _copy_into(buf.p_base, pb)
     _copy_into(buf.p_joint, pj)
     buf.k[0] = k
@@ -440,14 +475,18 @@ class StateEstimator:
             var[c] = std * std
             if ch is not None:
                 period[c], latency[c] = ch.period_steps, ch.latency_steps
-        q_base = np.zeros(12)
+        dvl = sensors.get("linear_velocity")
+        bias_var = 0.0 if dvl is None else float(dvl.bias_std) ** 2
+        bias_a = 1.0 if dvl is None else math.exp(-self.h / float(dvl.bias_time_constant))
+        q_base = np.zeros(15)
         q_base[6:9] = self.h * s.linear_acceleration ** 2
         q_base[9:12] = self.h * s.angular_acceleration ** 2
+        q_base[12:15] = bias_var * (1.0 - bias_a * bias_a)
         v_c, v_c_dot = model.stage_currents(0.0, self.h)
         floats, ints = model.packed
         self.plan = EstimatorPlan(floats, ints, v_c[0].copy(), v_c_dot[0].copy(), self.h,
                                   q_base, self.h * s.joint_acceleration ** 2, var, period,
-                                  latency)
+                                  latency, bias_a, bias_var)
         self.depth = int(latency.max()) + 1
         self.reset()
 
@@ -455,8 +494,9 @@ class StateEstimator:
         """Back to before step 0."""
         d, n_x, n_q = self.depth, self.model.n_state, self.n_q
         self.buffers = EstimatorBuffers(
-            np.zeros(n_x), np.zeros((12, 12)), np.zeros((n_q, 2, 2)), np.zeros((d, n_x)),
-            np.zeros((d, 12, 12)), np.zeros((d, n_q, 2, 2)), np.zeros((d, n_x)),
+            np.zeros(n_x), np.zeros(3), np.zeros((15, 15)), np.zeros((n_q, 2, 2)),
+            np.zeros((d, n_x)), np.zeros((d, 3)), np.zeros((d, 15, 15)),
+            np.zeros((d, n_q, 2, 2)), np.zeros((d, n_x)),
             np.zeros((d, 6), dtype=np.int64), np.zeros((d, self.model.n_inputs)),
             np.zeros(d, dtype=np.int64), np.full(6, np.nan), np.array([-1], dtype=np.int64))
 
@@ -471,20 +511,36 @@ class StateEstimator:
         return self.buffers.x.copy()
 
     @property
+    def bias(self) -> np.ndarray:
+        """The last estimate of the linear-velocity sensor's bias ``b`` (3,) [m/s].
+
+        In the base frame; a copy (0 for a channel without a declared bias).
+        """
+        return self.buffers.bias.copy()
+
+    @property
+    def bias_cov(self) -> np.ndarray:
+        """The covariance (3, 3) of :attr:`bias`'s error [m^2 s^-2]."""
+        return self.buffers.p_base[12:, 12:].copy()
+
+    @property
     def n_d(self) -> int:
-        """Size of the error state: 12 for the base, 2 per joint."""
+        """Size of the state's error (:meth:`error`): 12 for the base, 2 per joint."""
         return 12 + 2 * self.n_q
 
     @property
     def cov(self) -> np.ndarray:
-        """The last estimate's error covariance (n_d, n_d) in :meth:`error`'s order."""
+        """The last estimate's error covariance (n_d, n_d) in :meth:`error`'s order.
+
+        The state's part of the filter's covariance: the bias's rows are :attr:`bias_cov`.
+        """
         n = self.n_q
         out = np.zeros((self.n_d, self.n_d))
         b = self.buffers
         out[:6, :6] = b.p_base[:6, :6]
-        out[:6, 6 + n:12 + n] = b.p_base[:6, 6:]
-        out[6 + n:12 + n, :6] = b.p_base[6:, :6]
-        out[6 + n:12 + n, 6 + n:12 + n] = b.p_base[6:, 6:]
+        out[:6, 6 + n:12 + n] = b.p_base[:6, 6:12]
+        out[6 + n:12 + n, :6] = b.p_base[6:12, :6]
+        out[6 + n:12 + n, 6 + n:12 + n] = b.p_base[6:12, 6:12]
         for j in range(n):
             for r, rr in ((0, 6 + j), (1, 12 + n + j)):
                 for c, cc in ((0, 6 + j), (1, 12 + n + j)):

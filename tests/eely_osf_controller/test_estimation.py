@@ -38,7 +38,7 @@ def test_a_correction_is_the_textbook_kalman_gain_and_covariance() -> None:
     s = h @ p @ h.T + np.diag(var)
     k = p @ h.T @ np.linalg.inv(s)
     joseph = (np.eye(12) - k @ h) @ p @ (np.eye(12) - k @ h).T + k @ np.diag(var) @ k.T
-    delta, post, nis = correct_rows(p, 6, r, var)
+    delta, post, nis = correct_rows(p, 6, r, var, -1)
     np.testing.assert_allclose(delta, k @ r, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(post, (np.eye(12) - k @ h) @ p, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(post, joseph, rtol=1e-10, atol=1e-12)
@@ -47,9 +47,28 @@ def test_a_correction_is_the_textbook_kalman_gain_and_covariance() -> None:
     np.testing.assert_array_equal(post, post.T)
 
 
+def test_a_correction_of_a_value_and_its_bias_is_the_textbook_one() -> None:
+    """A velocity sensor reads rows 6-8 plus rows 12-14 (its bias): H = [0 0 I 0 I]."""
+    rng = np.random.default_rng(4)
+    p = _spd(rng, 15)
+    r = rng.standard_normal(3)
+    var = np.array([0.5, 1.0, 2.0])
+    h = np.zeros((3, 15))
+    h[np.arange(3), np.arange(6, 9)] = 1.0
+    h[np.arange(3), np.arange(12, 15)] = 1.0
+    s = h @ p @ h.T + np.diag(var)
+    k = p @ h.T @ np.linalg.inv(s)
+    delta, post, nis = correct_rows(p, 6, r, var, 12)
+    np.testing.assert_allclose(delta, k @ r, rtol=1e-11, atol=1e-14)
+    np.testing.assert_allclose(post, (np.eye(15) - k @ h) @ p, rtol=1e-10, atol=1e-12)
+    assert nis == pytest.approx(float(r @ np.linalg.inv(s) @ r), rel=1e-12)
+    assert np.all(np.linalg.eigvalsh(post) > 0.0)
+
+
 def test_a_scalar_correction_by_hand() -> None:
     """Prior variance 4, measurement variance 1: gain 4/5, posterior variance 4/5."""
-    delta, post, nis = correct_rows(np.diag([4.0, 9.0]), 0, np.array([1.0]), np.array([1.0]))
+    delta, post, nis = correct_rows(np.diag([4.0, 9.0]), 0, np.array([1.0]), np.array([1.0]),
+                                    -1)
     assert delta == pytest.approx([0.8, 0.0])
     assert post == pytest.approx(np.diag([0.8, 9.0]))
     assert nis == pytest.approx(0.2)
@@ -140,9 +159,16 @@ def test_a_late_sample_ends_where_it_would_have_had_it_come_on_time() -> None:
     assert compared == 60              # steps 0-9, five of each ten to 49, 30 from 60 on
 
 
-def _closed_loop(seed: int, duration: float, settings: EstimationOptions
+def _closed_loop(seed: int, duration: float, settings: EstimationOptions,
+                 dvl_bias: float = 0.0, blind: StateEstimator | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """III with noisy, slow and late sensors, GSTA on the estimate: NEES, errors, raw errors."""
+    """III with noisy, slow and late sensors, GSTA on the estimate: NEES, errors, raw errors.
+
+    ``dvl_bias``: the linear velocity's bias std [m/s] (time constant 1000 s). ``blind``: a
+    second filter fed the same readings and commands, its estimate not used (returned
+    errors are then ``[own position error, blind's]`` per step, and raw the bias error and
+    its std).
+    """
     from eely_bringup.runner import build_run  # noqa: PLC0415
     from eely_osf_controller.loop import active_mask  # noqa: PLC0415
     from eely_reference.loop import block_references  # noqa: PLC0415
@@ -151,7 +177,8 @@ def _closed_loop(seed: int, duration: float, settings: EstimationOptions
     world = {"seed": seed, "sensors": {
         "position": {"noise_std": 0.01, "rate_hz": 10.0, "latency_steps": 10},
         "attitude_deg": {"noise_std": 0.05, "rate_hz": 100.0},
-        "linear_velocity": {"noise_std": 0.005, "rate_hz": 50.0, "latency_steps": 5},
+        "linear_velocity": {"noise_std": 0.005, "rate_hz": 50.0, "latency_steps": 5,
+                            "bias_std": dvl_bias, "bias_time_constant_s": 1000.0},
         "angular_velocity_deg_s": {"noise_std": 0.05},
         "joint_angle_deg": {"noise_std": 0.01},
         "joint_rate_deg_s": {"noise_std": 0.1}}}
@@ -159,6 +186,7 @@ def _closed_loop(seed: int, duration: float, settings: EstimationOptions
     objs = build_run(scenario, "gsta", load_gains())
     ctrl, sup = objs.controller, objs.supervisor
     assert scenario.world is not None and sup is not None
+    lay = StateLayout(ctrl.model.n_joints)
     loop = LockstepPlant(objs.plant, scenario.steps)
     est = StateEstimator(ctrl.model, scenario.world.sensors, scenario.step, settings)
     nees, errors, raw = [], [], []
@@ -167,8 +195,14 @@ def _closed_loop(seed: int, duration: float, settings: EstimationOptions
         x = est.estimate(k, s.x)
         d = est.error(s.truth)
         nees.append(float(d @ np.linalg.solve(est.cov, d)))
-        errors.append(d)
-        raw.append(s.x[7:] - s.truth[7:])
+        if blind is None:
+            errors.append(d)
+            raw.append(s.x[7:] - s.truth[7:])
+        else:
+            blind.estimate(k, s.x)
+            errors.append(np.concatenate([d[:3], blind.error(s.truth)[:3]]))
+            measured = s.x[lay.v_b] - s.truth[lay.v_b]
+            raw.append(np.concatenate([est.bias, measured, np.sqrt(np.diag(est.bias_cov))]))
         refs = block_references(objs.ticker.tick_block(s.stamp_ns, 1), 0)
         ev = ctrl.evaluate(x, s.t)
         so = sup.step(x, ev)
@@ -178,6 +212,8 @@ def _closed_loop(seed: int, duration: float, settings: EstimationOptions
                                                          [o.mode for o in so]), ev, t=s.t)
         loop.command(s.stamp_ns, out.u)
         est.command(out.u)
+        if blind is not None:
+            blind.command(out.u)
     return np.array(nees), np.array(errors), np.array(raw), est.n_d
 
 
@@ -206,6 +242,29 @@ def test_the_filter_is_not_overconfident_on_seeded_runs() -> None:
     est_rms = np.sqrt(np.mean(errors[:, 6 + n:] ** 2, axis=0))
     raw_rms = np.sqrt(np.mean(raw[:, n:] ** 2, axis=0))
     assert np.all(est_rms < raw_rms), (est_rms, raw_rms)
+
+
+def test_the_velocity_sensors_bias_is_estimated_and_keeps_the_position_on_the_fixes() -> None:
+    """A DVL bias of 1 cm/s std: the filter that models it ends within three of its stds of
+    the bias (the mean of the sensor's error over the last second, noise averaged out), and
+    its position error over the last 4 s is a fraction of that of a filter told of no bias,
+    which integrates the biased velocity between the fixes."""
+    settings = EstimationOptions("kalman", 0.02, 0.02, 0.1)
+    model = load_model()
+    no_bias = _channels(True)                 # the same channels, no bias declared
+    h = load_scenario("III").step
+    seen, blind_err, own_err = 0, [], []
+    for seed in (1, 2):
+        blind = StateEstimator(model, no_bias, h, settings)
+        _, errors, raw, _ = _closed_loop(seed, 10.0, settings, dvl_bias=0.01, blind=blind)
+        bias, measured, std = raw[-1, :3], raw[-500:, 3:6].mean(axis=0), raw[-1, 6:]
+        assert np.all(np.abs(bias - measured) < 3.0 * std + 1e-3), (bias, measured, std)
+        assert np.linalg.norm(measured) > 0.005             # the draw is a real bias
+        seen += 1
+        own_err.append(np.sqrt(np.mean(errors[-2000:, :3] ** 2)))
+        blind_err.append(np.sqrt(np.mean(errors[-2000:, 3:] ** 2)))
+    assert seen == 2
+    assert max(own_err) < 0.5 * min(blind_err), (own_err, blind_err)
 
 
 def test_bad_input_is_named() -> None:
