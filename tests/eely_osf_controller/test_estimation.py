@@ -28,41 +28,29 @@ def _spd(rng: np.random.Generator, n: int) -> np.ndarray:
     return a @ a.T + n * np.eye(n)
 
 
-def test_a_correction_is_the_textbook_kalman_gain_and_covariance() -> None:
+@pytest.mark.parametrize(("n", "bias_rows"), [(12, -1), (15, 12)])
+def test_a_correction_is_the_textbook_kalman_gain_and_covariance(n: int, bias_rows: int
+                                                                 ) -> None:
+    """Rows 6-8 measured (``H = [0 0 I 0]``), or rows 6-8 plus rows 12-14, a velocity and its
+    sensor's bias (``H = [0 0 I 0 I]``)."""
     rng = np.random.default_rng(3)
-    p = _spd(rng, 12)
+    p = _spd(rng, n)
     r = rng.standard_normal(3)
     var = np.array([0.5, 1.0, 2.0])
-    h = np.zeros((3, 12))
+    h = np.zeros((3, n))
     h[np.arange(3), np.arange(6, 9)] = 1.0
+    if bias_rows >= 0:
+        h[np.arange(3), np.arange(bias_rows, bias_rows + 3)] = 1.0
     s = h @ p @ h.T + np.diag(var)
     k = p @ h.T @ np.linalg.inv(s)
-    joseph = (np.eye(12) - k @ h) @ p @ (np.eye(12) - k @ h).T + k @ np.diag(var) @ k.T
-    delta, post, nis = correct_rows(p, 6, r, var, -1)
-    np.testing.assert_allclose(delta, k @ r, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(post, (np.eye(12) - k @ h) @ p, rtol=1e-10, atol=1e-12)
+    joseph = (np.eye(n) - k @ h) @ p @ (np.eye(n) - k @ h).T + k @ np.diag(var) @ k.T
+    delta, post, nis = correct_rows(p, 6, r, var, bias_rows)
+    np.testing.assert_allclose(delta, k @ r, rtol=1e-11, atol=1e-14)
+    np.testing.assert_allclose(post, (np.eye(n) - k @ h) @ p, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(post, joseph, rtol=1e-10, atol=1e-12)
     assert nis == pytest.approx(float(r @ np.linalg.inv(s) @ r), rel=1e-12)
     assert np.all(np.linalg.eigvalsh(post) > 0.0)
     np.testing.assert_array_equal(post, post.T)
-
-
-def test_a_correction_of_a_value_and_its_bias_is_the_textbook_one() -> None:
-    """A velocity sensor reads rows 6-8 plus rows 12-14 (its bias): H = [0 0 I 0 I]."""
-    rng = np.random.default_rng(4)
-    p = _spd(rng, 15)
-    r = rng.standard_normal(3)
-    var = np.array([0.5, 1.0, 2.0])
-    h = np.zeros((3, 15))
-    h[np.arange(3), np.arange(6, 9)] = 1.0
-    h[np.arange(3), np.arange(12, 15)] = 1.0
-    s = h @ p @ h.T + np.diag(var)
-    k = p @ h.T @ np.linalg.inv(s)
-    delta, post, nis = correct_rows(p, 6, r, var, 12)
-    np.testing.assert_allclose(delta, k @ r, rtol=1e-11, atol=1e-14)
-    np.testing.assert_allclose(post, (np.eye(15) - k @ h) @ p, rtol=1e-10, atol=1e-12)
-    assert nis == pytest.approx(float(r @ np.linalg.inv(s) @ r), rel=1e-12)
-    assert np.all(np.linalg.eigvalsh(post) > 0.0)
 
 
 def test_a_scalar_correction_by_hand() -> None:
