@@ -43,6 +43,11 @@ import numpy as np
 from eely_osf_controller.laws import ControlLaw, LawInputs, gsta_phi, pid_force
 
 
+def _low_pass(prev: np.ndarray, u: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
+    """One backward-Euler step of ``tau y' + y = u`` from ``prev``."""
+    return prev + dt / (tau + dt) * (u - prev)
+
+
 def _held(grows: np.ndarray, limited: bool) -> np.ndarray:
     """The components to hold: those whose update grows them, while the command is limited."""
     return grows if limited else np.zeros(grows.shape, dtype=bool)
@@ -88,7 +93,7 @@ class PidAwLaw(ControlLaw):
         tau_d = g["tau_d"][r]
         prev = st["e_dot_f"][r]
         primed = st["primed"][r] != 0.0
-        smooth = prev + inp.dt / (tau_d + inp.dt) * (inp.e_dot - prev)
+        smooth = _low_pass(prev, inp.e_dot, tau_d, inp.dt)
         rate = np.where((tau_d > 0.0) & primed, smooth, inp.e_dot)
         st["e_dot_f"][r] = rate
         st["primed"][r] = 1.0
@@ -100,7 +105,7 @@ class PidAwLaw(ControlLaw):
         if not self.compensates_lag:
             return f
         y_prev = np.where(primed, st["f_lp"][r], f)
-        y = y_prev + inp.dt / (g["tau_c"][r] + inp.dt) * (f - y_prev)
+        y = _low_pass(y_prev, f, g["tau_c"][r], inp.dt)
         st["f_lp"][r] = y
         return y + g["t_act"][r] * (y - y_prev) / inp.dt
 

@@ -241,17 +241,15 @@ def test_the_velocity_sensors_bias_is_estimated_and_keeps_the_position_on_the_fi
     model = load_model()
     no_bias = _channels(True)                 # the same channels, no bias declared
     h = load_scenario("III").step
-    seen, blind_err, own_err = 0, [], []
+    blind_err, own_err = [], []
     for seed in (1, 2):
         blind = StateEstimator(model, no_bias, h, settings)
         _, errors, raw, _ = _closed_loop(seed, 10.0, settings, dvl_bias=0.01, blind=blind)
         bias, measured, std = raw[-1, :3], raw[-500:, 3:6].mean(axis=0), raw[-1, 6:]
         assert np.all(np.abs(bias - measured) < 3.0 * std + 1e-3), (bias, measured, std)
         assert np.linalg.norm(measured) > 0.005             # the draw is a real bias
-        seen += 1
         own_err.append(np.sqrt(np.mean(errors[-2000:, :3] ** 2)))
         blind_err.append(np.sqrt(np.mean(errors[-2000:, 3:] ** 2)))
-    assert seen == 2
     assert max(own_err) < 0.5 * min(blind_err), (own_err, blind_err)
 
 
