@@ -48,7 +48,7 @@ from eely_bringup.campaign import (
     validate_runs,
     write_campaign,
 )
-from eely_bringup.portable import mode_environment, portable_active
+from eely_bringup.portable import kernel_settings, mode_environment, portable_active
 from eely_model.scenario import ALLOCATION_METHODS
 
 WARM_STEPS = 3
@@ -68,8 +68,10 @@ def suite_identity(portable: bool | None = None) -> dict[str, str]:
     six packages as this process imports them (``__pycache__`` left out); ``plugins``: each
     law and task plugin's name, distribution and version; ``portable``: ``on`` if the
     process runs in portable mode (``portable`` given: that mode instead, what a client
-    expects). Two processes with the same identity compute the same runs from the same
-    inputs (in portable mode on any x86-64 machine, else on the same kind of CPU).
+    expects); ``kernels``: the environment's settings that choose the libraries' kernels
+    (:func:`~eely_bringup.portable.kernel_settings`). Two processes with the same identity
+    compute the same runs from the same inputs (in portable mode on any x86-64 machine,
+    else on the same kind of CPU).
     """
     from importlib import metadata
 
@@ -94,7 +96,7 @@ def suite_identity(portable: bool | None = None) -> dict[str, str]:
     return {"version": version, "sources": digest.hexdigest()[:SOURCES_DIGEST_CHARS],
             "plugins": ", ".join(sorted(f"{p.group.rpartition('.')[2]} {p.name}: "
                                         f"{p.distribution} {p.version}" for p in found)),
-            "portable": "on" if mode else "off"}
+            "portable": "on" if mode else "off", "kernels": kernel_settings(mode)}
 
 
 def identity_differences(mine: dict[str, str], theirs: dict[str, str]) -> str:

@@ -44,6 +44,20 @@ def portable_environment(env: Mapping[str, str] | None = None) -> dict[str, str]
     return {**(os.environ if env is None else env), **PORTABLE_ENV}
 
 
+def kernel_settings(portable: bool, env: Mapping[str, str] | None = None) -> str:
+    """The settings of ``env`` (default: this process's) that choose the libraries' kernels.
+
+    ``'pinned'`` in portable mode; natively, each variable of :data:`PORTABLE_ENV` set to a
+    value of the user's own (``'OPENBLAS_CORETYPE=Haswell'``), or ``'library defaults'``:
+    two processes on one kind of CPU with the same settings pick the same kernels.
+    """
+    if portable:
+        return "pinned"
+    env = os.environ if env is None else env
+    own = [f"{k}={env[k]}" for k, pin in PORTABLE_ENV.items() if env.get(k, pin) != pin]
+    return ", ".join(own) or "library defaults"
+
+
 @functools.cache
 def cpu_model() -> str:
     """The machine's CPU model (``/proc/cpuinfo``'s model name, else the platform's)."""
@@ -59,16 +73,21 @@ def cpu_model() -> str:
 
 @contextlib.contextmanager
 def mode_environment(portable: bool) -> Iterator[None]:
-    """The process's environment with exactly the pins of the mode, while it lasts.
+    """The process's environment in the mode's state, while it lasts.
 
     Processes spawned meanwhile (a campaign's local workers, and any their nanny restarts;
-    a pool's workers) run in that mode, whatever mode this process runs in.
+    a pool's workers) run in that mode, whatever mode this process runs in. Portable: every
+    pin set. Native: every variable that holds its pin's value removed, and a value of the
+    user's own (``OPENBLAS_CORETYPE=Haswell`` set for the machine) kept, so that the workers
+    pick the kernels an ``eely sim`` in the same shell picks.
     """
     saved = {k: os.environ.get(k) for k in PORTABLE_ENV}
-    for k in PORTABLE_ENV:
-        os.environ.pop(k, None)
     if portable:
         os.environ.update(PORTABLE_ENV)
+    else:
+        for k, pin in PORTABLE_ENV.items():
+            if os.environ.get(k) == pin:
+                del os.environ[k]
     try:
         yield
     finally:

@@ -3,10 +3,18 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
-from eely_bringup.portable import PORTABLE_ENV, cpu_model, portable_active, portable_environment
+from eely_bringup.portable import (
+    PORTABLE_ENV,
+    cpu_model,
+    kernel_settings,
+    mode_environment,
+    portable_active,
+    portable_environment,
+)
 from eely_msgs_py.bag import read_messages
 from tests.eely_bringup.graph_helpers import ros_env
 
@@ -18,6 +26,26 @@ def test_the_pins_are_all_or_nothing():
     assert not portable_active({**env, "OPENBLAS_CORETYPE": "Haswell"})
     assert not portable_active({k: v for k, v in env.items() if k != "GLIBC_TUNABLES"})
     assert cpu_model()
+
+
+def test_the_native_mode_keeps_the_users_own_settings_and_drops_only_the_pins(monkeypatch):
+    """A machine that sets ``OPENBLAS_CORETYPE`` for itself keeps it in native workers (the
+    kernels of an ``eely sim`` in the same shell); the pins leave; all comes back after."""
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Haswell")
+    monkeypatch.setenv("NPY_DISABLE_CPU_FEATURES", PORTABLE_ENV["NPY_DISABLE_CPU_FEATURES"])
+    monkeypatch.delenv("GLIBC_TUNABLES", raising=False)
+    before = dict(os.environ)
+    with mode_environment(False):
+        assert os.environ["OPENBLAS_CORETYPE"] == "Haswell"
+        assert "NPY_DISABLE_CPU_FEATURES" not in os.environ and not portable_active()
+        assert kernel_settings(False) == "OPENBLAS_CORETYPE=Haswell"   # a worker's identity
+    assert kernel_settings(False) == "OPENBLAS_CORETYPE=Haswell"       # what a client expects
+    assert kernel_settings(False, {}) == "library defaults"
+    assert kernel_settings(True) == "pinned"
+    assert dict(os.environ) == before
+    with mode_environment(True):
+        assert portable_active()
+    assert dict(os.environ) == before
 
 
 def _run(tmp_path, tag, portable=True, **preset):
