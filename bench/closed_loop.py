@@ -274,8 +274,8 @@ def estimation_cost(duration: float, pairs: int) -> None:
     """Print IV's in-process step with the state estimate against without (SPEC 15).
 
     Alternating runs of the same minutes; each pair's ratio against the run just before
-    it, and the median of the pairs. Without a filter the run takes the compiled blocks of
-    steps; with one, the per-step path (the blocks do not hold the filter).
+    it, and the median of the pairs. Both runs take the compiled blocks of steps (with a
+    filter, each step of a block estimates first).
     """
     import statistics
 

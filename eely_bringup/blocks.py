@@ -1,6 +1,7 @@
 """Blocks of closed-loop steps in one compiled call: the in-process runner's loop.
 
-A step of the closed loop is the controller model's evaluation
+A step of the closed loop is the state estimate (with a filter:
+:func:`~eely_osf_controller.estimation.estimate_step`), the controller model's evaluation
 (:func:`~eely_model.evaluation.evaluate_all`), the switched supervisor's step
 (:func:`~eely_osf_controller.supervisor.switched_step`), the control step
 (:func:`~eely_osf_controller.step.control_step`'s), the simulator's check of the command and
@@ -13,8 +14,10 @@ states, :class:`~eely_osf_controller.supervisor.SwitchPlan`, :meth:`Plant.record
 
 A step is committed only when it is an ordinary one: a finite state, a command the
 simulator accepts, a plant step within the loop's bounds. At any other step the block
-stops before it, nothing of it advanced, and the runner takes that step on the per-step
-path, which says what happened (an error, a rejected command, a divergence). A block also
+stops before it, nothing of it advanced (its estimate undone:
+:func:`~eely_osf_controller.estimation.restore_estimate`), and the runner takes that step
+on the per-step path, which says what happened (an error, a rejected command, a
+divergence). A block also
 ends where the plant's record does (a fault due, a new block of the water or of the
 sensors).
 """
@@ -37,6 +40,17 @@ from eely_msgs_py.messages import StepRows, allocation_into, supervisor_into
 from eely_osf_controller import OSFController
 from eely_osf_controller.allocation import STATUS_EXCEEDS, STATUS_INSIDE
 from eely_osf_controller.controller import LIMITED_STATUSES
+from eely_osf_controller.estimation import (
+    EstimateSnapshot,
+    EstimatorBuffers,
+    EstimatorPlan,
+    StateEstimator,
+    estimate_snapshot,
+    estimate_step,
+    keep_estimate,
+    record_command,
+    restore_estimate,
+)
 from eely_osf_controller.laws import LawInputs
 from eely_osf_controller.loop import SupervisorLoop
 from eely_osf_controller.step import (
@@ -96,6 +110,28 @@ class SupervisorRecord(NamedTuple):
     state: np.ndarray
     restart: bool
     free: bool
+
+
+class EstimatorRecord(NamedTuple):
+    """The state estimator of a block (SPEC 15), between the readings and the step.
+
+    Attributes
+    ----------
+    plan, buffers : its :class:`~eely_osf_controller.estimation.EstimatorPlan` and
+        :class:`~eely_osf_controller.estimation.EstimatorBuffers`, advanced in place by each
+        committed step.
+    snapshot : an :class:`~eely_osf_controller.estimation.EstimateSnapshot`, the workspace
+        that undoes the estimate of a step the block does not commit.
+    low, high : (n_u,) the limits the predictions clip the commands to.
+    k0 : the run's index of the block's first step.
+    """
+
+    plan: EstimatorPlan
+    buffers: EstimatorBuffers
+    snapshot: EstimateSnapshot
+    low: np.ndarray
+    high: np.ndarray
+    k0: int
 
 
 class BlockReferences(NamedTuple):
@@ -206,11 +242,12 @@ def _inputs(c: ControllerRecord, s: SupervisorRecord, refs: BlockReferences, i: 
 @inline_kernel
 def _apply(c: ControllerRecord, s: SupervisorRecord, p: PlantRecord, r: StepRows,
            refs: BlockReferences, st: StepStage, i: int, i0: int, x: np.ndarray,
-           y: np.ndarray, applied: np.ndarray, delivered: np.ndarray,
+           y: np.ndarray, seen: np.ndarray, applied: np.ndarray, delivered: np.ndarray,
            command_bounds: np.ndarray, f: np.ndarray) -> tuple[int, np.ndarray]:
     """The second half of step i with the law's forces ``f``: ``(code, plant's output)``.
 
-    The priority composition and the allocation, the command's check (code 1 if
+    The priority composition and the allocation at the state the controller takes
+    (``seen``: the reading ``y`` or its estimate), the command's check (code 1 if
     ``|u_j| > command_bounds_j``), the plant's step ``i0 + i`` from the true state ``x``
     (code 2 if it fails or leaves the bounds); at code 0 the supervisor's filter is
     committed and row i of the rows written. The plant's output: :func:`~eely_sim_node.
@@ -219,7 +256,7 @@ def _apply(c: ControllerRecord, s: SupervisorRecord, p: PlantRecord, r: StepRows
     plan = ControlPlan(*c.plan)
     free = s.on and st.free[0] != 0.0
     active = ActivePattern(*c.free) if free else ActivePattern(*c.all_on)
-    zeta = control_parts(y)[0]
+    zeta = control_parts(seen)[0]
     u, tau, residual, n_sat, inside = torque_and_allocation(plan, active, st.mass, st.b,
                                                             st.jac, f, zeta)
     out = ControlStep(u, tau, st.e.copy(), st.e_dot.copy(), residual, n_sat, inside,
@@ -234,9 +271,37 @@ def _apply(c: ControllerRecord, s: SupervisorRecord, p: PlantRecord, r: StepRows
         supervisor_into(r.supervisor[i], float(MODE_FREE if free else MODE_ACTIVE),
                         st.setpoint[0], st.sigma[0], st.sigma_rate[0], st.reference[0, 0],
                         st.reference[1, 0], st.reference[2, 0], 0.0 if free else 1.0)
-    _record_row(r, i, refs, x, y, applied, delivered, out)
+    _record_row(r, i, refs, x, y, seen, applied, delivered, out)
     r.delivered[i] = stepped[x.shape[0]:x.shape[0] + u.shape[0]]
     return 0, stepped
+
+
+@inline_kernel
+def _estimated(estimator: tuple[Any, ...], i: int, y: np.ndarray) -> np.ndarray:
+    """The estimate of the block's step i from its reading ``y``; it can be undone.
+
+    Empty: the filter refused the step, nothing changed. :func:`_abandoned` undoes it.
+    """
+    e = EstimatorRecord(*estimator)
+    buf = EstimatorBuffers(*e.buffers)
+    keep_estimate(buf, EstimateSnapshot(*e.snapshot))
+    if estimate_step(EstimatorPlan(*e.plan), buf, e.k0 + i, y) != 0:
+        return np.zeros(0)
+    return buf.x.copy()
+
+
+@inline_kernel
+def _abandoned(estimator: tuple[Any, ...]) -> None:
+    """The estimate of a step the block does not commit undone."""
+    e = EstimatorRecord(*estimator)
+    restore_estimate(EstimatorBuffers(*e.buffers), EstimateSnapshot(*e.snapshot))
+
+
+@inline_kernel
+def _commanded(estimator: tuple[Any, ...], u: np.ndarray) -> None:
+    """The committed step's command ``u``, for the filter's next prediction."""
+    e = EstimatorRecord(*estimator)
+    record_command(EstimatorBuffers(*e.buffers), u, e.low, e.high)
 
 
 @kernel
@@ -244,17 +309,21 @@ def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple
                       plant: tuple[Any, ...], i0: int, references: tuple[Any, ...],
                       x: np.ndarray, y: np.ndarray, applied: np.ndarray,
                       delivered: np.ndarray, command_bounds: np.ndarray,
-                      rows: tuple[Any, ...], stage: tuple[Any, ...]
+                      rows: tuple[Any, ...], stage: tuple[Any, ...],
+                      estimator: tuple[Any, ...] | None
                       ) -> tuple[int, np.ndarray, np.ndarray]:
     """Up to ``count`` closed-loop steps of a built-in law: ``(done, x, y)`` after them.
 
-    Step i: :func:`_inputs` at the measured state ``y`` (the evaluation, the supervisor's
+    Step i: with an ``estimator``, its estimate from the reading ``y``
+    (:func:`~eely_osf_controller.estimation.estimate_step`); :func:`_inputs` at the state
+    the controller takes (the estimate, else ``y``: the evaluation, the supervisor's
     step, the task terms), the law's force (:func:`~eely_osf_controller.step.law_force`),
     then :func:`_apply` (the torque and allocation, the check ``|u_j| <=
     command_bounds_j``, the plant's step ``i0 + i`` of its record from the true state
     ``x``). It is committed (the law's and the filter's states advanced, row i of ``rows``
     written) if ``y`` is finite, the command passes and the new state is within the
-    plant's bounds; else the block stops there (``done`` = i), nothing of it advanced.
+    plant's bounds; else the block stops there (``done`` = i), nothing of it advanced
+    (the estimate undone). A committed step's command goes to the estimator.
 
     Parameters
     ----------
@@ -268,8 +337,10 @@ def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple
         the step before the first (the joint states' efforts).
     command_bounds : (n_u,) what the simulator accepts.
     rows : a :class:`~eely_msgs_py.messages.StepRows`, written. stage : a
-        :class:`StepStage`, the steps' workspace. (Records as :func:`~eely_sim_node.
-        world.plain`'s tuples.)
+        :class:`StepStage`, the steps' workspace.
+    estimator : an :class:`EstimatorRecord`, or None (the controller takes the readings).
+        (Records as :func:`~eely_sim_node.world.plain`'s tuples; a None ``estimator``
+        compiles a block without the filter's code.)
     """
     c = ControllerRecord(*controller)
     s = SupervisorRecord(*supervisor)
@@ -284,12 +355,21 @@ def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple
     for i in range(count):
         if not all_finite(y):                # the per-step path says what is wrong
             return i, x, y
-        _inputs(c, s, refs, i, y, restart, was_free, st)
+        seen = y
+        if estimator is not None:
+            seen = _estimated(estimator, i, y)
+            if seen.shape[0] == 0:
+                return i, x, y
+        _inputs(c, s, refs, i, seen, restart, was_free, st)
         f, states = law_force(plan, c.states, st.e, st.e_dot, st.h, st.lam, st.jmn, c.dt)
-        code, stepped = _apply(c, s, p, r, refs, st, i, i0, x, y, applied, delivered,
+        code, stepped = _apply(c, s, p, r, refs, st, i, i0, x, y, seen, applied, delivered,
                                command_bounds, f)
         if code != 0:
+            if estimator is not None:
+                _abandoned(estimator)
             return i, x, y
+        if estimator is not None:
+            _commanded(estimator, r.u[i])
         c.states[:] = states                 # committed: each state advances
         restart = False
         was_free = st.free[0] != 0.0
@@ -303,42 +383,69 @@ def closed_loop_block(count: int, controller: tuple[Any, ...], supervisor: tuple
 @kernel
 def stage_inputs(controller: tuple[Any, ...], supervisor: tuple[Any, ...],
                  references: tuple[Any, ...], i: int, y: np.ndarray,
-                 stage: tuple[Any, ...]) -> bool:
-    """:func:`_inputs` of step i for a law in Python; False if ``y`` is not finite.
+                 stage: tuple[Any, ...], estimator: tuple[Any, ...] | None) -> np.ndarray:
+    """The estimate (with an ``estimator``) and :func:`_inputs` of step i, for a law in Python.
 
-    The records are those :func:`closed_loop_block` takes; nothing is done on False.
+    Returns the state the controller takes, or an empty array if ``y`` is not finite or
+    the filter refuses the step (nothing done). The records are those
+    :func:`closed_loop_block` takes.
     """
     if not all_finite(y):
-        return False
+        return np.zeros(0)
+    seen = y
+    if estimator is not None:
+        seen = _estimated(estimator, i, y)
+        if seen.shape[0] == 0:
+            return seen
     s = SupervisorRecord(*supervisor)
-    _inputs(ControllerRecord(*controller), s, BlockReferences(*references), i, y, s.restart,
-            s.free, StepStage(*stage))
-    return True
+    _inputs(ControllerRecord(*controller), s, BlockReferences(*references), i, seen,
+            s.restart, s.free, StepStage(*stage))
+    return seen
 
 
 @kernel
 def stage_apply(controller: tuple[Any, ...], supervisor: tuple[Any, ...],
                 plant: tuple[Any, ...], i0: int, references: tuple[Any, ...], i: int,
-                x: np.ndarray, y: np.ndarray, applied: np.ndarray, delivered: np.ndarray,
-                command_bounds: np.ndarray, rows: tuple[Any, ...], stage: tuple[Any, ...],
-                f: np.ndarray) -> tuple[int, np.ndarray]:
+                x: np.ndarray, y: np.ndarray, seen: np.ndarray, applied: np.ndarray,
+                delivered: np.ndarray, command_bounds: np.ndarray, rows: tuple[Any, ...],
+                stage: tuple[Any, ...], f: np.ndarray, estimator: tuple[Any, ...] | None
+                ) -> tuple[int, np.ndarray]:
     """:func:`_apply` of step i with a law's forces ``f`` (m,) made in Python.
 
-    The records as :func:`closed_loop_block` takes them; the law's own states are the
-    caller's to keep or put back.
+    ``seen``: :func:`stage_inputs`' state. The records as :func:`closed_loop_block` takes
+    them; the estimator gets the committed step's command, or undoes the step's estimate;
+    the law's own states are the caller's to keep or put back.
     """
-    return _apply(ControllerRecord(*controller), SupervisorRecord(*supervisor),
-                  named_plant(plant), StepRows(*rows), BlockReferences(*references),
-                  StepStage(*stage), i, i0, x, y, applied, delivered, command_bounds, f)
+    code, stepped = _apply(ControllerRecord(*controller), SupervisorRecord(*supervisor),
+                           named_plant(plant), StepRows(*rows), BlockReferences(*references),
+                           StepStage(*stage), i, i0, x, y, seen, applied, delivered,
+                           command_bounds, f)
+    if estimator is not None:
+        if code == 0:
+            _commanded(estimator, StepRows(*rows).u[i])
+        else:
+            _abandoned(estimator)
+    return code, stepped
+
+
+@kernel
+def stage_abandon(estimator: tuple[Any, ...]) -> None:
+    """The estimate of a step whose law in Python made no force undone."""
+    _abandoned(estimator)
 
 
 @inline_kernel
 def _record_row(r: StepRows, i: int, refs: BlockReferences, x: np.ndarray, y: np.ndarray,
-                applied: np.ndarray, delivered: np.ndarray, out: ControlStep) -> None:
-    """Row i of the rows: the step's states, efforts before it, references and command."""
+                seen: np.ndarray, applied: np.ndarray, delivered: np.ndarray,
+                out: ControlStep) -> None:
+    """Row i of the rows: the step's states, efforts before it, references and command.
+
+    The states: the true one ``x``, the reading ``y`` and the one the controller took.
+    """
     n_t = applied.shape[0] - (x.shape[0] - POSE_SIZE - TWIST_SIZE) // 2
     r.x[i] = y
     r.truth[i] = x
+    r.estimate[i] = seen
     r.effort[i] = applied[n_t:]
     r.true_effort[i] = delivered[n_t:]
     if refs.head.shape[2] == r.head_ref.shape[2]:               # the recorded channels
@@ -374,11 +481,13 @@ class StepBlocks:
         a set-based task.
     command_bounds : (n_u,) what the simulator accepts of ``|u_i|``.
     rows : the rows the blocks write (their length: the largest block).
+    estimator : the run's state estimator (the controller and the supervisor take its
+        estimate), or None (they take the readings).
     """
 
     def __init__(self, loop: LockstepPlant, controller: OSFController,
                  supervisor: SupervisorLoop | None, command_bounds: np.ndarray,
-                 rows: StepRows) -> None:
+                 rows: StepRows, estimator: StateEstimator | None = None) -> None:
         if not self.applies(controller, supervisor):
             raise RunError("blocks: need the controller's compiled stages (built-in task "
                            "kinds, the fixed-damping DLS allocation), a constant current in "
@@ -403,6 +512,12 @@ class StepBlocks:
         self._stage = step_stage(model.n_zeta, model.n_inputs, int(controller.offsets[-1]))
         self._stage_args = plain(self._stage)
         self._none = np.zeros((self.steps, 3, 0))     # the references of a channel not listed
+        self.estimator = estimator
+        self._estimator: tuple[Any, ...] = ()
+        if estimator is not None:
+            self._estimator = (tuple(estimator.plan), tuple(estimator.buffers),
+                               tuple(estimate_snapshot(estimator.buffers)), estimator.u_min,
+                               estimator.u_max)
 
     @staticmethod
     def applies(controller: OSFController, supervisor: SupervisorLoop | None) -> bool:
@@ -423,12 +538,14 @@ class StepBlocks:
         return (controller.set_based == supervisor.names == ("sigma",)
                 and not supervisor.supervisor.smooth and not controller.smooth)
 
-    def run(self, count: int, references: Mapping[str, np.ndarray], first: int) -> int:
+    def run(self, count: int, references: Mapping[str, np.ndarray], first: int,
+            k: int = 0) -> int:
         """Up to ``count`` steps from the plant's state; how many were committed.
 
-        ``references``: channel -> (>= first + count, 3, n), the steps' rows from ``first``.
-        The plant, the lockstep loop, the controller and the supervisor are left as the
-        per-step loop leaves them after those steps; :attr:`rows` holds them.
+        ``references``: channel -> (>= first + count, 3, n), the steps' rows from ``first``;
+        ``k``: the run's index of the first step (the estimator's). The plant, the lockstep
+        loop, the controller, the supervisor and the estimator are left as the per-step
+        loop leaves them after those steps; :attr:`rows` holds them.
         """
         loop, ctrl, sup = self.loop, self.controller, self.supervisor
         plant = loop.plant
@@ -445,11 +562,13 @@ class StepBlocks:
             supervisor = plain(SupervisorRecord(True, own.plan, own.filter.state, sup.first,
                                                 own.mode == MODE_FREE))
         args = (record, i0, refs, plant.x, plant.reading(), loop.applied, plant.delivered)
+        estimator = None if self.estimator is None else (*self._estimator, k)
         if ctrl.path == "compiled":
             done, x, y = closed_loop_block(count, self._controller, supervisor, *args,
-                                           self.command_bounds, self._rows, self._stage_args)
+                                           self.command_bounds, self._rows, self._stage_args,
+                                           estimator)
         else:
-            done, x, y = self._staged(count, supervisor, *args)
+            done, x, y = self._staged(count, supervisor, estimator, *args)
         if done:
             r = self.rows
             plant.stepped(done, x, y, r.delivered[done - 1].copy())
@@ -459,15 +578,16 @@ class StepBlocks:
                 sup.stepped(self._stage.free[0] != 0.0)
         return done
 
-    def _staged(self, count: int, supervisor: tuple[Any, ...], record: tuple[Any, ...],
-                i0: int, refs: tuple[Any, ...], x: np.ndarray, y: np.ndarray,
-                applied: np.ndarray, delivered: np.ndarray
-                ) -> tuple[int, np.ndarray, np.ndarray]:
+    def _staged(self, count: int, supervisor: tuple[Any, ...],
+                estimator: tuple[Any, ...] | None, record: tuple[Any, ...], i0: int,
+                refs: tuple[Any, ...], x: np.ndarray, y: np.ndarray, applied: np.ndarray,
+                delivered: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
         """:func:`closed_loop_block` for a law in Python: its force between the halves.
 
         A step that the block does not commit (a state not finite, a command refused, a
         plant step that fails or leaves the bounds, a force the law cannot make) leaves
-        the law's states as they were: the per-step path takes it again and says why.
+        the law's states and the estimate as they were: the per-step path takes it again
+        and says why.
         """
         ctrl, st, r = self.controller, self._stage, self.rows
         law, rows, dt = ctrl.law, ctrl.pattern(tuple([True] * len(ctrl.tasks)))[0], ctrl.period
@@ -475,7 +595,9 @@ class StepBlocks:
         n_x = x.shape[0]
         limited = ctrl.limited
         for i in range(count):
-            if not stage_inputs(self._controller, supervisor, refs, i, y, self._stage_args):
+            seen = stage_inputs(self._controller, supervisor, refs, i, y, self._stage_args,
+                                estimator)
+            if seen.shape[0] == 0:
                 return i, x, y
             saved = law.states.copy()
             lam, jmn = (st.lam.copy(), st.jmn.copy()) if law.uses_model else none
@@ -484,10 +606,12 @@ class StepBlocks:
                                          jmn, dt, limited))
             except Exception:  # noqa: BLE001 - the per-step path takes the step and raises
                 law.states[:] = saved
+                if estimator is not None:
+                    stage_abandon(estimator)
                 return i, x, y
             code, stepped = stage_apply(self._controller, supervisor, record, i0, refs, i, x,
-                                        y, applied, delivered, self.command_bounds,
-                                        self._rows, self._stage_args, f)
+                                        y, seen, applied, delivered, self.command_bounds,
+                                        self._rows, self._stage_args, f, estimator)
             if code != 0:
                 law.states[:] = saved
                 return i, x, y

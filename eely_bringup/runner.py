@@ -386,10 +386,9 @@ class _Loop:
             self.recorder = _Recorder(bag, objs, self.rows, self.loop, every)
         self.accepted = command_check(objs.messages)
         self.blocks = None
-        if (block_steps > 1 and objs.ticker.lead == 0 and objs.estimator is None
-                and StepBlocks.applies(ctrl, sup)):
+        if block_steps > 1 and objs.ticker.lead == 0 and StepBlocks.applies(ctrl, sup):
             self.blocks = StepBlocks(self.loop, ctrl, sup, command_bounds(objs.messages),
-                                     self.rows)
+                                     self.rows, objs.estimator)
         self.block_steps = max(block_steps, 1)
         self.pending: Mapping[str, np.ndarray] = {}  # references ticked as a block
         self.pending_ns = self.pending_end = 0      # their first stamp, the one after the last
@@ -420,7 +419,7 @@ class _Loop:
         first = self.references(st, self.n - self.k)
         count = min(self.blocks.steps, (self.pending_end - st) // plant.h_ns)
         t1 = clock()
-        done = self.blocks.run(count, self.pending, first)
+        done = self.blocks.run(count, self.pending, first, self.k)
         t2 = clock()
         if self.recorder is not None:
             self.recorder.block(self.k, st, done, self.rejected)

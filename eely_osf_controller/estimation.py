@@ -437,6 +437,70 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
     return 0
 
 
+class EstimateSnapshot(NamedTuple):
+    """What a step of :func:`estimate_step` leaves that the same step taken again needs.
+
+    The last estimate, its covariance's blocks, the last channels' NIS and the last step
+    (the shapes of :class:`EstimatorBuffers`' ``x, bias, p_base, p_joint, nis, k``). The
+    rest that a step writes, the same step taken again writes again with the same values:
+    its own slot (prior, samples, flags), the late samples' values in their slots, and the
+    priors it runs forward from the earliest late sample, whose own prior it never writes
+    (a latency is below the buffers' depth).
+    """
+
+    x: np.ndarray
+    bias: np.ndarray
+    p_base: np.ndarray
+    p_joint: np.ndarray
+    nis: np.ndarray
+    k: np.ndarray
+
+
+def estimate_snapshot(buf: EstimatorBuffers) -> EstimateSnapshot:
+    """A zeroed :class:`EstimateSnapshot` for the buffers ``buf``."""
+    return EstimateSnapshot(np.zeros_like(buf.x), np.zeros_like(buf.bias),
+                            np.zeros_like(buf.p_base), np.zeros_like(buf.p_joint),
+                            np.zeros_like(buf.nis), np.zeros_like(buf.k))
+
+
+@kernel
+def keep_estimate(buf: EstimatorBuffers, snap: EstimateSnapshot) -> None:
+    """The buffers' :class:`EstimateSnapshot` into ``snap``, before a step to be undone.
+
+    :func:`restore_estimate` undoes the step.
+    """
+    _copy_into(snap.x, buf.x)
+    _copy_into(snap.bias, buf.bias)
+    _copy_into(snap.p_base, buf.p_base)
+    _copy_into(snap.p_joint, buf.p_joint)
+    _copy_into(snap.nis, buf.nis)
+    snap.k[0] = buf.k[0]
+
+
+@kernel
+def restore_estimate(buf: EstimatorBuffers, snap: EstimateSnapshot) -> None:
+    """The buffers back to :func:`keep_estimate`'s ``snap``: the step after it is undone."""
+    _copy_into(buf.x, snap.x)
+    _copy_into(buf.bias, snap.bias)
+    _copy_into(buf.p_base, snap.p_base)
+    _copy_into(buf.p_joint, snap.p_joint)
+    _copy_into(buf.nis, snap.nis)
+    buf.k[0] = snap.k[0]
+
+
+@kernel
+def record_command(buf: EstimatorBuffers, u: np.ndarray, low: np.ndarray, high: np.ndarray
+                   ) -> None:
+    """The command ``u`` (n_u,) sent at the last estimated step, clipped to ``[low, high]``.
+
+    The next :func:`estimate_step` predicts with it (:meth:`StateEstimator.command`).
+    """
+    s = buf.k[0] % buf.command.shape[0]
+    for i in range(u.shape[0]):
+        buf.command[s, i] = min(max(u[i], low[i]), high[i])
+    buf.sent[s] = 1
+
+
 class StateEstimator:
     """The state estimate the controller and the supervisor use (module docstring).
 
@@ -463,7 +527,8 @@ class StateEstimator:
         self.model = model
         self.n_q = n_q = model.n_joints
         self.h = float(h)
-        self._u_min, self._u_max = model.params.input_bounds()
+        self.u_min, self.u_max = model.params.input_bounds()
+        """(n_u,) the nominal actuator limits the predictions clip the commands to."""
         self.settings = s = settings if settings is not None else EstimationOptions()
         sensors = sensors or {}
         var = np.empty((6, n_q))
@@ -586,9 +651,7 @@ class StateEstimator:
         if u.shape != (self.model.n_inputs,):
             raise ControllerError(f"estimation: the command must have {self.model.n_inputs} "
                                   f"entries, got shape {u.shape}")
-        s = self.k % self.depth
-        np.clip(u, self._u_min, self._u_max, out=self.buffers.command[s])
-        self.buffers.sent[s] = 1
+        record_command(self.buffers, u, self.u_min, self.u_max)
 
     def error(self, truth: np.ndarray) -> np.ndarray:
         """The error state (n_d,) taking the estimate to ``truth``.

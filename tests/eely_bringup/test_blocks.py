@@ -61,6 +61,8 @@ def _run(law, block_steps, duration, record_every=1, scenario="III", **over):
             left["history"] = world.sensors.history.copy()
             left["reading"] = (world.sensors.k, world.sensors.last.tobytes())
     left["frees"] = set(frees)
+    if objs.estimator is not None:          # the filter's buffers, every one
+        left["estimator"] = [np.array(b) for b in objs.estimator.buffers]
     return list(bag.messages()), result, left, progress
 
 
@@ -80,6 +82,10 @@ def _same(a, b):
         assert np.array_equal(left_a["law"][key], left_b["law"][key]), key
     for key in ("k", "mode", "last_ns", "ticker"):
         assert left_a[key] == left_b[key], key
+    assert ("estimator" in left_a) == ("estimator" in left_b)
+    for i, (a, b) in enumerate(zip(left_a.get("estimator", ()), left_b.get("estimator", ()),
+                                   strict=True)):
+        assert np.array_equal(a, b, equal_nan=True), ("estimator buffer", i)
     if res_a.status == "completed":             # the progress shown ends at the last step
         assert prog_a[-1] == prog_b[-1] == (res_a.steps, res_a.steps)
 
@@ -169,6 +175,26 @@ def test_blocks_of_a_law_in_python_are_the_per_step_loop_byte_for_byte(
         assert blocked[2]["frees"] == {True, False}
 
 
+KALMAN = {"estimation.filter": "kalman"}
+
+
+@pytest.mark.parametrize(("law", "over"), [
+    ("gsta", KALMAN), ("sta", {**KALMAN, **EVERY_EFFECT}), ("pid", {**KALMAN, **EVERY_EFFECT}),
+    ("pd", KALMAN)])
+def test_blocks_with_the_state_estimate_are_the_per_step_loop_byte_for_byte(fake_plugins,
+                                                                          law, over):
+    """IV for 9 s with the filter between the sensors and the controller (its late
+    samples: the position's 10 steps, the DVL's 5, the joint rates' 2): the same bytes on
+    every topic (the estimate's too), the same states and filter buffers left behind, with
+    the built-in laws, a law in Python (pd), and every effect of the world with its
+    faults."""
+    per_step = _run(law, 1, 9.0, 1, "IV", **over)
+    blocked = _run(law, 256, 9.0, 1, "IV", **over)
+    _same(blocked, per_step)
+    assert blocked[1].shares["blocks"] > 0.0 and per_step[1].shares["blocks"] == 0.0
+    assert any(topic in T.ESTIMATE_TOPICS for topic, _, _ in blocked[0])
+
+
 def _limited(monkeypatch, **limits):
     """The simulator's command limits made tighter, for the in-process runner's check and
     its blocks' alike."""
@@ -179,38 +205,43 @@ def _limited(monkeypatch, **limits):
                         functools.partial(runner.command_bounds, limits=lim))
 
 
-@pytest.mark.parametrize(("law", "duration"), [("gsta", 3.0), ("pd", 10.5)])
+@pytest.mark.parametrize(("law", "duration", "scenario", "over"), [
+    ("gsta", 3.0, "III", {}), ("pd", 10.5, "III", {}), ("gsta", 3.0, "IV", KALMAN),
+    ("pd", 3.0, "IV", KALMAN)])
 def test_a_rejected_command_stops_the_block_and_the_step_path_takes_it(monkeypatch,
                                                                        fake_plugins, law,
-                                                                       duration):
+                                                                       duration, scenario,
+                                                                       over):
     """Thrusts beyond 0.05 N rejected (the hold policy then applies the last valid
     command): the steps with a rejected command are taken on the per-step path, the
     blocks resume after them, and the run is the per-step one byte for byte; a law in
-    Python (pd: at rest until the reference moves at 10 s) gets its state back from the step the
-    block did not take."""
+    Python (pd: at rest until the reference moves at 10 s) gets its state back from the
+    step the block did not take, and so does the state estimate (IV with the filter)."""
     _limited(monkeypatch, max_thrust=0.05)
-    per_step = _run(law, 1, duration)
-    blocked = _run(law, 256, duration)
+    per_step = _run(law, 1, duration, 1, scenario, **over)
+    blocked = _run(law, 256, duration, 1, scenario, **over)
     _same(blocked, per_step)
     statuses = [d for topic, _, d in blocked[0] if topic == T.SIM_STATUS]
     assert len(statuses) > 2                       # the counts changed: commands rejected
     assert blocked[1].shares["controller"] > 0.0 and blocked[1].shares["blocks"] > 0.0
 
 
-@pytest.mark.parametrize("law", ["gsta", "pd"])
+@pytest.mark.parametrize(("law", "scenario", "over"), [
+    ("gsta", "III", {}), ("pd", "III", {}), ("gsta", "IV", KALMAN)])
 def test_a_divergence_stops_the_block_and_the_step_path_ends_the_run(monkeypatch,
-                                                                     fake_plugins, law):
+                                                                     fake_plugins, law,
+                                                                     scenario, over):
     """A base speed of 0.02 counted as a divergence: the block stops before the step that
-    crosses it, the per-step path takes that step and ends the run with the reason, as
-    the per-step loop does."""
+    crosses it (the filter's estimate of it undone), the per-step path takes that step and
+    ends the run with the reason, as the per-step loop does."""
     monkeypatch.setitem(lockstep.SANE_LIMITS, "velocity", 0.02)
     monkeypatch.setattr(lockstep, "sane_limits", lockstep.sane_limits.__wrapped__)
-    per_step = _run(law, 1, 20.0)
-    blocked = _run(law, 256, 20.0)
+    per_step = _run(law, 1, 20.0, 1, scenario, **over)
+    blocked = _run(law, 256, 20.0, 1, scenario, **over)
     _same(blocked, per_step)
     assert blocked[1].status == "diverged"
     assert blocked[1].reason.startswith("base velocity beyond 0.02 at t = ")
-    assert 1 < blocked[1].steps < load_scenario("III", {"duration": 20.0}).steps
+    assert 1 < blocked[1].steps < load_scenario(scenario, {"duration": 20.0}).steps
 
 
 def test_blocks_apply_to_the_switched_runs_on_the_compiled_path(fake_plugins):

@@ -17,6 +17,9 @@ from eely_osf_controller.errors import ControllerError
 from eely_osf_controller.estimation import (
     StateEstimator,
     correct_rows,
+    estimate_snapshot,
+    keep_estimate,
+    restore_estimate,
     rotate_by,
     rotation_error,
     sample_step,
@@ -145,6 +148,36 @@ def test_a_late_sample_ends_where_it_would_have_had_it_come_on_time() -> None:
         late.command(commands[k])
         on_time.command(commands[k])
     assert compared == 60              # steps 0-9, five of each ten to 49, 30 from 60 on
+
+
+def test_a_step_undone_and_taken_again_is_the_step_taken_once() -> None:
+    """Each step estimated, undone (:func:`restore_estimate`) and estimated again, as the
+    blocks of steps do with a step they do not commit: every buffer equal, bit for bit, to
+    a filter that took each step once, through the late samples' runs forward (position
+    10 steps late, linear velocity 5)."""
+    model = load_model()
+    lay = StateLayout(model.n_joints)
+    h = load_scenario("III").step
+    rng = np.random.default_rng(5)
+    x0 = initial_state(model, load_scenario("III"))
+    samples = [x0 + np.concatenate([np.zeros(7), 1e-3 * rng.standard_normal(lay.n_x - 7)])
+               for _ in range(130)]
+    once = StateEstimator(model, _channels(True), h)
+    twice = StateEstimator(model, _channels(True), h)
+    snap = estimate_snapshot(twice.buffers)
+    for k in range(130):
+        y = _reading(lay, samples, k, _channels(True))
+        once.estimate(k, y)
+        keep_estimate(twice.buffers, snap)
+        first = twice.estimate(k, y)
+        restore_estimate(twice.buffers, snap)
+        assert twice.k == k - 1
+        np.testing.assert_array_equal(twice.estimate(k, y), first)
+        for i, (a, b) in enumerate(zip(once.buffers, twice.buffers, strict=True)):
+            np.testing.assert_array_equal(a, b, err_msg=f"step {k}, buffer {i}")
+        u = 5.0 * rng.standard_normal(model.n_inputs)
+        once.command(u)
+        twice.command(u)
 
 
 def _closed_loop(seed: int, duration: float, settings: EstimationOptions,
