@@ -159,11 +159,19 @@ def test_controller_fed_by_a_replayed_bag_reproduces_the_recorded_commands(tmp_p
     ctrl = _node("controller", params, 71, tmp_path / "controller.log")
     probe = _Probe(71)
     got: dict[int, np.ndarray] = {}
-    probe.node.create_subscription(
+    sub = probe.node.create_subscription(
         JointState, T.ACTUATORS,
         lambda m: got.__setitem__(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
                                   np.array(m.effort)), 100)
     try:
+        # the probe hears the first command only once it has matched the controller's
+        deadline = said = time.monotonic()
+        while sub.get_publisher_count() < 1:
+            assert time.monotonic() < deadline + 150, "the controller never matched the probe"
+            if time.monotonic() - said > 5:
+                print("probe: waiting for the controller's command publisher", flush=True)
+                said = time.monotonic()
+            time.sleep(0.05)
         replay = eely(["replay", str(run), "--rate", "0.6", "--wait-for-subscribers", "1",
                        "--wait-for-nodes", "eely_controller", "--topics",
                        T.ODOMETRY, T.JOINTS, T.REFERENCE_HEAD,
