@@ -215,21 +215,29 @@ def _copy_into(dst: np.ndarray, src: np.ndarray) -> None:
 
 
 @kernel
-def base_transition(x: np.ndarray, h: float, bias_a: float) -> np.ndarray:
-    """The base's ``F = I + h A`` (15, 15) at the estimate ``x`` (module docstring)."""
-    n_q = (x.shape[0] - 13) // 2
-    rot = quat_to_rot(x[3:7])
-    rv = rot @ _skew(_part(x, 7 + n_q, 1.0))
-    sw = _skew(_part(x, 10 + n_q, 1.0))
-    f = np.eye(15)
-    for a in range(3):
-        for b in range(3):
-            f[a, 6 + b] += h * rot[a, b]
-            f[a, 3 + b] -= h * rv[a, b]
-            f[3 + a, 3 + b] -= h * sw[a, b]
-        f[3 + a, 9 + a] += h
-        f[12 + a, 12 + a] = bias_a
-    return f
+def transition_times(rot: np.ndarray, rv: np.ndarray, sw: np.ndarray, h: float,
+                     bias_a: float, m: np.ndarray) -> np.ndarray:
+    """``F m`` (15, n) for the base's ``F = I + h A`` (module docstring) and any (15, n) ``m``.
+
+    ``F`` from its blocks at the estimate: ``rot`` = R(p), ``rv`` = R(p) [v]x and ``sw`` =
+    [w]x (3, 3), the bias's decay ``bias_a``. Its rows 0-5 hold 7 and 5 entries and the
+    others one, so the product is that of those entries alone.
+    """
+    n = m.shape[1]
+    out = np.empty((15, n))
+    for j in range(n):
+        for a in range(3):
+            dt = 0.0
+            dth = 0.0
+            for b in range(3):
+                dt += rot[a, b] * m[6 + b, j] - rv[a, b] * m[3 + b, j]
+                dth -= sw[a, b] * m[3 + b, j]
+            out[a, j] = m[a, j] + h * dt
+            out[3 + a, j] = m[3 + a, j] + h * (dth + m[9 + a, j])
+            out[6 + a, j] = m[6 + a, j]
+            out[9 + a, j] = m[9 + a, j]
+            out[12 + a, j] = bias_a * m[12 + a, j]
+    return out
 
 
 @kernel
@@ -253,9 +261,14 @@ def predict(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.nda
         out[7 + j] += h * x[13 + n_q + j]
     for i in range(7 + n_q, x.shape[0]):      # zeta += h zeta_dot [2.9]
         out[i] += h * x_dot[i]
-    f = base_transition(x, h, plan.bias_a)
-    pb = f @ p_base @ f.T
+    rv = rot @ _skew(_part(x, 7 + n_q, 1.0))
+    sw = _skew(_part(x, 10 + n_q, 1.0))
+    fp = transition_times(rot, rv, sw, h, plan.bias_a, p_base)            # F P
+    fpf = transition_times(rot, rv, sw, h, plan.bias_a, fp.T)             # (F P F^T)^T
+    pb = np.empty((15, 15))
     for i in range(15):
+        for j in range(15):
+            pb[i, j] = 0.5 * (fpf[i, j] + fpf[j, i])
         pb[i, i] += plan.q_base[i]
     pj = np.empty_like(p_joint)
     for j in range(n_q):                      # [[1, h], [0, 1]] P [[1, 0], [h, 1]] + Q
@@ -264,7 +277,7 @@ def predict(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.nda
         pj[j, 0, 1] = b + h * d
         pj[j, 1, 0] = b + h * d
         pj[j, 1, 1] = d + plan.q_joint
-    return out, plan.bias_a * bias, 0.5 * (pb + pb.T), pj
+    return out, plan.bias_a * bias, pb, pj
 
 
 @kernel
@@ -293,6 +306,10 @@ def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray, b: int
         s[i, i] += var[i]
     low, _ = cholesky(s)                                  # S is SPD: R > 0
     gain_t = cholesky_solve_factored(low, hp)             # S^-1 H P = K^T
+    delta = np.zeros(n)
+    for k in range(m):
+        for i in range(n):
+            delta[i] += gain_t[k, i] * r[k]               # K r
     rhs = np.empty((m, 1))
     for i in range(m):
         rhs[i, 0] = r[i]
@@ -300,8 +317,17 @@ def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray, b: int
     nis = 0.0
     for i in range(m):
         nis += r[i] * w[i, 0]
-    post = p - gain_t.T @ hp
-    return gain_t.T @ r, 0.5 * (post + post.T), nis
+    post = np.empty((n, n))                               # P - K H P, symmetrised
+    for i in range(n):
+        for j in range(i, n):
+            kij = 0.0
+            kji = 0.0
+            for k in range(m):
+                kij += gain_t[k, i] * hp[k, j]
+                kji += gain_t[k, j] * hp[k, i]
+            post[i, j] = 0.5 * ((p[i, j] - kij) + (p[j, i] - kji))
+            post[j, i] = post[i, j]
+    return delta, post, nis
 
 
 @kernel

@@ -19,6 +19,7 @@ from eely_osf_controller.estimation import (
     correct_rows,
     estimate_snapshot,
     keep_estimate,
+    predict,
     restore_estimate,
     rotate_by,
     rotation_error,
@@ -54,6 +55,38 @@ def test_a_correction_is_the_textbook_kalman_gain_and_covariance(n: int, bias_ro
     assert nis == pytest.approx(float(r @ np.linalg.inv(s) @ r), rel=1e-12)
     assert np.all(np.linalg.eigvalsh(post) > 0.0)
     np.testing.assert_array_equal(post, post.T)
+
+
+def test_the_prediction_propagates_the_covariance_through_the_dense_transition() -> None:
+    """``P+ = F P F^T + Q`` with ``F`` written out dense from the module docstring's
+    ``A``, against the prediction's product of ``F``'s nonzero entries alone."""
+    model = load_model()
+    n_q = model.n_joints
+    rng = np.random.default_rng(3)
+    est = StateEstimator(model, _channels(True), 0.002)
+    plan, h = est.plan, 0.002
+    x = initial_state(model, load_scenario("III"))
+    x[7 + n_q:] = rng.standard_normal(6 + n_q)              # velocities, joint rates
+    quat = rng.standard_normal(4)
+    x[3:7] = quat / np.linalg.norm(quat)                    # an attitude of every axis
+    p = _spd(rng, 15)
+    p_joint = np.stack([_spd(rng, 2) for _ in range(n_q)])
+    _, _, pb, _ = predict(plan, x, np.zeros(3), p, p_joint, np.zeros(model.n_inputs))
+
+    def skew(v: np.ndarray) -> np.ndarray:
+        return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+    w, xyz = x[3], x[4:7]                                   # R(p) of the unit quaternion
+    rot = np.eye(3) + 2.0 * w * skew(xyz) + 2.0 * skew(xyz) @ skew(xyz)
+    f = np.eye(15)
+    f[0:3, 6:9] += h * rot                                  # dt_dot = R dv - R [v]x dtheta
+    f[0:3, 3:6] -= h * rot @ skew(x[7 + n_q:10 + n_q])
+    f[3:6, 3:6] -= h * skew(x[10 + n_q:13 + n_q])           # dtheta_dot = -[w]x dtheta + dw
+    f[3:6, 9:12] += h * np.eye(3)
+    f[12:15, 12:15] = plan.bias_a * np.eye(3)               # b <- a b
+    want = f @ p @ f.T + np.diag(plan.q_base)
+    np.testing.assert_allclose(pb, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    assert np.array_equal(pb, pb.T)
 
 
 def test_a_scalar_correction_by_hand() -> None:
