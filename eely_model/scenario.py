@@ -161,10 +161,12 @@ class ScenarioTask:
         ``[lower + m, upper - m]`` (0, the study: the bounds themselves). Sized from the
         noise of the measured (or estimated) coordinate and the overshoot of the switch's
         reference filter, it keeps the coordinate itself inside ``[lower, upper]``.
-    hysteresis : b [-] >= 0 of the switch (the ``switch`` activation): an active task's
-        set-point is b inside the (tightened) bound and it is released only once the
-        coordinate is back b / 2 inside, so that noise at the bound does not toggle the
-        mode (0, the study: the extended tangent cone alone decides).
+    hysteresis : b [-] >= 0, so that noise at the bound does not toggle the mode (0, the
+        study: the extended tangent cone, or the activation, alone decides). The switch:
+        an active task's set-point is b inside the (tightened) bound and it is released
+        only once the coordinate is back b / 2 inside. The smooth activation: an active
+        task is released only once the coordinate is b beyond its band (its activation,
+        0 from the band's edge on, is unchanged).
     options : the kind's options, as (name, value) pairs in the file's order.
     channel : the reference channel of a scheduled task (its kind for a built-in one);
         '' for a set-based task (its reference is the supervisor's).
@@ -616,9 +618,10 @@ def _task(raw: Mapping[str, Any], field: str, duration: float) -> ScenarioTask:
         margin = _number(sb.get("margin", 0.0), f"{field}.set_based.margin", 0.0, 1e3)
         hysteresis = _number(sb.get("hysteresis", 0.0), f"{field}.set_based.hysteresis", 0.0,
                              1e3)
-        if activation == "smooth" and "hysteresis" in sb:
-            raise ScenarioError(f"{field}.set_based.hysteresis", "the hysteresis belongs to "
-                                "the switch: set activation: switch")
+        if activation == "smooth" and lo + margin + band + hysteresis >= hi - margin:
+            raise ScenarioError(f"{field}.set_based.hysteresis", f"must leave sigma_min + "
+                                f"margin + band + hysteresis below sigma_max - margin = "
+                                f"{hi - margin:g}, got {hysteresis:g}")
         if lo + margin + hysteresis >= hi - margin:
             raise ScenarioError(f"{field}.set_based.hysteresis", f"must leave sigma_min + "
                                 f"margin + hysteresis below sigma_max - margin = "

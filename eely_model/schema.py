@@ -128,9 +128,9 @@ SCENARIO_KEYS: tuple[Key, ...] = (
         "the bell in sigma_dot (0: none)", "0", 0.0, 1e3),
     Key("tasks[].set_based.margin", "number", "-", "tightens the set the supervisor keeps to "
         "[sigma_min + m, sigma_max - m]; the metrics keep sigma_min", "0", 0.0, 1e3),
-    Key("tasks[].set_based.hysteresis", "number", "-", "switch only: an active task's "
-        "set-point lies b inside the bound and the task is released b/2 back inside", "0",
-        0.0, 1e3),
+    Key("tasks[].set_based.hysteresis", "number", "-", "the switch: an active task's "
+        "set-point lies b inside the bound and the task is released b/2 back inside; the "
+        "smooth activation: an active task is released b beyond its band", "0", 0.0, 1e3),
     Key("tasks[].set_based.lower", "number", "task unit", "a plugin task's lower bound",
         "-inf (none)", range_note="[-1e+06, 1e+06]"),
     Key("tasks[].set_based.upper", "number", "task unit", "a plugin task's upper bound",

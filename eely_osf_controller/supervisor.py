@@ -182,7 +182,9 @@ class SetBasedSupervisor:
     activation : ``switch`` (the study) or ``smooth`` (module docstring).
     band : Delta [-] of the smooth activation.
     release_rate : rho [1/s] of its rate bell (0: none).
-    hysteresis : b [-] of the switch (:func:`switch_decision`; 0: the study's).
+    hysteresis : b [-] of the switch (:func:`switch_decision`; 0: the study's); with the
+        smooth activation, an active task is released only once sigma is b beyond the
+        band (its activation is unchanged: 0 from the band's edge on).
     """
 
     def __init__(self, sigma_min: float, sigma0: float, h: float, omega: float = 0.75,
@@ -206,6 +208,7 @@ class SetBasedSupervisor:
                              f"set's width), got {hysteresis}")
         self.smooth = activation == "smooth"
         self.band = float(band)
+        self.hysteresis = float(hysteresis)
         self.release_rate = float(release_rate)
         self.sigma_min = float(sigma_min)
         self.sigma_max = float(sigma_max)
@@ -248,6 +251,9 @@ class SetBasedSupervisor:
             act = smooth_activation(sigma, sigma_dot, self.sigma_min, self.sigma_max,
                                     self.band, self.release_rate)
             free = act == 0.0
+            if free and self.mode == MODE_ACTIVE and self.hysteresis > 0.0:
+                b = self.band + self.hysteresis            # released b beyond the band
+                free = self.sigma_min + b <= sigma <= self.sigma_max - b
             lower_side = sigma - self.sigma_min <= self.sigma_max - sigma
             edge = (self.sigma_min + self.band if lower_side else self.sigma_max - self.band)
             self.mode = MODE_FREE if free else MODE_ACTIVE

@@ -90,9 +90,11 @@ def _base():
      r"set_based.margin: must be in \[0, 1000\]"),
     ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "hysteresis": -1}}],
      r"set_based.hysteresis: must be in \[0, 1000\]"),
-    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "activation": "smooth",
-                                               "hysteresis": 0.01}}],
-     r"set_based.hysteresis: the hysteresis belongs to the switch"),
+    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "sigma_max": 0.3,
+                                               "activation": "smooth", "band": 0.05,
+                                               "hysteresis": 0.06}}],
+     r"set_based.hysteresis: must leave sigma_min \+ margin \+ band \+ hysteresis below "
+     r"sigma_max - margin = 0.3, got 0.06"),
     ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "sigma_max": 0.2,
                                                "margin": 0.03, "hysteresis": 0.05}}],
      r"set_based.hysteresis: must leave sigma_min \+ margin \+ hysteresis below "

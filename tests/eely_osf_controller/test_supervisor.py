@@ -100,6 +100,32 @@ def test_smooth_supervisor_modes_setpoints_and_activation():
             SetBasedSupervisor(0.1, 0.3, 0.002, **bad)
 
 
+def test_a_hysteresis_holds_the_smooth_activations_mode_without_changing_its_activation():
+    """sigma wandering about the band's edge (0.15) by less than b = 0.005: with the
+    hysteresis the task, once active, stays so until sigma is b beyond the band; the
+    activation is the same at every step (0 from the edge on), so is the torque."""
+    rng = np.random.default_rng(4)
+    t = np.arange(20000) * 0.002
+    sigma = 0.15 + 0.02 * np.sin(0.5 * t) + rng.uniform(-0.002, 0.002, t.size)
+    rate = np.gradient(sigma, 0.002)
+    plain = SetBasedSupervisor(0.1, 0.3, 0.002, activation="smooth", band=0.05)
+    held = SetBasedSupervisor(0.1, 0.3, 0.002, activation="smooth", band=0.05,
+                              hysteresis=0.005)
+    modes = {"plain": [], "held": []}
+    for s, r in zip(sigma, rate, strict=True):
+        a, b = plain.step(float(s), float(r)), held.step(float(s), float(r))
+        assert a.activation == b.activation
+        modes["plain"].append(a.mode)
+        modes["held"].append(b.mode)
+    changes = {k: int(np.count_nonzero(np.diff(v))) for k, v in modes.items()}
+    assert changes["held"] <= changes["plain"] / 10 and changes["held"] >= 2
+    held_modes = np.array(modes["held"])
+    released = np.flatnonzero((held_modes[1:] == MODE_FREE) & (held_modes[:-1] == MODE_ACTIVE))
+    assert released.size and np.all(sigma[released + 1] >= 0.155)   # b beyond the band
+    with pytest.raises(GainsError, match="hysteresis"):
+        SetBasedSupervisor(0.1, 0.3, 0.002, activation="smooth", hysteresis=-0.01)
+
+
 @pytest.mark.parametrize("was_free", [True, False])
 @pytest.mark.parametrize("value,rate", [(0.5, -1.0), (0.1, -1.0), (0.1, 0.0), (0.05, 1.0),
                                         (1.0, 1.0), (1.5, -1.0)])
