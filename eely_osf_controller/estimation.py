@@ -490,28 +490,30 @@ def estimate_snapshot(buf: EstimatorBuffers) -> EstimateSnapshot:
 
 
 @kernel
+def _copy_estimate(dst: EstimateSnapshot | EstimatorBuffers,
+                   src: EstimatorBuffers | EstimateSnapshot) -> None:
+    """The :class:`EstimateSnapshot` fields of ``src`` into those of ``dst``."""
+    _copy_into(dst.x, src.x)
+    _copy_into(dst.bias, src.bias)
+    _copy_into(dst.p_base, src.p_base)
+    _copy_into(dst.p_joint, src.p_joint)
+    _copy_into(dst.nis, src.nis)
+    dst.k[0] = src.k[0]
+
+
+@kernel
 def keep_estimate(buf: EstimatorBuffers, snap: EstimateSnapshot) -> None:
     """The buffers' :class:`EstimateSnapshot` into ``snap``, before a step to be undone.
 
     :func:`restore_estimate` undoes the step.
     """
-    _copy_into(snap.x, buf.x)
-    _copy_into(snap.bias, buf.bias)
-    _copy_into(snap.p_base, buf.p_base)
-    _copy_into(snap.p_joint, buf.p_joint)
-    _copy_into(snap.nis, buf.nis)
-    snap.k[0] = buf.k[0]
+    _copy_estimate(snap, buf)
 
 
 @kernel
 def restore_estimate(buf: EstimatorBuffers, snap: EstimateSnapshot) -> None:
     """The buffers back to :func:`keep_estimate`'s ``snap``: the step after it is undone."""
-    _copy_into(buf.x, snap.x)
-    _copy_into(buf.bias, snap.bias)
-    _copy_into(buf.p_base, snap.p_base)
-    _copy_into(buf.p_joint, snap.p_joint)
-    _copy_into(buf.nis, snap.nis)
-    buf.k[0] = snap.k[0]
+    _copy_estimate(buf, snap)
 
 
 @kernel

@@ -1,7 +1,8 @@
 # The study's laws and the laws for the imperfect world (pid_aw, sta_aw, gsta_aw) in
 # IV-robustness's 50 worlds, with the sensors as they are and with the state estimate
 # (estimation.filter: kalman), over the same first 60 s and criteria. Every run activates
-# the set-based task smoothly (SPEC 13): on the estimate, the activation no longer flickers.
+# the set-based task smoothly (SPEC 13), with a hysteresis: on the estimate, the activation
+# no longer flickers.
 # pid_aw compensates the thrusters' first-order lag on the head task.
 # IV-robustness itself is the study's switch on the sensors.
 id: IV-robust-laws
@@ -16,6 +17,9 @@ seed: 2026
 set:
   duration: 60.0
   tasks.0.set_based.activation: smooth
+  # the task, once active, is released 0.005 beyond its band: sigma's small excursions
+  # past the band's edge, where the laws hold it, do not toggle the mode
+  tasks.0.set_based.hysteresis: 0.005
   # pid_aw for IV: its lead cancels the thrusters' lag (the parameter file's
   # time_constant_s) on the head task, and leaves a 0.01 s lag in its place; the error
   # rates are filtered at 0.01 s (the loop has little phase to spare)
