@@ -618,18 +618,18 @@ def _task(raw: Mapping[str, Any], field: str, duration: float) -> ScenarioTask:
         margin = _number(sb.get("margin", 0.0), f"{field}.set_based.margin", 0.0, 1e3)
         hysteresis = _number(sb.get("hysteresis", 0.0), f"{field}.set_based.hysteresis", 0.0,
                              1e3)
+        if activation == "smooth" and lo + margin + band >= hi - margin:
+            raise ScenarioError(f"{field}.set_based.band", f"must leave sigma_min + margin + "
+                                f"band below sigma_max - margin = {hi - margin:g}, got band "
+                                f"{band:g}, margin {margin:g}")
         if activation == "smooth" and lo + margin + band + hysteresis >= hi - margin:
             raise ScenarioError(f"{field}.set_based.hysteresis", f"must leave sigma_min + "
                                 f"margin + band + hysteresis below sigma_max - margin = "
                                 f"{hi - margin:g}, got {hysteresis:g}")
-        if lo + margin + hysteresis >= hi - margin:
+        if activation == "switch" and lo + margin + hysteresis >= hi - margin:
             raise ScenarioError(f"{field}.set_based.hysteresis", f"must leave sigma_min + "
                                 f"margin + hysteresis below sigma_max - margin = "
                                 f"{hi - margin:g}, got {hysteresis:g}")
-        if lo + margin + band >= hi - margin:
-            raise ScenarioError(f"{field}.set_based.band", f"must leave sigma_min + margin + "
-                                f"band below sigma_max - margin = {hi - margin:g}, got band "
-                                f"{band:g}, margin {margin:g}")
         return ScenarioTask(kind, (), True, lo, hi, activation, band, rate, margin,
                             hysteresis)
     return ScenarioTask(kind, _setpoints(raw, field, kind), channel=kind)

@@ -90,11 +90,11 @@ def _base():
      r"set_based.margin: must be in \[0, 1000\]"),
     ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "hysteresis": -1}}],
      r"set_based.hysteresis: must be in \[0, 1000\]"),
-    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "sigma_max": 0.3,
+    ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "sigma_max": 0.2,
                                                "activation": "smooth", "band": 0.05,
                                                "hysteresis": 0.06}}],
      r"set_based.hysteresis: must leave sigma_min \+ margin \+ band \+ hysteresis below "
-     r"sigma_max - margin = 0.3, got 0.06"),
+     r"sigma_max - margin = 0.2, got 0.06"),
     ("tasks", [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "sigma_max": 0.2,
                                                "margin": 0.03, "hysteresis": 0.05}}],
      r"set_based.hysteresis: must leave sigma_min \+ margin \+ hysteresis below "
@@ -115,6 +115,18 @@ def test_bad_scenarios_name_the_field(path, value, match):
     data[path] = value
     with pytest.raises(ScenarioError, match=match):
         scenario_from_dict(data)
+
+
+def test_the_bounds_leave_room_for_what_the_activation_uses():
+    """The band and its hysteresis bind the smooth activation; the switch has no band."""
+    data = _base()
+    data["tasks"] = [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "sigma_max": 0.12}}]
+    assert scenario_from_dict(data).tasks[0].activation == "switch"
+    data["tasks"] = [{"kind": "sigma", "set_based": {"sigma_min": 0.1, "sigma_max": 0.2,
+                                                     "activation": "smooth", "band": 0.05,
+                                                     "hysteresis": 0.04}}]
+    task = scenario_from_dict(data).tasks[0]
+    assert (task.band, task.hysteresis) == (0.05, 0.04)
 
 
 def test_allocation_and_activation_defaults_and_overrides():
