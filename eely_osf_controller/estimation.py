@@ -10,9 +10,15 @@ An error-state Kalman filter on the whole state ``x = [t_b; p_b; q; nu_b; q_dot]
 - **correction** by each sensor channel (SPEC 11) when it gives a new sample, at its own
   rate, with the channel's white-noise variance as ``R``;
 - **latency**: a sample taken at step ``k - d`` and given at step k corrects the estimate of
-  step ``k - d``, and the filter runs forward again to k from its buffered priors, commands
-  and samples, the model evaluated again at every corrected step. A late sample ends where
-  it would have had it come on time.
+  step ``k - d``, and the filter runs forward again to k from its buffered priors, samples
+  and rates: each step in between is predicted again from its corrected estimate (the pose,
+  the velocities and the covariance), its velocities stepped by the accelerations the model
+  gave when that step first came, and step k by the model at the corrected estimate of
+  ``k - 1``. The model is evaluated once per step, however late the samples; the
+  accelerations' dependence on the correction is left out over the ``d`` steps, as ``F``
+  leaves it out (below). A late sample ends near where it would have had it come on time:
+  within a tenth of a micrometre in position and micrometres per second in velocity, in
+  the tests' case.
 
 The error state is ``delta_b = [dt (3); dtheta (3); dv (3); dw (3); db (3)]`` for the base
 (the position error in NED [m]; the attitude error as a small rotation in the base frame,
@@ -111,11 +117,14 @@ class EstimatorBuffers(NamedTuple):
     ----------
     x : (n_x,) the estimate of the last step; bias (3,) the linear-velocity sensor's bias
         estimate then; p_base (15, 15), p_joint (n_q, 2, 2) their covariance's blocks.
-    prior, prior_bias, prior_base, prior_joint : step s's prior in slot ``s mod D``:
+    prior, prior_bias, prior_base, prior_joint : step s's prior in slot ``s mod D``, kept
+        for the steps a late sample can be of (a multiple of a late channel's period):
         (D, n_x), (D, 3), (D, 15, 15), (D, n_q, 2, 2).
     sample : (D, n_x) the values of the samples taken at the slot's step; taken : (D, 6)
         whether channel c gave one (1) or not (0).
     command : (D, n_u) the command sent at the slot's step; sent : (D,) whether it came.
+    rate : (D, n_x) the model's rate from the slot's step with its command, at that step's
+        estimate as the next step found it (:func:`model_rate`).
     nis : (6,) the normalised innovation squared of each channel's last correction.
     k : (1,) int64, the last estimated step (-1 before the first).
     """
@@ -132,6 +141,7 @@ class EstimatorBuffers(NamedTuple):
     taken: np.ndarray
     command: np.ndarray
     sent: np.ndarray
+    rate: np.ndarray
     nis: np.ndarray
     k: np.ndarray
 
@@ -241,14 +251,23 @@ def transition_times(rot: np.ndarray, rv: np.ndarray, sw: np.ndarray, h: float,
 
 
 @kernel
-def predict(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.ndarray,
-            p_joint: np.ndarray, u: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The next step's prior ``(x, bias, P_base, P_joint)`` from an estimate and its command."""
+def model_rate(plan: EstimatorPlan, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``x_dot`` (n_x,) of the nominal model at an estimate ``x`` and a command ``u`` [2.9]."""
     km = unpack_kernel_model(plan.floats, plan.ints)
+    return state_derivative(km, x, u, plan.v_c, plan.v_c_dot)
+
+
+@kernel
+def predict(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.ndarray,
+            p_joint: np.ndarray, x_dot: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The next step's prior ``(x, bias, P_base, P_joint)`` from an estimate.
+
+    ``x_dot`` (n_x,): the model's rate (:func:`model_rate`), whose accelerations step the
+    velocities; the pose and the joints are stepped by the estimate's own velocities.
+    """
     n_q = (x.shape[0] - 13) // 2
     h = plan.h
-    x_dot = state_derivative(km, x, u, plan.v_c, plan.v_c_dot)
     out = x.copy()
     rot = quat_to_rot(x[3:7])
     for a in range(3):                        # t_b += h R(p) v
@@ -261,10 +280,16 @@ def predict(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.nda
         out[7 + j] += h * x[13 + n_q + j]
     for i in range(7 + n_q, x.shape[0]):      # zeta += h zeta_dot [2.9]
         out[i] += h * x_dot[i]
-    rv = rot @ _skew(_part(x, 7 + n_q, 1.0))
+    rv = np.empty((3, 3))                     # R(p) [v]x: row a is R's row a x v
+    v0, v1, v2 = x[7 + n_q], x[8 + n_q], x[9 + n_q]
+    for a in range(3):
+        rv[a, 0] = rot[a, 1] * v2 - rot[a, 2] * v1
+        rv[a, 1] = rot[a, 2] * v0 - rot[a, 0] * v2
+        rv[a, 2] = rot[a, 0] * v1 - rot[a, 1] * v0
     sw = _skew(_part(x, 10 + n_q, 1.0))
     fp = transition_times(rot, rv, sw, h, plan.bias_a, p_base)            # F P
-    fpf = transition_times(rot, rv, sw, h, plan.bias_a, fp.T)             # (F P F^T)^T
+    fpf = transition_times(rot, rv, sw, h, plan.bias_a,
+                           np.ascontiguousarray(fp.T))                    # (F P F^T)^T
     pb = np.empty((15, 15))
     for i in range(15):
         for j in range(15):
@@ -310,22 +335,21 @@ def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray, b: int
     for k in range(m):
         for i in range(n):
             delta[i] += gain_t[k, i] * r[k]               # K r
-    rhs = np.empty((m, 1))
-    for i in range(m):
-        rhs[i, 0] = r[i]
-    w = cholesky_solve_factored(low, rhs)                 # S^-1 r
+    z = np.empty(m)                                       # L z = r: r^T S^-1 r = z^T z
     nis = 0.0
     for i in range(m):
-        nis += r[i] * w[i, 0]
+        acc = r[i]
+        for k in range(i):
+            acc -= low[i, k] * z[k]
+        z[i] = acc / low[i, i]
+        nis += z[i] * z[i]
     post = np.empty((n, n))                               # P - K H P, symmetrised
     for i in range(n):
         for j in range(i, n):
             kij = 0.0
-            kji = 0.0
             for k in range(m):
                 kij += gain_t[k, i] * hp[k, j]
-                kji += gain_t[k, j] * hp[k, i]
-            post[i, j] = 0.5 * ((p[i, j] - kij) + (p[j, i] - kji))
+            post[i, j] = 0.5 * (p[i, j] + p[j, i]) - kij
             post[j, i] = post[i, j]
     return delta, post, nis
 
@@ -387,11 +411,35 @@ def correct(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.nda
 
 
 @kernel
+def _keep_prior(buf: EstimatorBuffers, i: int, x: np.ndarray, bias: np.ndarray,
+                pb: np.ndarray, pj: np.ndarray) -> None:
+    """A prior into slot ``i`` of the buffers."""
+    _copy_into(buf.prior[i], x)
+    _copy_into(buf.prior_bias[i], bias)
+    _copy_into(buf.prior_base[i], pb)
+    _copy_into(buf.prior_joint[i], pj)
+
+
+@kernel
+def _runs_forward_from(plan: EstimatorPlan, k: int) -> bool:
+    """Whether a late sample can be of step ``k``: a run forward would start from its prior."""
+    for c in range(plan.period.shape[0]):
+        if plan.latency[c] > 0 and k % plan.period[c] == 0:
+            return True
+    return False
+
+
+@kernel
 def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndarray) -> int:
     """The estimate of step ``k`` from the sensors' reading ``y`` into ``buf``; a status.
 
     0: done (``buf.x`` and its covariance are step k's); 1: ``k`` is not the step after
     the last; 2: the last step has no command. Nothing changes unless 0.
+
+    A late sample of step ``j`` corrects step j's prior; the filter then runs forward to
+    step ``k - 1`` with the rates buffered when each step came, and predicts step k with
+    the model's rate at that new estimate of step ``k - 1``: the model is evaluated once
+    per step (module docstring).
     """
     depth = buf.prior.shape[0]
     if k != buf.k[0] + 1:
@@ -411,26 +459,22 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
             pj[j, 1, 1] = plan.var[5, j]
         x = y.copy()
         bias = np.zeros(3)
-    else:
-        last = (k - 1) % depth
-        if buf.sent[last] == 0:
-            return 2
-        x, bias, pb, pj = predict(plan, buf.x, buf.bias, buf.p_base, buf.p_joint,
-                                  buf.command[last])
-    _copy_into(buf.prior[s], x)
-    _copy_into(buf.prior_bias[s], bias)
-    _copy_into(buf.prior_base[s], pb)
-    _copy_into(buf.prior_joint[s], pj)
-    for c in range(6):
-        buf.taken[s, c] = 0
-    buf.sent[s] = 0
-    if k == 0:
+        _keep_prior(buf, s, x, bias, pb, pj)
+        for c in range(6):
+            buf.taken[s, c] = 0
+        buf.sent[s] = 0
         _copy_into(buf.x, x)
         _copy_into(buf.bias, bias)
         _copy_into(buf.p_base, pb)
         _copy_into(buf.p_joint, pj)
         buf.k[0] = 0
         return 0
+    last = (k - 1) % depth
+    if buf.sent[last] == 0:
+        return 2
+    for c in range(6):
+        buf.taken[s, c] = 0
+    buf.sent[s] = 0
     first = (0, 3, 7 + n_q, 10 + n_q, 7, 13 + n_q)   # each channel's entries of x
     size = (3, 4, 3, 3, n_q, n_q)
     earliest = k
@@ -442,19 +486,25 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
             buf.sample[j % depth, e] = y[e]
         buf.taken[j % depth, c] = 1
         earliest = min(earliest, j)
-    i = earliest % depth                      # run forward from the earliest sample's step
-    x, bias, pb, pj = correct(plan, buf.prior[i], buf.prior_bias[i], buf.prior_base[i],
-                              buf.prior_joint[i], buf.sample[i], buf.taken[i], buf.nis)
-    for step in range(earliest + 1, k + 1):
-        before = (step - 1) % depth
-        i = step % depth
-        x, bias, pb, pj = predict(plan, x, bias, pb, pj, buf.command[before])
-        _copy_into(buf.prior[i], x)
-        _copy_into(buf.prior_bias[i], bias)
-        _copy_into(buf.prior_base[i], pb)
-        _copy_into(buf.prior_joint[i], pj)
-        x, bias, pb, pj = correct(plan, x, bias, pb, pj, buf.sample[i], buf.taken[i],
-                                  buf.nis)
+    if earliest < k:                          # step k - 1 again, from the earliest sample's
+        i = earliest % depth
+        x, bias, pb, pj = correct(plan, buf.prior[i], buf.prior_bias[i], buf.prior_base[i],
+                                  buf.prior_joint[i], buf.sample[i], buf.taken[i], buf.nis)
+        for step in range(earliest + 1, k):
+            i = step % depth
+            x, bias, pb, pj = predict(plan, x, bias, pb, pj, buf.rate[(step - 1) % depth])
+            if _runs_forward_from(plan, step):
+                _keep_prior(buf, i, x, bias, pb, pj)
+            x, bias, pb, pj = correct(plan, x, bias, pb, pj, buf.sample[i], buf.taken[i],
+                                      buf.nis)
+    else:
+        x, bias, pb, pj = buf.x, buf.bias, buf.p_base, buf.p_joint
+    rate = model_rate(plan, x, buf.command[last])
+    _copy_into(buf.rate[last], rate)
+    x, bias, pb, pj = predict(plan, x, bias, pb, pj, rate)
+    if _runs_forward_from(plan, k):
+        _keep_prior(buf, s, x, bias, pb, pj)
+    x, bias, pb, pj = correct(plan, x, bias, pb, pj, buf.sample[s], buf.taken[s], buf.nis)
     _copy_into(buf.x, x)
     _copy_into(buf.bias, bias)
     _copy_into(buf.p_base, pb)
@@ -469,9 +519,9 @@ class EstimateSnapshot(NamedTuple):
     The last estimate, its covariance's blocks, the last channels' NIS and the last step
     (the shapes of :class:`EstimatorBuffers`' ``x, bias, p_base, p_joint, nis, k``). The
     rest that a step writes, the same step taken again writes again with the same values:
-    its own slot (prior, samples, flags), the late samples' values in their slots, and the
-    priors it runs forward from the earliest late sample, whose own prior it never writes
-    (a latency is below the buffers' depth).
+    its own slot (prior, samples, flags), the late samples' values in their slots, the
+    priors it runs forward to from the earliest late sample, whose own prior it never writes
+    (a latency is below the buffers' depth), and the last step's rate.
     """
 
     x: np.ndarray
@@ -591,7 +641,8 @@ class StateEstimator:
             np.zeros((d, n_x)), np.zeros((d, 3)), np.zeros((d, 15, 15)),
             np.zeros((d, n_q, 2, 2)), np.zeros((d, n_x)),
             np.zeros((d, 6), dtype=np.int64), np.zeros((d, self.model.n_inputs)),
-            np.zeros(d, dtype=np.int64), np.full(6, np.nan), np.array([-1], dtype=np.int64))
+            np.zeros(d, dtype=np.int64), np.zeros((d, n_x)), np.full(6, np.nan),
+            np.array([-1], dtype=np.int64))
 
     @property
     def k(self) -> int:

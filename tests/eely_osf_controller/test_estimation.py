@@ -15,10 +15,13 @@ from eely_model.world import SensorChannel
 from eely_osf_controller import load_gains
 from eely_osf_controller.errors import ControllerError
 from eely_osf_controller.estimation import (
+    EstimatorBuffers,
     StateEstimator,
+    correct,
     correct_rows,
     estimate_snapshot,
     keep_estimate,
+    model_rate,
     predict,
     restore_estimate,
     rotate_by,
@@ -71,7 +74,7 @@ def test_the_prediction_propagates_the_covariance_through_the_dense_transition()
     x[3:7] = quat / np.linalg.norm(quat)                    # an attitude of every axis
     p = _spd(rng, 15)
     p_joint = np.stack([_spd(rng, 2) for _ in range(n_q)])
-    _, _, pb, _ = predict(plan, x, np.zeros(3), p, p_joint, np.zeros(model.n_inputs))
+    _, _, pb, _ = predict(plan, x, np.zeros(3), p, p_joint, np.zeros(model.n_state))
 
     def skew(v: np.ndarray) -> np.ndarray:
         return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
@@ -140,23 +143,15 @@ def _reading(lay: StateLayout, samples: list[np.ndarray], k: int,
     return y
 
 
-def test_a_late_sample_ends_where_it_would_have_had_it_come_on_time() -> None:
-    """The same samples, given late or on time: the same estimate, bit for bit.
-
-    Position every 50 steps 10 late, linear velocity every 10 steps 5 late, against the
-    same channels on time. Wherever both filters hold the same samples (k mod 50 >= 10
-    and k mod 10 >= 5), the late one has run forward again from each late sample's step
-    and gives the on-time one's estimate exactly.
-    """
+def _late_run(n: int) -> tuple[StateLayout, list[np.ndarray], list[np.ndarray]]:
+    """``n`` steps of III's model under random commands: noisy samples and the commands."""
     model = load_model()
     lay = StateLayout(model.n_joints)
-    scenario = load_scenario("III")
-    h = scenario.step
+    h = load_scenario("III").step
     rng = np.random.default_rng(11)
-    x = initial_state(model, scenario)
-    truth, samples, commands = [], [], []
-    for k in range(130):
-        truth.append(x)
+    x = initial_state(model, load_scenario("III"))
+    samples, commands = [], []
+    for k in range(n):
         noisy = x.copy()
         noisy[lay.t_b] += 0.01 * rng.standard_normal(3)
         dth = math.radians(0.05) * rng.standard_normal(3)
@@ -166,6 +161,24 @@ def test_a_late_sample_ends_where_it_would_have_had_it_come_on_time() -> None:
         u = 5.0 * rng.standard_normal(model.n_inputs)
         commands.append(u)
         x = model.step(k * h, x, u, h)
+    return lay, samples, commands
+
+
+def test_a_late_sample_ends_close_to_where_it_would_have_had_it_come_on_time() -> None:
+    """The same samples, given late or on time: the same estimate but for the run forward's
+    buffered accelerations.
+
+    Position every 50 steps 10 late, linear velocity every 10 steps 5 late, against the
+    same channels on time. Wherever both filters hold the same samples (k mod 50 >= 10
+    and k mod 10 >= 5), the late one has run forward again from each late sample's step:
+    before the first late sample is in, bit for bit; after, the pose and the joints within
+    0.1 um (or urad), the velocities within 10 um/s, the covariance within 1e-9 relative
+    (the buffered accelerations leave out the correction's effect on them for 5 or 10
+    steps), while the position not yet in moves the estimate by millimetres.
+    """
+    model = load_model()
+    lay, samples, commands = _late_run(130)
+    h = load_scenario("III").step
     late = StateEstimator(model, _channels(True), h)
     on_time = StateEstimator(model, _channels(False), h)
     compared = 0
@@ -173,14 +186,66 @@ def test_a_late_sample_ends_where_it_would_have_had_it_come_on_time() -> None:
         a = late.estimate(k, _reading(lay, samples, k, _channels(True)))
         b = on_time.estimate(k, _reading(lay, samples, k, _channels(False)))
         if (k % 50 >= 10 or k < 50) and (k % 10 >= 5 or k < 10):
-            np.testing.assert_array_equal(a, b, err_msg=f"step {k}")
-            np.testing.assert_array_equal(late.cov, on_time.cov, err_msg=f"step {k}")
+            if k < 10:
+                np.testing.assert_array_equal(a, b, err_msg=f"step {k}")
+                np.testing.assert_array_equal(late.cov, on_time.cov, err_msg=f"step {k}")
+            np.testing.assert_allclose(a[:lay.v_b.start], b[:lay.v_b.start], rtol=0.0,
+                                       atol=1e-7, err_msg=f"step {k}")   # pose, joints
+            np.testing.assert_allclose(a[lay.v_b.start:], b[lay.v_b.start:], rtol=0.0,
+                                       atol=1e-5, err_msg=f"step {k}")   # velocities
+            np.testing.assert_allclose(late.cov, on_time.cov, rtol=1e-9,
+                                       atol=1e-9 * np.abs(on_time.cov).max(),
+                                       err_msg=f"step {k}")
             compared += 1
         elif k % 50 < 10 and k >= 50:
-            assert not np.array_equal(a, b)          # the late position is not in yet
+            assert np.abs(a[lay.t_b] - b[lay.t_b]).max() > 1e-3   # the late position not in
         late.command(commands[k])
         on_time.command(commands[k])
     assert compared == 60              # steps 0-9, five of each ten to 49, 30 from 60 on
+
+
+def test_a_late_sample_runs_forward_on_the_rates_buffered_when_each_step_came() -> None:
+    """Step 60 gives the position of step 50 (10 late), by hand: step 50's prior corrected
+    by its samples, steps 51-59 predicted with the rates buffered when each came and
+    corrected by theirs, step 60 predicted with the model's rate at that new estimate of
+    step 59 and corrected: the filter's estimate and buffers, bit for bit; the rates of
+    steps 50-58 kept."""
+    model = load_model()
+    lay, samples, commands = _late_run(61)
+    est = StateEstimator(model, _channels(True), load_scenario("III").step)
+    for k in range(60):
+        est.estimate(k, _reading(lay, samples, k, _channels(True)))
+        est.command(commands[k])
+    plan, depth = est.plan, est.depth
+    before = EstimatorBuffers(*(a.copy() for a in est.buffers))
+    y = _reading(lay, samples, 60, _channels(True))
+    est.estimate(60, y)
+    entries = (lay.t_b, lay.p_b, lay.v_b, lay.omega_b, lay.q, lay.q_dot)
+    sample, taken = before.sample.copy(), before.taken.copy()
+    taken[60 % depth] = 0
+    for c in range(6):
+        j = sample_step(60, int(plan.period[c]), int(plan.latency[c]))
+        if j >= 0:
+            sample[j % depth, entries[c]] = y[entries[c]]
+            taken[j % depth, c] = 1
+    assert taken[50 % depth, 0] == 1 and before.taken[50 % depth, 0] == 0
+    nis = np.zeros(6)
+    s = 50 % depth
+    state = correct(plan, before.prior[s], before.prior_bias[s], before.prior_base[s],
+                    before.prior_joint[s], sample[s], taken[s], nis)
+    for k in range(51, 60):
+        state = predict(plan, *state, before.rate[(k - 1) % depth])
+        state = correct(plan, *state, sample[k % depth], taken[k % depth], nis)
+    rate = model_rate(plan, state[0], before.command[59 % depth])
+    state = correct(plan, *predict(plan, *state, rate), sample[60 % depth], taken[60 % depth],
+                    nis)
+    for got, want in zip((est.buffers.x, est.buffers.bias, est.buffers.p_base,
+                          est.buffers.p_joint), state, strict=True):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(est.buffers.rate[59 % depth], rate)
+    for k in range(50, 59):
+        np.testing.assert_array_equal(est.buffers.rate[k % depth], before.rate[k % depth])
+    assert not np.array_equal(rate, before.rate[59 % depth])   # slot 59's last was step 48's
 
 
 def test_a_step_undone_and_taken_again_is_the_step_taken_once() -> None:
