@@ -62,7 +62,7 @@ import numpy as np
 from eely_model.arrays import unpack_kernel_model
 from eely_model.dynamics import state_derivative
 from eely_model.jit import kernel
-from eely_model.lie import quat_multiply, quat_to_rot
+from eely_model.lie import mat3_mul_into, quat_multiply, quat_to_rot, skew
 from eely_model.linalg import cholesky, cholesky_solve_factored
 from eely_model.model import EelyModel
 from eely_model.scenario import EstimationOptions
@@ -195,18 +195,6 @@ def rotate_by(p: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def _skew(v: np.ndarray) -> np.ndarray:
-    s = np.zeros((3, 3))
-    s[0, 1] = -v[2]
-    s[0, 2] = v[1]
-    s[1, 2] = -v[0]
-    s[1, 0] = v[2]
-    s[2, 0] = -v[1]
-    s[2, 1] = v[0]
-    return s
-
-
-@kernel
 def _part(x: np.ndarray, first: int, scale: float) -> np.ndarray:
     """``scale * x[first:first + 3]`` as a new (3,) array."""
     out = np.empty(3)
@@ -280,13 +268,9 @@ def predict(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.nda
         out[7 + j] += h * x[13 + n_q + j]
     for i in range(7 + n_q, x.shape[0]):      # zeta += h zeta_dot [2.9]
         out[i] += h * x_dot[i]
-    rv = np.empty((3, 3))                     # R(p) [v]x: row a is R's row a x v
-    v0, v1, v2 = x[7 + n_q], x[8 + n_q], x[9 + n_q]
-    for a in range(3):
-        rv[a, 0] = rot[a, 1] * v2 - rot[a, 2] * v1
-        rv[a, 1] = rot[a, 2] * v0 - rot[a, 0] * v2
-        rv[a, 2] = rot[a, 0] * v1 - rot[a, 1] * v0
-    sw = _skew(_part(x, 10 + n_q, 1.0))
+    rv = np.empty((3, 3))
+    mat3_mul_into(rot, skew(_part(x, 7 + n_q, 1.0)), rv)                   # R(p) [v]x
+    sw = skew(_part(x, 10 + n_q, 1.0))
     fp = transition_times(rot, rv, sw, h, plan.bias_a, p_base)            # F P
     fpf = transition_times(rot, rv, sw, h, plan.bias_a,
                            np.ascontiguousarray(fp.T))                    # (F P F^T)^T
@@ -421,6 +405,17 @@ def _keep_prior(buf: EstimatorBuffers, i: int, x: np.ndarray, bias: np.ndarray,
 
 
 @kernel
+def _set_posterior(buf: EstimatorBuffers, k: int, x: np.ndarray, bias: np.ndarray,
+                   pb: np.ndarray, pj: np.ndarray) -> None:
+    """Step ``k``'s estimate and its covariance into the buffers."""
+    _copy_into(buf.x, x)
+    _copy_into(buf.bias, bias)
+    _copy_into(buf.p_base, pb)
+    _copy_into(buf.p_joint, pj)
+    buf.k[0] = k
+
+
+@kernel
 def _runs_forward_from(plan: EstimatorPlan, k: int) -> bool:
     """Whether a late sample can be of step ``k``: a run forward would start from its prior."""
     for c in range(plan.period.shape[0]):
@@ -445,7 +440,13 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
     if k != buf.k[0] + 1:
         return 1
     s = k % depth
+    last = (k - 1) % depth
+    if k > 0 and buf.sent[last] == 0:
+        return 2
     n_q = buf.p_joint.shape[0]
+    for c in range(6):
+        buf.taken[s, c] = 0
+    buf.sent[s] = 0
     if k == 0:
         pb = np.zeros((15, 15))
         for c in range(4):
@@ -460,21 +461,8 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
         x = y.copy()
         bias = np.zeros(3)
         _keep_prior(buf, s, x, bias, pb, pj)
-        for c in range(6):
-            buf.taken[s, c] = 0
-        buf.sent[s] = 0
-        _copy_into(buf.x, x)
-        _copy_into(buf.bias, bias)
-        _copy_into(buf.p_base, pb)
-        _copy_into(buf.p_joint, pj)
-        buf.k[0] = 0
+        _set_posterior(buf, 0, x, bias, pb, pj)
         return 0
-    last = (k - 1) % depth
-    if buf.sent[last] == 0:
-        return 2
-    for c in range(6):
-        buf.taken[s, c] = 0
-    buf.sent[s] = 0
     first = (0, 3, 7 + n_q, 10 + n_q, 7, 13 + n_q)   # each channel's entries of x
     size = (3, 4, 3, 3, n_q, n_q)
     earliest = k
@@ -505,11 +493,7 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
     if _runs_forward_from(plan, k):
         _keep_prior(buf, s, x, bias, pb, pj)
     x, bias, pb, pj = correct(plan, x, bias, pb, pj, buf.sample[s], buf.taken[s], buf.nis)
-    _copy_into(buf.x, x)
-    _copy_into(buf.bias, bias)
-    _copy_into(buf.p_base, pb)
-    _copy_into(buf.p_joint, pj)
-    buf.k[0] = k
+    _set_posterior(buf, k, x, bias, pb, pj)
     return 0
 
 
