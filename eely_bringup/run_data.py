@@ -579,8 +579,8 @@ def _valid(msgs: RunMessages, topic: str, template: Any, data: bytes | memoryvie
 _VALIDATORS: dict[str, Any] = {
     T.ODOMETRY: lambda m, t, d, _=None: decode_odometry(m, d, ANALYSIS_LIMITS),
     T.JOINTS: lambda m, t, d, pre=None: decode_joints(m, d, ANALYSIS_LIMITS, pre),
-    T.GROUND_TRUTH_ODOMETRY: lambda m, t, d, _=None: decode_odometry(m, d, ANALYSIS_LIMITS),
-    T.GROUND_TRUTH_JOINTS: lambda m, t, d, _=None: decode_joints(m, d, ANALYSIS_LIMITS),
+    T.GROUND_TRUTH_ODOMETRY: lambda m, t, d, _=None: decode_odometry(m, d, ANALYSIS_LIMITS, t),
+    T.GROUND_TRUTH_JOINTS: lambda m, t, d, _=None: decode_joints(m, d, ANALYSIS_LIMITS, topic=t),
     T.ACTUATORS: lambda m, t, d, pre=None: decode_command(m, d, ANALYSIS_LIMITS, pre),
     T.SUPERVISOR_STATUS: lambda m, t, d, pre=None: decode_supervisor(m, d, pre),
     **{topic: (lambda m, t, d, pre=None: decode_reference(m, t, d, pre))

@@ -243,10 +243,14 @@ def decode_command(msgs: RunMessages, data: bytes | memoryview,
 # ---------------------------------------------------------------------- joints, state
 
 def _joints_raw(msgs: RunMessages, data: bytes | memoryview,
-                decoded: dict[str, Any] | None = None) -> tuple[int, np.ndarray, np.ndarray]:
-    """Stamp, q, q_dot in the contract's order, structure checked (values not yet)."""
-    topic = T.JOINTS
-    d = decoded if decoded is not None else _fast(msgs, topic, data)
+                decoded: dict[str, Any] | None = None, topic: str = T.JOINTS
+                ) -> tuple[int, np.ndarray, np.ndarray]:
+    """Stamp, q, q_dot in the contract's order, structure checked (values not yet).
+
+    ``topic``: the joint-state topic the message came on (its errors name it); every one
+    has the layout of ``/eely/state/joints``.
+    """
+    d = decoded if decoded is not None else _fast(msgs, T.JOINTS, data)
     if d is not None:                      # writable copies, as the kernels take
         return int(d["stamp"]), np.array(d["position"]), np.array(d["velocity"])
     stamp, (q, qd) = _named_arrays(data, topic, msgs.joint_names, ("position", "velocity"))
@@ -259,29 +263,34 @@ def _joint_bounds(n_q: int, limits: InputLimits) -> np.ndarray:
 
 
 def _check_joints(names: Sequence[str], q: np.ndarray, qd: np.ndarray,
-                  limits: InputLimits) -> None:
+                  limits: InputLimits, topic: str = T.JOINTS) -> None:
     if not within(np.concatenate([q, qd]), _joint_bounds(len(names), limits)):
-        checked_array(q, len(names), T.JOINTS, "position", names, limits.max_joint_angle)
-        checked_array(qd, len(names), T.JOINTS, "velocity", names, limits.max_speed)
+        checked_array(q, len(names), topic, "position", names, limits.max_joint_angle)
+        checked_array(qd, len(names), topic, "velocity", names, limits.max_speed)
 
 
 def decode_joints(msgs: RunMessages, data: bytes | memoryview,
                   limits: InputLimits = DEFAULT_LIMITS,
-                  decoded: dict[str, Any] | None = None) -> JointSample:
+                  decoded: dict[str, Any] | None = None, topic: str = T.JOINTS
+                  ) -> JointSample:
     """``/eely/state/joints`` alone (``sensor_msgs/JointState``; names in any order).
 
-    ``decoded``: as for :func:`decode_command`.
+    ``decoded``: as for :func:`decode_command`. ``topic``: the joint-state topic it came on
+    (the ground truth's, the estimate's: the same layout), named by its errors.
     """
-    stamp, q, qd = _joints_raw(msgs, data, decoded)
-    _check_joints(msgs.joint_names, q, qd, limits)
+    stamp, q, qd = _joints_raw(msgs, data, decoded, topic)
+    _check_joints(msgs.joint_names, q, qd, limits, topic)
     return JointSample(stamp, q, qd)
 
 
-def _odometry_raw(msgs: RunMessages, data: bytes | memoryview
+def _odometry_raw(msgs: RunMessages, data: bytes | memoryview, topic: str = T.ODOMETRY
                   ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    """Stamp, position (3,), quaternion wxyz (4,), twist (6,); frames checked."""
-    topic = T.ODOMETRY
-    d = _fast(msgs, topic, data)
+    """Stamp, position (3,), quaternion wxyz (4,), twist (6,); frames checked.
+
+    ``topic``: the odometry topic the message came on (its errors name it); every one has
+    the layout of ``/eely/state/odometry``.
+    """
+    d = _fast(msgs, T.ODOMETRY, data)
     if d is not None:
         pose = np.asarray(d["pose"])
         return int(d["stamp"]), pose[0:3], pose[[6, 3, 4, 5]], np.asarray(d["twist"])
@@ -317,32 +326,38 @@ class OdometryHalf(NamedTuple):
 
 
 def decode_odometry(msgs: RunMessages, data: bytes | memoryview,
-                    limits: InputLimits = DEFAULT_LIMITS) -> OdometryHalf:
+                    limits: InputLimits = DEFAULT_LIMITS, topic: str = T.ODOMETRY
+                    ) -> OdometryHalf:
     """``/eely/state/odometry`` alone, validated.
 
     Frames, finite values within limits, a quaternion of norm in (0.5, 2) (normalised; a
-    unit one is left bit for bit as it is).
+    unit one is left bit for bit as it is). ``topic``: the odometry topic it came on (the
+    ground truth's, the estimate's: the same layout), named by its errors.
     """
-    stamp, pos, quat, nu = _odometry_raw(msgs, data)
+    stamp, pos, quat, nu = _odometry_raw(msgs, data, topic)
     if not within(np.concatenate([pos, quat, nu]), _odometry_bounds(limits)):
-        checked_array(pos, 3, T.ODOMETRY, "pose.pose.position", ("x", "y", "z"),
+        checked_array(pos, 3, topic, "pose.pose.position", ("x", "y", "z"),
                       limits.max_position)
-        checked_array(quat, 4, T.ODOMETRY, "pose.pose.orientation", ("w", "x", "y", "z"))
-        checked_array(nu, 6, T.ODOMETRY, "twist.twist", ("u", "v", "w", "p", "q", "r"),
+        checked_array(quat, 4, topic, "pose.pose.orientation", ("w", "x", "y", "z"))
+        checked_array(nu, 6, topic, "twist.twist", ("u", "v", "w", "p", "q", "r"),
                       limits.max_speed)
     norm = math.sqrt(float(quat @ quat))
     if not 0.5 < norm < 2.0:
-        raise MessageError(f"{T.ODOMETRY}.pose.pose.orientation: must be a unit quaternion "
+        raise MessageError(f"{topic}.pose.pose.orientation: must be a unit quaternion "
                            f"(norm in (0.5, 2)), got norm {norm:g}")
     if abs(norm - 1.0) > 1e-12:
         quat = quat / norm
     return OdometryHalf(stamp, pos, quat, nu)
 
 
-def assemble_state(odometry: OdometryHalf, joints: JointSample) -> StateInput:
-    """``x = [t_b, p_b, q, nu_b, q_dot]`` from the two validated halves of one stamp."""
+def assemble_state(odometry: OdometryHalf, joints: JointSample, topic: str = T.JOINTS
+                   ) -> StateInput:
+    """``x = [t_b, p_b, q, nu_b, q_dot]`` from the two validated halves of one stamp.
+
+    ``topic``: the joint-state half's topic, named if the stamps differ.
+    """
     if odometry.stamp_ns != joints.stamp_ns:
-        raise MessageError(f"{T.JOINTS}.header.stamp: {joints.stamp_ns} ns differs from the "
+        raise MessageError(f"{topic}.header.stamp: {joints.stamp_ns} ns differs from the "
                            f"odometry stamp {odometry.stamp_ns} ns")
     return StateInput(odometry.stamp_ns, np.concatenate(
         [odometry.position, odometry.quaternion, joints.q, odometry.twist, joints.q_dot]))
@@ -442,16 +457,22 @@ class StateAssembler:
     be paired with. A half whose partner has not come within ``max_wait_ns`` of newer
     stamps is dropped. Stamps of complete states must increase
     (:class:`~eely_msgs_py.validation.StampGuard`).
+
+    ``topics``: the state's odometry and joint-state topics, named by the errors (the
+    sensors' by default; the estimate's, :data:`~eely_msgs_py.topics.ESTIMATE_TOPICS`, have
+    the same layout).
     """
 
     def __init__(self, msgs: RunMessages, limits: InputLimits = DEFAULT_LIMITS,
-                 max_wait_ns: int = 1_000_000_000) -> None:
+                 max_wait_ns: int = 1_000_000_000,
+                 topics: tuple[str, str] = (T.ODOMETRY, T.JOINTS)) -> None:
         self.msgs = msgs
         self.limits = limits
         self.max_wait_ns = max_wait_ns
+        self.topics = topics
         self.odometry: dict[int, OdometryHalf] = {}
         self.joints: dict[int, JointSample] = {}
-        self.guard = StampGuard("/eely/state")
+        self.guard = StampGuard(topics[0].rsplit("/", 1)[0])
 
     def add(self, data: bytes, is_odometry: bool) -> StateInput | None:
         """Validate one serialized half; the state once both halves of a stamp are in.
@@ -460,19 +481,19 @@ class StateAssembler:
         state whose stamp does not increase.
         """
         if is_odometry:
-            odo = decode_odometry(self.msgs, data, self.limits)
+            odo = decode_odometry(self.msgs, data, self.limits, self.topics[0])
             partner_j = self.joints.pop(odo.stamp_ns, None)
             if partner_j is None:
                 self._store(self.odometry, odo.stamp_ns, odo)
                 return None
-            got = assemble_state(odo, partner_j)
+            got = assemble_state(odo, partner_j, self.topics[1])
         else:
-            jnt = decode_joints(self.msgs, data, self.limits)
+            jnt = decode_joints(self.msgs, data, self.limits, topic=self.topics[1])
             partner_o = self.odometry.pop(jnt.stamp_ns, None)
             if partner_o is None:
                 self._store(self.joints, jnt.stamp_ns, jnt)
                 return None
-            got = assemble_state(partner_o, jnt)
+            got = assemble_state(partner_o, jnt, self.topics[1])
         self.guard.check(got.stamp_ns)
         return got
 

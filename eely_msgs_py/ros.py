@@ -45,6 +45,7 @@ from eely_model.scenario import (
 )
 from eely_msgs_py.errors import NodeParameterError
 from eely_msgs_py.topics import QosSpec
+from eely_msgs_py.validation import InputLimits
 
 RUN_TOPIC_ROOTS = frozenset({"/clock", "/robot_description", "/tf", "/tf_static"})
 """Topics of a run outside ``/eely/``: in a namespace they are the run's own too."""
@@ -199,6 +200,17 @@ END_PARAMS = {
 }
 """Parameter of the nodes that serve a run without ending it (reference, controller,
 supervisor, live markers)."""
+
+COMMAND_LIMIT_PARAMS = {
+    "max_thrust": Param(InputLimits().max_thrust, "largest accepted thruster force [N]; a "
+                        "command beyond it is refused (the estimator: set it as the "
+                        "simulator's or the driver's)", positive),
+    "max_torque": Param(InputLimits().max_torque, "largest accepted joint torque [N m]; a "
+                        "command beyond it is refused (the estimator: set it as the "
+                        "simulator's or the driver's)", positive),
+}
+"""What the simulator accepts of a command (beyond it: refused, its timeout policy applies).
+The estimator node takes the same values, so that it predicts with what was applied."""
 
 
 def one_of(*choices: str) -> Callable[[Any], str | None]:
@@ -594,6 +606,10 @@ class EelyNode(Node):
     def p(self, name: str) -> Any:
         """Current value of a declared parameter."""
         return self.get_parameter(name).value
+
+    def command_limits(self) -> InputLimits:
+        """The :data:`COMMAND_LIMIT_PARAMS`' limits (a node that declares them)."""
+        return InputLimits(max_thrust=self.p("max_thrust"), max_torque=self.p("max_torque"))
 
     def load_scenario(self) -> tuple[Scenario, dict[str, Any]]:
         """The validated scenario of the :data:`SCENARIO_PARAMS`, and the gains overrides.

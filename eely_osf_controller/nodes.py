@@ -50,6 +50,7 @@ from eely_msgs_py.codec import (
     decode_supervisor,
 )
 from eely_msgs_py.ros import (
+    COMMAND_LIMIT_PARAMS,
     END_PARAMS,
     SCENARIO_PARAMS,
     EelyNode,
@@ -84,11 +85,11 @@ class StatePairer:
                  estimated: bool = False) -> None:
         self.node = node
         self.drive_clock = drive_clock
-        self.assembler = StateAssembler(msgs)
-        self.on_state = on_state
-        qos = qos_profile(T.LOOP_SUB_QOS)
         self.topics = T.ESTIMATE_TOPICS if estimated else (T.ODOMETRY, T.JOINTS)
         """The state's two topics: the sensors', or with ``estimated`` the estimate's."""
+        self.assembler = StateAssembler(msgs, topics=self.topics)
+        self.on_state = on_state
+        qos = qos_profile(T.LOOP_SUB_QOS)
         self.subscriptions = [
             node.create_subscription(Odometry, self.topics[0], lambda d: self.receive(d, True),
                                      qos, raw=True),
@@ -306,6 +307,7 @@ class EstimatorNode(EelyNode):
     PARAMS = {
         **SCENARIO_PARAMS,
         **END_PARAMS,
+        **COMMAND_LIMIT_PARAMS,
         "sim_clock": SIM_CLOCK,
         "timeout_policy": Param("hold", "for a step whose command the contract rejects, what "
                                 "the prediction takes: the simulator's policy (hold the last "
@@ -324,6 +326,7 @@ class EstimatorNode(EelyNode):
         self.h_ns = scenario.step_ns
         self.n_t = model.n_thrusters
         self.msgs = RunMessages(model.joint_names, model.thruster_names)
+        self.limits = self.command_limits()
         self.pairer = StatePairer(self, self.msgs, self.on_state, self.p("sim_clock") == "state"
                                   and self.take_over_sim_time())
         self.cmd_sub = self.create_subscription(JointState, T.ACTUATORS, self.on_command,
@@ -367,7 +370,7 @@ class EstimatorNode(EelyNode):
     def on_command(self, data: bytes) -> None:
         """A command (serialized): the first valid one of a stamp is what was applied."""
         try:
-            stamp, u = decode_command(self.msgs, data)
+            stamp, u = decode_command(self.msgs, data, self.limits)
         except MessageError as exc:
             self.reject(str(exc))
             try:

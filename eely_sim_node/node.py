@@ -52,6 +52,7 @@ from eely_msgs_py import topics as T
 from eely_msgs_py.cdr import header_stamp_ns
 from eely_msgs_py.codec import decode_command
 from eely_msgs_py.ros import (
+    COMMAND_LIMIT_PARAMS,
     SCENARIO_PARAMS,
     EelyNode,
     Param,
@@ -63,7 +64,6 @@ from eely_msgs_py.ros import (
     qos_profile,
     run_nodes,
 )
-from eely_msgs_py.validation import InputLimits
 from eely_sim_node.lockstep import (
     DIVERGED_EXIT,
     FOREIGN_STOP_EXIT,
@@ -119,8 +119,7 @@ class SimNode(EelyNode):
                            lambda v: None if isinstance(v, int) and not isinstance(v, bool)
                            and (v == -1 or v >= 1)
                            else f"must be -1 or an integer >= 1, got {v!r}")),
-        "max_thrust": Param(1000.0, "largest accepted thruster force [N]", positive),
-        "max_torque": Param(1000.0, "largest accepted joint torque [N m]", positive),
+        **COMMAND_LIMIT_PARAMS,
         "max_record_lag": Param(0.0, "simulated seconds the run may be ahead of what the "
                                 "recorder holds (/eely/recorder/progress) before the next step "
                                 "waits for it (0: do not wait)", non_negative),
@@ -151,7 +150,7 @@ class SimNode(EelyNode):
         self.n_t = model.n_thrusters
         steps = int(self.p("steps"))
         self.steps = scenario.steps if steps < 0 else steps
-        self.limits = InputLimits(max_thrust=self.p("max_thrust"), max_torque=self.p("max_torque"))
+        self.limits = self.command_limits()
         qos = qos_profile(T.CONTROL_QOS)
         realtime = bool(self.p("realtime"))
         self.pub = {

@@ -385,6 +385,108 @@ def test_timeout_policy_zero_applies_nothing_and_is_counted(tmp_path):
     assert last is not None and int(last[0]) == 10           # steps 0..9 timed out
 
 
+def test_the_estimator_refuses_what_the_simulator_refuses_and_predicts_with_the_held_command(
+        tmp_path):
+    """An estimator node given the simulator's ``max_thrust`` treats a command beyond it as
+    the simulator does: refused (counted, logged), and the step predicted with the last
+    valid command held. Its estimates are the pure estimator's fed the held commands, bit
+    for bit; fed the refused command, the step after it differs."""
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    from eely_model import ConstantCurrent, load_model
+    from eely_model.scenario import initial_state, load_scenario
+    from eely_msgs_py.codec import StateAssembler
+    from eely_msgs_py.ros import qos_profile
+    from eely_osf_controller.estimation import StateEstimator
+
+    over = {"estimation.filter": "kalman"}
+    params = _params(tmp_path / "p.yaml", {"scenario": "IV", "overrides": json.dumps(over)},
+                     eely_estimator={"use_sim_time": False, "max_thrust": 40.0,
+                                     "timeout_policy": "hold"})
+    est_node = _node("estimator", params, 79, tmp_path / "estimator.log")
+    scenario = load_scenario("IV", over)
+    model = load_model(current=ConstantCurrent())
+    msgs = RunMessages(model.joint_names, model.thruster_names)
+    x0 = initial_state(model, scenario)
+    rng = np.random.default_rng(79)
+    readings = [x0 + np.r_[1e-3 * rng.normal(size=3), np.zeros(4),
+                           1e-3 * rng.normal(size=x0.size - 7)] for _ in range(4)]
+    for y in readings:
+        y[3:7] = x0[3:7]
+    u_valid = np.linspace(-30.0, 30.0, model.n_inputs)
+    sent = [u_valid, u_valid * 2.0, u_valid * 0.5]       # the second: thrust up to 60 N
+    probe = _Probe(79)
+    qos = qos_profile(T.CONTROL_QOS)
+    got: dict[int, np.ndarray] = {}
+    asm = StateAssembler(msgs, topics=T.ESTIMATE_TOPICS)
+
+    def take(data: bytes, is_odom: bool) -> None:
+        state = asm.add(data, is_odom)
+        if state is not None:
+            got[state.stamp_ns] = state.x
+
+    subs = [probe.node.create_subscription(Odometry, T.ESTIMATE_ODOMETRY,
+                                           lambda d: take(d, True), qos, raw=True),
+            probe.node.create_subscription(JointState, T.ESTIMATE_JOINTS,
+                                           lambda d: take(d, False), qos, raw=True)]
+    pubs = {topic: probe.node.create_publisher(kind, topic, qos) for topic, kind in
+            ((T.ODOMETRY, Odometry), (T.JOINTS, JointState), (T.ACTUATORS, JointState))}
+    h = scenario.step_ns
+
+    def wait(what, ok, timeout=150):
+        deadline = said = time.monotonic()
+        while not ok():
+            assert est_node.poll() is None, (tmp_path / "estimator.log").read_text()
+            assert time.monotonic() < deadline + timeout, f"never came: {what}"
+            if time.monotonic() - said > 5:
+                print(f"probe: waiting for {what}", flush=True)
+                said = time.monotonic()
+            time.sleep(0.02)
+
+    def publish(topic, data, kind):
+        pubs[topic].publish(deserialize_message(data, kind))
+
+    try:
+        wait("the estimator's subscriptions and publishers",
+             lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
+             and all(sub.get_publisher_count() > 0 for sub in subs))
+        for k, y in enumerate(readings):
+            if k > 0:
+                publish(T.ACTUATORS, msgs.actuators((k - 1) * h, sent[k - 1]), JointState)
+            publish(T.ODOMETRY, msgs.odometry(k * h, y), Odometry)
+            publish(T.JOINTS, msgs.joints(k * h, y, np.zeros(model.n_joints)), JointState)
+            wait(f"the estimate of step {k}", lambda k=k: k * h in got)
+    finally:
+        probe.close()
+        stop(est_node)
+    log = (tmp_path / "estimator.log").read_text()
+    assert "rejected:" in log and "thruster" in log
+
+    def pure(commands):
+        est = StateEstimator(model, scenario.world.sensors, scenario.step, scenario.estimation)
+        out = []
+        for k, y in enumerate(readings):
+            if k > 0:
+                est.command(commands[k - 1])
+            x = est.estimate(k, y)
+            out.append(asm_round_trip(x, k))
+        return out
+
+    def asm_round_trip(x, k):
+        a = StateAssembler(msgs, topics=T.ESTIMATE_TOPICS)
+        a.add(msgs.odometry(k * h, x, T.ESTIMATE_ODOMETRY), True)
+        return a.add(msgs.joints(k * h, x, np.zeros(model.n_joints), T.ESTIMATE_JOINTS),
+                     False).x
+
+    held = pure([u_valid, u_valid, u_valid * 0.5])
+    for k in range(len(readings)):
+        assert got[k * h].tobytes() == held[k].tobytes(), f"step {k}"
+    refused_taken = pure(sent)
+    assert got[2 * h].tobytes() != refused_taken[2].tobytes()
+
+
 def test_parameters_are_validated_at_start_and_on_change(tmp_path):
     out = subprocess.run([sys.executable, "-m", "eely_bringup.nodes_entry", "sim", "--ros-args",
                           "-p", "command_timeout:=-1.0"], env=ros_env(75), capture_output=True,

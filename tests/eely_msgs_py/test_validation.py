@@ -286,3 +286,38 @@ def test_a_malformed_half_with_the_awaited_stamp_cannot_take_a_good_halfs_place(
     assert asm.add(_bytes(joints, T.JOINTS), False) is None
     got = asm.add(_bytes(odom, T.ODOMETRY), True)
     assert got is not None and got.stamp_ns == 8_000_000
+
+
+@pytest.mark.parametrize("topics", [(T.ODOMETRY, T.JOINTS), T.ESTIMATE_TOPICS])
+def test_a_states_errors_name_the_topics_it_came_on(topics):
+    """The estimate's halves (``/eely/estimate/*``, the sensors' layout) are named as such in
+    every error: a value out of range on the fast path and on the fallback, a frame, the
+    stamps' order. The sensors' assembler names ``/eely/state/*``."""
+    odometry, joints = topics
+    asm = StateAssembler(MSGS, topics=topics)
+    odom, joint = good_state(8_000_000)
+    bad = copy.deepcopy(odom)
+    bad.pose.pose.position.y = math.nan
+    with pytest.raises(MessageError, match=rf"^{odometry}\.pose\.pose\.position"):
+        asm.add(_bytes(bad, T.ODOMETRY), True)
+    bad = copy.deepcopy(odom)
+    bad.child_frame_id = "elsewhere"
+    with pytest.raises(MessageError, match=rf"^{odometry}\.child_frame_id"):
+        asm.add(_bytes(bad, T.ODOMETRY), True)
+    bad_j = copy.deepcopy(joint)
+    bad_j.velocity[2] = 1e9
+    assert _fast(T.JOINTS, _bytes(bad_j, T.JOINTS))
+    with pytest.raises(MessageError, match=rf"^{joints}\.velocity"):
+        asm.add(_bytes(bad_j, T.JOINTS), False)
+    bad_j.name = list(reversed(bad_j.name))                # the fallback names it too
+    bad_j.velocity = bad_j.velocity[::-1].copy()
+    assert not _fast(T.JOINTS, _bytes(bad_j, T.JOINTS))
+    with pytest.raises(MessageError, match=rf"^{joints}\.velocity"):
+        asm.add(_bytes(bad_j, T.JOINTS), False)
+    assert asm.add(_bytes(odom, T.ODOMETRY), True) is None
+    assert asm.add(_bytes(joint, T.JOINTS), False) is not None
+    later_odom, later_joint = good_state(8_000_000)
+    asm.add(_bytes(later_odom, T.ODOMETRY), True)
+    prefix = odometry.rsplit("/", 1)[0]
+    with pytest.raises(MessageError, match=rf"^{prefix}\.header\.stamp: must increase"):
+        asm.add(_bytes(later_joint, T.JOINTS), False)
