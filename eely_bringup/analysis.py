@@ -380,13 +380,16 @@ class MetricsAccumulator:
                 self._measured_min = _smaller(self._measured_min, float(np.min(measured)))
         if run.has(T.SUPERVISOR_STATUS):        # 1 or 2 (the decoder checks): float32 exact
             status = run.series[T.SUPERVISOR_STATUS]["position"]
+            entry = T.SET_BASED_NAMES.index
             for slot, name in enumerate(set_based_names(self.info)):
                 at = slot * T.STATUS_SIZE
                 if name == "sigma":
-                    self._mode.append(status[:, at].astype(np.float32))
+                    mode = at + T.SUPERVISOR_NAMES.index("mode")
+                    self._mode.append(status[:, mode].astype(np.float32))
                 else:                           # mode and measured value of another task
                     self._set_based.setdefault(name, []).append(
-                        status[:, at:at + 3:2].astype(np.float64))
+                        status[:, [at + entry("mode"), at + entry("value")]].astype(
+                            np.float64))
         u = run.series[T.ACTUATORS]["effort"]
         if u.shape[0]:
             ext = u if self._last_u is None else np.vstack([self._last_u[None], u])
@@ -458,12 +461,14 @@ class MetricsAccumulator:
                                           "steps": {}}
         if a.shape[0] == 0:
             return
-        s["max"] = _larger(s["max"], float(a[:, 0].max()))
-        s["sum"].add(a[:, 0].copy(), offset)
+        entry = T.ALLOCATION_NAMES.index
+        residual = a[:, entry("residual")]
+        s["max"] = _larger(s["max"], float(residual.max()))
+        s["sum"].add(residual.copy(), offset)
         s["n"] += a.shape[0]
-        s["saturated"] += int(np.count_nonzero(a[:, 1] > 0))
-        s["min_scale"] = _smaller(s["min_scale"], float(a[:, 3].min()))
-        status = a[:, 2].astype(int)
+        s["saturated"] += int(np.count_nonzero(a[:, entry("saturated")] > 0))
+        s["min_scale"] = _smaller(s["min_scale"], float(a[:, entry("scale")].min()))
+        status = a[:, entry("status")].astype(int)
         for code in np.unique(status):
             s["steps"][int(code)] = s["steps"].get(int(code), 0) + int(np.sum(status == code))
 
@@ -559,10 +564,10 @@ class MetricsAccumulator:
             "ame": self._ame,
             "rmse": rmse,
             "sigma": sig,
-            "command_timeouts": self._last_status(0),
-            "rejected_commands": self._last_status(1),
+            "command_timeouts": self._last_status("command_timeouts"),
+            "rejected_commands": self._last_status("rejected_commands"),
             "foreign_messages": dict(self._foreign),
-            "foreign_publishers": self._last_status(2),
+            "foreign_publishers": self._last_status("foreign_publishers"),
             "command": _command_metrics(du, t, mode),
             "allocation": self._allocation(),
             "allocation_options": info.get("allocation"),
@@ -614,7 +619,9 @@ class MetricsAccumulator:
                          "mode_switches": int(np.count_nonzero(np.diff(mode) != 0.0))}
         return out
 
-    def _last_status(self, i: int) -> int | None:
+    def _last_status(self, name: str) -> int | None:
+        """The last ``/eely/sim/status`` counter ``name`` (None if the run's bag has none)."""
+        i = T.SIM_STATUS_NAMES.index(name)      # older bags: a prefix of these entries
         status = (self._events or {}).get(T.SIM_STATUS)
         if status is None or self.rows == 0 or i >= status["position"].shape[1]:
             return None
@@ -642,17 +649,19 @@ def timing_metrics(rows: np.ndarray, h: float) -> dict[str, Any]:
     """
     rows = rows[np.isfinite(rows).all(axis=1)]
     n = int(rows.shape[0])
-    answered = rows[:, 2] > 0.5
-    lat_ms = rows[answered, 0].astype(np.float64) * 1e3
-    delay_ms = rows[:, 3].astype(np.float64) * 1e3
-    within = int(np.count_nonzero(answered & (rows[:, 0] < h)))
+    entry = T.SIM_TIMING_NAMES.index
+    latency, held = rows[:, entry("latency")], rows[:, entry("held")]
+    answered = rows[:, entry("answered")] > 0.5
+    lat_ms = latency[answered].astype(np.float64) * 1e3
+    delay_ms = rows[:, entry("tick_delay")].astype(np.float64) * 1e3
+    within = int(np.count_nonzero(answered & (latency < h)))
     counts = np.histogram(lat_ms, bins=[-np.inf, *LATENCY_BINS_MS, np.inf])[0]
     q: dict[str, float | None] = {f"p{100 * p:g}": (float(np.quantile(lat_ms, p))
                                                    if lat_ms.size else None)
                                   for p in LATENCY_QUANTILES}
     return {"steps": n, "step_ms": h * 1e3,
             "within_step": within, "within_step_fraction": within / n if n else None,
-            "held": int(np.count_nonzero(rows[:, 1] > 0.5)),
+            "held": int(np.count_nonzero(held > 0.5)),
             "unanswered": int(n - np.count_nonzero(answered)),
             "latency_ms": {**q, "mean": float(lat_ms.mean()) if lat_ms.size else None,
                            "max": float(lat_ms.max()) if lat_ms.size else None},
@@ -908,8 +917,9 @@ def _latency_figure(plt: Any, run: RunData, stride: int, title: str) -> Any:
     """The answer latency of every step over time, and its distribution (log counts)."""
     timing = run.events[T.SIM_TIMING]
     rows = timing["position"]
-    ok = np.isfinite(rows).all(axis=1) & (rows[:, 2] > 0.5)
-    lat = rows[ok, 0] * 1e3
+    entry = T.SIM_TIMING_NAMES.index
+    ok = np.isfinite(rows).all(axis=1) & (rows[:, entry("answered")] > 0.5)
+    lat = rows[ok, entry("latency")] * 1e3
     h_ms = float(run.info.get("step_s", 0.002)) * 1e3
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.4))
     a.plot(timing["stamp"][ok] / 1e9, lat, ".", ms=1.5, alpha=0.6)

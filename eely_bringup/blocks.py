@@ -36,6 +36,7 @@ from eely_model.jit import inline_kernel, kernel
 from eely_model.layout import POSE_SIZE, TWIST_SIZE
 from eely_model.linalg import all_finite, all_within, dot
 from eely_model.model import ModelEvaluation
+from eely_msgs_py import topics as T
 from eely_msgs_py.messages import StepRows, allocation_into, supervisor_into
 from eely_osf_controller import OSFController
 from eely_osf_controller.allocation import STATUS_EXCEEDS, STATUS_INSIDE
@@ -626,4 +627,4 @@ class StepBlocks:
 
 def _limited(allocation: np.ndarray) -> bool:
     """Whether a row's allocation entries (``allocation_into``'s) say: not delivered whole."""
-    return int(allocation[2]) in LIMITED_STATUSES
+    return int(allocation[T.ALLOCATION_NAMES.index("status")]) in LIMITED_STATUSES
