@@ -147,20 +147,45 @@ def test_composed_graph_reproduces_scenario_i_i(tmp_path):
     assert _metrics(tmp_path / "graph") == _metrics(tmp_path / "sim")
 
 
-def _launch_bg(tmp_path, domain, duration="60", *extra):
+@pytest.fixture
+def launch_bg(tmp_path):
+    """``start(domain, duration, *extra) -> (proc, out)``: ``eely launch III --controller sta``
+    in the background, in its own process group, once its simulator is starting.
+
+    Whatever a test leaves running is stopped when it ends (SIGINT to the launcher's group,
+    as a terminal's Ctrl-C, then SIGKILL after 15 s): a failing test leaves no run on its
+    domain.
+    """
+    import os
     import subprocess
 
-    out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "eely_bringup.cli", "launch", "III", "--controller", "sta",
-         "--duration", duration, "--no-plots", "--out", str(out), *extra], env=ros_env(domain),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert wait_for_log(out / "logs" / "sim.log", "starting", 120), "the run did not start"
-    return proc, out
+    procs: list[subprocess.Popen] = []
+
+    def start(domain, duration="60", *extra):
+        out = tmp_path / "run"
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "eely_bringup.cli", "launch", "III", "--controller", "sta",
+             "--duration", duration, "--no-plots", "--out", str(out), *extra],
+            env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            start_new_session=True)
+        procs.append(proc)
+        assert wait_for_log(out / "logs" / "sim.log", "starting", 120), "the run did not start"
+        return proc, out
+
+    yield start
+    for proc in procs:
+        if proc.poll() is not None:
+            continue
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
 
 
-def test_a_node_that_dies_stops_the_launch_and_is_named(tmp_path):
-    proc, out = _launch_bg(tmp_path, 63)
+def test_a_node_that_dies_stops_the_launch_and_is_named(launch_bg):
+    proc, out = launch_bg(63)
     wait_for_bag(out, 300_000)                             # the run is under way
     pid = node_pid(str(out), "controller")
     assert pid is not None
@@ -183,21 +208,15 @@ def _run_pids(out):
 
 @pytest.mark.parametrize("signals", [("SIGINT", "SIGINT"), ("SIGTERM",)],
                          ids=["sigint-twice", "sigterm"])
-def test_a_signal_to_the_launchers_group_stops_everything_with_the_bag_finalised(tmp_path,
+def test_a_signal_to_the_launchers_group_stops_everything_with_the_bag_finalised(launch_bg,
                                                                                 signals):
     """A terminal's Ctrl-C (SIGINT to the launcher's process group, twice as a user does)
     or SIGTERM: every process of the run is gone within 5 s, none aborts or prints a
     traceback, the bag is finalised (readable without recover) and the report says
     ``interrupted`` with the steps recorded."""
     import os
-    import subprocess
 
-    out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "eely_bringup.cli", "launch", "III", "--controller", "sta",
-         "--duration", "60", "--no-plots", "--out", str(out)], env=ros_env(64),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    assert wait_for_log(out / "logs" / "sim.log", "starting", 120), "the run did not start"
+    proc, out = launch_bg(64)
     wait_for_bag(out, 300_000)                             # the run is under way
     pids = _run_pids(out)
     assert set(pids) == {"sim", "reference", "controller", "supervisor", "recorder"}
@@ -236,7 +255,7 @@ def test_a_signal_to_the_launchers_group_stops_everything_with_the_bag_finalised
             and "status interrupted" in report.stdout), report.stdout
 
 
-def test_killed_recorder_loses_at_most_its_flush_interval_after_recover(tmp_path):
+def test_killed_recorder_loses_at_most_its_flush_interval_after_recover(launch_bg):
     """SIGKILL of the recorder, then ``eely bag recover``: the bag keeps everything the
     recorder held except at most its last flush interval (0.5 s of log time). The simulator
     runs at most ``max_record_lag`` ahead of what the recorder holds, so between the last
@@ -244,7 +263,7 @@ def test_killed_recorder_loses_at_most_its_flush_interval_after_recover(tmp_path
     ``max_record_lag + flush interval`` (and a step) of simulated time."""
     from eely_msgs_py.bag import FLUSH_INTERVAL_NS
     lag = 0.25
-    proc, out = _launch_bg(tmp_path, 65, "60", "--max-record-lag", str(lag))
+    proc, out = launch_bg(65, "60", "--max-record-lag", str(lag))
     wait_for_bag(out, 2_000_000)                           # more than a simulated second
     pid = node_pid(str(out), "recorder")
     assert pid is not None
@@ -411,7 +430,7 @@ def test_a_hostile_node_on_the_domain_costs_the_run_nothing(tmp_path):
         assert mg[key] == ms[key], key
 
 
-def test_a_late_subscriber_gets_the_robot_description(tmp_path):
+def test_a_late_subscriber_gets_the_robot_description(launch_bg):
     """The simulator latches the URDF on /robot_description (transient local): a viewer
     that joins when the run is already under way still receives it, once.
 
@@ -429,7 +448,7 @@ def test_a_late_subscriber_gets_the_robot_description(tmp_path):
     from eely_msgs_py.ros import qos_profile
     from tests.eely_bringup.test_nodes import _Probe
 
-    proc, out = _launch_bg(tmp_path, 69, "120", "--domain-id", "69")   # the probe's domain
+    proc, out = launch_bg(69, "120", "--domain-id", "69")   # the probe's domain
     try:
         wait_for_bag(out, 300_000)                         # the run is under way
         probe = _Probe(69)
@@ -453,7 +472,7 @@ def test_a_late_subscriber_gets_the_robot_description(tmp_path):
         proc.wait(timeout=120)
 
 
-def test_the_live_viz_node_publishes_what_eely_viz_writes(tmp_path):
+def test_the_live_viz_node_publishes_what_eely_viz_writes(tmp_path, launch_bg):
     """``viz_node`` beside a graph run (III, STA, 10 s): every MarkerArray it publishes is,
     byte for byte (up to DDS's padding), the one ``eely viz`` writes from the run's bag for
     that stamp."""
@@ -490,7 +509,7 @@ def test_the_live_viz_node_publishes_what_eely_viz_writes(tmp_path):
     try:
         assert wait_for_log(tmp_path / "viz.log", "publishing", 120), \
             (tmp_path / "viz.log").read_text()
-        proc, out = _launch_bg(tmp_path, 77, "10", "--domain-id", "77")
+        proc, out = launch_bg(77, "10", "--domain-id", "77")
         assert proc.wait(timeout=600) == 0, proc.stderr.read() if proc.stderr else ""
     finally:
         stop(viz)
