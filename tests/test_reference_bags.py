@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from pathlib import Path
 
 import pytest
 import yaml
 
 from eely_msgs_py import topics as T
-from tests.eely_bringup.graph_helpers import eely
+from tests.eely_bringup.graph_helpers import eely, wait_until
 
 BAGS_DIR = Path(__file__).resolve().parents[1] / "bags"
 RUNS = sorted(p for p in BAGS_DIR.iterdir() if (p / "bag" / "metadata.yaml").is_file())
@@ -107,9 +106,7 @@ def test_a_reference_bag_replays_every_message_to_a_subscriber(tmp_path):
         replay = eely(["replay", str(run), "--rate", "1.0", "--wait-for-subscribers", "1",
                        "--topics", T.JOINTS], 73, timeout=300)
         assert replay.returncode == 0, replay.stderr
-        deadline = time.monotonic() + 20
-        while len(got) < want and time.monotonic() < deadline:
-            time.sleep(0.1)
+        wait_until(lambda: len(got) >= want, 20, 0.1)
     finally:
         probe.close()
     assert len(got) == want == 2000

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -60,13 +61,23 @@ def node_pid(marker: str, role: str) -> int | None:
     return None
 
 
-def wait_for_log(path: Path, text: str, timeout: float) -> bool:
+def wait_until(done: Callable[[], bool], timeout: float, every: float = 0.05) -> bool:
+    """Poll ``done()`` every ``every`` s until it is true or ``timeout`` s have passed.
+
+    Returns whether it became true (it is asked once more when the time is up).
+    """
     end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if path.exists() and text in path.read_text(errors="replace"):
-            return True
-        time.sleep(0.2)
-    return False
+    while not done():
+        if time.monotonic() >= end:
+            return done()
+        time.sleep(every)
+    return True
+
+
+def wait_for_log(path: Path, text: str, timeout: float) -> bool:
+    """Whether ``text`` appeared in the file ``path`` within ``timeout`` s."""
+    return wait_until(lambda: path.exists() and text in path.read_text(errors="replace"),
+                      timeout, 0.2)
 
 
 def wait_for_bag(run_dir: Path, min_bytes: int, timeout: float = 120.0) -> None:
@@ -77,12 +88,9 @@ def wait_for_bag(run_dir: Path, min_bytes: int, timeout: float = 120.0) -> None:
     for scenario III).
     """
     path = run_dir / "bag" / "bag.mcap"
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if path.exists() and path.stat().st_size >= min_bytes:
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"{path} did not reach {min_bytes} bytes in {timeout} s")
+    if not wait_until(lambda: path.exists() and path.stat().st_size >= min_bytes, timeout,
+                      0.1):
+        raise AssertionError(f"{path} did not reach {min_bytes} bytes in {timeout} s")
 
 
 def states(run_dir: Path) -> dict[int, np.ndarray]:

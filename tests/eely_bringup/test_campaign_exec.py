@@ -23,6 +23,7 @@ import pytest
 
 from eely_bringup.campaign_report import WALL_COLUMNS
 from eely_bringup.cli import main
+from tests.eely_bringup.graph_helpers import wait_until
 
 SETS = ["--set", "duration=2.0", "--set", "controllers=[pid, gsta]"]
 ENV = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
@@ -171,9 +172,7 @@ def test_sigkill_of_a_worker_mid_run_loses_and_duplicates_nothing(small, tmp_pat
 def test_ctrl_c_keeps_what_finished_and_resume_runs_only_the_rest(small, tmp_path, capsys):
     out = tmp_path / "interrupted"
     proc = start(out, 4)
-    deadline = time.monotonic() + 120
-    while not rows_done(out) and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.02)
+    wait_until(lambda: bool(rows_done(out)) or proc.poll() is not None, 120, 0.02)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
@@ -227,9 +226,7 @@ def test_the_same_campaign_runs_unchanged_on_an_existing_cluster(small, tmp_path
                               "--scheduler-file", str(sched_file)], env=ENV,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 60
-        while not sched_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
+        wait_until(sched_file.exists, 60, 0.1)
         address = json.loads(sched_file.read_text())["address"]
         cmd = [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers",
                "1", "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"]

@@ -15,7 +15,7 @@ import yaml
 
 from eely_msgs_py import RunMessages
 from eely_msgs_py import topics as T
-from tests.eely_bringup.graph_helpers import commands, eely, ros_env, spawn, stop
+from tests.eely_bringup.graph_helpers import commands, eely, ros_env, spawn, stop, wait_until
 
 JOINTS = tuple(f"joint{i}" for i in range(1, 9))
 THRUSTERS = tuple(f"thruster{i}" for i in range(1, 8))
@@ -177,9 +177,7 @@ def test_controller_fed_by_a_replayed_bag_reproduces_the_recorded_commands(tmp_p
                        T.ODOMETRY, T.JOINTS, T.REFERENCE_HEAD,
                        T.SUPERVISOR_STATUS], 71, timeout=300)
         assert replay.returncode == 0, replay.stderr
-        deadline = time.monotonic() + 20
-        while len(got) < len(recorded) and time.monotonic() < deadline:
-            time.sleep(0.2)
+        wait_until(lambda: len(got) >= len(recorded), 20, 0.2)
     finally:
         probe.close()
         stop(ctrl)
@@ -321,9 +319,7 @@ def test_simulator_rejects_bad_commands_keeps_running_and_holds_the_last_valid(t
         pub.publish(msg)
 
     def wait_states(n, timeout=120):
-        end = time.monotonic() + timeout
-        while len(states) < n and time.monotonic() < end:
-            time.sleep(0.02)
+        wait_until(lambda: len(states) >= n, timeout, 0.02)
         assert len(states) >= n, f"only {len(states)} states"
 
     u0 = np.linspace(-1.0, 1.0, 15)
@@ -333,9 +329,8 @@ def test_simulator_rejects_bad_commands_keeps_running_and_holds_the_last_valid(t
         wait_states(2)
         for _, make in BAD:                                  # all rejected at step 1
             send(*make(u0 * 2.0, states[1][0]))
-        end = time.monotonic() + 30                          # the status counts each one
-        while not (status and status[-1][1] >= len(BAD)) and time.monotonic() < end:
-            time.sleep(0.02)
+        # the status counts each one
+        wait_until(lambda: bool(status) and status[-1][1] >= len(BAD), 30, 0.02)
         wait_states(3, timeout=30)                           # the timeout applies 'hold'
         np.testing.assert_array_equal(states[2][1], u0[7:])  # the last valid torques
         send(states[2][0], THRUSTERS + JOINTS, u0 * 0.5)

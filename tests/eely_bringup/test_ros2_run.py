@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from eely_msgs_py import topics as T
-from tests.eely_bringup.graph_helpers import eely, ros_env, stop, wait_for_log
+from tests.eely_bringup.graph_helpers import eely, ros_env, stop, wait_for_log, wait_until
 
 
 def _prefix_paths():
@@ -201,9 +201,7 @@ def test_a_signal_to_one_node_ends_it_cleanly_and_the_bag_is_finalised(tmp_path,
     try:
         assert wait_for_log(logs["sim"], "starting", 300), logs["sim"].read_text()
         path = out / "bag" / "bag.mcap"
-        end = time.monotonic() + 120
-        while time.monotonic() < end and not (path.exists() and path.stat().st_size > 300_000):
-            time.sleep(0.1)
+        wait_until(lambda: path.exists() and path.stat().st_size > 300_000, 120, 0.1)
         t0 = time.monotonic()
         for name in signals:
             os.killpg(procs[target].pid, getattr(sig, name))

@@ -230,7 +230,7 @@ def test_a_node_that_ends_leaves_once_a_loaded_reader_has_every_sample(tmp_path)
 
     from eely_msgs_py.ros import qos_profile
     from eely_msgs_py.topics import QosSpec
-    from tests.eely_bringup.graph_helpers import ros_env
+    from tests.eely_bringup.graph_helpers import ros_env, wait_until
     from tests.eely_bringup.test_nodes import _Probe
 
     count, size, domain = 400, 64 * 1024, 59
@@ -244,9 +244,7 @@ def test_a_node_that_ends_leaves_once_a_loaded_reader_has_every_sample(tmp_path)
         proc = subprocess.run([sys.executable, "-c", script], env=ros_env(domain),
                               capture_output=True, text=True, timeout=120, check=False)
         assert proc.returncode == 0, proc.stderr
-        end = time.monotonic() + 10.0
-        while len(got) < count and time.monotonic() < end:
-            time.sleep(0.05)
+        wait_until(lambda: len(got) >= count, 10.0)
     finally:
         probe.close()
     assert got == [i % 256 for i in range(count)], (len(got), proc.stderr)
