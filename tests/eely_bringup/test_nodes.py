@@ -444,9 +444,13 @@ def test_the_estimator_refuses_what_the_simulator_refuses_and_predicts_with_the_
         pubs[topic].publish(deserialize_message(data, kind))
 
     try:
+        # a sample sent before both sides have matched is lost: the estimator says when
+        # its side has (EelyNode.announce_when_connected), the probe's counts say the other
+        log = tmp_path / "estimator.log"
         wait("the estimator's subscriptions and publishers",
              lambda: all(p.get_subscription_count() > 0 for p in pubs.values())
-             and all(sub.get_publisher_count() > 0 for sub in subs))
+             and all(sub.get_publisher_count() > 0 for sub in subs)
+             and log.exists() and "connected: every input" in log.read_text(errors="replace"))
         for k, y in enumerate(readings):
             if k > 0:
                 publish(T.ACTUATORS, msgs.actuators((k - 1) * h, sent[k - 1]), JointState)
