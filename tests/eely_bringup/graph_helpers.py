@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -35,14 +36,22 @@ def spawn(args, domain, log: Path):
                             stderr=subprocess.STDOUT, start_new_session=True)
 
 
-def stop(proc, timeout=20):
+def stop(proc, timeout=20, group=False):
+    """SIGINT to ``proc`` (to its process group with ``group``: a launcher and its nodes),
+    SIGKILL if it has not ended after ``timeout`` s; its return code. Its pipes, if any,
+    are drained meanwhile."""
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+        def send(sig):
+            if group:
+                os.killpg(proc.pid, sig)
+            else:
+                proc.send_signal(sig)
+        send(signal.SIGINT)
         try:
-            proc.wait(timeout=timeout)
+            proc.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            send(signal.SIGKILL)
+            proc.communicate()
     return proc.returncode
 
 

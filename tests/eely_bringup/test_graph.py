@@ -19,6 +19,7 @@ from tests.eely_bringup.graph_helpers import (
     node_pid,
     ros_env,
     states,
+    stop,
     topic_values,
     wait_for_bag,
     wait_for_log,
@@ -156,7 +157,6 @@ def launch_bg(tmp_path):
     as a terminal's Ctrl-C, then SIGKILL after 15 s): a failing test leaves no run on its
     domain.
     """
-    import os
     import subprocess
 
     procs: list[subprocess.Popen] = []
@@ -174,14 +174,7 @@ def launch_bg(tmp_path):
 
     yield start
     for proc in procs:
-        if proc.poll() is not None:
-            continue
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.communicate()
+        stop(proc, 15, group=True)
 
 
 def test_a_node_that_dies_stops_the_launch_and_is_named(launch_bg):
@@ -485,7 +478,7 @@ def test_the_live_viz_node_publishes_what_eely_viz_writes(tmp_path, launch_bg):
     from eely_bringup.viz import MARKERS, write_viz
     from eely_msgs_py.ros import qos_profile
     from eely_msgs_py.topics import QosSpec
-    from tests.eely_bringup.graph_helpers import spawn, stop
+    from tests.eely_bringup.graph_helpers import spawn
     from tests.eely_bringup.test_nodes import _Probe
 
     store = get_typestore(Stores.ROS2_KILTED)
