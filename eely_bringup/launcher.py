@@ -330,7 +330,7 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
             status, reason = "interrupted", f"interrupted by {interrupts.name}"
     finally:
         interrupts.stopping = True
-        _stop_all(procs)
+        _stop_all(procs, out / "logs")
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         for fh in logs.values():
@@ -524,37 +524,44 @@ def _died(name: str, rc: int, out: Path) -> str:
     return f"{node} {how} (see {out / 'logs' / (name + '.log')})"
 
 
-def _stop_all(procs: dict[str, subprocess.Popen[bytes]], grace_s: float = 4.0) -> None:
+def _stop_all(procs: dict[str, subprocess.Popen[bytes]], logs: Path,
+              grace_s: float = 4.0) -> None:
     """Stop every live node: SIGINT to all but the recorder, then to it; escalate if needed.
 
     The recorder is signalled once the others have exited, or half a second after them
     (so that it holds their last messages and then finalises its bag, within the same few
-    seconds); a node still alive ``grace_s`` after its SIGINT gets SIGTERM, then SIGKILL.
+    seconds); a node still alive ``grace_s`` after its SIGINT gets SIGTERM, then SIGKILL,
+    and the launcher says so, naming the node and its log in ``logs``.
     """
-    loop = [p for n, p in procs.items() if n != "recorder" and p.poll() is None]
-    for proc in loop:
+    loop = {n: p for n, p in procs.items() if n != "recorder" and p.poll() is None}
+    for proc in loop.values():
         proc.send_signal(signal.SIGINT)
     end = time.monotonic() + 0.5
-    while time.monotonic() < end and any(p.poll() is None for p in loop):
+    while time.monotonic() < end and any(p.poll() is None for p in loop.values()):
         time.sleep(0.02)
     recorder = procs.get("recorder")
     if recorder is not None and recorder.poll() is None:
         recorder.send_signal(signal.SIGINT)
-        loop.append(recorder)
-    _reap(loop, grace_s)
+        loop["recorder"] = recorder
+    _reap(loop, logs, grace_s)
 
 
-def _reap(procs: list[subprocess.Popen[bytes]], grace_s: float) -> None:
+def _reap(procs: dict[str, subprocess.Popen[bytes]], logs: Path, grace_s: float) -> None:
     """Wait up to ``grace_s`` for ``procs`` to exit; SIGTERM, then SIGKILL, the rest."""
     end = time.monotonic() + grace_s
-    for proc in procs:
+    for name, proc in procs.items():
         try:
             proc.wait(timeout=max(0.0, end - time.monotonic()))
         except subprocess.TimeoutExpired:
+            sys.stderr.write(f"eely: node {name} is still running {grace_s:g} s after its "
+                             f"SIGINT: sending SIGTERM (its log says where it is: "
+                             f"{logs / (name + '.log')})\n")
             proc.terminate()
-    for proc in procs:
+    for name, proc in procs.items():
         try:
             proc.wait(timeout=1.0)
         except subprocess.TimeoutExpired:
+            sys.stderr.write(f"eely: node {name} is still running 1 s after SIGTERM: "
+                             f"killing it\n")
             proc.kill()
             proc.wait()

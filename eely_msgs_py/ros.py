@@ -9,6 +9,7 @@ initialises rclpy, spins, and exits cleanly on Ctrl-C or external shutdown.
 
 from __future__ import annotations
 
+import faulthandler
 import importlib
 import json
 import os
@@ -725,10 +726,15 @@ class StopRequest:
     one callback and the nodes close in order (the recorder finalises its bag). A second
     signal changes nothing. A callback still busy :attr:`GRACE_S` after the first signal
     (a kernel compiling on a node's start) is not waited for: the process says so and
-    exits 0 at once (the recorder's callbacks are short: it always closes its bag).
+    exits 0 at once (the recorder's callbacks are short: it always closes its bag). A
+    close (the nodes' teardown and the process's exit) still running :attr:`CLOSE_REPORT_S`
+    after the signal's callbacks have ended writes every thread's stack to stderr, the
+    node's log (Python's ``faulthandler``: ``Timeout (0:00:02.500000)!``), so that what it
+    is stuck in is named.
     """
 
     GRACE_S = 3.0
+    CLOSE_REPORT_S = 2.5
 
     def __init__(self) -> None:
         self.signal: int | None = None
@@ -762,10 +768,16 @@ class StopRequest:
         os._exit(0)
 
     def finish(self) -> None:
-        """The process has stopped by itself: no forced exit any more."""
+        """The process has stopped by itself: no forced exit any more.
+
+        After a signal its close is watched instead (:attr:`CLOSE_REPORT_S`).
+        """
         self.done = True
         if self._timer is not None:
             self._timer.cancel()
+            self._timer = None
+            faulthandler.dump_traceback_later(self.CLOSE_REPORT_S,
+                                              file=sys.__stderr__ or sys.stderr)
 
     def ignore_from_now(self) -> None:
         """Ignore SIGINT and SIGTERM for the rest of the process (its exit).

@@ -224,10 +224,11 @@ def test_a_signal_to_the_launchers_group_stops_everything_with_the_bag_finalised
         time.sleep(0.05)
     gone_s = time.monotonic() - t0
     stdout, stderr = proc.communicate(timeout=30)
-    assert gone_s <= 5.0, (f"the run's processes took {gone_s:.1f} s to exit (the nodes "
-                           f"{nodes_s} s)")
-    assert proc.returncode == 3 and f"interrupted by {signals[0]}" in stderr
     logs = {p.name: p.read_text(errors="replace") for p in (out / "logs").glob("*.log")}
+    tails = "".join(f"\n--- {name}:\n{text[-3000:]}" for name, text in logs.items())
+    assert gone_s <= 5.0, (f"the run's processes took {gone_s:.1f} s to exit (the nodes "
+                           f"{nodes_s} s); the launcher said:\n{stderr}{tails}")
+    assert proc.returncode == 3 and f"interrupted by {signals[0]}" in stderr
     for name, text in [*logs.items(), ("launcher", stderr)]:
         assert "Traceback" not in text and "Fatal Python error" not in text, (name, text)
         assert "terminate called" not in text, (name, text)

@@ -1,4 +1,5 @@
-"""The launcher's environment and scheduling: the Fast DDS profile, the recorder's priority."""
+"""The launcher's environment, scheduling and stop: the Fast DDS profile, the recorder's
+priority, the escalation to a node that does not stop."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from eely_bringup.launcher import (
     DDS_PROFILE_VARIABLES,
     LaunchOptions,
     _rt_permitted,
+    _stop_all,
     dds_profile,
     prepare,
     ros_environment,
@@ -103,3 +105,33 @@ def test_the_recorder_stays_at_normal_priority_under_a_real_time_loop(tmp_path, 
     said = json.loads(params["/**/eely_recorder"]["ros__parameters"]["run_info"])["scheduling"]
     assert said == ("SCHED_FIFO priority 10 (loop nodes)" if loop else
                     "normal" + (" (SCHED_FIFO 10 not permitted)" if asked else ""))
+
+
+# a process that ignores SIGINT and SIGTERM (a node stuck in its close), and one that stops
+_STUCK = ("import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+          "signal.signal(signal.SIGTERM, signal.SIG_IGN); print('up', flush=True); "
+          "time.sleep(60)")
+_STOPS = "import time; print('up', flush=True); time.sleep(60)"
+
+
+def test_a_node_that_does_not_stop_is_escalated_and_named(tmp_path, capfd):
+    """SIGINT, then after the grace SIGTERM, then SIGKILL: the stuck node is gone, the
+    launcher says which node it escalated on and where its log is; a node that stops at
+    its SIGINT is never named."""
+    import time
+
+    procs = {name: subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                                    text=True)
+             for name, code in (("controller", _STUCK), ("reference", _STOPS))}
+    for proc in procs.values():
+        assert proc.stdout is not None and proc.stdout.readline() == "up\n"
+    t0 = time.monotonic()
+    _stop_all(procs, tmp_path / "logs", grace_s=0.5)
+    took = time.monotonic() - t0
+    err = capfd.readouterr().err
+    assert procs["controller"].returncode == -9 and procs["reference"].returncode == -2
+    assert took < 0.5 + 0.5 + 1.0 + 1.0                 # SIGINT wait, grace, SIGTERM wait
+    assert (f"eely: node controller is still running 0.5 s after its SIGINT: sending SIGTERM "
+            f"(its log says where it is: {tmp_path / 'logs' / 'controller.log'})") in err, err
+    assert "eely: node controller is still running 1 s after SIGTERM: killing it" in err
+    assert "reference" not in err

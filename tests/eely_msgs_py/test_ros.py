@@ -172,8 +172,11 @@ def test_every_numeric_parameter_of_every_node_has_its_range_described():
                 assert d.additional_constraints, (cls.__name__, name)
 
 
-def test_a_signal_is_a_stop_request_not_an_exception():
-    """SIGINT (twice) and SIGTERM set the request; nothing is raised in the process."""
+def test_a_signal_is_a_stop_request_not_an_exception(capfd):
+    """SIGINT (twice) and SIGTERM set the request; nothing is raised in the process. Once
+    its callbacks have ended, a close still running ``CLOSE_REPORT_S`` later writes where
+    every thread is (here: this test's sleep)."""
+    import faulthandler
     import os
     import signal
 
@@ -190,8 +193,13 @@ def test_a_signal_is_a_stop_request_not_an_exception():
         assert stop.signal == signal.SIGINT           # the first one, the others changed nothing
         stop.finish()                                 # stopped in time: no forced exit
         time.sleep(StopRequest.GRACE_S + 0.2)
+        err = capfd.readouterr().err
+        assert StopRequest.CLOSE_REPORT_S < StopRequest.GRACE_S + 0.2
+        assert "Timeout (0:00:02.500000)!" in err and "most recent call first" in err, err
+        assert "test_a_signal_is_a_stop_request_not_an_exception" in err, err
     finally:
         stop.finish()
+        faulthandler.cancel_dump_traceback_later()
         for s, h in before.items():
             signal.signal(s, h)
 
