@@ -323,13 +323,9 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
     previous = {sig: signal.signal(sig, interrupts.on_signal)
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        try:
-            _start_nodes(plan, opts, procs, logs)
-            status, reason = _watch(procs, opts)
-        except KeyboardInterrupt:
-            status, reason = "interrupted", f"interrupted by {interrupts.name}"
+        _start_nodes(plan, opts, procs, logs, interrupts)
+        status, reason = _watch(procs, opts, interrupts)
     finally:
-        interrupts.stopping = True
         _stop_all(procs, out / "logs")
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -356,12 +352,17 @@ def launch(opts: LaunchOptions) -> dict[str, Any]:
 
 
 def _start_nodes(plan: RunPlan, opts: LaunchOptions, procs: dict[str, subprocess.Popen[bytes]],
-                 logs: dict[str, IO[bytes]]) -> None:
-    """Start the run's node processes (or the one composed), each logging to ``logs/``."""
+                 logs: dict[str, IO[bytes]], interrupts: _Interrupts) -> None:
+    """Start the run's node processes (or the one composed), each logging to ``logs/``.
+
+    None is started once the launcher was interrupted.
+    """
     domain = opts.domain_id if opts.domain_id is not None else fresh_domain_id()
     env = ros_environment(domain)
     names = ["composed"] if opts.composed else [n for n, _, _ in plan.nodes]
     for name in names:
+        if interrupts.name:
+            return
         cmd = [sys.executable, "-m", "eely_bringup.nodes_entry", name]
         if name == "composed" and not plan.set_based:
             cmd.append("--no-supervisor")
@@ -377,17 +378,21 @@ def _start_nodes(plan: RunPlan, opts: LaunchOptions, procs: dict[str, subprocess
             preexec_fn=functools.partial(_child_setup, nice))
 
 
-def _watch(procs: dict[str, subprocess.Popen[bytes]], opts: LaunchOptions) -> tuple[str, str]:
+def _watch(procs: dict[str, subprocess.Popen[bytes]], opts: LaunchOptions,
+           interrupts: _Interrupts) -> tuple[str, str]:
     """Wait for the simulator's end (and the recorder's); ``(status, reason)`` of the run.
 
     A node that dies first ends the run, named with its exit status. A node that exits 0
     has seen the run end (the recorder once complete; the others once the simulator, still
-    closing, has left the graph).
+    closing, has left the graph). A signal to the launcher ends the wait within 50 ms
+    (``interrupted``; a diverged run stays ``diverged``).
     """
     out = opts.out
     main = "composed" if opts.composed else "sim"
     watch = StartWatch(out / "logs" / f"{main}.log")
     while True:
+        if interrupts.name:
+            return "interrupted", f"interrupted by {interrupts.name}"
         done = procs[main].poll()
         if done is not None:
             if done == FOREIGN_STOP_EXIT:
@@ -395,12 +400,14 @@ def _watch(procs: dict[str, subprocess.Popen[bytes]], opts: LaunchOptions) -> tu
                                    f"control topic (see {out / 'logs' / 'sim.log'})")
             if done == DIVERGED_EXIT:
                 if "recorder" in procs:          # it ends at the simulator's last status
-                    _wait_for_recorder(procs["recorder"], opts.drain_timeout)
+                    _wait_for_recorder(procs["recorder"], opts.drain_timeout, interrupts)
                 return "diverged", _sim_reason(out / "logs" / f"{main}.log")
             if done != 0:
                 return "failed", _died(main, done, out)
             if "recorder" in procs and not _wait_for_recorder(procs["recorder"],
-                                                              opts.drain_timeout):
+                                                              opts.drain_timeout, interrupts):
+                if interrupts.name:
+                    return "interrupted", f"interrupted by {interrupts.name}"
                 return "incomplete", (f"the recorder did not receive every step within "
                                       f"{opts.drain_timeout:g} s of the simulator's end (see "
                                       f"{out / 'logs' / 'recorder.log'})")
@@ -444,14 +451,15 @@ class StartWatch:
         sys.stderr.write(f"eely: not started after {now - self.t0:.0f} s: {what}\n")
 
 
-def _wait_for_recorder(proc: subprocess.Popen[bytes], timeout: float) -> bool:
+def _wait_for_recorder(proc: subprocess.Popen[bytes], timeout: float,
+                       interrupts: _Interrupts) -> bool:
     """Wait for the recorder to hold every step (it ends by itself), saying so.
 
-    Returns whether it ended within ``timeout`` wall seconds.
+    Returns whether it ended within ``timeout`` wall seconds (and before an interrupt).
     """
     end = time.monotonic() + timeout
     said = time.monotonic()
-    while proc.poll() is None and time.monotonic() < end:
+    while proc.poll() is None and time.monotonic() < end and not interrupts.name:
         if time.monotonic() - said >= StartWatch.REPORT_S:
             said = time.monotonic()
             sys.stderr.write(f"eely: the simulator is done; waiting up to "
@@ -487,23 +495,21 @@ def _rt_permitted(priority: int) -> bool:
 
 
 class _Interrupts:
-    """The launcher's SIGINT and SIGTERM.
+    """The launcher's SIGINT and SIGTERM: the first is noted (:attr:`name`), never raised.
 
-    The first ends the watch; later ones, and any once the nodes are being stopped, are
-    only noted.
+    The watch sees it within 50 ms and stops the run. An exception raised from the handler
+    would land wherever the launcher is, inside ``subprocess``'s own bookkeeping too (a
+    node's wait lock taken and never released: the launcher's last wait for that node
+    then never returns). Later signals change nothing.
     """
 
     def __init__(self) -> None:
         self.name = ""
-        self.stopping = False
 
     def on_signal(self, signum: int, frame: object) -> None:
-        if self.name or self.stopping:
-            self.name = self.name or signal.Signals(signum).name
-            return
-        self.name = signal.Signals(signum).name + (" (Ctrl-C)" if signum == signal.SIGINT
-                                                   else "")
-        raise KeyboardInterrupt
+        if not self.name:
+            self.name = signal.Signals(signum).name + (" (Ctrl-C)" if signum == signal.SIGINT
+                                                       else "")
 
 
 def _child_setup(nice: int) -> None:
@@ -530,8 +536,9 @@ def _stop_all(procs: dict[str, subprocess.Popen[bytes]], logs: Path,
 
     The recorder is signalled once the others have exited, or half a second after them
     (so that it holds their last messages and then finalises its bag, within the same few
-    seconds); a node still alive ``grace_s`` after its SIGINT gets SIGTERM, then SIGKILL,
-    and the launcher says so, naming the node and its log in ``logs``.
+    seconds); a node still alive ``grace_s`` after its SIGINT gets SIGUSR1 (it writes its
+    threads' stacks to its log) and SIGTERM, then SIGKILL, and the launcher says so,
+    naming the node and its log in ``logs``.
     """
     loop = {n: p for n, p in procs.items() if n != "recorder" and p.poll() is None}
     for proc in loop.values():
@@ -554,8 +561,10 @@ def _reap(procs: dict[str, subprocess.Popen[bytes]], logs: Path, grace_s: float)
             proc.wait(timeout=max(0.0, end - time.monotonic()))
         except subprocess.TimeoutExpired:
             sys.stderr.write(f"eely: node {name} is still running {grace_s:g} s after its "
-                             f"SIGINT: sending SIGTERM (its log says where it is: "
-                             f"{logs / (name + '.log')})\n")
+                             f"SIGINT: sending SIGTERM (its stacks, where it is stuck, are "
+                             f"at the end of {logs / (name + '.log')})\n")
+            proc.send_signal(signal.SIGUSR1)           # the node writes its stacks
+            time.sleep(0.2)
             proc.terminate()
     for name, proc in procs.items():
         try:

@@ -724,17 +724,30 @@ class StopRequest:
     ... KeyboardInterrupt``, exit -6) and leaves a half-written bag when it is inside the
     recorder's close. Here a signal only sets :attr:`signal`: the spin loop sees it within
     one callback and the nodes close in order (the recorder finalises its bag). A second
-    signal changes nothing. A callback still busy :attr:`GRACE_S` after the first signal
-    (a kernel compiling on a node's start) is not waited for: the process says so and
-    exits 0 at once (the recorder's callbacks are short: it always closes its bag). A
-    close (the nodes' teardown and the process's exit) still running :attr:`CLOSE_REPORT_S`
-    after the signal's callbacks have ended writes every thread's stack to stderr, the
-    node's log (Python's ``faulthandler``: ``Timeout (0:00:02.500000)!``), so that what it
-    is stuck in is named.
+    signal changes nothing.
+
+    Every stage of the stop is bounded, and one that overruns names where it is:
+
+    - a callback still busy :attr:`GRACE_S` after the first signal (a kernel compiling on a
+      node's start) is not waited for: the process says so and exits 0 at once (the
+      recorder's callbacks are short: it always closes its bag);
+    - the nodes' close (the bag's finalisation, the last samples' acknowledgement) still
+      running :attr:`CLOSE_REPORT_S` after the spin ended on a signal writes every
+      thread's stack to stderr, and goes on;
+    - once the nodes are closed nothing is left to lose: a teardown (the nodes'
+      destruction, rclpy's shutdown, the interpreter's exit) still running
+      :attr:`TEARDOWN_S` later writes every thread's stack to stderr and exits 1.
+
+    The stacks are Python's ``faulthandler`` (``Timeout (0:00:02.500000)!``, then each
+    thread, most recent call first), written by its own thread, in the node's log.
+    SIGUSR1 writes them at any time, even while the interpreter is held in a call into
+    C++ (where no Python handler, of a signal or a timer, runs): the launcher sends it
+    to a node it has to escalate to SIGTERM.
     """
 
     GRACE_S = 3.0
     CLOSE_REPORT_S = 2.5
+    TEARDOWN_S = 3.0
 
     def __init__(self) -> None:
         self.signal: int | None = None
@@ -745,11 +758,14 @@ class StopRequest:
         """Take SIGINT and SIGTERM for this process (call before rclpy.init)."""
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._on_signal)
+        faulthandler.register(signal.SIGUSR1, file=sys.__stderr__ or sys.stderr)
 
     def _on_signal(self, signum: int, frame: object) -> None:
         if self.signal is not None:
             return
         self.signal = signum
+        if self.done:                    # stopping by itself already: its close is bounded
+            return
         self._timer = threading.Timer(self.GRACE_S, self._force)
         self._timer.daemon = True
         self._timer.start()
@@ -767,17 +783,26 @@ class StopRequest:
         sys.stderr.flush()
         os._exit(0)
 
-    def finish(self) -> None:
-        """The process has stopped by itself: no forced exit any more.
+    @staticmethod
+    def _watch(timeout: float, leave: bool) -> None:
+        """Write every thread's stack to stderr in ``timeout`` s (and exit 1 if ``leave``)."""
+        faulthandler.dump_traceback_later(timeout, exit=leave, file=sys.__stderr__ or sys.stderr)
 
-        After a signal its close is watched instead (:attr:`CLOSE_REPORT_S`).
-        """
+    def finish(self) -> None:
+        """The spin has ended: no forced exit any more; after a signal, the close is watched."""
         self.done = True
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
-            faulthandler.dump_traceback_later(self.CLOSE_REPORT_S,
-                                              file=sys.__stderr__ or sys.stderr)
+            self._watch(self.CLOSE_REPORT_S, leave=False)
+
+    def closed(self) -> None:
+        """The nodes are closed: the rest of the process's life is bounded (:attr:`TEARDOWN_S`)."""
+        self.done = True
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        self._watch(self.TEARDOWN_S, leave=True)
 
     def ignore_from_now(self) -> None:
         """Ignore SIGINT and SIGTERM for the rest of the process (its exit).
@@ -866,15 +891,16 @@ def run_nodes(factory: Callable[[], Sequence[EelyNode]], args: Sequence[str] | N
         code = 0
     finally:
         end = time.monotonic() + (STOP_ACK_WAIT_S if stop.signal is not None else ACK_WAIT_S)
-        for n in nodes:
-            try:
+        try:
+            for n in nodes:
                 n.close()
                 if rclpy.ok():
                     n.release_samples(end)
                 n.flush_trace()
-            finally:
+        finally:
+            stop.closed()
+            for n in nodes:
                 n.destroy_node()
-        rclpy.try_shutdown()
-        stop.finish()
-        stop.ignore_from_now()
+            rclpy.try_shutdown()
+            stop.ignore_from_now()
     return code

@@ -15,6 +15,7 @@ from eely_bringup.launcher import (
     DDS_PROFILE,
     DDS_PROFILE_VARIABLES,
     LaunchOptions,
+    _Interrupts,
     _rt_permitted,
     _stop_all,
     dds_profile,
@@ -107,31 +108,45 @@ def test_the_recorder_stays_at_normal_priority_under_a_real_time_loop(tmp_path, 
                     "normal" + (" (SCHED_FIFO 10 not permitted)" if asked else ""))
 
 
-# a process that ignores SIGINT and SIGTERM (a node stuck in its close), and one that stops
-_STUCK = ("import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
-          "signal.signal(signal.SIGTERM, signal.SIG_IGN); print('up', flush=True); "
-          "time.sleep(60)")
-_STOPS = "import time; print('up', flush=True); time.sleep(60)"
-
-
 def test_a_node_that_does_not_stop_is_escalated_and_named(tmp_path, capfd):
-    """SIGINT, then after the grace SIGTERM, then SIGKILL: the stuck node is gone, the
-    launcher says which node it escalated on and where its log is; a node that stops at
-    its SIGINT is never named."""
+    """A node process held in a call into C (its signal handlers never run): SIGINT, then
+    after the grace SIGUSR1 (its stacks, naming the stuck callback, go to its log),
+    SIGTERM, then SIGKILL. The launcher says which node it escalated on and where its log
+    is; a node that stops at its SIGINT is never named."""
     import time
 
-    procs = {name: subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
-                                    text=True)
-             for name, code in (("controller", _STUCK), ("reference", _STOPS))}
-    for proc in procs.values():
-        assert proc.stdout is not None and proc.stdout.readline() == "up\n"
+    from tests.eely_msgs_py.test_ros import start_stuck_node
+
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    procs = {name: start_stuck_node(stage, 55, logs / f"{name}.log")
+             for name, stage in (("controller", "callback-in-c"), ("reference", "none"))}
     t0 = time.monotonic()
-    _stop_all(procs, tmp_path / "logs", grace_s=0.5)
+    _stop_all(procs, logs, grace_s=1.0)
     took = time.monotonic() - t0
     err = capfd.readouterr().err
-    assert procs["controller"].returncode == -9 and procs["reference"].returncode == -2
-    assert took < 0.5 + 0.5 + 1.0 + 1.0                 # SIGINT wait, grace, SIGTERM wait
-    assert (f"eely: node controller is still running 0.5 s after its SIGINT: sending SIGTERM "
-            f"(its log says where it is: {tmp_path / 'logs' / 'controller.log'})") in err, err
+    assert procs["controller"].returncode == -9 and procs["reference"].returncode == 0
+    assert took < 0.5 + 1.0 + 0.2 + 1.0 + 1.0           # SIGINT wait, grace, SIGTERM wait
+    assert (f"eely: node controller is still running 1 s after its SIGINT: sending SIGTERM "
+            f"(its stacks, where it is stuck, are at the end of {logs / 'controller.log'})"
+            ) in err, err
     assert "eely: node controller is still running 1 s after SIGTERM: killing it" in err
     assert "reference" not in err
+    stacks = (logs / "controller.log").read_text()
+    assert "most recent call first" in stacks and "in tick" in stacks, stacks
+
+
+def test_a_signal_to_the_launcher_is_noted_never_raised():
+    """The first signal is the run's reason; nothing is raised (an exception from the
+    handler can land inside ``subprocess``'s bookkeeping and leave a node's wait lock
+    taken, so that the launcher's last wait never returns); later ones change nothing."""
+    import signal
+
+    interrupts = _Interrupts()
+    assert interrupts.name == ""
+    interrupts.on_signal(signal.SIGTERM, None)
+    interrupts.on_signal(signal.SIGINT, None)
+    assert interrupts.name == "SIGTERM"
+    first_ctrl_c = _Interrupts()
+    first_ctrl_c.on_signal(signal.SIGINT, None)
+    assert first_ctrl_c.name == "SIGINT (Ctrl-C)"

@@ -204,6 +204,100 @@ def test_a_signal_is_a_stop_request_not_an_exception(capfd):
             signal.signal(s, h)
 
 
+STUCK_NODE = """
+import ctypes, sys, time
+from eely_msgs_py.ros import EelyNode, run_nodes
+
+STAGE = sys.argv[1]
+
+
+class Stuck(EelyNode):
+    def __init__(self):
+        super().__init__("eely_stuck")
+        self.ticks = 0
+        self.wall_timer(0.05, self.tick)
+
+    def tick(self):
+        self.ticks += 1
+        if self.ticks == 1:
+            print("up", flush=True)
+        if self.ticks == 3 and STAGE == "callback":
+            time.sleep(30)
+        if self.ticks == 3 and STAGE == "callback-in-c":   # a deadlock that keeps the GIL
+            mutex = ctypes.create_string_buffer(64)
+            lock = ctypes.PyDLL(None).pthread_mutex_lock
+            lock(mutex)
+            lock(mutex)
+
+    def close(self):
+        super().close()
+        if STAGE == "close":
+            time.sleep(3.5)
+
+    def destroy_node(self):
+        if STAGE == "teardown":
+            time.sleep(30)
+        super().destroy_node()
+
+
+sys.exit(run_nodes(lambda: [Stuck()]))
+"""
+"""A node process (``python -c STUCK_NODE <stage>``) stuck at one stage of its stop: in a
+callback (Python, or C holding the interpreter), in its close, in its teardown, or
+nowhere (``none``). It prints ``up`` once it spins."""
+
+
+def start_stuck_node(stage: str, domain: int, log=None):
+    """The :data:`STUCK_NODE` process, once it spins (output to ``log`` if given)."""
+    import subprocess
+    import sys
+
+    from tests.eely_bringup.graph_helpers import ros_env, wait_until
+
+    out = log.open("w") if log is not None else subprocess.PIPE
+    proc = subprocess.Popen([sys.executable, "-c", STUCK_NODE, stage], env=ros_env(domain),
+                            stdout=out, stderr=subprocess.STDOUT, text=True)
+    if log is None:
+        assert proc.stdout is not None and proc.stdout.readline() == "up\n"
+    else:
+        assert wait_until(lambda: "up" in log.read_text(), 120), log.read_text()
+    time.sleep(0.3)                                   # at its third tick: stuck, if it is
+    return proc
+
+
+@pytest.mark.parametrize(("stage", "code", "said"), [
+    ("none", 0, None),
+    ("callback", 0, "eely: still busy 3 s after SIGINT; exiting now"),
+    ("close", 0, "Timeout (0:00:02.500000)!"),
+    ("teardown", 1, "Timeout (0:00:03)!"),
+])
+def test_every_stage_of_a_stop_is_bounded_and_an_overrun_names_where(stage, code, said):
+    """SIGINT to a node process stuck at one stage: a callback is cut at ``GRACE_S``; a
+    close is waited for, its stacks written at ``CLOSE_REPORT_S``; a teardown is cut at
+    ``TEARDOWN_S`` with its stacks (exit 1), which name the stuck call."""
+    import signal
+
+    from eely_msgs_py.ros import StopRequest
+
+    proc = start_stuck_node(stage, 56)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=30)
+    took = time.monotonic() - t0
+    assert proc.returncode == code, out
+    bound = {"none": 2.0, "callback": StopRequest.GRACE_S + 1.0, "close": 3.5 + 2.0,
+             "teardown": StopRequest.TEARDOWN_S + 2.0}[stage]
+    assert took < bound, (took, out)
+    if said is None:
+        assert "Timeout" not in out and "Traceback" not in out, out
+    else:
+        assert said in out, out
+    if stage in ("close", "teardown"):
+        where = {"close": "in close", "teardown": "in destroy_node"}[stage]
+        assert "most recent call first" in out and where in out, out
+    assert "Traceback" not in out, out
+
+
 _BURST_NODE = """
 import array, sys
 from std_msgs.msg import UInt8MultiArray
