@@ -726,7 +726,7 @@ class StopRequest:
     one callback and the nodes close in order (the recorder finalises its bag). A second
     signal changes nothing.
 
-    Every stage of the stop is bounded, and one that overruns names where it is:
+    A stage of the stop that overruns names where it is, and a busy callback is cut:
 
     - a callback still busy :attr:`GRACE_S` after the first signal (a kernel compiling on a
       node's start) is not waited for: the process says so and exits 0 at once (the
@@ -734,9 +734,10 @@ class StopRequest:
     - the nodes' close (the bag's finalisation, the last samples' acknowledgement) still
       running :attr:`CLOSE_REPORT_S` after the spin ended on a signal writes every
       thread's stack to stderr, and goes on;
-    - once the nodes are closed nothing is left to lose: a teardown (the nodes'
-      destruction, rclpy's shutdown, the interpreter's exit) still running
-      :attr:`TEARDOWN_S` later writes every thread's stack to stderr and exits 1.
+    - once the nodes are closed, a teardown (the nodes' destruction, rclpy's shutdown,
+      the interpreter's exit) still running :attr:`TEARDOWN_S` later writes every
+      thread's stack to stderr, and goes on (the middleware's teardown can take seconds;
+      nothing is lost by waiting, and a launcher stops a node that does not end).
 
     The stacks are Python's ``faulthandler`` (``Timeout (0:00:02.500000)!``, then each
     thread, most recent call first), written by its own thread, in the node's log.
@@ -784,9 +785,9 @@ class StopRequest:
         os._exit(0)
 
     @staticmethod
-    def _watch(timeout: float, leave: bool) -> None:
-        """Write every thread's stack to stderr in ``timeout`` s (and exit 1 if ``leave``)."""
-        faulthandler.dump_traceback_later(timeout, exit=leave, file=sys.__stderr__ or sys.stderr)
+    def _watch(timeout: float) -> None:
+        """Write every thread's stack to stderr in ``timeout`` s (unless watched again)."""
+        faulthandler.dump_traceback_later(timeout, file=sys.__stderr__ or sys.stderr)
 
     def finish(self) -> None:
         """The spin has ended: no forced exit any more; after a signal, the close is watched."""
@@ -794,15 +795,12 @@ class StopRequest:
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
-            self._watch(self.CLOSE_REPORT_S, leave=False)
+            self._watch(self.CLOSE_REPORT_S)
 
     def closed(self) -> None:
-        """The nodes are closed: the rest of the process's life is bounded (:attr:`TEARDOWN_S`)."""
-        self.done = True
-        if self._timer is not None:
-            self._timer.cancel()
-            self._timer = None
-        self._watch(self.TEARDOWN_S, leave=True)
+        """The nodes are closed: the rest of the process's life is watched (:attr:`TEARDOWN_S`)."""
+        self.finish()
+        self._watch(self.TEARDOWN_S)
 
     def ignore_from_now(self) -> None:
         """Ignore SIGINT and SIGTERM for the rest of the process (its exit).

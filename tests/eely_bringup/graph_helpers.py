@@ -70,15 +70,25 @@ def node_pid(marker: str, role: str) -> int | None:
     return None
 
 
-def wait_until(done: Callable[[], bool], timeout: float, every: float = 0.05) -> bool:
+def wait_until(done: Callable[[], bool], timeout: float, every: float = 0.05,
+               what: str = "", alive: Callable[[], str | None] | None = None) -> bool:
     """Poll ``done()`` every ``every`` s until it is true or ``timeout`` s have passed.
 
+    ``what``, if given, is said on stdout every 5 s of the wait (``waiting 10 s for
+    WHAT``). ``alive``, if given, is asked on every pass: None while what is waited for
+    can still come, else why it cannot (raised as an AssertionError at once).
     Returns whether it became true (it is asked once more when the time is up).
     """
-    end = time.monotonic() + timeout
+    start = said = time.monotonic()
     while not done():
-        if time.monotonic() >= end:
+        if alive is not None and (why := alive()) is not None:
+            raise AssertionError(f"waiting for {what or 'a condition'}: {why}")
+        now = time.monotonic()
+        if now - start >= timeout:
             return done()
+        if what and now - said >= 5.0:
+            print(f"waiting {now - start:.0f} s for {what}", flush=True)
+            said = now
         time.sleep(every)
     return True
 

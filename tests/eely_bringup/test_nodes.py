@@ -141,6 +141,13 @@ def _node(role: str, params: Path, domain: int, log: Path):
                   str(params)], domain, log)
 
 
+def _exited(proc, log: Path) -> str | None:
+    """None while the node process ``proc`` runs, else its exit status and log."""
+    if proc.poll() is None:
+        return None
+    return f"the node exited with status {proc.returncode}:\n{log.read_text(errors='replace')}"
+
+
 def test_controller_fed_by_a_replayed_bag_reproduces_the_recorded_commands(tmp_path):
     from sensor_msgs.msg import JointState
 
@@ -165,13 +172,10 @@ def test_controller_fed_by_a_replayed_bag_reproduces_the_recorded_commands(tmp_p
                                   np.array(m.effort)), 100)
     try:
         # the probe hears the first command only once it has matched the controller's
-        deadline = said = time.monotonic()
-        while sub.get_publisher_count() < 1:
-            assert time.monotonic() < deadline + 150, "the controller never matched the probe"
-            if time.monotonic() - said > 5:
-                print("probe: waiting for the controller's command publisher", flush=True)
-                said = time.monotonic()
-            time.sleep(0.05)
+        assert wait_until(lambda: sub.get_publisher_count() >= 1, 150,
+                          what="the controller's command publisher to match the probe",
+                          alive=lambda: _exited(ctrl, tmp_path / "controller.log")
+                          ), "the controller never matched the probe"
         replay = eely(["replay", str(run), "--rate", "0.6", "--wait-for-subscribers", "1",
                        "--wait-for-nodes", "eely_controller", "--topics",
                        T.ODOMETRY, T.JOINTS, T.REFERENCE_HEAD,
@@ -431,14 +435,9 @@ def test_the_estimator_refuses_what_the_simulator_refuses_and_predicts_with_the_
     h = scenario.step_ns
 
     def wait(what, ok, timeout=150):
-        deadline = said = time.monotonic()
-        while not ok():
-            assert est_node.poll() is None, (tmp_path / "estimator.log").read_text()
-            assert time.monotonic() < deadline + timeout, f"never came: {what}"
-            if time.monotonic() - said > 5:
-                print(f"probe: waiting for {what}", flush=True)
-                said = time.monotonic()
-            time.sleep(0.02)
+        assert wait_until(ok, timeout, 0.02, what=what,
+                          alive=lambda: _exited(est_node, tmp_path / "estimator.log")
+                          ), f"never came: {what}"
 
     def publish(topic, data, kind):
         pubs[topic].publish(deserialize_message(data, kind))

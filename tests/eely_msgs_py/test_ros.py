@@ -236,15 +236,15 @@ class Stuck(EelyNode):
 
     def destroy_node(self):
         if STAGE == "teardown":
-            time.sleep(30)
+            time.sleep(3.5)
         super().destroy_node()
 
 
 sys.exit(run_nodes(lambda: [Stuck()]))
 """
-"""A node process (``python -c STUCK_NODE <stage>``) stuck at one stage of its stop: in a
-callback (Python, or C holding the interpreter), in its close, in its teardown, or
-nowhere (``none``). It prints ``up`` once it spins."""
+"""A node process (``python -c STUCK_NODE <stage>``) slow at one stage of its stop: a
+callback that sleeps 30 s, or is held in C for ever (keeping the interpreter), a close or a
+teardown of 3.5 s, or none (``none``). It prints ``up`` once it spins."""
 
 
 def start_stuck_node(stage: str, domain: int, log=None):
@@ -269,12 +269,12 @@ def start_stuck_node(stage: str, domain: int, log=None):
     ("none", 0, None),
     ("callback", 0, "eely: still busy 3 s after SIGINT; exiting now"),
     ("close", 0, "Timeout (0:00:02.500000)!"),
-    ("teardown", 1, "Timeout (0:00:03)!"),
+    ("teardown", 0, "Timeout (0:00:03)!"),
 ])
-def test_every_stage_of_a_stop_is_bounded_and_an_overrun_names_where(stage, code, said):
-    """SIGINT to a node process stuck at one stage: a callback is cut at ``GRACE_S``; a
-    close is waited for, its stacks written at ``CLOSE_REPORT_S``; a teardown is cut at
-    ``TEARDOWN_S`` with its stacks (exit 1), which name the stuck call."""
+def test_a_stage_of_a_stop_that_overruns_names_where(stage, code, said):
+    """SIGINT to a node process slow at one stage: a callback is cut at ``GRACE_S``; a
+    close and a teardown are waited for, their stacks, which name the slow call, written at
+    ``CLOSE_REPORT_S`` and ``TEARDOWN_S``."""
     import signal
 
     from eely_msgs_py.ros import StopRequest
@@ -286,7 +286,7 @@ def test_every_stage_of_a_stop_is_bounded_and_an_overrun_names_where(stage, code
     took = time.monotonic() - t0
     assert proc.returncode == code, out
     bound = {"none": 2.0, "callback": StopRequest.GRACE_S + 1.0, "close": 3.5 + 2.0,
-             "teardown": StopRequest.TEARDOWN_S + 2.0}[stage]
+             "teardown": 3.5 + 2.0}[stage]
     assert took < bound, (took, out)
     if said is None:
         assert "Timeout" not in out and "Traceback" not in out, out
