@@ -527,6 +527,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (EelyModelError, ContractError) as exc:
         sys.stderr.write(f"eely: error: {exc}\n")
         return 2
+    except KeyboardInterrupt:            # a Ctrl-C a command does not take itself
+        sys.stderr.write("eely: interrupted (Ctrl-C); what was written is kept (a run "
+                         "without its report: eely report DIR)\n")
+        return 130
     return 0
 
 

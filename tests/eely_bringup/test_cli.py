@@ -53,6 +53,21 @@ def test_without_out_a_run_goes_to_runs_scenario_law_time(tmp_path, capsys, monk
     assert (run / "metrics.json").is_file() and (run / "bag" / "metadata.yaml").is_file()
 
 
+def test_a_ctrl_c_no_command_takes_is_one_line_and_exit_130(capsys, monkeypatch):
+    """A Ctrl-C outside what a command handles itself (``eely launch`` after its nodes
+    have stopped, while it writes the report): one line, no traceback, exit 130."""
+    import eely_bringup.cli as cli
+
+    def interrupted() -> int:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_scenarios", interrupted)
+    assert main(["scenarios"]) == 130
+    err = capsys.readouterr().err
+    assert err == ("eely: interrupted (Ctrl-C); what was written is kept (a run without its "
+                   "report: eely report DIR)\n"), err
+
+
 def test_eely_sim_says_when_it_compiles_the_kernels(tmp_path, capsys, monkeypatch):
     """After an install (the kernel caches just dropped) the first step waits for the
     compile: ``eely sim`` says so first; with the caches in place it says nothing."""
