@@ -554,7 +554,10 @@ def _stop_all(procs: dict[str, subprocess.Popen[bytes]], logs: Path,
 
 
 def _reap(procs: dict[str, subprocess.Popen[bytes]], logs: Path, grace_s: float) -> None:
-    """Wait up to ``grace_s`` for ``procs`` to exit; SIGTERM, then SIGKILL, the rest."""
+    """Wait up to ``grace_s`` for ``procs``; the rest get SIGUSR1, SIGTERM, then SIGKILL.
+
+    Each escalation is said on stderr, naming the node and its log in ``logs``.
+    """
     end = time.monotonic() + grace_s
     for name, proc in procs.items():
         try:

@@ -765,7 +765,7 @@ class StopRequest:
         if self.signal is not None:
             return
         self.signal = signum
-        if self.done:                    # stopping by itself already: its close is bounded
+        if self.done:                    # stopping by itself already: nothing to cut
             return
         self._timer = threading.Timer(self.GRACE_S, self._force)
         self._timer.daemon = True
