@@ -392,7 +392,7 @@ def _watch(procs: dict[str, subprocess.Popen[bytes]], opts: LaunchOptions,
     watch = StartWatch(out / "logs" / f"{main}.log")
     while True:
         if interrupts.name:
-            return "interrupted", f"interrupted by {interrupts.name}"
+            return interrupts.outcome()
         done = procs[main].poll()
         if done is not None:
             if done == FOREIGN_STOP_EXIT:
@@ -407,7 +407,7 @@ def _watch(procs: dict[str, subprocess.Popen[bytes]], opts: LaunchOptions,
             if "recorder" in procs and not _wait_for_recorder(procs["recorder"],
                                                               opts.drain_timeout, interrupts):
                 if interrupts.name:
-                    return "interrupted", f"interrupted by {interrupts.name}"
+                    return interrupts.outcome()
                 return "incomplete", (f"the recorder did not receive every step within "
                                       f"{opts.drain_timeout:g} s of the simulator's end (see "
                                       f"{out / 'logs' / 'recorder.log'})")
@@ -505,6 +505,10 @@ class _Interrupts:
 
     def __init__(self) -> None:
         self.name = ""
+
+    def outcome(self) -> tuple[str, str]:
+        """The run's ``(status, reason)`` once interrupted."""
+        return "interrupted", f"interrupted by {self.name}"
 
     def on_signal(self, signum: int, frame: object) -> None:
         if not self.name:

@@ -126,7 +126,7 @@ def test_a_node_that_does_not_stop_is_escalated_and_named(tmp_path, capfd):
     took = time.monotonic() - t0
     err = capfd.readouterr().err
     assert procs["controller"].returncode == -9 and procs["reference"].returncode == 0
-    assert took < 0.5 + 1.0 + 0.2 + 1.0 + 1.0           # SIGINT wait, grace, SIGTERM wait
+    assert took < 0.5 + 1.0 + 0.2 + 1.0 + 1.0   # recorder wait, grace, SIGUSR1, SIGTERM, margin
     assert (f"eely: node controller is still running 1 s after its SIGINT: sending SIGTERM "
             f"(its stacks, where it is stuck, are at the end of {logs / 'controller.log'})"
             ) in err, err

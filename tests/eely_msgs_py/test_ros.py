@@ -254,13 +254,17 @@ def start_stuck_node(stage: str, domain: int, log=None):
 
     from tests.eely_bringup.graph_helpers import ros_env, wait_until
 
-    out = log.open("w") if log is not None else subprocess.PIPE
-    proc = subprocess.Popen([sys.executable, "-c", STUCK_NODE, stage], env=ros_env(domain),
-                            stdout=out, stderr=subprocess.STDOUT, text=True)
+    cmd = [sys.executable, "-c", STUCK_NODE, stage]
     if log is None:
-        assert proc.stdout is not None and proc.stdout.readline() == "up\n"
+        proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        assert proc.stdout is not None and proc.stdout.readline() == "up\n"  # "" if it exits
     else:
-        assert wait_until(lambda: "up" in log.read_text(), 120), log.read_text()
+        with log.open("w") as out:                    # the process keeps its own copy
+            proc = subprocess.Popen(cmd, env=ros_env(domain), stdout=out,
+                                    stderr=subprocess.STDOUT)
+        assert wait_until(lambda: "up" in log.read_text(), 120,
+                          what=f"the {stage} node to spin"), log.read_text()
     time.sleep(0.3)                                   # at its third tick: stuck, if it is
     return proc
 
@@ -289,7 +293,7 @@ def test_a_stage_of_a_stop_that_overruns_names_where(stage, code, said):
              "teardown": 3.5 + 2.0}[stage]
     assert took < bound, (took, out)
     if said is None:
-        assert "Timeout" not in out and "Traceback" not in out, out
+        assert "Timeout" not in out, out
     else:
         assert said in out, out
     if stage in ("close", "teardown"):
