@@ -106,7 +106,6 @@ class LaunchOptions:
     foreign_publishers: str = "warn"
     """What the simulator does about a publisher on a control topic that is not the run's:
     ``warn`` (log and count it) or ``stop`` (the run stops, status ``stopped``)."""
-    startup_timeout: float = 60.0
     recorder_nice: int = 10
     """Niceness added to the recorder process: it is off the lockstep loop's critical path
     and catches up while the loop waits (queues hold 2 s); 0 to leave it alone. It stays at

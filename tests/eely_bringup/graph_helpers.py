@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -28,6 +29,19 @@ def eely(args, domain, timeout=600, **kw):
     """Run the eely command line in a subprocess (the real console path)."""
     return subprocess.run([sys.executable, "-m", "eely_bringup.cli", *args], env=ros_env(domain),
                           capture_output=True, text=True, timeout=timeout, check=False, **kw)
+
+
+def explain(proc, lines: int = 40) -> str:
+    """A failed command's stderr and stdout, then the last ``lines`` lines of every node log
+    of each log directory it names (a node that had to be stopped wrote its stacks there;
+    the others say what they waited for)."""
+    text = (proc.stderr or "") + (proc.stdout or "")
+    dirs = dict.fromkeys(Path(m).parent for m in re.findall(r"(/\S+?\.log)\b", text))
+    for d in dirs:
+        for log in sorted(d.glob("*.log")):
+            tail = log.read_text(errors="replace").splitlines()[-lines:]
+            text += f"\n--- the end of {log} ---\n" + "\n".join(tail)
+    return text
 
 
 def spawn(args, domain, log: Path):

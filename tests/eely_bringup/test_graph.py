@@ -16,6 +16,7 @@ from rosbags.highlevel import AnyReader
 from eely_msgs_py import topics as T
 from tests.eely_bringup.graph_helpers import (
     eely,
+    explain,
     node_pid,
     ros_env,
     states,
@@ -38,7 +39,7 @@ def _graph_and_sim(tmp_path, args, domain, *launch_options):
     both must succeed; returns their stdout (graph, sim)."""
     graph = eely(["launch", *args, *launch_options, "--command-timeout", "30", "--no-plots",
                   "--out", str(tmp_path / "graph")], domain)
-    assert graph.returncode == 0, graph.stderr + graph.stdout
+    assert graph.returncode == 0, explain(graph)
     sim = eely(["sim", *args, "--no-plots", "--out", str(tmp_path / "sim")], domain)
     assert sim.returncode == 0, sim.stderr
     return graph.stdout, sim.stdout
@@ -296,7 +297,7 @@ def test_a_lagging_recorder_holds_the_simulator_and_loses_nothing(tmp_path):
     out = tmp_path / "run"
     run = eely(["launch", "I.I", "--controller", "pid", "--duration", "3",
                 "--max-record-lag", "0.01", "--no-plots", "--out", str(out)], 63)
-    assert run.returncode == 0, run.stderr + run.stdout
+    assert run.returncode == 0, explain(run)
     assert "waiting for the recorder" in (out / "logs" / "sim.log").read_text()
     import yaml
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
@@ -353,7 +354,8 @@ def test_two_namespaced_runs_on_one_domain_are_each_the_in_process_run(tmp_path)
             stderr=subprocess.PIPE, text=True)
     for ns, proc in procs.items():
         out, err = proc.communicate(timeout=600)
-        assert proc.returncode == 0, (ns, err)
+        assert proc.returncode == 0, (ns, explain(subprocess.CompletedProcess(
+            proc.args, proc.returncode, out, err)))
     for ns, (law, scenario) in runs.items():
         sim = eely(["sim", scenario, "--controller", law, "--duration", "4", "--no-plots",
                     "--out", str(tmp_path / f"sim-{ns}")], domain)
@@ -404,7 +406,7 @@ def test_a_hostile_node_on_the_domain_costs_the_run_nothing(tmp_path):
     finally:
         injector.send_signal(signal.SIGINT)
         injector.communicate(timeout=60)
-    assert graph.returncode == 0, graph.stderr + graph.stdout
+    assert graph.returncode == 0, explain(graph)
     sim = eely(["sim", *args, "--no-plots", "--out", str(tmp_path / "sim")], domain)
     assert sim.returncode == 0, sim.stderr
     a, b = states(tmp_path / "graph"), states(tmp_path / "sim")
@@ -556,7 +558,7 @@ def test_a_realtime_run_records_every_steps_latency_and_stays_near_the_lockstep_
     args = ["III", "--controller", "gsta", "--duration", "3"]
     graph = eely(["launch", *args, "--realtime", "--no-plots", "--out", str(tmp_path / "rt")],
                  93)
-    assert graph.returncode == 0, graph.stderr + graph.stdout
+    assert graph.returncode == 0, explain(graph)
     assert re.search(r"real time: [\d.]+ % of 1500 steps answered within the step \(2 ms\); "
                      r"latency p50 [\d.]+ ms, p99 [\d.]+ ms", graph.stdout), graph.stdout
     sim = eely(["sim", *args, "--no-plots", "--out", str(tmp_path / "sim")], 93)

@@ -20,7 +20,7 @@ import yaml
 
 from eely_bringup.cli import main
 from eely_osf_controller import plugins
-from tests.eely_bringup.graph_helpers import eely, states
+from tests.eely_bringup.graph_helpers import eely, explain, states
 
 EXAMPLE = Path(__file__).parents[2] / "examples" / "eely_example_plugins"
 LIMITS = [f"tasks.{i}.set_based={{lower_deg: -45.0, upper_deg: 45.0}}" for i in range(8)]
@@ -97,7 +97,7 @@ def test_the_node_graph_runs_the_plugins_as_in_process_bit_for_bit(example, tmp_
     for s in LIMITS:
         args += ["--set", s]
     graph = eely(["launch", *args, "--command-timeout", "30", "--out", str(tmp_path / "g")], 71)
-    assert graph.returncode == 0, graph.stderr + graph.stdout
+    assert graph.returncode == 0, explain(graph)
     sim = eely(["sim", *args, "--out", str(tmp_path / "s")], 71)
     assert sim.returncode == 0, sim.stderr
     a, b = states(tmp_path / "g"), states(tmp_path / "s")
