@@ -486,16 +486,20 @@ class EelyNode(Node):
 
         Every subscription and every publisher must have matched its expected number of
         endpoints (:meth:`expected_matches`, default 1): a sample sent before both sides
-        have matched is not delivered, and the lockstep loop would wait for it.
+        have matched is not delivered, and the lockstep loop would wait for it. What is
+        still missing is said (:meth:`report_wait`), with the endpoints the ROS graph lists
+        when it lists more than have matched (:meth:`unmatched`).
         """
         def check() -> None:
             want = self.expected_matches
             missing = [f"a publisher of {s.topic_name} ({s.get_publisher_count()}/"
-                       f"{want(self.canonical(s.topic_name))} matched)"
+                       f"{want(self.canonical(s.topic_name))} matched"
+                       f"{self.unmatched(s, s.get_publisher_count())})"
                        for s in subscriptions
                        if s.get_publisher_count() < want(self.canonical(s.topic_name))]
             missing += [f"a subscriber of {p.topic_name} ({p.get_subscription_count()}/"
-                        f"{want(self.canonical(p.topic_name))} matched)"
+                        f"{want(self.canonical(p.topic_name))} matched"
+                        f"{self.unmatched(p, p.get_subscription_count())})"
                         for p in publishers
                         if p.get_subscription_count() < want(self.canonical(p.topic_name))]
             if not missing:
@@ -506,6 +510,25 @@ class EelyNode(Node):
             self.report_wait("; ".join(missing))
 
         timer = self.wall_timer(0.02, check)
+
+    def unmatched(self, endpoint: Any, matched: int) -> str:
+        """What to add to a wait for ``endpoint``'s peers when DDS has matched fewer.
+
+        ``", N in the ROS graph: ..."`` when the graph lists more peers of ``endpoint`` (a
+        publisher's subscribers, a subscription's publishers) than the ``matched`` ones.
+        Such a peer exists but is not connected: its QoS is incompatible (a
+        ``transient_local`` subscription and a ``volatile`` publisher, a ``reliable``
+        subscription and a ``best_effort`` publisher), or the middleware's discovery has
+        not matched the two yet. Empty when the graph lists no more than are matched.
+        """
+        topic = endpoint.topic_name
+        peers = (self.get_subscriptions_info_by_topic(topic) if hasattr(endpoint, "publish")
+                 else self.get_publishers_info_by_topic(topic))
+        listed = len(peers)
+        if listed <= matched:
+            return ""
+        return (f", {listed} in the ROS graph: an incompatible QoS, or not yet matched by "
+                f"the middleware")
 
     def watch_publishers(self, allowed: Mapping[str, Collection[str]],
                          on_foreign: Callable[[str, str], None] | None = None,

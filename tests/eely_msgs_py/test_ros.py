@@ -424,3 +424,50 @@ def test_a_long_warm_up_says_what_it_loads_and_how_long_it_took(ros, monkeypatch
     assert 2 <= len(said) <= 4, err                      # at 0.2 s, then every 0.3 s
     assert "compiles them" in said[0]
     assert err.count("numerical kernels ready after") == 1, err
+
+
+def test_a_wait_for_a_match_names_a_peer_the_graph_lists_but_dds_does_not_match(ros,
+                                                                               monkeypatch,
+                                                                               capfd):
+    """A subscriber the ROS graph lists but DDS cannot match (it asks for transient_local
+    durability of a volatile publisher): the node's wait says so, and it never announces
+    itself; once a compatible subscriber comes, it connects."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import String
+
+    from eely_msgs_py import ros as ros_module
+
+    monkeypatch.setattr(ros_module, "WAIT_FIRST_S", 0.2)
+    monkeypatch.setattr(ros_module, "WAIT_REPORT_S", 0.3)
+    node = _ParamNode.make(ros)
+    pub = node.create_publisher(String, "/eely/test/unmatched", 10)
+    other = ros.create_node("eely_unmatched_peer")
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    other.create_subscription(String, "/eely/test/unmatched", lambda m: None, latched)
+    announced = []
+    monkeypatch.setattr(node, "announce_ready", lambda: announced.append(1))
+    node.announce_when_connected([], [pub])
+    executor = make_executor()
+    executor.add_node(node)
+    executor.add_node(other)
+
+    def said(text):
+        return text in capfd.readouterr().err
+
+    seen = ""
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end and "in the ROS graph" not in seen:
+        executor.spin_once(timeout_sec=0.05)
+        seen += capfd.readouterr().err
+    assert ("a subscriber of /eely/test/unmatched (0/1 matched, 1 in the ROS graph: an "
+            "incompatible QoS, or not yet matched by the middleware)") in seen, seen
+    assert not announced
+    other.create_subscription(String, "/eely/test/unmatched", lambda m: None, 10)
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end and not announced:
+        executor.spin_once(timeout_sec=0.05)
+    assert announced == [1]
+    assert not said("in the ROS graph")
+    executor.shutdown()
+    other.destroy_node()
+    node.destroy_node()
