@@ -492,22 +492,18 @@ class EelyNode(Node):
         """
         def check() -> None:
             want = self.expected_matches
-            missing = [f"a publisher of {s.topic_name} ({s.get_publisher_count()}/"
-                       f"{want(self.canonical(s.topic_name))} matched"
-                       f"{self.unmatched(s, s.get_publisher_count())})"
-                       for s in subscriptions
-                       if s.get_publisher_count() < want(self.canonical(s.topic_name))]
-            missing += [f"a subscriber of {p.topic_name} ({p.get_subscription_count()}/"
-                        f"{want(self.canonical(p.topic_name))} matched"
-                        f"{self.unmatched(p, p.get_subscription_count())})"
-                        for p in publishers
-                        if p.get_subscription_count() < want(self.canonical(p.topic_name))]
-            if not missing:
+            short = [(s, s.get_publisher_count(), "a publisher") for s in subscriptions
+                     if s.get_publisher_count() < want(self.canonical(s.topic_name))]
+            short += [(p, p.get_subscription_count(), "a subscriber") for p in publishers
+                      if p.get_subscription_count() < want(self.canonical(p.topic_name))]
+            if not short:
                 timer.cancel()
                 self.announce_ready()
                 self.get_logger().info("connected: every input and output is matched")
                 return
-            self.report_wait("; ".join(missing))
+            self.report_wait(lambda: "; ".join(
+                f"{kind} of {e.topic_name} ({n}/{want(self.canonical(e.topic_name))} matched"
+                f"{self.unmatched(e, n)})" for e, n, kind in short))
 
         timer = self.wall_timer(0.02, check)
 
@@ -561,10 +557,11 @@ class EelyNode(Node):
         self.wall_timer(period_s, check)
         return seen
 
-    def report_wait(self, what: str) -> None:
+    def report_wait(self, what: str | Callable[[], str]) -> None:
         """Say what the node waits for, after :data:`WAIT_FIRST_S`, then every WAIT_REPORT_S.
 
-        Call it on every check; :meth:`wait_over` once the wait is over.
+        Call it on every check; :meth:`wait_over` once the wait is over. ``what`` may be a
+        function that makes the text, called only when it is said.
         """
         now = time.monotonic()
         since: float | None = getattr(self, "_wait_since", None)
@@ -574,7 +571,8 @@ class EelyNode(Node):
             return
         if now - self._wait_said >= WAIT_REPORT_S:
             self._wait_said = now
-            self.get_logger().info(f"waiting {now - since:.0f} s for {what}")
+            text = what() if callable(what) else what
+            self.get_logger().info(f"waiting {now - since:.0f} s for {text}")
 
     def wait_over(self) -> None:
         """The wait :meth:`report_wait` spoke of is over."""
