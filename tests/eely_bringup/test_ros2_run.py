@@ -77,14 +77,15 @@ def _message_counts(bag):
 def test_five_executables_one_by_one_run_the_simulator_as_a_realtime_driver(tmp_path):
     """The README's one-by-one recipe for the driver's view: the shipped parameter files,
     ``realtime:=true`` on the simulator and the recorder, wall time and no lockstep on the
-    others. The run ends everywhere, its bag has the driver's timing of every step and no
-    ``/clock``."""
+    others, the loop's nodes at SCHED_FIFO (``rt_priority:=10``: with normal scheduling most
+    steps hold on a loaded machine, and GSTA can diverge on commands that late). The run
+    ends everywhere, its bag has the driver's timing of every step and no ``/clock``."""
     domain = 79
     out = tmp_path / "run"
     dur = "duration:=2.0"
-    wall = ("use_sim_time:=false",)
+    wall = ("use_sim_time:=false", "rt_priority:=10")
     nodes = {"recorder": ("eely_bringup", "recorder", ("realtime:=true", f"out:={out / 'bag'}")),
-             "sim": ("eely_sim_node", "sim_node", ("realtime:=true",)),
+             "sim": ("eely_sim_node", "sim_node", ("realtime:=true", "rt_priority:=10")),
              "controller": ("eely_osf_controller", "controller_node",
                             (*wall, "lockstep:=false")),
              "supervisor": ("eely_osf_controller", "supervisor_node", wall),
