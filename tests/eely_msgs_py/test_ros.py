@@ -450,10 +450,6 @@ def test_a_wait_for_a_match_names_a_peer_the_graph_lists_but_dds_does_not_match(
     executor = make_executor()
     executor.add_node(node)
     executor.add_node(other)
-
-    def said(text):
-        return text in capfd.readouterr().err
-
     seen = ""
     end = time.monotonic() + 10.0
     while time.monotonic() < end and "in the ROS graph" not in seen:
@@ -467,7 +463,7 @@ def test_a_wait_for_a_match_names_a_peer_the_graph_lists_but_dds_does_not_match(
     while time.monotonic() < end and not announced:
         executor.spin_once(timeout_sec=0.05)
     assert announced == [1]
-    assert not said("in the ROS graph")
+    assert "in the ROS graph" not in capfd.readouterr().err
     executor.shutdown()
     other.destroy_node()
     node.destroy_node()
