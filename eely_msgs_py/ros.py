@@ -490,12 +490,15 @@ class EelyNode(Node):
         still missing is said (:meth:`report_wait`), with the endpoints the ROS graph lists
         when it lists more than have matched (:meth:`unmatched`).
         """
+        ends = ([(s, s.get_publisher_count, "a publisher", self.get_publishers_info_by_topic)
+                 for s in subscriptions]
+                + [(p, p.get_subscription_count, "a subscriber",
+                    self.get_subscriptions_info_by_topic) for p in publishers])
+
         def check() -> None:
             want = self.expected_matches
-            short = [(s, s.get_publisher_count(), "a publisher") for s in subscriptions
-                     if s.get_publisher_count() < want(self.canonical(s.topic_name))]
-            short += [(p, p.get_subscription_count(), "a subscriber") for p in publishers
-                      if p.get_subscription_count() < want(self.canonical(p.topic_name))]
+            counted = [(e, count(), kind, peers) for e, count, kind, peers in ends]
+            short = [c for c in counted if c[1] < want(self.canonical(c[0].topic_name))]
             if not short:
                 timer.cancel()
                 self.announce_ready()
@@ -503,24 +506,21 @@ class EelyNode(Node):
                 return
             self.report_wait(lambda: "; ".join(
                 f"{kind} of {e.topic_name} ({n}/{want(self.canonical(e.topic_name))} matched"
-                f"{self.unmatched(e, n)})" for e, n, kind in short))
+                f"{self.unmatched(len(peers(e.topic_name)), n)})" for e, n, kind, peers in short))
 
         timer = self.wall_timer(0.02, check)
 
-    def unmatched(self, endpoint: Any, matched: int) -> str:
-        """What to add to a wait for ``endpoint``'s peers when DDS has matched fewer.
+    @staticmethod
+    def unmatched(listed: int, matched: int) -> str:
+        """What to add to a wait for an endpoint's peers when DDS has matched fewer.
 
-        ``", N in the ROS graph: ..."`` when the graph lists more peers of ``endpoint`` (a
+        ``", N in the ROS graph: ..."`` when the graph lists more peers (``listed``: a
         publisher's subscribers, a subscription's publishers) than the ``matched`` ones.
         Such a peer exists but is not connected: its QoS is incompatible (a
         ``transient_local`` subscription and a ``volatile`` publisher, a ``reliable``
         subscription and a ``best_effort`` publisher), or the middleware's discovery has
         not matched the two yet. Empty when the graph lists no more than are matched.
         """
-        topic = endpoint.topic_name
-        peers = (self.get_subscriptions_info_by_topic(topic) if hasattr(endpoint, "publish")
-                 else self.get_publishers_info_by_topic(topic))
-        listed = len(peers)
         if listed <= matched:
             return ""
         return (f", {listed} in the ROS graph: an incompatible QoS, or not yet matched by "
