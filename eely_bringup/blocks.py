@@ -45,6 +45,7 @@ from eely_osf_controller.estimation import (
     EstimateSnapshot,
     EstimatorBuffers,
     EstimatorPlan,
+    EstimatorWork,
     StateEstimator,
     estimate_snapshot,
     estimate_step,
@@ -121,6 +122,7 @@ class EstimatorRecord(NamedTuple):
     plan, buffers : its :class:`~eely_osf_controller.estimation.EstimatorPlan` and
         :class:`~eely_osf_controller.estimation.EstimatorBuffers`, advanced in place by each
         committed step.
+    work : its :class:`~eely_osf_controller.estimation.EstimatorWork`.
     snapshot : an :class:`~eely_osf_controller.estimation.EstimateSnapshot`, the workspace
         that undoes the estimate of a step the block does not commit.
     low, high : (n_u,) the limits the predictions clip the commands to.
@@ -129,6 +131,7 @@ class EstimatorRecord(NamedTuple):
 
     plan: EstimatorPlan
     buffers: EstimatorBuffers
+    work: EstimatorWork
     snapshot: EstimateSnapshot
     low: np.ndarray
     high: np.ndarray
@@ -286,7 +289,8 @@ def _estimated(estimator: tuple[Any, ...], i: int, y: np.ndarray) -> np.ndarray:
     e = EstimatorRecord(*estimator)
     buf = EstimatorBuffers(*e.buffers)
     keep_estimate(buf, EstimateSnapshot(*e.snapshot))
-    if estimate_step(EstimatorPlan(*e.plan), buf, e.k0 + i, y) != 0:
+    if estimate_step(EstimatorPlan(*e.plan), buf, EstimatorWork(*e.work), e.k0 + i,
+                     y) != 0:
         return np.zeros(0)
     return buf.x.copy()
 
@@ -517,8 +521,8 @@ class StepBlocks:
         self._estimator: tuple[Any, ...] = ()
         if estimator is not None:
             self._estimator = (tuple(estimator.plan), tuple(estimator.buffers),
-                               tuple(estimate_snapshot(estimator.buffers)), estimator.u_min,
-                               estimator.u_max)
+                               tuple(estimator.work), tuple(estimate_snapshot(estimator.buffers)),
+                               estimator.u_min, estimator.u_max)
 
     @staticmethod
     def applies(controller: OSFController, supervisor: SupervisorLoop | None) -> bool:

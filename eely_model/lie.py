@@ -28,14 +28,23 @@ from eely_model.jit import inline_kernel, kernel
 @kernel
 def skew(v: np.ndarray) -> np.ndarray:
     """Cross-product matrix ``S(v)`` (3, 3) with ``S(v) w = v x w``."""
-    s = np.zeros((3, 3))
-    s[0, 1] = -v[2]
-    s[0, 2] = v[1]
-    s[1, 0] = v[2]
-    s[1, 2] = -v[0]
-    s[2, 0] = -v[1]
-    s[2, 1] = v[0]
+    s = np.empty((3, 3))
+    skew_into(v[0], v[1], v[2], s)
     return s
+
+
+@kernel
+def skew_into(v0: float, v1: float, v2: float, s: np.ndarray) -> None:
+    """:func:`skew` of ``v = (v0, v1, v2)`` into ``s`` (3, 3), every entry written."""
+    s[0, 0] = 0.0
+    s[0, 1] = -v2
+    s[0, 2] = v1
+    s[1, 0] = v2
+    s[1, 1] = 0.0
+    s[1, 2] = -v0
+    s[2, 0] = -v1
+    s[2, 1] = v0
+    s[2, 2] = 0.0
 
 
 @kernel
@@ -114,9 +123,16 @@ def coadjoint_apply_into(xi: np.ndarray, f: np.ndarray, out: np.ndarray) -> None
 @kernel
 def quat_to_rot(qu: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) of the quaternion ``[w, x, y, z]`` (normalised first)."""
-    n = np.sqrt(qu[0] ** 2 + qu[1] ** 2 + qu[2] ** 2 + qu[3] ** 2)
-    w, x, y, z = qu[0] / n, qu[1] / n, qu[2] / n, qu[3] / n
     r = np.empty((3, 3))
+    quat_to_rot_into(qu, 0, r)
+    return r
+
+
+@kernel
+def quat_to_rot_into(qu: np.ndarray, at: int, r: np.ndarray) -> None:
+    """:func:`quat_to_rot` of the quaternion ``qu[at:at + 4]`` into ``r`` (3, 3)."""
+    n = np.sqrt(qu[at] ** 2 + qu[at + 1] ** 2 + qu[at + 2] ** 2 + qu[at + 3] ** 2)
+    w, x, y, z = qu[at] / n, qu[at + 1] / n, qu[at + 2] / n, qu[at + 3] / n
     r[0, 0] = 1.0 - 2.0 * (y * y + z * z)
     r[0, 1] = 2.0 * (x * y - w * z)
     r[0, 2] = 2.0 * (x * z + w * y)
@@ -126,7 +142,6 @@ def quat_to_rot(qu: np.ndarray) -> np.ndarray:
     r[2, 0] = 2.0 * (x * z - w * y)
     r[2, 1] = 2.0 * (y * z + w * x)
     r[2, 2] = 1.0 - 2.0 * (x * x + y * y)
-    return r
 
 
 @kernel
@@ -179,11 +194,22 @@ def quat_rate(qu: np.ndarray, omega: np.ndarray) -> np.ndarray:
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product ``a (x) b`` of quaternions ``[w, x, y, z]``."""
     out = np.empty(4)
-    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
-    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
-    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
-    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
+    quat_multiply_into(a, 0, b[0], b[1], b[2], b[3], out)
     return out
+
+
+@kernel
+def quat_multiply_into(a: np.ndarray, at: int, b0: float, b1: float, b2: float, b3: float,
+                       out: np.ndarray) -> None:
+    """:func:`quat_multiply` of ``a[at:at + 4]`` and ``b = (b0, b1, b2, b3)`` into ``out`` (4,).
+
+    ``out`` may be ``a`` itself (its entries are read before any is written).
+    """
+    a0, a1, a2, a3 = a[at], a[at + 1], a[at + 2], a[at + 3]
+    out[0] = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    out[1] = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    out[2] = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    out[3] = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
 
 
 @kernel

@@ -14,8 +14,18 @@ def cholesky(a: np.ndarray) -> tuple[np.ndarray, float]:
     The ratio is the smallest over the largest squared pivot ``L_jj^2`` (a cheap
     conditioning measure); it is 0 when ``a`` is not positive definite.
     """
+    low = np.empty_like(a)
+    ratio = cholesky_into(a, low)
+    return low, ratio
+
+
+@kernel
+def cholesky_into(a: np.ndarray, low: np.ndarray) -> float:
+    """:func:`cholesky` into ``low`` (n, n), zeroed first; returns the pivot ratio."""
     n = a.shape[0]
-    low = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
+            low[i, j] = 0.0
     lo = np.inf
     hi = 0.0
     for j in range(n):
@@ -23,7 +33,7 @@ def cholesky(a: np.ndarray) -> tuple[np.ndarray, float]:
         for k in range(j):
             s -= low[j, k] * low[j, k]
         if s <= 0.0:
-            return low, 0.0
+            return 0.0
         lo = min(lo, s)
         hi = max(hi, s)
         low[j, j] = np.sqrt(s)
@@ -32,20 +42,27 @@ def cholesky(a: np.ndarray) -> tuple[np.ndarray, float]:
             for k in range(j):
                 s -= low[i, k] * low[j, k]
             low[i, j] = s / low[j, j]
-    return low, lo / hi
+    return lo / hi
 
 
 @kernel
 def cholesky_solve_factored(low: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve ``L L^T X = rhs`` for X (n, m) given the factor L.
+    """Solve ``L L^T X = rhs`` for X (n, m) given the factor L."""
+    x = rhs.copy()
+    cholesky_solve_factored_into(low, x)
+    return x
+
+
+@kernel
+def cholesky_solve_factored_into(low: np.ndarray, x: np.ndarray) -> None:
+    """:func:`cholesky_solve_factored` in place: ``x`` (n, m) holds ``rhs``, then X.
 
     Row by row over every column at once (contiguous inner loops); each entry sees the
     operations of a column-by-column substitution in the same order, so the same bits.
     The two substitutions' loops are written out: through a helper per row they ran 3x
     slower (row views, no inlining).
     """
-    n, m = rhs.shape
-    x = rhs.copy()
+    n, m = x.shape
     for i in range(n):                                   # L Y = rhs
         row = x[i]
         for k in range(i):
@@ -66,7 +83,6 @@ def cholesky_solve_factored(low: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         d = low[i, i]
         for c in range(m):
             row[c] /= d
-    return x
 
 
 @kernel

@@ -62,8 +62,14 @@ import numpy as np
 from eely_model.arrays import unpack_kernel_model
 from eely_model.dynamics import state_derivative
 from eely_model.jit import kernel
-from eely_model.lie import mat3_mul_into, quat_multiply, quat_to_rot, skew
-from eely_model.linalg import cholesky, cholesky_solve_factored
+from eely_model.lie import (
+    mat3_mul_into,
+    quat_multiply,
+    quat_multiply_into,
+    quat_to_rot_into,
+    skew_into,
+)
+from eely_model.linalg import cholesky_into, cholesky_solve_factored_into
 from eely_model.model import EelyModel
 from eely_model.scenario import EstimationOptions
 from eely_model.world import SensorChannel
@@ -182,25 +188,28 @@ def rotation_error(p_hat: np.ndarray, p: np.ndarray) -> np.ndarray:
 @kernel
 def rotate_by(p: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
     """``p (x) exp(dtheta / 2)`` (4,), normalised."""
-    angle = math.sqrt(dtheta[0] ** 2 + dtheta[1] ** 2 + dtheta[2] ** 2)
-    if angle == 0.0:
-        return p.copy()
-    dq = np.empty(4)
-    dq[0] = math.cos(0.5 * angle)
-    scale = math.sin(0.5 * angle) / angle
-    for i in range(3):
-        dq[1 + i] = scale * dtheta[i]
-    out = quat_multiply(p, dq)
-    return out / math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2 + out[3] ** 2)
+    out = np.empty(4)
+    rotate_into(p, 0, dtheta[0], dtheta[1], dtheta[2], out)
+    return out
 
 
 @kernel
-def _part(x: np.ndarray, first: int, scale: float) -> np.ndarray:
-    """``scale * x[first:first + 3]`` as a new (3,) array."""
-    out = np.empty(3)
-    for i in range(3):
-        out[i] = scale * x[first + i]
-    return out
+def rotate_into(p: np.ndarray, at: int, d0: float, d1: float, d2: float,
+                out: np.ndarray) -> None:
+    """:func:`rotate_by` of the quaternion ``p[at:at + 4]`` and ``dtheta = (d0, d1, d2)``.
+
+    Into ``out`` (4,), which may not be ``p``.
+    """
+    angle = math.sqrt(d0 ** 2 + d1 ** 2 + d2 ** 2)
+    if angle == 0.0:
+        for i in range(4):
+            out[i] = p[at + i]
+        return
+    scale = math.sin(0.5 * angle) / angle
+    quat_multiply_into(p, at, math.cos(0.5 * angle), scale * d0, scale * d1, scale * d2, out)
+    norm = math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2 + out[3] ** 2)
+    for i in range(4):
+        out[i] = out[i] / norm
 
 
 @kernel
@@ -212,30 +221,77 @@ def _copy_into(dst: np.ndarray, src: np.ndarray) -> None:
         d[i] = s[i]
 
 
-@kernel
-def transition_times(rot: np.ndarray, rv: np.ndarray, sw: np.ndarray, h: float,
-                     bias_a: float, m: np.ndarray) -> np.ndarray:
-    """``F m`` (15, n) for the base's ``F = I + h A`` (module docstring) and any (15, n) ``m``.
+class EstimatorWork(NamedTuple):
+    """The filter's workspace: what a prediction or a correction writes between its parts.
 
+    Nothing in it is read before the same part has written it (:func:`new_work`).
+
+    Attributes
+    ----------
+    fp : (15, 15) a prediction's ``F P``.
+    rot, rv, sw, skew : (3, 3) its ``F``'s blocks ``R(p)``, ``R(p) [v]x``, ``[w]x``, and
+        ``[v]x``.
+    quat : (4,) a rotated attitude.
+    hp, gain : (3, 15) a correction's ``H P`` and ``S^-1 H P = K^T``.
+    s, low : (3, 3) its ``S`` and the Cholesky factor of ``S``.
+    r, z : (3,) its innovation and ``L^-1 r``.
+    delta : (15,) its correction ``K r``.
+    """
+
+    fp: np.ndarray
+    rot: np.ndarray
+    rv: np.ndarray
+    sw: np.ndarray
+    skew: np.ndarray
+    quat: np.ndarray
+    hp: np.ndarray
+    gain: np.ndarray
+    s: np.ndarray
+    low: np.ndarray
+    r: np.ndarray
+    z: np.ndarray
+    delta: np.ndarray
+
+
+@kernel
+def new_work() -> EstimatorWork:
+    """A zeroed :class:`EstimatorWork`."""
+    return EstimatorWork(np.zeros((15, 15)), np.zeros((3, 3)), np.zeros((3, 3)),
+                         np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(4), np.zeros((3, 15)),
+                         np.zeros((3, 15)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3),
+                         np.zeros(3), np.zeros(15))
+
+
+@kernel
+def _entry(m: np.ndarray, i: int, j: int, transposed: bool) -> float:
+    """``m[i, j]``, or ``m[j, i]`` if ``transposed``."""
+    return m[j, i] if transposed else m[i, j]
+
+
+@kernel
+def transition_into(rot: np.ndarray, rv: np.ndarray, sw: np.ndarray, h: float,
+                    bias_a: float, m: np.ndarray, transposed: bool, out: np.ndarray) -> None:
+    """``F m`` (15, n) for the base's ``F = I + h A`` (module docstring), into ``out``.
+
+    ``m`` (15, n), or ``m^T`` if ``transposed`` (``m`` then (n, 15)); ``out`` is not ``m``.
     ``F`` from its blocks at the estimate: ``rot`` = R(p), ``rv`` = R(p) [v]x and ``sw`` =
     [w]x (3, 3), the bias's decay ``bias_a``. Its rows 0-5 hold 7 and 5 entries and the
     others one, so the product is that of those entries alone.
     """
-    n = m.shape[1]
-    out = np.empty((15, n))
+    n = out.shape[1]
+    t = transposed
     for j in range(n):
         for a in range(3):
             dt = 0.0
             dth = 0.0
             for b in range(3):
-                dt += rot[a, b] * m[6 + b, j] - rv[a, b] * m[3 + b, j]
-                dth -= sw[a, b] * m[3 + b, j]
-            out[a, j] = m[a, j] + h * dt
-            out[3 + a, j] = m[3 + a, j] + h * (dth + m[9 + a, j])
-            out[6 + a, j] = m[6 + a, j]
-            out[9 + a, j] = m[9 + a, j]
-            out[12 + a, j] = bias_a * m[12 + a, j]
-    return out
+                dt += rot[a, b] * _entry(m, 6 + b, j, t) - rv[a, b] * _entry(m, 3 + b, j, t)
+                dth -= sw[a, b] * _entry(m, 3 + b, j, t)
+            out[a, j] = _entry(m, a, j, t) + h * dt
+            out[3 + a, j] = _entry(m, 3 + a, j, t) + h * (dth + _entry(m, 9 + a, j, t))
+            out[6 + a, j] = _entry(m, 6 + a, j, t)
+            out[9 + a, j] = _entry(m, 9 + a, j, t)
+            out[12 + a, j] = bias_a * _entry(m, 12 + a, j, t)
 
 
 @kernel
@@ -249,44 +305,64 @@ def model_rate(plan: EstimatorPlan, x: np.ndarray, u: np.ndarray) -> np.ndarray:
 def predict(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.ndarray,
             p_joint: np.ndarray, x_dot: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The next step's prior ``(x, bias, P_base, P_joint)`` from an estimate.
+    """The next step's prior ``(x, bias, P_base, P_joint)`` from an estimate (new arrays).
 
     ``x_dot`` (n_x,): the model's rate (:func:`model_rate`), whose accelerations step the
-    velocities; the pose and the joints are stepped by the estimate's own velocities.
+    velocities; the pose and the joints are stepped by the estimate's own velocities
+    (:func:`predict_into`).
+    """
+    out = (np.empty_like(x), np.empty_like(bias), np.empty_like(p_base),
+           np.empty_like(p_joint))
+    predict_into(plan, x, bias, p_base, p_joint, x_dot, out[0], out[1], out[2], out[3],
+                 new_work())
+    return out
+
+
+@kernel
+def predict_into(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.ndarray,
+                 p_joint: np.ndarray, x_dot: np.ndarray, out_x: np.ndarray,
+                 out_bias: np.ndarray, out_base: np.ndarray, out_joint: np.ndarray,
+                 work: EstimatorWork) -> None:
+    """:func:`predict` into ``out_x, out_bias, out_base, out_joint``.
+
+    Each may be its input itself (the step predicted in place): every entry is read
+    before its own is written.
     """
     n_q = (x.shape[0] - 13) // 2
     h = plan.h
-    out = x.copy()
-    rot = quat_to_rot(x[3:7])
+    v, w = 7 + n_q, 10 + n_q                  # the base's velocities in x
+    rot = work.rot
+    quat_to_rot_into(x, 3, rot)
+    skew_into(x[v], x[v + 1], x[v + 2], work.skew)
+    mat3_mul_into(rot, work.skew, work.rv)                                  # R(p) [v]x
+    skew_into(x[w], x[w + 1], x[w + 2], work.sw)                            # [w]x
+    rotate_into(x, 3, h * x[w], h * x[w + 1], h * x[w + 2], work.quat)
     for a in range(3):                        # t_b += h R(p) v
-        out[a] += h * (rot[a, 0] * x[7 + n_q] + rot[a, 1] * x[8 + n_q]
-                       + rot[a, 2] * x[9 + n_q])
-    quat = rotate_by(x[3:7], _part(x, 10 + n_q, h))
+        out_x[a] = x[a] + h * (rot[a, 0] * x[v] + rot[a, 1] * x[v + 1]
+                               + rot[a, 2] * x[v + 2])
     for i in range(4):
-        out[3 + i] = quat[i]
+        out_x[3 + i] = work.quat[i]
     for j in range(n_q):                      # q += h q_dot
-        out[7 + j] += h * x[13 + n_q + j]
+        out_x[7 + j] = x[7 + j] + h * x[13 + n_q + j]
     for i in range(7 + n_q, x.shape[0]):      # zeta += h zeta_dot [2.9]
-        out[i] += h * x_dot[i]
-    rv = np.empty((3, 3))
-    mat3_mul_into(rot, skew(_part(x, 7 + n_q, 1.0)), rv)                   # R(p) [v]x
-    sw = skew(_part(x, 10 + n_q, 1.0))
-    fp = transition_times(rot, rv, sw, h, plan.bias_a, p_base)            # F P
-    fpf = transition_times(rot, rv, sw, h, plan.bias_a,
-                           np.ascontiguousarray(fp.T))                    # (F P F^T)^T
-    pb = np.empty((15, 15))
+        out_x[i] = x[i] + h * x_dot[i]
+    for i in range(3):
+        out_bias[i] = plan.bias_a * bias[i]
+    transition_into(rot, work.rv, work.sw, h, plan.bias_a, p_base, False, work.fp)   # F P
+    transition_into(rot, work.rv, work.sw, h, plan.bias_a, work.fp, True,
+                    out_base)                                               # (F P F^T)^T
     for i in range(15):
-        for j in range(15):
-            pb[i, j] = 0.5 * (fpf[i, j] + fpf[j, i])
-        pb[i, i] += plan.q_base[i]
-    pj = np.empty_like(p_joint)
+        for j in range(i + 1, 15):
+            sym = 0.5 * (out_base[i, j] + out_base[j, i])
+            out_base[i, j] = sym
+            out_base[j, i] = sym
+        out_base[i, i] = 0.5 * (out_base[i, i] + out_base[i, i]) + plan.q_base[i]
     for j in range(n_q):                      # [[1, h], [0, 1]] P [[1, 0], [h, 1]] + Q
         a, b, d = p_joint[j, 0, 0], p_joint[j, 0, 1], p_joint[j, 1, 1]
-        pj[j, 0, 0] = a + 2.0 * h * b + h * h * d
-        pj[j, 0, 1] = b + h * d
-        pj[j, 1, 0] = b + h * d
-        pj[j, 1, 1] = d + plan.q_joint
-    return out, plan.bias_a * bias, pb, pj
+        out_joint[j, 0, 0] = a + 2.0 * h * b + h * h * d
+        out_joint[j, 0, 1] = b + h * d
+        out_joint[j, 1, 0] = b + h * d
+        out_joint[j, 1, 1] = d + plan.q_joint
 
 
 @kernel
@@ -304,8 +380,24 @@ def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray, b: int
     """
     m = r.shape[0]
     n = p.shape[0]
-    s = np.empty((m, m))
-    hp = np.empty((m, n))
+    post = p.copy()
+    delta = np.empty(n)
+    nis = correct_rows_into(post, a, r, var, b, np.empty((m, n)), np.empty((m, n)),
+                            np.empty((m, m)), np.empty((m, m)), np.empty(m), delta)
+    return delta, post, nis
+
+
+@kernel
+def correct_rows_into(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray, b: int,
+                      hp: np.ndarray, gain: np.ndarray, s: np.ndarray, low: np.ndarray,
+                      z: np.ndarray, delta: np.ndarray) -> float:
+    """:func:`correct_rows` in place: ``p`` becomes the posterior, ``delta`` (n,) ``K r``.
+
+    The workspace (m rows): ``hp``, ``gain`` (m, n), ``s``, ``low`` (m, m), ``z`` (m,).
+    Returns ``r^T S^-1 r``.
+    """
+    m = r.shape[0]
+    n = p.shape[0]
     for i in range(m):
         for j in range(n):
             hp[i, j] = p[a + i, j] if b < 0 else p[a + i, j] + p[b + i, j]
@@ -313,29 +405,32 @@ def correct_rows(p: np.ndarray, a: int, r: np.ndarray, var: np.ndarray, b: int
         for j in range(m):
             s[i, j] = hp[i, a + j] if b < 0 else hp[i, a + j] + hp[i, b + j]
         s[i, i] += var[i]
-    low, _ = cholesky(s)                                  # S is SPD: R > 0
-    gain_t = cholesky_solve_factored(low, hp)             # S^-1 H P = K^T
-    delta = np.zeros(n)
+    cholesky_into(s, low)                                 # S is SPD: R > 0
+    for i in range(m):
+        for j in range(n):
+            gain[i, j] = hp[i, j]
+    cholesky_solve_factored_into(low, gain)               # S^-1 H P = K^T
+    for i in range(n):
+        delta[i] = 0.0
     for k in range(m):
         for i in range(n):
-            delta[i] += gain_t[k, i] * r[k]               # K r
-    z = np.empty(m)                                       # L z = r: r^T S^-1 r = z^T z
-    nis = 0.0
+            delta[i] += gain[k, i] * r[k]                 # K r
+    nis = 0.0                                             # L z = r: r^T S^-1 r = z^T z
     for i in range(m):
         acc = r[i]
         for k in range(i):
             acc -= low[i, k] * z[k]
         z[i] = acc / low[i, i]
         nis += z[i] * z[i]
-    post = np.empty((n, n))                               # P - K H P, symmetrised
-    for i in range(n):
-        for j in range(i, n):
-            kij = 0.0
+    for i in range(n):                                    # P - K H P, symmetrised
+        for j in range(i, n):                             # (row i and column i are
+            kij = 0.0                                     # written after both are read)
             for k in range(m):
-                kij += gain_t[k, i] * hp[k, j]
-            post[i, j] = 0.5 * (p[i, j] + p[j, i]) - kij
-            post[j, i] = post[i, j]
-    return delta, post, nis
+                kij += gain[k, i] * hp[k, j]
+            post = 0.5 * (p[i, j] + p[j, i]) - kij
+            p[i, j] = post
+            p[j, i] = post
+    return nis
 
 
 @kernel
@@ -344,75 +439,76 @@ def correct(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.nda
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The posterior ``(x, bias, P_base, P_joint)`` from a prior and the samples ``taken``.
 
-    Channels in :data:`CHANNELS` order; ``nis`` (6,) gets each corrected channel's
+    New arrays (:func:`correct_into`); ``nis`` (6,) gets each corrected channel's
     normalised innovation squared.
     """
+    out = (x.copy(), bias.copy(), p_base.copy(), p_joint.copy())
+    correct_into(plan, out[0], out[1], out[2], out[3], y, taken, nis, new_work())
+    return out
+
+
+@kernel
+def correct_into(plan: EstimatorPlan, x: np.ndarray, bias: np.ndarray, p_base: np.ndarray,
+                 p_joint: np.ndarray, y: np.ndarray, taken: np.ndarray, nis: np.ndarray,
+                 work: EstimatorWork) -> None:
+    """:func:`correct` in place: the prior ``x, bias, p_base, p_joint`` becomes the posterior.
+
+    Channels in :data:`CHANNELS` order.
+    """
     n_q = (x.shape[0] - 13) // 2
-    x = x.copy()
-    bias = bias.copy()
-    pb = p_base
-    pj = p_joint.copy()
-    first = (0, 3, 7 + n_q, 10 + n_q)                 # the base channels' entries of x
+    r, delta = work.r, work.delta
     for c in range(6):
         if taken[c] == 0:
             continue
         if c < 4:                                     # position, attitude, v, w: the base
+            first = 0 if c == 0 else 7 + n_q if c == 2 else 10 + n_q  # the entries of x
             if c == 1:
-                r = rotation_error(x[3:7], y[3:7])
+                e = rotation_error(x[3:7], y[3:7])
+                for i in range(3):
+                    r[i] = e[i]
             else:
-                r = _part(y, first[c], 1.0) - _part(x, first[c], 1.0)
+                for i in range(3):
+                    r[i] = y[first + i] - x[first + i]
             if c == 2:                                # the linear velocity reads v + b
-                r = r - bias
-            delta, pb, value = correct_rows(pb, 3 * c, r, plan.var[c], 12 if c == 2 else -1)
-            nis[c] = value
+                for i in range(3):
+                    r[i] = r[i] - bias[i]
+            nis[c] = correct_rows_into(p_base, 3 * c, r, plan.var[c], 12 if c == 2 else -1,
+                                       work.hp, work.gain, work.s, work.low, work.z, delta)
             for i in range(3):
                 x[i] += delta[i]
                 x[7 + n_q + i] += delta[6 + i]
                 x[10 + n_q + i] += delta[9 + i]
                 bias[i] += delta[12 + i]
-            quat = rotate_by(x[3:7], _part(delta, 3, 1.0))
+            rotate_into(x, 3, delta[3], delta[4], delta[5], work.quat)
             for i in range(4):
-                x[3 + i] = quat[i]
+                x[3 + i] = work.quat[i]
         else:                                         # joint angles (4) or rates (5)
             row = 0 if c == 4 else 1
             entry = 7 if c == 4 else 13 + n_q
             total = 0.0
             for j in range(n_q):
                 r_j = y[entry + j] - x[entry + j]
-                s = pj[j, row, row] + plan.var[c, j]
-                k0, k1 = pj[j, 0, row] / s, pj[j, 1, row] / s
+                s = p_joint[j, row, row] + plan.var[c, j]
+                k0, k1 = p_joint[j, 0, row] / s, p_joint[j, 1, row] / s
                 x[7 + j] += k0 * r_j
                 x[13 + n_q + j] += k1 * r_j
-                a, b, d = pj[j, 0, 0], pj[j, 0, 1], pj[j, 1, 1]
-                hp0, hp1 = pj[j, row, 0], pj[j, row, 1]
-                pj[j, 0, 0] = a - k0 * hp0
-                pj[j, 0, 1] = b - k0 * hp1
-                pj[j, 1, 0] = b - k0 * hp1
-                pj[j, 1, 1] = d - k1 * hp1
+                a, b, d = p_joint[j, 0, 0], p_joint[j, 0, 1], p_joint[j, 1, 1]
+                hp0, hp1 = p_joint[j, row, 0], p_joint[j, row, 1]
+                p_joint[j, 0, 0] = a - k0 * hp0
+                p_joint[j, 0, 1] = b - k0 * hp1
+                p_joint[j, 1, 0] = b - k0 * hp1
+                p_joint[j, 1, 1] = d - k1 * hp1
                 total += r_j * r_j / s
             nis[c] = total
-    return x, bias, pb, pj
 
 
 @kernel
-def _keep_prior(buf: EstimatorBuffers, i: int, x: np.ndarray, bias: np.ndarray,
-                pb: np.ndarray, pj: np.ndarray) -> None:
-    """A prior into slot ``i`` of the buffers."""
-    _copy_into(buf.prior[i], x)
-    _copy_into(buf.prior_bias[i], bias)
-    _copy_into(buf.prior_base[i], pb)
-    _copy_into(buf.prior_joint[i], pj)
-
-
-@kernel
-def _set_posterior(buf: EstimatorBuffers, k: int, x: np.ndarray, bias: np.ndarray,
-                   pb: np.ndarray, pj: np.ndarray) -> None:
-    """Step ``k``'s estimate and its covariance into the buffers."""
-    _copy_into(buf.x, x)
-    _copy_into(buf.bias, bias)
-    _copy_into(buf.p_base, pb)
-    _copy_into(buf.p_joint, pj)
-    buf.k[0] = k
+def _keep_prior(buf: EstimatorBuffers, i: int) -> None:
+    """The estimate being formed (the buffers' last, predicted) into prior slot ``i``."""
+    _copy_into(buf.prior[i], buf.x)
+    _copy_into(buf.prior_bias[i], buf.bias)
+    _copy_into(buf.prior_base[i], buf.p_base)
+    _copy_into(buf.prior_joint[i], buf.p_joint)
 
 
 @kernel
@@ -425,16 +521,19 @@ def _runs_forward_from(plan: EstimatorPlan, k: int) -> bool:
 
 
 @kernel
-def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndarray) -> int:
+def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, work: EstimatorWork, k: int,
+                  y: np.ndarray) -> int:
     """The estimate of step ``k`` from the sensors' reading ``y`` into ``buf``; a status.
 
     0: done (``buf.x`` and its covariance are step k's); 1: ``k`` is not the step after
-    the last; 2: the last step has no command. Nothing changes unless 0.
+    the last; 2: the last step has no command. Nothing changes unless 0. ``work``: the
+    workspace (:func:`new_work`).
 
     A late sample of step ``j`` corrects step j's prior; the filter then runs forward to
     step ``k - 1`` with the rates buffered when each step came, and predicts step k with
     the model's rate at that new estimate of step ``k - 1``: the model is evaluated once
-    per step (module docstring).
+    per step (module docstring). The estimate is formed in place, in ``buf.x`` and its
+    covariance's blocks.
     """
     depth = buf.prior.shape[0]
     if k != buf.k[0] + 1:
@@ -447,21 +546,22 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
     for c in range(6):
         buf.taken[s, c] = 0
     buf.sent[s] = 0
+    x, bias, pb, pj = buf.x, buf.bias, buf.p_base, buf.p_joint
     if k == 0:
-        pb = np.zeros((15, 15))
+        pb[:] = 0.0
         for c in range(4):
             for i in range(3):
                 pb[3 * c + i, 3 * c + i] = plan.var[c, i]
         for i in range(3):
             pb[12 + i, 12 + i] = plan.bias_var
-        pj = np.zeros((n_q, 2, 2))
+        pj[:] = 0.0
         for j in range(n_q):
             pj[j, 0, 0] = plan.var[4, j]
             pj[j, 1, 1] = plan.var[5, j]
-        x = y.copy()
-        bias = np.zeros(3)
-        _keep_prior(buf, s, x, bias, pb, pj)
-        _set_posterior(buf, 0, x, bias, pb, pj)
+        _copy_into(x, y)
+        bias[:] = 0.0
+        _keep_prior(buf, s)
+        buf.k[0] = 0
         return 0
     first = (0, 3, 7 + n_q, 10 + n_q, 7, 13 + n_q)   # each channel's entries of x
     size = (3, 4, 3, 3, n_q, n_q)
@@ -476,24 +576,25 @@ def estimate_step(plan: EstimatorPlan, buf: EstimatorBuffers, k: int, y: np.ndar
         earliest = min(earliest, j)
     if earliest < k:                          # step k - 1 again, from the earliest sample's
         i = earliest % depth
-        x, bias, pb, pj = correct(plan, buf.prior[i], buf.prior_bias[i], buf.prior_base[i],
-                                  buf.prior_joint[i], buf.sample[i], buf.taken[i], buf.nis)
+        _copy_into(x, buf.prior[i])
+        _copy_into(bias, buf.prior_bias[i])
+        _copy_into(pb, buf.prior_base[i])
+        _copy_into(pj, buf.prior_joint[i])
+        correct_into(plan, x, bias, pb, pj, buf.sample[i], buf.taken[i], buf.nis, work)
         for step in range(earliest + 1, k):
             i = step % depth
-            x, bias, pb, pj = predict(plan, x, bias, pb, pj, buf.rate[(step - 1) % depth])
+            predict_into(plan, x, bias, pb, pj, buf.rate[(step - 1) % depth], x, bias, pb,
+                         pj, work)
             if _runs_forward_from(plan, step):
-                _keep_prior(buf, i, x, bias, pb, pj)
-            x, bias, pb, pj = correct(plan, x, bias, pb, pj, buf.sample[i], buf.taken[i],
-                                      buf.nis)
-    else:
-        x, bias, pb, pj = buf.x, buf.bias, buf.p_base, buf.p_joint
-    rate = model_rate(plan, x, buf.command[last])
-    _copy_into(buf.rate[last], rate)
-    x, bias, pb, pj = predict(plan, x, bias, pb, pj, rate)
+                _keep_prior(buf, i)
+            correct_into(plan, x, bias, pb, pj, buf.sample[i], buf.taken[i], buf.nis, work)
+    rate = buf.rate[last]
+    _copy_into(rate, model_rate(plan, x, buf.command[last]))
+    predict_into(plan, x, bias, pb, pj, rate, x, bias, pb, pj, work)
     if _runs_forward_from(plan, k):
-        _keep_prior(buf, s, x, bias, pb, pj)
-    x, bias, pb, pj = correct(plan, x, bias, pb, pj, buf.sample[s], buf.taken[s], buf.nis)
-    _set_posterior(buf, k, x, bias, pb, pj)
+        _keep_prior(buf, s)
+    correct_into(plan, x, bias, pb, pj, buf.sample[s], buf.taken[s], buf.nis, work)
+    buf.k[0] = k
     return 0
 
 
@@ -615,6 +716,8 @@ class StateEstimator:
                                   q_base, self.h * s.joint_acceleration ** 2, var, period,
                                   latency, bias_a, bias_var)
         self.depth = int(latency.max()) + 1
+        self.work = new_work()
+        """The filter's workspace (:class:`EstimatorWork`)."""
         self.reset()
 
     def reset(self) -> None:
@@ -693,7 +796,7 @@ class StateEstimator:
         if y.shape != (self.model.n_state,) or not np.all(np.isfinite(y)):
             raise ControllerError(f"estimation: the reading must be {self.model.n_state} "
                                   f"finite numbers, got shape {y.shape}")
-        status = estimate_step(self.plan, self.buffers, int(k), y)
+        status = estimate_step(self.plan, self.buffers, self.work, int(k), y)
         if status == 1:
             raise ControllerError(f"estimation: step {k} after step {self.k} (in order from 0)")
         if status == 2:
