@@ -214,11 +214,15 @@ def rotate_into(p: np.ndarray, at: int, d0: float, d1: float, d2: float,
 
 @kernel
 def _copy_into(dst: np.ndarray, src: np.ndarray) -> None:
-    """Every entry of ``src`` into ``dst``, both C-ordered of one size (any shapes)."""
-    d = dst.reshape(dst.size)
-    s = src.reshape(src.size)
-    for i in range(d.shape[0]):
-        d[i] = s[i]
+    """Every entry of ``src`` into ``dst``, both C-ordered of one size (any shapes).
+
+    Through their flat iterators: no reshaped view (a call into numba's helper) per copy.
+    """
+    flat = dst.flat
+    i = 0
+    for v in src.flat:
+        flat[i] = v
+        i += 1
 
 
 class EstimatorWork(NamedTuple):
