@@ -137,6 +137,7 @@ def laws(duration: float, pairs: int) -> None:
 
     from eely_osf_controller import plugins
 
+    check_kernel_cache()                  # called alone: no stale block kernel
     gains = load_gains()
     names = ["pid", "sta", "gsta"] + (["blsmc"] if "blsmc" in plugins.law_names() else [])
     for law in names:
@@ -173,6 +174,7 @@ def node_calls(rounds: int = 7, calls: int = 2000) -> None:
 
     import numpy as np
 
+    check_kernel_cache()                  # called alone: no stale block kernel
     objs = build_run(load_scenario("III", {"duration": 2.0}), "gsta", load_gains())
     simulate(objs, None, block_steps=1)
     plant, ctrl, sup = objs.plant, objs.controller, objs.supervisor
@@ -225,6 +227,7 @@ def world_cost(duration: float, pairs: int) -> None:
     """Print the closed-loop step in the perfect world against every effect on."""
     import statistics
 
+    check_kernel_cache()                  # called alone: no stale block kernel
     gains = load_gains()
     thruster = {"thruster": "thruster4", "t": duration / 4}
     runs: dict[str, tuple[str, dict[str, object]]] = {
@@ -279,6 +282,7 @@ def estimation_cost(duration: float, pairs: int) -> None:
     """
     import statistics
 
+    check_kernel_cache()                  # called alone: no stale block kernel
     gains = load_gains()
     runs = {"sensors": {}, "kalman": {"estimation.filter": "kalman"}}
     for over in runs.values():
