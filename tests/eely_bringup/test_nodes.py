@@ -235,15 +235,17 @@ pj = node.create_publisher(JointState, T.JOINTS, qos)
 sent, got = set(), []
 sub = node.create_subscription(JointState, T.ACTUATORS, lambda m: got.append(
     (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, np.array(m.effort), time.monotonic())), qos)
-# a driver starts once the controller and the supervisor have matched its state topics and
-# the controller's command publisher has matched it (what the nodes announce on /eely/ready)
+# a driver starts once the controller, the supervisor and the reference (whose ticks its
+# joint states are, on wall time) have matched its state topics and the controller's command
+# publisher has matched it (what the nodes announce on /eely/ready)
 deadline = time.monotonic() + 150
 said = time.monotonic()
-while not (po.get_subscription_count() >= 1 and pj.get_subscription_count() >= 2
+while not (po.get_subscription_count() >= 1 and pj.get_subscription_count() >= 3
            and sub.get_publisher_count() >= 1):
     assert time.monotonic() < deadline, "the nodes never matched the driver"
     if time.monotonic() - said > 5:
-        print("driver: waiting for the controller and supervisor to match", flush=True)
+        print("driver: waiting for the controller, supervisor and reference to match",
+              flush=True)
         said = time.monotonic()
     rclpy.spin_once(node, timeout_sec=0.05)
 t_end = time.monotonic() + 4.0
